@@ -1,0 +1,253 @@
+"""What the solution means: posterior covariance, variance factor, observability, residual statistics.
+
+Observability (DESIGN.md, "Gauge / observability"): linearise the *data* factors only, Schur-complement
+the landmarks out, keep the free axes (locked axes are conditioned on), scale each axis by its prior
+sigma and eigen-decompose. An eigenvalue is the data's information along a direction in units of the
+prior: near zero means the data says nothing there and the prior alone decides the estimate.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from fg_calib.graph.build import Problem
+from fg_calib.graph.params import ParamSpec
+
+NULL_RELATIVE = 1e-7  # eigenvalue / largest eigenvalue below this: a null direction of the data
+NULL_ABSOLUTE = 1e-4  # or data sigma more than 100x the prior sigma along it
+WEAK = 1.0  # data sigma larger than the prior sigma along a direction: weakly observable
+COMPONENT_MIN = 0.05  # components smaller than this are left out of a direction's text
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One scalar calibration unknown: a free axis of a parameter, or a class radius."""
+
+    name: str
+    key: int
+    index: int  # index in the variable's tangent vector
+    prior_sigma: float
+
+
+@dataclass(frozen=True)
+class Direction:
+    components: dict[str, float]  # axis name -> coefficient (unit vector in prior-scaled coordinates)
+    eigenvalue: float  # data information in prior units
+    sigma_ratio: float  # posterior sigma / prior sigma along the direction
+    note: str
+
+    @property
+    def text(self) -> str:
+        parts = [(n, c) for n, c in self.components.items() if abs(c) >= COMPONENT_MIN]
+        out = ""
+        for i, (n, c) in enumerate(parts):
+            sign = "−" if c < 0 else ("+" if i else "")
+            out += (f" {sign} " if i else sign) + f"{abs(c):.2f}·{n}"
+        return out
+
+
+@dataclass(frozen=True)
+class Observability:
+    axes: list[Axis]
+    eigenvalues: np.ndarray  # ascending
+    unobservable: list[Direction]
+    weak: list[Direction]
+    no_effect: list[str]  # parameters no camera chain depends on
+    indices: dict[str, float]
+
+
+@dataclass(frozen=True)
+class Posterior:
+    axes: list[Axis]
+    covariance: np.ndarray  # over axes, scaled by max(1, variance factor)
+    variance_factor: float  # chi²/dof of the whitened data residuals
+    dof: int
+    method: str  # gtsam.Marginals | dense pseudo-inverse (fallback)
+
+    @property
+    def sigma(self) -> np.ndarray:
+        return np.sqrt(np.clip(np.diag(self.covariance), 0.0, None))
+
+    @property
+    def correlation(self) -> np.ndarray:
+        s = self.sigma
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c = self.covariance / np.outer(s, s)
+        return np.nan_to_num(c)
+
+
+def calibration_axes(problem: Problem) -> list[Axis]:
+    axes = []
+    for s in problem.specs:
+        for name, idx, sig in zip(s.axis_names, s.tangent, s.prior_sigma):
+            axes.append(Axis(name, s.key, int(idx), float(sig)))
+    for label, key in problem.radius_keys.items():
+        axes.append(Axis(f"radius.{label}", key, 0, float(problem.radius_prior_sigma[label])))
+    return axes
+
+
+def _key_dims(values: gtsam.Values, keys: Sequence[int]) -> dict[int, int]:
+    zero = values.zeroVectors()
+    return {k: len(zero.at(k)) for k in keys}
+
+
+def data_residuals(problem: Problem, values: gtsam.Values) -> np.ndarray:
+    """Whitened residual vectors (n_obs, 3) of the observation factors, without the robust weights."""
+    out = np.zeros((len(problem.observations), 3))
+    for i in range(problem.data_graph.size()):
+        f = problem.data_graph.at(i)
+        out[i] = problem.noise_sqrt_info[i] @ f.unwhitenedError(values)
+    return out
+
+
+def variance_factor(problem: Problem, values: gtsam.Values) -> tuple[float, int]:
+    """chi²/dof of the data, dof = 3·observations − 3·landmarks − free axes."""
+    r = data_residuals(problem, values)
+    dof = r.size - 3 * len(problem.landmark_keys) - len(calibration_axes(problem))
+    return (float(np.sum(r**2)) / dof if dof > 0 else float("nan")), dof
+
+
+def posterior(problem: Problem, values: gtsam.Values) -> Posterior:
+    """Covariance of the calibration axes from gtsam.Marginals on the full graph (with priors)."""
+    axes = calibration_axes(problem)
+    keys = list(dict.fromkeys(a.key for a in axes))
+    dims = _key_dims(values, keys)
+    offset, pos = {}, 0
+    for k in keys:
+        offset[k], pos = pos, pos + dims[k]
+    try:
+        marg = gtsam.Marginals(problem.graph, values)
+        joint = marg.jointMarginalCovariance(gtsam.KeyVector(keys))
+        full = np.zeros((pos, pos))
+        for a in keys:
+            for b in keys:
+                full[offset[a]:offset[a] + dims[a], offset[b]:offset[b] + dims[b]] = joint.at(a, b)
+        method = "gtsam.Marginals"
+    except RuntimeError:
+        full = _dense_covariance(problem, values, keys, dims)
+        method = "dense pseudo-inverse (the system is singular; sigmas along null directions are not meaningful)"
+    sel = [offset[a.key] + a.index for a in axes]
+    cov = full[np.ix_(sel, sel)]
+    vf, dof = variance_factor(problem, values)
+    scale = max(1.0, vf) if np.isfinite(vf) else 1.0
+    return Posterior(axes, cov * scale, vf, dof, method)
+
+
+def _dense_covariance(problem: Problem, values: gtsam.Values, keys: list[int], dims: dict[int, int]) -> np.ndarray:
+    ordering = gtsam.Ordering()
+    for k in keys:
+        ordering.push_back(k)
+    for k in problem.landmark_keys:
+        ordering.push_back(k)
+    h, _ = problem.graph.linearize(values).hessian(ordering)
+    n = sum(dims.values())
+    return np.linalg.pinv(h, rcond=1e-12)[:n, :n]
+
+
+def schur_information(problem: Problem, values: gtsam.Values, axes: Sequence[Axis]) -> tuple[np.ndarray, int]:
+    """Data-only information of the calibration axes with landmarks marginalised (unscaled)."""
+    present = set()
+    for i in range(problem.data_graph.size()):
+        present.update(problem.data_graph.at(i).keys())
+    pkeys = [k for k in dict.fromkeys(a.key for a in axes) if k in present]
+    lkeys = [k for k in problem.landmark_keys if k in present]
+    dims = _key_dims(values, pkeys)
+    ordering = gtsam.Ordering()
+    for k in pkeys + lkeys:
+        ordering.push_back(k)
+    gfg = problem.data_graph.linearize(values)
+    h, _ = gfg.hessian(ordering)
+    n = sum(dims.values())
+    hpp, hpl, hll = h[:n, :n], h[:n, n:], h[n:, n:]
+    schur = hpp
+    if hll.size:
+        # landmark blocks are 3x3 and independent: solve block by block
+        x = np.zeros_like(hpl)
+        for b in range(0, hll.shape[0], 3):
+            blk = hll[b:b + 3, b:b + 3]
+            x[:, b:b + 3] = np.linalg.solve(blk, hpl[:, b:b + 3].T).T
+        schur = hpp - x @ hpl.T
+    offset, pos = {}, 0
+    for k in pkeys:
+        offset[k], pos = pos, pos + dims[k]
+    info = np.zeros((len(axes), len(axes)))
+    idx = [(i, offset[a.key] + a.index) for i, a in enumerate(axes) if a.key in offset]
+    rows = [i for i, _ in idx]
+    cols = [c for _, c in idx]
+    info[np.ix_(rows, rows)] = schur[np.ix_(cols, cols)]
+    rows_m = 3 * len(problem.observations)
+    return 0.5 * (info + info.T), rows_m
+
+
+def observability(problem: Problem, values: gtsam.Values, post: Posterior | None = None) -> Observability:
+    axes = calibration_axes(problem)
+    info, m = schur_information(problem, values, axes)
+    d = np.array([a.prior_sigma for a in axes])
+    scaled = d[:, None] * info * d[None, :]
+    w, v = np.linalg.eigh(scaled)
+    wmax = float(w.max()) if len(w) else 0.0
+    no_effect = []
+    present = set()
+    for i in range(problem.data_graph.size()):
+        present.update(problem.data_graph.at(i).keys())
+    for s in problem.specs:
+        if s.key not in present:
+            no_effect.append(s.name)
+    cov_s = None if post is None else post.covariance / np.outer(d, d)
+    unobs, weak = [], []
+    for i in range(len(w)):
+        vec = v[:, i]
+        vec = vec * np.sign(vec[np.argmax(np.abs(vec))])
+        order = np.argsort(-np.abs(vec))
+        comps = {axes[j].name: float(vec[j]) for j in order if abs(vec[j]) >= 1e-3}
+        ratio = float(np.sqrt(max(vec @ cov_s @ vec, 0.0))) if cov_s is not None else float("nan")
+        null = w[i] < max(NULL_RELATIVE * wmax, NULL_ABSOLUTE)
+        if null or w[i] < WEAK:
+            names = {n.split(".")[0] for n in comps if abs(comps[n]) >= COMPONENT_MIN}
+            if names and names <= set(no_effect):
+                note = "affects no camera: the joint is on no camera's chain"
+            elif null:
+                note = "the data cannot determine this combination; the prior decides it"
+            else:
+                note = "weakly determined: the data's sigma along it exceeds the prior sigma"
+            (unobs if null else weak).append(Direction(comps, float(max(w[i], 0.0)), ratio, note))
+    s = np.sqrt(np.clip(w, 0.0, None))
+    n = len(s)
+    indices = {}
+    if n:
+        smin, smax = float(s.min()), float(s.max())
+        indices = {
+            "smallest_singular_value": smin,
+            "condition_number": float(smax / smin) if smin > 0 else float("inf"),
+            "O1": float(np.exp(np.mean(np.log(np.clip(s, 1e-300, None)))) / np.sqrt(max(m, 1))),
+            "O4": float(smin**2 / smax) if smax > 0 else 0.0,
+        }
+    return Observability(axes, w, unobs, weak, no_effect, indices)
+
+
+@dataclass(frozen=True)
+class Stats:
+    count: int
+    median: float
+    mean: float
+    rms: float
+    p95: float
+    max: float
+
+    @classmethod
+    def of(cls, x: np.ndarray) -> "Stats":
+        x = np.asarray(x, dtype=np.float64)
+        if x.size == 0:
+            return cls(0, *(float("nan"),) * 5)
+        return cls(int(x.size), float(np.median(x)), float(np.mean(x)), float(np.sqrt(np.mean(x**2))),
+                   float(np.percentile(x, 95)), float(np.max(x)))
+
+
+def residual_norms(problem: Problem, values: gtsam.Values) -> np.ndarray:
+    """Per observation, the residual length in metres (unwhitened)."""
+    return np.array([np.linalg.norm(problem.data_graph.at(i).unwhitenedError(values))
+                     for i in range(problem.data_graph.size())])

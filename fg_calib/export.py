@@ -1,0 +1,120 @@
+"""Outputs (DESIGN.md, "Outputs", pinned): calibration.yaml, calibrated.urdf, objects.csv, report.
+
+Everything is written into a temporary folder beside ``output.dir`` and renamed into place at the
+end, so a failed run leaves the previous result (or nothing) behind, never half a result.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from fg_calib import __version__
+
+
+class OutputError(Exception):
+    """The output folder cannot be written (or would overwrite an input)."""
+
+
+def sha256_path(path: Path) -> str:
+    """Hash of a file, or of every file in a directory (names and contents, sorted)."""
+    h = hashlib.sha256()
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+    for f in files:
+        if path.is_dir():
+            h.update(str(f.relative_to(path)).encode())
+        with open(f, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                h.update(chunk)
+    return h.hexdigest()
+
+
+def check_not_input(out_dir: Path, inputs: list[Path]) -> None:
+    out = out_dir.resolve()
+    for p in inputs:
+        rp = p.resolve()
+        if rp == out or out in rp.parents:
+            raise OutputError(f"output.dir {out_dir} contains the input {p}: writing the result there would "
+                              "overwrite it; choose another output.dir")
+
+
+@contextmanager
+def atomic_dir(target: Path) -> Iterator[Path]:
+    """Yield a temp folder; on success it replaces ``target`` (the old result is removed last)."""
+    target = Path(target)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+    except OSError as err:
+        raise OutputError(f"cannot create the output folder {target}: {err.strerror}") from err
+    try:
+        yield tmp
+        old = None
+        if target.exists():
+            old = target.with_name(f".{target.name}.old-{os.getpid()}")
+            target.rename(old)
+        tmp.rename(target)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _plain(x: Any) -> Any:
+    """numpy -> builtin types for YAML."""
+    if isinstance(x, Mapping):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _plain(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        return float(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, Path):
+        return str(x)
+    return x
+
+
+def write_yaml(path: Path, data: Mapping[str, Any], header: str = "") -> None:
+    text = yaml.safe_dump(_plain(data), sort_keys=False, default_flow_style=None, width=120)
+    path.write_text(header + text, encoding="utf-8")
+
+
+def write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for r in rows:
+        w.writerow([f"{v:.9g}" if isinstance(v, float) else v for v in r])
+    path.write_text(buf.getvalue(), encoding="utf-8")
+
+
+def load_calibration(result_dir: Path) -> dict[str, Any]:
+    path = Path(result_dir) / "calibration.yaml"
+    if not path.is_file():
+        raise OutputError(f"{result_dir} holds no calibration.yaml: give the output.dir of an earlier "
+                          "'fgcalib run'")
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as err:
+        raise OutputError(f"{path} is not valid YAML: {err}".replace("\n", " ")) from err
+    if not isinstance(data, dict) or "parameters" not in data:
+        raise OutputError(f"{path} is not an fg_calib calibration.yaml (no 'parameters')")
+    return data
+
+
+VERSION_HEADER = f"# fg_calib {__version__} calibration result (DESIGN.md, 'Outputs')\n"

@@ -1,0 +1,102 @@
+"""Assemble the factor graph: observation factors, parameter priors and barriers, initial values."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+
+from fg_calib.association import Association, class_radius
+from fg_calib.config import ClassConfig, Config
+from fg_calib.graph import keys
+from fg_calib.graph.factors import ChainModel, build_chain_model, observation_factor, view_covariance
+from fg_calib.graph.params import ParamSpec, barrier_factor, insert_initial, prior_factor
+from fg_calib.observations import Dataset
+from fg_calib.robot import KinematicTree
+
+UNCONFIGURED_RADIUS = (0.03, 0.02)  # m: prior (mean, sigma) of a class with no radius in objects.classes
+
+
+@dataclass
+class Problem:
+    """The built graph with everything needed to read results back by name."""
+
+    specs: list[ParamSpec]
+    data_graph: gtsam.NonlinearFactorGraph  # observation factors only (the data)
+    prior_graph: gtsam.NonlinearFactorGraph  # priors and barriers
+    initial: gtsam.Values
+    landmark_keys: list[int]
+    radius_keys: dict[str, int]  # class label -> key, when radii are estimated
+    fixed_radius: dict[str, float]  # class label -> surface offset (m), when not
+    radius_prior_sigma: dict[str, float] = field(default_factory=dict)  # class label -> m
+    chains: list[ChainModel] = field(default_factory=list)  # per observation
+    observations: list[tuple[int, int]] = field(default_factory=list)  # (landmark, view) per factor
+    noise_sqrt_info: list[np.ndarray] = field(default_factory=list)  # per observation, 3x3 (1/m)
+
+    @property
+    def graph(self) -> gtsam.NonlinearFactorGraph:
+        g = gtsam.NonlinearFactorGraph()
+        g.push_back(self.data_graph)
+        g.push_back(self.prior_graph)
+        return g
+
+    @property
+    def parameter_keys(self) -> list[int]:
+        return [s.key for s in self.specs] + list(self.radius_keys.values())
+
+
+def robust(noise: gtsam.noiseModel.Base, kind: str, k: float) -> gtsam.noiseModel.Base:
+    if kind == "huber":
+        return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(k), noise)
+    if kind == "cauchy":
+        return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(k), noise)
+    return noise
+
+
+def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Association,
+                  specs: Sequence[ParamSpec], prior_means: Mapping[str, np.ndarray] | None = None,
+                  initial_locals: Mapping[str, np.ndarray] | None = None) -> Problem:
+    """``prior_means``/``initial_locals`` map a spec name to free-axis coordinates (default zero)."""
+    origin_key = {s.joint: s.key for s in specs if s.kind == "origin"}
+    angle_key = {s.joint: s.key for s in specs if s.kind == "angle"}
+    estimate = cfg.objects.surface_offset == "estimate"
+    labels = sorted({lm.label for lm in assoc.landmarks})
+    radius_keys = {lab: keys.R(k) for k, lab in enumerate(labels)} if estimate else {}
+    fixed_radius = {lab: class_radius(lab, cfg.objects.surface_offset, cfg.objects.classes) for lab in labels}
+
+    initial = gtsam.Values()
+    problem_sigma: dict[str, float] = {}
+    priors = gtsam.NonlinearFactorGraph()
+    for s in specs:
+        insert_initial(initial, s, None if initial_locals is None else initial_locals.get(s.name))
+        priors.add(prior_factor(s, None if prior_means is None else prior_means.get(s.name)))
+        priors.add(barrier_factor(s))
+    for lab, key in radius_keys.items():
+        spec = cfg.objects.classes.get(lab, ClassConfig())
+        mean, sigma = (spec.radius, spec.sigma) if spec.radius is not None else UNCONFIGURED_RADIUS
+        problem_sigma[lab] = sigma
+        initial.insert(key, np.array([mean]))
+        priors.add(gtsam.PriorFactorVector(key, np.array([mean]), gtsam.noiseModel.Isotropic.Sigma(1, sigma)))
+
+    data_graph = gtsam.NonlinearFactorGraph()
+    problem = Problem(list(specs), data_graph, priors, initial, [], radius_keys, fixed_radius, problem_sigma)
+    chains = {c: tree.chain(cam.frame) for c, cam in enumerate(data.cameras)}
+    for lm in assoc.landmarks:
+        lkey = keys.L(lm.index)
+        initial.insert(lkey, np.asarray(lm.initial, dtype=np.float64))
+        problem.landmark_keys.append(lkey)
+        for v in lm.views:
+            view = data.views[v]
+            cam = data.cameras[view.camera]
+            model = build_chain_model(chains[view.camera], dict(zip(cam.joints, view.q)), tree,
+                                      origin_key, angle_key)
+            cov = view_covariance(cfg.noise, view.z, view.n)
+            noise = robust(gtsam.noiseModel.Gaussian.Covariance(cov), cfg.solver.robust, cfg.solver.robust_k)
+            radius: float | int = radius_keys[lm.label] if estimate else fixed_radius[lm.label]
+            data_graph.add(observation_factor(noise, lkey, model, view.z, radius))
+            problem.chains.append(model)
+            problem.observations.append((lm.index, v))
+            problem.noise_sqrt_info.append(np.linalg.cholesky(np.linalg.inv(cov)).T)
+    return problem

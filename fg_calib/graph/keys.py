@@ -1,0 +1,25 @@
+"""The key scheme (GTSAM symbol shorthand), in one place.
+
+* ``L(i)``: landmark i, a Point3 in the base frame (m).
+* ``O(j)``: origin offset of parameter j, a Pose3 Δ (origin ← origin · Δ).
+* ``A(j)``: angle offset of parameter j, a 1-vector δ (rad, or m for prismatic joints).
+* ``R(k)``: surface radius of object class k, a 1-vector (m), when surface_offset is 'estimate'.
+"""
+
+import gtsam
+
+
+def L(i: int) -> int:
+    return int(gtsam.symbol("l", i))
+
+
+def O(j: int) -> int:  # noqa: E743 - GTSAM shorthand
+    return int(gtsam.symbol("o", j))
+
+
+def A(j: int) -> int:
+    return int(gtsam.symbol("a", j))
+
+
+def R(k: int) -> int:
+    return int(gtsam.symbol("r", k))

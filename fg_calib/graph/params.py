@@ -1,0 +1,153 @@
+"""Calibration parameters as GTSAM variables, with their bounded priors (MAP estimation).
+
+An origin offset is a Pose3 Δ whose tangent is GTSAM's ``[ω, v]`` (rotation first); the config's
+axes map onto it as roll/pitch/yaw → ω and x/y/z → v. Locked axes get a near-zero-sigma prior so the
+variable keeps its dimension; free axes get N(0, σ_prior) plus a barrier that is zero inside the
+bound and rises steeply past it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from fg_calib.config import AXES, Config
+from fg_calib.graph import keys
+from fg_calib.robot import KinematicTree
+
+TANGENT = {"roll": 0, "pitch": 1, "yaw": 2, "x": 3, "y": 4, "z": 5}
+LOCKED_SIGMA = 1e-7  # m or rad: "locked" axes are held at zero by this prior
+BARRIER_STEEPNESS = 0.01  # barrier residual is 1 sigma at 1% of the bound past it
+
+
+class ParameterError(Exception):
+    """A configured parameter that does not fit the robot (unknown joint, angle on a fixed joint)."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    index: int
+    joint: str
+    kind: str  # origin | angle
+    free: tuple[str, ...]  # config axes (origin) or ("angle",)
+    key: int
+    name: str  # the key of this parameter in calibration.yaml
+    prior_sigma: np.ndarray  # per free axis (m or rad)
+    bound: np.ndarray  # per free axis (m or rad)
+    joint_type: str
+
+    @property
+    def dim(self) -> int:
+        return 6 if self.kind == "origin" else 1
+
+    @property
+    def tangent(self) -> np.ndarray:
+        """Indices of the free axes in the variable's tangent vector."""
+        return np.array([TANGENT[a] for a in self.free]) if self.kind == "origin" else np.array([0])
+
+    @property
+    def axis_names(self) -> list[str]:
+        return [f"{self.joint}.{a}" for a in self.free]
+
+    def local(self, values: gtsam.Values) -> np.ndarray:
+        """Free-axis coordinates of the current value (Pose3 logmap components, or δ)."""
+        if self.kind == "origin":
+            return gtsam.Pose3.Logmap(values.atPose3(self.key))[self.tangent]
+        return np.asarray(values.atVector(self.key), dtype=np.float64)
+
+
+def parameter_specs(cfg: Config, tree: KinematicTree) -> list[ParamSpec]:
+    bound_t, bound_r = cfg.priors.bounds
+    specs: list[ParamSpec] = []
+    both = {j for p in cfg.parameters for j in p.joints if p.offset == "origin"} & {
+        j for p in cfg.parameters for j in p.joints if p.offset == "angle"}
+    for i, p in enumerate(cfg.parameters):
+        for joint_name in p.joints:
+            joint = tree.joint(joint_name, f"parameters[{i}]")
+            k = len(specs)
+            if p.offset == "angle":
+                if not joint.movable:
+                    raise ParameterError(f"parameters[{i}]: joint {joint_name!r} is {joint.type}: it has no "
+                                         "angle; use 'offset: origin' to calibrate its mount")
+                if joint.mimic is not None:
+                    raise ParameterError(f"parameters[{i}]: joint {joint_name!r} mimics {joint.mimic[0]!r}: "
+                                         "calibrate the source joint's angle instead")
+                prismatic = joint.type == "prismatic"
+                sigma = np.array([cfg.priors.translation if prismatic else cfg.priors.rotation])
+                bound = np.array([bound_t if prismatic else bound_r])
+                name = f"{joint_name}.angle" if joint_name in both else joint_name
+                specs.append(ParamSpec(k, joint_name, "angle", ("angle",), keys.A(k), name, sigma, bound,
+                                       joint.type))
+            else:
+                free = tuple(a for a in AXES if a in p.free)
+                rot = np.array([a in ("roll", "pitch", "yaw") for a in free])
+                sigma = np.where(rot, cfg.priors.rotation, cfg.priors.translation)
+                bound = np.where(rot, bound_r, bound_t)
+                specs.append(ParamSpec(k, joint_name, "origin", free, keys.O(k), joint_name, sigma, bound,
+                                       joint.type))
+    return specs
+
+
+def axis_names(specs: Sequence[ParamSpec]) -> list[str]:
+    return [n for s in specs for n in s.axis_names]
+
+
+def prior_sigmas(specs: Sequence[ParamSpec]) -> np.ndarray:
+    return np.concatenate([s.prior_sigma for s in specs]) if specs else np.zeros(0)
+
+
+def insert_initial(values: gtsam.Values, spec: ParamSpec, local: np.ndarray | None = None) -> None:
+    """Insert the variable at zero offset, or at free-axis coordinates ``local``."""
+    x = np.zeros(spec.dim)
+    if local is not None:
+        x[spec.tangent] = local
+    if spec.kind == "origin":
+        values.insert(spec.key, gtsam.Pose3.Expmap(x))
+    else:
+        values.insert(spec.key, x)
+
+
+def prior_factor(spec: ParamSpec, mean: np.ndarray | None = None) -> gtsam.NonlinearFactor:
+    """N(mean, σ_prior) on free axes (mean 0 unless given), near-zero sigma on locked axes."""
+    x = np.zeros(spec.dim)
+    if mean is not None:
+        x[spec.tangent] = mean
+    sigmas = np.full(spec.dim, LOCKED_SIGMA)
+    sigmas[spec.tangent] = spec.prior_sigma
+    noise = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
+    if spec.kind == "origin":
+        return gtsam.PriorFactorPose3(spec.key, gtsam.Pose3.Expmap(x), noise)
+    return gtsam.PriorFactorVector(spec.key, x, noise)
+
+
+def barrier_error(spec: ParamSpec, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Barrier residual on the free axes and its Jacobian w.r.t. the variable's tangent.
+
+    ``xi`` is the full tangent (Pose3 logmap, or δ). Residual_i = max(0, |x_i| − b_i) / (s·b_i).
+    """
+    x = xi[spec.tangent]
+    scale = BARRIER_STEEPNESS * spec.bound
+    over = np.abs(x) - spec.bound
+    active = over > 0
+    r = np.where(active, over / scale, 0.0)
+    dlocal = gtsam.Pose3.LogmapDerivative(xi)[spec.tangent] if spec.kind == "origin" else np.eye(1)
+    jac = np.where(active, np.sign(x) / scale, 0.0)[:, None] * dlocal
+    return r, jac
+
+
+def barrier_factor(spec: ParamSpec) -> gtsam.CustomFactor:
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
+        if spec.kind == "origin":
+            xi = gtsam.Pose3.Logmap(values.atPose3(spec.key))
+        else:
+            xi = np.asarray(values.atVector(spec.key), dtype=np.float64)
+        r, jac = barrier_error(spec, xi)
+        if H is not None:
+            H[0] = np.ascontiguousarray(jac, dtype=np.float64).reshape(len(spec.free), spec.dim)
+        return r
+
+    noise = gtsam.noiseModel.Unit.Create(len(spec.free))
+    return gtsam.CustomFactor(noise, [spec.key], error)

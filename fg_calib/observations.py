@@ -1,0 +1,287 @@
+"""From bag records to per-view observations: time sync, scenes, static segments, per-camera tracks.
+
+Merging (documented choice, DESIGN.md "Observations"): while the joints on a camera's chain stay
+still, every frame in which that camera sees the same object is one *view*. A view becomes one
+averaged observation: mean point z̄ in the camera frame, frame count n, and the joint positions of
+the segment. Its covariance is Σ_frame(z̄)/n + view_sigma²·I (noise model in graph/), because the
+per-view systematic part of a detector's error does not average down.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from fg_calib import se3
+from fg_calib.bags import DetectionArray, JointState, TfEdge, read_bag
+from fg_calib.config import Config
+from fg_calib.robot import KinematicTree
+
+
+class DataError(Exception):
+    """The recorded data cannot be used as configured (unknown frames, no joint states, ...)."""
+
+
+@dataclass
+class JointTracks:
+    """Time series of each joint's reported position (rad or m), sorted by stamp (s)."""
+
+    stamps: dict[str, np.ndarray] = field(default_factory=dict)
+    values: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @classmethod
+    def build(cls, samples: Mapping[str, list[tuple[float, float]]]) -> "JointTracks":
+        out = cls()
+        for name, series in samples.items():
+            arr = np.array(sorted(series), dtype=np.float64).reshape(-1, 2)
+            out.stamps[name], out.values[name] = arr[:, 0], arr[:, 1]
+        return out
+
+    def at(self, joint: str, t: np.ndarray, tolerance: float) -> np.ndarray:
+        """Positions at stamps ``t``: linear between samples at most 2·tolerance apart, else the
+        nearest sample within ``tolerance``, else NaN."""
+        ts, vs = self.stamps[joint], self.values[joint]
+        i = np.clip(np.searchsorted(ts, t), 1, len(ts) - 1) if len(ts) > 1 else np.zeros(len(t), int)
+        if len(ts) == 1:
+            return np.where(np.abs(t - ts[0]) <= tolerance, vs[0], np.nan)
+        t0, t1 = ts[i - 1], ts[i]
+        v0, v1 = vs[i - 1], vs[i]
+        span = t1 - t0
+        w = np.where(span > 0, (t - t0) / np.where(span > 0, span, 1.0), 0.0)
+        inside = (t >= t0) & (t <= t1) & (span <= 2 * tolerance)
+        interp = v0 + np.clip(w, 0.0, 1.0) * (v1 - v0)
+        d0, d1 = np.abs(t - t0), np.abs(t - t1)
+        nearest = np.where(d0 <= d1, v0, v1)
+        ok = np.minimum(d0, d1) <= tolerance
+        return np.where(inside, interp, np.where(ok, nearest, np.nan))
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One object in one frame, with the joint state of its stamp."""
+
+    bag: int
+    scene: int  # global scene index
+    camera: int
+    stamp: float  # s
+    label: str
+    z: np.ndarray  # (3,) m, camera frame
+    q: np.ndarray  # positions of the camera chain's joints (CameraChain.joints order)
+
+
+@dataclass(frozen=True)
+class View:
+    """A still camera seeing one object over ``n`` frames: the unit that becomes one factor."""
+
+    scene: int
+    camera: int
+    segment: int  # still-segment index within (scene, camera)
+    label: str
+    z: np.ndarray  # (3,) mean point, m, camera frame
+    n: int
+    q: np.ndarray  # chain joint positions (mean over the segment)
+    scatter: float  # m, RMS deviation of the frames from z (diagnostic)
+    stamp: float  # s, first frame
+
+
+@dataclass(frozen=True)
+class Scene:
+    index: int
+    bag: Path
+    group: str | None
+    start: float
+    end: float
+
+
+@dataclass(frozen=True)
+class CameraChain:
+    name: str
+    frame: str
+    topic: str
+    joints: tuple[str, ...]  # movable joints on the base->camera path (their positions are in q)
+
+
+@dataclass
+class Dataset:
+    """Everything the later stages need from the bags."""
+
+    cameras: list[CameraChain]
+    scenes: list[Scene]
+    views: list[View]
+    detections_per_camera: Counter[str]
+    dropped: Counter[str]  # reason -> count
+    bag_paths: list[Path]
+
+
+def camera_chains(cfg: Config, tree: KinematicTree) -> list[CameraChain]:
+    out = []
+    for i, cam in enumerate(cfg.cameras):
+        tree.check_frame(cam.frame, f"cameras[{i}].frame")
+        chain = tree.chain(cam.frame)
+        out.append(CameraChain(cam.name, cam.frame, cam.topic,
+                               tuple(tree.position_source(j) for j in chain if j.movable)))
+    return out
+
+
+def _joint_samples_from_record(rec: JointState | TfEdge, tree: KinematicTree, source: str,
+                               edge_joint: Mapping[tuple[str, str], str],
+                               samples: dict[str, list[tuple[float, float]]]) -> None:
+    if source == "joint_states" and isinstance(rec, JointState):
+        for name, value in zip(rec.names, rec.positions):
+            if name in samples:
+                samples[name].append((rec.stamp, float(value)))
+    elif source == "tf" and isinstance(rec, TfEdge) and not rec.static:
+        name = edge_joint.get((rec.parent, rec.child))
+        if name is not None:
+            samples[name].append((rec.stamp, tree.joint_position_from_edge(tree.joints[name], rec.transform)))
+
+
+def read_bag_detections(path: Path, bag_index: int, cfg: Config, tree: KinematicTree,
+                        cams: Sequence[CameraChain], dropped: Counter[str],
+                        progress: Callable[[int, int], None] | None = None,
+                        ) -> tuple[list[tuple[int, float, str, np.ndarray]], JointTracks]:
+    """Stream one bag: (camera, stamp, label, z) per detected object, and the joint tracks."""
+    source = cfg.kinematics.source
+    needed = sorted({j for c in cams for j in c.joints})
+    samples: dict[str, list[tuple[float, float]]] = {j: [] for j in needed}
+    edge_joint = {(tree.joints[j].parent, tree.joints[j].child): j for j in needed}
+    topic_cam = {c.topic: i for i, c in enumerate(cams)}
+    dets: list[tuple[int, float, str, np.ndarray]] = []
+    records = read_bag(path, joint_topic=cfg.kinematics.topic if source == "joint_states" else None,
+                       tf=source == "tf", detection_topics=list(topic_cam), progress=progress)
+    for rec in records:
+        if isinstance(rec, DetectionArray):
+            cam = topic_cam[rec.topic]
+            if rec.frame is not None and rec.frame != cams[cam].frame:
+                raise DataError(f"{path}: topic {rec.topic} reports frame {rec.frame!r} but cameras[{cam}].frame "
+                                f"is {cams[cam].frame!r}: set the camera's frame to the detector's frame")
+            for label, z in zip(rec.labels, rec.positions):
+                dets.append((cam, rec.stamp, label, np.asarray(z, dtype=np.float64)))
+        else:
+            _joint_samples_from_record(rec, tree, source, edge_joint, samples)
+    for j in needed:
+        if not samples[j] and dets:
+            what = (f"topic {cfg.kinematics.topic}" if source == "joint_states"
+                    else f"/tf (edge {tree.joints[j].parent} -> {tree.joints[j].child})")
+            raise DataError(f"{path}: joint {j!r} (on a camera chain) never appears in {what}: "
+                            "check kinematics.source/topic and that the URDF matches the robot")
+    return dets, JointTracks.build(samples)
+
+
+def split_scenes(stamps: np.ndarray, gap: float | None) -> np.ndarray:
+    """Scene index per (sorted) stamp: a new scene after more than ``gap`` s without detections."""
+    if gap is None or len(stamps) == 0:
+        return np.zeros(len(stamps), dtype=int)
+    return np.concatenate([[0], np.cumsum(np.diff(stamps) > gap)]).astype(int)
+
+
+def still_segments(q: np.ndarray, tolerance: float) -> np.ndarray:
+    """Segment index per row of ``q`` (time-ordered): a new segment when any joint leaves the
+    segment's first position by more than ``tolerance``."""
+    seg = np.zeros(len(q), dtype=int)
+    if q.shape[1] == 0 or len(q) == 0:
+        return seg
+    ref, k = q[0], 0
+    for i in range(1, len(q)):
+        if np.max(np.abs(q[i] - ref)) > tolerance:
+            ref, k = q[i], k + 1
+        seg[i] = k
+    return seg
+
+
+def tracks_in_segment(idx: Sequence[int], stamps: np.ndarray, z: np.ndarray, radius: float) -> list[list[int]]:
+    """Group one still camera's detections into per-object tracks (camera frame, time order).
+
+    Greedy nearest-centroid assignment; one detection per track per frame.
+    """
+    tracks: list[list[int]] = []
+    sums: list[np.ndarray] = []
+    last: list[float] = []
+    for i in idx:
+        best, best_d = -1, radius
+        for k, s in enumerate(sums):
+            if last[k] == stamps[i]:
+                continue
+            d = float(np.linalg.norm(z[i] - s / len(tracks[k])))
+            if d < best_d:
+                best, best_d = k, d
+        if best < 0:
+            tracks.append([i])
+            sums.append(z[i].copy())
+            last.append(stamps[i])
+        else:
+            tracks[best].append(i)
+            sums[best] += z[i]
+            last[best] = stamps[i]
+    return tracks
+
+
+def load_dataset(cfg: Config, tree: KinematicTree,
+                 progress: Callable[[str, int, int], None] | None = None) -> Dataset:
+    """Read every configured bag and reduce it to views (see the module docstring)."""
+    cams = camera_chains(cfg, tree)
+    dropped: Counter[str] = Counter()
+    per_camera: Counter[str] = Counter()
+    scenes: list[Scene] = []
+    views: list[View] = []
+    bag_list = cfg.bag_paths()
+    for b, (path, bag_cfg) in enumerate(bag_list):
+        cb = None if progress is None else (lambda d, t, p=path: progress(str(p.name), d, t))
+        dets, tracks = read_bag_detections(path, b, cfg, tree, cams, dropped, cb)
+        if not dets:
+            dropped[f"bag {path.name}: no detections on the camera topics"] += 1
+            continue
+        dets.sort(key=lambda d: (d[1], d[0]))
+        stamps = np.array([d[1] for d in dets])
+        z = np.array([d[3] for d in dets]).reshape(-1, 3)
+        cam_of = np.array([d[0] for d in dets])
+        labels = [d[2] for d in dets]
+        for cam in cams:
+            per_camera[cam.name] += int(np.sum(cam_of == cams.index(cam)))
+        q_all = {j: tracks.at(j, stamps, cfg.kinematics.sync_tolerance) for j in tracks.stamps}
+        scene_of = split_scenes(stamps, bag_cfg.scene_gap)
+        first_scene = len(scenes)
+        for s in range(int(scene_of.max()) + 1):
+            m = scene_of == s
+            scenes.append(Scene(first_scene + s, path, bag_cfg.group, float(stamps[m].min()), float(stamps[m].max())))
+        for c, cam in enumerate(cams):
+            mine = np.flatnonzero(cam_of == c)
+            if len(mine) == 0:
+                continue
+            q = np.stack([q_all[j][mine] for j in cam.joints], axis=1) if cam.joints else np.zeros((len(mine), 0))
+            synced = ~np.isnan(q).any(axis=1)
+            if (~synced).any():
+                dropped[f"{cam.name}: no joint state within {cfg.kinematics.sync_tolerance} s"] += int((~synced).sum())
+            mine, q = mine[synced], q[synced]
+            for s in np.unique(scene_of[mine]):
+                in_scene = scene_of[mine] == s
+                idx_s, q_s = mine[in_scene], q[in_scene]
+                seg = still_segments(q_s, cfg.kinematics.static_tolerance)
+                for g in np.unique(seg):
+                    idx_g = idx_s[seg == g]
+                    q_g = q_s[seg == g].mean(axis=0)
+                    for tr in tracks_in_segment(list(idx_g), stamps, z, cfg.association.gate / 2):
+                        if len(tr) < cfg.association.min_detections:
+                            dropped[f"{cam.name}: tracks with fewer than {cfg.association.min_detections} "
+                                    "detections (flicker or false positive)"] += 1
+                            continue
+                        zt = z[tr]
+                        mean = zt.mean(axis=0)
+                        label = Counter(labels[i] for i in tr).most_common(1)[0][0]
+                        scatter = float(math.sqrt(np.mean(np.sum((zt - mean) ** 2, axis=1))))
+                        views.append(View(first_scene + int(s), c, int(g), label, mean, len(tr), q_g,
+                                          scatter, float(stamps[tr[0]])))
+    return Dataset(cams, scenes, views, per_camera, dropped, [p for p, _ in bag_list])
+
+
+def view_point_base(view: View, cam: CameraChain, tree: KinematicTree, offsets, radius: float) -> np.ndarray:
+    """The object centre this view implies in the base frame: the point pushed back by ``radius``
+    along the viewing ray, through the camera chain at the view's joint positions."""
+    q = dict(zip(cam.joints, view.q))
+    centre = view.z + radius * view.z / np.linalg.norm(view.z)
+    return se3.apply(tree.fk(cam.frame, q, offsets), centre)

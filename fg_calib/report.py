@@ -1,0 +1,156 @@
+"""report.html and its PNG plots (matplotlib, headless): the thesis's figures and ours."""
+
+from __future__ import annotations
+
+import html
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from fg_calib.pipeline import RunResult
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _boxplots(run: "RunResult", path: Path, by: str) -> None:
+    plt = _plt()
+    prep = run.prepared
+    groups: dict[str, list[int]] = {}
+    for i, lm in enumerate(prep.assoc.landmarks):
+        scene = prep.data.scenes[lm.scene]
+        key = f"s{scene.index}" if by == "scene" else (scene.group or "all")
+        groups.setdefault(key, []).append(i)
+    names = sorted(groups, key=lambda k: (len(k), k))
+    fig, ax = plt.subplots(figsize=(max(5, 0.6 * len(names) + 2), 3.5))
+    pos = np.arange(len(names))
+    b = [run.cross_before[groups[n]] * 1000 for n in names]
+    a = [run.cross_after[groups[n]] * 1000 for n in names]
+    ax.boxplot(b, positions=pos - 0.18, widths=0.3, patch_artist=True, boxprops={"facecolor": "#f4a582"})
+    ax.boxplot(a, positions=pos + 0.18, widths=0.3, patch_artist=True, boxprops={"facecolor": "#92c5de"})
+    ax.set_xticks(pos, names)
+    ax.set_ylabel("cross-camera distance (mm)")
+    ax.set_title(f"before (orange) / after (blue) calibration, per {by}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _estimates(doc: dict[str, Any], path: Path) -> None:
+    plt = _plt()
+    names, est, sig = [], [], []
+    for name, p in doc["parameters"].items():
+        if p["kind"] == "origin":
+            for a in p["free"]:
+                names.append(f"{name}.{a}")
+                est.append(p["estimate"][a])
+                sig.append(p["sigma"][a])
+        else:
+            names.append(name)
+            est.append(p["estimate"])
+            sig.append(p["sigma"])
+    fig, ax = plt.subplots(figsize=(7, 0.3 * len(names) + 1.2))
+    y = np.arange(len(names))
+    ax.errorbar(est, y, xerr=2 * np.asarray(sig), fmt="o", capsize=3)
+    ax.axvline(0, color="grey", lw=0.5)
+    ax.set_yticks(y, names, fontsize=7)
+    ax.set_xlabel("estimate ± 2σ (m or rad)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _correlation(run: "RunResult", path: Path) -> None:
+    plt = _plt()
+    c = run.posterior.correlation
+    names = [a.name for a in run.posterior.axes]
+    fig, ax = plt.subplots(figsize=(0.3 * len(names) + 2.5, 0.3 * len(names) + 2))
+    im = ax.imshow(c, vmin=-1, vmax=1, cmap="RdBu_r")
+    ax.set_xticks(range(len(names)), names, rotation=90, fontsize=6)
+    ax.set_yticks(range(len(names)), names, fontsize=6)
+    fig.colorbar(im, ax=ax, shrink=0.8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _residuals(run: "RunResult", path: Path) -> None:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5, 3))
+    hi = max(float(np.percentile(run.residual_before, 99)) * 1000, 1e-3)
+    bins = np.linspace(0, hi, 40)
+    ax.hist(run.residual_before * 1000, bins=bins, alpha=0.6, label="before")
+    ax.hist(run.residual_after * 1000, bins=bins, alpha=0.6, label="after")
+    ax.set_xlabel("observation residual (mm)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _scene3d(run: "RunResult", path: Path) -> None:
+    plt = _plt()
+    prep = run.prepared
+    fig = plt.figure(figsize=(5, 5))
+    ax = fig.add_subplot(projection="3d")
+    pts = np.array([run.solution.values.atPoint3(k) for k in run.problem.landmark_keys])
+    ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=8, c="tab:red", label="landmarks")
+    for c, cam in enumerate(prep.data.cameras):
+        views = [v for v in prep.data.views if v.camera == c]
+        seen = set()
+        for v in views:
+            key = tuple(np.round(v.q, 3))
+            if key in seen:
+                continue
+            seen.add(key)
+            t = prep.tree.fk(cam.frame, dict(zip(cam.joints, v.q)), run.offsets)
+            ax.scatter(*t[:3, 3], s=20, marker="^", c=f"C{c}")
+            ax.plot(*np.stack([t[:3, 3], t[:3, 3] + 0.1 * t[:3, 0]]).T, c=f"C{c}", lw=1)
+    ax.scatter(0, 0, 0, c="k", s=30, label=prep.tree.base_frame)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def write_report(run: "RunResult", doc: dict[str, Any], out: Path) -> None:
+    plots = {
+        "cross_camera_per_scene.png": lambda p: _boxplots(run, p, "scene"),
+        "cross_camera_per_group.png": lambda p: _boxplots(run, p, "group"),
+        "estimates.png": lambda p: _estimates(doc, p),
+        "correlation.png": lambda p: _correlation(run, p),
+        "residuals.png": lambda p: _residuals(run, p),
+        "scene3d.png": lambda p: _scene3d(run, p),
+    }
+    for name, fn in plots.items():
+        fn(out / name)
+    cc = doc["cross_camera"]
+    rows = "".join(
+        f"<tr><td>{html.escape(n)}</td><td>{html.escape(str(p['estimate']))}</td>"
+        f"<td>{html.escape(str(p['sigma']))}</td></tr>" for n, p in doc["parameters"].items())
+    unobs = "".join(f"<li>{html.escape(d['direction'])} — {html.escape(d['note'])}</li>"
+                    for d in doc["unobservable"]) or "<li>none</li>"
+    imgs = "".join(f'<h3>{n[:-4].replace("_", " ")}</h3><img src="{n}">' for n in plots)
+    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>fg_calib report</title>
+<style>body{{font-family:sans-serif;max-width:1000px;margin:auto}}td{{padding:2px 8px;font-size:12px}}</style>
+</head><body><h1>fg_calib calibration report</h1>
+<p>Robot {html.escape(doc['robot']['name'])}; {doc['data']['scenes']} scenes, {doc['data']['landmarks']} landmarks,
+{doc['data']['observations']} observations. Solver {doc['solver']['method']}: {doc['solver']['status']} after
+{doc['solver']['iterations']} iterations ({doc['solver']['time_s']:.2f} s).</p>
+<p>Median cross-camera distance: {cc['before']['median'] * 1000:.1f} mm before, {cc['after']['median'] * 1000:.1f} mm
+after. Variance factor {doc['residuals']['variance_factor']:.2f}.</p>
+<h2>Unobservable directions</h2><ul>{unobs}</ul>
+<h2>Parameters</h2><table><tr><th>name</th><th>estimate</th><th>sigma</th></tr>{rows}</table>
+{imgs}</body></html>"""
+    (out / "report.html").write_text(page, encoding="utf-8")

@@ -1,0 +1,256 @@
+"""Kinematic tree from a URDF: forward kinematics with calibration offsets, and URDF export.
+
+This is the only module that imports yourdfpy. FK is our own (a product of 4x4 transforms along the
+path) so that offsets can be applied anywhere and Jacobians can be built around them; it is tested
+against yourdfpy's ``get_transform`` to 1e-12.
+
+Offsets (DESIGN.md, "The model"): an origin offset ``Δ_j`` replaces ``origin_j`` by ``origin_j · Δ_j``;
+an angle offset ``δ_j`` replaces ``q_j`` by ``q_j + δ_j``. Lengths in metres, angles in radians.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from fg_calib import se3
+
+MOVABLE = ("revolute", "continuous", "prismatic")
+
+
+class RobotError(Exception):
+    """A URDF that cannot be loaded, or a frame/joint the robot does not have."""
+
+
+@dataclass(frozen=True)
+class Joint:
+    name: str
+    type: str  # revolute | continuous | prismatic | fixed
+    parent: str
+    child: str
+    origin: np.ndarray  # 4x4 parent_T_(joint frame at q=0)
+    axis: np.ndarray  # unit 3-vector in the joint frame
+    mimic: tuple[str, float, float] | None = None  # (source joint, multiplier, offset)
+
+    @property
+    def movable(self) -> bool:
+        return self.type in MOVABLE
+
+    def motion(self, q: float) -> np.ndarray:
+        """The joint's own motion at position ``q`` (rad or m)."""
+        if self.type in ("revolute", "continuous"):
+            return se3.transform(se3.rot_axis(self.axis, q))
+        if self.type == "prismatic":
+            return se3.transform(translation=self.axis * q)
+        return np.eye(4)
+
+
+@dataclass(frozen=True)
+class Offsets:
+    """Calibration corrections: ``origin[j]`` is a 4x4 Δ_j, ``angle[j]`` a scalar δ_j (rad or m)."""
+
+    origin: Mapping[str, np.ndarray] = field(default_factory=dict)
+    angle: Mapping[str, float] = field(default_factory=dict)
+
+    def edge(self, joint: Joint, q: float) -> np.ndarray:
+        """parent_T_child of ``joint`` at reported position ``q`` with these corrections."""
+        t = joint.origin
+        if joint.name in self.origin:
+            t = t @ self.origin[joint.name]
+        return t @ joint.motion(q + self.angle.get(joint.name, 0.0))
+
+
+NO_OFFSETS = Offsets()
+
+
+class KinematicTree:
+    """A URDF's joints as a tree rooted at ``base_frame``.
+
+    ``fk(frame, q)`` gives ``base_T_frame``; ``q`` maps joint names to positions (mimic joints follow
+    their source and need not be given).
+    """
+
+    def __init__(self, joints: Mapping[str, Joint], root: str, base_frame: str | None, path: Path | None,
+                 name: str = "robot") -> None:
+        self.joints = dict(joints)
+        self.root = root
+        self.path = path
+        self.name = name
+        self.links = {root} | {j.child for j in joints.values()} | {j.parent for j in joints.values()}
+        self._parent_joint = {j.child: j for j in joints.values()}
+        self.base_frame = base_frame or root
+        if self.base_frame not in self.links:
+            raise RobotError(self._unknown("frame", self.base_frame, "robot.base_frame"))
+
+    # -- loading -------------------------------------------------------------------------------
+    @classmethod
+    def load(cls, path: Path, base_frame: str | None = None) -> "KinematicTree":
+        import yourdfpy  # the project's only yourdfpy import
+
+        path = Path(path)
+        if not path.is_file():
+            raise RobotError(f"URDF {path} does not exist: fix robot.urdf in the config")
+        try:
+            urdf = yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=False,
+                                      build_collision_scene_graph=False,
+                                      filename_handler=yourdfpy.filename_handler_null)
+        except Exception as err:  # yourdfpy/lxml raise many types for bad XML
+            raise RobotError(f"URDF {path} cannot be parsed ({type(err).__name__}: {err}): "
+                             "check that it is a valid URDF (expand xacro first)") from err
+        joints: dict[str, Joint] = {}
+        for j in urdf.robot.joints:
+            if j.type not in MOVABLE + ("fixed",):
+                raise RobotError(f"URDF {path}: joint {j.name!r} has type {j.type!r}; "
+                                 "only revolute, continuous, prismatic and fixed joints are supported")
+            origin = np.eye(4) if j.origin is None else np.asarray(j.origin, dtype=np.float64)
+            axis = np.array([1.0, 0.0, 0.0]) if j.axis is None else np.asarray(j.axis, dtype=np.float64)
+            norm = float(np.linalg.norm(axis))
+            if j.type in MOVABLE and norm == 0.0:
+                raise RobotError(f"URDF {path}: joint {j.name!r} has a zero axis")
+            mimic = None
+            if j.mimic is not None:
+                mimic = (j.mimic.joint, float(j.mimic.multiplier or 1.0), float(j.mimic.offset or 0.0))
+            joints[j.name] = Joint(j.name, j.type, j.parent, j.child, origin, axis / (norm or 1.0), mimic)
+        children = {j.child for j in joints.values()}
+        roots = [link.name for link in urdf.robot.links if link.name not in children]
+        if len(roots) != 1:
+            raise RobotError(f"URDF {path}: expected one root link, found {roots or 'none (a cycle)'}")
+        root = roots[0]
+        return cls(joints, root, base_frame, path, urdf.robot.name)
+
+    # -- structure -----------------------------------------------------------------------------
+    def _unknown(self, kind: str, name: str, where: str) -> str:
+        import difflib
+
+        pool = sorted(self.links if kind == "frame" else self.joints)
+        close = difflib.get_close_matches(name, pool, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        src = f" {self.path}" if self.path else ""
+        return f"{where}: the URDF{src} has no {kind} {name!r}{hint}"
+
+    def check_frame(self, frame: str, where: str) -> None:
+        if frame not in self.links:
+            raise RobotError(self._unknown("frame", frame, where))
+
+    def joint(self, name: str, where: str = "joint") -> Joint:
+        if name not in self.joints:
+            raise RobotError(self._unknown("joint", name, where))
+        return self.joints[name]
+
+    def path_from_root(self, frame: str) -> list[Joint]:
+        """Joints from the URDF root down to ``frame``, in order."""
+        chain: list[Joint] = []
+        while frame != self.root:
+            j = self._parent_joint[frame]
+            chain.append(j)
+            frame = j.parent
+        return chain[::-1]
+
+    def chain(self, frame: str) -> list[Joint]:
+        """Joints from ``base_frame`` down to ``frame``; ``frame`` must lie below the base frame."""
+        self.check_frame(frame, "frame")
+        full = self.path_from_root(frame)
+        if self.base_frame == self.root:
+            return full
+        names = [j.child for j in full]
+        if self.base_frame not in names:
+            raise RobotError(f"frame {frame!r} is not below the base frame {self.base_frame!r}: "
+                             "set robot.base_frame to a common ancestor of all camera frames")
+        return full[names.index(self.base_frame) + 1:]
+
+    @property
+    def actuated(self) -> list[str]:
+        """Movable, non-mimic joint names (what /joint_states must provide), in URDF order."""
+        return [j.name for j in self.joints.values() if j.movable and j.mimic is None]
+
+    def position_source(self, joint: Joint) -> str:
+        """The /joint_states name that drives ``joint`` (its mimic source, or itself)."""
+        return joint.mimic[0] if joint.mimic is not None else joint.name
+
+    def position(self, joint: Joint, q: Mapping[str, float]) -> float:
+        """Reported position of ``joint``; mimic joints follow their source."""
+        if not joint.movable:
+            return 0.0
+        if joint.mimic is not None:
+            src, mult, off = joint.mimic
+            return mult * q[src] + off
+        return q[joint.name]
+
+    # -- kinematics ----------------------------------------------------------------------------
+    def fk(self, frame: str, q: Mapping[str, float], offsets: Offsets = NO_OFFSETS) -> np.ndarray:
+        """base_T_frame at joint positions ``q`` (only the joints on the path are read)."""
+        self.check_frame(frame, "frame")
+        t = self._root_T(frame, q, offsets)
+        if self.base_frame != self.root:
+            t = se3.inverse(self._root_T(self.base_frame, q, offsets)) @ t
+        return t
+
+    def _root_T(self, frame: str, q: Mapping[str, float], offsets: Offsets) -> np.ndarray:
+        t = np.eye(4)
+        for j in self.path_from_root(frame):
+            try:
+                t = t @ offsets.edge(j, self.position(j, q))
+            except KeyError as err:
+                raise RobotError(f"no position for joint {err.args[0]!r} (needed for frame {frame!r})") from err
+        return t
+
+    def joint_position_from_edge(self, joint: Joint, parent_T_child: np.ndarray) -> float:
+        """Recover a joint's position from its TF edge (inverse of ``origin · motion(q)``)."""
+        rel = se3.inverse(joint.origin) @ parent_T_child
+        if joint.type == "prismatic":
+            return float(rel[:3, 3] @ joint.axis)
+        return se3.rotation_angle_about(rel[:3, :3], joint.axis)
+
+    # -- export --------------------------------------------------------------------------------
+    def corrected_origin(self, joint: Joint, offsets: Offsets) -> np.ndarray:
+        """The joint origin with Δ applied and the angle offset baked in (origin · Δ · motion(δ))."""
+        t = joint.origin
+        if joint.name in offsets.origin:
+            t = t @ offsets.origin[joint.name]
+        if joint.name in offsets.angle:
+            t = t @ joint.motion(offsets.angle[joint.name])
+        return t
+
+    def calibrated_urdf(self, offsets: Offsets, comment: str | None = None) -> bytes:
+        """The source URDF text with corrected ``<origin>`` elements; everything else is kept as written.
+
+        Editing the XML (rather than re-serialising a parsed model) keeps mesh URIs, comments,
+        gazebo/transmission tags and attribute order untouched.
+        """
+        if self.path is None:
+            raise RobotError("no source URDF to export from")
+        parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
+        tree = ET.parse(self.path, parser)
+        root = tree.getroot()
+        touched = set(offsets.origin) | set(offsets.angle)
+        for elem in root.iter("joint"):
+            name = elem.get("name")
+            if name not in touched:
+                continue
+            joint = self.joints[name]
+            xyz, rpy = se3.matrix_to_xyz_rpy(self.corrected_origin(joint, offsets))
+            origin = elem.find("origin")
+            if origin is None:
+                origin = ET.SubElement(elem, "origin")
+            origin.set("xyz", " ".join(_fmt(v) for v in xyz))
+            origin.set("rpy", " ".join(_fmt(v) for v in rpy))
+        if comment:
+            root.insert(0, ET.Comment(comment))
+        # ElementTree drops what precedes the root element (licence/attribution comments): keep it.
+        text = self.path.read_text(encoding="utf-8")
+        start = text.find("<" + root.tag)
+        prolog = re.sub(r"^\s*<\?xml[^>]*\?>\s*", "", text[:start]) if start > 0 else ""
+        body = ET.tostring(root, encoding="unicode")
+        return ('<?xml version="1.0" encoding="utf-8"?>\n' + prolog + body + "\n").encode("utf-8")
+
+
+def _fmt(v: float) -> str:
+    """Shortest text that round-trips the double exactly (1e-9 reproduction needs full precision)."""
+    v = float(v)
+    return "0" if v == 0.0 or math.isclose(v, 0.0, abs_tol=1e-300) else repr(v)

@@ -1,0 +1,33 @@
+"""Shared test utilities: central-difference Jacobians of GTSAM factors."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+
+def numeric_jacobian(factor: gtsam.NonlinearFactor, values: gtsam.Values, eps: float = 1e-6) -> np.ndarray:
+    """Central differences of the unwhitened error over all the factor's keys' tangent spaces, in the
+    factor's key order (the same column layout as ``analytic_jacobian``)."""
+    zero = values.zeroVectors()
+    cols = []
+    for key in factor.keys():
+        for i in range(len(zero.at(key))):
+            errs = []
+            for sign in (1.0, -1.0):
+                delta = values.zeroVectors()
+                d = np.zeros(len(zero.at(key)))
+                d[i] = sign * eps
+                one = gtsam.VectorValues()
+                one.insert(key, d)
+                delta.update(one)
+                errs.append(factor.unwhitenedError(values.retract(delta)))
+            cols.append((errs[0] - errs[1]) / (2 * eps))
+    return np.stack(cols, axis=1)
+
+
+def analytic_jacobian(factor: gtsam.NonlinearFactor, values: gtsam.Values) -> np.ndarray:
+    """The factor's own Jacobian over its keys (build the factor with a Unit noise model, so that
+    linearize() does not whiten)."""
+    a, _ = factor.linearize(values).jacobian()
+    return np.asarray(a)

@@ -1,0 +1,102 @@
+"""FK against yourdfpy on the real URDFs; offsets; URDF export round trip."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yourdfpy
+
+from fg_calib import se3
+from fg_calib.robot import KinematicTree, Offsets, RobotError
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared" / "robots"
+DEMO = ROOT / "data" / "demo" / "robot.urdf"
+REAL = sorted(SHARED.glob("*.urdf")) if SHARED.is_dir() else []
+
+
+def _yourdfpy(path):
+    return yourdfpy.URDF.load(str(path), load_meshes=False, filename_handler=yourdfpy.filename_handler_null)
+
+
+@pytest.mark.parametrize("path", REAL + [DEMO], ids=lambda p: p.name)
+def test_fk_matches_yourdfpy(path):
+    tree = KinematicTree.load(path)
+    ref = _yourdfpy(path)
+    rng = np.random.default_rng(1)
+    worst = 0.0
+    for _ in range(10):
+        cfg = {}
+        for name in ref.actuated_joint_names:
+            j = tree.joints[name]
+            cfg[name] = rng.uniform(0, 0.04) if j.type == "prismatic" else rng.uniform(-2.5, 2.5)
+        ref.update_cfg(cfg)
+        for link in tree.links:
+            worst = max(worst, np.abs(ref.get_transform(link, ref.base_link) - tree.fk(link, cfg)).max())
+    assert worst < 1e-12
+
+
+def test_shared_urdfs_present_or_skip():
+    if not REAL:
+        pytest.skip("../shared/robots is absent: real-URDF FK checks skipped")
+    assert {p.name for p in REAL} >= {"panda.urdf", "open_manipulator_p.urdf"}
+
+
+def test_base_frame_other_than_root():
+    tree = KinematicTree.load(DEMO, base_frame="link1")
+    q = {f"joint{i}": 0.3 * i for i in range(1, 7)}
+    root = KinematicTree.load(DEMO)
+    expected = se3.inverse(root.fk("link1", q)) @ root.fk("arm_camera_link", q)
+    assert np.abs(tree.fk("arm_camera_link", q) - expected).max() < 1e-14
+    with pytest.raises(RobotError, match="not below the base frame"):
+        tree.chain("chest_camera_link")
+
+
+def test_offsets_apply_as_documented():
+    """origin ← origin·Δ and q ← q + δ, checked against a hand-built product."""
+    tree = KinematicTree.load(DEMO)
+    q = {f"joint{i}": 0.2 * i - 0.5 for i in range(1, 7)}
+    delta = se3.xyz_rpy_to_matrix([0.01, -0.02, 0.005], [0.03, -0.01, 0.02])
+    off = Offsets(origin={"arm_camera_joint": delta}, angle={"joint3": 0.05})
+    t = np.eye(4)
+    for j in tree.chain("arm_camera_link"):
+        qq = q.get(j.name, 0.0) + (0.05 if j.name == "joint3" else 0.0)
+        t = t @ j.origin @ (delta if j.name == "arm_camera_joint" else np.eye(4)) @ j.motion(qq)
+    assert np.abs(tree.fk("arm_camera_link", q, off) - t).max() < 1e-14
+
+
+def test_calibrated_urdf_reproduces_offsets_in_yourdfpy(tmp_path):
+    tree = KinematicTree.load(DEMO)
+    off = Offsets(origin={"chest_camera_joint": se3.xyz_rpy_to_matrix([0.01, 0.02, -0.01], [0.0, 0.05, 0.0])},
+                  angle={"joint2": -0.03, "joint6": 0.07})
+    text = tree.calibrated_urdf(off, "test")
+    assert b"Apache-2.0" in text  # attribution comment kept
+    out = tmp_path / "cal.urdf"
+    out.write_bytes(text)
+    ref = _yourdfpy(out)
+    q = {f"joint{i}": 0.1 * i for i in range(1, 7)}
+    ref.update_cfg(q)
+    for frame in ("chest_camera_link", "arm_camera_link"):
+        assert np.abs(ref.get_transform(frame, "robot_base_link") - tree.fk(frame, q, off)).max() < 1e-12
+
+
+def test_joint_position_from_edge_roundtrip():
+    tree = KinematicTree.load(DEMO)
+    for name in ("joint1", "joint4"):
+        j = tree.joints[name]
+        for q in (-3.0, -0.5, 0.0, 1.2, 3.1):
+            assert tree.joint_position_from_edge(j, j.origin @ j.motion(q)) == pytest.approx(q, abs=1e-12)
+
+
+def test_errors(tmp_path):
+    with pytest.raises(RobotError, match="does not exist"):
+        KinematicTree.load(tmp_path / "nope.urdf")
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("<robot name='x'><link name='a'/><joint name='j' type='fixed'>")
+    with pytest.raises(RobotError, match="cannot be parsed"):
+        KinematicTree.load(bad)
+    tree = KinematicTree.load(DEMO)
+    with pytest.raises(RobotError, match="did you mean 'arm_camera_link'"):
+        tree.check_frame("arm_camera_lnk", "cameras[1].frame")
+    with pytest.raises(RobotError, match="robot.base_frame: .* no frame .nowhere."):
+        KinematicTree.load(DEMO, base_frame="nowhere")
