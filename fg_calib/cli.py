@@ -109,6 +109,112 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _print_inspection(ins, con) -> None:
+    from rich.table import Table
+
+    for b in ins.bags:
+        t = Table(title=f"{b['path']} ({b['storage']}, {b['duration_s']:.1f} s, {b['messages']} messages)")
+        t.add_column("topic")
+        t.add_column("type")
+        t.add_column("count", justify="right")
+        for name, tp in sorted(b["topics"].items()):
+            t.add_row(name, tp["type"], str(tp["count"]))
+        con.print(t)
+    if ins.tf:
+        t = Table(title="URDF vs /tf (largest deviation per edge)")
+        for col in ("bag", "edge", "joint", "samples", "mode", "max mm", "max deg", "verdict"):
+            t.add_column(col)
+        for r in ins.tf:
+            verdict = ("consistent" if r["consistent"] else
+                       "not in URDF" if r["joint"] is None else
+                       "DEVIATES" if r["on_camera_chain"] else "deviates (off camera chains)")
+            t.add_row(r["bag"], f"{r['parent']} -> {r['child']}", str(r["joint"]), str(r["samples"]), r["mode"],
+                      f"{r['max_translation'] * 1000:.2e}", f"{r['max_rotation'] * 57.29577951308232:.2e}", verdict)
+        con.print(t)
+    if ins.data:
+        d = ins.data
+        con.print(f"scenes {d['scenes']}; detections " + ", ".join(f"{k} {v}" for k, v in d["detections"].items())
+                  + f"; views {d['views']}; landmarks {d['landmarks']} ({d['observations']} observations)")
+        for reason, n in d["dropped"].items():
+            con.print(f"  dropped {n}: {reason}")
+    if ins.observability:
+        _print_observability(ins.observability, con)
+    for n in ins.notes:
+        con.print(f"note: {n}")
+    for p in ins.problems:
+        con.print(f"[bold red]problem:[/] {p}")
+    if not ins.problems:
+        con.print("no problems found")
+
+
+def _print_observability(obs, con) -> None:
+    unobs = obs.get("unobservable", [])
+    if unobs:
+        con.print("[bold yellow]unobservable directions[/] (the prior alone decides them):")
+        for u in unobs:
+            con.print(f"  {u['direction']}   [{u['note']}]")
+    else:
+        con.print("every configured parameter axis is observable from this data")
+    for u in obs.get("weakly_observable", []):
+        con.print(f"  weak: {u['direction']} (eigenvalue {u['eigenvalue']:.3g})")
+    idx = obs.get("indices", {})
+    if idx:
+        con.print("observability indices: " + ", ".join(f"{k} {v:.3g}" for k, v in idx.items()))
+
+
+def _print_result(doc, con) -> None:
+    from rich.table import Table
+
+    t = Table(title=f"calibration of {doc['robot']['name']} (estimate ± 1σ; m, rad)")
+    for col in ("parameter", "axis", "estimate", "sigma", "prior sigma"):
+        t.add_column(col, justify="right" if col != "parameter" else "left")
+    for name, p in doc["parameters"].items():
+        if p["kind"] == "origin":
+            for a in p["free"]:
+                t.add_row(name, a, f"{p['estimate'][a]:+.5f}", f"{p['sigma'][a]:.5f}", f"{p['prior_sigma'][a]:.4g}")
+        else:
+            t.add_row(name, "angle", f"{p['estimate']:+.5f}", f"{p['sigma']:.5f}", f"{p['prior_sigma']:.4g}")
+    con.print(t)
+    _print_observability(doc, con)
+    corr = doc.get("correlation", {})
+    names, m = corr.get("names", []), corr.get("matrix", [])
+    pairs = sorted(((abs(m[i][j]), names[i], names[j], m[i][j]) for i in range(len(names))
+                    for j in range(i + 1, len(names))), reverse=True)
+    strong = [p for p in pairs if p[0] >= 0.5][:10]
+    if strong:
+        con.print("strongest correlations:")
+        for _, a, b, c in strong:
+            con.print(f"  {c:+.3f}  {a} ~ {b}")
+    cc = doc.get("cross_camera", {})
+    if cc:
+        con.print(f"cross-camera distance median {cc['before']['median'] * 1000:.1f} mm -> "
+                  f"{cc['after']['median'] * 1000:.1f} mm")
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    import json
+
+    from fg_calib import config, diagnose, export
+
+    target = Path(args.target)
+    con = _console()
+    if target.is_dir():
+        doc = export.load_calibration(target)
+        if args.json:
+            print(json.dumps(doc, indent=1, default=str))
+        else:
+            _print_result(doc, con)
+        return EXIT_OK
+    cfg = config.load(target)
+    with _progress(not args.json) as progress:
+        ins = diagnose.inspect_config(cfg, progress)
+    if args.json:
+        print(json.dumps(ins.as_dict(), indent=1, default=str))
+    else:
+        _print_inspection(ins, con)
+    return EXIT_OK
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from fg_calib import sim
 
@@ -131,6 +237,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-report", action="store_true", help="skip report.html and the plots")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("inspect", help="without solving: bag contents, URDF-vs-TF check, observability; "
+                                       "or summarise a result folder")
+    p.add_argument("target", help="config YAML, or a result folder written by 'fgcalib run'")
+    p.add_argument("--json", action="store_true", help="machine-readable output on stdout")
+    p.set_defaults(func=cmd_inspect)
 
     p = sub.add_parser("simulate", help="write bags + ground truth for a scenario")
     p.add_argument("scenario", help="scenario YAML")

@@ -87,13 +87,19 @@ class RunResult:
 
 def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = None,
               initial_locals: Mapping[str, np.ndarray] | None = None,
-              progress: Callable[[int, float], None] | None = None) -> RunResult:
+              progress: Callable[[int, float], None] | None = None,
+              solver: Callable[[Problem], SolveResult] | None = None,
+              problem_hook: Callable[[Problem], Problem] | None = None) -> RunResult:
+    """Build, solve and analyse. ``solver`` replaces the batch solve (e.g. incremental.isam2_solver);
+    ``problem_hook`` may edit the built problem first (e.g. recalibrate's joint prior)."""
     cfg = prep.cfg
     t0 = time.perf_counter()
     problem = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs, prior_means, initial_locals)
+    if problem_hook is not None:
+        problem = problem_hook(problem)
     graph = problem.graph
     t1 = time.perf_counter()
-    result = solve(graph, problem.initial, cfg.solver, progress)
+    result = solve(graph, problem.initial, cfg.solver, progress) if solver is None else solver(problem)
     t2 = time.perf_counter()
     post = analysis.posterior(problem, result.values)
     obs = analysis.observability(problem, result.values, post)
@@ -178,7 +184,7 @@ def calibration_document(run: RunResult) -> dict[str, Any]:
         "solver": {"method": run.solution.method, "status": run.solution.status,
                    "iterations": run.solution.iterations, "time_s": run.solution.time_s,
                    "initial_error": run.solution.initial_error, "final_error": run.solution.final_error,
-                   "robust": cfg.solver.robust},
+                   "robust": cfg.solver.robust, **run.solution.details},
         "data": {"bags": len(prep.data.bag_paths), "scenes": len(prep.data.scenes),
                  "detections": dict(prep.data.detections_per_camera), "views": len(prep.data.views),
                  "landmarks": len(prep.assoc.landmarks), "observations": len(run.problem.observations),

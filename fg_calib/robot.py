@@ -217,6 +217,18 @@ class KinematicTree:
             t = t @ joint.motion(offsets.angle[joint.name])
         return t
 
+    def with_offsets(self, offsets: Offsets) -> "KinematicTree":
+        """A copy whose joint origins are ``corrected_origin`` (the offsets baked into the model).
+
+        FK of the copy without offsets equals FK of this tree with ``offsets``. Use it to solve for
+        further corrections on top of an earlier calibration; export URDFs from the original tree
+        (``calibrated_urdf`` reads the source file, so on a copy it would drop the baked part of
+        joints it is not given offsets for), and read /tf angles with the original tree.
+        """
+        joints = {name: Joint(j.name, j.type, j.parent, j.child, self.corrected_origin(j, offsets), j.axis, j.mimic)
+                  for name, j in self.joints.items()}
+        return KinematicTree(joints, self.root, self.base_frame, self.path, self.name)
+
     def calibrated_urdf(self, offsets: Offsets, comment: str | None = None) -> bytes:
         """The source URDF text with corrected ``<origin>`` elements; everything else is kept as written.
 

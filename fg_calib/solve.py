@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import gtsam
 
@@ -28,6 +29,7 @@ class SolveResult:
     final_error: float
     time_s: float
     values: gtsam.Values
+    details: dict[str, Any] = field(default_factory=dict)  # solver-specific extras for calibration.yaml
 
 
 def _optimizer(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, cfg: SolverConfig):

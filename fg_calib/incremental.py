@@ -1,0 +1,122 @@
+"""Incremental solving with gtsam.ISAM2 (``fgcalib run --incremental``): scenes are added one by one.
+
+The first update carries the parameter variables with their priors and barriers (and the class
+radii, when estimated); then each scene adds its landmarks (initialised from the nominal model) and
+their observation factors, and ISAM2 updates the estimate without re-solving from scratch (one
+``update()`` per scene; its Bayes tree is re-eliminated only where the new factors touch it, and
+variables are relinearised only when their step exceeds the relinearisation threshold). After the
+last scene, further ``update()`` calls without new factors iterate Gauss–Newton on the whole graph
+until the largest parameter step is tiny, so the answer matches a batch solve of the same graph.
+
+Settings (not user options): relinearise after every update (``relinearizeSkip = 1``) any variable
+whose step exceeds ``RELINEARIZE`` (m or rad), wildfire threshold 0 (every step is back-substituted
+exactly), and stop when a final update moves no parameter by more than ``STEP_TOLERANCE`` times
+its magnitude (plus ``STEP_ABSOLUTE``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+
+import gtsam
+import numpy as np
+
+from fg_calib.graph.build import Problem
+from fg_calib.solve import SolveResult
+
+RELINEARIZE = 1e-9  # m or rad: a variable whose step exceeds this is relinearised
+STEP_TOLERANCE = 1e-10  # relative parameter change of a final update that counts as converged
+STEP_ABSOLUTE = 1e-13  # m or rad, for parameters at ~0
+MAX_FINAL_UPDATES = 50
+
+
+def _parameter_vector(values: gtsam.Values, problem: Problem) -> np.ndarray:
+    out = []
+    for s in problem.specs:
+        out.append(gtsam.Pose3.Logmap(values.atPose3(s.key)) if s.kind == "origin"
+                   else np.asarray(values.atVector(s.key), dtype=np.float64))
+    for key in problem.radius_keys.values():
+        out.append(np.asarray(values.atVector(key), dtype=np.float64))
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def isam2_solver(observation_scenes: Sequence[int],
+                 progress: Callable[[int, float], None] | None = None) -> Callable[[Problem], SolveResult]:
+    """A ``pipeline.calibrate`` solver hook: ``observation_scenes[i]`` is the scene of the i-th
+    observation factor (``Problem.observations`` order); scenes are added in ascending order."""
+
+    def run(problem: Problem) -> SolveResult:
+        start = time.perf_counter()
+        if len(observation_scenes) != problem.data_graph.size():
+            raise ValueError("one scene per observation factor is needed")
+        params = gtsam.ISAM2Params()
+        params.setRelinearizeThreshold(RELINEARIZE)
+        params.relinearizeSkip = 1
+        gn = gtsam.ISAM2GaussNewtonParams()
+        gn.setWildfireThreshold(0.0)
+        params.setOptimizationParams(gn)
+        isam = gtsam.ISAM2(params)
+        kinds = {k: "point" for k in problem.landmark_keys}
+        kinds.update({s.key: "pose" for s in problem.specs if s.kind == "origin"})
+
+        initial = problem.initial
+        landmark_of_factor = [problem.landmark_keys[lm] for lm, _ in problem.observations]
+        by_scene: dict[int, list[int]] = {}
+        for i, s in enumerate(observation_scenes):
+            by_scene.setdefault(int(s), []).append(i)
+
+        # first update: parameters, priors and barriers
+        first = gtsam.NonlinearFactorGraph()
+        first.push_back(problem.prior_graph)
+        theta = gtsam.Values()
+        for key in problem.parameter_keys:
+            _copy(theta, initial, kinds, key)
+        isam.update(first, theta)
+        updates: list[dict[str, int]] = []
+        total = 1
+        for scene in sorted(by_scene):
+            graph = gtsam.NonlinearFactorGraph()
+            theta = gtsam.Values()
+            seen: set[int] = set()
+            for i in by_scene[scene]:
+                graph.push_back(problem.data_graph.at(i))
+                key = landmark_of_factor[i]
+                if key not in seen:
+                    seen.add(key)
+                    _copy(theta, initial, kinds, key)
+            isam.update(graph, theta)
+            total += 1
+            updates.append({"scene": scene, "updates": 1, "landmarks": len(seen), "observations": len(by_scene[scene])})
+            if progress is not None:
+                progress(total, float("nan"))
+
+        prev = _parameter_vector(isam.calculateEstimate(), problem)
+        status, final = "max_iterations", 0
+        for final in range(1, MAX_FINAL_UPDATES + 1):
+            isam.update()
+            total += 1
+            cur = _parameter_vector(isam.calculateEstimate(), problem)
+            step = np.abs(cur - prev)
+            prev = cur
+            if np.all(step <= STEP_TOLERANCE * np.abs(cur) + STEP_ABSOLUTE):
+                status = "converged"
+                break
+        values = isam.calculateEstimate()
+        graph = problem.graph
+        return SolveResult(status, "isam2", total, float(graph.error(initial)), float(graph.error(values)),
+                           time.perf_counter() - start, values,
+                           {"updates_per_scene": updates, "final_updates": final,
+                            "relinearize_threshold": RELINEARIZE})
+
+    return run
+
+
+def _copy(dst: gtsam.Values, src: gtsam.Values, kinds: dict[int, str], key: int) -> None:
+    """Insert ``src``'s value of ``key`` into ``dst``, with the type build_problem gave it."""
+    if kinds.get(key) == "point":
+        dst.insert(key, np.asarray(src.atPoint3(key), dtype=np.float64))
+    elif kinds.get(key) == "pose":
+        dst.insert(key, src.atPose3(key))
+    else:
+        dst.insert(key, np.asarray(src.atVector(key), dtype=np.float64))

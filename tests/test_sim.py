@@ -1,0 +1,399 @@
+"""fg_calib.sim: scenario -> bags + truth. Small scenarios written to tmp_path; each runs in well under 1 s."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+import yourdfpy
+
+from fg_calib import config, se3
+from fg_calib.bags import DetectionArray, JointState, TfEdge, read_bag
+from fg_calib.observations import split_scenes
+from fg_calib.sim import CameraSpec, SimError, _in_view, _point_in_view, load_scenario, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMO_URDF = ROOT / "data" / "demo" / "robot.urdf"
+ARM = [f"joint{i}" for i in range(1, 7)]
+TOPICS = ["/chest", "/arm"]
+ABOVE = {"joint1": 0.04, "joint2": -1.29, "joint3": 0.45, "joint4": 0.10, "joint5": 1.40, "joint6": 0.95}
+LEFT = {"joint1": 0.80, "joint2": -0.55, "joint3": 0.65, "joint4": -0.53, "joint5": 1.06, "joint6": 1.10}
+
+BASE = {
+    "robot": {"urdf": str(DEMO_URDF), "base_frame": "robot_base_link"},
+    "cameras": [
+        {"name": "chest", "frame": "chest_camera_link", "topic": "/chest", "fov": [1.9, 1.1],
+         "range": [0.3, 2.5], "rate": 10},
+        {"name": "arm", "frame": "arm_camera_link", "topic": "/arm", "fov": [1.5, 1.0],
+         "range": [0.1, 1.5], "rate": 10},
+    ],
+    "truth": [
+        {"joint": "chest_camera_joint", "offset": "origin", "value": {"x": 0.01, "y": -0.02, "z": 0.015}},
+        {"joints": ARM, "offset": "angle", "value": [0.01, -0.02, 0.015, -0.01, 0.02, -0.015]},
+        {"joint": "arm_camera_joint", "offset": "origin", "random": {"translation": 0.01, "rotation": 0.03}},
+    ],
+    "calibrate": [
+        {"joint": "chest_camera_joint", "offset": "origin", "free": ["x", "y", "z"]},
+        {"joints": ARM, "offset": "angle"},
+        {"joint": "arm_camera_joint", "offset": "origin"},
+    ],
+    "poses": {"above": ABOVE, "left": LEFT},
+    "scenes": {
+        "explicit": [{"group": "A", "poses": ["above", "left"]}, {"group": "B", "poses": ["left"]}],
+        "duration": 0.6, "move_time": 0.4, "settle": 0.1, "min_visible": 1, "max_tries": 50,
+    },
+    "objects": {
+        "classes": {"apple": {"radius": 0.035, "count": [2, 3]}, "orange": {"radius": 0.04, "count": 1}},
+        "region": {"x": [0.25, 0.5], "y": [-0.25, 0.25]},
+    },
+    "noise": {"stereo": {"sigma_lateral": 0.003, "range_a": 0.002, "range_b": 0.004},
+              "view_sigma": 0.002, "joint_sigma": 0.0001},
+    "detector": {"surface": True, "drop": 0.05, "label_flip": 0.05, "false_positive": 0.05},
+    "joint_rate": 20,
+    "seed": 11,
+    "output": {"storage": "ros1"},
+}
+
+
+def scenario(tmp_path: Path, name: str = "scenario.yaml", **changes) -> Path:
+    """Write BASE with top-level sections replaced (dict values are merged one level deep)."""
+    data = copy.deepcopy(BASE)
+    for key, value in changes.items():
+        if isinstance(value, dict) and isinstance(data.get(key), dict):
+            data[key] = {**data[key], **value}
+        else:
+            data[key] = value
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def files(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def records(bag: Path, joint_topic: str | None = "/joint_states") -> list:
+    return list(read_bag(bag, joint_topic=joint_topic, tf=True, detection_topics=TOPICS))
+
+
+def load_urdf(path: Path) -> yourdfpy.URDF:
+    return yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=True,
+                              filename_handler=yourdfpy.filename_handler_null)
+
+
+# -- determinism -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("storage", ["ros1", "sqlite3", "mcap"])
+def test_same_seed_gives_identical_bytes(tmp_path, storage):
+    path = scenario(tmp_path, output={"storage": storage})
+    a = simulate(path, tmp_path / "a")
+    b = simulate(path, tmp_path / "b")
+    fa, fb = files(a.out), files(b.out)
+    assert set(fa) == set(fb)
+    assert any(k.startswith("scenes/") for k in fa) and "truth.yaml" in fa
+    for key in fa:
+        assert fa[key] == fb[key], key
+    # another seed changes the data
+    c = simulate(scenario(tmp_path, "other.yaml", seed=12, output={"storage": storage}), tmp_path / "c")
+    assert files(c.out)["truth.yaml"] != fa["truth.yaml"]
+
+
+# -- noise-free mode: the bags hold exactly the truth -------------------------------------------
+
+def test_noise_free_detections_and_tf_are_exact(tmp_path):
+    path = scenario(tmp_path, noise="none",
+                    detector={"drop": 0.0, "label_flip": 0.0, "false_positive": 0.0})
+    res = simulate(path, tmp_path / "out")
+    truth = yaml.safe_load(res.truth.read_text())
+    nominal = load_urdf(res.out / "nominal.urdf")
+    real = load_urdf(res.out / "truth.urdf")
+    assert (res.out / "nominal.urdf").read_bytes() == DEMO_URDF.read_bytes()
+    # an independent truth model: nominal FK at reported + δ, then the camera-mount Δ (last joint)
+    params = truth["parameters"]
+    delta = {j: params[j]["estimate"] for j in ARM}
+
+    def mount(j):
+        e = params[j]["estimate"]
+        return se3.xyz_rpy_to_matrix([e["x"], e["y"], e["z"]], [e["roll"], e["pitch"], e["yaw"]])
+
+    mounts = {"chest_camera_link": mount("chest_camera_joint"), "arm_camera_link": mount("arm_camera_joint")}
+    frames = {"/chest": "chest_camera_link", "/arm": "arm_camera_link"}
+    fixed = {(j.parent, j.child): j.origin for j in nominal.robot.joints if j.type == "fixed"}
+    n_det = {"/chest": 0, "/arm": 0}
+    n_tf = 0
+    for scene in truth["scenes"]:
+        recs = records(res.out / scene["bag"])
+        joints = [r for r in recs if isinstance(r, JointState)]
+        stamps = np.array([j.stamp for j in joints])
+        centres = np.array([o["centre"] for o in scene["objects"]])
+        radii = np.array([o["radius"] for o in scene["objects"]])
+        labels = [o["label"] for o in scene["objects"]]
+        static = [r for r in recs if isinstance(r, TfEdge) and r.static]
+        assert {(e.parent, e.child) for e in static} == set(fixed)
+        for e in static:
+            np.testing.assert_allclose(e.transform, fixed[(e.parent, e.child)], atol=1e-12)
+        for rec in recs:
+            if isinstance(rec, TfEdge) and not rec.static:
+                js = joints[int(np.argmin(np.abs(stamps - rec.stamp)))]
+                assert js.stamp == rec.stamp
+                nominal.update_cfg(dict(zip(js.names, js.positions)))
+                np.testing.assert_allclose(rec.transform, nominal.get_transform(rec.child, rec.parent),
+                                           atol=1e-9, rtol=0)
+                n_tf += 1
+            if isinstance(rec, DetectionArray) and len(rec.labels):
+                js = joints[int(np.argmin(np.abs(stamps - rec.stamp)))]
+                q = dict(zip(js.names, js.positions))
+                frame = frames[rec.topic]
+                assert rec.frame == frame
+                real.update_cfg(q)
+                cam = real.get_transform(frame, "robot_base_link")
+                nominal.update_cfg({j: q[j] + delta[j] for j in ARM})
+                cam_independent = nominal.get_transform(frame, "robot_base_link") @ mounts[frame]
+                np.testing.assert_allclose(cam, cam_independent, atol=1e-12)
+                p = se3.apply(se3.inverse(cam), centres)
+                expected = p - radii[:, None] * p / np.linalg.norm(p, axis=1)[:, None]
+                for label, z in zip(rec.labels, rec.positions):
+                    d = np.linalg.norm(expected - z, axis=1)
+                    k = int(np.argmin(d))
+                    assert d[k] < 1e-9, (rec.topic, rec.stamp, d[k])
+                    assert label == labels[k]
+                n_det[rec.topic] += len(rec.labels)
+    assert n_det["/chest"] > 20 and n_det["/arm"] > 20 and n_tf > 50
+    assert res.detections == {"chest": n_det["/chest"], "arm": n_det["/arm"]}
+
+
+def test_arm_camera_is_blind_while_the_arm_moves(tmp_path):
+    res = simulate(scenario(tmp_path, detector={"drop": 0.0, "false_positive": 0.0}), tmp_path / "out")
+    truth = yaml.safe_load(res.truth.read_text())
+    scene = truth["scenes"][0]
+    settle = BASE["scenes"]["settle"]
+    blind = (scene["poses"][0]["end"] - settle, scene["poses"][1]["start"] + settle)  # the move, and settling
+    arm = [r for r in records(res.out / scene["bag"]) if isinstance(r, DetectionArray) and r.topic == "/arm"]
+    chest = [r for r in records(res.out / scene["bag"]) if isinstance(r, DetectionArray) and r.topic == "/chest"]
+    moving = [r for r in arm if blind[0] < r.stamp < blind[1]]
+    assert len(moving) >= 5 and all(len(r.labels) == 0 for r in moving)  # published, but empty
+    assert all(len(r.labels) for r in arm if not blind[0] < r.stamp < blind[1])  # sees objects when still
+    gap = (scene["poses"][0]["end"], scene["poses"][1]["start"])
+    assert any(len(r.labels) for r in chest if gap[0] < r.stamp < gap[1])  # the chest camera keeps seeing
+
+
+# -- message types and storages ----------------------------------------------------------------
+
+def _content(recs: list) -> list:
+    out = []
+    for r in recs:
+        if isinstance(r, JointState):
+            out.append(("js", round(r.stamp, 6), r.names, r.positions.tolist()))
+        elif isinstance(r, TfEdge):
+            out.append(("tf", round(r.stamp, 6), r.parent, r.child, r.static, np.round(r.transform, 12).tolist()))
+        else:
+            out.append(("det", round(r.stamp, 6), r.topic, r.labels, r.positions.tolist()))
+    return sorted(out, key=repr)
+
+
+def test_message_types_and_storages_read_back_the_same(tmp_path):
+    combos = [("ros1", "thesis", True), ("ros1", "vision_msgs", True), ("ros1", "thesis", False),
+              ("sqlite3", "thesis", True), ("sqlite3", "vision_msgs", True),
+              ("mcap", "thesis", False), ("mcap", "vision_msgs", True)]
+    contents = []
+    for i, (storage, msg, header) in enumerate(combos):
+        path = scenario(tmp_path, f"s{i}.yaml", output={"storage": storage, "detection_msg": msg, "header": header,
+                                                        "thesis_package": "my_yolo"})
+        res = simulate(path, tmp_path / f"out{i}")
+        assert len(res.bags) == 2
+        suffix = ".bag" if storage == "ros1" else ""
+        assert [b.name for b in res.bags] == [f"scene_000{suffix}", f"scene_001{suffix}"]
+        contents.append([_content(records(b)) for b in res.bags])
+        frames = {r.frame for b in res.bags for r in records(b) if isinstance(r, DetectionArray)}
+        assert frames == ({None} if not header and msg == "thesis" else {"chest_camera_link", "arm_camera_link"})
+        cfg = config.load(res.config)
+        assert [p.name for p, _ in cfg.bag_paths()] == [b.name for b in res.bags]
+    for other in contents[1:]:
+        assert other == contents[0]
+
+
+def test_single_bag_separates_scenes_by_a_gap(tmp_path):
+    res = simulate(scenario(tmp_path, output={"bags": "single", "storage": "mcap", "scene_gap": 0.5}),
+                   tmp_path / "out")
+    assert [b.name for b in res.bags] == ["all"]
+    cfg = config.load(res.config)
+    assert cfg.bags[0].path == "scenes/all" and cfg.bags[0].scene_gap == 0.5
+    dets = sorted(r.stamp for r in records(res.bags[0]) if isinstance(r, DetectionArray) and len(r.labels))
+    assert split_scenes(np.array(dets), 0.5).max() == 1  # two scenes
+    truth = yaml.safe_load(res.truth.read_text())
+    assert [s["bag"] for s in truth["scenes"]] == ["scenes/all", "scenes/all"]
+    assert truth["scenes"][1]["start"] - truth["scenes"][0]["end"] > 0.5
+
+
+# -- outputs: truth.yaml and config.yaml -------------------------------------------------------
+
+def test_truth_and_config_shapes(tmp_path):
+    truth_entries = BASE["truth"] + [
+        {"joint": "joint6", "offset": "origin", "value": {"z": 0.002}},  # both kinds on joint6
+        {"joint": "chest_camera_left_joint", "offset": "origin", "value": {"y": 0.03}},  # not calibrated
+    ]
+    res = simulate(scenario(tmp_path, truth=truth_entries), tmp_path / "out")
+    truth = yaml.safe_load(res.truth.read_text())
+    p = truth["parameters"]
+    assert p["chest_camera_joint"] == {"kind": "origin", "estimate": {"x": 0.01, "y": -0.02, "z": 0.015,
+                                                                     "roll": 0.0, "pitch": 0.0, "yaw": 0.0}}
+    assert p["joint6.angle"] == {"kind": "angle", "estimate": -0.015}
+    assert p["joint6"]["kind"] == "origin" and p["joint6"]["estimate"]["z"] == 0.002
+    assert p["joint1"] == {"kind": "angle", "estimate": 0.01}
+    arm = p["arm_camera_joint"]["estimate"]
+    assert all(abs(arm[a]) <= 0.01 for a in "xyz") and all(abs(arm[a]) <= 0.03 for a in ("roll", "pitch", "yaw"))
+    assert any(arm[a] != 0 for a in arm)
+    assert set(truth["uncalibrated"]) == {"joint6", "chest_camera_left_joint"}
+    assert truth["seed"] == 11 and truth["noise"]["view_sigma"] == 0.002
+    s0 = truth["scenes"][0]
+    assert s0["group"] == "A" and s0["bag"] == "scenes/scene_000.bag" and len(s0["poses"]) == 2
+    assert s0["poses"][0]["joints"] == ABOVE
+    assert 3 <= len(s0["objects"]) <= 4 and {o["label"] for o in s0["objects"]} <= {"apple", "orange"}
+    for o in s0["objects"]:
+        assert o["centre"][2] == o["radius"]
+    centres = np.array([o["centre"] for o in s0["objects"]])
+    d = np.linalg.norm(centres[:, None, :2] - centres[None, :, :2], axis=2)
+    assert d[~np.eye(len(centres), dtype=bool)].min() >= 0.12
+    cfg = config.load(res.config)
+    assert cfg.robot.urdf.name == "nominal.urdf" and cfg.objects.surface_offset == "estimate"
+    assert cfg.objects.classes["orange"].radius == 0.04
+    assert [b.group for b in cfg.bags] == ["A", "B"]
+    assert [(q.joints, q.offset, q.free) for q in cfg.parameters][1] == (tuple(ARM), "angle",
+                                                                           config.AXES)
+    assert cfg.noise.sigma_lateral == 0.003 and cfg.association.labels == "strict"
+    assert cfg.output.dir == (res.out / "out").resolve()
+
+
+def test_sampled_scenes_respect_limits_and_visibility(tmp_path):
+    scenes = {"explicit": None, "sample": {"count": 4, "poses": [1, 2],
+                                           "groups": {"A": {"centre": "above", "spread": 0.1},
+                                                      "B": {"centre": "left", "spread": {"joint1": 0.2}}}},
+              "min_visible": 2}
+    res = simulate(scenario(tmp_path, scenes=scenes,
+                            objects={"classes": {"apple": {"radius": 0.035, "count": 3}}}), tmp_path / "out")
+    truth = yaml.safe_load(res.truth.read_text())
+    assert [s["group"] for s in truth["scenes"]] == ["A", "B", "A", "B"]
+    for s in truth["scenes"]:
+        assert 1 <= len(s["poses"]) <= 2
+        for pose in s["poses"]:
+            assert all(abs(v) <= np.pi / 2 for v in pose["joints"].values())
+    b = [p["joints"] for s in truth["scenes"] if s["group"] == "B" for p in s["poses"]]
+    assert all(q["joint2"] == LEFT["joint2"] for q in b)  # spread only on joint1
+    assert config.load(res.config).objects.surface_offset == 0.035
+    # every arm pose gives the arm camera at least min_visible objects
+    assert res.detections["arm"] > 0
+
+
+# -- bad scenarios -----------------------------------------------------------------------------
+
+def _nothing_left(tmp_path: Path, out: Path) -> None:
+    assert not out.exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], list(tmp_path.iterdir())
+
+
+def test_unknown_frame(tmp_path):
+    cams = copy.deepcopy(BASE["cameras"])
+    cams[1]["frame"] = "arm_camera_lnk"
+    path = scenario(tmp_path, cameras=cams)
+    with pytest.raises(SimError) as err:
+        simulate(path, tmp_path / "out")
+    msg = str(err.value)
+    assert str(path) in msg and "cameras[1].frame" in msg and "'arm_camera_link'" in msg
+    _nothing_left(tmp_path, tmp_path / "out")
+
+
+def test_unknown_key_and_joint_with_suggestion(tmp_path):
+    cams = copy.deepcopy(BASE["cameras"])
+    cams[0]["fvo"] = [1.0, 1.0]
+    with pytest.raises(SimError, match=r"cameras\[0\]\.fvo: unknown key \(did you mean 'fov'\?\)"):
+        load_scenario(scenario(tmp_path, cameras=cams))
+    with pytest.raises(SimError, match=r"scenes\.duraton: unknown key \(did you mean 'duration'\?\)"):
+        load_scenario(scenario(tmp_path, scenes={"duraton": 1.0}))
+    truth = [{"joint": "joint_2", "offset": "angle", "value": 0.01}]
+    with pytest.raises(SimError, match=r"truth\[0\]\.joint: .*no joint 'joint_2' \(did you mean 'joint2'\?\)"):
+        simulate(scenario(tmp_path, truth=truth), tmp_path / "out")
+    with pytest.raises(SimError, match=r"truth\[0\]\.value\.rol: unknown key \(did you mean 'roll'\?\)"):
+        load_scenario(scenario(tmp_path, truth=[{"joint": "joint1", "offset": "origin", "value": {"rol": 1}}]))
+    poses = {"above": {**ABOVE, "joint9": 0.0}, "left": LEFT}
+    with pytest.raises(SimError, match=r"poses\.above\.joint9: 'joint9' is not an actuated joint"):
+        simulate(scenario(tmp_path, poses=poses), tmp_path / "out")
+    _nothing_left(tmp_path, tmp_path / "out")
+
+
+def test_impossible_visibility(tmp_path):
+    up = {**ABOVE, "joint5": -1.2}  # the wrist camera looks at the ceiling
+    scenes = {"explicit": None, "sample": {"count": 1, "groups": {"A": {"centre": up, "spread": 0.05}}},
+              "max_tries": 20}
+    path = scenario(tmp_path, scenes=scenes)
+    with pytest.raises(SimError) as err:
+        simulate(path, tmp_path / "out")
+    msg = str(err.value)
+    assert str(path) in msg and "impossible visibility" in msg and "scenes.sample.groups.A" in msg
+    assert "arm sees 0" in msg and "min_visible" in msg
+    _nothing_left(tmp_path, tmp_path / "out")
+
+
+def test_no_object_seen_by_both_cameras(tmp_path):
+    cams = copy.deepcopy(BASE["cameras"])
+    cams[0]["fov"] = [0.3, 0.3]  # chest sees a patch around (0.45, 0)
+    cams[1]["fov"] = [0.3, 0.3]  # the arm camera, turned left, a patch around (0.33, 0.58)
+    poses = {"above": {**ABOVE, "joint1": 1.0}, "left": LEFT}
+    path = scenario(tmp_path, cameras=cams, poses=poses,
+                    scenes={"explicit": [{"poses": ["above"]}], "max_tries": 40},
+                    objects={"classes": {"apple": {"radius": 0.035, "count": 14}},
+                             "region": {"x": [0.2, 0.7], "y": [-0.3, 0.7]}, "min_separation": 0.06})
+    with pytest.raises(SimError) as err:
+        simulate(path, tmp_path / "out")
+    msg = str(err.value)
+    assert str(path) in msg and "no object is seen by both cameras (chest and arm)" in msg
+    assert "scenes.explicit[0].poses[0]" in msg
+    _nothing_left(tmp_path, tmp_path / "out")
+
+
+def test_existing_output_folder_is_never_touched(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    with pytest.raises(SimError, match="already exists and is not empty"):
+        simulate(scenario(tmp_path), out)
+    assert files(out) == {"keep.txt": b"mine"}
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert simulate(scenario(tmp_path), empty).out == empty and (empty / "truth.yaml").is_file()
+
+
+def test_demo_scenario_loads():
+    sc = load_scenario(ROOT / "data" / "demo" / "scenario.yaml")
+    assert [c.frame for c in sc.cameras] == ["chest_camera_link", "arm_camera_link"]
+    assert sum(len(p.joints) if p.offset == "angle" else len(p.free) for p in sc.calibrate) == 15
+    assert sc.scenes.sample is not None and sc.scenes.sample.count == 11
+
+
+@pytest.mark.parametrize("forward", ["x", "z"])
+def test_field_of_view_conventions(forward):
+    cam = CameraSpec("c", "f", "/t", fov=(1.2, 0.6), range=(0.2, 2.0), forward=forward)
+    axis = np.array([1.0, 0, 0]) if forward == "x" else np.array([0, 0, 1.0])
+    side = np.array([0, 1.0, 0]) if forward == "x" else np.array([1.0, 0, 0])
+    up = np.array([0, 0, 1.0]) if forward == "x" else np.array([0, 1.0, 0])
+    pts = np.array([axis, -axis, 0.1 * axis, 3 * axis, axis + 0.6 * side, axis + 0.7 * side,
+                    axis + 0.3 * up, axis + 0.35 * up])
+    assert _in_view(cam, pts).tolist() == [True, False, False, False, True, False, True, False]
+    rng = np.random.default_rng(0)
+    fp = np.array([_point_in_view(cam, *rng.random(3)) for _ in range(500)])
+    assert _in_view(cam, fp).all()
+
+
+def test_false_positives_lie_in_the_field_of_view(tmp_path):
+    path = scenario(tmp_path, noise="none", detector={"drop": 1.0, "label_flip": 0.0, "false_positive": 1.0},
+                    objects={"classes": {"apple": {"radius": 0.035, "count": 2}}}, output={"storage": "mcap"})
+    res = simulate(path, tmp_path / "out")
+    sc = load_scenario(path)
+    arrays = [r for b in res.bags for r in records(b) if isinstance(r, DetectionArray)]
+    assert res.false_positives == res.detections and res.detections["chest"] > 10
+    for r in arrays:
+        cam = sc.cameras[TOPICS.index(r.topic)]
+        assert len(r.labels) <= 1 and set(r.labels) <= {"apple"}
+        assert _in_view(cam, r.positions).all() if len(r.labels) else True
