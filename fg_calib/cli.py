@@ -24,17 +24,20 @@ def _input_errors() -> tuple[type[BaseException], ...]:
     from fg_calib.export import OutputError
     from fg_calib.graph.params import ParameterError
     from fg_calib.observations import DataError
+    from fg_calib.recalibrate import RecalibrationError
     from fg_calib.robot import RobotError
     from fg_calib.sim import SimError
     from fg_calib.solve import SolveError
 
-    return (ConfigError, RobotError, BagError, DataError, ParameterError, SolveError, OutputError, SimError)
+    return (ConfigError, RobotError, BagError, DataError, ParameterError, SolveError, OutputError, SimError,
+            RecalibrationError)
 
 
 def _console():
     from rich.console import Console
 
-    return Console(stderr=True, highlight=False)
+    # not a terminal (CI logs, pipes): wide enough that tables are not truncated
+    return Console(stderr=True, highlight=False, width=None if sys.stderr.isatty() else 160)
 
 
 @contextmanager
@@ -103,7 +106,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     out_dir = Path(args.out) if args.out else cfg.output.dir
     with _progress(not args.quiet) as progress:
         prep = pipeline.prepare(cfg, progress)
-    run = pipeline.calibrate(prep)
+    solver = None
+    if args.incremental:
+        from fg_calib import incremental
+
+        solver = incremental.isam2_solver(prep.data)
+    run = pipeline.calibrate(prep, solver=solver)
     pipeline.write_result(run, out_dir, report=not args.no_report)
     _print_summary(run, pipeline.calibration_document(run), out_dir, args.quiet)
     return EXIT_OK
@@ -225,6 +233,43 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_recalibrate(args: argparse.Namespace) -> int:
+    from fg_calib import config, pipeline, recalibrate
+
+    cfg = config.load(Path(args.config))
+    free = [j.strip() for j in (args.free or "").split(",") if j.strip()]
+    if args.check and args.keep_covariance:
+        raise recalibrate.RecalibrationError("--check tests the earlier calibration as it is: "
+                                             "do not combine it with --keep-covariance")
+    with _progress(not args.quiet) as progress:
+        session, freed = recalibrate.open_session(cfg, Path(args.parent), free, progress)
+    if args.check:
+        from rich.console import Console
+
+        result = recalibrate.check(session, args.alpha, freed)
+        if args.out:
+            inputs = [cfg.robot.urdf] + [p for p, _ in cfg.bag_paths()] + ([cfg.source] if cfg.source else [])
+            path = recalibrate.write_check(result, Path(args.out), inputs)
+        recalibrate.print_check(result, Console(highlight=False, width=None if sys.stdout.isatty() else 160))
+        if args.out and not args.quiet:
+            _console().print(f"wrote {path}")
+        return EXIT_OK
+    out_dir = Path(args.out) if args.out else cfg.output.dir
+    if args.keep_covariance:
+        run = recalibrate.recalibrate_keep_covariance(session, freed)
+    else:
+        run = recalibrate.recalibrate_held(session, freed)
+    recalibrate.write(run, session, out_dir, report=not args.no_report)
+    doc = pipeline.calibration_document(run)
+    if not args.quiet:
+        held = doc.get("held") or []
+        _console().print(f"recalibrated from {args.parent} ({doc['mode']}): freed "
+                         f"{', '.join(freed) or 'none'}" + (f"; held {len(held)} parameters at their earlier "
+                                                           "estimates" if held else ""))
+    _print_summary(run, doc, out_dir, args.quiet)
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="fgcalib", description=__doc__.splitlines()[0] if __doc__ else None)
     parser.add_argument("--version", action="version", version=f"fg_calib {__version__}")
@@ -235,6 +280,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("config", help="config YAML (DESIGN.md schema)")
     p.add_argument("--out", help="output folder (default: output.dir of the config)")
     p.add_argument("--no-report", action="store_true", help="skip report.html and the plots")
+    p.add_argument("--incremental", action="store_true",
+                   help="solve with gtsam.ISAM2, adding the scenes one by one (same answer as the batch solve)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_run)
 
@@ -249,6 +296,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder (must not exist or be empty)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser(
+        "recalibrate", help="start from an earlier result, free only the named links, solve the new data",
+        description="Recalibrate on new data (the config's bags) starting from an earlier result. Default: hold "
+                    "every parameter at its earlier estimate and re-estimate only the --free joints' configured "
+                    "parameters; held ones are reported with 'held: true' and their earlier sigma. "
+                    "--keep-covariance: use the earlier posterior as a joint prior so the new data refines all "
+                    "parameters (--free joints get their configured prior instead). --check: test whether the "
+                    "new data is consistent with the earlier calibration (chi-square on the residuals) and, if "
+                    "not, which link most likely moved; it prints a table and writes check.yaml only with --out.")
+    p.add_argument("config", help="config YAML for the new data (same robot and parameters as the earlier run)")
+    p.add_argument("--from", dest="parent", required=True, metavar="RESULT_DIR",
+                   help="output folder of an earlier 'fgcalib run' (holds calibration.yaml)")
+    p.add_argument("--free", metavar="JOINT[,JOINT...]",
+                   help="joints whose configured parameters may have changed (required unless --keep-covariance "
+                        "or --check; with --check: only these links are tried)")
+    p.add_argument("--out", help="output folder (default: output.dir of the config; with --check: "
+                                 "write check.yaml there, default: print only)")
+    p.add_argument("--keep-covariance", action="store_true",
+                   help="the earlier posterior (estimates + covariance) as one joint prior instead of holding")
+    p.add_argument("--check", action="store_true",
+                   help="change detector: consistent/inconsistent, and which link most likely moved")
+    p.add_argument("--alpha", type=float, default=0.01, help="significance level of --check (default 0.01)")
+    p.add_argument("--no-report", action="store_true", help="skip report.html and the plots")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_recalibrate)
     return parser
 
 

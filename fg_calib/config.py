@@ -259,6 +259,11 @@ def _parameters(raw: Any, where: str) -> tuple[ParameterConfig, ...]:
     return tuple(out)
 
 
+def _resolve(p: Path) -> Path:
+    """Absolute, normalised path (so messages and outputs name files unambiguously)."""
+    return Path(p).resolve()
+
+
 def parse(data: Any, source: Path | None = None) -> Config:
     """Build a Config from already-parsed YAML (paths resolved against ``source``'s folder)."""
     name = str(source) if source else "config"
@@ -304,7 +309,7 @@ def parse(data: Any, source: Path | None = None) -> Config:
                                   f"in parameters[{seen[(j, p.offset)]}]")
             seen[(j, p.offset)] = i
     return Config(
-        robot=RobotConfig(base / cfg.robot.urdf, cfg.robot.base_frame),
+        robot=RobotConfig(_resolve(base / cfg.robot.urdf), cfg.robot.base_frame),
         bags=cfg.bags, cameras=cfg.cameras, parameters=params,
         output=OutputConfig(out_dir.resolve() if source else out_dir),
         kinematics=cfg.kinematics, association=cfg.association, objects=cfg.objects,

@@ -17,12 +17,13 @@ its magnitude (plus ``STEP_ABSOLUTE``).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 
 import gtsam
 import numpy as np
 
 from fg_calib.graph.build import Problem
+from fg_calib.observations import Dataset
 from fg_calib.solve import SolveResult
 
 RELINEARIZE = 1e-9  # m or rad: a variable whose step exceeds this is relinearised
@@ -41,15 +42,13 @@ def _parameter_vector(values: gtsam.Values, problem: Problem) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros(0)
 
 
-def isam2_solver(observation_scenes: Sequence[int],
+def isam2_solver(data: Dataset,
                  progress: Callable[[int, float], None] | None = None) -> Callable[[Problem], SolveResult]:
-    """A ``pipeline.calibrate`` solver hook: ``observation_scenes[i]`` is the scene of the i-th
-    observation factor (``Problem.observations`` order); scenes are added in ascending order."""
+    """A ``pipeline.calibrate`` solver hook (``solver=``) adding the scenes of ``data`` in order."""
 
     def run(problem: Problem) -> SolveResult:
         start = time.perf_counter()
-        if len(observation_scenes) != problem.data_graph.size():
-            raise ValueError("one scene per observation factor is needed")
+        observation_scenes = [data.views[v].scene for _, v in problem.observations]
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(RELINEARIZE)
         params.relinearizeSkip = 1
@@ -87,7 +86,8 @@ def isam2_solver(observation_scenes: Sequence[int],
                     _copy(theta, initial, kinds, key)
             isam.update(graph, theta)
             total += 1
-            updates.append({"scene": scene, "updates": 1, "landmarks": len(seen), "observations": len(by_scene[scene])})
+            updates.append({"scene": scene, "updates": 1, "landmarks": len(seen),
+                            "observations": len(by_scene[scene])})
             if progress is not None:
                 progress(total, float("nan"))
 

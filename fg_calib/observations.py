@@ -141,6 +141,17 @@ def _joint_samples_from_record(rec: JointState | TfEdge, tree: KinematicTree, so
             samples[name].append((rec.stamp, tree.joint_position_from_edge(tree.joints[name], rec.transform)))
 
 
+def read_joint_tracks(path: Path, cfg: Config, tree: KinematicTree, joints: Sequence[str]) -> JointTracks:
+    """Only the joint tracks of a bag (per ``kinematics.source``), e.g. to compare sources."""
+    source = cfg.kinematics.source
+    samples: dict[str, list[tuple[float, float]]] = {j: [] for j in joints}
+    edge_joint = {(tree.joints[j].parent, tree.joints[j].child): j for j in joints}
+    for rec in read_bag(path, joint_topic=cfg.kinematics.topic if source == "joint_states" else None,
+                        tf=source == "tf", detection_topics=[]):
+        _joint_samples_from_record(rec, tree, source, edge_joint, samples)
+    return JointTracks.build(samples)
+
+
 def read_bag_detections(path: Path, bag_index: int, cfg: Config, tree: KinematicTree,
                         cams: Sequence[CameraChain], dropped: Counter[str],
                         progress: Callable[[int, int], None] | None = None,

@@ -14,6 +14,11 @@ Truth model (the same parameterisation as the calibration, DESIGN.md "The model"
 Everything random comes from one ``np.random.default_rng(seed)`` drawn in a fixed order (truth
 offsets, then the scene plans, then each scene's noise), so the same scenario and seed give
 byte-identical bags and truth files. Lengths in metres, angles in radians, times in seconds.
+
+Timeline of a scene: the arm holds each pose for ``duration`` and moves (smoothstep, ``move_time``)
+to the next; a camera whose chain moves reports empty arrays while moving and for ``settle`` around
+each move, a still camera (the chest) keeps detecting. Not modelled: occlusion (every object in a
+camera's field of view and range is visible), lens distortion, latency between sensors.
 """
 
 from __future__ import annotations
@@ -169,7 +174,9 @@ class StereoSpec:
 @dataclass(frozen=True)
 class NoiseSpec:
     stereo: StereoSpec = StereoSpec()
-    view_sigma: float = 0.0  # m, constant per (camera, object, view): does not average down
+    # m, a constant bias per (camera, object, view) that does not average down over frames; a view is
+    # one arm pose for a camera on a moving chain, the whole scene for a still camera (chest)
+    view_sigma: float = 0.0
     joint_sigma: float = 0.0  # rad (m), white encoder noise on the reported joint states
 
     @property
@@ -259,7 +266,8 @@ def _truth(raw: Any, where: str) -> tuple[TruthEntry, ...]:
                 _fail(f"{here}.{key}", "unknown key" + _suggest(str(key), known))
         names = [entry["joint"]] if "joint" in entry else entry["joints"]
         if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
-            _fail(f"{here}.{known[0]}", "expected a joint name" if "joint" in entry else "expected a list of joint names")
+            _fail(f"{here}.{known[0]}",
+                  "expected a joint name" if "joint" in entry else "expected a list of joint names")
         if "offset" not in entry:
             _fail(f"{here}.offset", "required key is missing (origin or angle)")
         offset = _convert(entry["offset"], Literal["origin", "angle"], f"{here}.offset")
@@ -297,7 +305,8 @@ def _pair(value: tuple, where: str, positive: bool = False, integer: bool = Fals
 def _check_ranges(sc: Scenario) -> None:
     for i, cam in enumerate(sc.cameras):
         if len(cam.fov) != 2 or not all(0.0 < a < math.pi for a in cam.fov):
-            _fail(f"cameras[{i}].fov", f"expected [horizontal, vertical] full angles in (0, pi) rad, got {list(cam.fov)}")
+            _fail(f"cameras[{i}].fov",
+                  f"expected [horizontal, vertical] full angles in (0, pi) rad, got {list(cam.fov)}")
         _pair(cam.range, f"cameras[{i}].range", positive=True)
         if cam.range[0] <= 0:
             _fail(f"cameras[{i}].range", "the minimum range must be > 0")
@@ -312,7 +321,8 @@ def _check_ranges(sc: Scenario) -> None:
         _fail("cameras", "each camera needs its own topic")
     s = sc.scenes
     if (s.explicit is None) == (s.sample is None):
-        _fail("scenes", "give exactly one of 'explicit: [scenes]' (or a plain list) or 'sample: {count, groups, poses}'")
+        _fail("scenes", "give exactly one of 'explicit: [scenes]' (or a plain list of scenes) "
+                        "or 'sample: {count, groups, poses}'")
     for key in ("duration", "move_time"):
         if getattr(s, key) <= 0:
             _fail(f"scenes.{key}", "expected a positive time in s")
@@ -577,7 +587,6 @@ def _resolve_pose(sc: Scenario, model: _Model, pose: Pose, where: str) -> dict[s
     return q
 
 
-
 def _limit_violation(model: _Model, q: Mapping[str, float]) -> str | None:
     for j in model.actuated:
         lo, hi = model.limits.get(j, (-math.inf, math.inf))
@@ -676,14 +685,15 @@ def _check_pose(sc: Scenario, model: _Model, q: dict[str, float], objects: list[
 
 def _visibility_error(sc: Scenario, fail: _Failure, where: str, tried: str, fix: str) -> ConfigError:
     names = " and ".join(c.name for c in sc.cameras)
+    both = "both" if len(sc.cameras) == 2 else "all"
     if fail.stage == 2:
-        return ConfigError(f"{where}: no object is seen by both cameras ({names}) in any of {tried} "
-                        f"({fail.detail}): their fields of view do not overlap on the objects; {fix}")
+        return ConfigError(f"{where}: no object is seen by {both} cameras ({names}) in any of {tried} "
+                           f"({fail.detail}): their fields of view do not overlap on the objects; {fix}")
     if fail.stage == 1:
-        return ConfigError(f"{where}: impossible visibility: in none of {tried} does every camera see at least "
-                        f"scenes.min_visible = {sc.scenes.min_visible} objects ({fail.detail}); {fix}")
+        return ConfigError(f"{where}: impossible visibility: in none of {tried} does every camera see at "
+                           f"least scenes.min_visible = {sc.scenes.min_visible} objects ({fail.detail}); {fix}")
     return ConfigError(f"{where}: impossible visibility: all of {tried} violate the robot's limits "
-                    f"(e.g. {fail.detail}); {fix}")
+                       f"(e.g. {fail.detail}); {fix}")
 
 
 def _plan_scenes(sc: Scenario, model: _Model, rng: np.random.Generator,
@@ -828,93 +838,106 @@ class _Counts:
     messages: int = 0
 
 
+def _scene_rng(sc: Scenario, scene: _Scene, part: int) -> np.random.Generator:
+    """The random stream of one scene (part 0: inside it, 1: the gap after it).
+
+    Streams are per scene, not per bag, so the same scenes give the same noise whether they are
+    written as one bag per scene or all in one bag.
+    """
+    return np.random.default_rng([sc.seed, 1 + part, scene.index])
+
+
 def _render(sc: Scenario, model: _Model, scenes: list[_Scene], writer: BagWriter,
-            rng: np.random.Generator, counts: _Counts) -> None:
+            counts: _Counts) -> None:
     """Write consecutive scenes (one, or all of them for a single bag) into ``writer``.
 
-    Random draws, in order: encoder noise of every joint sample; per scene and camera the view biases;
-    per camera and frame the detector's draws (per visible object: drop, flip, label, score, 3 noise
-    normals; then one false-positive draw).
+    Each scene is rendered on its own time grid (anchored at its start) from its own random stream:
+    encoder noise of every joint sample; per camera the view biases; per camera and frame the
+    detector's draws (per visible object: drop, flip, label, score, 3 noise normals; then one
+    false-positive draw). Between scenes of one bag the joint states go on (no detections).
     """
     tree = model.tree
     s, st, det = sc.scenes, sc.noise.stereo, sc.detector
     fixed = [(j.parent, j.child, j.origin) for j in tree.joints.values() if not j.movable]
     movable = [j for j in tree.joints.values() if j.movable]
     labels_all = list(sc.objects.classes) + [d for d in det.distractors if d not in sc.objects.classes]
-    t0, t_end = scenes[0].start, scenes[-1].end
     # (stamp, order, index, payload): sorted into record-time order before writing
-    events: list[tuple[float, int, int, Any]] = [(t0, 0, 0, fixed)]  # /tf_static, latched, once
+    events: list[tuple[float, int, int, Any]] = [(scenes[0].start, 0, 0, fixed)]  # /tf_static, latched, once
 
-    # /joint_states (reported = true − δ + encoder noise) and /tf from the NOMINAL model at those angles
-    n = int(math.floor((t_end - t0) * sc.joint_rate + 1e-9)) + 1
-    noise = rng.standard_normal((n, len(model.actuated))) * sc.noise.joint_sigma
-    for i in range(n):
-        t = t0 + i / sc.joint_rate
-        rep = model.reported(_true_q(scenes, t, s.move_time))
-        q_rep = {j: rep[j] + float(noise[i, c]) for c, j in enumerate(model.actuated)}
-        values = np.array([q_rep[j] for j in model.actuated], dtype=np.float64)
-        events.append((t, 1, i, values))
-        if movable:
-            events.append((t, 2, i, [(j.parent, j.child, j.origin @ j.motion(tree.position(j, q_rep)))
-                                     for j in movable]))
+    def joint_samples(start: float, stop: float, rng: np.random.Generator, inclusive: bool) -> None:
+        """/joint_states (reported = true − δ + encoder noise) and /tf from the NOMINAL model."""
+        n = int(math.floor((stop - start) * sc.joint_rate + 1e-9)) + (1 if inclusive else 0)
+        if not inclusive and start + (n - 1) / sc.joint_rate >= stop - 1e-9:
+            n -= 1
+        noise = rng.standard_normal((max(n, 0), len(model.actuated))) * sc.noise.joint_sigma
+        for i in range(max(n, 0)):
+            t = start + i / sc.joint_rate
+            rep = model.reported(_true_q(scenes, t, s.move_time))
+            q_rep = {j: rep[j] + float(noise[i, c]) for c, j in enumerate(model.actuated)}
+            values = np.array([q_rep[j] for j in model.actuated], dtype=np.float64)
+            events.append((t, 1, len(events), values))
+            if movable:
+                events.append((t, 2, len(events), [(j.parent, j.child, j.origin @ j.motion(tree.position(j, q_rep)))
+                                                   for j in movable]))
 
-    # what each camera sees in each view (true kinematics), and the per-view detector bias
-    views: dict[tuple[int, int], tuple[list[np.ndarray], list[np.ndarray], np.ndarray]] = {}
     for k, scene in enumerate(scenes):
+        rng = _scene_rng(sc, scene, 0)
+        joint_samples(scene.start, scene.end, rng, inclusive=True)
+        # what each camera sees in each view (true kinematics), and the per-view detector bias
         centres = np.array([o.centre for o in scene.objects]).reshape(-1, 3)
         link_poses = [model.true_poses(q) for q in scene.poses]
+        views: dict[int, tuple[list[np.ndarray], list[np.ndarray], np.ndarray]] = {}
         for c, cam in enumerate(sc.cameras):
             n_views = len(scene.poses) if model.chains[c] else 1  # a still camera has one view per scene
             local = [se3.apply(se3.inverse(link_poses[v][cam.frame]), centres) for v in range(n_views)]
             visible = [np.flatnonzero(_in_view(cam, p)) for p in local]
             bias = rng.standard_normal((n_views, len(scene.objects), 3)) * sc.noise.view_sigma
-            views[(k, c)] = (local, visible, bias)
+            views[c] = (local, visible, bias)
 
-    for c, cam in enumerate(sc.cameras):
-        phase = (c + 1) / (cam.rate * (len(sc.cameras) + 1))  # cameras are not synchronised
-        frames = int(math.floor((t_end - t0 - phase) * cam.rate + 1e-9)) + 1
-        for f in range(frames):
-            t = t0 + phase + f / cam.rate
-            inside = [k for k, x in enumerate(scenes) if x.start <= t <= x.end]
-            k = inside[0] if inside else -1
-            view = None
-            if inside:
-                view = _camera_view(scenes[k], t, model.chains[c], s.settle) if model.chains[c] else 0
-            lab: list[str] = []
-            pos: list[np.ndarray] = []
-            score: list[float] = []
-            if view is not None:
-                local, visible, bias = views[(k, c)]
-                for o in visible[view]:
-                    obj = scenes[k].objects[o]
-                    u_drop, u_flip, u_pick, u_score = rng.random(4)
-                    g = rng.standard_normal(3)
-                    if u_drop < det.drop:
-                        continue
-                    p = local[view][o]
-                    r = float(np.linalg.norm(p))
-                    u = p / r
-                    e1, e2 = _ray_basis(u)
-                    z = (p - obj.radius * u if det.surface else p) + bias[view, o] \
-                        + st.sigma_lateral * (g[0] * e1 + g[1] * e2) + (st.range_a + st.range_b * r * r) * g[2] * u
-                    label = obj.label
-                    others = [x for x in labels_all if x != label]
-                    if u_flip < det.label_flip and others:
-                        label = others[min(int(u_pick * len(others)), len(others) - 1)]
-                    lab.append(label)
-                    pos.append(z)
-                    score.append(0.6 + 0.39 * float(u_score))
-                u_fp, h, v, rr, pick, s_fp = rng.random(6)
-                if u_fp < det.false_positive:
-                    pos.append(_point_in_view(cam, h, v, rr))
-                    lab.append(labels_all[min(int(pick * len(labels_all)), len(labels_all) - 1)])
-                    score.append(0.3 + 0.3 * float(s_fp))
-                    counts.false_positives[cam.name] += 1
-            counts.detections[cam.name] += len(lab)
-            arr = np.array(pos, dtype=np.float64).reshape(-1, 3)
-            sarr = np.array(score, dtype=np.float64)
-            # the detector publishes every frame, an empty array when it sees nothing
-            events.append((t, 3 + c, f, (lab, arr, sarr)))
+        for c, cam in enumerate(sc.cameras):
+            phase = (c + 1) / (cam.rate * (len(sc.cameras) + 1))  # cameras are not synchronised
+            frames = int(math.floor((scene.end - scene.start - phase) * cam.rate + 1e-9)) + 1
+            for f in range(frames):
+                t = scene.start + phase + f / cam.rate
+                view = _camera_view(scene, t, model.chains[c], s.settle) if model.chains[c] else 0
+                lab: list[str] = []
+                pos: list[np.ndarray] = []
+                score: list[float] = []
+                if view is not None:
+                    local, visible, bias = views[c]
+                    for o in visible[view]:
+                        obj = scene.objects[o]
+                        u_drop, u_flip, u_pick, u_score = rng.random(4)
+                        g = rng.standard_normal(3)
+                        if u_drop < det.drop:
+                            continue
+                        p = local[view][o]
+                        r = float(np.linalg.norm(p))
+                        u = p / r
+                        e1, e2 = _ray_basis(u)
+                        z = (p - obj.radius * u if det.surface else p) + bias[view, o] \
+                            + st.sigma_lateral * (g[0] * e1 + g[1] * e2) + (st.range_a + st.range_b * r * r) * g[2] * u
+                        label = obj.label
+                        others = [x for x in labels_all if x != label]
+                        if u_flip < det.label_flip and others:
+                            label = others[min(int(u_pick * len(others)), len(others) - 1)]
+                        lab.append(label)
+                        pos.append(z)
+                        score.append(0.6 + 0.39 * float(u_score))
+                    u_fp, h, v, rr, pick, s_fp = rng.random(6)
+                    if u_fp < det.false_positive:
+                        pos.append(_point_in_view(cam, h, v, rr))
+                        lab.append(labels_all[min(int(pick * len(labels_all)), len(labels_all) - 1)])
+                        score.append(0.3 + 0.3 * float(s_fp))
+                        counts.false_positives[cam.name] += 1
+                counts.detections[cam.name] += len(lab)
+                arr = np.array(pos, dtype=np.float64).reshape(-1, 3)
+                sarr = np.array(score, dtype=np.float64)
+                # the detector publishes every frame, an empty array when it sees nothing
+                events.append((t, 3 + c, f, (lab, arr, sarr)))
+        if k + 1 < len(scenes):  # the gap to the next scene of this bag: joint states only
+            joint_samples(scene.end + 1.0 / sc.joint_rate, scenes[k + 1].start, _scene_rng(sc, scene, 1),
+                          inclusive=False)
     events.sort(key=lambda e: (e[0], e[1], e[2]))
     for t, kind, _i, payload in events:
         if kind == 0:
@@ -1064,7 +1087,7 @@ def simulate(scenario_path: Path, out: Path | None = None, progress: Progress | 
             bag_of += [name] * len(batch)
             with BagWriter(tmp / name, sc.output.storage, sc.output.detection_msg,
                            sc.output.thesis_package, sc.output.header) as writer:
-                _render(sc, model, batch, writer, rng, counts)
+                _render(sc, model, batch, writer, counts)
             done += len(batch)
             if progress is not None:
                 progress("write", done, len(scenes))

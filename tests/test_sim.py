@@ -396,4 +396,5 @@ def test_false_positives_lie_in_the_field_of_view(tmp_path):
     for r in arrays:
         cam = sc.cameras[TOPICS.index(r.topic)]
         assert len(r.labels) <= 1 and set(r.labels) <= {"apple"}
-        assert _in_view(cam, r.positions).all() if len(r.labels) else True
+        if r.labels:
+            assert _in_view(cam, r.positions).all()

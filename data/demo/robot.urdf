@@ -2,7 +2,7 @@
 <robot name="open_manipulator_p_fgcalib_demo">
   <!-- Derived from ROBOTIS-GIT/open_manipulator_p @ 47b99deeb644ef94b8c96a40c63970671e4a85f9,
        open_manipulator_p_description/urdf (Apache-2.0, Copyright ROBOTIS), kinematics only.
-       Changes for the fg_calib demo: the root link "robot_base_link" is renamed "robot_base_link" (the thesis's
+       Changes for the fg_calib demo: the root link "world" is renamed "robot_base_link" (the thesis's
        base frame), and a camera stand ("chest", ZED 2) and an arm camera (ZED mini) are added as
        fixed joints. Their mount poses are NOT published by the thesis: the values below are assumed,
        plausible for a stand behind the arm looking down at a table in front of it and a camera on the
@@ -87,29 +87,4 @@
     <child link="arm_camera_link"/>
     <origin xyz="0.03 0.0 0.06" rpy="0.0 0.0 0.0"/>
   </joint>
-  <link name="chest_stand_link"/>
-  <link name="chest_camera_link"/>
-  <link name="chest_camera_left_frame"/>
-  <link name="arm_camera_link"/>
-  <joint name="chest_stand_joint" type="fixed">
-    <parent link="robot_base_link"/>
-    <child link="chest_stand_link"/>
-    <origin xyz="-0.2 0.0 0.0" rpy="0.0 0.0 0.0"/>
-  </joint>
-  <joint name="chest_camera_joint" type="fixed">
-    <parent link="chest_stand_link"/>
-    <child link="chest_camera_link"/>
-    <origin xyz="0.0 0.0 0.7" rpy="0.0 0.8 0.0"/>
-  </joint>
-  <joint name="chest_camera_left_joint" type="fixed">
-    <parent link="chest_camera_link"/>
-    <child link="chest_camera_left_frame"/>
-    <origin xyz="0.0 0.06 0.0" rpy="0.0 0.0 0.0"/>
-  </joint>
-  <joint name="arm_camera_joint" type="fixed">
-    <parent link="end_link"/>
-    <child link="arm_camera_link"/>
-    <origin xyz="0.03 0.0 0.06" rpy="0.0 0.0 0.0"/>
-  </joint>
 </robot>
-

@@ -1,0 +1,221 @@
+"""fgcalib run end to end, through the CLI, on simulated scenarios with known ground truth."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+import yourdfpy
+
+from fg_calib import config, pipeline
+from fg_calib.association import cross_camera_distances
+from fg_calib.cli import main
+from fg_calib.robot import NO_OFFSETS, KinematicTree
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMO_SCENARIO = ROOT / "data" / "demo" / "scenario.yaml"
+ARM = [f"joint{i}" for i in range(1, 7)]
+
+
+def make_scenario(tmp: Path, name: str, **changes) -> Path:
+    """The demo scenario (OM-P, two cameras, stereo noise, surface bias, label flips, false positives),
+    smaller and with overrides."""
+    sc = yaml.safe_load(DEMO_SCENARIO.read_text())
+    sc["robot"]["urdf"] = str(ROOT / "data" / "demo" / "robot.urdf")
+    sc["scenes"]["sample"]["count"] = 12
+    sc["scenes"]["duration"] = 1.5
+    sc["output"]["dir"] = str(tmp / name)
+    for key, value in changes.items():
+        if isinstance(value, dict) and isinstance(sc.get(key), dict):
+            sc[key].update(value)
+        else:
+            sc[key] = value
+    path = tmp / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(sc))
+    return path
+
+
+def simulate(scenario: Path) -> Path:
+    assert main(["simulate", str(scenario), "--quiet"]) == 0
+    return Path(yaml.safe_load(scenario.read_text())["output"]["dir"])
+
+
+def with_bags(sim_dir: Path, bags: list[str], name: str, **changes) -> Path:
+    """A copy of the simulator's config.yaml restricted to some bags, with overrides."""
+    cfg = yaml.safe_load((sim_dir / "config.yaml").read_text())
+    cfg["bags"] = [b for b in cfg["bags"] if Path(b["path"]).name in bags]
+    cfg["output"] = {"dir": f"out_{name}"}
+    for key, value in changes.items():
+        cfg[key] = dict(cfg.get(key, {}), **value) if isinstance(value, dict) else value
+    path = sim_dir / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+def run_cli(cfg: Path, *extra: str) -> dict:
+    assert main(["run", str(cfg), "--quiet", *extra]) == 0
+    out = config.load(cfg).output.dir
+    return yaml.safe_load((out / "calibration.yaml").read_text())
+
+
+@pytest.fixture(scope="module")
+def scenario_data(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("run")
+    return simulate(make_scenario(tmp, "sim"))
+
+
+@pytest.fixture(scope="module")
+def calibrated(scenario_data):
+    """Calibrate on 8 of the 12 scenes; the other 4 are held out."""
+    bags = sorted(p.name for p in (scenario_data / "scenes").glob("*.bag"))
+    train, held = bags[:8], bags[8:]
+    cfg = with_bags(scenario_data, train, "train")
+    doc = run_cli(cfg)
+    return cfg, doc, held
+
+
+def _observable_axes(doc: dict) -> set[str]:
+    names = doc["covariance"]["names"]
+    involved = {n for u in doc["unobservable"] for n, c in u["components"].items() if abs(c) > 0.1}
+    return set(names) - involved
+
+
+def test_recovers_truth_within_three_sigma(scenario_data, calibrated):
+    _, doc, _ = calibrated
+    truth = yaml.safe_load((scenario_data / "truth.yaml").read_text())["parameters"]
+    observable = _observable_axes(doc)
+    checked = []
+    for name, p in doc["parameters"].items():
+        t = truth[name]
+        axes = p["free"] if p["kind"] == "origin" else ["angle"]
+        for axis in axes:
+            if f"{p['joint']}.{axis}" not in observable:
+                continue
+            est = p["estimate"][axis] if p["kind"] == "origin" else p["estimate"]
+            sig = p["sigma"][axis] if p["kind"] == "origin" else p["sigma"]
+            tru = t["estimate"][axis] if p["kind"] == "origin" else t["estimate"]
+            checked.append((f"{name}.{axis}", est, tru, sig))
+            assert abs(est - tru) < 3 * sig, f"{name}.{axis}: {est:.5f} vs truth {tru:.5f} (sigma {sig:.5f})"
+    assert len(checked) >= 12
+    print("\n".join(f"{n}: est {e:+.5f} truth {t:+.5f} sigma {s:.5f}" for n, e, t, s in checked))
+    # the thesis's 15-parameter set has exactly one gauge: joint 6 against the arm camera's roll
+    assert len(doc["unobservable"]) == 1
+    comps = doc["unobservable"][0]["components"]
+    assert abs(comps["joint6.angle"]) > 0.5 and abs(comps["arm_camera_joint.roll"]) > 0.5
+    assert doc["solver"]["status"] == "converged"
+
+
+def test_held_out_cross_camera_distance(scenario_data, calibrated):
+    cfg_path, _, held = calibrated
+    cal_urdf = config.load(cfg_path).output.dir / "calibrated.urdf"
+    held_cfg = config.load(with_bags(scenario_data, held, "held"))
+    nominal = KinematicTree.load(held_cfg.robot.urdf)
+    prep = pipeline.prepare(held_cfg, tree=nominal)
+    truth = yaml.safe_load((scenario_data / "truth.yaml").read_text())
+    radius = {o["label"]: o["radius"] for s in truth["scenes"] for o in s["objects"]}
+    med = {}
+    for name, urdf in (("nominal", held_cfg.robot.urdf), ("truth", scenario_data / "truth.urdf"),
+                       ("calibrated", cal_urdf)):
+        tree = KinematicTree.load(urdf)
+        med[name] = float(np.median(cross_camera_distances(prep.data, prep.assoc, tree, NO_OFFSETS, radius)))
+    print(f"\nheld-out median cross-camera distance (mm): " + ", ".join(f"{k} {v * 1000:.2f}" for k, v in med.items()))
+    assert len(prep.assoc.landmarks) >= 10
+    assert med["nominal"] >= 3 * med["truth"]
+    assert med["calibrated"] <= 1.2 * med["truth"]
+
+
+def test_calibrated_urdf_reproduces_solver_camera_poses(scenario_data, calibrated):
+    cfg_path, doc, _ = calibrated
+    cfg = config.load(cfg_path)
+    prep = pipeline.prepare(cfg)
+    run = pipeline.calibrate(prep)
+    ref = yourdfpy.URDF.load(str(cfg.output.dir / "calibrated.urdf"), load_meshes=False,
+                             filename_handler=yourdfpy.filename_handler_null)
+    from fg_calib.graph.factors import chain_pose
+
+    worst = 0.0
+    for model, (_, v) in zip(run.problem.chains, run.problem.observations):
+        view = prep.data.views[v]
+        cam = prep.data.cameras[view.camera]
+        solver_pose, _ = chain_pose(model, run.solution.values)
+        q = dict(zip(cam.joints, view.q))
+        ref.update_cfg({j: q.get(j, 0.0) for j in ref.actuated_joint_names})
+        worst = max(worst, np.abs(ref.get_transform(cam.frame, "robot_base_link") - solver_pose).max())
+    assert worst < 1e-9
+    # the run is deterministic: same estimates as the CLI run
+    again = pipeline.calibration_document(run)["parameters"]
+    assert again["joint3"]["estimate"] == doc["parameters"]["joint3"]["estimate"]
+
+
+def test_ros1_bags_and_one_mcap_with_vision_msgs_agree(tmp_path):
+    ros1 = simulate(make_scenario(tmp_path, "ros1", scenes={"sample": {"count": 8, "poses": [2, 3], "groups": yaml.safe_load(DEMO_SCENARIO.read_text())["scenes"]["sample"]["groups"]}}))
+    mcap = simulate(make_scenario(tmp_path, "mcap", scenes={"sample": {"count": 8, "poses": [2, 3], "groups": yaml.safe_load(DEMO_SCENARIO.read_text())["scenes"]["sample"]["groups"]}},
+                                  output={"storage": "mcap", "detection_msg": "vision_msgs", "bags": "single"}))
+    a = run_cli(ros1 / "config.yaml", "--no-report")
+    b = run_cli(mcap / "config.yaml", "--no-report")
+    assert b["data"]["bags"] == 1 and a["data"]["bags"] == 8
+    assert a["data"]["scenes"] == b["data"]["scenes"] == 8
+    assert a["data"]["landmarks"] == b["data"]["landmarks"]
+    for name, p in a["parameters"].items():
+        q = b["parameters"][name]
+        if p["kind"] == "origin":
+            for axis in p["free"]:
+                assert q["estimate"][axis] == pytest.approx(p["estimate"][axis], abs=1e-9)
+        else:
+            assert q["estimate"] == pytest.approx(p["estimate"], abs=1e-9)
+
+
+def test_lm_and_dogleg_agree_on_demo(tmp_path):
+    demo = ROOT / "configs" / "demo.yaml"
+    data = yaml.safe_load(demo.read_text())
+    estimates = {}
+    for method in ("levenberg_marquardt", "dogleg"):
+        cfg = dict(data, solver=dict(data["solver"], method=method), output={"dir": str(tmp_path / method)})
+        cfg["robot"] = dict(cfg["robot"], urdf=str((demo.parent / data["robot"]["urdf"]).resolve()))
+        cfg["bags"] = [dict(b, path=str(demo.parent / b["path"])) for b in data["bags"]]
+        path = tmp_path / f"{method}.yaml"
+        path.write_text(yaml.safe_dump(cfg))
+        doc = run_cli(path, "--no-report")
+        estimates[method] = np.array([x for n in doc["covariance"]["names"] for x in [_axis(doc, n)]])
+        assert doc["solver"]["status"] == "converged"
+    assert np.abs(estimates["dogleg"] - estimates["levenberg_marquardt"]).max() < 1e-6
+
+
+def _axis(doc: dict, name: str) -> float:
+    joint, axis = name.rsplit(".", 1)
+    p = doc["parameters"][joint]
+    return p["estimate"][axis] if p["kind"] == "origin" else p["estimate"]
+
+
+def test_outputs_are_complete(calibrated):
+    cfg_path, doc, _ = calibrated
+    out = config.load(cfg_path).output.dir
+    for f in ("calibration.yaml", "calibrated.urdf", "objects.csv", "report.html", "correlation.png",
+              "cross_camera_per_scene.png", "scene3d.png", "residuals.png", "estimates.png"):
+        assert (out / f).is_file(), f
+    assert doc["cross_camera"]["after"]["median"] < doc["cross_camera"]["before"]["median"] / 3
+    assert doc["inputs"]["urdf"]["sha256"] and len(doc["inputs"]["bags"]) == 8
+    assert doc["fg_calib_version"]
+    n = len(doc["covariance"]["names"])
+    cov = np.array(doc["covariance"]["matrix"])
+    assert cov.shape == (n, n) and np.allclose(cov, cov.T)
+    rows = (out / "objects.csv").read_text().splitlines()
+    assert rows[0] == "scene,landmark,label,x,y,z,sigma,views_chest,views_arm"
+    assert len(rows) - 1 == doc["data"]["landmarks"]
+    # no temp folders left beside the result
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.")]
+
+
+def test_console_script_entry_point(scenario_data):
+    """The installed `fgcalib` command (not just main()) works and reports bad input with exit 2."""
+    exe = Path(sys.executable).with_name("fgcalib")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "fg_calib.cli"]
+    res = subprocess.run(cmd + ["run", str(scenario_data / "nope.yaml")], capture_output=True, text=True)
+    assert res.returncode == 2
+    assert res.stderr.strip().startswith("error:") and "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
