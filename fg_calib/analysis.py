@@ -10,12 +10,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import gtsam
 import numpy as np
 
 from fg_calib.graph.build import Problem
-from fg_calib.graph.params import ParamSpec
+from fg_calib.robot import KinematicTree
 
 NULL_RELATIVE = 1e-7  # eigenvalue / largest eigenvalue below this: a null direction of the data
 NULL_ABSOLUTE = 1e-4  # or data sigma more than 100x the prior sigma along it
@@ -39,6 +40,24 @@ class Direction:
     eigenvalue: float  # data information in prior units
     sigma_ratio: float  # posterior sigma / prior sigma along the direction
     note: str
+
+    @property
+    def suggestion(self) -> str:
+        """What the user can do about it, in their parameter names."""
+        main = [n for n, c in self.components.items() if abs(c) >= 0.3] or list(self.components)[:1]
+        if self.note.startswith("structural"):
+            angle = next((n for n in self.components if n.endswith(".angle")), "the angle offset")
+            return f"lock {angle} (remove it from parameters): the camera mount then carries it exactly"
+        if "affects no camera" in self.note:
+            joints = sorted({n.rsplit(".", 1)[0] for n in main})
+            return f"remove {', '.join(joints)} from parameters: no camera's chain passes through it"
+        return ("lock one of " + ", ".join(main) + " (drop that axis from 'free' or that angle offset), or add "
+                "data that separates them: more varied arm poses, objects in other regions")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"direction": self.text, "components": {k: round(v, 6) for k, v in self.components.items()},
+                "eigenvalue": self.eigenvalue, "sigma_ratio": self.sigma_ratio, "note": self.note,
+                "suggestion": self.suggestion}
 
     @property
     def text(self) -> str:
@@ -99,7 +118,7 @@ def data_residuals(problem: Problem, values: gtsam.Values) -> np.ndarray:
     """Whitened residual vectors (n_obs, 3) of the observation factors, without the robust weights."""
     out = np.zeros((len(problem.observations), 3))
     for i in range(problem.data_graph.size()):
-        f = problem.data_graph.at(i)
+        f: Any = problem.data_graph.at(i)  # a CustomFactor (stubs type it as NonlinearFactor)
         out[i] = problem.noise_sqrt_info[i] @ f.unwhitenedError(values)
     return out
 
@@ -183,13 +202,37 @@ def schur_information(problem: Problem, values: gtsam.Values, axes: Sequence[Axi
     return 0.5 * (info + info.T), rows_m
 
 
-def observability(problem: Problem, values: gtsam.Values, post: Posterior | None = None) -> Observability:
+def absorbing_mounts(problem: Problem, tree: KinematicTree) -> dict[str, str]:
+    """Angle offsets that a free-rotation mount always absorbs: angle joint -> mount joint.
+
+    A mount whose origin offset frees roll, pitch and yaw, with no movable joint between it and a
+    joint J, can reproduce any rotation about J's axis: no data separates J's offset from it.
+    """
+    angles = {s.joint for s in problem.specs if s.kind == "angle"}
+    out = {}
+    for s in problem.specs:
+        if s.kind != "origin" or not {"roll", "pitch", "yaw"} <= set(s.free):
+            continue
+        link = tree.joints[s.joint].parent
+        while link != tree.root:
+            j = tree.parent_joint(link)
+            if j.movable:
+                if j.name in angles:
+                    out[j.name] = s.joint
+                break
+            link = j.parent
+    return out
+
+
+def observability(problem: Problem, values: gtsam.Values, post: Posterior | None = None,
+                  tree: KinematicTree | None = None) -> Observability:
     axes = calibration_axes(problem)
     info, m = schur_information(problem, values, axes)
     d = np.array([a.prior_sigma for a in axes])
     scaled = d[:, None] * info * d[None, :]
     w, v = np.linalg.eigh(scaled)
     wmax = float(w.max()) if len(w) else 0.0
+    structural = absorbing_mounts(problem, tree) if tree is not None else {}
     no_effect = []
     present = set()
     for i in range(problem.data_graph.size()):
@@ -198,7 +241,8 @@ def observability(problem: Problem, values: gtsam.Values, post: Posterior | None
         if s.key not in present:
             no_effect.append(s.name)
     cov_s = None if post is None else post.covariance / np.outer(d, d)
-    unobs, weak = [], []
+    unobs: list[Direction] = []
+    weak: list[Direction] = []
     for i in range(len(w)):
         vec = v[:, i]
         vec = vec * np.sign(vec[np.argmax(np.abs(vec))])
@@ -208,8 +252,15 @@ def observability(problem: Problem, values: gtsam.Values, post: Posterior | None
         null = w[i] < max(NULL_RELATIVE * wmax, NULL_ABSOLUTE)
         if null or w[i] < WEAK:
             names = {n.split(".")[0] for n in comps if abs(comps[n]) >= COMPONENT_MIN}
+            names_all = {n for n in comps if abs(comps[n]) >= 0.3}
             if names and names <= set(no_effect):
                 note = "affects no camera: the joint is on no camera's chain"
+            elif null and structural and any(
+                    f"{j}.angle" in names_all and any(f"{m}.{r}" in names_all for r in ("roll", "pitch", "yaw"))
+                    for j, m in structural.items()):
+                joint, mount = next((j, m) for j, m in structural.items() if f"{j}.angle" in names_all)
+                note = (f"structural: the free rotation of {mount}'s mount absorbs {joint}'s angle offset "
+                        "(no data can separate them); the prior decides the split")
             elif null:
                 note = "the data cannot determine this combination; the prior decides it"
             else:
@@ -249,5 +300,5 @@ class Stats:
 
 def residual_norms(problem: Problem, values: gtsam.Values) -> np.ndarray:
     """Per observation, the residual length in metres (unwhitened)."""
-    return np.array([np.linalg.norm(problem.data_graph.at(i).unwhitenedError(values))
-                     for i in range(problem.data_graph.size())])
+    factors: list[Any] = [problem.data_graph.at(i) for i in range(problem.data_graph.size())]
+    return np.array([np.linalg.norm(f.unwhitenedError(values)) for f in factors])

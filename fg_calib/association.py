@@ -90,7 +90,7 @@ def associate(data: Dataset, tree: KinematicTree, surface_offset: float | str,
             if len(cams) < 2:
                 dropped["objects seen by one camera only"] += 1
                 continue
-            weights = Counter()
+            weights: Counter[str] = Counter()
             for k in group:
                 weights[vs[k].label] += vs[k].n
             label = weights.most_common(1)[0][0]

@@ -94,8 +94,7 @@ def _print_summary(run, doc, out_dir: Path, quiet: bool) -> None:
         con.print("[bold yellow]warning:[/] the data cannot determine these directions (the prior decides them):")
         for u in doc["unobservable"]:
             con.print(f"  {u['direction']}  ({u['note']})")
-        con.print("  lock one parameter of each (remove the axis from 'free'), or record more varied arm "
-                  "poses / objects in other regions of the workspace")
+            con.print(f"    -> {u['suggestion']}")
     con.print(f"wrote {out_dir}/calibration.yaml, calibrated.urdf, objects.csv, report.html")
 
 
@@ -161,6 +160,8 @@ def _print_observability(obs, con) -> None:
         con.print("[bold yellow]unobservable directions[/] (the prior alone decides them):")
         for u in unobs:
             con.print(f"  {u['direction']}   [{u['note']}]")
+            if "suggestion" in u:
+                con.print(f"    -> {u['suggestion']}")
     else:
         con.print("every configured parameter axis is observable from this data")
     for u in obs.get("weakly_observable", []):
@@ -241,6 +242,9 @@ def cmd_recalibrate(args: argparse.Namespace) -> int:
     if args.check and args.keep_covariance:
         raise recalibrate.RecalibrationError("--check tests the earlier calibration as it is: "
                                              "do not combine it with --keep-covariance")
+    out_dir = Path(args.out) if args.out else cfg.output.dir
+    if not args.check:
+        recalibrate.check_options(free, args.keep_covariance, out_dir, Path(args.parent))
     with _progress(not args.quiet) as progress:
         session, freed = recalibrate.open_session(cfg, Path(args.parent), free, progress)
     if args.check:
@@ -254,7 +258,6 @@ def cmd_recalibrate(args: argparse.Namespace) -> int:
         if args.out and not args.quiet:
             _console().print(f"wrote {path}")
         return EXIT_OK
-    out_dir = Path(args.out) if args.out else cfg.output.dir
     if args.keep_covariance:
         run = recalibrate.recalibrate_keep_covariance(session, freed)
     else:

@@ -113,19 +113,14 @@ class Inspection:
         return asdict(self)
 
 
-def _direction_dict(d: analysis.Direction) -> dict[str, Any]:
-    return {"direction": d.text, "components": d.components, "eigenvalue": d.eigenvalue,
-            "sigma_ratio": d.sigma_ratio, "note": d.note}
-
-
 def observability_report(prep, problem, values) -> dict[str, Any]:
     post = analysis.posterior(problem, values)
-    obs = analysis.observability(problem, values, post)
+    obs = analysis.observability(problem, values, post, prep.tree)
     return {
         "axes": [a.name for a in obs.axes],
         "eigenvalues": [float(w) for w in obs.eigenvalues],
-        "unobservable": [_direction_dict(d) for d in obs.unobservable],
-        "weakly_observable": [_direction_dict(d) for d in obs.weak],
+        "unobservable": [d.as_dict() for d in obs.unobservable],
+        "weakly_observable": [d.as_dict() for d in obs.weak],
         "no_effect": obs.no_effect,
         "indices": obs.indices,
         "posterior_sigma": dict(zip([a.name for a in post.axes], map(float, post.sigma))),

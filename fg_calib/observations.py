@@ -23,6 +23,9 @@ from fg_calib.config import Config
 from fg_calib.robot import KinematicTree
 
 
+TRACK_RADIUS_MIN = 0.02  # m: a still camera's frames of one object lie within this of their mean
+
+
 class DataError(Exception):
     """The recorded data cannot be used as configured (unknown frames, no joint states, ...)."""
 
@@ -128,7 +131,7 @@ def camera_chains(cfg: Config, tree: KinematicTree) -> list[CameraChain]:
     return out
 
 
-def _joint_samples_from_record(rec: JointState | TfEdge, tree: KinematicTree, source: str,
+def _joint_samples_from_record(rec: JointState | TfEdge | DetectionArray, tree: KinematicTree, source: str,
                                edge_joint: Mapping[tuple[str, str], str],
                                samples: dict[str, list[tuple[float, float]]]) -> None:
     if source == "joint_states" and isinstance(rec, JointState):
@@ -136,9 +139,9 @@ def _joint_samples_from_record(rec: JointState | TfEdge, tree: KinematicTree, so
             if name in samples:
                 samples[name].append((rec.stamp, float(value)))
     elif source == "tf" and isinstance(rec, TfEdge) and not rec.static:
-        name = edge_joint.get((rec.parent, rec.child))
-        if name is not None:
-            samples[name].append((rec.stamp, tree.joint_position_from_edge(tree.joints[name], rec.transform)))
+        joint = edge_joint.get((rec.parent, rec.child))
+        if joint is not None:
+            samples[joint].append((rec.stamp, tree.joint_position_from_edge(tree.joints[joint], rec.transform)))
 
 
 def read_joint_tracks(path: Path, cfg: Config, tree: KinematicTree, joints: Sequence[str]) -> JointTracks:
@@ -241,6 +244,8 @@ def load_dataset(cfg: Config, tree: KinematicTree,
     scenes: list[Scene] = []
     views: list[View] = []
     bag_list = cfg.bag_paths()
+    # frames of one still object scatter by the detector's per-frame noise only (mm to a few cm)
+    track_radius = max(0.5 * cfg.association.gate, TRACK_RADIUS_MIN)
     for b, (path, bag_cfg) in enumerate(bag_list):
         cb = None if progress is None else (lambda d, t, p=path: progress(str(p.name), d, t))
         dets, tracks = read_bag_detections(path, b, cfg, tree, cams, dropped, cb)
@@ -276,7 +281,7 @@ def load_dataset(cfg: Config, tree: KinematicTree,
                 for g in np.unique(seg):
                     idx_g = idx_s[seg == g]
                     q_g = q_s[seg == g].mean(axis=0)
-                    for tr in tracks_in_segment(list(idx_g), stamps, z, cfg.association.gate / 2):
+                    for tr in tracks_in_segment(list(idx_g), stamps, z, track_radius):
                         if len(tr) < cfg.association.min_detections:
                             dropped[f"{cam.name}: tracks with fewer than {cfg.association.min_detections} "
                                     "detections (flicker or false positive)"] += 1

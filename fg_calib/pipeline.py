@@ -102,7 +102,7 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
     result = solve(graph, problem.initial, cfg.solver, progress) if solver is None else solver(problem)
     t2 = time.perf_counter()
     post = analysis.posterior(problem, result.values)
-    obs = analysis.observability(problem, result.values, post)
+    obs = analysis.observability(problem, result.values, post, prep.tree)
     t3 = time.perf_counter()
     offsets = offsets_from(result.values, prep.specs)
     radii = radii_from(problem, result.values)
@@ -138,11 +138,6 @@ def parameter_table(run: RunResult) -> dict[str, dict[str, Any]]:
     return out
 
 
-def _direction(d: analysis.Direction) -> dict[str, Any]:
-    return {"direction": d.text, "components": {k: round(v, 6) for k, v in d.components.items()},
-            "eigenvalue": d.eigenvalue, "sigma_ratio": d.sigma_ratio, "note": d.note}
-
-
 def _stats(x: np.ndarray) -> dict[str, float]:
     return vars(analysis.Stats.of(x))
 
@@ -170,8 +165,8 @@ def calibration_document(run: RunResult) -> dict[str, Any]:
     doc.update({
         "covariance": {"names": names, "matrix": run.posterior.covariance},
         "correlation": {"names": names, "matrix": np.round(run.posterior.correlation, 6)},
-        "unobservable": [_direction(d) for d in run.observability.unobservable],
-        "weakly_observable": [_direction(d) for d in run.observability.weak],
+        "unobservable": [d.as_dict() for d in run.observability.unobservable],
+        "weakly_observable": [d.as_dict() for d in run.observability.weak],
         "observability": {"eigenvalues": run.observability.eigenvalues, **run.observability.indices,
                           "no_effect": run.observability.no_effect,
                           "covariance_method": run.posterior.method},

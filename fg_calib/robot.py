@@ -143,6 +143,9 @@ class KinematicTree:
             raise RobotError(self._unknown("joint", name, where))
         return self.joints[name]
 
+    def parent_joint(self, link: str) -> Joint:
+        return self._parent_joint[link]
+
     def path_from_root(self, frame: str) -> list[Joint]:
         """Joints from the URDF root down to ``frame``, in order."""
         chain: list[Joint] = []

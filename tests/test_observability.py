@@ -16,7 +16,7 @@ def tree():
 
 def _analyse(tree, cfg, scenes, truth=Offsets(), rng=None):
     problem, _ = synth_problem(tree, cfg, scenes, truth, rng)
-    return problem, analysis.observability(problem, problem.initial)
+    return problem, analysis.observability(problem, problem.initial, tree=tree)
 
 
 def _null_basis(obs):
@@ -101,6 +101,8 @@ def test_thesis_parameter_set_has_one_gauge_and_honest_sigmas(tree):
     # joint 6 turns about end_link's x axis = the arm camera's x axis (mount rpy 0): roll absorbs it
     assert "arm_camera_joint.roll" in big
     assert all(n.startswith(("joint6", "arm_camera_joint")) for n, c in d.items() if abs(c) > 0.05)
+    assert obs.unobservable[0].note.startswith("structural")
+    assert obs.unobservable[0].suggestion.startswith("lock joint6.angle")
 
     # Monte Carlo: 30 noise draws, each solved from zero
     estimates, post, info = [], None, None

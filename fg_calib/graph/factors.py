@@ -101,6 +101,7 @@ def observation_factor(noise: gtsam.noiseModel.Base, landmark_key: int, model: C
         r, dl, dterms, drho = observation_residual(model, values.atPoint3(landmark_key), rho, z, values,
                                                    H is not None)
         if H is not None:
+            assert dl is not None and drho is not None
             H[0] = dl
             for i, d in enumerate(dterms):
                 H[1 + i] = d

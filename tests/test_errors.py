@@ -1,0 +1,145 @@
+"""Bad input through the CLI: exit 2, one `error:` line naming the problem, no traceback, no output."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from fg_calib.bags import BagWriter
+from fg_calib.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMO = ROOT / "configs" / "demo.yaml"
+
+
+def _demo_config(tmp_path: Path, **changes) -> Path:
+    data = yaml.safe_load(DEMO.read_text())
+    data["robot"]["urdf"] = str((DEMO.parent / data["robot"]["urdf"]).resolve())
+    data["bags"] = [{"path": str((DEMO.parent / "../data/demo/sim/scenes/scene_00[0-2].bag").resolve())}]
+    data["output"] = {"dir": str(tmp_path / "out")}
+    for key, value in changes.items():
+        if callable(value):
+            value(data)
+        else:
+            data[key] = value
+    path = tmp_path / "config.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _bag(tmp_path: Path, name: str, positions=None, topic="/yolo_chest_detection") -> Path:
+    path = tmp_path / name
+    with BagWriter(path, "ros1") as w:
+        if positions is not None:
+            w.write_joint_state(1.0, [f"joint{i}" for i in range(1, 7)], np.zeros(6))
+            w.write_detections(topic, 1.0, "chest_camera_link", ["apple"] * len(positions),
+                               np.asarray(positions, dtype=np.float64))
+    return path
+
+
+def _expect_error(capsys, tmp_path, argv, *needles):
+    code = main(argv)
+    err = capsys.readouterr().err.strip()
+    assert code == 2, err
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    assert "Traceback" not in err
+    for n in needles:
+        assert n in lines[0], f"{n!r} not in {lines[0]!r}"
+    assert not (tmp_path / "out").exists()  # nothing half-written
+    return lines[0]
+
+
+def test_missing_config(capsys, tmp_path):
+    _expect_error(capsys, tmp_path, ["run", str(tmp_path / "nope.yaml")], "nope.yaml", "does not exist")
+
+
+def test_missing_urdf(capsys, tmp_path):
+    cfg = _demo_config(tmp_path, robot={"urdf": "missing.urdf"})
+    _expect_error(capsys, tmp_path, ["run", str(cfg)], "missing.urdf", "does not exist", "robot.urdf")
+
+
+def test_missing_bag(capsys, tmp_path):
+    cfg = _demo_config(tmp_path, bags=[{"path": "gone/*.bag"}])
+    _expect_error(capsys, tmp_path, ["run", str(cfg)], "bags[0].path", "gone/*.bag")
+
+
+def test_unknown_key(capsys, tmp_path):
+    cfg = _demo_config(tmp_path, solver={"methd": "dogleg"})
+    _expect_error(capsys, tmp_path, ["run", str(cfg)], "solver.methd", "did you mean 'method'")
+
+
+def test_unknown_joint(capsys, tmp_path):
+    cfg = _demo_config(tmp_path, parameters=[{"joints": ["joint1", "joint7"], "offset": "angle"}])
+    _expect_error(capsys, tmp_path, ["run", str(cfg)], "parameters[0]", "'joint7'", "did you mean")
+
+
+def test_angle_offset_on_fixed_joint(capsys, tmp_path):
+    cfg = _demo_config(tmp_path, parameters=[{"joint": "chest_camera_joint", "offset": "angle"}])
+    _expect_error(capsys, tmp_path, ["run", str(cfg)], "chest_camera_joint", "offset: origin")
+
+
+def test_unknown_frame(capsys, tmp_path):
+    cfg = _demo_config(tmp_path, cameras=[{"name": "chest", "frame": "chest_cam", "topic": "/yolo_chest_detection"},
+                                          {"name": "arm", "frame": "arm_camera_link", "topic": "/yolo_arm_detection"}])
+    _expect_error(capsys, tmp_path, ["run", str(cfg)], "cameras[0].frame", "'chest_cam'", "did you mean")
+
+
+def test_camera_topic_absent(capsys, tmp_path):
+    cfg = _demo_config(tmp_path, cameras=[{"name": "chest", "frame": "chest_camera_link", "topic": "/yolo_chest"},
+                                          {"name": "arm", "frame": "arm_camera_link", "topic": "/yolo_arm_detection"}])
+    line = _expect_error(capsys, tmp_path, ["run", str(cfg)], "'/yolo_chest'", "scene_000.bag")
+    assert "/yolo_chest_detection" in line  # lists what the bag has
+
+
+def test_empty_bag(capsys, tmp_path):
+    bag = _bag(tmp_path, "empty.bag")
+    cfg = _demo_config(tmp_path, bags=[{"path": str(bag)}])
+    _expect_error(capsys, tmp_path, ["run", str(cfg)], "empty.bag")
+
+
+def test_corrupt_bag(capsys, tmp_path):
+    bag = tmp_path / "corrupt.bag"
+    bag.write_bytes(b"#ROSBAG V2.0\n" + bytes(range(256)) * 4)
+    cfg = _demo_config(tmp_path, bags=[{"path": str(bag)}])
+    _expect_error(capsys, tmp_path, ["run", str(cfg)], "corrupt.bag")
+
+
+def test_nan_detection(capsys, tmp_path):
+    bag = _bag(tmp_path, "nan.bag", [[0.5, 0.0, 0.1], [np.nan, 0.1, 0.2]])
+    cfg = _demo_config(tmp_path, bags=[{"path": str(bag)}],
+                       cameras=[{"name": "chest", "frame": "chest_camera_link", "topic": "/yolo_chest_detection"},
+                                {"name": "arm", "frame": "arm_camera_link", "topic": "/yolo_chest_detection"}])
+    _expect_error(capsys, tmp_path, ["run", str(cfg)], "nan.bag", "/yolo_chest_detection")
+
+
+def test_no_object_seen_by_two_cameras(capsys, tmp_path):
+    cfg = _demo_config(tmp_path, association={"gate": 1e-6})
+    _expect_error(capsys, tmp_path, ["run", str(cfg)], "no object was seen by two cameras", "association.gate")
+
+
+def test_output_dir_holding_an_input(capsys, tmp_path):
+    cfg = _demo_config(tmp_path)
+    data = yaml.safe_load(cfg.read_text())
+    data["output"] = {"dir": str(tmp_path)}  # the config itself lives there
+    cfg.write_text(yaml.safe_dump(data))
+    code = main(["run", str(cfg), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.startswith("error: ") and "overwrite" in err
+    assert cfg.is_file()
+
+
+def test_inspect_bad_config_and_result_dir(capsys, tmp_path):
+    _expect_error(capsys, tmp_path, ["inspect", str(tmp_path / "nothing.yaml")], "does not exist")
+    (tmp_path / "emptydir").mkdir()
+    _expect_error(capsys, tmp_path, ["inspect", str(tmp_path / "emptydir")], "no calibration.yaml")
+
+
+@pytest.mark.parametrize("bad", ["robot: [", "just a string", "robot: {urdf: x}\nbags: []\ncameras: []\nparameters: []"])
+def test_malformed_config(capsys, tmp_path, bad):
+    path = tmp_path / "bad.yaml"
+    path.write_text(bad)
+    _expect_error(capsys, tmp_path, ["run", str(path)], "bad.yaml")
