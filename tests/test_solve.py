@@ -1,0 +1,119 @@
+"""Solvers, robust kernels and noise models on synthetic data with a known answer."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from fg_calib import analysis, se3
+from fg_calib.config import NoiseConfig
+from fg_calib.graph.factors import view_covariance
+from fg_calib.robot import KinematicTree, Offsets
+from fg_calib.solve import solve
+from tests.synth import ARM, DEMO_URDF, looking_poses, make_config, synth_problem, table_objects
+
+TRUTH = Offsets(origin={"chest_camera_joint": se3.transform(translation=np.array([0.01, -0.02, 0.015])),
+                        "arm_camera_joint": se3.xyz_rpy_to_matrix([0.004, -0.006, 0.008], [0.02, -0.01, 0.015])},
+                angle=dict(zip(ARM[:5], [0.01, -0.02, 0.015, -0.01, 0.02])))
+PARAMS = [{"joint": "chest_camera_joint", "offset": "origin", "free": ["x", "y", "z"]},
+          {"joints": ARM[:5], "offset": "angle"},
+          {"joint": "arm_camera_joint", "offset": "origin"}]
+
+
+@pytest.fixture(scope="module")
+def setup():
+    tree = KinematicTree.load(DEMO_URDF)
+    rng = np.random.default_rng(11)
+    scenes = [(looking_poses(tree, 3, rng), table_objects(rng, 5)) for _ in range(5)]
+    return tree, scenes
+
+
+def _truth_vector(specs):
+    out = []
+    for s in specs:
+        if s.kind == "angle":
+            out.append([TRUTH.angle.get(s.joint, 0.0)])
+        else:
+            import gtsam
+
+            out.append(gtsam.Pose3.Logmap(gtsam.Pose3(TRUTH.origin[s.joint]))[s.tangent])
+    return np.concatenate(out)
+
+
+@pytest.mark.parametrize("method", ["levenberg_marquardt", "dogleg", "gauss_newton"])
+@pytest.mark.parametrize("robust", ["none", "huber", "cauchy"])
+def test_noise_free_data_recovers_truth_exactly(setup, method, robust):
+    tree, scenes = setup
+    # wide priors (the bounds stay the thesis's): a MAP estimate is pulled towards the prior mean by
+    # (posterior/prior variance) x offset, ~5e-5 here with the default sigmas, ~5e-9 with these
+    cfg = make_config(PARAMS, solver={"method": method, "robust": robust},
+                      priors={"translation": 5.0, "rotation": 30.0, "bound_translation": 0.05, "bound_rotation": 0.39})
+    problem, specs = synth_problem(tree, cfg, scenes, TRUTH)
+    res = solve(problem.graph, problem.initial, cfg.solver)
+    est = np.concatenate([s.local(res.values) for s in specs])
+    assert np.abs(est - _truth_vector(specs)).max() < 1e-7
+    assert res.status == "converged"
+
+
+def test_robust_kernel_rejects_a_gross_outlier(setup):
+    """One view shifted by 10 cm (a mis-association the gate let through): Cauchy keeps the estimate
+    near the clean solution, plain least squares does not."""
+    import gtsam
+
+    from fg_calib.graph.build import robust as wrap
+    from fg_calib.graph.factors import observation_factor
+
+    tree, scenes = setup
+    shift = {}
+    for robust in ("none", "cauchy"):
+        cfg = make_config(PARAMS, solver={"robust": robust})
+        est = []
+        for corrupt in (False, True):
+            problem, specs = synth_problem(tree, cfg, scenes, TRUTH, np.random.default_rng(5))
+            if corrupt:
+                lm, _ = problem.observations[0]
+                z = _view_z(problem, 0) + np.array([0.1, 0.0, 0.0])
+                noise = wrap(gtsam.noiseModel.Gaussian.Covariance(view_covariance(cfg.noise, z, 10)), robust, 2.0)
+                problem.data_graph.replace(0, observation_factor(noise, problem.landmark_keys[lm],
+                                                                 problem.chains[0], z, 0.0))
+            res = solve(problem.graph, problem.initial, cfg.solver)
+            est.append(np.concatenate([s.local(res.values) for s in specs]))
+        shift[robust] = np.abs(est[1] - est[0]).max()
+    assert shift["none"] > 1e-3
+    assert shift["cauchy"] < 0.1 * shift["none"]
+
+
+def _view_z(problem, i):
+    """The noisy measurement of observation i, recovered from the factor (h(x0) − r(x0) = z)."""
+    from fg_calib.graph.factors import chain_pose
+
+    f = problem.data_graph.at(i)
+    t, _ = chain_pose(problem.chains[i], problem.initial)
+    lm = problem.initial.atPoint3(f.keys()[0])
+    h = t[:3, :3].T @ (lm - t[:3, 3])
+    return h - np.asarray(f.unwhitenedError(problem.initial))
+
+
+def test_isotropic_noise_model():
+    noise = NoiseConfig(model="isotropic", sigma=0.004, view_sigma=0.001)
+    cov = view_covariance(noise, np.array([0.3, 0.4, 1.2]), 16)
+    assert np.allclose(cov, (0.004**2 / 16 + 0.001**2) * np.eye(3))
+
+
+def test_variance_factor_scales_sigmas_when_noise_is_underestimated(setup):
+    tree, scenes = setup
+    true_cfg = make_config(PARAMS)
+    # data drawn with 3x the configured noise: the variance factor must be ~9 and the sigmas scaled
+    loud = dataclasses.replace(true_cfg, noise=dataclasses.replace(true_cfg.noise, sigma_lateral=0.009,
+                                                                   range_a=0.006, range_b=0.012, view_sigma=0.006))
+    from tests.synth import synth_dataset
+    from fg_calib.graph import build_problem, parameter_specs
+
+    data, assoc = synth_dataset(tree, loud, scenes, TRUTH, np.random.default_rng(9))
+    specs = parameter_specs(true_cfg, tree)
+    problem = build_problem(true_cfg, tree, data, assoc, specs)
+    res = solve(problem.graph, problem.initial, true_cfg.solver)
+    post = analysis.posterior(problem, res.values)
+    assert 6.0 < post.variance_factor < 12.0
+    unscaled = dataclasses.replace(post, covariance=post.covariance / post.variance_factor)
+    assert np.allclose(post.sigma / unscaled.sigma, np.sqrt(post.variance_factor))
