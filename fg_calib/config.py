@@ -187,6 +187,10 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
         return {str(k): _convert(v, item, f"{where}.{k}") for k, v in value.items()}
     if is_dataclass(tp):
         return _dataclass(value, tp, where)
+    if tp is bool:
+        if not isinstance(value, bool):
+            _fail(where, f"expected true or false, got {value!r}")
+        return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             _fail(where, f"expected a number, got {value!r}")

@@ -18,7 +18,9 @@ Three modes, all on the bags of CONFIG (the *new* data) and an earlier ``calibra
   full covariance over every free axis) becomes one joint Gaussian prior over all parameters
   (graph/priors.py), replacing the per-parameter priors (the barriers stay, on the totals). Joints
   named with ``--free`` drop out of it and get their configured prior around the earlier estimate
-  instead (use it for a link that may have moved). Class radii keep their configured priors.
+  instead (use it for a link that may have moved). Class radii keep their configured priors. The
+  earlier covariance enters without its variance-factor inflation (the new result applies the new
+  variance factor, so the inflation is not compounded).
 * **check** (``--check``): a change detector. With the earlier parameters fixed, only the landmarks
   are solved on the new data, and the whitened residuals are tested: χ² with
   dof = 3·observations − 3·landmarks (− estimated class radii), divided by the parent's variance
@@ -113,6 +115,29 @@ def _origin_matrix(est: Any, where: str) -> np.ndarray:
                                  np.array([est[a] for a in AXES[3:]], dtype=np.float64))
 
 
+def _check_same_urdf(doc: dict[str, Any], tree: KinematicTree, specs: Sequence[ParamSpec], where: str) -> None:
+    """The earlier offsets are corrections of the URDF that result was calibrated against: refuse a config
+    URDF whose calibrated joints differ from it (e.g. the earlier calibrated.urdf, which would apply the
+    offsets twice). Unchecked when that URDF is no longer on disk."""
+    urdf = ((doc.get("inputs") or {}).get("urdf") or {})
+    if tree.path is None or urdf.get("sha256") in (None, export.sha256_path(tree.path)):
+        return
+    earlier = Path(str(urdf.get("path", "")))
+    if not earlier.is_file():
+        return
+    try:
+        other = KinematicTree.load(earlier, tree.base_frame)
+    except Exception:  # noqa: BLE001 - an unreadable old file: nothing to compare against
+        return
+    for s in specs:
+        j = other.joints.get(s.joint)
+        if j is None or not np.allclose(j.origin, tree.joints[s.joint].origin, atol=1e-12):
+            raise RecalibrationError(
+                f"{where} corrects the URDF {earlier}, but the config's robot.urdf {tree.path} has another origin "
+                f"for {s.joint}: the earlier offsets would not fit it (if it is the earlier calibrated.urdf, they "
+                "would be applied twice); set robot.urdf to the URDF the earlier run used")
+
+
 def load_parent(result_dir: Path, tree: KinematicTree, specs: Sequence[ParamSpec]) -> Parent:
     """Read an earlier result and check that it is for this robot and this parameter set."""
     result_dir = Path(result_dir)
@@ -128,6 +153,7 @@ def load_parent(result_dir: Path, tree: KinematicTree, specs: Sequence[ParamSpec
     if robot.get("base_frame", tree.base_frame) != tree.base_frame:
         raise RecalibrationError(f"{where} was calibrated in base frame {robot.get('base_frame')!r}, the config "
                                  f"uses {tree.base_frame!r}: set robot.base_frame to match")
+    _check_same_urdf(doc, tree, specs, where)
     params = doc["parameters"]
     if not isinstance(params, dict):
         raise RecalibrationError(f"{where}: 'parameters' is not a mapping")
@@ -405,7 +431,10 @@ def recalibrate_keep_covariance(session: Session, freed: Sequence[str] = (),
     # the earlier covariance is in the tangent space at its estimate (Δ·Exp(ε)); the prior is in local
     # coordinates l = Logmap(Δ): Σ_l = J Σ_ε Jᵀ with J = ∂l/∂ε (needed: near-null directions with large
     # sigma would otherwise leak into the well-determined ones)
-    cov = parent.covariance(axis_names(kept)) if kept else np.zeros((0, 0))
+    # The earlier covariance was scaled by max(1, its variance factor); the prior uses it unscaled (the
+    # earlier information in noise-model units), and the new result is scaled by the new variance
+    # factor as usual, so the scaling is not applied twice (same data twice: sigma / sqrt(2) exactly).
+    cov = parent.covariance(axis_names(kept)) / max(1.0, parent.variance_factor) if kept else np.zeros((0, 0))
     jac = scipy.linalg.block_diag(*[_local_jacobian(s, parent) for s in kept]) if kept else np.zeros((0, 0))
     cov = jac @ cov @ jac.T
     try:

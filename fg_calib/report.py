@@ -111,8 +111,13 @@ def _scene3d(run: "RunResult", path: Path) -> None:
             if key in seen:
                 continue
             seen.add(key)
-            t = prep.tree.fk(cam.frame, dict(zip(cam.joints, v.q)), run.offsets)
+            q = dict(zip(cam.joints, v.q))
+            t = prep.tree.fk(cam.frame, q, run.offsets)
             ax.scatter(*t[:3, 3], s=20, marker="^", c=f"C{c}")
+            # the kinematic chain to the camera: one polyline through every joint frame
+            chain = np.array([[0.0, 0.0, 0.0]] + [prep.tree.fk(j.child, q, run.offsets)[:3, 3]
+                                                  for j in prep.tree.chain(cam.frame)])
+            ax.plot(chain[:, 0], chain[:, 1], chain[:, 2], c="grey", lw=0.6, alpha=0.6)
             ax.plot(*np.stack([t[:3, 3], t[:3, 3] + 0.1 * t[:3, 0]]).T, c=f"C{c}", lw=1)
     ax.scatter(0, 0, 0, c="k", s=30, label=prep.tree.base_frame)
     ax.set_xlabel("x (m)")

@@ -187,7 +187,7 @@ class NoiseSpec:
 
 @dataclass(frozen=True)
 class DetectorSpec:
-    surface: Literal[True, False] = True  # report the surface point facing the camera (else the centre)
+    surface: bool = True  # report the surface point facing the camera (else the centre)
     drop: float = 0.0  # probability that a visible object is missed in a frame
     label_flip: float = 0.0  # probability that a detection carries another class's label
     false_positive: float = 0.0  # probability per frame per camera of one spurious detection
@@ -200,7 +200,7 @@ class OutputSpec:
     storage: Literal["ros1", "sqlite3", "mcap"] = "ros1"
     detection_msg: Literal["thesis", "vision_msgs"] = "thesis"
     thesis_package: str = "yolo_msgs"
-    header: Literal[True, False] = True  # thesis message with a std_msgs/Header
+    header: bool = True  # thesis message with a std_msgs/Header
     bags: Literal["per_scene", "single"] = "per_scene"
     scene_gap: float = 1.0  # s, written into config.yaml; `single` bags leave longer gaps
 
@@ -407,9 +407,7 @@ def parse_scenario(data: Any, source: Path | None = None) -> Scenario:
         sc = Scenario(**{**{f: getattr(sc, f) for f in sc.__dataclass_fields__},
                          "truth": truth, "calibrate": calibrate, "source": source, "base_dir": base,
                          "robot": RobotSpec(base / sc.robot.urdf, sc.robot.base_frame),
-                         "output": OutputSpec(**{**sc.output.__dict__, "dir": base / sc.output.dir,
-                                                 "header": bool(sc.output.header)}),
-                         "detector": DetectorSpec(**{**sc.detector.__dict__, "surface": bool(sc.detector.surface)})})
+                         "output": OutputSpec(**{**sc.output.__dict__, "dir": base / sc.output.dir})})
         _check_ranges(sc)
     except ConfigError as err:
         raise SimError(f"{name}: {err}") from None

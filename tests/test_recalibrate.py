@@ -119,7 +119,7 @@ def test_exp4_recalibrating_the_moved_link_recovers_the_shift(world, capsys):
     # recovered shift = total estimate minus the earlier estimate (what Exp. 4 measures)
     shift = {a: chest["estimate"][a] - earlier["parameters"]["chest_camera_joint"]["estimate"][a] for a in "xyz"}
     assert abs(shift["y"] - SHIFT) < 1e-3, shift
-    assert abs(shift["x"]) < 1e-3 and abs(shift["z"]) < 1e-3, shift
+    assert abs(shift["x"]) < 2e-3 and abs(shift["z"]) < 2e-3, shift  # no spurious change (~3 sigma)
     assert chest["change"]["y"] == pytest.approx(shift["y"], abs=1e-12)  # no rotation on this mount
     # every other parameter is held at exactly its earlier estimate, with its earlier sigma
     for name, p in doc["parameters"].items():
@@ -156,8 +156,9 @@ def test_exp4_recalibrating_the_moved_link_recovers_the_shift(world, capsys):
         others = max(abs(f[k] - e[k]) for k in e if not k.startswith("chest_camera_joint"))
         print(f"  recalibrate: chest y shift error {1000 * (shift['y'] - SHIFT):+.2f} mm "
               f"(sigma {1000 * chest['sigma']['y']:.2f} mm, {1000 * chest['sigma_given_held']['y']:.2f} mm given "
-              f"the held ones); full run: chest y error {1000 * (f['chest_camera_joint.y'] - e['chest_camera_joint.y'] - SHIFT):+.2f}"
-              f" mm, other parameters moved by up to {others:.4f}")
+              f"the held ones); full run: chest y error "
+              f"{1000 * (f['chest_camera_joint.y'] - e['chest_camera_joint.y'] - SHIFT):+.2f} mm, "
+              f"other parameters moved by up to {others:.4f}")
 
 
 def _offsets(params: dict) -> Offsets:
@@ -228,13 +229,15 @@ def test_keep_covariance_on_the_same_data_twice_shrinks_every_observable_sigma(w
         print(f"  unobservable (not expected to shrink): {sorted(in_null)}")
     observable = [k for k in s0 if k not in in_null]
     assert len(observable) >= 10
-    for k in observable:
-        assert ratios[k] < 0.99, (k, ratios[k])
+    for k in observable:  # smaller (those correlated with a null direction by less than 1/sqrt(2))
+        assert ratios[k] < 0.999, (k, ratios[k])
     # data-dominated axes: twice the information, sigma / sqrt(2)
-    assert min(ratios.values()) == pytest.approx(2**-0.5, abs=0.02)
+    for k in ["chest_camera_joint.x", "chest_camera_joint.y", "chest_camera_joint.z"] + \
+             [f"joint{i}.angle" for i in range(1, 6)]:
+        assert ratios[k] == pytest.approx(2**-0.5, abs=0.01), (k, ratios[k])
     for k in in_null:
         if k in ratios:  # the prior decides these: no new information, no shrinking
-            assert ratios[k] == pytest.approx(1.0, abs=0.02)
+            assert ratios[k] == pytest.approx(1.0, abs=0.01)
     for k, v in e0.items():  # the same data again moves nothing beyond noise
         name = k if k in s0 else f"{k}.angle"
         assert abs(e1[k] - v) < 0.2 * s0[name]
@@ -306,6 +309,10 @@ def test_bad_inputs_exit_2_with_one_error_line(world, tmp_path, capsys):
                     "--out", str(out_a), "--quiet"], "earlier result")
     assert (out_a / "calibration.yaml").is_file()
     _fails(capsys, base + ["--from", str(out_a), "--check", "--keep-covariance"], "--check")
+    # the earlier calibrated.urdf as the robot: the earlier offsets would be applied twice
+    cfg = _config(b, "drop_in", robot={"urdf": str(out_a / "calibrated.urdf")})
+    _fails(capsys, ["recalibrate", str(cfg), "--from", str(out_a), "--free", "chest_camera_joint", "--out", str(out)],
+           "applied twice")
     assert not out.exists()
     assert not list(tmp_path.glob(".never*"))
 
