@@ -131,40 +131,60 @@ def variance_factor(problem: Problem, values: gtsam.Values) -> tuple[float, int]
 
 
 def posterior(problem: Problem, values: gtsam.Values) -> Posterior:
-    """Covariance of the calibration axes from gtsam.Marginals on the full graph (with priors)."""
+    """Covariance of the calibration axes on the full graph (with priors).
+
+    gtsam.Marginals when the data fit their noise model (variance factor ≤ 1). When the residuals
+    say the noise was underestimated (variance factor > 1), the *data* information is divided by the
+    variance factor before inverting (dense), so the error bars of observable directions grow by
+    √factor while directions only the prior decides keep the prior's sigma.
+    """
     axes = calibration_axes(problem)
     keys = list(dict.fromkeys(a.key for a in axes))
     dims = _key_dims(values, keys)
     offset, pos = {}, 0
     for k in keys:
         offset[k], pos = pos, pos + dims[k]
-    try:
-        marg = gtsam.Marginals(problem.graph, values)
-        joint = marg.jointMarginalCovariance(gtsam.KeyVector(keys))
-        full = np.zeros((pos, pos))
-        for a in keys:
-            for b in keys:
-                full[offset[a]:offset[a] + dims[a], offset[b]:offset[b] + dims[b]] = joint.at(a, b)
-        method = "gtsam.Marginals"
-    except RuntimeError:
-        full = _dense_covariance(problem, values, keys, dims)
-        method = "dense pseudo-inverse (the system is singular; sigmas along null directions are not meaningful)"
-    sel = [offset[a.key] + a.index for a in axes]
-    cov = full[np.ix_(sel, sel)]
     vf, dof = variance_factor(problem, values)
-    scale = max(1.0, vf) if np.isfinite(vf) else 1.0
-    return Posterior(axes, cov * scale, vf, dof, method)
+    if np.isfinite(vf) and vf > 1.0:
+        full = _dense_covariance(problem, values, keys, dims, data_scale=1.0 / vf)
+        method = f"dense inverse with the data information divided by the variance factor {vf:.3g}"
+    else:
+        try:
+            marg = gtsam.Marginals(problem.graph, values)
+            joint = marg.jointMarginalCovariance(gtsam.KeyVector(keys))
+            full = np.zeros((pos, pos))
+            for a in keys:
+                for b in keys:
+                    full[offset[a]:offset[a] + dims[a], offset[b]:offset[b] + dims[b]] = joint.at(a, b)
+            method = "gtsam.Marginals"
+        except RuntimeError:
+            full = _dense_covariance(problem, values, keys, dims)
+            method = "dense pseudo-inverse (singular system: sigmas along null directions are not meaningful)"
+    sel = [offset[a.key] + a.index for a in axes]
+    return Posterior(axes, full[np.ix_(sel, sel)], vf, dof, method)
 
 
-def _dense_covariance(problem: Problem, values: gtsam.Values, keys: list[int], dims: dict[int, int]) -> np.ndarray:
+def _dense_covariance(problem: Problem, values: gtsam.Values, keys: list[int], dims: dict[int, int],
+                      data_scale: float = 1.0) -> np.ndarray:
+    """Parameter block of (H_prior + data_scale·H_data)⁻¹, parameters first in the ordering."""
     ordering = gtsam.Ordering()
-    for k in keys:
-        ordering.push_back(k)
-    for k in problem.landmark_keys:
+    for k in keys + list(problem.landmark_keys):
         ordering.push_back(k)
     h, _ = problem.graph.linearize(values).hessian(ordering)
     n = sum(dims.values())
-    return np.linalg.pinv(h, rcond=1e-12)[:n, :n]
+    if data_scale != 1.0:
+        # every parameter key has a prior, so the prior graph's Hessian is exactly the top-left block
+        prior_order = gtsam.Ordering()
+        for k in keys:
+            prior_order.push_back(k)
+        hp, _ = problem.prior_graph.linearize(values).hessian(prior_order)
+        h_prior = np.zeros_like(h)
+        h_prior[:n, :n] = hp
+        h = h_prior + data_scale * (h - h_prior)
+    try:
+        return np.linalg.inv(h)[:n, :n]
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(h, rcond=1e-15)[:n, :n]
 
 
 def schur_information(problem: Problem, values: gtsam.Values, axes: Sequence[Axis]) -> tuple[np.ndarray, int]:

@@ -101,19 +101,27 @@ def test_isotropic_noise_model():
 
 
 def test_variance_factor_scales_sigmas_when_noise_is_underestimated(setup):
-    tree, scenes = setup
-    true_cfg = make_config(PARAMS)
-    # data drawn with 3x the configured noise: the variance factor must be ~9 and the sigmas scaled
-    loud = dataclasses.replace(true_cfg, noise=dataclasses.replace(true_cfg.noise, sigma_lateral=0.009,
-                                                                   range_a=0.006, range_b=0.012, view_sigma=0.006))
-    from tests.synth import synth_dataset
+    """Data drawn with 3x the configured noise: the variance factor is ~9 and the reported sigmas of
+    observable axes match those of a solve that knew the true noise; prior-only directions are not
+    inflated."""
     from fg_calib.graph import build_problem, parameter_specs
+    from tests.synth import synth_dataset
 
+    tree, scenes = setup
+    quiet = make_config(PARAMS + [{"joint": "chest_camera_left_joint", "offset": "origin", "free": ["y"]}])
+    loud = dataclasses.replace(quiet, noise=dataclasses.replace(quiet.noise, sigma_lateral=0.009, range_a=0.006,
+                                                                range_b=0.012, view_sigma=0.006))
     data, assoc = synth_dataset(tree, loud, scenes, TRUTH, np.random.default_rng(9))
-    specs = parameter_specs(true_cfg, tree)
-    problem = build_problem(true_cfg, tree, data, assoc, specs)
-    res = solve(problem.graph, problem.initial, true_cfg.solver)
-    post = analysis.posterior(problem, res.values)
-    assert 6.0 < post.variance_factor < 12.0
-    unscaled = dataclasses.replace(post, covariance=post.covariance / post.variance_factor)
-    assert np.allclose(post.sigma / unscaled.sigma, np.sqrt(post.variance_factor))
+    posts = {}
+    for name, cfg in (("quiet", quiet), ("loud", loud)):
+        problem = build_problem(cfg, tree, data, assoc, parameter_specs(cfg, tree))
+        res = solve(problem.graph, problem.initial, cfg.solver)
+        posts[name] = analysis.posterior(problem, res.values)
+    assert 6.0 < posts["quiet"].variance_factor < 12.0
+    assert 0.6 < posts["loud"].variance_factor < 1.4
+    names = [a.name for a in posts["quiet"].axes]
+    ratio = posts["quiet"].sigma / posts["loud"].sigma
+    observable = [i for i, n in enumerate(names) if not n.startswith("chest_camera_left_joint")]
+    assert np.all(np.abs(ratio[observable] - 1.0) < 0.2), dict(zip(names, np.round(ratio, 3)))
+    # a joint on no camera chain keeps its prior sigma (0.05 m), not prior x sqrt(variance factor)
+    assert posts["quiet"].sigma[names.index("chest_camera_left_joint.y")] == pytest.approx(0.05, rel=1e-3)
