@@ -37,7 +37,8 @@ def _console():
     from rich.console import Console
 
     # not a terminal (CI logs, pipes): wide enough that tables are not truncated
-    return Console(stderr=True, highlight=False, width=None if sys.stderr.isatty() else 160)
+    # markup off: parameter names, notes and paths may contain [brackets]
+    return Console(stderr=True, highlight=False, markup=False, width=None if sys.stderr.isatty() else 160)
 
 
 @contextmanager
@@ -91,7 +92,7 @@ def _print_summary(run, doc, out_dir: Path, quiet: bool) -> None:
     con.print(f"cross-camera distance median {cc['before']['median'] * 1000:.1f} mm -> "
               f"{cc['after']['median'] * 1000:.1f} mm; variance factor {doc['residuals']['variance_factor']:.2f}")
     if doc["unobservable"]:
-        con.print("[bold yellow]warning:[/] the data cannot determine these directions (the prior decides them):")
+        con.print("warning: the data cannot determine these directions (the prior decides them):", style="bold yellow")
         for u in doc["unobservable"]:
             con.print(f"  {u['direction']}  ({u['note']})")
             con.print(f"    -> {u['suggestion']}")
@@ -149,7 +150,7 @@ def _print_inspection(ins, con) -> None:
     for n in ins.notes:
         con.print(f"note: {n}")
     for p in ins.problems:
-        con.print(f"[bold red]problem:[/] {p}")
+        con.print(f"problem: {p}", style="bold red")
     if not ins.problems:
         con.print("no problems found")
 
@@ -157,7 +158,7 @@ def _print_inspection(ins, con) -> None:
 def _print_observability(obs, con) -> None:
     unobs = obs.get("unobservable", [])
     if unobs:
-        con.print("[bold yellow]unobservable directions[/] (the prior alone decides them):")
+        con.print("unobservable directions (the prior alone decides them):", style="bold yellow")
         for u in unobs:
             con.print(f"  {u['direction']}   [{u['note']}]")
             if "suggestion" in u:
@@ -254,7 +255,7 @@ def cmd_recalibrate(args: argparse.Namespace) -> int:
         if args.out:
             inputs = [cfg.robot.urdf] + [p for p, _ in cfg.bag_paths()] + ([cfg.source] if cfg.source else [])
             path = recalibrate.write_check(result, Path(args.out), inputs)
-        recalibrate.print_check(result, Console(highlight=False, width=None if sys.stdout.isatty() else 160))
+        recalibrate.print_check(result, Console(highlight=False, markup=False, width=None if sys.stdout.isatty() else 160))
         if args.out and not args.quiet:
             _console().print(f"wrote {path}")
         return EXIT_OK

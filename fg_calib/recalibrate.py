@@ -708,7 +708,7 @@ def print_check(result: CheckResult, console) -> None:
                   f"of {result.landmarks} landmarks")
     console.print(f"chi-square {result.statistic:.1f} on {result.dof} dof{scale}, {per:.2f} per dof "
                   f"(expected excess from the earlier estimates' uncertainty {result.excess:.1f}): "
-                  f"p = {_p(result.p_value)} (alpha {result.alpha:g}): [bold]{result.verdict}[/]")
+                  f"p = {_p(result.p_value)} (alpha {result.alpha:g}): {result.verdict}")
     if not result.links:
         return
     table = Table(title="freeing one link at a time (earlier estimates for all others)")
@@ -725,7 +725,7 @@ def print_check(result: CheckResult, console) -> None:
                       "yes" if t.consistent else "no", "; ".join(parts))
     console.print(table)
     best = next(t for t in result.links if t.joint == result.most_likely)
-    console.print(f"most likely moved: [bold]{best.joint}[/] (chi-square drop {best.drop:.1f}; "
+    console.print(f"most likely moved: {best.joint} (chi-square drop {best.drop:.1f}; "
                   + ("freeing it alone makes the data consistent)" if best.consistent
                      else "freeing it alone does not make the data consistent: more than one link may have "
                           "moved, try --free with several)"))
