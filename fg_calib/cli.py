@@ -47,11 +47,11 @@ def _progress(enabled: bool) -> Iterator[Callable[[str, int, int], None] | None]
     if not enabled or not sys.stderr.isatty():
         yield None
         return
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   console=_console(), transient=True) as bar:
-        tasks: dict[str, int] = {}
+        tasks: dict[str, TaskID] = {}
 
         def update(name: str, done: int, total: int) -> None:
             if name not in tasks:
@@ -59,6 +59,16 @@ def _progress(enabled: bool) -> Iterator[Callable[[str, int, int], None] | None]
             bar.update(tasks[name], completed=done, total=total)
 
         yield update
+
+
+@contextmanager
+def _solving(enabled: bool, method: str) -> Iterator[Callable[[int, float], None] | None]:
+    """A live status line while the solver iterates (terminal only)."""
+    if not enabled or not sys.stderr.isatty():
+        yield None
+        return
+    with _console().status(f"{method}: building the graph") as status:
+        yield lambda it, err: status.update(f"{method}: iteration {it}, error {err:.6g}")
 
 
 def _print_summary(run, doc, out_dir: Path, quiet: bool) -> None:
@@ -111,7 +121,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         from fg_calib import incremental
 
         solver = incremental.isam2_solver(prep.data)
-    run = pipeline.calibrate(prep, solver=solver)
+    with _solving(not args.quiet, "isam2" if args.incremental else cfg.solver.method) as on_iteration:
+        run = pipeline.calibrate(prep, progress=on_iteration, solver=solver)
     pipeline.write_result(run, out_dir, report=not args.no_report)
     _print_summary(run, pipeline.calibration_document(run), out_dir, args.quiet)
     return EXIT_OK
