@@ -125,6 +125,7 @@ def observability_report(prep, problem, values) -> dict[str, Any]:
         "indices": obs.indices,
         "posterior_sigma": dict(zip([a.name for a in post.axes], map(float, post.sigma))),
         "prior_sigma": {a.name: a.prior_sigma for a in post.axes},
+        "shrinkage": {a.name: 1.0 - float(s) / a.prior_sigma for a, s in zip(post.axes, post.sigma)},
     }
 
 

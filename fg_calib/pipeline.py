@@ -131,10 +131,13 @@ def parameter_table(run: RunResult) -> dict[str, dict[str, Any]]:
                 "kind": "origin", "joint": s.joint, "free": list(s.free), "estimate": est,
                 "sigma": {a: sig.get(f"{s.joint}.{a}", 0.0) for a in est},
                 "prior_sigma": prior,
+                # 1 − posterior/prior sigma: 0 = the data taught nothing, 1 = fully determined by data
+                "shrinkage": {a: 1.0 - sig[f"{s.joint}.{a}"] / prior[a] for a in s.free},
             }
         else:
             out[s.name] = {"kind": "angle", "joint": s.joint, "estimate": run.offsets.angle[s.joint],
-                           "sigma": sig[f"{s.joint}.angle"], "prior_sigma": prior["angle"]}
+                           "sigma": sig[f"{s.joint}.angle"], "prior_sigma": prior["angle"],
+                           "shrinkage": 1.0 - sig[f"{s.joint}.angle"] / prior["angle"]}
     return out
 
 

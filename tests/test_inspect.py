@@ -1,6 +1,8 @@
 """fgcalib inspect on the real Panda bags: URDF-vs-TF consistency, and a deliberately wrong URDF."""
 
 import json
+
+import numpy as np
 from pathlib import Path
 
 import pytest
@@ -91,3 +93,23 @@ def test_tf_source_recovers_joint_states(tmp_path):
         q_js = a.at(j, b.stamps[j], 1e-6)
         assert not np.isnan(q_js).any()
         assert np.abs(q_js - b.values[j]).max() < 1e-9
+
+
+def test_fk_reproduces_every_arm_tf_edge_to_1e9():
+    """panda.urdf driven by the bag's /joint_states reproduces the 770 dynamic arm edges (7 joints x 110
+    messages) and the static arm/hand edges. The two finger edges differ from this URDF by a 180° turn
+    of the right finger frame (the recording used an older franka_description); they are reported, not
+    hidden."""
+    from fg_calib.diagnose import tf_consistency
+    from fg_calib.robot import KinematicTree
+
+    checks = tf_consistency(KinematicTree.load(PANDA), REAL / "panda_moveit_ros1.bag", "/joint_states", 1e-6)
+    arm = [c for c in checks if c.joint in {f"panda_joint{i}" for i in range(1, 8)}]
+    assert sum(c.samples for c in arm) == 770
+    assert all(c.mode == "joint_states" for c in arm)
+    assert max(max(c.max_translation, c.max_rotation) for c in arm) < 1e-9
+    static = [c for c in checks if c.static and c.joint is not None]
+    assert static and max(max(c.max_translation, c.max_rotation) for c in static) < 1e-9
+    finger = {c.joint: c for c in checks if c.joint and "finger" in c.joint}
+    assert finger["panda_finger_joint1"].consistent
+    assert abs(finger["panda_finger_joint2"].max_rotation - np.pi) < 1e-6

@@ -201,6 +201,9 @@ def test_outputs_are_complete(calibrated):
     assert doc["cross_camera"]["after"]["median"] < doc["cross_camera"]["before"]["median"] / 3
     assert doc["inputs"]["urdf"]["sha256"] and len(doc["inputs"]["bags"]) == 8
     assert doc["fg_calib_version"]
+    # shrinkage: the data determine chest x almost entirely; joint 6 (in the gauge) barely
+    assert doc["parameters"]["chest_camera_joint"]["shrinkage"]["x"] > 0.9
+    assert doc["parameters"]["joint6"]["shrinkage"] < 0.5
     n = len(doc["covariance"]["names"])
     cov = np.array(doc["covariance"]["matrix"])
     assert cov.shape == (n, n) and np.allclose(cov, cov.T)
