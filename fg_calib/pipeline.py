@@ -172,6 +172,8 @@ def calibration_document(run: RunResult) -> dict[str, Any]:
         "weakly_observable": [d.as_dict() for d in run.observability.weak],
         "observability": {"eigenvalues": run.observability.eigenvalues, **run.observability.indices,
                           "no_effect": run.observability.no_effect,
+                          "units": "direction components and eigenvalues are in prior-sigma units (each axis "
+                                   "divided by its prior sigma); eigenvalue = data information / prior information",
                           "covariance_method": run.posterior.method},
         "residuals": {"before": _stats(run.residual_before), "after": _stats(run.residual_after),
                       "variance_factor": run.posterior.variance_factor, "dof": run.posterior.dof,

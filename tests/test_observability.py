@@ -140,3 +140,23 @@ def test_joint_on_no_camera_chain_is_reported(tree):
     assert len(obs.unobservable) == 1
     assert obs.unobservable[0].components == {"chest_camera_left_joint.y": 1.0}
     assert "affects no camera" in obs.unobservable[0].note
+
+
+def test_chest_off_joint1_axis_needs_free_translation_for_the_gauge(tree):
+    """The demo's chest camera stands 0.2 m behind joint 1's axis: turning the world about that axis
+    also moves the camera, so with rotations only the data see it (no null direction); with the
+    6-DoF mount free the gauge returns, now with the translation it implies."""
+    rng = np.random.default_rng(2)
+    scenes = [(looking_poses(tree, 3, rng), table_objects(rng, 5)) for _ in range(4)]
+    rot_only = make_config([{"joint": "chest_camera_joint", "offset": "origin", "free": ["roll", "pitch", "yaw"]},
+                            {"joint": "joint1", "offset": "angle"}])
+    _, obs = _analyse(tree, rot_only, scenes)
+    assert not obs.unobservable and obs.eigenvalues[0] > 10.0
+    full = make_config([{"joint": "chest_camera_joint", "offset": "origin"}, {"joint": "joint1", "offset": "angle"}])
+    _, obs = _analyse(tree, full, scenes)
+    assert len(obs.unobservable) == 1
+    d = obs.unobservable[0].components
+    # rotating by ε about base z moves the chest (at x = −0.2) by −0.2·ε along base y = chest y;
+    # components are in prior-sigma units (0.05 m, 0.3927 rad)
+    ratio = (d["chest_camera_joint.y"] * 0.05) / (d["joint1.angle"] * 0.3927)
+    assert ratio == pytest.approx(-0.2, rel=1e-4)
