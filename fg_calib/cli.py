@@ -21,6 +21,7 @@ EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
 def _input_errors() -> tuple[type[BaseException], ...]:
     from fg_calib.bags import BagError
     from fg_calib.config import ConfigError
+    from fg_calib.experiment import ExperimentError
     from fg_calib.export import OutputError
     from fg_calib.graph.params import ParameterError
     from fg_calib.observations import DataError
@@ -30,7 +31,7 @@ def _input_errors() -> tuple[type[BaseException], ...]:
     from fg_calib.solve import SolveError
 
     return (ConfigError, RobotError, BagError, DataError, ParameterError, SolveError, OutputError, SimError,
-            RecalibrationError)
+            RecalibrationError, ExperimentError)
 
 
 def _console():
@@ -285,6 +286,19 @@ def cmd_recalibrate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from fg_calib import experiment
+
+    opts = experiment.Options(experiment.parse_offsets(args.offsets), args.shift, args.link, args.axis)
+    console = None
+    if not args.quiet:
+        from rich.console import Console
+
+        console = Console(highlight=False, width=None if sys.stdout.isatty() else 160)
+    experiment.run(args.name, Path(args.input), Path(args.out), opts, console)
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="fgcalib", description=__doc__.splitlines()[0] if __doc__ else None)
     parser.add_argument("--version", action="version", version=f"fg_calib {__version__}")
@@ -337,6 +351,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-report", action="store_true", help="skip report.html and the plots")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_recalibrate)
+
+    p = sub.add_parser(
+        "experiment", help="reproduce the thesis's experiments (solvers, spread, groups, perturbation) with plots",
+        description="solvers: our LM/Dogleg/GN vs the thesis's scipy trf/dogbox/lm x surface offsets; spread: each "
+                    "scene calibrated alone, spread vs posterior sigma, unobservable directions marked; groups: "
+                    "cross-camera distance per pose group; perturbation (needs a scenario): shift one link's truth, "
+                    "recalibrate all / cameras only / that link only; all: the four. A scenario given to the others "
+                    "is simulated first. Writes experiment.yaml, PNG plots and README.md into --out.")
+    p.add_argument("name", choices=["solvers", "spread", "groups", "perturbation", "all"])
+    p.add_argument("input", metavar="CONFIG_OR_SCENARIO", help="config YAML, or scenario YAML (fgcalib simulate)")
+    p.add_argument("--out", required=True, help="output folder (replaced atomically)")
+    p.add_argument("--offsets", help="solvers: surface offsets in m, comma-separated (default 0,0.02,0.035,0.05)")
+    p.add_argument("--shift", type=float, default=0.03, help="perturbation: added to the link's true axis (m or rad; "
+                                                             "default 0.03)")
+    p.add_argument("--link", default="chest_camera_joint", help="perturbation: the joint whose origin moves "
+                                                                "(default chest_camera_joint)")
+    p.add_argument("--axis", default="y", choices=["x", "y", "z", "roll", "pitch", "yaw"],
+                   help="perturbation: the axis that moves (default y)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_experiment)
     return parser
 
 
