@@ -322,12 +322,16 @@ def parse(data: Any, source: Path | None = None) -> Config:
     )
 
 
-def load(path: Path) -> Config:
+def read_yaml(path: Path, error: type[Exception] = ConfigError, what: str = "config file") -> Any:
+    """Parse a YAML input file, raising ``error`` (the caller's layer) with the path in the message."""
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"config file {path} does not exist")
+        raise error(f"{what} {path} does not exist")
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        return yaml.safe_load(path.read_text(encoding="utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as err:
-        raise ConfigError(f"{path}: not valid YAML: {err}".replace("\n", " ")) from err
-    return parse(data, path)
+        raise error(f"{path}: not valid YAML: {err}".replace("\n", " ")) from err
+
+
+def load(path: Path) -> Config:
+    return parse(read_yaml(path), Path(path))

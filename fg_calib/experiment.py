@@ -31,7 +31,7 @@ import yaml
 
 from fg_calib import baseline, config, export, pipeline, se3
 from fg_calib.association import Association, associate, class_radius, cross_camera_distances
-from fg_calib.config import AXES, Config, ObjectsConfig
+from fg_calib.config import AXES, Config, ObjectsConfig, read_yaml
 from fg_calib.graph import ParamSpec, parameter_specs
 from fg_calib.observations import CameraChain, DataError, Dataset, Scene, View, load_dataset, view_point_base
 from fg_calib.robot import NO_OFFSETS, KinematicTree, Offsets
@@ -75,12 +75,7 @@ def parse_offsets(text: str | None) -> tuple[float, ...]:
 
 def input_kind(path: Path) -> str:
     """'config' (has bags:) or 'scenario' (has calibrate:/scenes:, for fgcalib simulate)."""
-    if not path.is_file():
-        raise ExperimentError(f"{path} does not exist: give a config YAML (or a scenario YAML for perturbation)")
-    try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (yaml.YAMLError, UnicodeDecodeError) as err:
-        raise ExperimentError(f"{path}: not valid YAML: {err}".replace("\n", " ")) from err
+    raw = read_yaml(path, ExperimentError, "config or scenario file")
     if isinstance(raw, dict) and "bags" in raw:
         return "config"
     if isinstance(raw, dict) and ("calibrate" in raw or "scenes" in raw):

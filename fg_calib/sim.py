@@ -48,6 +48,7 @@ from fg_calib.config import (
     _fail,
     _parameters,
     _suggest,
+    read_yaml,
 )
 from fg_calib.config import load as load_config
 from fg_calib.robot import KinematicTree, Offsets, RobotError
@@ -416,14 +417,7 @@ def parse_scenario(data: Any, source: Path | None = None) -> Scenario:
 
 def load_scenario(path: Path) -> Scenario:
     """Read and check a scenario file (schema only; URDF names are checked by :func:`simulate`)."""
-    path = Path(path)
-    if not path.is_file():
-        raise SimError(f"scenario file {path} does not exist")
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (yaml.YAMLError, UnicodeDecodeError) as err:
-        raise SimError(f"{path}: not valid YAML: {err}".replace("\n", " ")) from err
-    return parse_scenario(data, path)
+    return parse_scenario(read_yaml(path, SimError, "scenario file"), Path(path))
 
 
 # -- the robot model: nominal (what is published) and truth (what moves the cameras) ------------
