@@ -222,3 +222,30 @@ def test_console_script_entry_point(scenario_data):
     assert res.returncode == 2
     assert res.stderr.strip().startswith("error:") and "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_tf_source_gives_the_joint_states_result(scenario_data, calibrated):
+    """kinematics.source: tf recovers the angles from /tf (published from the nominal URDF at the
+    reported angles), so the calibration is the same as from /joint_states."""
+    _, doc, _ = calibrated
+    bags = sorted(p.name for p in (scenario_data / "scenes").glob("*.bag"))[:8]
+    tf_doc = run_cli(with_bags(scenario_data, bags, "train_tf", kinematics={"source": "tf"}), "--no-report")
+    for name, p in doc["parameters"].items():
+        q = tf_doc["parameters"][name]
+        if p["kind"] == "angle":
+            assert q["estimate"] == pytest.approx(p["estimate"], abs=1e-7)
+        else:
+            for axis in p["free"]:
+                assert q["estimate"][axis] == pytest.approx(p["estimate"][axis], abs=1e-7)
+
+
+def test_inspect_demo_config(capsys):
+    assert main(["inspect", str(ROOT / "configs" / "demo.yaml"), "--json"]) == 0
+    import json
+
+    out = json.loads(capsys.readouterr().out)
+    assert out["data"]["landmarks"] == 50 and out["data"]["scenes"] == 11
+    assert all(r["consistent"] for r in out["tf"] if r["joint"])  # the sim publishes the nominal URDF
+    unobs = out["observability"]["unobservable"]
+    assert len(unobs) == 1 and unobs[0]["note"].startswith("structural")
+    assert not out["problems"]
