@@ -47,6 +47,7 @@ solver:
   robust: huber                           # none | huber | cauchy
   robust_k: 2.0                           # kernel width in sigmas
   max_iterations: 100
-  relative_tolerance: 1.0e-10
+  relative_tolerance: 1.0e-10             # converged when the error decreases less than this (relative)
+  step_tolerance: 1.0e-9                  # m or rad: ... or when no variable moves more than this
 output:
   dir: ../out/demo

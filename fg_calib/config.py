@@ -107,6 +107,7 @@ class SolverConfig:
     robust_k: float = 2.0  # whitened units (sigmas)
     max_iterations: int = 100
     relative_tolerance: float = 1e-10
+    step_tolerance: float = 1e-9  # m or rad: converged when no variable moves more than this in an iteration
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import gtsam
+import numpy as np
 
 from fg_calib.config import SolverConfig
 
@@ -44,18 +45,26 @@ def _optimizer(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, cfg: So
 
 def solve(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, cfg: SolverConfig,
           progress: Callable[[int, float], None] | None = None) -> SolveResult:
-    """Iterate until the relative decrease of the error is below ``cfg.relative_tolerance``."""
+    """Iterate until the relative decrease of the error is below ``cfg.relative_tolerance`` or no
+    variable moves by more than ``cfg.step_tolerance`` (m or rad) in an iteration.
+
+    The step rule matters with robust kernels: their weights are re-computed at every linearisation,
+    so the error creeps down linearly long after the estimate has stopped changing.
+    """
     start = time.perf_counter()
     try:
         opt = _optimizer(graph, initial, cfg)
         err0 = current = graph.error(initial)
         status, it = "max_iterations", 0
         for it in range(1, cfg.max_iterations + 1):
+            before = gtsam.Values(opt.values())  # a copy: values() refers to the optimizer's state
             opt.iterate()
             new = opt.error()
             if progress is not None:
                 progress(it, new)
-            converged = gtsam.checkConvergence(cfg.relative_tolerance, 1e-12, 1e-12, current, new)
+            step = float(np.max(np.abs(before.localCoordinates(opt.values()).vector()), initial=0.0))
+            converged = (gtsam.checkConvergence(cfg.relative_tolerance, 1e-12, 1e-12, current, new)
+                         or (new <= current and step < cfg.step_tolerance))
             current = new
             if converged:
                 status = "converged"
