@@ -94,7 +94,7 @@ def _simulate(scenario: Path) -> Path:
 def _row(name: str, m: dict, raw: dict) -> None:
     print(f"\n== {name}: {m['scenes']} scenes, {m['detections']} detections -> {m['views']} views, "
           f"{m['landmarks']} landmarks, {m['observations']} factors; {raw['messages']} messages")
-    stages = ["read", "associate", "build", "solve", "covariance", "export"]
+    stages = ["robot", "read", "associate", "build", "solve", "covariance", "export"]
     print("   " + "  ".join(f"{s} {m[s]:.2f}s" for s in stages) + f"   end-to-end {m['end_to_end']:.2f}s "
           f"(LM iterations {m['iterations']})")
     print(f"   read / bare rosbags pass = {m['read']:.2f} / {raw['raw_read']:.2f} = "

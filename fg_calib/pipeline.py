@@ -36,23 +36,25 @@ class Prepared:
 def prepare(cfg: Config, progress: Callable[[str, int, int], None] | None = None,
             tree: KinematicTree | None = None) -> Prepared:
     """Load the robot, read the bags and associate views into landmarks (no solving)."""
-    t0 = time.perf_counter()
+    t_robot = time.perf_counter()
     tree = tree or KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)
     specs = parameter_specs(cfg, tree)
+    t0 = time.perf_counter()
     data = load_dataset(cfg, tree, progress)
     t1 = time.perf_counter()
     assoc = associate(data, tree, cfg.objects.surface_offset, cfg.objects.classes, cfg.association.gate,
                       cfg.association.labels)
     t2 = time.perf_counter()
     if not assoc.landmarks:
-        seen = ", ".join(f"{n} {c}" for c, n in sorted(data.detections_per_camera.items())) or "no detections"
+        seen = ", ".join(f"{c}: {n} detections" for c, n in sorted(data.detections_per_camera.items())) \
+            or "no detections"
         raise DataError(
             f"no object was seen by two cameras in {len(data.bag_paths)} bag(s) ({seen}; "
             f"{len(data.views)} views): check the cameras' topics and frames, and association.gate "
             f"(now {cfg.association.gate} m; raise it if the nominal model is far off)"
             + (", or set association.labels: ignore if the cameras disagree on classes"
                if cfg.association.labels == "strict" else ""))
-    return Prepared(cfg, tree, specs, data, assoc, {"read": t1 - t0, "associate": t2 - t1})
+    return Prepared(cfg, tree, specs, data, assoc, {"robot": t0 - t_robot, "read": t1 - t0, "associate": t2 - t1})
 
 
 def offsets_from(values: gtsam.Values, specs: list[ParamSpec]) -> Offsets:
