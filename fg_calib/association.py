@@ -108,13 +108,20 @@ def cross_camera_distances(data: Dataset, assoc: Association, tree: KinematicTre
     """
     out = []
     for lm in assoc.landmarks:
-        per_cam: dict[int, list[np.ndarray]] = {}
-        for v in lm.views:
-            view = data.views[v]
-            cam: CameraChain = data.cameras[view.camera]
-            per_cam.setdefault(view.camera, []).append(
-                view_point_base(view, cam, tree, offsets, radius.get(lm.label, 0.0)))
-        centres = [np.mean(p, axis=0) for p in per_cam.values()]
+        centres = camera_centres(data, lm, tree, offsets, radius)
         dists = [np.linalg.norm(a - b) for i, a in enumerate(centres) for b in centres[i + 1:]]
         out.append(float(np.mean(dists)))
     return np.array(out)
+
+
+def camera_centres(data: Dataset, lm: Landmark, tree: KinematicTree, offsets,
+                   radius: Mapping[str, float]) -> list[np.ndarray]:
+    """Each camera's estimate of the landmark's centre in the base frame (the mean over its views), in the
+    order the cameras first saw it; ``radius`` maps a class to its surface offset."""
+    per_cam: dict[int, list[np.ndarray]] = {}
+    for v in lm.views:
+        view = data.views[v]
+        cam: CameraChain = data.cameras[view.camera]
+        per_cam.setdefault(view.camera, []).append(
+            view_point_base(view, cam, tree, offsets, radius.get(lm.label, 0.0)))
+    return [np.mean(p, axis=0) for p in per_cam.values()]

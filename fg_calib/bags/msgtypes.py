@@ -1,0 +1,147 @@
+"""Message types: the typestores, the definitions they lack, and recognition by fields.
+
+tf and detection topics are recognised by the shape of their message definitions, not by type
+names, so a detector's own package name or an older vision_msgs still reads.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, Literal
+
+from rosbags.interfaces import Nodetype
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
+
+DetectionKind = Literal["thesis", "vision_msgs"]
+
+TF_TOPIC = "/tf"
+TF_STATIC_TOPIC = "/tf_static"
+_ROS2_STORE = Stores.ROS2_JAZZY
+_ROS1_STORE = Stores.ROS1_NOETIC
+
+_TF2_MSGS = {"tf2_msgs/msg/TFMessage": "geometry_msgs/TransformStamped[] transforms"}
+
+# ROS2 vision_msgs 4.x (Humble and later); no builtin typestore has it.
+_VISION_MSGS = {
+    "vision_msgs/msg/Detection3DArray": "std_msgs/Header header\nDetection3D[] detections",
+    "vision_msgs/msg/Detection3D": (
+        "std_msgs/Header header\nObjectHypothesisWithPose[] results\nBoundingBox3D bbox\nstring id"
+    ),
+    "vision_msgs/msg/ObjectHypothesisWithPose": (
+        "ObjectHypothesis hypothesis\ngeometry_msgs/PoseWithCovariance pose"
+    ),
+    "vision_msgs/msg/ObjectHypothesis": "string class_id\nfloat64 score",
+    "vision_msgs/msg/BoundingBox3D": "geometry_msgs/Pose center\ngeometry_msgs/Vector3 size",
+}
+_VISION_ARRAY = "vision_msgs/msg/Detection3DArray"
+
+
+def _thesis_msgs(package: str, header: bool) -> dict[str, str]:
+    array = ("std_msgs/Header header\n" if header else "") + "DetectedObject[] objects"
+    return {
+        f"{package}/msg/DetectedObjectArray": array,
+        f"{package}/msg/DetectedObject": "string label\nfloat64[3] pos\nfloat64[3] rot",
+    }
+
+
+def _register_msgs(store: Typestore, msgs: Mapping[str, str]) -> None:
+    types: dict[str, Any] = {}
+    for name, text in msgs.items():
+        types.update(get_types_from_msg(text, name))
+    store.register(types)
+
+
+def _base_store(ros1: bool) -> Typestore:
+    """A builtin typestore plus the types fg_calib reads or writes that it lacks."""
+    store = get_typestore(_ROS1_STORE if ros1 else _ROS2_STORE)
+    if ros1:
+        _register_msgs(store, _TF2_MSGS)
+    _register_msgs(store, _VISION_MSGS)
+    return store
+
+
+FieldDesc = tuple[Any, Any]
+
+
+def _fields(store: Typestore, typename: str) -> dict[str, FieldDesc]:
+    fielddefs = store.fielddefs.get(typename)
+    return {} if fielddefs is None else dict(fielddefs[1])
+
+
+def _sub(desc: FieldDesc | None) -> str | None:
+    """Type name of a nested message field."""
+    if desc is not None and desc[0] == Nodetype.NAME:
+        return str(desc[1])
+    return None
+
+
+def _seq_of(desc: FieldDesc | None) -> str | None:
+    """Element type name of a sequence-of-messages field."""
+    if desc is not None and desc[0] == Nodetype.SEQUENCE:
+        return _sub(desc[1][0])
+    return None
+
+
+def _is_base(desc: FieldDesc | None, *names: str) -> bool:
+    return desc is not None and desc[0] == Nodetype.BASE and desc[1][0] in names
+
+
+def _is_float_vector(desc: FieldDesc | None) -> bool:
+    return (
+        desc is not None
+        and desc[0] in (Nodetype.ARRAY, Nodetype.SEQUENCE)
+        and _is_base(desc[1][0], "float64", "float32")
+    )
+
+
+def _has_header(store: Typestore, desc: FieldDesc | None) -> bool:
+    sub = _sub(desc)
+    return sub is not None and {"stamp", "frame_id"} <= _fields(store, sub).keys()
+
+
+def _is_thesis(store: Typestore, msgtype: str) -> bool:
+    top = _fields(store, msgtype)
+    obj = _fields(store, _seq_of(top.get("objects")) or "")
+    header_ok = "header" not in top or _has_header(store, top["header"])
+    return header_ok and _is_base(obj.get("label"), "string") and _is_float_vector(obj.get("pos"))
+
+
+def _hypothesis_style(store: Typestore, result_type: str) -> Literal["4.x", "old"] | None:
+    result = _fields(store, result_type)
+    hyp = _fields(store, _sub(result.get("hypothesis")) or "")
+    if _is_base(hyp.get("class_id"), "string") and _is_base(hyp.get("score"), "float64"):
+        return "4.x"
+    # vision_msgs before 4.0 (ROS1 noetic, ROS2 foxy) kept id/score on the result itself.
+    if _is_base(result.get("id"), "string") and _is_base(result.get("score"), "float64"):
+        return "old"
+    return None
+
+
+def _is_vision(store: Typestore, msgtype: str) -> bool:
+    top = _fields(store, msgtype)
+    det = _fields(store, _seq_of(top.get("detections")) or "")
+    bbox = _fields(store, _sub(det.get("bbox")) or "")
+    center = _fields(store, _sub(bbox.get("center")) or "")
+    result_type = _seq_of(det.get("results"))
+    return (
+        _has_header(store, top.get("header"))
+        and "position" in center
+        and result_type is not None
+        and _hypothesis_style(store, result_type) is not None
+    )
+
+
+def is_detection_type(store: Typestore, msgtype: str) -> DetectionKind | None:
+    """Which detection shape `msgtype` has in `store` ('thesis', 'vision_msgs'), or None."""
+    if _is_thesis(store, msgtype):
+        return "thesis"
+    if _is_vision(store, msgtype):
+        return "vision_msgs"
+    return None
+
+
+def _is_tf_type(store: Typestore, msgtype: str) -> bool:
+    stamped = _fields(store, _seq_of(_fields(store, msgtype).get("transforms")) or "")
+    return {"header", "child_frame_id", "transform"} <= stamped.keys()
+

@@ -1,0 +1,418 @@
+"""Reading bags: opening them (bag_info) and streaming their messages as records (read_bag)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+from rosbags.highlevel import AnyReader
+from rosbags.interfaces import Connection
+
+from fg_calib.bags.decoder import _Decoder
+from fg_calib.bags.msgtypes import (
+    TF_STATIC_TOPIC,
+    TF_TOPIC,
+    DetectionKind,
+    _base_store,
+    _is_tf_type,
+    is_detection_type,
+)
+from fg_calib.bags.records import (
+    _NS,
+    BagError,
+    BagInfo,
+    DetectionArray,
+    JointState,
+    Record,
+    TfEdge,
+    TopicInfo,
+    _describe,
+    _transform_matrix,
+)
+
+_Handler = Literal["joint", "tf", "thesis", "vision_msgs"]
+_PROGRESS_EVERY = 1000
+
+
+# --------------------------------------------------------------------------------------------
+# Opening bags
+# --------------------------------------------------------------------------------------------
+
+_FIX_PATH = "check the bag path in the config (paths are relative to the config file)"
+
+
+def _resolve(path: Path) -> Path:
+    """The path to hand to rosbags for a user-given bag path."""
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f"bag {path}: no such file or directory; {_FIX_PATH}")
+    if path.is_dir():
+        if (path / "metadata.yaml").is_file():
+            return path
+        storage_files = sorted(p for p in path.iterdir() if p.suffix in (".mcap", ".db3"))
+        if len(storage_files) == 1:
+            # A recording that was killed before rosbag2 wrote metadata.yaml: the storage
+            # file alone is readable.
+            return storage_files[0]
+        raise BagError(
+            f"bag {path}: directory is not a ROS2 bag (no metadata.yaml and "
+            f"{len(storage_files)} .mcap/.db3 files); point the config at a ROS1 .bag file, "
+            "a ROS2 bag directory, or a single .mcap/.db3 file"
+        )
+    if path.suffix == ".bag":
+        return path
+    if path.suffix in (".mcap", ".db3"):
+        # Inside a bag directory, read the directory: metadata.yaml covers split files and
+        # compression. rosbags (>= 0.10) also reads a bare .mcap/.db3 file without it.
+        if (path.parent / "metadata.yaml").is_file():
+            return path.parent
+        return path
+    raise BagError(
+        f"bag {path}: unknown bag format {path.suffix!r}; expected a ROS1 .bag file, a ROS2 "
+        "bag directory, or a .mcap/.db3 file; " + _FIX_PATH
+    )
+
+
+def _storage_of(resolved: Path) -> str:
+    if resolved.suffix == ".bag":
+        return "ros1"
+    if resolved.is_dir():
+        try:
+            meta = yaml.safe_load((resolved / "metadata.yaml").read_text("utf8"))
+            ident = meta["rosbag2_bagfile_information"]["storage_identifier"]
+            if ident in ("sqlite3", "mcap"):
+                return str(ident)
+        except (OSError, yaml.YAMLError, KeyError, TypeError):
+            pass  # rosbags reports the broken metadata itself, with a better message
+        return "mcap" if any(resolved.glob("*.mcap*")) else "sqlite3"
+    return "mcap" if resolved.suffix == ".mcap" else "sqlite3"
+
+
+@contextmanager
+def _open(path: Path) -> Iterator[tuple[AnyReader, Path]]:
+    resolved = _resolve(path)
+    ros1 = resolved.suffix == ".bag"
+    try:
+        # The fallback typestore is used only when the bag stores no definitions at all
+        # (rosbag2 sqlite3 bags before Iron); otherwise AnyReader parses the bag's own.
+        reader = AnyReader([resolved], default_typestore=_base_store(ros1))
+        reader.open()
+    except Exception as err:  # rosbags raises many types for unreadable input
+        raise BagError(
+            f"bag {path}: cannot open it as a {'ROS1' if ros1 else 'ROS2'} bag "
+            f"({_describe(err)}); the file is not a bag or is corrupt: re-record it, repair it "
+            "(`rosbag reindex` / `ros2 bag reindex` for an interrupted recording), or remove it "
+            "from the config"
+        ) from err
+    try:
+        yield reader, resolved
+    finally:
+        try:
+            reader.close()
+        except Exception:  # noqa: S110 - closing a read-only bag cannot lose data
+            pass
+
+
+def _topic_table(reader: AnyReader) -> dict[str, TopicInfo]:
+    types: dict[str, set[str]] = {}
+    counts: dict[str, int] = {}
+    for conn in reader.connections:
+        types.setdefault(conn.topic, set()).add(conn.msgtype)
+    for name, info in reader.topics.items():
+        counts[name] = int(info.msgcount)
+    return {
+        name: TopicInfo(name, " | ".join(sorted(types[name])), counts.get(name, 0))
+        for name in sorted(types)
+    }
+
+
+def _start_end(reader: AnyReader, count: int) -> tuple[float, float]:
+    if count == 0:
+        return 0.0, 0.0
+    # rosbags reports the end as one nanosecond after the last message (all storages).
+    return int(reader.start_time) / _NS, (int(reader.end_time) - 1) / _NS
+
+
+def bag_info(path: Path) -> BagInfo:
+    """Topics, types, counts and time span of a bag, without reading messages."""
+    with _open(path) as (reader, resolved):
+        try:
+            count = int(reader.message_count)
+            topics = _topic_table(reader)
+            start, end = _start_end(reader, count)
+        except Exception as err:
+            raise BagError(f"bag {path}: cannot read its index ({_describe(err)})") from err
+    return BagInfo(Path(path), _storage_of(resolved), topics, start, end, count)
+
+
+# --------------------------------------------------------------------------------------------
+# Reading
+# --------------------------------------------------------------------------------------------
+
+
+def _stamp(header: Any, record_ns: int) -> float:
+    """Header stamp in seconds; the record time when there is no header or it is zero."""
+    if header is None:
+        return record_ns / _NS
+    sec, nsec = int(header.stamp.sec), int(header.stamp.nanosec)
+    if sec == 0 and nsec == 0:
+        return record_ns / _NS
+    return sec + nsec / _NS
+
+
+def _frame(header: Any) -> str | None:
+    if header is None:
+        return None
+    frame = str(header.frame_id).lstrip("/")
+    return frame or None
+
+
+def _joint_state(msg: Any, record_ns: int, where: str) -> JointState:
+    names = tuple(str(n) for n in msg.name)
+    positions = np.array(msg.position, dtype=np.float64)
+    if positions.shape != (len(names),):
+        raise BagError(
+            f"{where}: JointState has {len(names)} names but {positions.size} positions; "
+            "kinematics needs one position per joint: record the driver's full joint_states "
+            "topic or use kinematics.source: tf"
+        )
+    return JointState(_stamp(msg.header, record_ns), names, positions)
+
+
+def _tf_edges(msg: Any, record_ns: int, static: bool, where: str) -> Iterator[TfEdge]:
+    for ts in msg.transforms:
+        parent = str(ts.header.frame_id).lstrip("/")
+        child = str(ts.child_frame_id).lstrip("/")
+        try:
+            matrix = _transform_matrix(ts.transform.translation, ts.transform.rotation)
+        except ValueError as err:
+            raise BagError(
+                f"{where}: transform {parent} -> {child}: {err}; fix the publisher of this "
+                "transform or drop the bag"
+            ) from err
+        yield TfEdge(_stamp(ts.header, record_ns), parent, child, matrix, static)
+
+
+def _thesis_items(msg: Any) -> tuple[list[str], list[Any], list[float]]:
+    objects = list(msg.objects)
+    return [str(o.label) for o in objects], [o.pos for o in objects], [1.0] * len(objects)
+
+
+def _best_result(results: Sequence[Any]) -> tuple[str, float]:
+    best_label, best_score = "", -math.inf
+    for res in results:
+        hyp = getattr(res, "hypothesis", res)  # 4.x nests id/score in `hypothesis`
+        label = str(getattr(hyp, "class_id", getattr(hyp, "id", "")))
+        score = float(hyp.score)
+        if score > best_score:
+            best_label, best_score = label, score
+    return best_label, (best_score if results else 1.0)
+
+
+def _vision_items(msg: Any) -> tuple[list[str], list[Any], list[float]]:
+    labels, positions, scores = [], [], []
+    for det in msg.detections:
+        label, score = _best_result(list(det.results))
+        p = det.bbox.center.position
+        labels.append(label)
+        positions.append((p.x, p.y, p.z))
+        scores.append(score)
+    return labels, positions, scores
+
+
+def _detection_array(
+    msg: Any, kind: DetectionKind, topic: str, record_ns: int, where: str
+) -> DetectionArray:
+    header = getattr(msg, "header", None)
+    labels, raw_positions, raw_scores = (
+        _thesis_items(msg) if kind == "thesis" else _vision_items(msg)
+    )
+    positions = np.zeros((len(labels), 3), dtype=np.float64)
+    for i, pos in enumerate(raw_positions):
+        vec = np.asarray(pos, dtype=np.float64).reshape(-1)
+        if vec.shape != (3,):
+            raise BagError(f"{where}: detection {labels[i]!r} has {vec.size} coordinates, not 3")
+        positions[i] = vec
+    stamp = _stamp(header, record_ns)
+    bad = ~np.isfinite(positions).all(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise BagError(
+            f"{where}: detection {labels[i]!r} at t={stamp:.6f} s has a non-finite position "
+            f"{positions[i].tolist()}; fix the detector output or filter such detections out "
+            "before recording"
+        )
+    return DetectionArray(
+        stamp, topic, _frame(header), tuple(labels), positions,
+        np.asarray(raw_scores, dtype=np.float64).reshape(-1),
+    )
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """What to do with each selected connection."""
+
+    connections: tuple[Connection, ...]
+    handler: Mapping[str, _Handler]  # what each selected topic holds
+    total: int
+
+
+def _missing_topic(path: Path, topic: str, what: str, topics: Mapping[str, TopicInfo]) -> BagError:
+    listing = ", ".join(f"{t.name} [{t.msgtype}]" for t in topics.values()) or "none"
+    return BagError(
+        f"bag {path}: {what} topic {topic!r} is not in the bag; fix the topic in the config. "
+        f"The bag has: {listing}"
+    )
+
+
+def _check_type(
+    path: Path, topic: str, msgtypes: set[str], ok: Callable[[str], bool], expected: str
+) -> None:
+    bad = sorted(t for t in msgtypes if not ok(t))
+    if bad:
+        raise BagError(
+            f"bag {path}: topic {topic!r} has type {', '.join(bad)}, expected {expected}; "
+            "fix the topic in the config"
+        )
+
+
+def _plan(
+    path: Path,
+    reader: AnyReader,
+    decoder: _Decoder,
+    joint_topic: str | None,
+    tf: bool,
+    detection_topics: Sequence[str],
+) -> _Plan:
+    topics = _topic_table(reader)
+    by_topic: dict[str, set[str]] = {}
+    for conn in reader.connections:
+        by_topic.setdefault(conn.topic, set()).add(conn.msgtype)
+    store = decoder.store
+    handler: dict[str, _Handler] = {}
+
+    if joint_topic is not None:
+        if joint_topic not in by_topic:
+            raise _missing_topic(path, joint_topic, "joint state", topics)
+        _check_type(
+            path, joint_topic, by_topic[joint_topic],
+            lambda t: t == "sensor_msgs/msg/JointState", "sensor_msgs/JointState",
+        )
+        handler[joint_topic] = "joint"
+
+    if tf:
+        present = [t for t in (TF_TOPIC, TF_STATIC_TOPIC) if t in by_topic]
+        if not present:
+            listing = ", ".join(topics) or "none"
+            raise BagError(
+                f"bag {path}: has neither {TF_TOPIC} nor {TF_STATIC_TOPIC}, which reading "
+                "transforms needs; record /tf and /tf_static, or use kinematics.source: "
+                f"joint_states in the config. The bag has: {listing}"
+            )
+        for topic in present:
+            _check_type(
+                path, topic, by_topic[topic], lambda t: _is_tf_type(store, t),
+                "tf2_msgs/TFMessage",
+            )
+            handler[topic] = "tf"
+
+    for topic in dict.fromkeys(detection_topics):
+        if topic not in by_topic:
+            raise _missing_topic(path, topic, "detection", topics)
+        kinds = {is_detection_type(store, t) for t in by_topic[topic]}
+        if None in kinds or len(kinds) != 1:
+            raise BagError(
+                f"bag {path}: detection topic {topic!r} has type "
+                f"{', '.join(sorted(by_topic[topic]))}, which is neither the thesis's "
+                "DetectedObjectArray {[Header header] DetectedObject[] objects {string label, "
+                "float64[3] pos, ...}} nor vision_msgs/Detection3DArray; fix the camera's topic "
+                "in the config"
+            )
+        kind = kinds.pop()
+        assert kind is not None
+        if topic in handler:
+            raise BagError(f"bag {path}: topic {topic!r} is configured twice; fix the config")
+        handler[topic] = kind
+
+    conns = tuple(c for c in reader.connections if c.topic in handler)
+    total = sum(topics[t].count for t in handler)
+    return _Plan(conns, handler, total)
+
+
+def _record(msg: Any, kind: _Handler, topic: str, record_ns: int, where: str) -> Iterator[Record]:
+    if kind == "joint":
+        yield _joint_state(msg, record_ns, where)
+    elif kind == "tf":
+        yield from _tf_edges(msg, record_ns, topic == TF_STATIC_TOPIC, where)
+    else:
+        yield _detection_array(msg, kind, topic, record_ns, where)
+
+
+def _raw_messages(path: Path, reader: AnyReader, plan: _Plan) -> Iterator[tuple[Connection, int, bytes]]:
+    """AnyReader.messages with rosbags' exceptions turned into BagError."""
+    stream = reader.messages(connections=list(plan.connections))
+    while True:
+        try:
+            item = next(stream)
+        except StopIteration:
+            return
+        except Exception as err:
+            raise BagError(
+                f"bag {path}: reading messages failed ({_describe(err)}); the bag is truncated "
+                "or corrupt: re-record it, or try `rosbag reindex` (ROS1) / `ros2 bag reindex` "
+                "(ROS2)"
+            ) from err
+        yield item
+
+
+def read_bag(
+    path: Path,
+    *,
+    joint_topic: str | None,
+    tf: bool,
+    detection_topics: Sequence[str],
+    progress: Callable[[int, int], None] | None = None,
+) -> Iterator[Record]:
+    """Stream joint states, tf edges and detections of a bag in record-time order.
+
+    One TfEdge per transform of every TFMessage on /tf and /tf_static. `progress(done, total)`
+    is called every ~1000 messages of the selected topics and once at the end.
+    Raises BagError for unreadable bags, empty bags, absent topics and unusable messages; being
+    a generator, it raises them when iteration starts, not at the call.
+    """
+    path = Path(path)
+    with _open(path) as (reader, _resolved):
+        if int(reader.message_count) == 0:
+            raise BagError(f"bag {path}: contains no messages; re-record it or remove it from "
+                           "the config")
+        wanted = {joint_topic, *detection_topics, *((TF_TOPIC, TF_STATIC_TOPIC) if tf else ())}
+        msgtypes = {c.msgtype for c in reader.connections if c.topic in wanted}
+        try:
+            decoder = _Decoder(reader, msgtypes)
+        except Exception as err:
+            raise BagError(f"bag {path}: its message definitions are unusable "
+                           f"({_describe(err)})") from err
+        plan = _plan(path, reader, decoder, joint_topic, tf, detection_topics)
+        done = 0
+        for conn, record_ns, raw in _raw_messages(path, reader, plan):
+            where = f"bag {path}, topic {conn.topic!r}, t={record_ns / _NS:.6f} s"
+            try:
+                msg = decoder(raw, conn.msgtype)
+            except Exception as err:
+                raise BagError(
+                    f"{where}: cannot decode {conn.msgtype} ({_describe(err)}); the message "
+                    "definition does not match the data: record the bag with its message "
+                    "definitions (ROS2 Iron or later, or MCAP) or fix the message package"
+                ) from err
+            yield from _record(msg, plan.handler[conn.topic], conn.topic, record_ns, where)
+            done += 1
+            if progress is not None and done % _PROGRESS_EVERY == 0:
+                progress(done, plan.total)
+        if progress is not None:
+            progress(done, plan.total)

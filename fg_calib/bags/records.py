@@ -1,0 +1,126 @@
+"""The plain records reading a bag yields, BagError, and the rotation helpers (no rosbags)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+_NS = 1_000_000_000  # nanoseconds per second: record times are integer ns
+
+
+class BagError(Exception):
+    """A bag cannot be read or written; the message names the file/topic and the fix."""
+
+
+def _describe(err: BaseException) -> str:
+    text = str(err).strip()
+    return f"{type(err).__name__}: {text}" if text else type(err).__name__
+
+
+# --------------------------------------------------------------------------------------------
+# Records
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class JointState:
+    stamp: float  # s, header stamp (record time if the header stamp is zero)
+    names: tuple[str, ...]
+    positions: np.ndarray  # float64, shape (n,)
+
+
+@dataclass(frozen=True)
+class TfEdge:
+    stamp: float  # s
+    parent: str  # frame ids with any leading '/' stripped
+    child: str
+    transform: np.ndarray  # 4x4 float64, parent_T_child
+    static: bool  # came from /tf_static
+
+
+@dataclass(frozen=True)
+class DetectionArray:
+    stamp: float  # s; header stamp, or the record time without a header (or with a zero stamp)
+    topic: str
+    frame: str | None  # header.frame_id without leading '/'; None without header or frame_id
+    labels: tuple[str, ...]
+    positions: np.ndarray  # (n, 3) float64, metres, in `frame`
+    scores: np.ndarray  # (n,) float64; 1.0 where the message type has no score
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    name: str
+    msgtype: str  # ' | '-joined when one topic carries several types
+    count: int
+
+
+@dataclass(frozen=True)
+class BagInfo:
+    path: Path
+    storage: str  # 'ros1' | 'sqlite3' | 'mcap'
+    topics: dict[str, TopicInfo]
+    start: float  # s, record time of the first message (0.0 for an empty bag)
+    end: float  # s, record time of the last message (0.0 for an empty bag)
+    message_count: int
+
+
+Record = JointState | TfEdge | DetectionArray
+
+
+# --------------------------------------------------------------------------------------------
+# Rotation helpers (numpy only; used in both directions so a round trip is exact)
+# --------------------------------------------------------------------------------------------
+
+
+def quaternion_to_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
+    """3x3 rotation of the quaternion (x, y, z, w), normalised first."""
+    q = np.array([x, y, z, w], dtype=np.float64)
+    norm = float(np.linalg.norm(q))
+    if not math.isfinite(norm) or norm < 1e-12:
+        raise ValueError(f"quaternion {tuple(q)} has no direction (zero or non-finite)")
+    x, y, z, w = q / norm
+    return np.array(
+        [
+            [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
+            [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
+            [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+        ],
+        dtype=np.float64,
+    )
+
+
+def matrix_to_quaternion(rot: np.ndarray) -> tuple[float, float, float, float]:
+    """Unit quaternion (x, y, z, w), w >= 0, of a 3x3 rotation matrix."""
+    m = np.asarray(rot, dtype=np.float64)
+    trace = m[0, 0] + m[1, 1] + m[2, 2]
+    # Shepperd's method: divide by the largest of the four candidates, so no precision is lost
+    # near 180-degree rotations.
+    if trace > max(m[0, 0], m[1, 1], m[2, 2]):
+        s = 2.0 * math.sqrt(max(1.0 + trace, 0.0))
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4.0]
+    elif m[0, 0] >= m[1, 1] and m[0, 0] >= m[2, 2]:
+        s = 2.0 * math.sqrt(max(1.0 + m[0, 0] - m[1, 1] - m[2, 2], 0.0))
+        q = [s / 4.0, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
+    elif m[1, 1] >= m[2, 2]:
+        s = 2.0 * math.sqrt(max(1.0 - m[0, 0] + m[1, 1] - m[2, 2], 0.0))
+        q = [(m[0, 1] + m[1, 0]) / s, s / 4.0, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
+    else:
+        s = 2.0 * math.sqrt(max(1.0 - m[0, 0] - m[1, 1] + m[2, 2], 0.0))
+        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4.0, (m[1, 0] - m[0, 1]) / s]
+    qa = np.asarray(q, dtype=np.float64)
+    qa /= np.linalg.norm(qa)
+    if qa[3] < 0.0:
+        qa = -qa  # one canonical sign, so equal inputs give equal bytes
+    return float(qa[0]), float(qa[1]), float(qa[2]), float(qa[3])
+
+
+def _transform_matrix(translation: Any, rotation: Any) -> np.ndarray:
+    out = np.eye(4, dtype=np.float64)
+    out[:3, :3] = quaternion_to_matrix(rotation.x, rotation.y, rotation.z, rotation.w)
+    out[:3, 3] = (translation.x, translation.y, translation.z)
+    return out

@@ -1,0 +1,290 @@
+"""Writing bags (BagWriter) the way a robot records them, for the simulator and the tests."""
+
+from __future__ import annotations
+
+import math
+import shutil
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from rosbags.interfaces import Connection
+from rosbags.rosbag1 import Writer as Writer1
+from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import Writer as Writer2
+
+from fg_calib.bags.msgtypes import (
+    _VISION_ARRAY,
+    TF_STATIC_TOPIC,
+    TF_TOPIC,
+    DetectionKind,
+    _base_store,
+    _register_msgs,
+    _thesis_msgs,
+)
+from fg_calib.bags.records import _NS, BagError, _describe, matrix_to_quaternion
+
+Storage = Literal["ros1", "sqlite3", "mcap"]
+# rosbag2 metadata version 8 (Iron/Jazzy) is the newest one that ROS distributions before Kilted
+# read; rosbags stores message definitions with either 8 or 9, so nothing is lost.
+_ROS2_VERSION: Literal[8, 9] = 8
+
+
+def _split_ns(stamp: float) -> tuple[int, int, int]:
+    """(sec, nanosec, total ns) of a stamp in seconds, rounded to the nearest nanosecond."""
+    if not math.isfinite(stamp) or stamp < 0.0:
+        raise ValueError(f"stamp {stamp!r} must be a finite non-negative time in seconds")
+    sec = math.floor(stamp)
+    nsec = round((stamp - sec) * _NS)
+    if nsec >= _NS:
+        sec, nsec = sec + 1, nsec - _NS
+    return sec, nsec, sec * _NS + nsec
+
+
+class BagWriter:
+    """Writes a bag as a robot records it; use as a context manager.
+
+    The bag is assembled in a hidden temporary sibling directory and moved into place on a
+    clean close, so a crash never leaves a half-written bag under the final name.
+    Output is deterministic: the same writes give byte-identical files. rosbags writes no
+    wall-clock time, host name or random id into ROS1 bags, MCAP files, the sqlite3 database
+    or metadata.yaml; the only version-dependent bytes are the rosbags (MCAP header) and
+    SQLite library versions.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        storage: Storage,
+        detection_msg: DetectionKind = "thesis",
+        thesis_package: str = "yolo_msgs",
+        thesis_header: bool = True,
+    ) -> None:
+        self.path = Path(path)
+        self.storage: Storage = storage
+        self.detection_msg: DetectionKind = detection_msg
+        self.thesis_header = thesis_header
+        if storage not in ("ros1", "sqlite3", "mcap"):
+            raise ValueError(f"storage {storage!r} must be 'ros1', 'sqlite3' or 'mcap'")
+        if detection_msg not in ("thesis", "vision_msgs"):
+            raise ValueError(f"detection_msg {detection_msg!r} must be 'thesis' or 'vision_msgs'")
+        if (storage == "ros1") != (self.path.suffix == ".bag"):
+            raise ValueError(f"{self.path}: a ROS1 bag path must end in .bag, a ROS2 bag "
+                             "directory must not")
+        self._ros1 = storage == "ros1"
+        self.store = _base_store(self._ros1)
+        _register_msgs(self.store, _thesis_msgs(thesis_package, thesis_header))
+        self._thesis_type = f"{thesis_package}/msg/DetectedObjectArray"
+        self._writer: Writer1 | Writer2 | None = None
+        self._staging: Path | None = None
+        self._connections: dict[tuple[str, str], Connection] = {}
+        self._seq: dict[str, int] = {}
+
+    # -- lifecycle ------------------------------------------------------------------------
+
+    def __enter__(self) -> BagWriter:
+        self.open()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, *_: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+    def open(self) -> None:
+        if self.path.exists():
+            raise BagError(f"bag {self.path}: exists already; choose another output path or "
+                           "delete it (bags are never overwritten)")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._staging = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.",
+                                                  dir=self.path.parent))
+            inner = self._staging / self.path.name
+            if self._ros1:
+                self._writer = Writer1(inner)
+            else:
+                plugin = StoragePlugin.MCAP if self.storage == "mcap" else StoragePlugin.SQLITE3
+                self._writer = Writer2(inner, version=_ROS2_VERSION, storage_plugin=plugin)
+            self._writer.open()
+        except Exception as err:
+            self._discard()
+            raise BagError(f"bag {self.path}: cannot create it ({_describe(err)}); check that "
+                           "the output directory is writable") from err
+
+    def close(self) -> None:
+        writer, self._writer = self._writer, None
+        if writer is None or self._staging is None:
+            return
+        try:
+            writer.close()
+            (self._staging / self.path.name).rename(self.path)
+        except Exception as err:
+            raise BagError(f"bag {self.path}: writing it failed ({_describe(err)})") from err
+        finally:
+            self._discard()
+
+    def abort(self) -> None:
+        writer, self._writer = self._writer, None
+        if writer is not None:
+            try:
+                writer.abort()
+            except Exception:  # noqa: S110 - the partial bag is deleted below anyway
+                pass
+        self._discard()
+
+    def _discard(self) -> None:
+        staging, self._staging = self._staging, None
+        if staging is not None:
+            shutil.rmtree(staging, ignore_errors=True)
+
+    # -- low level ------------------------------------------------------------------------
+
+    def _connection(self, topic: str, msgtype: str) -> Connection:
+        key = (topic, msgtype)
+        if (conn := self._connections.get(key)) is None:
+            writer = self._require_open()
+            if isinstance(writer, Writer1):
+                latching = 1 if topic == TF_STATIC_TOPIC else None
+                conn = writer.add_connection(topic, msgtype, typestore=self.store,
+                                             latching=latching)
+            else:
+                conn = writer.add_connection(topic, msgtype, typestore=self.store)
+            self._connections[key] = conn
+        return conn
+
+    def _require_open(self) -> Writer1 | Writer2:
+        if self._writer is None:
+            raise BagError(f"bag {self.path}: writer is not open; use BagWriter as a "
+                           "context manager")
+        return self._writer
+
+    def _write(self, topic: str, msgtype: str, msg: object, record_ns: int) -> None:
+        try:
+            conn = self._connection(topic, msgtype)
+            data = (self.store.serialize_ros1(msg, msgtype) if self._ros1
+                    else self.store.serialize_cdr(msg, msgtype, little_endian=True))
+            self._require_open().write(conn, record_ns, data)
+        except BagError:
+            raise
+        except Exception as err:
+            raise BagError(f"bag {self.path}, topic {topic!r}: cannot write {msgtype} "
+                           f"({_describe(err)})") from err
+
+    def _msg(self, typename: str, **fields: Any) -> Any:
+        return self.store.types[typename](**fields)
+
+    def _header(self, topic: str, sec: int, nsec: int, frame: str) -> Any:
+        stamp = self._msg("builtin_interfaces/msg/Time", sec=sec, nanosec=nsec)
+        if self._ros1:  # ROS1 Header has a per-publisher sequence number
+            seq = self._seq.get(topic, 0)
+            self._seq[topic] = seq + 1
+            return self._msg("std_msgs/msg/Header", seq=seq, stamp=stamp, frame_id=frame)
+        return self._msg("std_msgs/msg/Header", stamp=stamp, frame_id=frame)
+
+    def _point(self, p: np.ndarray) -> Any:
+        return self._msg("geometry_msgs/msg/Point", x=float(p[0]), y=float(p[1]), z=float(p[2]))
+
+    def _pose(self, p: np.ndarray) -> Any:
+        identity = self._msg("geometry_msgs/msg/Quaternion", x=0.0, y=0.0, z=0.0, w=1.0)
+        return self._msg("geometry_msgs/msg/Pose", position=self._point(p), orientation=identity)
+
+    # -- public writes --------------------------------------------------------------------
+
+    def write_joint_state(
+        self, stamp: float, names: Sequence[str], positions: np.ndarray,
+        topic: str = "/joint_states",
+    ) -> None:
+        sec, nsec, ns = _split_ns(stamp)
+        pos = np.array(positions, dtype=np.float64).reshape(-1)  # copy: never alias the caller
+        if pos.shape != (len(names),):
+            raise ValueError(f"{len(names)} joint names but {pos.size} positions")
+        empty = np.zeros(0, dtype=np.float64)
+        msg = self._msg(
+            "sensor_msgs/msg/JointState", header=self._header(topic, sec, nsec, ""),
+            name=[str(n) for n in names], position=pos, velocity=empty, effort=empty,
+        )
+        self._write(topic, "sensor_msgs/msg/JointState", msg, ns)
+
+    def write_tf(
+        self, stamp: float, edges: Sequence[tuple[str, str, np.ndarray]], static: bool
+    ) -> None:
+        sec, nsec, ns = _split_ns(stamp)
+        topic = TF_STATIC_TOPIC if static else TF_TOPIC
+        transforms = [self._transform_stamped(topic, sec, nsec, *edge) for edge in edges]
+        msg = self._msg("tf2_msgs/msg/TFMessage", transforms=transforms)
+        self._write(topic, "tf2_msgs/msg/TFMessage", msg, ns)
+
+    def _transform_stamped(
+        self, topic: str, sec: int, nsec: int, parent: str, child: str, matrix: np.ndarray
+    ) -> Any:
+        m = np.asarray(matrix, dtype=np.float64)
+        if m.shape != (4, 4) or not np.isfinite(m).all():
+            raise ValueError(f"transform {parent} -> {child} must be a finite 4x4 matrix")
+        qx, qy, qz, qw = matrix_to_quaternion(m[:3, :3])
+        transform = self._msg(
+            "geometry_msgs/msg/Transform",
+            translation=self._msg("geometry_msgs/msg/Vector3",
+                                  x=float(m[0, 3]), y=float(m[1, 3]), z=float(m[2, 3])),
+            rotation=self._msg("geometry_msgs/msg/Quaternion", x=qx, y=qy, z=qz, w=qw),
+        )
+        return self._msg(
+            "geometry_msgs/msg/TransformStamped",
+            header=self._header(topic, sec, nsec, parent), child_frame_id=child,
+            transform=transform,
+        )
+
+    def write_detections(
+        self, topic: str, stamp: float, frame: str, labels: Sequence[str],
+        positions: np.ndarray, scores: np.ndarray | None = None,
+    ) -> None:
+        sec, nsec, ns = _split_ns(stamp)
+        pos = np.array(positions, dtype=np.float64).reshape(-1, 3)
+        sc = (np.ones(len(labels)) if scores is None
+              else np.array(scores, dtype=np.float64).reshape(-1))
+        if pos.shape[0] != len(labels) or sc.shape[0] != len(labels):
+            raise ValueError(f"{len(labels)} labels, {pos.shape[0]} positions and "
+                             f"{sc.shape[0]} scores must have the same length")
+        if self.detection_msg == "thesis":
+            msgtype = self._thesis_type
+            msg = self._thesis_array(topic, sec, nsec, frame, labels, pos)
+        else:
+            msgtype = _VISION_ARRAY
+            msg = self._vision_array(topic, sec, nsec, frame, labels, pos, sc)
+        self._write(topic, msgtype, msg, ns)
+
+    def _thesis_array(
+        self, topic: str, sec: int, nsec: int, frame: str, labels: Sequence[str],
+        pos: np.ndarray,
+    ) -> Any:
+        obj_type = self._thesis_type.removesuffix("Array")
+        objects = [
+            self._msg(obj_type, label=str(label), pos=pos[i].copy(),
+                      rot=np.zeros(3, dtype=np.float64))
+            for i, label in enumerate(labels)
+        ]
+        fields: dict[str, Any] = {"objects": objects}
+        if self.thesis_header:
+            fields["header"] = self._header(topic, sec, nsec, frame)
+        return self._msg(self._thesis_type, **fields)
+
+    def _vision_array(
+        self, topic: str, sec: int, nsec: int, frame: str, labels: Sequence[str],
+        pos: np.ndarray, scores: np.ndarray,
+    ) -> Any:
+        header = self._header(topic, sec, nsec, frame)
+        detections = []
+        for i, label in enumerate(labels):
+            hypothesis = self._msg("vision_msgs/msg/ObjectHypothesis", class_id=str(label),
+                                   score=float(scores[i]))
+            pose_cov = self._msg("geometry_msgs/msg/PoseWithCovariance", pose=self._pose(pos[i]),
+                                 covariance=np.zeros(36, dtype=np.float64))
+            result = self._msg("vision_msgs/msg/ObjectHypothesisWithPose",
+                               hypothesis=hypothesis, pose=pose_cov)
+            bbox = self._msg("vision_msgs/msg/BoundingBox3D", center=self._pose(pos[i]),
+                             size=self._msg("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.0))
+            detections.append(self._msg("vision_msgs/msg/Detection3D", header=header,
+                                        results=[result], bbox=bbox, id=""))
+        return self._msg(_VISION_ARRAY, header=header, detections=detections)

@@ -1,0 +1,134 @@
+"""The robot model: nominal (what is published) and truth (what moves the cameras)."""
+
+from __future__ import annotations
+
+import difflib
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fg_calib import se3
+from fg_calib.config import AXES, _fail
+from fg_calib.robot import KinematicTree, Offsets, RobotError
+from fg_calib.sim.scenario import OriginValue, RandomOrigin, Scenario
+
+
+def _joint_limits(urdf: Path) -> dict[str, tuple[float, float]]:
+    """(lower, upper) of every revolute/prismatic joint with a <limit> (robot.py keeps no limits)."""
+    out: dict[str, tuple[float, float]] = {}
+    for elem in ET.parse(urdf).getroot().iter("joint"):
+        lim = elem.find("limit")
+        if elem.get("type") in ("revolute", "prismatic") and lim is not None:
+            out[str(elem.get("name"))] = (float(lim.get("lower", "0")), float(lim.get("upper", "0")))
+    return out
+
+
+def _close(name: str, pool: Sequence[str]) -> str:
+    close = difflib.get_close_matches(name, list(pool), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+@dataclass
+class _Model:
+    tree: KinematicTree
+    truth: Offsets
+    truth_values: dict[tuple[str, str], Any]  # (joint, 'origin'|'angle') -> {x..yaw} | δ, as drawn
+    actuated: list[str]
+    limits: dict[str, tuple[float, float]]
+    chains: list[list[str]]  # per camera: the /joint_states names that move it
+    moving_frames: list[str]  # links below a movable joint (kept above the table)
+    order: list[Any]  # joints parent-first, for one-pass FK of every link
+
+    def reported(self, q_true: Mapping[str, float]) -> dict[str, float]:
+        """What the encoders report for true angles: q_true − δ (real = reported + δ)."""
+        return {j: q_true[j] - self.truth.angle.get(j, 0.0) for j in self.actuated}
+
+    def true_poses(self, q_true: Mapping[str, float]) -> dict[str, np.ndarray]:
+        """base_T_link of every link of the real robot at true joint angles."""
+        q = self.reported(q_true)
+        tree = self.tree
+        out = {tree.root: np.eye(4)}
+        for j in self.order:
+            out[j.child] = out[j.parent] @ self.truth.edge(j, tree.position(j, q))
+        if tree.base_frame != tree.root:
+            inv = se3.inverse(out[tree.base_frame])
+            out = {k: inv @ v for k, v in out.items()}
+        return out
+
+    def true_pose(self, frame: str, q_true: Mapping[str, float]) -> np.ndarray:
+        return self.tree.fk(frame, self.reported(q_true), self.truth)
+
+
+def _below(tree: KinematicTree, link: str) -> bool:
+    """Is ``link`` the base frame or below it?"""
+    return tree.base_frame == tree.root or link == tree.base_frame or \
+        tree.base_frame in [j.child for j in tree.path_from_root(link)]
+
+
+def _build_model(sc: Scenario, rng: np.random.Generator) -> _Model:
+    try:
+        tree = KinematicTree.load(sc.robot.urdf, sc.robot.base_frame)
+    except RobotError as err:
+        _fail("robot", str(err).replace("in the config", "in the scenario"))
+    for i, cam in enumerate(sc.cameras):
+        if cam.frame not in tree.links:
+            _fail(f"cameras[{i}].frame", f"the URDF {sc.robot.urdf} has no frame {cam.frame!r}"
+                  f"{_close(cam.frame, sorted(tree.links))}: use a link name of the URDF")
+        if not _below(tree, cam.frame):
+            _fail(f"cameras[{i}].frame", f"frame {cam.frame!r} is not below robot.base_frame "
+                                         f"{tree.base_frame!r}: set robot.base_frame to a common ancestor")
+    chains = [sorted({tree.position_source(j) for j in tree.chain(c.frame) if j.movable}) for c in sc.cameras]
+    moving = sorted(link for link in tree.links if _below(tree, link) and any(j.movable for j in tree.chain(link)))
+    order: list[Any] = []
+    todo = [tree.root]
+    children: dict[str, list[Any]] = {}
+    for joint in tree.joints.values():
+        children.setdefault(joint.parent, []).append(joint)
+    while todo:
+        for joint in children.get(todo.pop(0), []):
+            order.append(joint)
+            todo.append(joint.child)
+
+    def joint_of(name: str, where: str, movable: bool) -> None:
+        if name not in tree.joints:
+            _fail(where, f"the URDF {sc.robot.urdf} has no joint {name!r}{_close(name, sorted(tree.joints))}: "
+                         "use a joint name of the URDF")
+        if movable and not tree.joints[name].movable:
+            _fail(where, f"joint {name!r} is {tree.joints[name].type}: an angle offset needs a revolute, "
+                         "continuous or prismatic joint; use 'offset: origin' for a fixed joint")
+
+    for i, p in enumerate(sc.calibrate):
+        for k, j in enumerate(p.joints):
+            joint_of(j, f"calibrate[{i}].joints[{k}]" if len(p.joints) > 1 else f"calibrate[{i}].joint",
+                     p.offset == "angle")
+    origin: dict[str, np.ndarray] = {}
+    angle: dict[str, float] = {}
+    values: dict[tuple[str, str], Any] = {}
+    for i, entry in enumerate(sc.truth):
+        for k, j in enumerate(entry.joints):
+            where = f"truth[{i}].joints[{k}]" if len(entry.joints) > 1 else f"truth[{i}].joint"
+            joint_of(j, where, entry.offset == "angle")
+            if (j, entry.offset) in values:
+                _fail(where, f"joint {j!r} has two true {entry.offset} offsets: give one entry per joint and kind")
+            if entry.offset == "origin":
+                if isinstance(entry.value, OriginValue):
+                    v = [getattr(entry.value, a) for a in AXES]
+                else:
+                    r = entry.random
+                    assert isinstance(r, RandomOrigin)
+                    draws = rng.uniform(-1.0, 1.0, len(AXES))
+                    v = [float(d) * (r.translation if a in AXES[:3] else r.rotation) if a in r.axes else 0.0
+                         for a, d in zip(AXES, draws)]
+                origin[j] = se3.xyz_rpy_to_matrix(np.array(v[:3]), np.array(v[3:]))
+                values[(j, "origin")] = dict(zip(AXES, (float(x) for x in v)))
+            else:
+                scale = entry.random if isinstance(entry.random, float) else 0.0
+                d = float(entry.value[k]) if isinstance(entry.value, tuple) else float(rng.uniform(-1.0, 1.0)) * scale
+                angle[j] = d
+                values[(j, "angle")] = d
+    return _Model(tree, Offsets(origin, angle), values, tree.actuated, _joint_limits(sc.robot.urdf), chains,
+                  moving, order)

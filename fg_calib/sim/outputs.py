@@ -1,0 +1,213 @@
+"""The outputs: truth.yaml, config.yaml and the URDFs, and :func:`simulate`, which writes them with the bags."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from fg_calib.bags import BagError, BagWriter
+from fg_calib.config import AXES, ConfigError
+from fg_calib.config import load as load_config
+from fg_calib.sim.model import _Model, _build_model
+from fg_calib.sim.plan import Progress, _Scene, _plan_scenes, _schedule
+from fg_calib.sim.render import _Counts, _render
+from fg_calib.sim.scenario import Scenario, SimError, load_scenario
+
+
+@dataclass(frozen=True)
+class SimResult:
+    out: Path
+    config: Path
+    truth: Path
+    bags: tuple[Path, ...]
+    scenes: int
+    poses: int
+    objects: int  # physical objects over all scenes
+    detections: dict[str, int]  # camera name -> detected objects written (false positives included)
+    false_positives: dict[str, int]
+    messages: int
+    size: int  # bytes of the whole output folder
+
+    @property
+    def summary(self) -> str:
+        dets = ", ".join(f"{k} {v}" for k, v in self.detections.items())
+        return (f"{self.scenes} scenes, {self.poses} arm poses, {self.objects} objects, {len(self.bags)} bag(s); "
+                f"detections {dets}; {self.messages} messages, {self.size / 1e6:.2f} MB")
+
+
+def _bag_name(sc: Scenario, scene: _Scene | None) -> str:
+    stem = "all" if scene is None else f"scene_{scene.index:03d}"
+    return f"scenes/{stem}.bag" if sc.output.storage == "ros1" else f"scenes/{stem}"
+
+
+def _truth_yaml(sc: Scenario, model: _Model, scenes: list[_Scene], bag_of: list[str]) -> dict[str, Any]:
+    pairs: list[tuple[str, str]] = [(j, p.offset) for p in sc.calibrate for j in p.joints]
+    calibrated = set(pairs)
+    pairs += [key for key in model.truth_values if key not in calibrated]
+    kinds: dict[str, set[str]] = {}
+    for j, kind in pairs:
+        kinds.setdefault(j, set()).add(kind)
+    params: dict[str, dict[str, Any]] = {}
+    for j, kind in pairs:
+        key = f"{j}.angle" if kind == "angle" and len(kinds[j]) == 2 else j
+        default: Any = dict.fromkeys(AXES, 0.0) if kind == "origin" else 0.0
+        params[key] = {"kind": kind, "estimate": model.truth_values.get((j, kind), default)}
+    uncalibrated = [f"{j}.angle" if k == "angle" and len(kinds[j]) == 2 else j
+                    for j, k in pairs if (j, k) not in calibrated]
+    st = sc.noise.stereo
+    return {
+        "scenario": sc.source.name if sc.source else None,
+        "seed": sc.seed,
+        "base_frame": model.tree.base_frame,
+        "noise": {"stereo": {"sigma_lateral": st.sigma_lateral, "range_a": st.range_a, "range_b": st.range_b},
+                  "view_sigma": sc.noise.view_sigma, "joint_sigma": sc.noise.joint_sigma},
+        "detector": {"surface": sc.detector.surface, "drop": sc.detector.drop,
+                     "label_flip": sc.detector.label_flip, "false_positive": sc.detector.false_positive},
+        "parameters": params,
+        "uncalibrated": uncalibrated,  # true errors the calibration's parameters cannot represent
+        "scenes": [
+            {
+                "index": s.index,
+                "bag": bag_of[i],
+                "group": s.group,
+                "start": s.start,
+                "end": s.end,
+                "objects": [{"id": k, "label": o.label, "radius": o.radius,
+                             "centre": [float(x) for x in o.centre]} for k, o in enumerate(s.objects)],
+                "poses": [{"start": a, "end": b, "joints": {j: float(v) for j, v in q.items()}}
+                          for (a, b), q in zip(s.holds, s.poses)],
+            }
+            for i, s in enumerate(scenes)
+        ],
+    }
+
+
+def _config_yaml(sc: Scenario, model: _Model, scenes: list[_Scene]) -> dict[str, Any]:
+    gap = sc.output.scene_gap
+    if sc.output.bags == "single":
+        bags = [{"path": _bag_name(sc, None), "scene_gap": gap}]
+    elif any(s.group is not None for s in scenes):
+        bags = [{"path": _bag_name(sc, s), **({"group": s.group} if s.group is not None else {}),
+                 "scene_gap": gap} for s in scenes]
+    else:
+        bags = [{"path": "scenes/scene_*" + (".bag" if sc.output.storage == "ros1" else ""), "scene_gap": gap}]
+    classes = sc.objects.classes
+    surface: float | str
+    if not sc.detector.surface:
+        surface = 0.0
+    elif len(classes) == 1:
+        surface = next(iter(classes.values())).radius
+    else:
+        surface = "estimate"
+    params = []
+    for p in sc.calibrate:
+        entry: dict[str, Any] = {"joint": p.joints[0]} if len(p.joints) == 1 else {"joints": list(p.joints)}
+        entry["offset"] = p.offset
+        if p.offset == "origin":
+            entry["free"] = list(p.free)
+        params.append(entry)
+    st = sc.noise.stereo
+    floor = 1e-4  # noise-free data: a tiny sigma keeps the solver's weights finite
+    return {
+        "robot": {"urdf": "nominal.urdf", "base_frame": model.tree.base_frame},
+        "bags": bags,
+        "kinematics": {"source": "joint_states", "topic": sc.joint_topic},
+        "cameras": [{"name": c.name, "frame": c.frame, "topic": c.topic} for c in sc.cameras],
+        "association": {"labels": "strict"},
+        "objects": {"surface_offset": surface, "classes": {k: {"radius": v.radius} for k, v in classes.items()}},
+        "parameters": params,
+        "noise": {"model": "stereo", "sigma_lateral": st.sigma_lateral or floor, "range_a": st.range_a or floor,
+                  "range_b": st.range_b, "view_sigma": sc.noise.view_sigma},
+        "solver": {"method": "levenberg_marquardt", "robust": "huber", "max_iterations": 100},
+        "output": {"dir": "out"},
+    }
+
+
+def _dump(path: Path, data: Any, comment: str) -> None:
+    text = yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=110, allow_unicode=True)
+    path.write_text("".join(f"# {line}\n" for line in comment.splitlines()) + text, encoding="utf-8")
+
+
+def _check_out(out: Path, source: Path) -> None:
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise SimError(f"{source}: output folder {out} already exists and is not empty: choose another "
+                       "--out (or output.dir in the scenario) or delete it; outputs are never overwritten")
+
+
+def simulate(scenario_path: Path, out: Path | None = None, progress: Progress | None = None) -> SimResult:
+    """Write bags, ground truth and a calibration config for a scenario into a new folder (atomically).
+
+    ``out`` defaults to the scenario's ``output.dir``. ``progress(stage, done, total)`` is called with
+    stage 'plan' and then 'write', once per scene. Raises SimError for a bad scenario or an existing
+    non-empty output folder; on any failure nothing is left behind.
+    """
+    scenario_path = Path(scenario_path)
+    sc = load_scenario(scenario_path)
+    out = Path(out) if out is not None else sc.output.dir
+    _check_out(out, scenario_path)
+    rng = np.random.default_rng(sc.seed)
+    try:
+        model = _build_model(sc, rng)
+        scenes = _plan_scenes(sc, model, rng, progress)
+    except ConfigError as err:
+        raise SimError(f"{scenario_path}: {err}") from None
+    _schedule(sc, scenes)
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    try:
+        os.chmod(tmp, 0o755)
+        counts = _Counts({c.name: 0 for c in sc.cameras}, {c.name: 0 for c in sc.cameras})
+        batches = [[x] for x in scenes] if sc.output.bags == "per_scene" else [scenes]
+        bags: list[str] = []
+        bag_of: list[str] = []
+        done = 0
+        for batch in batches:
+            name = _bag_name(sc, batch[0] if sc.output.bags == "per_scene" else None)
+            bags.append(name)
+            bag_of += [name] * len(batch)
+            with BagWriter(tmp / name, sc.output.storage, sc.output.detection_msg,
+                           sc.output.thesis_package, sc.output.header) as writer:
+                _render(sc, model, batch, writer, counts)
+            done += len(batch)
+            if progress is not None:
+                progress("write", done, len(scenes))
+        shutil.copyfile(sc.robot.urdf, tmp / "nominal.urdf")
+        (tmp / "truth.urdf").write_bytes(model.tree.calibrated_urdf(
+            model.truth, comment=" fg_calib simulate: the REAL robot of this dataset = the nominal URDF with the "
+                                 "true offsets of truth.yaml (angle offsets baked into the origins); drive it "
+                                 "with the reported /joint_states "))
+        src = scenario_path.name
+        _dump(tmp / "truth.yaml", _truth_yaml(sc, model, scenes, bag_of),
+              f"Ground truth written by `fgcalib simulate {src}` (seed {sc.seed}).\n"
+              "parameters: the real robot's errors vs nominal.urdf, in the calibration's parameterisation\n"
+              "(origin: origin <- origin * Pose3(x, y, z, rpy); angle: real angle = reported + estimate).\n"
+              "scenes: object centres in the base frame (m); poses: the TRUE arm configuration of each hold.")
+        _dump(tmp / "config.yaml", _config_yaml(sc, model, scenes),
+              f"Calibration config written by `fgcalib simulate {src}` (seed {sc.seed}); truth in truth.yaml.\n"
+              "Run: fgcalib run config.yaml")
+        try:
+            load_config(tmp / "config.yaml")
+        except ConfigError as err:  # cannot happen for a checked scenario; keep the message clear anyway
+            raise SimError(f"{scenario_path}: calibrate: the generated config.yaml is invalid: {err}") from None
+        _check_out(out, scenario_path)
+        if out.exists():
+            out.rmdir()
+        os.rename(tmp, out)
+    except BagError as err:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise SimError(f"{scenario_path}: writing the bags failed: {err}") from None
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
+    return SimResult(out, out / "config.yaml", out / "truth.yaml", tuple(out / b for b in bags), len(scenes),
+                     sum(len(x.poses) for x in scenes), sum(len(x.objects) for x in scenes),
+                     counts.detections, counts.false_positives, counts.messages, size)

@@ -1,0 +1,255 @@
+"""Scene planning: object layouts on the table, arm poses every camera can see them from, the schedule."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fg_calib import se3
+from fg_calib.config import ConfigError, _fail
+from fg_calib.sim.model import _Model, _close
+from fg_calib.sim.scenario import CameraSpec, Pose, Scenario
+
+Progress = Callable[[str, int, int], None]
+
+# Object placement gives up after this many draws per object (region too small for min_separation).
+_PLACE_TRIES = 2000
+# In sampling mode the objects of a scene are re-placed this many times before giving up.
+_LAYOUT_TRIES = 10
+
+
+@dataclass
+class _Object:
+    label: str
+    radius: float
+    centre: np.ndarray  # base frame
+
+
+@dataclass
+class _Scene:
+    index: int
+    group: str | None
+    where: str  # key path of the scene in the scenario (for messages)
+    objects: list[_Object]
+    poses: list[dict[str, float]]  # true arm configurations (actuated joints)
+    start: float = 0.0
+    holds: list[tuple[float, float]] = field(default_factory=list)
+
+    @property
+    def end(self) -> float:
+        return self.holds[-1][1]
+
+
+def _resolve_pose(sc: Scenario, model: _Model, pose: Pose, where: str) -> dict[str, float]:
+    if isinstance(pose, str):
+        if pose not in sc.poses:
+            _fail(where, f"no pose named {pose!r} in poses:{_close(pose, sorted(sc.poses))}"
+                         + (f" (known: {', '.join(sorted(sc.poses))})" if sc.poses else ""))
+        where, pose = f"poses.{pose}", sc.poses[pose]
+    q = {j: 0.0 for j in model.actuated}
+    for j, v in pose.items():
+        if j not in q:
+            hint = _close(j, model.actuated)
+            _fail(f"{where}.{j}", f"{j!r} is not an actuated joint of the URDF{hint} "
+                                  f"(actuated: {', '.join(model.actuated)})")
+        q[j] = float(v)
+    return q
+
+
+def _limit_violation(model: _Model, q: Mapping[str, float]) -> str | None:
+    for j in model.actuated:
+        lo, hi = model.limits.get(j, (-math.inf, math.inf))
+        if not lo <= q[j] <= hi:
+            return f"{j} = {q[j]:.4f} is outside its limits [{lo:g}, {hi:g}]"
+    return None
+
+
+def _clearance_violation(sc: Scenario, model: _Model, poses: Mapping[str, np.ndarray]) -> str | None:
+    floor = sc.objects.region.table_height + sc.scenes.clearance
+    for f in model.moving_frames:
+        z = float(poses[f][2, 3])
+        if z < floor:
+            return (f"frame {f} at z = {z:.3f} m is below objects.region.table_height + scenes.clearance "
+                    f"= {floor:.3f} m")
+    return None
+
+
+def _in_view(cam: CameraSpec, p: np.ndarray) -> np.ndarray:
+    """Which camera-frame points (n, 3) lie in the camera's field of view and range."""
+    p = np.atleast_2d(p)
+    if cam.forward == "x":
+        depth, h, v = p[:, 0], p[:, 1], p[:, 2]
+    else:
+        depth, h, v = p[:, 2], p[:, 0], p[:, 1]
+    r = np.linalg.norm(p, axis=1)
+    ok = (depth > 0) & (np.abs(np.arctan2(h, depth)) <= cam.fov[0] / 2) \
+        & (np.abs(np.arctan2(v, depth)) <= cam.fov[1] / 2)
+    return ok & (r >= cam.range[0]) & (r <= cam.range[1])
+
+
+def _point_in_view(cam: CameraSpec, h: float, v: float, r: float) -> np.ndarray:
+    """A camera-frame point inside the field of view and range, from three numbers in [0, 1)."""
+    ah, av = (h - 0.5) * cam.fov[0], (v - 0.5) * cam.fov[1]
+    d = (np.array([1.0, math.tan(ah), math.tan(av)]) if cam.forward == "x"
+         else np.array([math.tan(ah), math.tan(av), 1.0]))
+    return d / np.linalg.norm(d) * (cam.range[0] + r * (cam.range[1] - cam.range[0]))
+
+
+def _place_objects(sc: Scenario, rng: np.random.Generator) -> list[_Object]:
+    o = sc.objects
+    out: list[_Object] = []
+    for label, cls in o.classes.items():
+        lo, hi = (cls.count, cls.count) if isinstance(cls.count, int) else cls.count
+        n = int(rng.integers(lo, hi + 1))
+        for _ in range(n):
+            for _try in range(_PLACE_TRIES):
+                (x0, x1), (y0, y1) = o.region.x, o.region.y
+                c = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1), o.region.table_height + cls.radius])
+                if all(np.linalg.norm(c[:2] - other.centre[:2]) >= o.min_separation for other in out):
+                    out.append(_Object(label, cls.radius, c))
+                    break
+            else:
+                _fail("objects", f"cannot place {len(out) + 1} objects at least min_separation = "
+                                 f"{o.min_separation:g} m apart in the region x {list(o.region.x)}, "
+                                 f"y {list(o.region.y)}: enlarge objects.region or lower "
+                                 "objects.min_separation or the class counts")
+    return out
+
+
+class _Failure:
+    """The best attempt so far, to explain why no pose/layout worked."""
+
+    def __init__(self) -> None:
+        self.stage = -1  # 0 limits/clearance, 1 a camera sees too few objects, 2 no object seen by all
+        self.detail = ""
+        self.seen = -1
+
+    def note(self, stage: int, detail: str, seen: int = 0) -> None:
+        if stage > self.stage or (stage == self.stage and seen > self.seen):
+            self.stage, self.detail, self.seen = stage, detail, seen
+
+
+def _check_pose(sc: Scenario, model: _Model, q: dict[str, float], objects: list[_Object],
+                fail: _Failure) -> bool:
+    bad = _limit_violation(model, q)
+    poses = model.true_poses(q)
+    bad = bad or _clearance_violation(sc, model, poses)
+    if bad:
+        fail.note(0, bad)
+        return False
+    centres = np.array([o.centre for o in objects]).reshape(-1, 3)
+    seen = [set(np.flatnonzero(_in_view(c, se3.apply(se3.inverse(poses[c.frame]), centres))).tolist())
+            for c in sc.cameras]
+    counts = [len(x) for x in seen]
+    if min(counts) < sc.scenes.min_visible:
+        cams = ", ".join(f"{c.name} sees {n}" for c, n in zip(sc.cameras, counts))
+        fail.note(1, f"at best {cams} of {len(objects)} objects", min(counts))
+        return False
+    if not set.intersection(*seen):
+        cams = ", ".join(f"{c.name} sees objects {sorted(x)}" for c, x in zip(sc.cameras, seen))
+        fail.note(2, f"at best {cams}")
+        return False
+    return True
+
+
+def _visibility_error(sc: Scenario, fail: _Failure, where: str, tried: str, fix: str) -> ConfigError:
+    names = " and ".join(c.name for c in sc.cameras)
+    both = "both" if len(sc.cameras) == 2 else "all"
+    if fail.stage == 2:
+        return ConfigError(f"{where}: no object is seen by {both} cameras ({names}) in any of {tried} "
+                           f"({fail.detail}): their fields of view do not overlap on the objects; {fix}")
+    if fail.stage == 1:
+        return ConfigError(f"{where}: impossible visibility: in none of {tried} does every camera see at "
+                           f"least scenes.min_visible = {sc.scenes.min_visible} objects ({fail.detail}); {fix}")
+    return ConfigError(f"{where}: impossible visibility: all of {tried} violate the robot's limits "
+                       f"(e.g. {fail.detail}); {fix}")
+
+
+def _plan_scenes(sc: Scenario, model: _Model, rng: np.random.Generator,
+                 progress: Progress | None) -> list[_Scene]:
+    s = sc.scenes
+    scenes: list[_Scene] = []
+    if s.explicit is not None:
+        for i, spec in enumerate(s.explicit):
+            where = f"scenes.explicit[{i}]"
+            poses = [_resolve_pose(sc, model, p, f"{where}.poses[{k}]") for k, p in enumerate(spec.poses)]
+            for k, q in enumerate(poses):
+                bad = _limit_violation(model, q) or _clearance_violation(sc, model, model.true_poses(q))
+                if bad:
+                    _fail(f"{where}.poses[{k}]", f"{bad}: change the pose")
+            fail = _Failure()
+            for _try in range(s.max_tries):
+                objects = _place_objects(sc, rng)
+                failing = [k for k, q in enumerate(poses) if not _check_pose(sc, model, q, objects, fail)]
+                if not failing:
+                    break
+            else:
+                raise _visibility_error(
+                    sc, fail, f"scene {i} ({where}.poses[{failing[0]}])",
+                    f"scenes.max_tries = {s.max_tries} random object layouts",
+                    "change the pose so that every camera looks at objects.region, or move the region")
+            scenes.append(_Scene(i, spec.group, where, objects, poses))
+            if progress is not None:
+                progress("plan", i + 1, len(s.explicit))
+        return scenes
+    sample = s.sample
+    assert sample is not None
+    groups = list(sample.groups.items())
+    centres = {}
+    for name, g in groups:
+        centres[name] = _resolve_pose(sc, model, g.centre, f"scenes.sample.groups.{name}.centre")
+        if isinstance(g.spread, dict):
+            for j in g.spread:
+                if j not in model.actuated:
+                    _fail(f"scenes.sample.groups.{name}.spread.{j}",
+                          f"{j!r} is not an actuated joint{_close(j, model.actuated)}")
+    for i in range(sample.count):
+        name, g = groups[i % len(groups)]
+        where = f"scenes.sample.groups.{name}"
+        lo, hi = (sample.poses, sample.poses) if isinstance(sample.poses, int) else sample.poses
+        n_poses = int(rng.integers(lo, hi + 1))
+        spread = np.array([g.spread.get(j, 0.0) if isinstance(g.spread, dict) else g.spread
+                           for j in model.actuated])
+        centre = np.array([centres[name][j] for j in model.actuated])
+        fail = _Failure()
+        for _layout in range(_LAYOUT_TRIES):
+            objects = _place_objects(sc, rng)
+            found: list[dict[str, float]] = []
+            for _k in range(n_poses):
+                for _try in range(s.max_tries):
+                    q = dict(zip(model.actuated, (centre + rng.uniform(-1.0, 1.0, len(centre)) * spread).tolist()))
+                    if _check_pose(sc, model, q, objects, fail):
+                        found.append(q)
+                        break
+                else:
+                    break
+            if len(found) == n_poses:
+                break
+        else:
+            raise _visibility_error(
+                sc, fail, f"scene {i} ({where})",
+                f"scenes.max_tries = {s.max_tries} arm configurations sampled for each of {_LAYOUT_TRIES} "
+                "object layouts",
+                f"move {where}.centre so that every camera looks at objects.region, change its spread, "
+                "lower scenes.min_visible, or move objects.region")
+        scenes.append(_Scene(i, name, where, objects, found))
+        if progress is not None:
+            progress("plan", i + 1, sample.count)
+    return scenes
+
+
+def _schedule(sc: Scenario, scenes: list[_Scene]) -> None:
+    """Lay the scenes out in time: holds of `duration`, moves of `move_time`, and between scenes a gap
+    (no detections) of 2·scene_gap + move_time, in which the arm moves to the next scene's first pose."""
+    s = sc.scenes
+    t = sc.start_time
+    for scene in scenes:
+        scene.start = t
+        scene.holds = []
+        for _q in scene.poses:
+            scene.holds.append((t, t + s.duration))
+            t += s.duration + s.move_time
+        t = scene.end + 2.0 * sc.output.scene_gap + s.move_time
