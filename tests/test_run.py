@@ -249,3 +249,20 @@ def test_inspect_demo_config(capsys):
     unobs = out["observability"]["unobservable"]
     assert len(unobs) == 1 and unobs[0]["note"].startswith("structural")
     assert not out["problems"]
+
+
+def test_same_inputs_give_the_same_outputs(tmp_path):
+    """Determinism: two runs on the demo write identical files (timings aside)."""
+    demo = ROOT / "configs" / "demo.yaml"
+    outs = []
+    for k in range(2):
+        out = tmp_path / f"run{k}"
+        assert main(["run", str(demo), "--out", str(out), "--quiet", "--no-report"]) == 0
+        outs.append(out)
+    for name in ("calibrated.urdf", "objects.csv"):
+        assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes()
+    docs = [yaml.safe_load((o / "calibration.yaml").read_text()) for o in outs]
+    for d in docs:
+        d.pop("timings_s")
+        d["solver"].pop("time_s")
+    assert docs[0] == docs[1]
