@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -15,22 +14,14 @@ import gtsam
 import numpy as np
 
 from fg_calib import __version__, analysis, export, se3
-from fg_calib.association import Association, associate, cross_camera_distances
+from fg_calib.association import associate, cross_camera_distances
 from fg_calib.config import Config
 from fg_calib.graph import ParamSpec, Problem, build_problem, parameter_specs
-from fg_calib.observations import Dataset, DataError, load_dataset
+from fg_calib.observations import DataError, load_dataset
 from fg_calib.robot import Offsets, KinematicTree
+from fg_calib.report import write_report
+from fg_calib.results import Prepared, RunResult
 from fg_calib.solve import SolveResult, solve
-
-
-@dataclass
-class Prepared:
-    cfg: Config
-    tree: KinematicTree
-    specs: list[ParamSpec]
-    data: Dataset
-    assoc: Association
-    timings: dict[str, float] = field(default_factory=dict)
 
 
 def prepare(cfg: Config, progress: Callable[[str, int, int], None] | None = None,
@@ -68,23 +59,6 @@ def radii_from(problem: Problem, values: gtsam.Values) -> dict[str, float]:
     for label, key in problem.radius_keys.items():
         out[label] = float(values.atVector(key)[0])
     return out
-
-
-@dataclass
-class RunResult:
-    prepared: Prepared
-    problem: Problem
-    solution: SolveResult
-    posterior: analysis.Posterior
-    observability: analysis.Observability
-    offsets: Offsets
-    radii: dict[str, float]
-    cross_before: np.ndarray  # per landmark, m
-    cross_after: np.ndarray
-    residual_before: np.ndarray  # per observation, m
-    residual_after: np.ndarray
-    timings: dict[str, float]
-    extra: dict[str, Any] = field(default_factory=dict)  # recorded into calibration.yaml (e.g. parent result)
 
 
 def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = None,
@@ -238,7 +212,5 @@ def write_result(run: RunResult, out_dir: Path, report: bool = True) -> Path:
                          ["scene", "landmark", "label", "x", "y", "z", "sigma"] + [f"views_{c}" for c in cams],
                          object_rows(run))
         if report:
-            from fg_calib import report as report_mod
-
-            report_mod.write_report(run, doc, tmp)
+            write_report(run, doc, tmp)
     return out_dir

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from fg_calib.pipeline import RunResult
+    from fg_calib.results import RunResult
 
 
 def _plt():

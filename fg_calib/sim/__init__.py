@@ -26,7 +26,7 @@ Modules: :mod:`~fg_calib.sim.scenario` (schema and loader), :mod:`~fg_calib.sim.
 """
 
 from fg_calib.sim.outputs import SimResult, simulate
-from fg_calib.sim.plan import Progress, _in_view, _point_in_view
+from fg_calib.sim.plan import Progress, _in_view as _in_view, _point_in_view as _point_in_view
 from fg_calib.sim.scenario import (
     CameraSpec,
     DetectorSpec,
