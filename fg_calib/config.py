@@ -57,6 +57,7 @@ class AssociationConfig:
     labels: Literal["strict", "ignore"] = "strict"
     gate: float = 0.10  # m
     min_detections: int = 3  # a per-camera track needs this many frames (drops flickering false positives)
+    min_score: float = 0.0  # detections with a lower detector score are dropped (messages without scores: 1.0)
 
 
 @dataclass(frozen=True)

@@ -174,7 +174,10 @@ def read_bag_detections(path: Path, bag_index: int, cfg: Config, tree: Kinematic
             if rec.frame is not None and rec.frame != cams[cam].frame:
                 raise DataError(f"{path}: topic {rec.topic} reports frame {rec.frame!r} but cameras[{cam}].frame "
                                 f"is {cams[cam].frame!r}: set the camera's frame to the detector's frame")
-            for label, z in zip(rec.labels, rec.positions):
+            for label, z, score in zip(rec.labels, rec.positions, rec.scores):
+                if score < cfg.association.min_score:
+                    dropped[f"{cams[cam].name}: detections with score below {cfg.association.min_score}"] += 1
+                    continue
                 dets.append((cam, rec.stamp, label, np.asarray(z, dtype=np.float64)))
         else:
             _joint_samples_from_record(rec, tree, source, edge_joint, samples)

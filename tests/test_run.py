@@ -266,3 +266,19 @@ def test_same_inputs_give_the_same_outputs(tmp_path):
         d.pop("timings_s")
         d["solver"].pop("time_s")
     assert docs[0] == docs[1]
+
+
+def test_min_score_drops_low_confidence_detections(tmp_path):
+    """vision_msgs carry scores; the simulator scores false positives 0.3–0.6 and real ones 0.6–0.99."""
+    sim = simulate(make_scenario(tmp_path, "scored", scenes={"sample": dict(
+        yaml.safe_load(DEMO_SCENARIO.read_text())["scenes"]["sample"], count=4)},
+        output={"storage": "mcap", "detection_msg": "vision_msgs"}))
+    truth_fp = yaml.safe_load((sim / "truth.yaml").read_text())
+    cfg = with_bags(sim, [p.name for p in (sim / "scenes").iterdir()], "scored",
+                    association={"min_score": 0.6})
+    doc = run_cli(cfg, "--no-report")
+    dropped = {k: v for k, v in doc["data"]["dropped"].items() if "score below 0.6" in k}
+    assert dropped and sum(dropped.values()) > 0
+    # with the false positives gone before tracking, no flicker tracks are left to drop
+    assert not any("fewer than" in k for k in doc["data"]["dropped"])
+    assert truth_fp["detector"]["false_positive"] > 0
