@@ -277,7 +277,7 @@ def test_sampled_scenes_respect_limits_and_visibility(tmp_path):
     truth = yaml.safe_load(res.truth.read_text())
     assert [s["group"] for s in truth["scenes"]] == ["A", "B", "A", "B"]
     for s in truth["scenes"]:
-        assert 1 <= len(s["poses"]) <= 2
+        assert len(s["poses"]) in (1, 2)
         for pose in s["poses"]:
             assert all(abs(v) <= np.pi / 2 for v in pose["joints"].values())
     b = [p["joints"] for s in truth["scenes"] if s["group"] == "B" for p in s["poses"]]
