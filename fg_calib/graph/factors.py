@@ -11,6 +11,7 @@ columns ``[m_i]× a`` (revolute) or ``−a`` (prismatic) for an angle offset on 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -21,6 +22,7 @@ from fg_calib import se3
 from fg_calib.config import NoiseConfig
 
 POSE, REVOLUTE, PRISMATIC = 0, 1, 2
+I3 = np.eye(3)
 
 
 @dataclass(frozen=True)
@@ -31,6 +33,10 @@ class ChainTerm:
     key: int
     axis: np.ndarray  # unit joint axis (angle offsets only)
 
+    @property
+    def k(self) -> np.ndarray:
+        return se3.skew(self.axis)
+
 
 @dataclass(frozen=True)
 class ChainModel:
@@ -38,23 +44,39 @@ class ChainModel:
 
     fixed: tuple[np.ndarray, ...]  # k+1 4x4 transforms
     terms: tuple[ChainTerm, ...]  # k variable parts
+    skews: tuple[np.ndarray, ...] = ()  # [axis]x per term (hoisted out of the error function)
+    skews2: tuple[np.ndarray, ...] = ()
+
+    def __post_init__(self) -> None:
+        if len(self.skews) != len(self.terms):
+            k = tuple(t.k for t in self.terms)
+            object.__setattr__(self, "skews", k)
+            object.__setattr__(self, "skews2", tuple(m @ m for m in k))
 
 
-def variable_matrix(term: ChainTerm, values: gtsam.Values) -> np.ndarray:
+def variable_matrix(term: ChainTerm, values: gtsam.Values, k: np.ndarray | None = None,
+                    k2: np.ndarray | None = None) -> np.ndarray:
+    """The 4x4 of a variable part; ``k``/``k2`` = [axis]x and its square, precomputed per factor."""
     if term.kind == POSE:
         return values.atPose3(term.key).matrix()
     d = float(values.atVector(term.key)[0])
+    out = np.eye(4)
     if term.kind == REVOLUTE:
-        return se3.transform(se3.rot_axis(term.axis, d))
-    return se3.transform(translation=term.axis * d)
+        if k is None or k2 is None:
+            k = term.k
+            k2 = k @ k
+        out[:3, :3] = I3 + math.sin(d) * k + (1.0 - math.cos(d)) * k2  # Rodrigues
+    else:
+        out[:3, 3] = term.axis * d
+    return out
 
 
 def chain_pose(model: ChainModel, values: gtsam.Values) -> tuple[np.ndarray, list[np.ndarray]]:
     """base_T_camera and the prefix products P_i (one per variable term)."""
     t = model.fixed[0]
     prefixes = []
-    for term, f in zip(model.terms, model.fixed[1:]):
-        t = t @ variable_matrix(term, values)
+    for term, f, k, k2 in zip(model.terms, model.fixed[1:], model.skews, model.skews2):
+        t = t @ variable_matrix(term, values, k, k2)
         prefixes.append(t)
         t = t @ f
     return t, prefixes
@@ -72,17 +94,17 @@ def observation_residual(model: ChainModel, landmark: np.ndarray, radius: float,
     r = p - radius * u - z
     if not want_jacobians:
         return r, None, [], None
-    dh_dp = np.eye(3) - (radius / n) * (np.eye(3) - np.outer(u, u))
+    dh_dp = I3 - (radius / n) * (I3 - np.outer(u, u))
     dh_dl = dh_dp @ rot.T
     terms = []
-    for term, pre in zip(model.terms, prefixes):
+    for term, pre, k in zip(model.terms, prefixes, model.skews):
         rp = pre[:3, :3]
         m = rp.T @ (landmark - pre[:3, 3])
         g = dh_dl @ rp  # dh/d(point in frame P_i)
         if term.kind == POSE:
             terms.append(np.hstack([g @ se3.skew(m), -g]))
         elif term.kind == REVOLUTE:
-            terms.append((g @ (se3.skew(m) @ term.axis))[:, None])
+            terms.append((g @ (-(k @ m)))[:, None])  # [m]x a = −[a]x m
         else:
             terms.append((-(g @ term.axis))[:, None])
     return r, dh_dl, terms, -u[:, None]
