@@ -87,6 +87,9 @@ def _print_summary(run, doc, out_dir: Path, quiet: bool) -> None:
     s = doc["solver"]
     con.print(f"{s['method']}: {s['status']} in {s['iterations']} iterations, {s['time_s']:.2f} s "
               f"(error {s['initial_error']:.4g} -> {s['final_error']:.4g})")
+    if s["status"] == "max_iterations":
+        con.print(f"warning: the solver stopped at solver.max_iterations = {s['iterations']} before converging: "
+                  "raise it, or check the data (residuals, dropped views)", style="bold yellow")
     table = Table(title="calibration (estimate ± 1σ; m, rad)", show_lines=False)
     table.add_column("parameter")
     table.add_column("axis")
@@ -111,10 +114,14 @@ def _print_summary(run, doc, out_dir: Path, quiet: bool) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from fg_calib import config, pipeline
+    from fg_calib import config, export, pipeline
 
     cfg = config.load(Path(args.config))
     out_dir = Path(args.out) if args.out else cfg.output.dir
+    # refuse a bad output folder before the (long) read and solve, not after
+    export.check_not_input(out_dir, [cfg.robot.urdf] + [p for p, _ in cfg.bag_paths()]
+                           + ([cfg.source] if cfg.source else []))
+    export.check_replaceable(out_dir)
     with _progress(not args.quiet) as progress:
         prep = pipeline.prepare(cfg, progress)
     solver = None
@@ -225,7 +232,11 @@ def cmd_inspect(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(doc, indent=1, default=str))
         else:
-            _print_result(doc, con)
+            try:
+                _print_result(doc, con)
+            except (KeyError, TypeError, ValueError, IndexError, AttributeError) as err:
+                raise export.OutputError(f"{target}/calibration.yaml is incomplete or damaged ({type(err).__name__}: "
+                                         f"{err}): rerun 'fgcalib run' to rewrite it") from err
         return EXIT_OK
     cfg = config.load(target)
     with _progress(not args.json) as progress:

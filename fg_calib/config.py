@@ -135,6 +135,7 @@ class Config:
     def bag_paths(self) -> list[tuple[Path, BagConfig]]:
         """Every bag the config names, globs expanded (sorted, so runs are deterministic)."""
         out: list[tuple[Path, BagConfig]] = []
+        named: dict[Path, int] = {}
         for i, b in enumerate(self.bags):
             pattern = str(self.base_dir / b.path)
             hits = sorted(glob.glob(pattern)) if any(c in b.path for c in "*?[") else [pattern]
@@ -142,6 +143,11 @@ class Config:
             if not hits:
                 raise ConfigError(f"{self.source}: bags[{i}].path: no bag at {pattern}: "
                                   "fix the path (relative to the config file)")
+            for h in hits:
+                first = named.setdefault(Path(h).resolve(), i)
+                if first != i:
+                    raise ConfigError(f"{self.source}: bags[{i}].path: {h} is already named by bags[{first}]: "
+                                      "list each bag once (its data would count twice)")
             out += [(Path(h), b) for h in hits]
         return out
 
@@ -163,6 +169,9 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
         args = get_args(tp)
         if value is None and type(None) in args:
             return None
+        alternatives = [a for a in args if a is not type(None)]
+        if len(alternatives) == 1:  # X | None: X's own error, with its full key path
+            return _convert(value, alternatives[0], where)
         errors = []
         for a in args:
             if a is type(None):
@@ -282,6 +291,8 @@ def parse(data: Any, source: Path | None = None) -> Config:
         out = data.pop("output", None) or {}
         if not isinstance(out, dict) or set(out) - {"dir"}:
             _fail("output", "expected {dir: PATH}")
+        if "dir" in out and not isinstance(out["dir"], str):
+            _fail("output.dir", f"expected a path, got {out['dir']!r}")
         out_dir = base / out.get("dir", f"out/{source.stem if source else 'result'}")
         data["parameters"] = []
         data["output"] = {"dir": "."}
@@ -296,12 +307,24 @@ def parse(data: Any, source: Path | None = None) -> Config:
                 "priors.rotation": cfg.priors.rotation, "kinematics.sync_tolerance": cfg.kinematics.sync_tolerance,
                 "solver.robust_k": cfg.solver.robust_k, "solver.max_iterations": cfg.solver.max_iterations,
                 "noise.sigma": cfg.noise.sigma, "noise.sigma_lateral": cfg.noise.sigma_lateral,
-                "noise.range_a": cfg.noise.range_a}
+                "noise.range_a": cfg.noise.range_a, "association.min_detections": cfg.association.min_detections}
+    optional = {"priors.bound_translation": cfg.priors.bound_translation,
+                "priors.bound_rotation": cfg.priors.bound_rotation,
+                **{f"bags[{i}].scene_gap": b.scene_gap for i, b in enumerate(cfg.bags)},
+                **{f"objects.classes.{k}.sigma": c.sigma for k, c in cfg.objects.classes.items()}}
+    positive.update({k: v for k, v in optional.items() if v is not None})
     for key, v in positive.items():
         if v <= 0:
             raise ConfigError(f"{name}: {key}: must be > 0, got {v}")
-    for key, v in {"noise.range_b": cfg.noise.range_b, "noise.view_sigma": cfg.noise.view_sigma,
-                   "kinematics.static_tolerance": cfg.kinematics.static_tolerance}.items():
+    nonnegative = {"noise.range_b": cfg.noise.range_b, "noise.view_sigma": cfg.noise.view_sigma,
+                   "kinematics.static_tolerance": cfg.kinematics.static_tolerance,
+                   "solver.relative_tolerance": cfg.solver.relative_tolerance,
+                   "solver.step_tolerance": cfg.solver.step_tolerance,
+                   **{f"objects.classes.{k}.radius": c.radius for k, c in cfg.objects.classes.items()
+                      if c.radius is not None}}
+    if isinstance(cfg.objects.surface_offset, float):
+        nonnegative["objects.surface_offset"] = cfg.objects.surface_offset
+    for key, v in nonnegative.items():
         if v < 0:
             raise ConfigError(f"{name}: {key}: must be >= 0, got {v}")
     names = [c.name for c in cfg.cameras]
@@ -310,6 +333,8 @@ def parse(data: Any, source: Path | None = None) -> Config:
     seen: dict[tuple[str, str], int] = {}
     for i, p in enumerate(params):
         for j in p.joints:
+            if seen.get((j, p.offset)) == i:
+                raise ConfigError(f"{name}: parameters[{i}].joints: joint {j!r} is listed twice: list each joint once")
             if (j, p.offset) in seen:
                 raise ConfigError(f"{name}: parameters[{i}]: joint {j!r} already has an {p.offset} offset "
                                   f"in parameters[{seen[(j, p.offset)]}]")

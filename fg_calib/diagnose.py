@@ -195,4 +195,7 @@ def inspect_config(cfg: Config, progress: Callable[[str, int, int], None] | None
     }
     problem = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs)
     out.observability = observability_report(prep, problem, problem.initial)
+    for name in out.observability["no_effect"]:
+        out.problems.append(f"parameter {name}: its joint is on no camera's chain, so no data can determine "
+                            "it; remove it from parameters")
     return out

@@ -49,13 +49,36 @@ def check_not_input(out_dir: Path, inputs: list[Path]) -> None:
                               "overwrite it; choose another output.dir")
 
 
+# files that mark a folder as an earlier fg_calib result (run/recalibrate, experiment, recalibrate --check)
+RESULT_MARKERS = ("calibration.yaml", "experiment.yaml", "check.yaml")
+
+
+def check_replaceable(target: Path) -> None:
+    """``target`` may be replaced wholesale only if it is absent, an empty folder or an earlier result."""
+    target = Path(target)
+    if not target.exists():
+        return
+    if not target.is_dir():
+        raise OutputError(f"the output folder {target} is an existing file: give a new folder, an empty one "
+                          "or an earlier result folder")
+    entries = sorted(p.name for p in target.iterdir())
+    if entries and not any(m in entries for m in RESULT_MARKERS):
+        raise OutputError(f"the output folder {target} already holds files that are not an fg_calib result "
+                          f"(e.g. {entries[0]!r}) and would be replaced as a whole: give a new folder, an empty "
+                          "one or an earlier result folder")
+
+
 @contextmanager
 def atomic_dir(target: Path) -> Iterator[Path]:
-    """Yield a temp folder; on success it replaces ``target`` (the old result is removed last)."""
+    """Yield a temp folder; on success it replaces ``target`` (the old result is removed last).
+
+    ``target`` must be absent, an empty folder or an earlier result (:func:`check_replaceable`)."""
     target = Path(target)
+    check_replaceable(target)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+        os.chmod(tmp, 0o755)  # mkdtemp makes it private; a result folder is as readable as `fgcalib simulate`'s
     except OSError as err:
         raise OutputError(f"cannot create the output folder {target}: {err.strerror}") from err
     try:
@@ -114,6 +137,10 @@ def load_calibration(result_dir: Path) -> dict[str, Any]:
         raise OutputError(f"{path} is not valid YAML: {err}".replace("\n", " ")) from err
     if not isinstance(data, dict) or "parameters" not in data:
         raise OutputError(f"{path} is not an fg_calib calibration.yaml (no 'parameters')")
+    for key in ("robot", "parameters"):
+        if not isinstance(data.get(key), dict):
+            raise OutputError(f"{path}: '{key}' is missing or not a mapping: the file is damaged or not written "
+                              "by fg_calib; rerun 'fgcalib run'")
     return data
 
 

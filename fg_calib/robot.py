@@ -10,6 +10,7 @@ an angle offset ``δ_j`` replaces ``q_j`` by ``q_j + δ_j``. Lengths in metres, 
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 import xml.etree.ElementTree as ET
@@ -94,8 +95,13 @@ class KinematicTree:
         import yourdfpy  # the project's only yourdfpy import
 
         path = Path(path)
+        if path.is_dir():
+            raise RobotError(f"URDF {path} is a folder, not a file: fix robot.urdf in the config")
         if not path.is_file():
             raise RobotError(f"URDF {path} does not exist: fix robot.urdf in the config")
+        log = logging.getLogger("yourdfpy")
+        level = log.level
+        log.setLevel(logging.CRITICAL)  # it logs parse errors to stderr itself; ours is the one error: line
         try:
             urdf = yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=False,
                                       build_collision_scene_graph=False,
@@ -103,6 +109,8 @@ class KinematicTree:
         except Exception as err:  # yourdfpy/lxml raise many types for bad XML
             raise RobotError(f"URDF {path} cannot be parsed ({type(err).__name__}: {err}): "
                              "check that it is a valid URDF (expand xacro first)") from err
+        finally:
+            log.setLevel(level)
         joints: dict[str, Joint] = {}
         for j in urdf.robot.joints:
             if j.type not in MOVABLE + ("fixed",):
@@ -117,6 +125,14 @@ class KinematicTree:
             if j.mimic is not None:
                 mimic = (j.mimic.joint, float(j.mimic.multiplier or 1.0), float(j.mimic.offset or 0.0))
             joints[j.name] = Joint(j.name, j.type, j.parent, j.child, origin, axis / (norm or 1.0), mimic)
+        links = {link.name for link in urdf.robot.links}
+        if not links:
+            raise RobotError(f"URDF {path}: it has no links: check that it is the robot's URDF (expand xacro first)")
+        for j in joints.values():
+            for role, link in (("parent", j.parent), ("child", j.child)):
+                if link not in links:
+                    raise RobotError(f"URDF {path}: joint {j.name!r} names {role} link {link!r}, which is not a "
+                                     "<link> of the URDF: fix the joint or add the link")
         children = {j.child for j in joints.values()}
         roots = [link.name for link in urdf.robot.links if link.name not in children]
         if len(roots) != 1:

@@ -143,3 +143,93 @@ def test_malformed_config(capsys, tmp_path, bad):
     path = tmp_path / "bad.yaml"
     path.write_text(bad)
     _expect_error(capsys, tmp_path, ["run", str(path)], "bad.yaml")
+
+
+@pytest.mark.parametrize("change, needle", [
+    (lambda d: d["association"].update(min_detections=-1), "association.min_detections: must be > 0"),
+    (lambda d: d["priors"].update(bound_translation=-0.01), "priors.bound_translation: must be > 0"),
+    (lambda d: d["priors"].update(bound_rotation=0), "priors.bound_rotation: must be > 0"),
+    (lambda d: d["bags"][0].update(scene_gap=-1), "bags[0].scene_gap: must be > 0"),
+    (lambda d: d["objects"]["classes"]["apple"].update(radius=-0.1), "objects.classes.apple.radius: must be >= 0"),
+    (lambda d: d["objects"]["classes"]["apple"].update(sigma=-0.1), "objects.classes.apple.sigma: must be > 0"),
+    (lambda d: d["objects"].update(surface_offset=-0.1), "objects.surface_offset: must be >= 0"),
+    (lambda d: d["solver"].update(relative_tolerance=-1), "solver.relative_tolerance: must be >= 0"),
+    (lambda d: d["solver"].update(step_tolerance=-1), "solver.step_tolerance: must be >= 0"),
+    (lambda d: d.update(output={"dir": 5}), "output.dir: expected a path, got 5"),
+    (lambda d: d.update(parameters=[{"joints": ["joint1", "joint1"], "offset": "angle"}]),
+     "parameters[0].joints: joint 'joint1' is listed twice"),
+])
+def test_bad_values_are_named(capsys, tmp_path, change, needle):
+    _expect_error(capsys, tmp_path, ["run", str(_demo_config(tmp_path, _=change))], needle)
+
+
+def test_bag_named_twice(capsys, tmp_path):
+    bags = DEMO.parent / "../data/demo/sim/scenes"
+    cfg = _demo_config(tmp_path, bags=[{"path": str((bags / "scene_000.bag").resolve())},
+                                       {"path": str(bags.resolve() / "scene_00[0-1].bag")}])
+    _expect_error(capsys, tmp_path, ["run", str(cfg)], "bags[1].path", "scene_000.bag", "already named by bags[0]")
+
+
+def test_bad_urdfs(capsys, tmp_path):
+    _expect_error(capsys, tmp_path, ["run", str(_demo_config(tmp_path, robot={"urdf": str(tmp_path)}))],
+                  "is a folder, not a file")
+    (tmp_path / "text.urdf").write_text("not xml at all")  # yourdfpy logs to stderr too: only our line may show
+    _expect_error(capsys, tmp_path, ["run", str(_demo_config(tmp_path, robot={"urdf": "text.urdf"}))],
+                  "text.urdf", "cannot be parsed")
+    urdf = (ROOT / "data" / "demo" / "robot.urdf").read_text().replace('<parent link="link5"/>',
+                                                                      '<parent link="link9"/>')
+    (tmp_path / "dangling.urdf").write_text(urdf)
+    _expect_error(capsys, tmp_path, ["run", str(_demo_config(tmp_path, robot={"urdf": "dangling.urdf"}))],
+                  "joint 'joint5'", "'link9'", "not a <link>")
+
+
+def test_output_folder_that_is_not_a_result(capsys, tmp_path):
+    cfg = _demo_config(tmp_path)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep me")
+    _expect_error(capsys, tmp_path, ["run", str(cfg), "--quiet", "--out", str(mine)], "mine", "'notes.txt'",
+                  "not an fg_calib result")
+    assert [p.name for p in mine.iterdir()] == ["notes.txt"] and (mine / "notes.txt").read_text() == "keep me"
+    afile = tmp_path / "afile.txt"
+    afile.write_text("keep me too")
+    _expect_error(capsys, tmp_path, ["experiment", "groups", str(cfg), "--out", str(afile)], "is an existing file")
+    assert afile.read_text() == "keep me too"
+    assert not list(tmp_path.glob(".*.tmp-*")) and not list(tmp_path.glob(".*.old-*"))
+
+
+def test_damaged_result_dir(capsys, tmp_path):
+    res = tmp_path / "res"
+    res.mkdir()
+    (res / "calibration.yaml").write_text("parameters: 5\n")
+    _expect_error(capsys, tmp_path, ["inspect", str(res)], "'robot' is missing or not a mapping")
+    (res / "calibration.yaml").write_text("robot: {name: r}\nparameters:\n  chest_camera_joint:\n"
+                                          "    kind: origin\n    free: [x]\n")  # cut short
+    _expect_error(capsys, tmp_path, ["inspect", str(res)], "incomplete or damaged", "rerun 'fgcalib run'")
+
+
+def _scenario(tmp_path: Path, **changes) -> Path:
+    data = yaml.safe_load((ROOT / "data" / "demo" / "scenario.yaml").read_text())
+    data["robot"]["urdf"] = str(ROOT / "data" / "demo" / "robot.urdf")
+    data["scenes"]["sample"]["count"] = 1
+    data.update(changes)
+    path = tmp_path / "scenario.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_bad_scenarios(capsys, tmp_path):
+    _expect_error(capsys, tmp_path, ["simulate", str(_scenario(tmp_path, seed=-5))], "seed: expected an integer >= 0")
+    sc = _scenario(tmp_path)
+    data = yaml.safe_load(sc.read_text())
+    data["cameras"][0]["topic"] = "/joint_states"
+    sc.write_text(yaml.safe_dump(data))
+    _expect_error(capsys, tmp_path, ["simulate", str(sc)], "cameras[0].topic", "/joint_states")
+    data["scenes"]["sample"]["count"] = "two"
+    sc.write_text(yaml.safe_dump(data))
+    _expect_error(capsys, tmp_path, ["simulate", str(sc)], "scenes.sample.count: expected an integer")
+
+
+def test_simulate_into_an_unwritable_place(capsys, tmp_path):
+    _expect_error(capsys, tmp_path, ["simulate", str(_scenario(tmp_path)), "--out", "/proc/fg_calib_out"],
+                  "cannot create the output folder /proc/fg_calib_out")

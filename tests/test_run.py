@@ -282,3 +282,19 @@ def test_min_score_drops_low_confidence_detections(tmp_path):
     # with the false positives gone before tracking, no flicker tracks are left to drop
     assert not any("fewer than" in k for k in doc["data"]["dropped"])
     assert truth_fp["detector"]["false_positive"] > 0
+
+
+def test_inspect_flags_a_parameter_no_camera_can_see(tmp_path, capsys):
+    demo = ROOT / "configs" / "demo.yaml"
+    data = yaml.safe_load(demo.read_text())
+    data["robot"]["urdf"] = str((demo.parent / data["robot"]["urdf"]).resolve())
+    data["bags"] = [{"path": str((demo.parent / "../data/demo/sim/scenes/scene_00[0-3].bag").resolve())}]
+    data["parameters"].append({"joint": "chest_camera_left_joint", "offset": "origin", "free": ["y"]})
+    path = tmp_path / "offchain.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert main(["inspect", str(path), "--json"]) == 0
+    import json
+
+    out = json.loads(capsys.readouterr().out)
+    assert out["observability"]["no_effect"] == ["chest_camera_left_joint"]
+    assert any("chest_camera_left_joint" in p and "no camera's chain" in p for p in out["problems"])

@@ -160,8 +160,12 @@ def simulate(scenario_path: Path, out: Path | None = None, progress: Progress | 
         raise SimError(f"{scenario_path}: {err}") from None
     _schedule(sc, scenes)
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    except OSError as err:
+        raise SimError(f"{scenario_path}: cannot create the output folder {out}: {err.strerror}: choose another "
+                       "--out (or output.dir in the scenario)") from err
     try:
         os.chmod(tmp, 0o755)
         counts = _Counts({c.name: 0 for c in sc.cameras}, {c.name: 0 for c in sc.cameras})

@@ -258,6 +258,10 @@ def _check_ranges(sc: Scenario) -> None:
         _fail("cameras", f"camera names must be unique, got {names}")
     if len({c.topic for c in sc.cameras}) != len(names):
         _fail("cameras", "each camera needs its own topic")
+    for i, cam in enumerate(sc.cameras):
+        if cam.topic in (sc.joint_topic, "/tf", "/tf_static"):
+            _fail(f"cameras[{i}].topic", f"{cam.topic} is the joint state or TF topic of the bags: give the "
+                                         "camera's detections their own topic")
     s = sc.scenes
     if (s.explicit is None) == (s.sample is None):
         _fail("scenes", "give exactly one of 'explicit: [scenes]' (or a plain list of scenes) "
@@ -316,6 +320,8 @@ def _check_ranges(sc: Scenario) -> None:
         _fail("joint_rate", "expected a positive rate in Hz")
     if sc.start_time < 0:
         _fail("start_time", "expected a time >= 0 s")
+    if sc.seed < 0:
+        _fail("seed", f"expected an integer >= 0, got {sc.seed}")
     if sc.output.scene_gap <= 0:
         _fail("output.scene_gap", "expected a positive time in s")
     for i, entry in enumerate(sc.truth):
