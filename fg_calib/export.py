@@ -45,8 +45,8 @@ def check_not_input(out_dir: Path, inputs: list[Path]) -> None:
     for p in inputs:
         rp = p.resolve()
         if rp == out or out in rp.parents:
-            raise OutputError(f"output.dir {out_dir} contains the input {p}: writing the result there would "
-                              "overwrite it; choose another output.dir")
+            raise OutputError(f"the output folder {out_dir} (output.dir or --out) contains the input {p}: "
+                              "writing the result there would overwrite it; choose another folder")
 
 
 # files that mark a folder as an earlier fg_calib result (run/recalibrate, experiment, recalibrate --check)
