@@ -12,7 +12,8 @@ if TYPE_CHECKING:
     from fg_calib.results import RunResult
 
 
-def _plt():
+def pyplot() -> Any:
+    """matplotlib.pyplot on the headless Agg backend (no display on CI or robots)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -22,7 +23,7 @@ def _plt():
 
 
 def _boxplots(run: "RunResult", path: Path, by: str) -> None:
-    plt = _plt()
+    plt = pyplot()
     prep = run.prepared
     groups: dict[str, list[int]] = {}
     for i, lm in enumerate(prep.assoc.landmarks):
@@ -45,7 +46,7 @@ def _boxplots(run: "RunResult", path: Path, by: str) -> None:
 
 
 def _estimates(doc: dict[str, Any], path: Path) -> None:
-    plt = _plt()
+    plt = pyplot()
     names, est, sig = [], [], []
     for name, p in doc["parameters"].items():
         if p["kind"] == "origin":
@@ -69,7 +70,7 @@ def _estimates(doc: dict[str, Any], path: Path) -> None:
 
 
 def _correlation(run: "RunResult", path: Path) -> None:
-    plt = _plt()
+    plt = pyplot()
     c = run.posterior.correlation
     names = [a.name for a in run.posterior.axes]
     fig, ax = plt.subplots(figsize=(0.3 * len(names) + 2.5, 0.3 * len(names) + 2))
@@ -83,7 +84,7 @@ def _correlation(run: "RunResult", path: Path) -> None:
 
 
 def _residuals(run: "RunResult", path: Path) -> None:
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5, 3))
     hi = max(float(np.percentile(run.residual_before, 99)) * 1000, 1e-3)
     bins = np.linspace(0, hi, 40)
@@ -97,7 +98,7 @@ def _residuals(run: "RunResult", path: Path) -> None:
 
 
 def _scene3d(run: "RunResult", path: Path) -> None:
-    plt = _plt()
+    plt = pyplot()
     prep = run.prepared
     fig = plt.figure(figsize=(5, 5))
     ax = fig.add_subplot(projection="3d")

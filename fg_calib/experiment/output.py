@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from fg_calib.experiment.common import is_rotation
+from fg_calib.report import pyplot  # the project's one headless-matplotlib switch
 
 Table = tuple[list[str], list[list[str]]]  # header, rows
 
@@ -96,15 +97,6 @@ def print_table(console: Any, title: str, header: Sequence[str], rows: Sequence[
 
 
 # -- plots ---------------------------------------------------------------------------------------
-
-def pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
 
 def save_figure(fig: Any, path: Path) -> None:
     fig.tight_layout()
