@@ -25,6 +25,19 @@ from fg_calib import se3
 MOVABLE = ("revolute", "continuous", "prismatic")
 
 
+
+def _check_xml(path: Path) -> None:
+    """Fail with the parser's line and column before yourdfpy turns bad XML into an opaque TypeError."""
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as err:
+        line, column = err.position
+        raise RobotError(f"URDF {path} is not valid XML (line {line}, column {column + 1}): "
+                         "check that it is a URDF file (expand xacro first)") from err
+    if root.tag != "robot":
+        raise RobotError(f"URDF {path}: the top element is <{root.tag}>, not <robot>: "
+                         "check that it is the robot's URDF (expand xacro first)")
+
 class RobotError(Exception):
     """A URDF that cannot be loaded, or a frame/joint the robot does not have."""
 
@@ -99,6 +112,7 @@ class KinematicTree:
             raise RobotError(f"URDF {path} is a folder, not a file: fix robot.urdf in the config")
         if not path.is_file():
             raise RobotError(f"URDF {path} does not exist: fix robot.urdf in the config")
+        _check_xml(path)
         log = logging.getLogger("yourdfpy")
         level = log.level
         log.setLevel(logging.CRITICAL)  # it logs parse errors to stderr itself; ours is the one error: line

@@ -175,7 +175,10 @@ def test_bad_urdfs(capsys, tmp_path):
                   "is a folder, not a file")
     (tmp_path / "text.urdf").write_text("not xml at all")  # yourdfpy logs to stderr too: only our line may show
     _expect_error(capsys, tmp_path, ["run", str(_demo_config(tmp_path, robot={"urdf": "text.urdf"}))],
-                  "text.urdf", "cannot be parsed")
+                  "text.urdf", "not valid XML (line 1, column 1)")
+    (tmp_path / "launch.urdf").write_text("<launch><node pkg='x'/></launch>")
+    _expect_error(capsys, tmp_path, ["run", str(_demo_config(tmp_path, robot={"urdf": "launch.urdf"}))],
+                  "launch.urdf", "<launch>, not <robot>")
     urdf = (ROOT / "data" / "demo" / "robot.urdf").read_text().replace('<parent link="link5"/>',
                                                                       '<parent link="link9"/>')
     (tmp_path / "dangling.urdf").write_text(urdf)

@@ -203,6 +203,7 @@ def test_perturbation_recovers_the_shift(tmp_path):
     assert experiment("perturbation", str(scenario(tmp_path, "pert")), "--out", str(out)) == 0
     doc = load(out / "experiment.yaml")
     assert doc["truth_change"] == {"chest_camera_joint.y": pytest.approx(0.03)}
+    assert not [n for n in doc["notes"] if n.startswith("warning:")]  # inside the prior bound
     cases = {(c["case"], c["solver"]): c for c in doc["cases"]}
     only = cases[("c", "ours recalibrate")]
     assert abs(only["error"]) < 0.002 and set(only["estimated"]) == {f"chest_camera_joint.{a}" for a in "xyz"}
@@ -225,8 +226,28 @@ def test_bad_input_exits_2_with_one_error_line(noisy, tmp_path, capsys):
     assert experiment("perturbation", str(scenario(tmp_path, "s")), "--out", str(tmp_path / "w"),
                       "--link", "joint9") == 2
     assert "joint9" in capsys.readouterr().err
+    # a shift that moves the chest camera away from every object: named as the user gave it, no temp path
+    assert experiment("perturbation", str(scenario(tmp_path, "s")), "--out", str(tmp_path / "w"),
+                      "--shift", "3") == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: --shift +3 on chest_camera_joint.y: the shifted scenario cannot be simulated")
+    assert "impossible visibility" in err and ".tmp-" not in err and len(err.splitlines()) == 1
     assert experiment("solvers", str(noisy), "--out", str(noisy.parent)) == 2  # would replace its inputs
     assert not (tmp_path / "x").exists() and not (tmp_path / "w").exists()
     with pytest.raises(SystemExit) as exc:  # unknown experiment name: argparse's job
         main(["experiment", "nope", str(noisy), "--out", str(tmp_path / "v")])
     assert exc.value.code == 2
+
+
+def test_perturbation_past_the_prior_bound_is_flagged(tmp_path, capsys):
+    out = tmp_path / "pert"
+    # the demo's true chest y is -0.015 m: +0.07 puts it at +0.055, past the default bound of ±0.05 m
+    assert main(["experiment", "perturbation", str(scenario(tmp_path, "pert")), "--out", str(out),
+                 "--shift", "0.07"]) == 0
+    printed = capsys.readouterr().out
+    doc = load(out / "experiment.yaml")
+    warnings = [n for n in doc["notes"] if n.startswith("warning:")]
+    assert len(warnings) == 1 and "outside the prior bound ±0.05" in warnings[0]
+    assert "outside the prior bound" in printed.replace("\n", " ")
+    cases = {(c["case"], c["solver"]): c for c in doc["cases"]}
+    assert cases[("c", "ours recalibrate")]["error"] < -0.004  # held inside the bound: short of the shift

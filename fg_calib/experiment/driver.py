@@ -100,6 +100,10 @@ def run(name: str, path: Path, out: Path, opts: Options = Options(), console: An
                 write_perturbation(res_p, folder)
                 print_table(console, f"Exp. 4: {res_p.link}.{res_p.axis} shifted by {res_p.shift:+g}",
                             *perturbation_table(res_p))
+                if console is not None:
+                    for note in res_p.notes:
+                        if note.startswith("warning:"):
+                            console.print(note)
             else:
                 if base is None:
                     base = load(_config_of(path, kind, tmp))

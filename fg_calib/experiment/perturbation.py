@@ -21,6 +21,7 @@ from fg_calib.experiment.common import ExperimentError, Loaded, Options, absolut
     is_rotation, largest, load, prepared, simulate
 from fg_calib.experiment.output import Table, fmt_axis, mm, pyplot, save_figure, write_readme
 from fg_calib.robot import KinematicTree
+from fg_calib.sim.scenario import SimError
 
 
 @dataclass(frozen=True)
@@ -132,7 +133,12 @@ def perturbation(scenario: Path, opts: Options, work: Path) -> PerturbationResul
     cfg_before = data / "before" / "config.yaml"
     if not cfg_before.is_file():
         cfg_before = simulate(raw_before, data / "scenario_before.yaml", data / "before")
-    cfg_after = simulate(raw_after, data / "scenario_after.yaml", data / "after")
+    try:
+        cfg_after = simulate(raw_after, data / "scenario_after.yaml", data / "after")
+    except SimError as err:  # it names a file in the temporary work folder: say what the user asked for
+        reason = str(err).split(": ", 1)[-1]
+        raise ExperimentError(f"--shift {opts.shift:+g} on {target}: the shifted scenario cannot be simulated "
+                              f"({reason}); use a smaller --shift") from err
     old, new = load(cfg_before), load(cfg_after)
     t_old = old.truth.axis_values(old.specs) if old.truth else {}
     t_new = new.truth.axis_values(new.specs) if new.truth else {}
@@ -159,6 +165,11 @@ def perturbation(scenario: Path, opts: Options, work: Path) -> PerturbationResul
              "change = new estimate − the same procedure's estimate on the earlier data; (c) = total after "
              "recalibration − the earlier result (a)",
              "data/ holds both simulations, their scenarios and the earlier result (c) started from")
+    bound = new.cfg.priors.bounds[0 if opts.axis in ("x", "y", "z") else 1]
+    if target in t_new and abs(t_new[target]) > bound:
+        notes += (f"warning: the true {target} after the shift ({t_new[target]:+g}) lies outside the prior bound "
+                  f"±{bound:g}: the barrier keeps every estimate inside it, so no case can recover the shift; "
+                  "raise priors.bound_translation/bound_rotation in the scenario's config or use a smaller --shift",)
     return PerturbationResult(str(scenario), opts.link, opts.axis, opts.shift, (int(sc.seed), int(sc.seed) + 1),
                               truth_change, tuple(cases),
                               "fg_calib.recalibrate.open_session + recalibrate_held (hold mode: every other "
