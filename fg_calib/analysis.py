@@ -310,7 +310,7 @@ class Stats:
     max: float
 
     @classmethod
-    def of(cls, x: np.ndarray) -> "Stats":
+    def of(cls, x: np.ndarray) -> Stats:
         x = np.asarray(x, dtype=np.float64)
         if x.size == 0:
             return cls(0, *(float("nan"),) * 5)

@@ -7,11 +7,13 @@ line here and nowhere else.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 from fg_calib import __version__
 
@@ -21,6 +23,7 @@ EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
 def _input_errors() -> tuple[type[BaseException], ...]:
     from fg_calib.bags import BagError
     from fg_calib.config import ConfigError
+    from fg_calib.diagnose import InspectError
     from fg_calib.experiment import ExperimentError
     from fg_calib.export import OutputError
     from fg_calib.graph.params import ParameterError
@@ -31,7 +34,7 @@ def _input_errors() -> tuple[type[BaseException], ...]:
     from fg_calib.solve import SolveError
 
     return (ConfigError, RobotError, BagError, DataError, ParameterError, SolveError, OutputError, SimError,
-            RecalibrationError, ExperimentError)
+            RecalibrationError, ExperimentError, InspectError)
 
 
 def _console():
@@ -136,27 +139,45 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _print_inspection(ins, con) -> None:
+def _print_inspection(ins, con, topics: list[str]) -> None:
+    """Bags one row each (the config's ``topics`` as columns), /tf edges one row each over all bags
+    (worst first); the per-bag detail is in --json."""
     from rich.table import Table
 
-    for b in ins.bags:
-        t = Table(title=f"{b['path']} ({b['storage']}, {b['duration_s']:.1f} s, {b['messages']} messages)")
-        t.add_column("topic")
-        t.add_column("type")
-        t.add_column("count", justify="right")
-        for name, tp in sorted(b["topics"].items()):
-            t.add_row(name, tp["type"], str(tp["count"]))
+    if ins.bags:
+        t = Table(title=f"{len(ins.bags)} bag(s): messages per topic ('-': absent)")
+        for col in ("bag", "storage", "s", *topics, "other topics"):
+            t.add_column(col, justify="left" if col in ("bag", "storage") else "right")
+        for b in ins.bags:
+            t.add_row(Path(b["path"]).name, b["storage"], f"{b['duration_s']:.1f}",
+                      *(str(b["topics"][n]["count"]) if n in b["topics"] else "-" for n in topics),
+                      str(len(set(b["topics"]) - set(topics))))
         con.print(t)
     if ins.tf:
-        t = Table(title="URDF vs /tf (largest deviation per edge)")
-        for col in ("bag", "edge", "joint", "samples", "mode", "max mm", "max deg", "verdict"):
-            t.add_column(col)
+        edges: dict[tuple[str, str], dict[str, Any]] = {}
         for r in ins.tf:
-            verdict = ("consistent" if r["consistent"] else
-                       "not in URDF" if r["joint"] is None else
-                       "DEVIATES" if r["on_camera_chain"] else "deviates (off camera chains)")
-            t.add_row(r["bag"], f"{r['parent']} -> {r['child']}", str(r["joint"]), str(r["samples"]), r["mode"],
-                      f"{r['max_translation'] * 1000:.2e}", f"{r['max_rotation'] * 57.29577951308232:.2e}", verdict)
+            e = edges.setdefault((r["parent"], r["child"]), {**r, "bags": 0, "samples": 0, "worst_bag": r["bag"],
+                                                              "max_translation": 0.0, "max_rotation": 0.0,
+                                                              "consistent": True})
+            e["bags"] += 1
+            e["samples"] += r["samples"]
+            if (r["max_translation"], r["max_rotation"]) > (e["max_translation"], e["max_rotation"]):
+                e["worst_bag"] = r["bag"]
+            e["max_translation"] = max(e["max_translation"], r["max_translation"])
+            e["max_rotation"] = max(e["max_rotation"], r["max_rotation"])
+            e["consistent"] = e["consistent"] and r["consistent"]
+            e["mode"] = "/".join(sorted(set(e["mode"].split("/")) | {r["mode"]}))
+        t = Table(title=f"URDF vs /tf: largest deviation per edge over {len(ins.bags)} bag(s)")
+        for col in ("edge", "joint", "bags", "samples", "mode", "max mm", "max deg", "verdict"):
+            t.add_column(col)
+        for e in sorted(edges.values(), key=lambda e: (e["consistent"], -e["max_translation"] - e["max_rotation"])):
+            verdict = ("consistent" if e["consistent"] else
+                       "not in URDF" if e["joint"] is None else
+                       f"DEVIATES (worst: {e['worst_bag']})" if e["on_camera_chain"] else
+                       f"deviates, off camera chains (worst: {e['worst_bag']})")
+            t.add_row(f"{e['parent']} -> {e['child']}", str(e["joint"]), str(e["bags"]), str(e["samples"]),
+                      e["mode"], f"{e['max_translation'] * 1000:.2e}", f"{math.degrees(e['max_rotation']):.2e}",
+                      verdict)
         con.print(t)
     if ins.data:
         d = ins.data
@@ -244,7 +265,12 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(ins.as_dict(), indent=1, default=str))
     else:
-        _print_inspection(ins, con)
+        joints = [cfg.kinematics.topic] if cfg.kinematics.source == "joint_states" else []
+        topics = list(dict.fromkeys([*joints, "/tf", "/tf_static", *(c.topic for c in cfg.cameras)]))
+        _print_inspection(ins, con, topics)
+    if args.strict and ins.problems:
+        more = f" (and {len(ins.problems) - 1} more above)" if len(ins.problems) > 1 else ""
+        raise diagnose.InspectError(f"{target}: {ins.problems[0]}{more}")
     return EXIT_OK
 
 
@@ -278,7 +304,8 @@ def cmd_recalibrate(args: argparse.Namespace) -> int:
         if args.out:
             inputs = [cfg.robot.urdf] + [p for p, _ in cfg.bag_paths()] + ([cfg.source] if cfg.source else [])
             path = recalibrate.write_check(result, Path(args.out), inputs)
-        recalibrate.print_check(result, Console(highlight=False, markup=False, width=None if sys.stdout.isatty() else 160))
+        width = None if sys.stdout.isatty() else 160
+        recalibrate.print_check(result, Console(highlight=False, markup=False, width=width))
         if args.out and not args.quiet:
             _console().print(f"wrote {path}")
         return EXIT_OK
@@ -329,6 +356,9 @@ def build_parser() -> argparse.ArgumentParser:
                                        "or summarise a result folder")
     p.add_argument("target", help="config YAML, or a result folder written by 'fgcalib run'")
     p.add_argument("--json", action="store_true", help="machine-readable output on stdout")
+    p.add_argument("--strict", action="store_true",
+                   help="exit 2 (with an error: line naming the first problem) when any problem is found, "
+                        "e.g. to stop a recording pipeline before calibrating")
     p.set_defaults(func=cmd_inspect)
 
     p = sub.add_parser("simulate", help="write bags + ground truth for a scenario")

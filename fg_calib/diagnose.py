@@ -22,6 +22,11 @@ from fg_calib.graph import build_problem
 from fg_calib.observations import DataError, JointTracks
 from fg_calib.robot import KinematicTree, RobotError
 
+
+class InspectError(Exception):
+    """``fgcalib inspect --strict`` found a problem (the message names the first one)."""
+
+
 CONSISTENT = 1e-6  # m / rad: larger deviations of a /tf edge from the URDF are reported
 
 

@@ -93,7 +93,7 @@ def isam2_solver(data: Dataset,
 
         prev = _parameter_vector(isam.calculateEstimate(), problem)
         status, final = "max_iterations", 0
-        for final in range(1, MAX_FINAL_UPDATES + 1):
+        for final in range(1, MAX_FINAL_UPDATES + 1):  # noqa: B007 - the count is reported after the loop
             isam.update()
             total += 1
             cur = _parameter_vector(isam.calculateEstimate(), problem)

@@ -22,7 +22,6 @@ from fg_calib.bags import DetectionArray, JointState, TfEdge, read_bag
 from fg_calib.config import Config
 from fg_calib.robot import KinematicTree
 
-
 TRACK_RADIUS_MIN = 0.02  # m: a still camera's frames of one object lie within this of their mean
 
 
@@ -38,7 +37,7 @@ class JointTracks:
     values: dict[str, np.ndarray] = field(default_factory=dict)
 
     @classmethod
-    def build(cls, samples: Mapping[str, list[tuple[float, float]]]) -> "JointTracks":
+    def build(cls, samples: Mapping[str, list[tuple[float, float]]]) -> JointTracks:
         out = cls()
         for name, series in samples.items():
             arr = np.array(sorted(series), dtype=np.float64).reshape(-1, 2)

@@ -18,9 +18,9 @@ from fg_calib.association import associate, cross_camera_distances
 from fg_calib.config import Config
 from fg_calib.graph import ParamSpec, Problem, build_problem, parameter_specs
 from fg_calib.observations import DataError, load_dataset
-from fg_calib.robot import Offsets, KinematicTree
 from fg_calib.report import write_report
 from fg_calib.results import Prepared, RunResult
+from fg_calib.robot import KinematicTree, Offsets
 from fg_calib.solve import SolveResult, solve
 
 

@@ -22,7 +22,7 @@ def pyplot() -> Any:
     return plt
 
 
-def _boxplots(run: "RunResult", path: Path, by: str) -> None:
+def _boxplots(run: RunResult, path: Path, by: str) -> None:
     plt = pyplot()
     prep = run.prepared
     groups: dict[str, list[int]] = {}
@@ -69,7 +69,7 @@ def _estimates(doc: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
-def _correlation(run: "RunResult", path: Path) -> None:
+def _correlation(run: RunResult, path: Path) -> None:
     plt = pyplot()
     c = run.posterior.correlation
     names = [a.name for a in run.posterior.axes]
@@ -83,7 +83,7 @@ def _correlation(run: "RunResult", path: Path) -> None:
     plt.close(fig)
 
 
-def _residuals(run: "RunResult", path: Path) -> None:
+def _residuals(run: RunResult, path: Path) -> None:
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(5, 3))
     hi = max(float(np.percentile(run.residual_before, 99)) * 1000, 1e-3)
@@ -97,7 +97,7 @@ def _residuals(run: "RunResult", path: Path) -> None:
     plt.close(fig)
 
 
-def _scene3d(run: "RunResult", path: Path) -> None:
+def _scene3d(run: RunResult, path: Path) -> None:
     plt = pyplot()
     prep = run.prepared
     fig = plt.figure(figsize=(5, 5))
@@ -130,7 +130,7 @@ def _scene3d(run: "RunResult", path: Path) -> None:
     plt.close(fig)
 
 
-def write_report(run: "RunResult", doc: dict[str, Any], out: Path) -> None:
+def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
     plots = {
         "cross_camera_per_scene.png": lambda p: _boxplots(run, p, "scene"),
         "cross_camera_per_group.png": lambda p: _boxplots(run, p, "group"),

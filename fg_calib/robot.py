@@ -26,10 +26,15 @@ MOVABLE = ("revolute", "continuous", "prismatic")
 
 
 
-def _check_xml(path: Path) -> None:
+
+class RobotError(Exception):
+    """A URDF that cannot be loaded, or a frame/joint the robot does not have."""
+
+
+def _check_xml(text: bytes, path: Path) -> ET.Element:
     """Fail with the parser's line and column before yourdfpy turns bad XML into an opaque TypeError."""
     try:
-        root = ET.parse(path).getroot()
+        root = ET.fromstring(text)
     except ET.ParseError as err:
         line, column = err.position
         raise RobotError(f"URDF {path} is not valid XML (line {line}, column {column + 1}): "
@@ -37,9 +42,53 @@ def _check_xml(path: Path) -> None:
     if root.tag != "robot":
         raise RobotError(f"URDF {path}: the top element is <{root.tag}>, not <robot>: "
                          "check that it is the robot's URDF (expand xacro first)")
+    return root
 
-class RobotError(Exception):
-    """A URDF that cannot be loaded, or a frame/joint the robot does not have."""
+
+@dataclass(frozen=True)
+class FixedFrame:
+    """A frame to add to a URDF on a fixed joint (a camera mount the URDF lacks): ``parent_T_frame``
+    is ``Pose3(xyz, rpy)`` (m, rad; URDF's fixed-axis roll-pitch-yaw)."""
+
+    joint: str
+    parent: str
+    frame: str
+    xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+def add_fixed_frames(text: bytes, frames: list[FixedFrame], path: Path) -> bytes:
+    """The URDF ``text`` with a ``<link>`` and a fixed ``<joint>`` per frame appended, all else as written.
+
+    ``path`` only names the source in errors. Raises RobotError for a parent that is not a link, or a
+    frame/joint name the URDF already has.
+    """
+    root = _check_xml(text, path)
+    links = {e.get("name") for e in root.iter("link")}
+    joints = {e.get("name") for e in root.iter("joint")}
+    for f in frames:
+        if f.parent not in links:
+            raise RobotError(f"URDF {path} has no link {f.parent!r} to mount {f.frame!r} on: use a link of the URDF")
+        if f.frame in links:
+            raise RobotError(f"URDF {path} already has a link {f.frame!r}: drop the mount (the URDF has the "
+                             "camera) or name another frame")
+        if f.joint in joints:
+            raise RobotError(f"URDF {path} already has a joint {f.joint!r}: name the mount's joint differently")
+        links.add(f.frame)
+        joints.add(f.joint)
+    body = text.decode("utf-8")
+    end = body.rfind("</robot>")
+    if end < 0:  # <robot .../>: nothing to append inside
+        raise RobotError(f"URDF {path}: an empty <robot/> element: check that it is the robot's URDF")
+    added = "".join(
+        f'\n  <!-- added by fg_calib: camera mount {f.frame} on {f.parent} -->\n'
+        f'  <link name="{f.frame}"/>\n'
+        f'  <joint name="{f.joint}" type="fixed">\n'
+        f'    <parent link="{f.parent}"/>\n    <child link="{f.frame}"/>\n'
+        f'    <origin xyz="{" ".join(_fmt(v) for v in f.xyz)}" rpy="{" ".join(_fmt(v) for v in f.rpy)}"/>\n'
+        f'  </joint>\n'
+        for f in frames)
+    return (body[:end].rstrip() + "\n" + added + body[end:]).encode("utf-8")
 
 
 @dataclass(frozen=True)
@@ -91,10 +140,11 @@ class KinematicTree:
     """
 
     def __init__(self, joints: Mapping[str, Joint], root: str, base_frame: str | None, path: Path | None,
-                 name: str = "robot") -> None:
+                 name: str = "robot", source: bytes | None = None) -> None:
         self.joints = dict(joints)
         self.root = root
-        self.path = path
+        self.path = path  # names the URDF in messages
+        self.source = source  # the URDF text, for export
         self.name = name
         self.links = {root} | {j.child for j in joints.values()} | {j.parent for j in joints.values()}
         self._parent_joint = {j.child: j for j in joints.values()}
@@ -104,20 +154,31 @@ class KinematicTree:
 
     # -- loading -------------------------------------------------------------------------------
     @classmethod
-    def load(cls, path: Path, base_frame: str | None = None) -> "KinematicTree":
-        import yourdfpy  # the project's only yourdfpy import
-
+    def load(cls, path: Path, base_frame: str | None = None) -> KinematicTree:
         path = Path(path)
         if path.is_dir():
             raise RobotError(f"URDF {path} is a folder, not a file: fix robot.urdf in the config")
         if not path.is_file():
             raise RobotError(f"URDF {path} does not exist: fix robot.urdf in the config")
-        _check_xml(path)
+        try:
+            text = path.read_bytes()
+        except OSError as err:
+            raise RobotError(f"URDF {path} cannot be read ({err.strerror}): check its permissions") from err
+        return cls.from_text(text, path, base_frame)
+
+    @classmethod
+    def from_text(cls, text: bytes, path: Path, base_frame: str | None = None) -> KinematicTree:
+        """Parse URDF ``text``; ``path`` names it in messages (and is where it came from, or will go)."""
+        import io
+
+        import yourdfpy  # the project's only yourdfpy import
+
+        _check_xml(text, path)
         log = logging.getLogger("yourdfpy")
         level = log.level
         log.setLevel(logging.CRITICAL)  # it logs parse errors to stderr itself; ours is the one error: line
         try:
-            urdf = yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=False,
+            urdf = yourdfpy.URDF.load(io.BytesIO(text), load_meshes=False, build_scene_graph=False,
                                       build_collision_scene_graph=False,
                                       filename_handler=yourdfpy.filename_handler_null)
         except Exception as err:  # yourdfpy/lxml raise many types for bad XML
@@ -152,7 +213,7 @@ class KinematicTree:
         if len(roots) != 1:
             raise RobotError(f"URDF {path}: expected one root link, found {roots or 'none (a cycle)'}")
         root = roots[0]
-        return cls(joints, root, base_frame, path, urdf.robot.name)
+        return cls(joints, root, base_frame, path, urdf.robot.name, text)
 
     # -- structure -----------------------------------------------------------------------------
     def _unknown(self, kind: str, name: str, where: str) -> str:
@@ -250,17 +311,17 @@ class KinematicTree:
             t = t @ joint.motion(offsets.angle[joint.name])
         return t
 
-    def with_offsets(self, offsets: Offsets) -> "KinematicTree":
+    def with_offsets(self, offsets: Offsets) -> KinematicTree:
         """A copy whose joint origins are ``corrected_origin`` (the offsets baked into the model).
 
         FK of the copy without offsets equals FK of this tree with ``offsets``. Use it to solve for
         further corrections on top of an earlier calibration; export URDFs from the original tree
-        (``calibrated_urdf`` reads the source file, so on a copy it would drop the baked part of
+        (``calibrated_urdf`` edits the source text, so on a copy it would drop the baked part of
         joints it is not given offsets for), and read /tf angles with the original tree.
         """
         joints = {name: Joint(j.name, j.type, j.parent, j.child, self.corrected_origin(j, offsets), j.axis, j.mimic)
                   for name, j in self.joints.items()}
-        return KinematicTree(joints, self.root, self.base_frame, self.path, self.name)
+        return KinematicTree(joints, self.root, self.base_frame, self.path, self.name, self.source)
 
     def calibrated_urdf(self, offsets: Offsets, comment: str | None = None) -> bytes:
         """The source URDF text with corrected ``<origin>`` elements; everything else is kept as written.
@@ -268,11 +329,11 @@ class KinematicTree:
         Editing the XML (rather than re-serialising a parsed model) keeps mesh URIs, comments,
         gazebo/transmission tags and attribute order untouched.
         """
-        if self.path is None:
+        if self.source is None:
             raise RobotError("no source URDF to export from")
         parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
-        tree = ET.parse(self.path, parser)
-        root = tree.getroot()
+        parser.feed(self.source)
+        root = parser.close()
         touched = set(offsets.origin) | set(offsets.angle)
         for elem in root.iter("joint"):
             name = elem.get("name")
@@ -288,7 +349,7 @@ class KinematicTree:
         if comment:
             root.insert(0, ET.Comment(comment))
         # ElementTree drops what precedes the root element (licence/attribution comments): keep it.
-        text = self.path.read_text(encoding="utf-8")
+        text = self.source.decode("utf-8")
         start = text.find("<" + root.tag)
         prolog = re.sub(r"^\s*<\?xml[^>]*\?>\s*", "", text[:start]) if start > 0 else ""
         body = ET.tostring(root, encoding="unicode")

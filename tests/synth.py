@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 
 from fg_calib import se3
+from fg_calib.association import Association, Landmark
 from fg_calib.config import parse
 from fg_calib.graph.factors import view_covariance
-from fg_calib.association import Association, Landmark
 from fg_calib.observations import CameraChain, Dataset, Scene, View, view_point_base
 from fg_calib.robot import NO_OFFSETS, KinematicTree, Offsets
 

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from fg_calib import bags as bags_module
 from fg_calib.bags import (
     BagError,
     BagWriter,
@@ -21,7 +22,6 @@ from fg_calib.bags import (
     quaternion_to_matrix,
     read_bag,
 )
-from fg_calib import bags as bags_module
 
 REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
 STORAGES = ("ros1", "sqlite3", "mcap")
@@ -388,16 +388,14 @@ def test_unrecognised_detection_type(tmp_path: Path) -> None:
 def test_writer_never_overwrites(tmp_path: Path) -> None:
     path = tmp_path / "bag.bag"
     path.write_bytes(b"precious")
-    with pytest.raises(BagError, match="exists already"):
-        with BagWriter(path, "ros1"):
-            pass
+    with pytest.raises(BagError, match="exists already"), BagWriter(path, "ros1"):
+        pass
     assert path.read_bytes() == b"precious"
 
 
 def test_writer_leaves_nothing_on_error(tmp_path: Path) -> None:
     path = tmp_path / "bag"
-    with pytest.raises(RuntimeError):
-        with BagWriter(path, "sqlite3") as w:
-            w.write_joint_state(1.0, JOINTS, np.zeros(3))
-            raise RuntimeError("simulated crash")
+    with pytest.raises(RuntimeError), BagWriter(path, "sqlite3") as w:
+        w.write_joint_state(1.0, JOINTS, np.zeros(3))
+        raise RuntimeError("simulated crash")
     assert list(tmp_path.iterdir()) == []

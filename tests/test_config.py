@@ -64,7 +64,8 @@ def test_pinned_example_parses(tmp_path):
 @pytest.mark.parametrize("mutate, message", [
     (lambda d: d["solver"].update(metod="dogleg"), r"solver\.metod: unknown key \(did you mean 'method'\?\)"),
     (lambda d: d.update(camera=[]), r"camera: unknown key \(did you mean 'cameras'\?\)"),
-    (lambda d: d["parameters"][0].update(free=["x", "rol"]), r"parameters\[0\]\.free\[1\]: unknown axis 'rol' \(did you mean 'roll'\?\)"),
+    (lambda d: d["parameters"][0].update(free=["x", "rol"]),
+     r"parameters\[0\]\.free\[1\]: unknown axis 'rol' \(did you mean 'roll'\?\)"),
     (lambda d: d["cameras"][1].pop("topic"), r"cameras\[1\]\.topic: required key is missing"),
     (lambda d: d.pop("robot"), r"robot: required key is missing"),
     (lambda d: d["solver"].update(method="newton"), r"solver\.method: 'newton' is not one of"),

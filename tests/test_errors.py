@@ -138,7 +138,8 @@ def test_inspect_bad_config_and_result_dir(capsys, tmp_path):
     _expect_error(capsys, tmp_path, ["inspect", str(tmp_path / "emptydir")], "no calibration.yaml")
 
 
-@pytest.mark.parametrize("bad", ["robot: [", "just a string", "robot: {urdf: x}\nbags: []\ncameras: []\nparameters: []"])
+@pytest.mark.parametrize("bad", ["robot: [", "just a string",
+                                 "robot: {urdf: x}\nbags: []\ncameras: []\nparameters: []"])
 def test_malformed_config(capsys, tmp_path, bad):
     path = tmp_path / "bad.yaml"
     path.write_text(bad)

@@ -8,8 +8,8 @@ import pytest
 
 from fg_calib.config import NoiseConfig
 from fg_calib.graph import keys
-from fg_calib.graph.factors import (build_chain_model, chain_pose, observation_factor, view_covariance)
-from fg_calib.graph.params import ParamSpec, barrier_factor, barrier_error
+from fg_calib.graph.factors import build_chain_model, chain_pose, observation_factor, view_covariance
+from fg_calib.graph.params import ParamSpec, barrier_error, barrier_factor
 from fg_calib.robot import KinematicTree, Offsets
 from tests.helpers import analytic_jacobian, numeric_jacobian
 

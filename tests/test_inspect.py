@@ -1,10 +1,9 @@
 """fgcalib inspect on the real Panda bags: URDF-vs-TF consistency, and a deliberately wrong URDF."""
 
 import json
-
-import numpy as np
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 

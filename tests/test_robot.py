@@ -93,7 +93,7 @@ def test_errors(tmp_path):
         KinematicTree.load(tmp_path / "nope.urdf")
     bad = tmp_path / "bad.urdf"
     bad.write_text("<robot name='x'><link name='a'/><joint name='j' type='fixed'>")
-    with pytest.raises(RobotError, match="cannot be parsed"):
+    with pytest.raises(RobotError, match="not valid XML \\(line 1, column"):
         KinematicTree.load(bad)
     tree = KinematicTree.load(DEMO)
     with pytest.raises(RobotError, match="did you mean 'arm_camera_link'"):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -16,6 +15,7 @@ from fg_calib import config, pipeline
 from fg_calib.association import cross_camera_distances
 from fg_calib.cli import main
 from fg_calib.robot import NO_OFFSETS, KinematicTree
+from tests.helpers import observable_vs_truth
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO_SCENARIO = ROOT / "data" / "demo" / "scenario.yaml"
@@ -79,28 +79,12 @@ def calibrated(scenario_data):
     return cfg, doc, held
 
 
-def _observable_axes(doc: dict) -> set[str]:
-    names = doc["covariance"]["names"]
-    involved = {n for u in doc["unobservable"] for n, c in u["components"].items() if abs(c) > 0.1}
-    return set(names) - involved
-
-
 def test_recovers_truth_within_three_sigma(scenario_data, calibrated):
     _, doc, _ = calibrated
     truth = yaml.safe_load((scenario_data / "truth.yaml").read_text())["parameters"]
-    observable = _observable_axes(doc)
-    checked = []
-    for name, p in doc["parameters"].items():
-        t = truth[name]
-        axes = p["free"] if p["kind"] == "origin" else ["angle"]
-        for axis in axes:
-            if f"{p['joint']}.{axis}" not in observable:
-                continue
-            est = p["estimate"][axis] if p["kind"] == "origin" else p["estimate"]
-            sig = p["sigma"][axis] if p["kind"] == "origin" else p["sigma"]
-            tru = t["estimate"][axis] if p["kind"] == "origin" else t["estimate"]
-            checked.append((f"{name}.{axis}", est, tru, sig))
-            assert abs(est - tru) < 3 * sig, f"{name}.{axis}: {est:.5f} vs truth {tru:.5f} (sigma {sig:.5f})"
+    checked = observable_vs_truth(doc, truth)
+    for name, est, tru, sig in checked:
+        assert abs(est - tru) < 3 * sig, f"{name}: {est:.5f} vs truth {tru:.5f} (sigma {sig:.5f})"
     assert len(checked) >= 12
     print("\n".join(f"{n}: est {e:+.5f} truth {t:+.5f} sigma {s:.5f}" for n, e, t, s in checked))
     # the thesis's 15-parameter set has exactly one gauge: joint 6 against the arm camera's roll
@@ -123,7 +107,7 @@ def test_held_out_cross_camera_distance(scenario_data, calibrated):
                        ("calibrated", cal_urdf)):
         tree = KinematicTree.load(urdf)
         med[name] = float(np.median(cross_camera_distances(prep.data, prep.assoc, tree, NO_OFFSETS, radius)))
-    print(f"\nheld-out median cross-camera distance (mm): " + ", ".join(f"{k} {v * 1000:.2f}" for k, v in med.items()))
+    print("\nheld-out median cross-camera distance (mm): " + ", ".join(f"{k} {v * 1000:.2f}" for k, v in med.items()))
     assert len(prep.assoc.landmarks) >= 10
     assert med["nominal"] >= 3 * med["truth"]
     assert med["calibrated"] <= 1.2 * med["truth"]
@@ -153,8 +137,10 @@ def test_calibrated_urdf_reproduces_solver_camera_poses(scenario_data, calibrate
 
 
 def test_ros1_bags_and_one_mcap_with_vision_msgs_agree(tmp_path):
-    ros1 = simulate(make_scenario(tmp_path, "ros1", scenes={"sample": {"count": 8, "poses": [2, 3], "groups": yaml.safe_load(DEMO_SCENARIO.read_text())["scenes"]["sample"]["groups"]}}))
-    mcap = simulate(make_scenario(tmp_path, "mcap", scenes={"sample": {"count": 8, "poses": [2, 3], "groups": yaml.safe_load(DEMO_SCENARIO.read_text())["scenes"]["sample"]["groups"]}},
+    groups = yaml.safe_load(DEMO_SCENARIO.read_text())["scenes"]["sample"]["groups"]
+    scenes = {"sample": {"count": 8, "poses": [2, 3], "groups": groups}}
+    ros1 = simulate(make_scenario(tmp_path, "ros1", scenes=scenes))
+    mcap = simulate(make_scenario(tmp_path, "mcap", scenes=scenes,
                                   output={"storage": "mcap", "detection_msg": "vision_msgs", "bags": "single"}))
     a = run_cli(ros1 / "config.yaml", "--no-report")
     b = run_cli(mcap / "config.yaml", "--no-report")
@@ -249,6 +235,12 @@ def test_inspect_demo_config(capsys):
     unobs = out["observability"]["unobservable"]
     assert len(unobs) == 1 and unobs[0]["note"].startswith("structural")
     assert not out["problems"]
+    # the terminal view: one row per bag, one row per /tf edge over all bags; --strict passes a clean config
+    assert main(["inspect", str(ROOT / "configs" / "demo.yaml"), "--strict"]) == 0
+    text = capsys.readouterr().err  # the human report goes to stderr, so --json keeps stdout clean
+    assert "11 bag(s)" in text and "over 11 bag(s)" in text and "no problems found" in text
+    assert all(text.count(f"scene_{i:03d}.bag") == 1 for i in range(11))
+    assert text.count("link1 -> link2") == 1 and "DEVIATES" not in text
 
 
 def test_same_inputs_give_the_same_outputs(tmp_path):
@@ -298,3 +290,9 @@ def test_inspect_flags_a_parameter_no_camera_can_see(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["observability"]["no_effect"] == ["chest_camera_left_joint"]
     assert any("chest_camera_left_joint" in p and "no camera's chain" in p for p in out["problems"])
+    # --strict turns the problem into exit 2 and one error: line naming it (after the full report)
+    assert main(["inspect", str(path), "--strict"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert [line for line in err if line.startswith("error:")] == err[-1:]
+    assert err[-1].startswith(f"error: {path}: parameter chest_camera_left_joint") and "Traceback" not in err
+    assert any(line.startswith("problem: parameter chest_camera_left_joint") for line in err)

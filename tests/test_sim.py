@@ -14,6 +14,7 @@ from fg_calib import config, se3
 from fg_calib.bags import DetectionArray, JointState, TfEdge, read_bag
 from fg_calib.observations import split_scenes
 from fg_calib.sim import CameraSpec, SimError, _in_view, _point_in_view, load_scenario, simulate
+from tests.helpers import observable_vs_truth
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO_URDF = ROOT / "data" / "demo" / "robot.urdf"
@@ -398,3 +399,88 @@ def test_false_positives_lie_in_the_field_of_view(tmp_path):
         assert len(r.labels) <= 1 and set(r.labels) <= {"apple"}
         if r.labels:
             assert _in_view(cam, r.positions).all()
+
+
+# -- camera mounts the URDF lacks ----------------------------------------------------------------
+
+PANDA = ROOT.parent / "shared" / "robots" / "panda.urdf"
+PANDA_ARM = [f"panda_joint{i}" for i in range(1, 8)]
+STAND_MOUNT = {"parent": "world", "xyz": [1.2, 0.0, 0.7], "rpy": [0.0, 0.75, 3.14159265]}
+WRIST_MOUNT = {"parent": "panda_hand", "xyz": [0.05, 0.0, 0.04], "joint": "wrist_camera_mount"}
+
+
+def _panda_scenario(tmp_path: Path) -> Path:
+    """The Panda (no cameras in its URDF) with a stand camera and a wrist camera added by ``mount:``."""
+    return scenario(
+        tmp_path, "panda.yaml",
+        robot={"urdf": str(PANDA), "base_frame": "world"},
+        cameras=[{"name": "stand", "frame": "stand_camera_link", "topic": "/chest", "fov": [1.9, 1.1],
+                  "range": [0.3, 2.5], "rate": 10, "mount": STAND_MOUNT},
+                 {"name": "wrist", "frame": "wrist_camera_link", "topic": "/arm", "fov": [1.5, 1.0],
+                  "range": [0.1, 1.5], "rate": 10, "forward": "z", "mount": WRIST_MOUNT}],
+        truth=[{"joint": "stand_camera_link_joint", "offset": "origin", "value": {"x": 0.01, "y": -0.012, "z": 0.008}},
+               {"joints": PANDA_ARM, "offset": "angle", "value": [0.01, -0.012, 0.008, 0.015, -0.01, 0.012, 0.02]},
+               {"joint": "wrist_camera_mount", "offset": "origin",
+                "value": {"x": 0.006, "y": -0.005, "z": 0.004, "roll": 0.02, "pitch": -0.015, "yaw": 0.01}}],
+        calibrate=[{"joint": "stand_camera_link_joint", "offset": "origin", "free": ["x", "y", "z"]},
+                   {"joints": PANDA_ARM, "offset": "angle"},
+                   {"joint": "wrist_camera_mount", "offset": "origin"}],
+        poses={"home": dict(zip(PANDA_ARM, [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]))},
+        scenes={"explicit": None, "sample": {"count": 8, "poses": [2, 3], "groups": {"A": {"centre": "home",
+                                                                                       "spread": 0.3}}},
+                "duration": 1.0, "min_visible": 2, "max_tries": 2000},
+        objects={"classes": {"apple": {"radius": 0.035, "count": [3, 5]}},
+                 "region": {"x": [0.35, 0.65], "y": [-0.25, 0.25]}},
+        detector={"surface": True}, seed=7)
+
+
+def test_camera_mounts_added_to_a_urdf_without_cameras(tmp_path, capsys):
+    """Planning on a robot whose URDF has no cameras: the mounts go into nominal.urdf (the input URDF is
+    never touched), truth.urdf carries their true errors, and the generated config calibrates them."""
+    if not PANDA.is_file():
+        pytest.skip("../shared/robots/panda.urdf is absent")
+    from fg_calib.cli import main
+
+    before = PANDA.read_bytes()
+    out = tmp_path / "out"
+    assert main(["simulate", str(_panda_scenario(tmp_path)), "--out", str(out), "--quiet"]) == 0
+    assert PANDA.read_bytes() == before
+    nominal, truth = load_urdf(out / "nominal.urdf"), load_urdf(out / "truth.urdf")
+    stand = se3.xyz_rpy_to_matrix(np.array(STAND_MOUNT["xyz"]), np.array(STAND_MOUNT["rpy"]))
+    np.testing.assert_allclose(nominal.get_transform("stand_camera_link", "world"), stand, atol=1e-12)
+    assert nominal.joint_map["wrist_camera_mount"].parent == "panda_hand"
+    true_stand = stand @ se3.xyz_rpy_to_matrix(np.array([0.01, -0.012, 0.008]), np.zeros(3))
+    np.testing.assert_allclose(truth.get_transform("stand_camera_link", "world"), true_stand, atol=1e-12)
+    # the rest of the Panda is as written: every original joint origin unchanged in nominal.urdf
+    original = load_urdf(PANDA)
+    for name, joint in original.joint_map.items():
+        np.testing.assert_array_equal(nominal.joint_map[name].origin, joint.origin)
+
+    res = tmp_path / "res"
+    assert main(["run", str(out / "config.yaml"), "--out", str(res)]) == 0
+    capsys.readouterr()
+    doc = yaml.safe_load((res / "calibration.yaml").read_text())
+    true = yaml.safe_load((out / "truth.yaml").read_text())["parameters"]
+    gauge = {"panda_joint7.angle", "wrist_camera_mount.yaw", "wrist_camera_mount.y"}
+    assert [{n for n, c in d["components"].items() if abs(c) > 0.1} for d in doc["unobservable"]] == [gauge]
+    checked = observable_vs_truth(doc, true)
+    assert len(checked) == 16 - len(gauge)
+    for name, est, tru, sig in checked:
+        assert abs(est - tru) < 3 * sig, f"{name}: {est:.5f} vs truth {tru:.5f} (sigma {sig:.5f})"
+
+
+def test_bad_camera_mounts(tmp_path):
+    cams = copy.deepcopy(BASE["cameras"])
+    cams[1]["mount"] = {"parent": "link6"}  # the demo URDF has arm_camera_link already
+    with pytest.raises(SimError, match=r"cameras\[1\]\.mount: URDF .* already has a link 'arm_camera_link'"):
+        simulate(scenario(tmp_path, cameras=cams), tmp_path / "out")
+    cams[1].update(frame="wrist_cam", mount={"parent": "link_6"})
+    with pytest.raises(SimError, match=r"cameras\[1\]\.mount: URDF .* has no link 'link_6' to mount 'wrist_cam' on"):
+        simulate(scenario(tmp_path, cameras=cams), tmp_path / "out")
+    cams[1]["mount"] = {"parent": "link6", "xyz": [0.1, 0.0]}
+    with pytest.raises(SimError, match=r"cameras\[1\]\.mount\.xyz: expected 3 finite numbers"):
+        load_scenario(scenario(tmp_path, cameras=cams))
+    cams[1]["mount"] = {"parent": "link6", "joint": "joint6"}
+    with pytest.raises(SimError, match=r"already has a joint 'joint6'"):
+        simulate(scenario(tmp_path, cameras=cams), tmp_path / "out")
+    _nothing_left(tmp_path, tmp_path / "out")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -113,10 +114,8 @@ def _open(path: Path) -> Iterator[tuple[AnyReader, Path]]:
     try:
         yield reader, resolved
     finally:
-        try:
+        with contextlib.suppress(Exception):  # closing a read-only bag cannot lose data
             reader.close()
-        except Exception:  # noqa: S110 - closing a read-only bag cannot lose data
-            pass
 
 
 def _topic_table(reader: AnyReader) -> dict[str, TopicInfo]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import shutil
 import tempfile
@@ -129,10 +130,8 @@ class BagWriter:
     def abort(self) -> None:
         writer, self._writer = self._writer, None
         if writer is not None:
-            try:
+            with contextlib.suppress(Exception):  # the partial bag is deleted below anyway
                 writer.abort()
-            except Exception:  # noqa: S110 - the partial bag is deleted below anyway
-                pass
         self._discard()
 
     def _discard(self) -> None:

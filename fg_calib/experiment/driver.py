@@ -11,8 +11,7 @@ from typing import Any
 import yaml
 
 from fg_calib import config, export
-from fg_calib.experiment.common import ExperimentError, Loaded, Options, absolute_scenario, input_kind, load, \
-    simulate
+from fg_calib.experiment.common import ExperimentError, Loaded, Options, absolute_scenario, input_kind, load, simulate
 from fg_calib.experiment.groups import groups, groups_table, write_groups
 from fg_calib.experiment.output import Table, bullets, print_table
 from fg_calib.experiment.perturbation import perturbation, perturbation_table, write_perturbation

@@ -17,10 +17,19 @@ import yaml
 from fg_calib import baseline, export, pipeline
 from fg_calib.association import class_radius, cross_camera_distances
 from fg_calib.config import AXES, Config
-from fg_calib.experiment.common import ExperimentError, Loaded, Options, absolute_scenario, axis_estimates, \
-    is_rotation, largest, load, prepared, simulate
+from fg_calib.experiment.common import (
+    ExperimentError,
+    Loaded,
+    Options,
+    absolute_scenario,
+    axis_estimates,
+    is_rotation,
+    largest,
+    load,
+    prepared,
+    simulate,
+)
 from fg_calib.experiment.output import Table, fmt_axis, mm, pyplot, save_figure, write_readme
-from fg_calib.robot import KinematicTree
 from fg_calib.sim.scenario import SimError
 
 
@@ -117,8 +126,7 @@ def perturbation(scenario: Path, opts: Options, work: Path) -> PerturbationResul
         raise ExperimentError(f"--axis {opts.axis!r}: expected one of {', '.join(AXES)}")
     if not math.isfinite(opts.shift):
         raise ExperimentError(f"--shift {opts.shift}: expected a finite number (m, or rad for a rotation axis)")
-    tree = KinematicTree.load(sc.robot.urdf, sc.robot.base_frame)
-    tree.joint(opts.link, "--link")
+    sim.scenario_tree(sc).joint(opts.link, "--link")
     if not any(p.offset == "origin" and opts.link in p.joints and opts.axis in p.free for p in sc.calibrate):
         raise ExperimentError(f"--link {opts.link} --axis {opts.axis}: the scenario's 'calibrate:' has no origin "
                               f"offset of {opts.link} with {opts.axis} free, so no case could recover the shift; "
@@ -160,7 +168,8 @@ def perturbation(scenario: Path, opts: Options, work: Path) -> PerturbationResul
     cases.append(_case("c", f"{opts.link} only, from the earlier result", "ours recalibrate",
                        {n: before_c[n] for n in freed_axes}, {n: after_c[n] for n in freed_axes}, target,
                        opts.shift, float(np.median(run_c.cross_after))))
-    notes = (f"before: seed {sc.seed}; after: seed {sc.seed + 1} (new scenes) with the true {target} shifted by "
+    notes: tuple[str, ...] = (
+             f"before: seed {sc.seed}; after: seed {sc.seed + 1} (new scenes) with the true {target} shifted by "
              f"{opts.shift:+g}; every other true offset unchanged (truth_change lists what changed)",
              "change = new estimate − the same procedure's estimate on the earlier data; (c) = total after "
              "recalibration − the earlier result (a)",

@@ -12,8 +12,18 @@ import numpy as np
 
 from fg_calib import baseline, export, pipeline
 from fg_calib.association import cross_camera_distances
-from fg_calib.experiment.common import (NO_TRUTH_NOTE, Loaded, Truth, axis_bounds, axis_estimates, bounds_state,
-                                        grasp_success, largest, prepared, with_offset)
+from fg_calib.experiment.common import (
+    NO_TRUTH_NOTE,
+    Loaded,
+    Truth,
+    axis_bounds,
+    axis_estimates,
+    bounds_state,
+    grasp_success,
+    largest,
+    prepared,
+    with_offset,
+)
 from fg_calib.experiment.output import Record, Table, mm, plot_only, pyplot, save_figure, with_grasp, write_readme
 from fg_calib.robot import NO_OFFSETS, Offsets
 from fg_calib.solve import SolveError

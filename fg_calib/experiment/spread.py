@@ -11,8 +11,15 @@ from pathlib import Path
 import numpy as np
 
 from fg_calib import baseline, export, pipeline
-from fg_calib.experiment.common import Loaded, at_bound, axis_bounds, axis_estimates, is_rotation, prepared, \
-    scene_subset
+from fg_calib.experiment.common import (
+    Loaded,
+    at_bound,
+    axis_bounds,
+    axis_estimates,
+    is_rotation,
+    prepared,
+    scene_subset,
+)
 from fg_calib.experiment.output import Table, bullets, fmt_axis, pyplot, save_figure, write_readme
 
 UNOBSERVABLE_COMPONENT = 0.3  # an axis with at least this weight in a null direction is marked

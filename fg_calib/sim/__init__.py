@@ -25,12 +25,16 @@ Modules: :mod:`~fg_calib.sim.scenario` (schema and loader), :mod:`~fg_calib.sim.
 :mod:`~fg_calib.sim.outputs` (truth.yaml, config.yaml, URDFs and :func:`simulate`).
 """
 
+from fg_calib.sim.model import scenario_tree
 from fg_calib.sim.outputs import SimResult, simulate
-from fg_calib.sim.plan import Progress, _in_view as _in_view, _point_in_view as _point_in_view
+from fg_calib.sim.plan import Progress
+from fg_calib.sim.plan import _in_view as _in_view
+from fg_calib.sim.plan import _point_in_view as _point_in_view
 from fg_calib.sim.scenario import (
     CameraSpec,
     DetectorSpec,
     GroupSpec,
+    MountSpec,
     NoiseSpec,
     ObjectClassSpec,
     ObjectsSpec,
@@ -55,6 +59,7 @@ __all__ = [
     "CameraSpec",
     "DetectorSpec",
     "GroupSpec",
+    "MountSpec",
     "NoiseSpec",
     "ObjectClassSpec",
     "ObjectsSpec",
@@ -75,5 +80,6 @@ __all__ = [
     "TruthEntry",
     "load_scenario",
     "parse_scenario",
+    "scenario_tree",
     "simulate",
 ]

@@ -13,7 +13,7 @@ import numpy as np
 
 from fg_calib import se3
 from fg_calib.config import AXES, _fail
-from fg_calib.robot import KinematicTree, Offsets, RobotError
+from fg_calib.robot import FixedFrame, KinematicTree, Offsets, RobotError, add_fixed_frames
 from fg_calib.sim.scenario import OriginValue, RandomOrigin, Scenario
 
 
@@ -69,11 +69,32 @@ def _below(tree: KinematicTree, link: str) -> bool:
         tree.base_frame in [j.child for j in tree.path_from_root(link)]
 
 
-def _build_model(sc: Scenario, rng: np.random.Generator) -> _Model:
+def scenario_tree(sc: Scenario) -> KinematicTree:
+    """The nominal robot: the scenario's URDF with the cameras' ``mount:`` frames added (its text,
+    ``tree.source``, becomes nominal.urdf)."""
     try:
         tree = KinematicTree.load(sc.robot.urdf, sc.robot.base_frame)
     except RobotError as err:
         _fail("robot", str(err).replace("in the config", "in the scenario"))
+    assert tree.source is not None
+    text = tree.source
+    for i, cam in enumerate(sc.cameras):
+        if cam.mount is None:
+            continue
+        m, joint = cam.mount, cam.mount_joint
+        assert joint is not None
+        frame = FixedFrame(joint, m.parent, cam.frame, (m.xyz[0], m.xyz[1], m.xyz[2]), (m.rpy[0], m.rpy[1], m.rpy[2]))
+        try:
+            text = add_fixed_frames(text, [frame], sc.robot.urdf)
+        except RobotError as err:
+            _fail(f"cameras[{i}].mount", str(err))
+    if text is tree.source:
+        return tree
+    return KinematicTree.from_text(text, sc.robot.urdf, sc.robot.base_frame)
+
+
+def _build_model(sc: Scenario, rng: np.random.Generator) -> _Model:
+    tree = scenario_tree(sc)
     for i, cam in enumerate(sc.cameras):
         if cam.frame not in tree.links:
             _fail(f"cameras[{i}].frame", f"the URDF {sc.robot.urdf} has no frame {cam.frame!r}"

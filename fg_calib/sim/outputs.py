@@ -15,8 +15,8 @@ import yaml
 from fg_calib.bags import BagError, BagWriter
 from fg_calib.config import AXES, ConfigError
 from fg_calib.config import load as load_config
-from fg_calib.sim.model import _Model, _build_model
-from fg_calib.sim.plan import Progress, _Scene, _plan_scenes, _schedule
+from fg_calib.sim.model import _build_model, _Model
+from fg_calib.sim.plan import Progress, _plan_scenes, _Scene, _schedule
 from fg_calib.sim.render import _Counts, _render
 from fg_calib.sim.scenario import Scenario, SimError, load_scenario
 
@@ -183,7 +183,8 @@ def simulate(scenario_path: Path, out: Path | None = None, progress: Progress | 
             done += len(batch)
             if progress is not None:
                 progress("write", done, len(scenes))
-        shutil.copyfile(sc.robot.urdf, tmp / "nominal.urdf")
+        assert model.tree.source is not None
+        (tmp / "nominal.urdf").write_bytes(model.tree.source)  # the scenario's URDF (+ camera mounts)
         (tmp / "truth.urdf").write_bytes(model.tree.calibrated_urdf(
             model.truth, comment=" fg_calib simulate: the REAL robot of this dataset = the nominal URDF with the "
                                  "true offsets of truth.yaml (angle offsets baked into the origins); drive it "

@@ -10,7 +10,7 @@ import numpy as np
 
 from fg_calib import se3
 from fg_calib.config import ConfigError, _fail
-from fg_calib.sim.model import _Model, _close
+from fg_calib.sim.model import _close, _Model
 from fg_calib.sim.scenario import CameraSpec, Pose, Scenario
 
 Progress = Callable[[str, int, int], None]

@@ -12,7 +12,7 @@ import numpy as np
 from fg_calib import se3
 from fg_calib.bags import BagWriter
 from fg_calib.sim.model import _Model
-from fg_calib.sim.plan import _Scene, _in_view, _point_in_view
+from fg_calib.sim.plan import _in_view, _point_in_view, _Scene
 from fg_calib.sim.scenario import Scenario
 
 

@@ -36,14 +36,29 @@ class RobotSpec:
 
 
 @dataclass(frozen=True)
+class MountSpec:
+    """A camera the URDF lacks, added on a fixed joint: ``parent_T_frame = Pose3(xyz, rpy)`` (m, rad)."""
+
+    parent: str  # a link of the URDF (the stand's base frame, or the wrist/flange link)
+    xyz: tuple[float, ...] = (0.0, 0.0, 0.0)
+    rpy: tuple[float, ...] = (0.0, 0.0, 0.0)
+    joint: str | None = None  # the new fixed joint's name; default <frame>_joint
+
+
+@dataclass(frozen=True)
 class CameraSpec:
     name: str
-    frame: str  # a URDF link; detections are expressed in it
+    frame: str  # a URDF link (or, with ``mount``, the link to add); detections are expressed in it
     topic: str
     fov: tuple[float, ...] = (1.5, 1.0)  # rad, [horizontal, vertical] full angles
     range: tuple[float, ...] = (0.1, 2.0)  # m, [min, max] distance to the object centre
     rate: float = 15.0  # Hz
     forward: Literal["x", "z"] = "x"  # optical axis: x (ROS body, ZED camera_link) or z (optical frame)
+    mount: MountSpec | None = None  # add the camera to the URDF (nominal.urdf then holds it)
+
+    @property
+    def mount_joint(self) -> str | None:
+        return None if self.mount is None else self.mount.joint or f"{self.frame}_joint"
 
 
 @dataclass(frozen=True)
@@ -251,6 +266,11 @@ def _check_ranges(sc: Scenario) -> None:
             _fail(f"cameras[{i}].range", "the minimum range must be > 0")
         if cam.rate <= 0:
             _fail(f"cameras[{i}].rate", "expected a positive rate in Hz")
+        if cam.mount is not None:
+            for key in ("xyz", "rpy"):
+                v = getattr(cam.mount, key)
+                if len(v) != 3 or not all(math.isfinite(x) for x in v):
+                    _fail(f"cameras[{i}].mount.{key}", f"expected 3 finite numbers (m or rad), got {list(v)}")
     names = [c.name for c in sc.cameras]
     if len(sc.cameras) < 2:
         _fail("cameras", "name at least two cameras (the calibration signal is their disagreement)")
