@@ -45,25 +45,60 @@ def _boxplots(run: RunResult, path: Path, by: str) -> None:
     plt.close(fig)
 
 
-def _estimates(doc: dict[str, Any], path: Path) -> None:
-    plt = pyplot()
-    names, est, sig = [], [], []
+TRANSLATION_AXES = ("x", "y", "z")
+WEAK_ROW = ' class="weak"'
+
+
+def parameter_rows(doc: dict[str, Any], radii: bool = False) -> list[dict[str, Any]]:
+    """One row per calibrated axis of calibration.yaml: name, unit ('m' or 'rad'), estimate, sigma,
+    prior sigma, shrinkage, and whether an unobservable direction involves it (|component| > 0.1);
+    with ``radii``, the estimated object radii follow (no prior sigma or shrinkage: None)."""
+    involved = {n for d in doc["unobservable"] for n, c in d["components"].items() if abs(c) > 0.1}
+    rows = []
     for name, p in doc["parameters"].items():
-        if p["kind"] == "origin":
-            for a in p["free"]:
-                names.append(f"{name}.{a}")
-                est.append(p["estimate"][a])
-                sig.append(p["sigma"][a])
-        else:
-            names.append(name)
-            est.append(p["estimate"])
-            sig.append(p["sigma"])
-    fig, ax = plt.subplots(figsize=(7, 0.3 * len(names) + 1.2))
-    y = np.arange(len(names))
-    ax.errorbar(est, y, xerr=2 * np.asarray(sig), fmt="o", capsize=3)
-    ax.axvline(0, color="grey", lw=0.5)
-    ax.set_yticks(y, names, fontsize=7)
-    ax.set_xlabel("estimate ± 2σ (m or rad)")
+        axes = p["free"] if p["kind"] == "origin" else ["angle"]
+        for a in axes:
+            est, sig, prior, shrink = (p[k][a] if p["kind"] == "origin" else p[k]
+                                       for k in ("estimate", "sigma", "prior_sigma", "shrinkage"))
+            rows.append({"name": f"{name}.{a}", "unit": "m" if a in TRANSLATION_AXES else "rad",
+                         "estimate": est, "sigma": sig, "prior_sigma": prior, "shrinkage": shrink,
+                         "unobservable": f"{p['joint']}.{a}" in involved})
+    for label, r in (doc.get("radii") or {}).items() if radii else ():
+        rows.append({"name": f"radius.{label}", "unit": "m", "estimate": r["estimate"], "sigma": r["sigma"],
+                     "prior_sigma": None, "shrinkage": None, "unobservable": f"radius.{label}" in involved})
+    return rows
+
+
+def _estimates(doc: dict[str, Any], path: Path) -> None:
+    """Translations (mm) and angles (mrad) on their own axes. Axes on an unobservable direction are grey
+    and starred; their ±2σ (nearly the prior's) is cut at the observable ones' range, the cut ends marked."""
+    plt = pyplot()
+    rows = parameter_rows(doc)
+    panels = [(u, rs) for u in ("m", "rad") if (rs := [r for r in rows if r["unit"] == u])]
+    height = 0.32 * max(len(rs) for _, rs in panels) + 1.6
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.6 * len(panels), height), squeeze=False)
+    for ax, (unit, rs) in zip(axes[0], panels):
+        est = np.array([r["estimate"] for r in rs]) * 1000
+        err = 2 * np.array([r["sigma"] for r in rs]) * 1000
+        weak = np.array([r["unobservable"] for r in rs])
+        span = np.abs(est) + np.where(weak, 0.0, err)
+        lim = 1.3 * float(max(np.max(span, initial=0.0), 1e-6))
+        lo, hi = np.minimum(err, est + lim), np.minimum(err, lim - est)  # bars stop at the plot's edges
+        y = np.arange(len(rs))
+        for mask, colour in ((~weak, "C0"), (weak, "0.6")):
+            if mask.any():
+                ax.errorbar(est[mask], y[mask], xerr=[lo[mask], hi[mask]], fmt="o", capsize=3, color=colour)
+        cut = err > np.minimum(lo, hi) + 1e-12
+        ax.plot(np.full(int(cut.sum()), lim), y[cut], ">", color="0.6", clip_on=False)
+        ax.plot(np.full(int(cut.sum()), -lim), y[cut], "<", color="0.6", clip_on=False)
+        ax.axvline(0, color="grey", lw=0.5)
+        ax.set_xlim(-lim, lim)
+        ax.set_yticks(y, [r["name"] + (" *" if r["unobservable"] else "") for r in rs], fontsize=7)
+        for label, r in zip(ax.get_yticklabels(), rs):
+            label.set_color("0.5" if r["unobservable"] else "black")
+        ax.set_xlabel(f"estimate ± 2σ ({'mm' if unit == 'm' else 'mrad'})")
+    if any(r["unobservable"] for r in rows):
+        fig.suptitle("* on an unobservable direction (the prior decides it); ▸ ±2σ beyond the plot", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -142,14 +177,23 @@ def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
     for name, fn in plots.items():
         fn(out / name)
     cc = doc["cross_camera"]
+    def cell(v: float | None, unit: str, sign: bool = False) -> str:
+        return "—" if v is None else f"{v * 1000:{'+' if sign else ''}.3f} {'mm' if unit == 'm' else 'mrad'}"
+
     rows = "".join(
-        f"<tr><td>{html.escape(n)}</td><td>{html.escape(str(p['estimate']))}</td>"
-        f"<td>{html.escape(str(p['sigma']))}</td></tr>" for n, p in doc["parameters"].items())
-    unobs = "".join(f"<li>{html.escape(d['direction'])} — {html.escape(d['note'])}</li>"
-                    for d in doc["unobservable"]) or "<li>none</li>"
+        f"<tr{WEAK_ROW if r['unobservable'] else ''}><td>{html.escape(r['name'])}</td>"
+        f"<td>{cell(r['estimate'], r['unit'], sign=True)}</td><td>{cell(r['sigma'], r['unit'])}</td>"
+        f"<td>{cell(r['prior_sigma'], r['unit'])}</td>"
+        f"<td>{'—' if r['shrinkage'] is None else format(r['shrinkage'], '.2f')}</td>"
+        f"<td>{'unobservable' if r['unobservable'] else ''}</td></tr>" for r in parameter_rows(doc, radii=True))
+    unobs = "".join(f"<li>{html.escape(d['direction'])} — {html.escape(d['note'])}"
+                    + (f"<br><b>fix:</b> {html.escape(d['suggestion'])}" if d.get("suggestion") else "") + "</li>"
+                    for d in doc["unobservable"]) or "<li>none: the data determines every configured axis</li>"
     imgs = "".join(f'<h3>{n[:-4].replace("_", " ")}</h3><img src="{n}">' for n in plots)
     page = f"""<!doctype html><html><head><meta charset="utf-8"><title>fg_calib report</title>
-<style>body{{font-family:sans-serif;max-width:1000px;margin:auto}}td{{padding:2px 8px;font-size:12px}}</style>
+<style>body{{font-family:sans-serif;max-width:1000px;margin:auto}}
+td,th{{padding:2px 8px;font-size:12px;text-align:right}}
+td:first-child,th:first-child{{text-align:left}}tr.weak{{color:#888}}</style>
 </head><body><h1>fg_calib calibration report</h1>
 <p>Robot {html.escape(doc['robot']['name'])}; {doc['data']['scenes']} scenes, {doc['data']['landmarks']} landmarks,
 {doc['data']['observations']} observations. Solver {doc['solver']['method']}: {doc['solver']['status']} after
@@ -157,6 +201,7 @@ def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
 <p>Median cross-camera distance: {cc['before']['median'] * 1000:.1f} mm before, {cc['after']['median'] * 1000:.1f} mm
 after. Variance factor {doc['residuals']['variance_factor']:.2f}.</p>
 <h2>Unobservable directions</h2><ul>{unobs}</ul>
-<h2>Parameters</h2><table><tr><th>name</th><th>estimate</th><th>sigma</th></tr>{rows}</table>
+<h2>Parameters</h2><p>Shrinkage = 1 − posterior σ / prior σ: near 1, the data decided; near 0, the prior did.</p>
+<table><tr><th>axis</th><th>estimate</th><th>σ</th><th>prior σ</th><th>shrinkage</th><th></th></tr>{rows}</table>
 {imgs}</body></html>"""
     (out / "report.html").write_text(page, encoding="utf-8")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -187,6 +188,14 @@ def test_outputs_are_complete(calibrated):
     assert doc["cross_camera"]["after"]["median"] < doc["cross_camera"]["before"]["median"] / 3
     assert doc["inputs"]["urdf"]["sha256"] and len(doc["inputs"]["bags"]) == 8
     assert doc["fg_calib_version"]
+    # report.html: one row per calibrated axis, in mm / mrad, the gauge axes marked unobservable
+    page = (out / "report.html").read_text()
+    rows = re.findall(r"<tr( class=\"weak\")?><td>([\w.]+)</td><td>([+-][\d.]+) (mm|mrad)</td>", page)
+    assert [r[1] for r in rows] == doc["covariance"]["names"]
+    weak = {r[1] for r in rows if r[0]}
+    assert weak == {n for d in doc["unobservable"] for n, c in d["components"].items() if abs(c) > 0.1}
+    assert float(rows[0][2]) == pytest.approx(doc["parameters"]["chest_camera_joint"]["estimate"]["x"] * 1000,
+                                              abs=1e-3) and rows[0][3] == "mm"
     # shrinkage: the data determine chest x almost entirely; joint 6 (in the gauge) barely
     assert doc["parameters"]["chest_camera_joint"]["shrinkage"]["x"] > 0.9
     assert doc["parameters"]["joint6"]["shrinkage"] < 0.5
