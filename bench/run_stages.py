@@ -79,6 +79,38 @@ def _raw_read(config: str) -> None:
     print(json.dumps({"messages": n, "raw_read": round(time.perf_counter() - t0, 3)}))
 
 
+def _read_memory(config: str) -> None:
+    """Peak Python allocation (tracemalloc) of the read stage, against the same bag's detections and
+    joint samples held as Python tuples (how they were held before: the representation's baseline)."""
+    import tracemalloc
+
+    import numpy as np
+
+    from fg_calib import config as config_mod
+    from fg_calib.bags import bag_info
+    from fg_calib.observations import camera_chains, load_dataset
+    from fg_calib.robot import KinematicTree
+
+    cfg = config_mod.load(Path(config))
+    tree = KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)
+    joints = {j for c in camera_chains(cfg, tree) for j in c.joints}
+    tracemalloc.start()
+    data = load_dataset(cfg, tree)
+    ours = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    detections = sum(data.detections_per_camera.values())
+    samples = sum(bag_info(p).topics[cfg.kinematics.topic].count for p, _ in cfg.bag_paths()) * len(joints)
+    largest_bag = max(bag_info(p).message_count for p, _ in cfg.bag_paths())
+    tracemalloc.start()
+    dets = [(i % 2, float(i), "apple", np.zeros(3)) for i in range(detections)]
+    joint = [(float(i), float(i)) for i in range(samples)]
+    tuples = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    del dets, joint
+    print(json.dumps({"read_peak_mib": round(ours / 2**20, 2), "tuples_mib": round(tuples / 2**20, 2),
+                      "detections": detections, "joint_samples": samples, "largest_bag_messages": largest_bag}))
+
+
 def _measure(mode: str, config: Path) -> dict:
     res = subprocess.run([sys.executable, __file__, mode, str(config)], capture_output=True, text=True,
                          check=True)
@@ -103,8 +135,9 @@ def _row(name: str, m: dict, raw: dict) -> None:
 
 
 def main() -> None:
-    if len(sys.argv) == 3 and sys.argv[1] in ("--child", "--raw"):
-        (_child if sys.argv[1] == "--child" else _raw_read)(sys.argv[2])
+    modes = {"--child": _child, "--raw": _raw_read, "--read-memory": _read_memory}
+    if len(sys.argv) == 3 and sys.argv[1] in modes:
+        modes[sys.argv[1]](sys.argv[2])
         return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", type=int, default=50)
@@ -114,7 +147,7 @@ def main() -> None:
     demo = ROOT / "configs" / "demo.yaml"
     _row("demo", _measure("--child", demo), _measure("--raw", demo))
     work = args.keep or Path(tempfile.mkdtemp(prefix="fgcalib-bench-"))
-    results = {}
+    results, memory = {}, {}
     for label, duration in (("scaled", 2.0), ("scaled, 4x longer holds", 8.0)):
         d = work / label.replace(" ", "_").replace(",", "")
         d.mkdir(parents=True, exist_ok=True)
@@ -123,9 +156,16 @@ def main() -> None:
         print(f"\n(simulated {label} in {time.perf_counter() - t:.1f} s)")
         results[label] = m = _measure("--child", cfg)
         _row(label, m, _measure("--raw", cfg))
+        memory[label] = _measure("--read-memory", cfg)
     a, b = results["scaled"], results["scaled, 4x longer holds"]
     print(f"\nmemory vs bag length: {b['detections'] / a['detections']:.1f}x detections -> peak RSS "
           f"{a['peak_rss_mib']:.0f} -> {b['peak_rss_mib']:.0f} MiB ({b['peak_rss_mib'] / a['peak_rss_mib']:.2f}x)")
+    for label, r in memory.items():
+        per = r["read_peak_mib"] * 2**20 / max(r["detections"] + r["joint_samples"], 1)
+        print(f"read stage, {label}: peak Python allocation {r['read_peak_mib']:.2f} MiB for {r['detections']} "
+              f"detections + {r['joint_samples']} joint samples ({per:.0f} B each; bags are read one at a time, "
+              f"largest {r['largest_bag_messages']} messages); the same held as Python tuples: "
+              f"{r['tuples_mib']:.2f} MiB ({r['tuples_mib'] / max(r['read_peak_mib'], 1e-9):.1f}x ours)")
 
 
 if __name__ == "__main__":

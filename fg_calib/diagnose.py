@@ -8,6 +8,7 @@ is reported as a finding while the other sections still run.
 from __future__ import annotations
 
 import math
+from array import array
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -62,23 +63,24 @@ def tf_consistency(tree: KinematicTree, bag: Path, joint_topic: str | None, sync
     still checks the joint origin and every motion off the joint axis.
     """
     by_edge = {(j.parent, j.child): j for j in tree.joints.values()}
-    edges: list[TfEdge] = []
-    samples: dict[str, list[tuple[float, float]]] = {}
+    samples: dict[str, array] = {}
     try:
         info = bag_info(bag)
         if joint_topic not in info.topics:
             joint_topic = None
     except BagError:
         joint_topic = None
-    for rec in read_bag(bag, joint_topic=joint_topic, tf=True, detection_topics=[], progress=progress):
-        if isinstance(rec, TfEdge):
-            edges.append(rec)
-        elif isinstance(rec, JointState):
-            for n, v in zip(rec.names, rec.positions):
-                samples.setdefault(n, []).append((rec.stamp, float(v)))
+    # two passes (joint states, then /tf) so that no /tf message is held: /tf is the bulk of a long bag
+    if joint_topic is not None:
+        for rec in read_bag(bag, joint_topic=joint_topic, tf=False, detection_topics=[]):
+            if isinstance(rec, JointState):
+                for n, v in zip(rec.names, rec.positions):
+                    samples.setdefault(n, array("d")).extend((rec.stamp, float(v)))
     tracks = JointTracks.build(samples)
     checks: dict[tuple[str, str, bool], EdgeCheck] = {}
-    for e in edges:
+    for e in read_bag(bag, joint_topic=None, tf=True, detection_topics=[], progress=progress):
+        if not isinstance(e, TfEdge):
+            continue
         joint = by_edge.get((e.parent, e.child))
         key = (e.parent, e.child, e.static)
         chk = checks.setdefault(key, EdgeCheck(e.parent, e.child, joint.name if joint else None, e.static,

@@ -10,6 +10,7 @@ per-view systematic part of a detector's error does not average down.
 from __future__ import annotations
 
 import math
+from array import array
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -37,11 +38,13 @@ class JointTracks:
     values: dict[str, np.ndarray] = field(default_factory=dict)
 
     @classmethod
-    def build(cls, samples: Mapping[str, list[tuple[float, float]]]) -> JointTracks:
+    def build(cls, samples: Mapping[str, Sequence[float] | Sequence[tuple[float, float]]]) -> JointTracks:
+        """From (stamp, value) pairs per joint, as tuples or flat (``JointSamples``), in any order."""
         out = cls()
         for name, series in samples.items():
-            arr = np.array(sorted(series), dtype=np.float64).reshape(-1, 2)
-            out.stamps[name], out.values[name] = arr[:, 0], arr[:, 1]
+            arr = np.asarray(series, dtype=np.float64).reshape(-1, 2)
+            order = np.lexsort((arr[:, 1], arr[:, 0]))  # by stamp, ties by value: independent of read order
+            out.stamps[name], out.values[name] = arr[order, 0], arr[order, 1]
         return out
 
     def at(self, joint: str, t: np.ndarray, tolerance: float) -> np.ndarray:
@@ -61,19 +64,6 @@ class JointTracks:
         nearest = np.where(d0 <= d1, v0, v1)
         ok = np.minimum(d0, d1) <= tolerance
         return np.where(inside, interp, np.where(ok, nearest, np.nan))
-
-
-@dataclass(frozen=True)
-class Detection:
-    """One object in one frame, with the joint state of its stamp."""
-
-    bag: int
-    scene: int  # global scene index
-    camera: int
-    stamp: float  # s
-    label: str
-    z: np.ndarray  # (3,) m, camera frame
-    q: np.ndarray  # positions of the camera chain's joints (CameraChain.joints order)
 
 
 @dataclass(frozen=True)
@@ -130,23 +120,59 @@ def camera_chains(cfg: Config, tree: KinematicTree) -> list[CameraChain]:
     return out
 
 
+# A bag's joint samples and detections are held until the bag is read (scenes and interpolation need
+# both sides of each stamp), so they are kept flat: 16 bytes a joint sample, ~40 a detection, where
+# Python tuples took ~110 and ~240. A one-hour bag at 100 Hz joint states then needs tens of MB.
+JointSamples = dict[str, array]  # joint -> array('d') of stamp, value, stamp, value, ...
+
+
+def _joint_samples(joints: Sequence[str]) -> JointSamples:
+    return {j: array("d") for j in joints}
+
+
+class _DetectionBuffer:
+    """Detected objects of one bag as flat columns; ``columns()`` sorts them by (stamp, camera)."""
+
+    def __init__(self) -> None:
+        self.camera = array("i")
+        self.stamp = array("d")
+        self.z = array("d")
+        self.label: list[str] = []
+        self._labels: dict[str, str] = {}  # one string object per distinct label
+
+    def __len__(self) -> int:
+        return len(self.stamp)
+
+    def add(self, camera: int, stamp: float, label: str, z: Sequence[float]) -> None:
+        self.camera.append(camera)
+        self.stamp.append(stamp)
+        self.z.extend(float(v) for v in z)
+        self.label.append(self._labels.setdefault(label, label))
+
+    def columns(self) -> tuple[np.ndarray, np.ndarray, list[str], np.ndarray]:
+        """(camera, stamp, label, z (N, 3)), ordered by stamp then camera (stable)."""
+        cam, stamps = np.asarray(self.camera, dtype=int), np.asarray(self.stamp, dtype=np.float64)
+        order = np.lexsort((cam, stamps))
+        z = np.asarray(self.z, dtype=np.float64).reshape(-1, 3)
+        return cam[order], stamps[order], [self.label[i] for i in order], z[order]
+
+
 def _joint_samples_from_record(rec: JointState | TfEdge | DetectionArray, tree: KinematicTree, source: str,
-                               edge_joint: Mapping[tuple[str, str], str],
-                               samples: dict[str, list[tuple[float, float]]]) -> None:
+                               edge_joint: Mapping[tuple[str, str], str], samples: JointSamples) -> None:
     if source == "joint_states" and isinstance(rec, JointState):
         for name, value in zip(rec.names, rec.positions):
             if name in samples:
-                samples[name].append((rec.stamp, float(value)))
+                samples[name].extend((rec.stamp, float(value)))
     elif source == "tf" and isinstance(rec, TfEdge) and not rec.static:
         joint = edge_joint.get((rec.parent, rec.child))
         if joint is not None:
-            samples[joint].append((rec.stamp, tree.joint_position_from_edge(tree.joints[joint], rec.transform)))
+            samples[joint].extend((rec.stamp, tree.joint_position_from_edge(tree.joints[joint], rec.transform)))
 
 
 def read_joint_tracks(path: Path, cfg: Config, tree: KinematicTree, joints: Sequence[str]) -> JointTracks:
     """Only the joint tracks of a bag (per ``kinematics.source``), e.g. to compare sources."""
     source = cfg.kinematics.source
-    samples: dict[str, list[tuple[float, float]]] = {j: [] for j in joints}
+    samples = _joint_samples(joints)
     edge_joint = {(tree.joints[j].parent, tree.joints[j].child): j for j in joints}
     for rec in read_bag(path, joint_topic=cfg.kinematics.topic if source == "joint_states" else None,
                         tf=source == "tf", detection_topics=[]):
@@ -157,14 +183,14 @@ def read_joint_tracks(path: Path, cfg: Config, tree: KinematicTree, joints: Sequ
 def read_bag_detections(path: Path, bag_index: int, cfg: Config, tree: KinematicTree,
                         cams: Sequence[CameraChain], dropped: Counter[str],
                         progress: Callable[[int, int], None] | None = None,
-                        ) -> tuple[list[tuple[int, float, str, np.ndarray]], JointTracks]:
-    """Stream one bag: (camera, stamp, label, z) per detected object, and the joint tracks."""
+                        ) -> tuple[_DetectionBuffer, JointTracks]:
+    """Stream one bag: its detected objects (camera, stamp, label, z) and the joint tracks."""
     source = cfg.kinematics.source
     needed = sorted({j for c in cams for j in c.joints})
-    samples: dict[str, list[tuple[float, float]]] = {j: [] for j in needed}
+    samples = _joint_samples(needed)
     edge_joint = {(tree.joints[j].parent, tree.joints[j].child): j for j in needed}
     topic_cam = {c.topic: i for i, c in enumerate(cams)}
-    dets: list[tuple[int, float, str, np.ndarray]] = []
+    dets = _DetectionBuffer()
     records = read_bag(path, joint_topic=cfg.kinematics.topic if source == "joint_states" else None,
                        tf=source == "tf", detection_topics=list(topic_cam), progress=progress)
     for rec in records:
@@ -177,11 +203,11 @@ def read_bag_detections(path: Path, bag_index: int, cfg: Config, tree: Kinematic
                 if score < cfg.association.min_score:
                     dropped[f"{cams[cam].name}: detections with score below {cfg.association.min_score}"] += 1
                     continue
-                dets.append((cam, rec.stamp, label, np.asarray(z, dtype=np.float64)))
+                dets.add(cam, rec.stamp, label, z)
         else:
             _joint_samples_from_record(rec, tree, source, edge_joint, samples)
     for j in needed:
-        if not samples[j] and dets:
+        if not samples[j] and len(dets):
             what = (f"topic {cfg.kinematics.topic}" if source == "joint_states"
                     else f"/tf (edge {tree.joints[j].parent} -> {tree.joints[j].child})")
             raise DataError(f"{path}: joint {j!r} (on a camera chain) never appears in {what}: "
@@ -251,14 +277,11 @@ def load_dataset(cfg: Config, tree: KinematicTree,
     for b, (path, bag_cfg) in enumerate(bag_list):
         cb = None if progress is None else (lambda d, t, p=path: progress(str(p.name), d, t))
         dets, tracks = read_bag_detections(path, b, cfg, tree, cams, dropped, cb)
-        if not dets:
+        if not len(dets):
             dropped[f"bag {path.name}: no detections on the camera topics"] += 1
             continue
-        dets.sort(key=lambda d: (d[1], d[0]))
-        stamps = np.array([d[1] for d in dets])
-        z = np.array([d[3] for d in dets]).reshape(-1, 3)
-        cam_of = np.array([d[0] for d in dets])
-        labels = [d[2] for d in dets]
+        cam_of, stamps, labels, z = dets.columns()
+        del dets
         for cam in cams:
             per_camera[cam.name] += int(np.sum(cam_of == cams.index(cam)))
         q_all = {j: tracks.at(j, stamps, cfg.kinematics.sync_tolerance) for j in tracks.stamps}

@@ -127,6 +127,9 @@ def test_exp4_recalibrating_the_moved_link_recovers_the_shift(world, capsys):
             assert p["held"] is True
             assert p["estimate"] == earlier["parameters"][name]["estimate"]
             assert p["sigma"] == earlier["parameters"][name]["sigma"]
+    # report.html flags the held axes (the three freed chest axes carry no flag)
+    page = (out / "report.html").read_text()
+    assert page.count("<td>held</td>") == 12 and "<td>chest_camera_joint.y</td>" in page
     # the propagated sigma includes the held parameters' uncertainty, so it exceeds the conditional one
     assert chest["sigma"]["y"] > chest["sigma_given_held"]["y"] > 0
     cov = np.array(doc["covariance"]["matrix"])

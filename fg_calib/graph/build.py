@@ -11,7 +11,7 @@ import numpy as np
 from fg_calib.association import Association, class_radius
 from fg_calib.config import ClassConfig, Config
 from fg_calib.graph import keys
-from fg_calib.graph.factors import ChainModel, build_chain_model, observation_factor, view_covariance
+from fg_calib.graph.factors import ChainCache, ChainModel, build_chain_model, observation_factor, view_covariance
 from fg_calib.graph.params import ParamSpec, barrier_factor, insert_initial, prior_factor
 from fg_calib.observations import Dataset
 from fg_calib.robot import KinematicTree
@@ -83,6 +83,8 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
     data_graph = gtsam.NonlinearFactorGraph()
     problem = Problem(list(specs), data_graph, priors, initial, [], radius_keys, fixed_radius, problem_sigma)
     chains = {c: tree.chain(cam.frame) for c, cam in enumerate(data.cameras)}
+    cache = ChainCache()
+    models: dict[tuple[int, bytes], ChainModel] = {}  # the views of one still segment share their chain
     for lm in assoc.landmarks:
         lkey = keys.L(lm.index)
         initial.insert(lkey, np.asarray(lm.initial, dtype=np.float64))
@@ -90,12 +92,16 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
         for v in lm.views:
             view = data.views[v]
             cam = data.cameras[view.camera]
-            model = build_chain_model(chains[view.camera], dict(zip(cam.joints, view.q)), tree,
-                                      origin_key, angle_key)
+            q = np.asarray(view.q, dtype=np.float64)
+            model = models.get((view.camera, q.tobytes()))
+            if model is None:
+                model = build_chain_model(chains[view.camera], dict(zip(cam.joints, q)), tree, origin_key,
+                                          angle_key)
+                models[(view.camera, q.tobytes())] = model
             cov = view_covariance(cfg.noise, view.z, view.n)
             noise = robust(gtsam.noiseModel.Gaussian.Covariance(cov), cfg.solver.robust, cfg.solver.robust_k)
             radius: float | int = radius_keys[lm.label] if estimate else fixed_radius[lm.label]
-            data_graph.add(observation_factor(noise, lkey, model, view.z, radius))
+            data_graph.add(observation_factor(noise, lkey, model, view.z, radius, cache))
             problem.chains.append(model)
             problem.observations.append((lm.index, v))
             problem.noise_sqrt_info.append(np.linalg.cholesky(np.linalg.inv(cov)).T)

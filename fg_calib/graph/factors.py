@@ -12,8 +12,9 @@ columns ``[m_i]× a`` (revolute) or ``−a`` (prismatic) for an angle offset on 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
 
 import gtsam
 import numpy as np
@@ -47,72 +48,156 @@ class ChainModel:
     skews: tuple[np.ndarray, ...] = ()  # [axis]x per term (hoisted out of the error function)
     skews2: tuple[np.ndarray, ...] = ()
 
+    revolute: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))  # term indices by kind
+    prismatic: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+
     def __post_init__(self) -> None:
         if len(self.skews) != len(self.terms):
             k = tuple(t.k for t in self.terms)
             object.__setattr__(self, "skews", k)
             object.__setattr__(self, "skews2", tuple(m @ m for m in k))
+        kinds = np.array([t.kind for t in self.terms], dtype=int)
+        object.__setattr__(self, "revolute", np.flatnonzero(kinds == REVOLUTE))
+        object.__setattr__(self, "prismatic", np.flatnonzero(kinds == PRISMATIC))
 
 
-def variable_matrix(term: ChainTerm, values: gtsam.Values, k: np.ndarray | None = None,
-                    k2: np.ndarray | None = None) -> np.ndarray:
-    """The 4x4 of a variable part; ``k``/``k2`` = [axis]x and its square, precomputed per factor."""
-    if term.kind == POSE:
-        return values.atPose3(term.key).matrix()
-    d = float(values.atVector(term.key)[0])
+@dataclass(frozen=True)
+class ChainEval:
+    """A chain model evaluated at some values: ``base_T_camera``, the prefixes ``P_i``, and per term
+    the base-frame angle axis ``R_{P_i}·a`` (zero for a Pose3 term) and the origin of ``P_i`` (m)."""
+
+    base_T_camera: np.ndarray
+    prefixes: list[np.ndarray]
+    axes: np.ndarray  # (k, 3)
+    origins: np.ndarray  # (k, 3)
+    axes_rev: np.ndarray  # (revolute terms, 3): their axes ...
+    moments_rev: np.ndarray  # ... and axis × origin, so that w × (L − t) = w·[L]x − w × t needs no np.cross
+
+
+def _read_parts(model: ChainModel, values: gtsam.Values) -> list[np.ndarray | float]:
+    """Each term's variable: a Pose3 as its 4x4, an angle offset as δ (rad or m)."""
+    return [values.atPose3(term.key).matrix() if term.kind == POSE else float(values.atVector(term.key)[0])
+            for term in model.terms]
+
+
+def _angle_matrix(term: ChainTerm, d: float, k: np.ndarray, k2: np.ndarray) -> np.ndarray:
     out = np.eye(4)
     if term.kind == REVOLUTE:
-        if k is None or k2 is None:
-            k = term.k
-            k2 = k @ k
         out[:3, :3] = I3 + math.sin(d) * k + (1.0 - math.cos(d)) * k2  # Rodrigues
     else:
         out[:3, 3] = term.axis * d
     return out
 
 
-def chain_pose(model: ChainModel, values: gtsam.Values) -> tuple[np.ndarray, list[np.ndarray]]:
-    """base_T_camera and the prefix products P_i (one per variable term)."""
+def _evaluate(model: ChainModel, parts: Sequence[np.ndarray | float],
+              angle: Callable[[ChainTerm, float, np.ndarray, np.ndarray], np.ndarray]) -> ChainEval:
     t = model.fixed[0]
     prefixes = []
-    for term, f, k, k2 in zip(model.terms, model.fixed[1:], model.skews, model.skews2):
-        t = t @ variable_matrix(term, values, k, k2)
+    axes = np.zeros((len(model.terms), 3))
+    for i, (term, part, f, k, k2) in enumerate(zip(model.terms, parts, model.fixed[1:], model.skews,
+                                                   model.skews2)):
+        t = t @ (part if isinstance(part, np.ndarray) else angle(term, part, k, k2))
         prefixes.append(t)
+        if term.kind != POSE:
+            axes[i] = t[:3, :3] @ term.axis
         t = t @ f
-    return t, prefixes
+    origins = np.array([pre[:3, 3] for pre in prefixes]).reshape(-1, 3)
+    w, o = axes[model.revolute], origins[model.revolute]
+    return ChainEval(t, prefixes, axes, origins, w, np.array([se3.skew(a) @ b for a, b in zip(w, o)]).reshape(-1, 3))
+
+
+def chain_eval(model: ChainModel, values: gtsam.Values, cache: ChainCache | None = None) -> ChainEval:
+    if cache is not None:
+        return cache.evaluate(model, values)
+    return _evaluate(model, _read_parts(model, values), _angle_matrix)
+
+
+def chain_pose(model: ChainModel, values: gtsam.Values,
+               cache: ChainCache | None = None) -> tuple[np.ndarray, list[np.ndarray]]:
+    """base_T_camera and the prefix products P_i (one per variable term)."""
+    ev = chain_eval(model, values, cache)
+    return ev.base_T_camera, ev.prefixes
+
+
+class ChainCache:
+    """Chain products shared by the factors of one graph (DESIGN.md: keep Python work per factor
+    evaluation small). The views of one still segment share a ChainModel, so each linearisation or
+    error evaluation needs its chain product once, not once per object seen; an angle offset's
+    rotation is needed once per value, not once per chain through it. Every entry is checked against
+    the variable values just read, so a stale entry can only miss, never be wrong.
+    """
+
+    def __init__(self) -> None:
+        self._angles: dict[int, tuple[float, np.ndarray]] = {}  # key -> (δ, its 4x4)
+        self._chains: dict[int, tuple[tuple[Any, ...], ChainEval]] = {}  # id(model) -> (values read, eval)
+
+    def _angle(self, term: ChainTerm, d: float, k: np.ndarray, k2: np.ndarray) -> np.ndarray:
+        hit = self._angles.get(term.key)
+        if hit is not None and hit[0] == d:
+            return hit[1]
+        out = _angle_matrix(term, d, k, k2)
+        self._angles[term.key] = (d, out)
+        return out
+
+    def evaluate(self, model: ChainModel, values: gtsam.Values) -> ChainEval:
+        parts = _read_parts(model, values)
+        stamp = tuple(p.tobytes() if isinstance(p, np.ndarray) else p for p in parts)
+        hit = self._chains.get(id(model))
+        if hit is not None and hit[0] == stamp:
+            return hit[1]
+        ev = _evaluate(model, parts, self._angle)
+        self._chains[id(model)] = (stamp, ev)
+        return ev
 
 
 def observation_residual(model: ChainModel, landmark: np.ndarray, radius: float, z: np.ndarray,
-                         values: gtsam.Values, want_jacobians: bool
+                         values: gtsam.Values, want_jacobians: bool, cache: ChainCache | None = None,
                          ) -> tuple[np.ndarray, np.ndarray | None, list[np.ndarray], np.ndarray | None]:
-    """Residual h − z (m, camera frame) and Jacobians w.r.t. the landmark, each term and the radius."""
-    t, prefixes = chain_pose(model, values)
+    """Residual h − z (m, camera frame) and Jacobians w.r.t. the landmark, each term and the radius.
+
+    The angle-offset columns are computed for all terms at once: with w_i = R_{P_i}·a the axis in the
+    base frame and d_i = L − t_{P_i}, ``∂h/∂δ_i = −∂h/∂L · (w_i × d_i)`` (revolute) or ``−∂h/∂L · w_i``
+    (prismatic), the same as the module docstring's formula rotated into the base frame.
+    """
+    ev = chain_eval(model, values, cache)
+    t = ev.base_T_camera
     rot = t[:3, :3]
-    p = rot.T @ (landmark - t[:3, 3])
-    n = float(np.linalg.norm(p))
+    p = (landmark - t[:3, 3]) @ rot
+    n = math.sqrt(float(p @ p))
     u = p / n
     r = p - radius * u - z
     if not want_jacobians:
         return r, None, [], None
-    dh_dp = I3 - (radius / n) * (I3 - np.outer(u, u))
-    dh_dl = dh_dp @ rot.T
+    if radius:
+        c = radius / n
+        dh_dl = ((1.0 - c) * I3 + c * np.outer(u, u)) @ rot.T
+    else:
+        dh_dl = np.ascontiguousarray(rot.T)
+    rev, pri = model.revolute, model.prismatic
+    cols = np.empty((len(model.terms), 3))
+    minus_dl_t = -dh_dl.T
+    if len(rev):
+        cols[rev] = (ev.axes_rev @ se3.skew(landmark) - ev.moments_rev) @ minus_dl_t
+    if len(pri):
+        cols[pri] = ev.axes[pri] @ minus_dl_t
     terms = []
-    for term, pre, k in zip(model.terms, prefixes, model.skews):
-        rp = pre[:3, :3]
-        m = rp.T @ (landmark - pre[:3, 3])
-        g = dh_dl @ rp  # dh/d(point in frame P_i)
+    for i, term in enumerate(model.terms):
         if term.kind == POSE:
-            terms.append(np.hstack([g @ se3.skew(m), -g]))
-        elif term.kind == REVOLUTE:
-            terms.append((g @ (-(k @ m)))[:, None])  # [m]x a = −[a]x m
+            rp = ev.prefixes[i][:3, :3]
+            g = dh_dl @ rp  # dh/d(point in frame P_i)
+            h = np.empty((3, 6))
+            h[:, :3] = g @ se3.skew(rp.T @ (landmark - ev.origins[i]))
+            h[:, 3:] = -g
+            terms.append(h)
         else:
-            terms.append((-(g @ term.axis))[:, None])
+            terms.append(cols[i][:, None])
     return r, dh_dl, terms, -u[:, None]
 
 
 def observation_factor(noise: gtsam.noiseModel.Base, landmark_key: int, model: ChainModel, z: np.ndarray,
-                       radius: float | int) -> gtsam.CustomFactor:
-    """``radius``: a fixed surface offset (float, m) or the key of a radius variable (int)."""
+                       radius: float | int, cache: ChainCache | None = None) -> gtsam.CustomFactor:
+    """``radius``: a fixed surface offset (float, m) or the key of a radius variable (int); ``cache``:
+    one ChainCache for all the factors of a graph (results are the same without it, only slower)."""
     radius_key = radius if isinstance(radius, int) and not isinstance(radius, bool) else None
     fixed_radius = 0.0 if radius_key is not None else float(radius)
     factor_keys = [landmark_key] + [t.key for t in model.terms] + ([radius_key] if radius_key is not None else [])
@@ -121,7 +206,7 @@ def observation_factor(noise: gtsam.noiseModel.Base, landmark_key: int, model: C
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
         rho = float(values.atVector(radius_key)[0]) if radius_key is not None else fixed_radius
         r, dl, dterms, drho = observation_residual(model, values.atPoint3(landmark_key), rho, z, values,
-                                                   H is not None)
+                                                   H is not None, cache)
         if H is not None:
             assert dl is not None and drho is not None
             H[0] = dl
