@@ -239,27 +239,34 @@ def still_segments(q: np.ndarray, tolerance: float) -> np.ndarray:
 def tracks_in_segment(idx: Sequence[int], stamps: np.ndarray, z: np.ndarray, radius: float) -> list[list[int]]:
     """Group one still camera's detections into per-object tracks (camera frame, time order).
 
-    Greedy nearest-centroid assignment; one detection per track per frame.
+    Greedy nearest-centroid assignment; one detection per track per frame. Plain floats: a segment
+    holds a handful of tracks, where numpy's per-call cost would dominate.
     """
     tracks: list[list[int]] = []
-    sums: list[np.ndarray] = []
+    sums: list[list[float]] = []
     last: list[float] = []
-    for i in idx:
+    rows = z[list(idx)].tolist()
+    times = stamps[list(idx)].tolist()
+    for i, zi, ti in zip(idx, rows, times):
         best, best_d = -1, radius
-        for k, s in enumerate(sums):
-            if last[k] == stamps[i]:
+        for k, sk in enumerate(sums):
+            if last[k] == ti:
                 continue
-            d = float(np.linalg.norm(z[i] - s / len(tracks[k])))
+            n = len(tracks[k])
+            d = math.dist(zi, (sk[0] / n, sk[1] / n, sk[2] / n))
             if d < best_d:
                 best, best_d = k, d
         if best < 0:
             tracks.append([i])
-            sums.append(z[i].copy())
-            last.append(stamps[i])
+            sums.append(list(zi))
+            last.append(ti)
         else:
             tracks[best].append(i)
-            sums[best] += z[i]
-            last[best] = stamps[i]
+            sk = sums[best]
+            sk[0] += zi[0]
+            sk[1] += zi[1]
+            sk[2] += zi[2]
+            last[best] = ti
     return tracks
 
 

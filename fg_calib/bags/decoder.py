@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Nodetype
 from rosbags.typesys.store import Typestore
@@ -10,6 +12,7 @@ from fg_calib.bags.msgtypes import (
     _base_store,
     _fields,
     _register_msgs,
+    _shared_base_store,
     _sub,
     _thesis_msgs,
 )
@@ -37,6 +40,27 @@ def _adopt(target: Typestore, source: Typestore, typename: str) -> None:
     target.register({name: source.fielddefs[name] for name in missing})
 
 
+_STORES: dict[tuple[Any, ...], Typestore] = {}
+_STORES_KEPT = 8
+
+
+def _shared_store(reader: AnyReader) -> Typestore:
+    """The reader's typestore, or an earlier bag's built from the very same definitions.
+
+    A typestore generates and compiles each message type's deserialiser on first use (~40 ms a
+    bag for the types we read); a dataset of many bags recorded alike shares them. The key is
+    every connection's type, definition text and digest, so any difference gives its own store.
+    """
+    key = (bool(reader.is2), tuple(sorted({(c.msgtype, str(c.msgdef.format), c.msgdef.data, c.digest)
+                                           for c in reader.connections})))
+    store = _STORES.get(key)
+    if store is None:
+        if len(_STORES) >= _STORES_KEPT:
+            _STORES.pop(next(iter(_STORES)))
+        store = _STORES[key] = reader.typestore
+    return store
+
+
 class _Decoder:
     """Deserialises raw messages, filling in types the bag does not define.
 
@@ -48,9 +72,9 @@ class _Decoder:
 
     def __init__(self, reader: AnyReader, msgtypes: set[str]) -> None:
         self.is2 = bool(reader.is2)
-        self.store: Typestore = reader.typestore
+        self.store: Typestore = _shared_store(reader)
         self.alternates: dict[str, list[Typestore]] = {}
-        base = _base_store(not self.is2)
+        base = _shared_base_store(not self.is2)
         for msgtype in sorted(msgtypes - self.store.fielddefs.keys()):
             if msgtype in base.fielddefs:
                 _adopt(self.store, base, msgtype)

@@ -6,6 +6,7 @@ names, so a detector's own package name or an older vision_msgs still reads.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from typing import Any, Literal
 
@@ -45,20 +46,33 @@ def _thesis_msgs(package: str, header: bool) -> dict[str, str]:
     }
 
 
+@functools.lru_cache(maxsize=64)
+def _parsed_msg(text: str, name: str) -> Any:
+    """get_types_from_msg, once per definition: its parser costs ~10 ms a type, and every bag needs them."""
+    return get_types_from_msg(text, name)
+
+
 def _register_msgs(store: Typestore, msgs: Mapping[str, str]) -> None:
     types: dict[str, Any] = {}
     for name, text in msgs.items():
-        types.update(get_types_from_msg(text, name))
+        types.update(_parsed_msg(text, name))
     store.register(types)
 
 
 def _base_store(ros1: bool) -> Typestore:
-    """A builtin typestore plus the types fg_calib reads or writes that it lacks."""
+    """A new builtin typestore plus the types fg_calib reads or writes that it lacks (to extend)."""
     store = get_typestore(_ROS1_STORE if ros1 else _ROS2_STORE)
     if ros1:
         _register_msgs(store, _TF2_MSGS)
     _register_msgs(store, _VISION_MSGS)
     return store
+
+
+@functools.lru_cache(maxsize=2)
+def _shared_base_store(ros1: bool) -> Typestore:
+    """One ``_base_store`` per ROS version to read from, never to register into: registering generates
+    and executes Python code (~20 ms), which every bag would otherwise pay twice."""
+    return _base_store(ros1)
 
 
 FieldDesc = tuple[Any, Any]

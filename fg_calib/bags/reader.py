@@ -20,8 +20,8 @@ from fg_calib.bags.msgtypes import (
     TF_STATIC_TOPIC,
     TF_TOPIC,
     DetectionKind,
-    _base_store,
     _is_tf_type,
+    _shared_base_store,
     is_detection_type,
 )
 from fg_calib.bags.records import (
@@ -102,7 +102,7 @@ def _open(path: Path) -> Iterator[tuple[AnyReader, Path]]:
     try:
         # The fallback typestore is used only when the bag stores no definitions at all
         # (rosbag2 sqlite3 bags before Iron); otherwise AnyReader parses the bag's own.
-        reader = AnyReader([resolved], default_typestore=_base_store(ros1))
+        reader = AnyReader([resolved], default_typestore=_shared_base_store(ros1))
         reader.open()
     except Exception as err:  # rosbags raises many types for unreadable input
         raise BagError(
