@@ -15,6 +15,7 @@ import yourdfpy
 from fg_calib import config, pipeline
 from fg_calib.association import cross_camera_distances
 from fg_calib.cli import main
+from fg_calib.config import AXES
 from fg_calib.robot import NO_OFFSETS, KinematicTree
 from tests.helpers import observable_vs_truth
 
@@ -305,3 +306,27 @@ def test_inspect_flags_a_parameter_no_camera_can_see(tmp_path, capsys):
     assert [line for line in err if line.startswith("error:")] == err[-1:]
     assert err[-1].startswith(f"error: {path}: parameter chest_camera_left_joint") and "Traceback" not in err
     assert any(line.startswith("problem: parameter chest_camera_left_joint") for line in err)
+
+
+def test_three_cameras_calibrate_jointly(tmp_path):
+    """A third camera (a side stand, added by the scenario's mount) joins the same landmarks: its 6-DoF
+    mount is recovered with the rest, and it shrinks nothing else's observability."""
+    sc = yaml.safe_load(DEMO_SCENARIO.read_text())
+    side = {"name": "side", "frame": "side_camera_link", "topic": "/yolo_side_detection", "fov": [1.9, 1.1],
+            "range": [0.3, 2.5], "rate": 15,
+            "mount": {"parent": "robot_base_link", "xyz": [0.4, 1.0, 0.6], "rpy": [0.0, 0.6, -1.5708]}}
+    truth = {"joint": "side_camera_link_joint", "offset": "origin",
+             "value": {"x": -0.01, "y": 0.012, "z": 0.006, "roll": 0.01, "pitch": -0.01, "yaw": 0.015}}
+    free = {"joint": "side_camera_link_joint", "offset": "origin", "free": list(AXES)}
+    sim = simulate(make_scenario(tmp_path, "three", cameras=sc["cameras"] + [side], truth=sc["truth"] + [truth],
+                                 calibrate=sc["calibrate"] + [free], scenes={"sample": dict(sc["scenes"]["sample"],
+                                                                                            count=8)}))
+    doc = run_cli(sim / "config.yaml", "--no-report")
+    assert set(doc["data"]["detections"]) == {"chest", "arm", "side"}
+    assert [set(n for n, c in d["components"].items() if abs(c) > 0.1) for d in doc["unobservable"]] == \
+        [{"joint6.angle", "arm_camera_joint.roll", "arm_camera_joint.y"}]
+    truth_doc = yaml.safe_load((sim / "truth.yaml").read_text())["parameters"]
+    checked = observable_vs_truth(doc, truth_doc)
+    assert {n for n, *_ in checked} >= {f"side_camera_link_joint.{a}" for a in AXES}
+    for name, est, tru, sig in checked:
+        assert abs(est - tru) < 3 * sig, f"{name}: {est:.5f} vs truth {tru:.5f} (sigma {sig:.5f})"
