@@ -17,6 +17,7 @@ import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
@@ -80,14 +81,18 @@ def add_fixed_frames(text: bytes, frames: list[FixedFrame], path: Path) -> bytes
     end = body.rfind("</robot>")
     if end < 0:  # <robot .../>: nothing to append inside
         raise RobotError(f"URDF {path}: an empty <robot/> element: check that it is the robot's URDF")
-    added = "".join(
-        f'\n  <!-- added by fg_calib: camera mount {f.frame} on {f.parent} -->\n'
-        f'  <link name="{f.frame}"/>\n'
-        f'  <joint name="{f.joint}" type="fixed">\n'
-        f'    <parent link="{f.parent}"/>\n    <child link="{f.frame}"/>\n'
-        f'    <origin xyz="{" ".join(_fmt(v) for v in f.xyz)}" rpy="{" ".join(_fmt(v) for v in f.rpy)}"/>\n'
-        f'  </joint>\n'
-        for f in frames)
+
+    def block(f: FixedFrame) -> str:
+        note = f"camera mount {f.frame} on {f.parent}".replace("--", "- -")  # '--' may not occur in a comment
+        xyz, rpy = " ".join(_fmt(v) for v in f.xyz), " ".join(_fmt(v) for v in f.rpy)
+        return (f"\n  <!-- added by fg_calib: {note} -->\n"
+                f"  <link name={quoteattr(f.frame)}/>\n"
+                f"  <joint name={quoteattr(f.joint)} type=\"fixed\">\n"
+                f"    <parent link={quoteattr(f.parent)}/>\n    <child link={quoteattr(f.frame)}/>\n"
+                f"    <origin xyz=\"{xyz}\" rpy=\"{rpy}\"/>\n"
+                f"  </joint>\n")
+
+    added = "".join(block(f) for f in frames)
     return (body[:end].rstrip() + "\n" + added + body[end:]).encode("utf-8")
 
 

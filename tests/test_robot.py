@@ -7,7 +7,7 @@ import pytest
 import yourdfpy
 
 from fg_calib import se3
-from fg_calib.robot import KinematicTree, Offsets, RobotError
+from fg_calib.robot import FixedFrame, KinematicTree, Offsets, RobotError, add_fixed_frames
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "robots"
@@ -100,3 +100,23 @@ def test_errors(tmp_path):
         tree.check_frame("arm_camera_lnk", "cameras[1].frame")
     with pytest.raises(RobotError, match="robot.base_frame: .* no frame .nowhere."):
         KinematicTree.load(DEMO, base_frame="nowhere")
+
+
+def test_add_fixed_frames_keeps_the_urdf_and_escapes_names():
+    src = ROOT / "data" / "demo" / "robot.urdf"
+    text = src.read_bytes()
+    frames = [FixedFrame('cam "a" <1>', "link6", 'cam "a" <1>', (0.1, -0.02, 0.03), (0.1, 0.2, -0.3)),
+              FixedFrame("stand--cam_joint", "robot_base_link", "stand--cam-", (1.0, 0.0, 0.5))]
+    out = add_fixed_frames(text, frames, src)
+    assert out.startswith(text[: text.rindex(b"</robot>")].rstrip())  # everything before is kept byte for byte
+    tree = KinematicTree.from_text(out, src)
+    q = dict.fromkeys(tree.actuated, 0.3)
+    want = tree.fk("link6", q) @ se3.xyz_rpy_to_matrix(np.array([0.1, -0.02, 0.03]), np.array([0.1, 0.2, -0.3]))
+    np.testing.assert_allclose(tree.fk('cam "a" <1>', q), want, atol=1e-12)
+    np.testing.assert_allclose(tree.fk("stand--cam-", q)[:3, 3], [1.0, 0.0, 0.5], atol=1e-12)
+    # calibrated_urdf edits the in-memory text (the mounts are in no file)
+    offsets = Offsets({"stand--cam_joint": se3.xyz_rpy_to_matrix(np.array([0.01, 0, 0]), np.zeros(3))}, {})
+    again = KinematicTree.from_text(tree.calibrated_urdf(offsets), src)
+    np.testing.assert_allclose(again.fk("stand--cam-", q)[:3, 3], [1.01, 0.0, 0.5], atol=1e-12)
+    with pytest.raises(RobotError, match="already has a link 'link6'"):
+        add_fixed_frames(text, [FixedFrame("j", "link5", "link6")], src)
