@@ -46,7 +46,7 @@ noise:
 solver:
   method: levenberg_marquardt             # levenberg_marquardt | dogleg | gauss_newton
   robust: huber                           # none | huber | cauchy
-  robust_k: 2.0                           # kernel width in sigmas
+  robust_k: 2.8                           # kernel width, whitened 3-D residual norm (95% of inliers)
   max_iterations: 100
   relative_tolerance: 1.0e-10             # converged when the error decreases less than this (relative)
   step_tolerance: 1.0e-9                  # m or rad: ... or when no variable moves more than this
