@@ -55,8 +55,8 @@ def _rotation_angle(r: np.ndarray) -> float:
 
 
 def tf_consistency(tree: KinematicTree, bag: Path, joint_topic: str | None, sync_tolerance: float,
-                   progress: Callable[[int, int], None] | None = None) -> list[EdgeCheck]:
-    """Compare every /tf and /tf_static edge of ``bag`` with the URDF.
+                   progress: Callable[[str, int, int], None] | None = None) -> list[EdgeCheck]:
+    """Compare every /tf and /tf_static edge of ``bag`` with the URDF; ``progress(pass, done, total)``.
 
     Dynamic edges use the bag's joint states (interpolated at the edge stamp) when ``joint_topic``
     is given and present; otherwise the joint position is recovered from the edge itself, which
@@ -72,13 +72,15 @@ def tf_consistency(tree: KinematicTree, bag: Path, joint_topic: str | None, sync
         joint_topic = None
     # two passes (joint states, then /tf) so that no /tf message is held: /tf is the bulk of a long bag
     if joint_topic is not None:
-        for rec in read_bag(bag, joint_topic=joint_topic, tf=False, detection_topics=[]):
+        cb = None if progress is None else (lambda d, t: progress("joint states", d, t))
+        for rec in read_bag(bag, joint_topic=joint_topic, tf=False, detection_topics=[], progress=cb):
             if isinstance(rec, JointState):
                 for n, v in zip(rec.names, rec.positions):
                     samples.setdefault(n, array("d")).extend((rec.stamp, float(v)))
     tracks = JointTracks.build(samples)
     checks: dict[tuple[str, str, bool], EdgeCheck] = {}
-    for e in read_bag(bag, joint_topic=None, tf=True, detection_topics=[], progress=progress):
+    cb = None if progress is None else (lambda d, t: progress("tf", d, t))
+    for e in read_bag(bag, joint_topic=None, tf=True, detection_topics=[], progress=cb):
         if not isinstance(e, TfEdge):
             continue
         joint = by_edge.get((e.parent, e.child))
@@ -164,7 +166,7 @@ def inspect_config(cfg: Config, progress: Callable[[str, int, int], None] | None
         if cfg.kinematics.source == "joint_states" and cfg.kinematics.topic not in info.topics:
             out.problems.append(f"{path.name}: joint topic {cfg.kinematics.topic} is not in the bag")
         try:
-            cb = None if progress is None else (lambda d, t, p=path: progress(f"tf {p.name}", d, t))
+            cb = None if progress is None else (lambda what, d, t, p=path: progress(f"{what} {p.name}", d, t))
             checks = tf_consistency(tree, path, cfg.kinematics.topic, cfg.kinematics.sync_tolerance, cb)
         except BagError as err:
             out.problems.append(str(err))
