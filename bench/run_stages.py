@@ -80,15 +80,17 @@ def _raw_read(config: str) -> None:
 
 
 def _read_memory(config: str) -> None:
-    """Peak Python allocation (tracemalloc) of the read stage, against the same bag's detections and
-    joint samples held as Python tuples (how they were held before: the representation's baseline)."""
+    """Peak Python allocation (tracemalloc) of the whole read stage; and the bytes per detection and
+    per joint sample of the buffers a bag is read into, against the same items as Python tuples (how
+    they were held before: the representation's baseline)."""
     import tracemalloc
+    from array import array
 
     import numpy as np
 
     from fg_calib import config as config_mod
     from fg_calib.bags import bag_info
-    from fg_calib.observations import camera_chains, load_dataset
+    from fg_calib.observations import _DetectionBuffer, camera_chains, load_dataset
     from fg_calib.robot import KinematicTree
 
     cfg = config_mod.load(Path(config))
@@ -100,15 +102,25 @@ def _read_memory(config: str) -> None:
     tracemalloc.stop()
     detections = sum(data.detections_per_camera.values())
     samples = sum(bag_info(p).topics[cfg.kinematics.topic].count for p, _ in cfg.bag_paths()) * len(joints)
-    largest_bag = max(bag_info(p).message_count for p, _ in cfg.bag_paths())
-    tracemalloc.start()
-    dets = [(i % 2, float(i), "apple", np.zeros(3)) for i in range(detections)]
-    joint = [(float(i), float(i)) for i in range(samples)]
-    tuples = tracemalloc.get_traced_memory()[1]
-    tracemalloc.stop()
-    del dets, joint
-    print(json.dumps({"read_peak_mib": round(ours / 2**20, 2), "tuples_mib": round(tuples / 2**20, 2),
-                      "detections": detections, "joint_samples": samples, "largest_bag_messages": largest_bag}))
+
+    def allocated(build) -> float:
+        tracemalloc.start()
+        kept = build()
+        size = tracemalloc.get_traced_memory()[0]
+        tracemalloc.stop()
+        del kept
+        return size
+
+    n = 100_000
+    z = [0.1, 0.2, 0.3]
+    buffer = _DetectionBuffer()
+    per_det = allocated(lambda: [buffer.add(i % 2, float(i), "apple", z) for i in range(n)] and buffer) / n
+    per_det_tuple = allocated(lambda: [(i % 2, float(i), "apple", np.array(z)) for i in range(n)]) / n
+    per_sample = allocated(lambda: array("d", [float(i) for i in range(2 * n)])) / n
+    per_sample_tuple = allocated(lambda: [(float(i), float(i)) for i in range(n)]) / n
+    print(json.dumps({"read_peak_mib": round(ours / 2**20, 2), "detections": detections, "joint_samples": samples,
+                      "bytes_per_detection": round(per_det), "bytes_per_detection_tuple": round(per_det_tuple),
+                      "bytes_per_sample": round(per_sample), "bytes_per_sample_tuple": round(per_sample_tuple)}))
 
 
 def _measure(mode: str, config: Path) -> dict:
@@ -161,12 +173,13 @@ def main() -> None:
     print(f"\nmemory vs bag length: {b['detections'] / a['detections']:.1f}x detections -> peak RSS "
           f"{a['peak_rss_mib']:.0f} -> {b['peak_rss_mib']:.0f} MiB ({b['peak_rss_mib'] / a['peak_rss_mib']:.2f}x)")
     for label, r in memory.items():
-        per = r["read_peak_mib"] * 2**20 / max(r["detections"] + r["joint_samples"], 1)
         print(f"read stage, {label}: peak Python allocation {r['read_peak_mib']:.2f} MiB for {r['detections']} "
-              f"detections + {r['joint_samples']} joint samples ({per:.0f} B each; bags are read one at a time, "
-              f"largest {r['largest_bag_messages']} messages); the same held as Python tuples: "
-              f"{r['tuples_mib']:.2f} MiB ({r['tuples_mib'] / max(r['read_peak_mib'], 1e-9):.1f}x ours)")
-
+              f"detections + {r['joint_samples']} joint samples (bags are read one at a time)")
+    r = next(iter(memory.values()))
+    print(f"buffers a bag is read into: {r['bytes_per_detection']} B a detection, {r['bytes_per_sample']} B a joint "
+          f"sample; as Python tuples: {r['bytes_per_detection_tuple']} B and {r['bytes_per_sample_tuple']} B "
+          f"({r['bytes_per_detection_tuple'] / r['bytes_per_detection']:.1f}x and "
+          f"{r['bytes_per_sample_tuple'] / r['bytes_per_sample']:.1f}x ours)")
 
 if __name__ == "__main__":
     main()
