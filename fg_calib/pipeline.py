@@ -39,9 +39,11 @@ def prepare(cfg: Config, progress: Callable[[str, int, int], None] | None = None
     if not assoc.landmarks:
         seen = ", ".join(f"{c}: {n} detections" for c, n in sorted(data.detections_per_camera.items())) \
             or "no detections"
+        lost = data.dropped + assoc.dropped
+        why = "; dropped: " + ", ".join(f"{reason} ({n})" for reason, n in lost.most_common(3)) if lost else ""
         raise DataError(
             f"no object was seen by two cameras in {len(data.bag_paths)} bag(s) ({seen}; "
-            f"{len(data.views)} views): check the cameras' topics and frames, and association.gate "
+            f"{len(data.views)} views{why}): check the cameras' topics and frames, and association.gate "
             f"(now {cfg.association.gate} m; raise it if the nominal model is far off)"
             + (", or set association.labels: ignore if the cameras disagree on classes"
                if cfg.association.labels == "strict" else ""))

@@ -121,6 +121,13 @@ def test_no_object_seen_by_two_cameras(capsys, tmp_path):
     _expect_error(capsys, tmp_path, ["run", str(cfg)], "no object was seen by two cameras", "association.gate")
 
 
+def test_no_object_left_after_sync_names_the_reason(capsys, tmp_path):
+    """Detections stamped where no joint state is near: the error says that is where they went."""
+    cfg = _demo_config(tmp_path, kinematics={"sync_tolerance": 1e-9})
+    _expect_error(capsys, tmp_path, ["run", str(cfg)], "no object was seen by two cameras",
+                  "dropped: ", "no joint state within 1e-09 s")
+
+
 def test_output_dir_holding_an_input(capsys, tmp_path):
     cfg = _demo_config(tmp_path)
     data = yaml.safe_load(cfg.read_text())
