@@ -355,12 +355,16 @@ def parse(data: Any, source: Path | None = None) -> Config:
 def read_yaml(path: Path, error: type[Exception] = ConfigError, what: str = "config file") -> Any:
     """Parse a YAML input file, raising ``error`` (the caller's layer) with the path in the message."""
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise error(f"{what} {path} does not exist")
+    if not path.is_file():
+        raise error(f"{what} {path} is not a file (a folder or a device): give the path of a YAML file")
     try:
         return yaml.safe_load(path.read_text(encoding="utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as err:
         raise error(f"{path}: not valid YAML: {err}".replace("\n", " ")) from err
+    except OSError as err:
+        raise error(f"{what} {path} cannot be read ({err.strerror}): check its permissions") from err
 
 
 def load(path: Path) -> Config:

@@ -55,6 +55,8 @@ def _expect_error(capsys, tmp_path, argv, *needles):
 
 def test_missing_config(capsys, tmp_path):
     _expect_error(capsys, tmp_path, ["run", str(tmp_path / "nope.yaml")], "nope.yaml", "does not exist")
+    (tmp_path / "cfg.yaml").mkdir()
+    _expect_error(capsys, tmp_path, ["run", str(tmp_path / "cfg.yaml")], "cfg.yaml", "is not a file")
 
 
 def test_missing_urdf(capsys, tmp_path):
