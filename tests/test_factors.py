@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from fg_calib.config import NoiseConfig
+from fg_calib.graph import factors as factors_module
 from fg_calib.graph import keys
-from fg_calib.graph.factors import build_chain_model, chain_pose, observation_factor, view_covariance
+from fg_calib.graph.factors import ChainCache, build_chain_model, chain_pose, observation_factor, view_covariance
 from fg_calib.graph.params import ParamSpec, barrier_error, barrier_factor
 from fg_calib.robot import KinematicTree, Offsets
 from tests.helpers import analytic_jacobian, numeric_jacobian
@@ -42,7 +43,10 @@ def _setup(tree, rng, with_angles=True, with_origin=True):
 
 @pytest.mark.parametrize("seed", range(5))
 @pytest.mark.parametrize("radius_mode", ["fixed", "variable", "zero"])
-def test_observation_factor_jacobians(tree, seed, radius_mode):
+@pytest.mark.parametrize("cached", [False, True])
+def test_observation_factor_jacobians(tree, seed, radius_mode, cached):
+    """With a ChainCache too: central differences move one variable at a time, so every evaluation
+    meets a cache entry made at other values (it must miss, never return a stale chain)."""
     rng = np.random.default_rng(seed)
     _, _, model, values, _, _ = _setup(tree, rng)
     t, _ = chain_pose(model, values)
@@ -53,11 +57,34 @@ def test_observation_factor_jacobians(tree, seed, radius_mode):
         radius = keys.R(0)
     else:
         radius = 0.04 if radius_mode == "fixed" else 0.0
-    f = observation_factor(UNIT3, keys.L(0), model, rng.normal(0, 0.5, 3), radius)
+    f = observation_factor(UNIT3, keys.L(0), model, rng.normal(0, 0.5, 3), radius, ChainCache() if cached else None)
     a = analytic_jacobian(f, values)
     n = numeric_jacobian(f, values)
     assert a.shape == n.shape == (3, 3 + 2 * 6 + 6 + (1 if radius_mode == "variable" else 0))
     assert np.abs(a - n).max() < 1e-6
+
+
+def test_chain_cache_shares_one_chain_and_never_goes_stale(tree, monkeypatch):
+    """Two objects seen from one still segment share a chain model: with one cache, their residuals at
+    changing values equal the uncached ones exactly, and each chain is evaluated once per values."""
+    rng = np.random.default_rng(11)
+    _, _, model, values, _, _ = _setup(tree, rng)
+    evaluate = factors_module._evaluate
+    cache = ChainCache()
+    t, _ = chain_pose(model, values)
+    factors = []
+    for i in range(2):
+        values.insert(keys.L(i), t[:3, 3] + t[:3, :3] @ rng.normal([0.6, 0, 0], 0.1))
+        z = rng.normal(0, 0.3, 3)
+        factors.append((observation_factor(UNIT3, keys.L(i), model, z, 0.03, cache),
+                        observation_factor(UNIT3, keys.L(i), model, z, 0.03)))
+    evaluations = []
+    monkeypatch.setattr(factors_module, "_evaluate", lambda *a: evaluations.append(1) or evaluate(*a))
+    for step in range(4):
+        for cached, plain in factors:
+            assert np.array_equal(cached.unwhitenedError(values), plain.unwhitenedError(values))
+        values.update(keys.A(3), np.array([0.01 * step]))  # every chain through joint 3 changes
+    assert len(evaluations) == 4 + 8  # cached: once per values for both factors; uncached: every call
 
 
 def test_chain_model_matches_fk_with_offsets(tree):

@@ -129,7 +129,8 @@ class ChainCache:
 
     def __init__(self) -> None:
         self._angles: dict[int, tuple[float, np.ndarray]] = {}  # key -> (δ, its 4x4)
-        self._chains: dict[int, tuple[tuple[Any, ...], ChainEval]] = {}  # id(model) -> (values read, eval)
+        # id(model) -> (model, values read, eval); the model is kept so that its id cannot be reused
+        self._chains: dict[int, tuple[ChainModel, tuple[Any, ...], ChainEval]] = {}
 
     def _angle(self, term: ChainTerm, d: float, k: np.ndarray, k2: np.ndarray) -> np.ndarray:
         hit = self._angles.get(term.key)
@@ -143,10 +144,10 @@ class ChainCache:
         parts = _read_parts(model, values)
         stamp = tuple(p.tobytes() if isinstance(p, np.ndarray) else p for p in parts)
         hit = self._chains.get(id(model))
-        if hit is not None and hit[0] == stamp:
-            return hit[1]
+        if hit is not None and hit[0] is model and hit[1] == stamp:
+            return hit[2]
         ev = _evaluate(model, parts, self._angle)
-        self._chains[id(model)] = (stamp, ev)
+        self._chains[id(model)] = (model, stamp, ev)
         return ev
 
 
