@@ -123,6 +123,43 @@ def _stats(x: np.ndarray) -> dict[str, float]:
     return vars(analysis.Stats.of(x))
 
 
+WORST_VIEWS = 5  # listed in calibration.yaml
+
+
+def residual_breakdown(run: RunResult) -> dict[str, Any]:
+    """After solving: per camera, the residual RMS (m) and whitened RMS per axis (≈ 1 when that
+    camera's noise settings fit); the views the robust kernel down-weighted (whitened norm above
+    solver.robust_k) and the worst views, so that a bad camera or a bad view can be found by name.
+
+    The whitened RMS is scaled by √(3·observations / dof) as the variance factor is (landmarks and
+    parameters absorb part of every residual), so that over all cameras it equals √variance factor.
+    """
+    prep, cfg = run.prepared, run.prepared.cfg
+    white = np.linalg.norm(analysis.data_residuals(run.problem, run.solution.values), axis=1)
+    cams = np.array([prep.data.views[v].camera for _, v in run.problem.observations], dtype=int)
+    dof = run.posterior.dof
+    absorbed = float(np.sqrt(3 * len(white) / dof)) if dof > 0 else float("nan")
+    per_camera = {}
+    for c, cam in enumerate(prep.data.cameras):
+        m = cams == c
+        if m.any():
+            per_camera[cam.name] = {"observations": int(m.sum()),
+                                    "rms": float(np.sqrt(np.mean(run.residual_after[m] ** 2))),
+                                    "whitened_rms": absorbed * float(np.sqrt(np.mean(white[m] ** 2) / 3.0))}
+    worst = []
+    for i in np.argsort(-white, kind="stable")[:WORST_VIEWS]:
+        lm, v = run.problem.observations[int(i)]
+        view = prep.data.views[v]
+        worst.append({"scene": view.scene, "landmark": lm, "camera": prep.data.cameras[view.camera].name,
+                      "label": view.label, "frames": view.n, "whitened_norm": float(white[i]),
+                      "residual": float(run.residual_after[i])})
+    out: dict[str, Any] = {"per_camera": per_camera, "worst_views": worst}
+    if cfg.solver.robust != "none":
+        out["downweighted"] = {"count": int(np.sum(white > cfg.solver.robust_k)), "of": int(len(white)),
+                               "threshold": cfg.solver.robust_k}
+    return out
+
+
 def calibration_document(run: RunResult) -> dict[str, Any]:
     prep, cfg = run.prepared, run.prepared.cfg
     names = [a.name for a in run.posterior.axes]
@@ -155,7 +192,8 @@ def calibration_document(run: RunResult) -> dict[str, Any]:
                           "covariance_method": run.posterior.method},
         "residuals": {"before": _stats(run.residual_before), "after": _stats(run.residual_after),
                       "variance_factor": run.posterior.variance_factor, "dof": run.posterior.dof,
-                      "units": "m (per observation, camera frame)"},
+                      **residual_breakdown(run),
+                      "units": "m (per observation, camera frame); whitened: in noise sigmas"},
         "cross_camera": {"before": _stats(run.cross_before), "after": _stats(run.cross_after),
                          "units": "m (per landmark, distance between the cameras' estimates)",
                          "per_scene": per_scene},

@@ -193,6 +193,19 @@ def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
     unobs = "".join(f"<li>{html.escape(d['direction'])} — {html.escape(d['note'])}"
                     + (f"<br><b>fix:</b> {html.escape(d['suggestion'])}" if d.get("suggestion") else "") + "</li>"
                     for d in doc["unobservable"]) or "<li>none: the data determines every configured axis</li>"
+    res = doc["residuals"]
+    cams = "".join(f"<tr><td>{html.escape(n)}</td><td>{c['observations']}</td><td>{c['rms'] * 1000:.2f} mm</td>"
+                   f"<td>{c['whitened_rms']:.2f}</td></tr>" for n, c in res.get("per_camera", {}).items())
+    worst = "".join(f"<tr><td>{w['scene']}</td><td>{w['landmark']}</td><td>{html.escape(w['camera'])}</td>"
+                    f"<td>{html.escape(w['label'])}</td><td>{w['whitened_norm']:.1f}</td>"
+                    f"<td>{w['residual'] * 1000:.1f} mm</td></tr>" for w in res.get("worst_views", []))
+    down = res.get("downweighted")
+    kernel = (f"<p>The robust kernel down-weighted {down['count']} of {down['of']} views (whitened norm beyond "
+              f"{down['threshold']:g}).</p>" if down else "")
+    residual_html = (f"<h2>Residuals</h2><table><tr><th>camera</th><th>views</th><th>RMS</th>"
+                     f"<th>whitened RMS (σ)</th></tr>{cams}</table>{kernel}<h3>worst views</h3>"
+                     f"<table><tr><th>scene</th><th>landmark</th><th>camera</th><th>label</th><th>whitened norm</th>"
+                     f"<th>residual</th></tr>{worst}</table>")
     imgs = "".join(f'<h3>{n[:-4].replace("_", " ")}</h3><img src="{n}">' for n in plots)
     page = f"""<!doctype html><html><head><meta charset="utf-8"><title>fg_calib report</title>
 <style>body{{font-family:sans-serif;max-width:1000px;margin:auto}}
@@ -207,5 +220,6 @@ after. Variance factor {doc['residuals']['variance_factor']:.2f}.</p>
 <h2>Unobservable directions</h2><ul>{unobs}</ul>
 <h2>Parameters</h2><p>Shrinkage = 1 − posterior σ / prior σ: near 1, the data decided; near 0, the prior did.</p>
 <table><tr><th>axis</th><th>estimate</th><th>σ</th><th>prior σ</th><th>shrinkage</th><th></th></tr>{rows}</table>
+{residual_html}
 {imgs}</body></html>"""
     (out / "report.html").write_text(page, encoding="utf-8")

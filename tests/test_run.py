@@ -330,3 +330,32 @@ def test_three_cameras_calibrate_jointly(tmp_path):
     assert {n for n, *_ in checked} >= {f"side_camera_link_joint.{a}" for a in AXES}
     for name, est, tru, sig in checked:
         assert abs(est - tru) < 3 * sig, f"{name}: {est:.5f} vs truth {tru:.5f} (sigma {sig:.5f})"
+
+
+def test_residual_breakdown_names_a_corrupted_view():
+    """One view moved by 15 cm (a detector glitch): the robust kernel down-weights it, calibration.yaml's
+    worst view names it (scene, landmark, camera), the calibration stays good, and the per-camera
+    whitened RMS combine to the variance factor."""
+    from dataclasses import replace
+
+    cfg = config.load(ROOT / "configs" / "demo.yaml")
+    prep = pipeline.prepare(cfg)
+    lm = prep.assoc.landmarks[7]
+    bad = lm.views[0]
+    views = list(prep.data.views)
+    views[bad] = replace(views[bad], z=views[bad].z + np.array([0.0, 0.15, 0.0]))
+    prep = replace(prep, data=replace(prep.data, views=views))
+    run = pipeline.calibrate(prep)
+    doc = pipeline.calibration_document(run)
+    res = doc["residuals"]
+    worst = res["worst_views"][0]
+    view = views[bad]
+    assert (worst["scene"], worst["landmark"], worst["camera"]) == (view.scene, lm.index,
+                                                                    prep.data.cameras[view.camera].name)
+    assert worst["whitened_norm"] > 10 and worst["residual"] > 0.05
+    assert 1 <= res["downweighted"]["count"] <= 0.1 * res["downweighted"]["of"]
+    assert np.median(run.cross_after) < 0.005  # the kernel kept the glitch from bending the solution
+    n = {c: v["observations"] for c, v in res["per_camera"].items()}
+    assert sum(n.values()) == len(run.problem.observations) and set(n) == {"chest", "arm"}
+    combined = sum(v["observations"] * v["whitened_rms"] ** 2 for v in res["per_camera"].values()) / sum(n.values())
+    assert combined == pytest.approx(res["variance_factor"], rel=1e-9)
