@@ -108,15 +108,7 @@ def _print_summary(run, doc, out_dir: Path, quiet: bool) -> None:
     cc = doc["cross_camera"]
     con.print(f"cross-camera distance median {cc['before']['median'] * 1000:.1f} mm -> "
               f"{cc['after']['median'] * 1000:.1f} mm; variance factor {doc['residuals']['variance_factor']:.2f}")
-    res = doc["residuals"]
-    con.print("residual RMS per camera: " + ", ".join(
-        f"{name} {c['rms'] * 1000:.1f} mm ({c['whitened_rms']:.2f} σ, {c['observations']} views)"
-        for name, c in res["per_camera"].items()))
-    if "downweighted" in res and res["worst_views"]:
-        d, w = res["downweighted"], res["worst_views"][0]
-        con.print(f"robust kernel down-weighted {d['count']} of {d['of']} views (beyond {d['threshold']:g} σ); "
-                  f"worst: {w['camera']} camera, scene {w['scene']}, landmark {w['landmark']} ({w['label']}): "
-                  f"{w['whitened_norm']:.1f} σ, {w['residual'] * 1000:.1f} mm")
+    _print_residuals(doc, con)
     if doc["unobservable"]:
         con.print("warning: the data cannot determine these directions (the prior decides them):", style="bold yellow")
         for u in doc["unobservable"]:
@@ -248,6 +240,21 @@ def _print_result(doc, con) -> None:
     if cc:
         con.print(f"cross-camera distance median {cc['before']['median'] * 1000:.1f} mm -> "
                   f"{cc['after']['median'] * 1000:.1f} mm")
+    _print_residuals(doc, con)
+
+
+def _print_residuals(doc, con) -> None:
+    """Per-camera residuals and the robust kernel's work (results written before they existed lack them)."""
+    res = doc.get("residuals", {})
+    if res.get("per_camera"):
+        con.print("residual RMS per camera: " + ", ".join(
+            f"{name} {c['rms'] * 1000:.1f} mm ({c['whitened_rms']:.2f} σ, {c['observations']} views)"
+            for name, c in res["per_camera"].items()))
+    if "downweighted" in res and res.get("worst_views"):
+        d, w = res["downweighted"], res["worst_views"][0]
+        con.print(f"robust kernel down-weighted {d['count']} of {d['of']} views (beyond {d['threshold']:g} σ); "
+                  f"worst: {w['camera']} camera, scene {w['scene']}, landmark {w['landmark']} ({w['label']}): "
+                  f"{w['whitened_norm']:.1f} σ, {w['residual'] * 1000:.1f} mm")
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:

@@ -359,3 +359,24 @@ def test_residual_breakdown_names_a_corrupted_view():
     assert sum(n.values()) == len(run.problem.observations) and set(n) == {"chest", "arm"}
     combined = sum(v["observations"] * v["whitened_rms"] ** 2 for v in res["per_camera"].values()) / sum(n.values())
     assert combined == pytest.approx(res["variance_factor"], rel=1e-9)
+
+
+def test_inspect_result_dir(calibrated, capsys):
+    """`fgcalib inspect RESULT_DIR`: the estimates table, the unobservable direction with its fix, the
+    strongest correlations and the per-camera residuals; --json gives calibration.yaml's content."""
+    import json
+
+    cfg_path, doc, _ = calibrated
+    out = config.load(cfg_path).output.dir
+    capsys.readouterr()
+    assert main(["inspect", str(out)]) == 0
+    text = capsys.readouterr().err
+    assert "calibration of" in text and "chest_camera_joint" in text and "strongest correlations:" in text
+    assert doc["unobservable"][0]["direction"] in text and doc["unobservable"][0]["suggestion"] in text
+    assert "residual RMS per camera: chest" in text and "robust kernel down-weighted" in text
+    est = f"{doc['parameters']['joint4']['estimate']:+.5f}"
+    assert est in text
+    assert main(["inspect", str(out), "--json"]) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert again["parameters"]["joint4"] == pytest.approx(doc["parameters"]["joint4"])
+    assert again["residuals"]["per_camera"].keys() == doc["residuals"]["per_camera"].keys()
