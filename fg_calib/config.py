@@ -11,7 +11,7 @@ import glob
 import math
 import types
 import typing
-from dataclasses import MISSING, dataclass, field, fields, is_dataclass
+from dataclasses import MISSING, asdict, dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any, Literal, Union, get_args, get_origin
 
@@ -50,6 +50,9 @@ class CameraConfig:
     name: str
     frame: str
     topic: str
+    # this camera's noise: the config's `noise:` with the keys given under the camera's own `noise:`
+    # replaced (a wrist ZED mini and a chest ZED 2 differ); None: the config's `noise:` as it is
+    noise: NoiseConfig | None = None
 
 
 @dataclass(frozen=True)
@@ -299,7 +302,21 @@ def parse(data: Any, source: Path | None = None) -> Config:
         out_dir = base / out.get("dir", f"out/{source.stem if source else 'result'}")
         data["parameters"] = []
         data["output"] = {"dir": "."}
+        overrides: dict[int, Any] = {}  # per-camera noise keys, applied on top of `noise:` below
+        if isinstance(data.get("cameras"), list):
+            data["cameras"] = [dict(c) if isinstance(c, dict) else c for c in data["cameras"]]
+            for i, c in enumerate(data["cameras"]):
+                if isinstance(c, dict) and "noise" in c:
+                    overrides[i] = c.pop("noise")
         cfg = _dataclass(data, Config, "", skip=("source", "base_dir"))
+        cameras = list(cfg.cameras)
+        for i, raw in overrides.items():
+            if not isinstance(raw, dict):
+                _fail(f"cameras[{i}].noise", "expected a mapping of noise keys (they replace those of noise: "
+                                             "for this camera)")
+            cameras[i] = replace(cameras[i], noise=_dataclass({**asdict(cfg.noise), **raw}, NoiseConfig,
+                                                               f"cameras[{i}].noise"))
+        cfg = replace(cfg, cameras=tuple(cameras))
     except ConfigError as err:
         raise ConfigError(f"{name}: {err}") from None
     if not cfg.bags:
@@ -316,6 +333,10 @@ def parse(data: Any, source: Path | None = None) -> Config:
                 **{f"bags[{i}].scene_gap": b.scene_gap for i, b in enumerate(cfg.bags)},
                 **{f"objects.classes.{k}.sigma": c.sigma for k, c in cfg.objects.classes.items()}}
     positive.update({k: v for k, v in optional.items() if v is not None})
+    for i, cam in enumerate(cfg.cameras):
+        if cam.noise is not None:
+            positive.update({f"cameras[{i}].noise.{k}": getattr(cam.noise, k)
+                             for k in ("sigma", "sigma_lateral", "range_a")})
     for key, v in positive.items():
         if v <= 0:
             raise ConfigError(f"{name}: {key}: must be > 0, got {v}")
@@ -325,6 +346,9 @@ def parse(data: Any, source: Path | None = None) -> Config:
                    "solver.step_tolerance": cfg.solver.step_tolerance,
                    **{f"objects.classes.{k}.radius": c.radius for k, c in cfg.objects.classes.items()
                       if c.radius is not None}}
+    for i, cam in enumerate(cfg.cameras):
+        if cam.noise is not None:
+            nonnegative.update({f"cameras[{i}].noise.{k}": getattr(cam.noise, k) for k in ("range_b", "view_sigma")})
     if isinstance(cfg.objects.surface_offset, float):
         nonnegative["objects.surface_offset"] = cfg.objects.surface_offset
     for key, v in nonnegative.items():

@@ -107,3 +107,26 @@ def test_non_positive_numbers(tmp_path):
     data["association"] = {"gate": 0}
     with pytest.raises(ConfigError, match=r"association\.gate: must be > 0"):
         load(_write(tmp_path, data))
+
+
+def test_per_camera_noise_replaces_only_the_keys_given(tmp_path):
+    import copy
+
+    data = copy.deepcopy(MINIMAL)
+    data["noise"] = {"sigma_lateral": 0.004, "range_b": 0.006}
+    data["cameras"][1]["noise"] = {"sigma_lateral": 0.008, "view_sigma": 0.004}
+    cfg = load(_write(tmp_path, data))
+    chest, arm = cfg.cameras
+    assert chest.noise is None  # the config's noise: as it is
+    assert arm.noise is not None and (arm.noise.sigma_lateral, arm.noise.view_sigma) == (0.008, 0.004)
+    assert (arm.noise.range_b, arm.noise.range_a, arm.noise.model) == (0.006, cfg.noise.range_a, "stereo")
+    data["cameras"][1]["noise"] = {"sigma_latral": 0.008}
+    with pytest.raises(ConfigError, match=r"cameras\[1\]\.noise\.sigma_latral: unknown key \(did you mean "
+                                          r"'sigma_lateral'\?\)"):
+        load(_write(tmp_path, data))
+    data["cameras"][1]["noise"] = {"sigma_lateral": -0.001}
+    with pytest.raises(ConfigError, match=r"cameras\[1\]\.noise\.sigma_lateral: must be > 0"):
+        load(_write(tmp_path, data))
+    data["cameras"][1]["noise"] = 0.003
+    with pytest.raises(ConfigError, match=r"cameras\[1\]\.noise: expected a mapping of noise keys"):
+        load(_write(tmp_path, data))

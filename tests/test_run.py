@@ -380,3 +380,28 @@ def test_inspect_result_dir(calibrated, capsys):
     again = json.loads(capsys.readouterr().out)
     assert again["parameters"]["joint4"] == pytest.approx(doc["parameters"]["joint4"])
     assert again["residuals"]["per_camera"].keys() == doc["residuals"]["per_camera"].keys()
+
+
+def test_per_camera_noise_reweights_that_camera():
+    """Doubling the arm camera's noise (its own noise: keys) halves the square-root information of every
+    arm view and leaves the chest views' untouched, and the solve uses it."""
+    from dataclasses import replace
+
+    from fg_calib.graph import build_problem
+
+    cfg = config.load(ROOT / "configs" / "demo.yaml")
+    prep = pipeline.prepare(cfg)
+    n = cfg.noise
+    noisy = replace(n, sigma_lateral=2 * n.sigma_lateral, range_a=2 * n.range_a, range_b=2 * n.range_b,
+                    view_sigma=2 * n.view_sigma)
+    cfg2 = replace(cfg, cameras=tuple(replace(c, noise=noisy) if c.name == "arm" else c for c in cfg.cameras))
+    prep2 = replace(prep, cfg=cfg2)
+    a = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs)
+    b = build_problem(cfg2, prep.tree, prep.data, prep.assoc, prep.specs)
+    for (_, v), ia, ib in zip(a.observations, a.noise_sqrt_info, b.noise_sqrt_info):
+        scale = 0.5 if prep.data.cameras[prep.data.views[v].camera].name == "arm" else 1.0
+        np.testing.assert_allclose(ib, scale * ia, rtol=1e-12)
+    base = pipeline.calibration_document(pipeline.calibrate(prep))
+    doc = pipeline.calibration_document(pipeline.calibrate(prep2))
+    # the arm's views now claim more noise than they show: the fit's variance factor drops
+    assert doc["residuals"]["variance_factor"] < 0.8 * base["residuals"]["variance_factor"]

@@ -98,7 +98,7 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
                 model = build_chain_model(chains[view.camera], dict(zip(cam.joints, q)), tree, origin_key,
                                           angle_key)
                 models[(view.camera, q.tobytes())] = model
-            cov = view_covariance(cfg.noise, view.z, view.n)
+            cov = view_covariance(cfg.cameras[view.camera].noise or cfg.noise, view.z, view.n)
             noise = robust(gtsam.noiseModel.Gaussian.Covariance(cov), cfg.solver.robust, cfg.solver.robust_k)
             radius: float | int = radius_keys[lm.label] if estimate else fixed_radius[lm.label]
             data_graph.add(observation_factor(noise, lkey, model, view.z, radius, cache))
