@@ -484,3 +484,33 @@ def test_bad_camera_mounts(tmp_path):
     with pytest.raises(SimError, match=r"already has a joint 'joint6'"):
         simulate(scenario(tmp_path, cameras=cams), tmp_path / "out")
     _nothing_left(tmp_path, tmp_path / "out")
+
+
+def test_per_camera_noise(tmp_path):
+    """A camera's own noise: only its detections change (same seed, same draws), by its lateral sigma;
+    truth.yaml and the generated config.yaml carry it."""
+    quiet = {"drop": 0.0, "label_flip": 0.0, "false_positive": 0.0}
+    a = simulate(scenario(tmp_path, "a.yaml", noise="none", detector=quiet), tmp_path / "a")
+    cams = copy.deepcopy(BASE["cameras"])
+    cams[1]["noise"] = {"stereo": {"sigma_lateral": 0.01}}
+    b = simulate(scenario(tmp_path, "b.yaml", noise="none", detector=quiet, cameras=cams), tmp_path / "b")
+    cfg = yaml.safe_load((b.out / "config.yaml").read_text())
+    assert "noise" not in cfg["cameras"][0] and cfg["cameras"][1]["noise"]["sigma_lateral"] == 0.01
+    assert config.load(b.out / "config.yaml").cameras[1].noise.sigma_lateral == 0.01
+    truth = yaml.safe_load(b.truth.read_text())["noise"]["cameras"]
+    assert truth["arm"]["stereo"]["sigma_lateral"] == 0.01 and truth["chest"]["stereo"]["sigma_lateral"] == 0.0
+    moved = []
+    for bag in sorted((a.out / "scenes").iterdir()):
+        ra, rb = records(bag), records(b.out / "scenes" / bag.name)
+        for x, y in zip(ra, rb):
+            if isinstance(x, DetectionArray):
+                if x.topic == "/chest":
+                    assert np.array_equal(x.positions, y.positions)
+                else:
+                    moved += list(np.linalg.norm(np.asarray(y.positions) - np.asarray(x.positions), axis=1))
+    # two lateral components of sigma 0.01 each: RMS deviation 0.01·√2, none along the ray
+    ratio = np.sqrt(np.mean(np.square(moved))) / (0.01 * np.sqrt(2))
+    assert len(moved) > 30 and abs(ratio - 1) < 0.25, (len(moved), ratio)  # 43 detections: ±8% at 1σ
+    cams[1]["noise"] = {"view_sigma": -1.0}
+    with pytest.raises(SimError, match=r"cameras\[1\]\.noise\.view_sigma: expected a sigma >= 0"):
+        load_scenario(scenario(tmp_path, "c.yaml", cameras=cams))

@@ -31,6 +31,7 @@ from fg_calib.sim.plan import Progress
 from fg_calib.sim.plan import _in_view as _in_view
 from fg_calib.sim.plan import _point_in_view as _point_in_view
 from fg_calib.sim.scenario import (
+    CameraNoiseSpec,
     CameraSpec,
     DetectorSpec,
     GroupSpec,
@@ -56,6 +57,7 @@ from fg_calib.sim.scenario import (
 )
 
 __all__ = [
+    "CameraNoiseSpec",
     "CameraSpec",
     "DetectorSpec",
     "GroupSpec",

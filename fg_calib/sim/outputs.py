@@ -18,7 +18,7 @@ from fg_calib.config import load as load_config
 from fg_calib.sim.model import _build_model, _Model
 from fg_calib.sim.plan import Progress, _plan_scenes, _Scene, _schedule
 from fg_calib.sim.render import _Counts, _render
-from fg_calib.sim.scenario import Scenario, SimError, load_scenario
+from fg_calib.sim.scenario import Scenario, SimError, StereoSpec, load_scenario
 
 
 @dataclass(frozen=True)
@@ -67,7 +67,9 @@ def _truth_yaml(sc: Scenario, model: _Model, scenes: list[_Scene], bag_of: list[
         "seed": sc.seed,
         "base_frame": model.tree.base_frame,
         "noise": {"stereo": {"sigma_lateral": st.sigma_lateral, "range_a": st.range_a, "range_b": st.range_b},
-                  "view_sigma": sc.noise.view_sigma, "joint_sigma": sc.noise.joint_sigma},
+                  "view_sigma": sc.noise.view_sigma, "joint_sigma": sc.noise.joint_sigma,
+                  **({"cameras": {c.name: _camera_noise(sc, i) for i, c in enumerate(sc.cameras)}}
+                     if any(c.noise is not None for c in sc.cameras) else {})},
         "detector": {"surface": sc.detector.surface, "drop": sc.detector.drop,
                      "label_flip": sc.detector.label_flip, "false_positive": sc.detector.false_positive},
         "parameters": params,
@@ -87,6 +89,20 @@ def _truth_yaml(sc: Scenario, model: _Model, scenes: list[_Scene], bag_of: list[
             for i, s in enumerate(scenes)
         ],
     }
+
+
+def _camera_noise(sc: Scenario, camera: int) -> dict[str, Any]:
+    st, view = sc.camera_noise(camera)
+    return {"stereo": {"sigma_lateral": st.sigma_lateral, "range_a": st.range_a, "range_b": st.range_b},
+            "view_sigma": view}
+
+
+def _config_noise(st: StereoSpec, view_sigma: float) -> dict[str, float]:
+    """The calibration config's noise keys for simulated stereo noise; noise-free data gets a tiny sigma,
+    which keeps the solver's weights finite."""
+    floor = 1e-4
+    return {"sigma_lateral": st.sigma_lateral or floor, "range_a": st.range_a or floor, "range_b": st.range_b,
+            "view_sigma": view_sigma}
 
 
 def _config_yaml(sc: Scenario, model: _Model, scenes: list[_Scene]) -> dict[str, Any]:
@@ -114,17 +130,17 @@ def _config_yaml(sc: Scenario, model: _Model, scenes: list[_Scene]) -> dict[str,
             entry["free"] = list(p.free)
         params.append(entry)
     st = sc.noise.stereo
-    floor = 1e-4  # noise-free data: a tiny sigma keeps the solver's weights finite
     return {
         "robot": {"urdf": "nominal.urdf", "base_frame": model.tree.base_frame},
         "bags": bags,
         "kinematics": {"source": "joint_states", "topic": sc.joint_topic},
-        "cameras": [{"name": c.name, "frame": c.frame, "topic": c.topic} for c in sc.cameras],
+        "cameras": [{"name": c.name, "frame": c.frame, "topic": c.topic,
+                     **({"noise": _config_noise(*sc.camera_noise(i))} if c.noise is not None else {})}
+                    for i, c in enumerate(sc.cameras)],
         "association": {"labels": "strict"},
         "objects": {"surface_offset": surface, "classes": {k: {"radius": v.radius} for k, v in classes.items()}},
         "parameters": params,
-        "noise": {"model": "stereo", "sigma_lateral": st.sigma_lateral or floor, "range_a": st.range_a or floor,
-                  "range_b": st.range_b, "view_sigma": sc.noise.view_sigma},
+        "noise": {"model": "stereo", **_config_noise(st, sc.noise.view_sigma)},
         "solver": {"method": "levenberg_marquardt", "robust": "huber", "max_iterations": 100},
         "output": {"dir": "out"},
     }

@@ -88,7 +88,8 @@ def _render(sc: Scenario, model: _Model, scenes: list[_Scene], writer: BagWriter
     false-positive draw). Between scenes of one bag the joint states go on (no detections).
     """
     tree = model.tree
-    s, st, det = sc.scenes, sc.noise.stereo, sc.detector
+    s, det = sc.scenes, sc.detector
+    noise = [sc.camera_noise(c) for c in range(len(sc.cameras))]  # (stereo, view sigma) per camera
     fixed = [(j.parent, j.child, j.origin) for j in tree.joints.values() if not j.movable]
     movable = [j for j in tree.joints.values() if j.movable]
     labels_all = list(sc.objects.classes) + [d for d in det.distractors if d not in sc.objects.classes]
@@ -122,10 +123,11 @@ def _render(sc: Scenario, model: _Model, scenes: list[_Scene], writer: BagWriter
             n_views = len(scene.poses) if model.chains[c] else 1  # a still camera has one view per scene
             local = [se3.apply(se3.inverse(link_poses[v][cam.frame]), centres) for v in range(n_views)]
             visible = [np.flatnonzero(_in_view(cam, p)) for p in local]
-            bias = rng.standard_normal((n_views, len(scene.objects), 3)) * sc.noise.view_sigma
+            bias = rng.standard_normal((n_views, len(scene.objects), 3)) * noise[c][1]
             views[c] = (local, visible, bias)
 
         for c, cam in enumerate(sc.cameras):
+            st = noise[c][0]
             phase = (c + 1) / (cam.rate * (len(sc.cameras) + 1))  # cameras are not synchronised
             frames = int(math.floor((scene.end - scene.start - phase) * cam.rate + 1e-9)) + 1
             for f in range(frames):

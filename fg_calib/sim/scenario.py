@@ -55,6 +55,7 @@ class CameraSpec:
     rate: float = 15.0  # Hz
     forward: Literal["x", "z"] = "x"  # optical axis: x (ROS body, ZED camera_link) or z (optical frame)
     mount: MountSpec | None = None  # add the camera to the URDF (nominal.urdf then holds it)
+    noise: CameraNoiseSpec | None = None  # this camera's own stereo / view noise (else noise:'s)
 
     @property
     def mount_joint(self) -> str | None:
@@ -147,6 +148,14 @@ class StereoSpec:
 
 
 @dataclass(frozen=True)
+class CameraNoiseSpec:
+    """A camera's own noise: each block given replaces that of the scenario's ``noise:``."""
+
+    stereo: StereoSpec | None = None
+    view_sigma: float | None = None
+
+
+@dataclass(frozen=True)
 class NoiseSpec:
     stereo: StereoSpec = StereoSpec()
     # m, a constant bias per (camera, object, view) that does not average down over frames; a view is
@@ -198,6 +207,13 @@ class Scenario:
     output: OutputSpec = OutputSpec()
     source: Path | None = None
     base_dir: Path = Path(".")
+
+    def camera_noise(self, camera: int) -> tuple[StereoSpec, float]:
+        """Camera ``camera``'s stereo noise and view sigma: its own ``noise:`` blocks, else the scenario's."""
+        own = self.cameras[camera].noise
+        stereo = own.stereo if own is not None and own.stereo is not None else self.noise.stereo
+        view = own.view_sigma if own is not None and own.view_sigma is not None else self.noise.view_sigma
+        return stereo, view
 
 
 # -- loading -----------------------------------------------------------------------------------
@@ -333,6 +349,12 @@ def _check_ranges(sc: Scenario) -> None:
                    ("joint_sigma", sc.noise.joint_sigma)):
         if v < 0:
             _fail(f"noise.{key}", "expected a sigma >= 0")
+    for i in range(len(sc.cameras)):
+        st, vs = sc.camera_noise(i)
+        for key, v in (("stereo.sigma_lateral", st.sigma_lateral), ("stereo.range_a", st.range_a),
+                       ("stereo.range_b", st.range_b), ("view_sigma", vs)):
+            if v < 0:
+                _fail(f"cameras[{i}].noise.{key}", "expected a sigma >= 0")
     for key in ("drop", "label_flip", "false_positive"):
         if not 0.0 <= getattr(sc.detector, key) <= 1.0:
             _fail(f"detector.{key}", "expected a probability in [0, 1]")
