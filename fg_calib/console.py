@@ -10,6 +10,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from fg_calib import export
+
 
 def terminal():
     from rich.console import Console
@@ -72,12 +74,8 @@ def print_summary(run, doc, out_dir: Path, quiet: bool) -> None:
     table.add_column("axis")
     table.add_column("estimate", justify="right")
     table.add_column("sigma", justify="right")
-    for name, p in doc["parameters"].items():
-        if p["kind"] == "origin":
-            for a in p["free"]:
-                table.add_row(name, a, f"{p['estimate'][a]:+.5f}", f"{p['sigma'][a]:.5f}")
-        else:
-            table.add_row(name, "angle", f"{p['estimate']:+.5f}", f"{p['sigma']:.5f}")
+    for r in export.axis_rows(doc):
+        table.add_row(*r["name"].rsplit(".", 1), f"{r['estimate']:+.5f}", f"{r['sigma']:.5f}")
     con.print(table)
     cc = doc["cross_camera"]
     con.print(f"cross-camera distance median {cc['before']['median'] * 1000:.1f} mm -> "
@@ -170,12 +168,9 @@ def print_result(doc, con) -> None:
     t = Table(title=f"calibration of {doc['robot']['name']} (estimate ± 1σ; m, rad)")
     for col in ("parameter", "axis", "estimate", "sigma", "prior sigma"):
         t.add_column(col, justify="right" if col != "parameter" else "left")
-    for name, p in doc["parameters"].items():
-        if p["kind"] == "origin":
-            for a in p["free"]:
-                t.add_row(name, a, f"{p['estimate'][a]:+.5f}", f"{p['sigma'][a]:.5f}", f"{p['prior_sigma'][a]:.4g}")
-        else:
-            t.add_row(name, "angle", f"{p['estimate']:+.5f}", f"{p['sigma']:.5f}", f"{p['prior_sigma']:.4g}")
+    for r in export.axis_rows(doc):
+        prior = "-" if r["prior_sigma"] is None else f"{r['prior_sigma']:.4g}"
+        t.add_row(*r["name"].rsplit(".", 1), f"{r['estimate']:+.5f}", f"{r['sigma']:.5f}", prior)
     con.print(t)
     print_observability(doc, con)
     corr = doc.get("correlation", {})

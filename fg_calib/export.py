@@ -145,3 +145,31 @@ def load_calibration(result_dir: Path) -> dict[str, Any]:
 
 
 VERSION_HEADER = f"# fg_calib {__version__} calibration result (DESIGN.md, 'Outputs')\n"
+
+
+# -- reading calibration.yaml back: one row per calibrated axis ---------------------------------
+
+TRANSLATION_AXES = ("x", "y", "z")
+
+
+def axis_rows(doc: dict[str, Any], radii: bool = False) -> list[dict[str, Any]]:
+    """One row per calibrated axis of calibration.yaml: name, unit ('m' or 'rad'), estimate, sigma,
+    prior sigma, shrinkage, and whether an unobservable direction involves it (|component| > 0.1);
+    with ``radii``, the estimated object radii follow (no prior sigma or shrinkage: None); ``held``:
+    a recalibration kept it at the earlier estimate."""
+    involved = {n for d in doc["unobservable"] for n, c in d["components"].items() if abs(c) > 0.1}
+    rows = []
+    for name, p in doc["parameters"].items():
+        axes = p["free"] if p["kind"] == "origin" else ["angle"]
+        for a in axes:
+            # a recalibration's held parameters carry no shrinkage (their sigma is the earlier result's)
+            est, sig, prior, shrink = (None if k not in p else p[k][a] if p["kind"] == "origin" else p[k]
+                                       for k in ("estimate", "sigma", "prior_sigma", "shrinkage"))
+            rows.append({"name": f"{name}.{a}", "unit": "m" if a in TRANSLATION_AXES else "rad",
+                         "estimate": est, "sigma": sig, "prior_sigma": prior, "shrinkage": shrink,
+                         "unobservable": f"{p['joint']}.{a}" in involved, "held": bool(p.get("held"))})
+    for label, r in (doc.get("radii") or {}).items() if radii else ():
+        rows.append({"name": f"radius.{label}", "unit": "m", "estimate": r["estimate"], "sigma": r["sigma"],
+                     "prior_sigma": None, "shrinkage": None, "unobservable": f"radius.{label}" in involved,
+                     "held": False})
+    return rows

@@ -8,6 +8,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from fg_calib import export
+
 if TYPE_CHECKING:
     from fg_calib.results import RunResult
 
@@ -45,38 +47,14 @@ def _boxplots(run: RunResult, path: Path, by: str) -> None:
     plt.close(fig)
 
 
-TRANSLATION_AXES = ("x", "y", "z")
 WEAK_ROW = ' class="weak"'
-
-
-def parameter_rows(doc: dict[str, Any], radii: bool = False) -> list[dict[str, Any]]:
-    """One row per calibrated axis of calibration.yaml: name, unit ('m' or 'rad'), estimate, sigma,
-    prior sigma, shrinkage, and whether an unobservable direction involves it (|component| > 0.1);
-    with ``radii``, the estimated object radii follow (no prior sigma or shrinkage: None); ``held``:
-    a recalibration kept it at the earlier estimate."""
-    involved = {n for d in doc["unobservable"] for n, c in d["components"].items() if abs(c) > 0.1}
-    rows = []
-    for name, p in doc["parameters"].items():
-        axes = p["free"] if p["kind"] == "origin" else ["angle"]
-        for a in axes:
-            # a recalibration's held parameters carry no shrinkage (their sigma is the earlier result's)
-            est, sig, prior, shrink = (None if k not in p else p[k][a] if p["kind"] == "origin" else p[k]
-                                       for k in ("estimate", "sigma", "prior_sigma", "shrinkage"))
-            rows.append({"name": f"{name}.{a}", "unit": "m" if a in TRANSLATION_AXES else "rad",
-                         "estimate": est, "sigma": sig, "prior_sigma": prior, "shrinkage": shrink,
-                         "unobservable": f"{p['joint']}.{a}" in involved, "held": bool(p.get("held"))})
-    for label, r in (doc.get("radii") or {}).items() if radii else ():
-        rows.append({"name": f"radius.{label}", "unit": "m", "estimate": r["estimate"], "sigma": r["sigma"],
-                     "prior_sigma": None, "shrinkage": None, "unobservable": f"radius.{label}" in involved,
-                     "held": False})
-    return rows
 
 
 def _estimates(doc: dict[str, Any], path: Path) -> None:
     """Translations (mm) and angles (mrad) on their own axes. Axes on an unobservable direction are grey
     and starred; their ±2σ (nearly the prior's) is cut at the observable ones' range, the cut ends marked."""
     plt = pyplot()
-    rows = parameter_rows(doc)
+    rows = export.axis_rows(doc)
     panels = [(u, rs) for u in ("m", "rad") if (rs := [r for r in rows if r["unit"] == u])]
     height = 0.32 * max(len(rs) for _, rs in panels) + 1.6
     fig, axes = plt.subplots(1, len(panels), figsize=(5.6 * len(panels), height), squeeze=False)
@@ -189,7 +167,7 @@ def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
         f"<td>{cell(r['prior_sigma'], r['unit'])}</td>"
         f"<td>{'—' if r['shrinkage'] is None else format(r['shrinkage'], '.2f')}</td>"
         f"<td>{'unobservable' if r['unobservable'] else 'held' if r['held'] else ''}</td></tr>"
-        for r in parameter_rows(doc, radii=True))
+        for r in export.axis_rows(doc, radii=True))
     unobs = "".join(f"<li>{html.escape(d['direction'])} — {html.escape(d['note'])}"
                     + (f"<br><b>fix:</b> {html.escape(d['suggestion'])}" if d.get("suggestion") else "") + "</li>"
                     for d in doc["unobservable"]) or "<li>none: the data determines every configured axis</li>"

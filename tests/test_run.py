@@ -353,7 +353,7 @@ def test_residual_breakdown_names_a_corrupted_view():
     assert (worst["scene"], worst["landmark"], worst["camera"]) == (view.scene, lm.index,
                                                                     prep.data.cameras[view.camera].name)
     assert worst["whitened_norm"] > 10 and worst["residual"] > 0.05
-    assert 1 <= res["downweighted"]["count"] <= 0.1 * res["downweighted"]["of"]
+    assert res["downweighted"]["count"] >= 1 and res["downweighted"]["count"] <= 0.1 * res["downweighted"]["of"]
     assert np.median(run.cross_after) < 0.005  # the kernel kept the glitch from bending the solution
     n = {c: v["observations"] for c, v in res["per_camera"].items()}
     assert sum(n.values()) == len(run.problem.observations) and set(n) == {"chest", "arm"}
