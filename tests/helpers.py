@@ -5,6 +5,8 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
+from fg_calib.export import axis_rows
+
 
 def numeric_jacobian(factor: gtsam.NonlinearFactor, values: gtsam.Values, eps: float = 1e-6) -> np.ndarray:
     """Central differences of the unwhitened error over all the factor's keys' tangent spaces, in the
@@ -33,23 +35,14 @@ def analytic_jacobian(factor: gtsam.NonlinearFactor, values: gtsam.Values) -> np
     return np.asarray(a)
 
 
-def observable_axes(doc: dict) -> set[str]:
-    """calibration.yaml's parameter axes that no reported unobservable direction involves (|c| > 0.1)."""
-    names = doc["covariance"]["names"]
-    involved = {n for u in doc["unobservable"] for n, c in u["components"].items() if abs(c) > 0.1}
-    return set(names) - involved
-
-
 def observable_vs_truth(doc: dict, truth: dict) -> list[tuple[str, float, float, float]]:
-    """(axis name, estimate, true value, sigma) of every observable axis; ``truth`` is truth.yaml's
-    ``parameters``."""
-    observable = observable_axes(doc)
+    """(axis name, estimate, true value, sigma) of every axis no reported unobservable direction involves;
+    ``truth`` is truth.yaml's ``parameters``."""
     rows = []
-    for name, p in doc["parameters"].items():
-        origin = p["kind"] == "origin"
-        for axis in p["free"] if origin else ["angle"]:
-            if f"{p['joint']}.{axis}" not in observable:
-                continue
-            values = [d[axis] if origin else d for d in (p["estimate"], truth[name]["estimate"], p["sigma"])]
-            rows.append((f"{name}.{axis}", *values))
+    for r in axis_rows(doc):
+        if r["unobservable"]:
+            continue
+        name, axis = r["name"].rsplit(".", 1)
+        true = truth[name]["estimate"]
+        rows.append((r["name"], r["estimate"], true[axis] if isinstance(true, dict) else true, r["sigma"]))
     return rows
