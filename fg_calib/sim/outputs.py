@@ -66,9 +66,8 @@ def _truth_yaml(sc: Scenario, model: _Model, scenes: list[_Scene], bag_of: list[
         "scenario": sc.source.name if sc.source else None,
         "seed": sc.seed,
         "base_frame": model.tree.base_frame,
-        "noise": {"stereo": {"sigma_lateral": st.sigma_lateral, "range_a": st.range_a, "range_b": st.range_b},
-                  "view_sigma": sc.noise.view_sigma, "joint_sigma": sc.noise.joint_sigma,
-                  **({"cameras": {c.name: _camera_noise(sc, i) for i, c in enumerate(sc.cameras)}}
+        "noise": {**_noise_block(st, sc.noise.view_sigma), "joint_sigma": sc.noise.joint_sigma,
+                  **({"cameras": {c.name: _noise_block(*sc.camera_noise(i)) for i, c in enumerate(sc.cameras)}}
                      if any(c.noise is not None for c in sc.cameras) else {})},
         "detector": {"surface": sc.detector.surface, "drop": sc.detector.drop,
                      "label_flip": sc.detector.label_flip, "false_positive": sc.detector.false_positive},
@@ -91,10 +90,10 @@ def _truth_yaml(sc: Scenario, model: _Model, scenes: list[_Scene], bag_of: list[
     }
 
 
-def _camera_noise(sc: Scenario, camera: int) -> dict[str, Any]:
-    st, view = sc.camera_noise(camera)
+def _noise_block(st: StereoSpec, view_sigma: float) -> dict[str, Any]:
+    """truth.yaml's record of simulated stereo and view noise."""
     return {"stereo": {"sigma_lateral": st.sigma_lateral, "range_a": st.range_a, "range_b": st.range_b},
-            "view_sigma": view}
+            "view_sigma": view_sigma}
 
 
 def _config_noise(st: StereoSpec, view_sigma: float) -> dict[str, float]:
