@@ -42,7 +42,7 @@ def _scaled_scenario(dst: Path, scenes: int, duration: float) -> Path:
 def _child(config: str) -> None:
     """Run the stages in this (fresh) process and print one JSON line."""
     from fg_calib import config as config_mod
-    from fg_calib import pipeline
+    from fg_calib import pipeline, result_folder
 
     t0 = time.perf_counter()
     cfg = config_mod.load(Path(config))
@@ -50,7 +50,7 @@ def _child(config: str) -> None:
     run = pipeline.calibrate(prep)
     t1 = time.perf_counter()
     out = Path(tempfile.mkdtemp()) / "out"
-    pipeline.write_result(run, out, report=False)
+    result_folder.write_result(run, out, report=False)
     t2 = time.perf_counter()
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB -> MiB (Linux)
     print(json.dumps({

@@ -322,3 +322,13 @@ def residual_norms(problem: Problem, values: gtsam.Values) -> np.ndarray:
     """Per observation, the residual length in metres (unwhitened)."""
     factors: list[Any] = [problem.data_graph.at(i) for i in range(problem.data_graph.size())]
     return np.array([np.linalg.norm(f.unwhitenedError(values)) for f in factors])
+
+
+def landmark_sigmas(problem: Problem, values: gtsam.Values) -> np.ndarray:
+    """Per landmark, the RMS of its posterior position sigmas, √(tr Σ / 3) in m (NaN when the full
+    graph's marginals cannot be computed)."""
+    try:
+        marg = gtsam.Marginals(problem.graph, values)
+    except RuntimeError:
+        return np.full(len(problem.landmark_keys), np.nan)
+    return np.array([float(np.sqrt(np.trace(marg.marginalCovariance(k)) / 3)) for k in problem.landmark_keys])

@@ -41,7 +41,7 @@ class Axis:
 
     name: str
     joint: str
-    param: str  # the parameter's key in calibration.yaml (pipeline.parameter_table naming)
+    param: str  # the parameter's key in calibration.yaml (calibration_file.parameter_table naming)
     kind: str  # origin | angle
     axis: str  # x..yaw, or angle
     bound: float  # m or rad
@@ -110,7 +110,7 @@ def offsets_of(axes: Sequence[Axis], theta: np.ndarray) -> Offsets:
 
 
 def estimates_of(axes: Sequence[Axis], offsets: Offsets) -> dict[str, Any]:
-    """The pipeline.parameter_table 'estimate' field of every parameter."""
+    """The calibration_file.parameter_table 'estimate' field of every parameter."""
     out: dict[str, Any] = {}
     for a in axes:
         if a.param in out:
@@ -118,8 +118,7 @@ def estimates_of(axes: Sequence[Axis], offsets: Offsets) -> dict[str, Any]:
         if a.kind == "angle":
             out[a.param] = float(offsets.angle[a.joint])
         else:
-            xyz, rpy = se3.matrix_to_xyz_rpy(offsets.origin[a.joint])
-            out[a.param] = dict(zip(AXES, map(float, [*xyz, *rpy])))
+            out[a.param] = se3.xyz_rpy_dict(offsets.origin[a.joint])
     return out
 
 

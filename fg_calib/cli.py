@@ -35,7 +35,7 @@ def _input_errors() -> tuple[type[BaseException], ...]:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from fg_calib import config, export, pipeline
+    from fg_calib import config, export, pipeline, result_folder
 
     cfg = config.load(Path(args.config))
     out_dir = Path(args.out) if args.out else cfg.output.dir
@@ -52,20 +52,20 @@ def cmd_run(args: argparse.Namespace) -> int:
         solver = incremental.isam2_solver(prep.data)
     with console.solving(not args.quiet, "isam2" if args.incremental else cfg.solver.method) as on_iteration:
         run = pipeline.calibrate(prep, progress=on_iteration, solver=solver)
-    pipeline.write_result(run, out_dir, report=not args.no_report)
-    console.print_summary(run, pipeline.calibration_document(run), out_dir, args.quiet)
+    doc = result_folder.write_result(run, out_dir, report=not args.no_report)
+    console.print_summary(doc, out_dir, args.quiet)
     return EXIT_OK
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
     import json
 
-    from fg_calib import config, diagnose, export
+    from fg_calib import calibration_file, config, diagnose, export
 
     target = Path(args.target)
     con = console.terminal()
     if target.is_dir():
-        doc = export.load_calibration(target)
+        doc = calibration_file.load(target)
         if args.json:
             print(json.dumps(doc, indent=1, default=str))
         else:
@@ -101,7 +101,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_recalibrate(args: argparse.Namespace) -> int:
-    from fg_calib import config, pipeline, recalibrate
+    from fg_calib import config, recalibrate
 
     cfg = config.load(Path(args.config))
     free = [j.strip() for j in (args.free or "").split(",") if j.strip()]
@@ -129,14 +129,13 @@ def cmd_recalibrate(args: argparse.Namespace) -> int:
         run = recalibrate.recalibrate_keep_covariance(session, freed)
     else:
         run = recalibrate.recalibrate_held(session, freed)
-    recalibrate.write(run, session, out_dir, report=not args.no_report)
-    doc = pipeline.calibration_document(run)
+    doc = recalibrate.write(run, session, out_dir, report=not args.no_report)
     if not args.quiet:
         held = doc.get("held") or []
         console.terminal().print(f"recalibrated from {args.parent} ({doc['mode']}): freed "
                          f"{', '.join(freed) or 'none'}" + (f"; held {len(held)} parameters at their earlier "
                                                            "estimates" if held else ""))
-    console.print_summary(run, doc, out_dir, args.quiet)
+    console.print_summary(doc, out_dir, args.quiet)
     return EXIT_OK
 
 

@@ -17,7 +17,7 @@ from typing import Any, Literal, Union, get_args, get_origin
 
 import yaml
 
-AXES = ("x", "y", "z", "roll", "pitch", "yaw")
+from fg_calib.se3 import AXES
 
 
 class ConfigError(Exception):

@@ -10,7 +10,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from fg_calib import export
+from fg_calib import calibration_file
 
 
 def terminal():
@@ -51,7 +51,8 @@ def solving(enabled: bool, method: str) -> Iterator[Callable[[int, float], None]
         yield lambda it, err: status.update(f"{method}: iteration {it}, error {err:.6g}")
 
 
-def print_summary(run, doc, out_dir: Path, quiet: bool) -> None:
+def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
+    """The run's summary from the calibration.yaml document it wrote."""
     if quiet:
         return
     from rich.table import Table
@@ -74,7 +75,7 @@ def print_summary(run, doc, out_dir: Path, quiet: bool) -> None:
     table.add_column("axis")
     table.add_column("estimate", justify="right")
     table.add_column("sigma", justify="right")
-    for r in export.axis_rows(doc):
+    for r in calibration_file.axis_rows(doc):
         table.add_row(*r["name"].rsplit(".", 1), f"{r['estimate']:+.5f}", f"{r['sigma']:.5f}")
     con.print(table)
     cc = doc["cross_camera"]
@@ -168,7 +169,7 @@ def print_result(doc, con) -> None:
     t = Table(title=f"calibration of {doc['robot']['name']} (estimate ± 1σ; m, rad)")
     for col in ("parameter", "axis", "estimate", "sigma", "prior sigma"):
         t.add_column(col, justify="right" if col != "parameter" else "left")
-    for r in export.axis_rows(doc):
+    for r in calibration_file.axis_rows(doc):
         prior = "-" if r["prior_sigma"] is None else f"{r['prior_sigma']:.4g}"
         t.add_row(*r["name"].rsplit(".", 1), f"{r['estimate']:+.5f}", f"{r['sigma']:.5f}", prior)
     con.print(t)

@@ -1,7 +1,9 @@
-"""Outputs (DESIGN.md, "Outputs", pinned): calibration.yaml, calibrated.urdf, objects.csv, report.
+"""The output machinery every command shares: hashes of inputs, the checks that an output folder may
+be written, YAML and CSV writers, and the atomic folder (DESIGN.md, "Outputs").
 
 Everything is written into a temporary folder beside ``output.dir`` and renamed into place at the
-end, so a failed run leaves the previous result (or nothing) behind, never half a result.
+end, so a failed run leaves the previous result (or nothing) behind, never half a result. What goes
+into a run's folder: calibration_file.py (calibration.yaml) and result_folder.py (the rest).
 """
 
 from __future__ import annotations
@@ -19,8 +21,6 @@ from typing import Any
 
 import numpy as np
 import yaml
-
-from fg_calib import __version__
 
 
 class OutputError(Exception):
@@ -124,52 +124,3 @@ def write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
     for r in rows:
         w.writerow([f"{v:.9g}" if isinstance(v, float) else v for v in r])
     path.write_text(buf.getvalue(), encoding="utf-8")
-
-
-def load_calibration(result_dir: Path) -> dict[str, Any]:
-    path = Path(result_dir) / "calibration.yaml"
-    if not path.is_file():
-        raise OutputError(f"{result_dir} holds no calibration.yaml: give the output.dir of an earlier "
-                          "'fgcalib run'")
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except yaml.YAMLError as err:
-        raise OutputError(f"{path} is not valid YAML: {err}".replace("\n", " ")) from err
-    if not isinstance(data, dict) or "parameters" not in data:
-        raise OutputError(f"{path} is not an fg_calib calibration.yaml (no 'parameters')")
-    for key in ("robot", "parameters"):
-        if not isinstance(data.get(key), dict):
-            raise OutputError(f"{path}: '{key}' is missing or not a mapping: the file is damaged or not written "
-                              "by fg_calib; rerun 'fgcalib run'")
-    return data
-
-
-VERSION_HEADER = f"# fg_calib {__version__} calibration result (DESIGN.md, 'Outputs')\n"
-
-
-# -- reading calibration.yaml back: one row per calibrated axis ---------------------------------
-
-TRANSLATION_AXES = ("x", "y", "z")
-
-
-def axis_rows(doc: dict[str, Any], radii: bool = False) -> list[dict[str, Any]]:
-    """One row per calibrated axis of calibration.yaml: name, unit ('m' or 'rad'), estimate, sigma,
-    prior sigma, shrinkage, and whether an unobservable direction involves it (|component| > 0.1);
-    with ``radii``, the estimated object radii follow (no prior sigma or shrinkage: None); ``held``:
-    a recalibration kept it at the earlier estimate."""
-    involved = {n for d in doc["unobservable"] for n, c in d["components"].items() if abs(c) > 0.1}
-    rows = []
-    for name, p in doc["parameters"].items():
-        axes = p["free"] if p["kind"] == "origin" else ["angle"]
-        for a in axes:
-            # a recalibration's held parameters carry no shrinkage (their sigma is the earlier result's)
-            est, sig, prior, shrink = (None if k not in p else p[k][a] if p["kind"] == "origin" else p[k]
-                                       for k in ("estimate", "sigma", "prior_sigma", "shrinkage"))
-            rows.append({"name": f"{name}.{a}", "unit": "m" if a in TRANSLATION_AXES else "rad",
-                         "estimate": est, "sigma": sig, "prior_sigma": prior, "shrinkage": shrink,
-                         "unobservable": f"{p['joint']}.{a}" in involved, "held": bool(p.get("held"))})
-    for label, r in (doc.get("radii") or {}).items() if radii else ():
-        rows.append({"name": f"radius.{label}", "unit": "m", "estimate": r["estimate"], "sigma": r["sigma"],
-                     "prior_sigma": None, "shrinkage": None, "unobservable": f"radius.{label}" in involved,
-                     "held": False})
-    return rows

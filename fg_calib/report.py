@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from fg_calib import export
+from fg_calib import calibration_file
 
 if TYPE_CHECKING:
     from fg_calib.results import RunResult
@@ -54,7 +54,7 @@ def _estimates(doc: dict[str, Any], path: Path) -> None:
     """Translations (mm) and angles (mrad) on their own axes. Axes on an unobservable direction are grey
     and starred; their ±2σ (nearly the prior's) is cut at the observable ones' range, the cut ends marked."""
     plt = pyplot()
-    rows = export.axis_rows(doc)
+    rows = calibration_file.axis_rows(doc)
     panels = [(u, rs) for u in ("m", "rad") if (rs := [r for r in rows if r["unit"] == u])]
     height = 0.32 * max(len(rs) for _, rs in panels) + 1.6
     fig, axes = plt.subplots(1, len(panels), figsize=(5.6 * len(panels), height), squeeze=False)
@@ -85,10 +85,15 @@ def _estimates(doc: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
-def _correlation(run: RunResult, path: Path) -> None:
+def correlation_matrix(doc: dict[str, Any]) -> tuple[list[str], np.ndarray]:
+    """What correlation.png draws: calibration.yaml's correlation (a hold-mode recalibration's includes
+    the held parameters, as its covariance does)."""
+    corr = doc["correlation"]
+    return list(corr["names"]), np.asarray(corr["matrix"], dtype=np.float64)
+
+
+def plot_correlation(names: list[str], c: np.ndarray, path: Path) -> None:
     plt = pyplot()
-    c = run.posterior.correlation
-    names = [a.name for a in run.posterior.axes]
     fig, ax = plt.subplots(figsize=(0.3 * len(names) + 2.5, 0.3 * len(names) + 2))
     im = ax.imshow(c, vmin=-1, vmax=1, cmap="RdBu_r")
     ax.set_xticks(range(len(names)), names, rotation=90, fontsize=6)
@@ -151,7 +156,7 @@ def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
         "cross_camera_per_scene.png": lambda p: _boxplots(run, p, "scene"),
         "cross_camera_per_group.png": lambda p: _boxplots(run, p, "group"),
         "estimates.png": lambda p: _estimates(doc, p),
-        "correlation.png": lambda p: _correlation(run, p),
+        "correlation.png": lambda p: plot_correlation(*correlation_matrix(doc), p),
         "residuals.png": lambda p: _residuals(run, p),
         "scene3d.png": lambda p: _scene3d(run, p),
     }
@@ -167,7 +172,7 @@ def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
         f"<td>{cell(r['prior_sigma'], r['unit'])}</td>"
         f"<td>{'—' if r['shrinkage'] is None else format(r['shrinkage'], '.2f')}</td>"
         f"<td>{'unobservable' if r['unobservable'] else 'held' if r['held'] else ''}</td></tr>"
-        for r in export.axis_rows(doc, radii=True))
+        for r in calibration_file.axis_rows(doc, radii=True))
     unobs = "".join(f"<li>{html.escape(d['direction'])} — {html.escape(d['note'])}"
                     + (f"<br><b>fix:</b> {html.escape(d['suggestion'])}" if d.get("suggestion") else "") + "</li>"
                     for d in doc["unobservable"]) or "<li>none: the data determines every configured axis</li>"

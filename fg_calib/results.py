@@ -1,13 +1,13 @@
 """What the stages hand on: the prepared data of a run, and a solved and analysed run.
 
-Kept apart from pipeline.py so that the export stage (report.py) can read a run without importing
-the pipeline that makes it.
+Kept apart from pipeline.py so that the export stage (calibration_file.py, report.py) can read a run
+without importing the pipeline that makes it.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -30,6 +30,32 @@ class Prepared:
     timings: dict[str, float] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class HeldParameters:
+    """Hold mode's record (recalibrate package doc): the run estimates only the freed parameters, as
+    corrections on the earlier calibration; everything else keeps the earlier result's entry."""
+
+    specs: tuple[ParamSpec, ...]  # every configured parameter, in config order
+    earlier: dict[str, dict[str, Any]]  # the earlier calibration.yaml's entries of the held parameters
+    change: Offsets  # the freed parameters' correction (the run's offsets are the totals)
+    covariance_names: tuple[str, ...]  # every parameter axis in config order, then the radii
+    covariance: np.ndarray  # freed axes with the held ones' earlier covariance propagated; held blocks: earlier
+
+    @property
+    def held(self) -> tuple[str, ...]:
+        """Names of the parameters kept at their earlier estimate (config order)."""
+        return tuple(self.earlier)
+
+
+@dataclass(frozen=True)
+class Recalibration:
+    """How a ``fgcalib recalibrate`` run came about, recorded into its calibration.yaml."""
+
+    mode: Literal["hold", "keep_covariance"]
+    freed: tuple[str, ...]  # the --free joints
+    parent: dict[str, Any]  # the earlier result: path, sha256 of its calibration.yaml, fg_calib version
+    hold: HeldParameters | None = None  # hold mode only
+
 
 @dataclass
 class RunResult:
@@ -45,4 +71,4 @@ class RunResult:
     residual_before: np.ndarray  # per observation, m
     residual_after: np.ndarray
     timings: dict[str, float]
-    extra: dict[str, Any] = field(default_factory=dict)  # recorded into calibration.yaml (e.g. parent result)
+    recalibration: Recalibration | None = None  # set by recalibrate (None: a plain run)

@@ -13,6 +13,8 @@ import numpy as np
 Matrix4 = np.ndarray
 Vector3 = np.ndarray
 
+AXES = ("x", "y", "z", "roll", "pitch", "yaw")  # an origin offset's axes, as the config and calibration.yaml name them
+
 
 def skew(v: Vector3) -> np.ndarray:
     """[v]x, so that ``skew(v) @ w == cross(v, w)``."""
@@ -63,6 +65,12 @@ def xyz_rpy_to_matrix(xyz: Vector3, rpy: Vector3) -> Matrix4:
 
 def matrix_to_xyz_rpy(t: Matrix4) -> tuple[np.ndarray, np.ndarray]:
     return t[:3, 3].copy(), np.array(matrix_to_rpy(t[:3, :3]))
+
+
+def xyz_rpy_dict(t: Matrix4) -> dict[str, float]:
+    """A transform as {x, y, z, roll, pitch, yaw} (AXES order), as calibration.yaml writes an origin offset."""
+    xyz, rpy = matrix_to_xyz_rpy(t)
+    return dict(zip(AXES, map(float, [*xyz, *rpy])))
 
 
 def inverse(t: Matrix4) -> Matrix4:

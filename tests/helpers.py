@@ -5,7 +5,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from fg_calib.export import axis_rows
+from fg_calib.calibration_file import axis_rows
 
 
 def numeric_jacobian(factor: gtsam.NonlinearFactor, values: gtsam.Values, eps: float = 1e-6) -> np.ndarray:

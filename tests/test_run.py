@@ -12,7 +12,7 @@ import pytest
 import yaml
 import yourdfpy
 
-from fg_calib import config, pipeline
+from fg_calib import calibration_file, config, pipeline
 from fg_calib.association import cross_camera_distances
 from fg_calib.cli import main
 from fg_calib.config import AXES
@@ -134,7 +134,7 @@ def test_calibrated_urdf_reproduces_solver_camera_poses(scenario_data, calibrate
         worst = max(worst, np.abs(ref.get_transform(cam.frame, "robot_base_link") - solver_pose).max())
     assert worst < 1e-9
     # the run is deterministic: same estimates as the CLI run
-    again = pipeline.calibration_document(run)["parameters"]
+    again = calibration_file.document(run)["parameters"]
     assert again["joint3"]["estimate"] == doc["parameters"]["joint3"]["estimate"]
 
 
@@ -346,7 +346,7 @@ def test_residual_breakdown_names_a_corrupted_view():
     views[bad] = replace(views[bad], z=views[bad].z + np.array([0.0, 0.15, 0.0]))
     prep = replace(prep, data=replace(prep.data, views=views))
     run = pipeline.calibrate(prep)
-    doc = pipeline.calibration_document(run)
+    doc = calibration_file.document(run)
     res = doc["residuals"]
     worst = res["worst_views"][0]
     view = views[bad]
@@ -401,7 +401,7 @@ def test_per_camera_noise_reweights_that_camera():
     for (_, v), ia, ib in zip(a.observations, a.noise_sqrt_info, b.noise_sqrt_info):
         scale = 0.5 if prep.data.cameras[prep.data.views[v].camera].name == "arm" else 1.0
         np.testing.assert_allclose(ib, scale * ia, rtol=1e-12)
-    base = pipeline.calibration_document(pipeline.calibrate(prep))
-    doc = pipeline.calibration_document(pipeline.calibrate(prep2))
+    base = calibration_file.document(pipeline.calibrate(prep))
+    doc = calibration_file.document(pipeline.calibrate(prep2))
     # the arm's views now claim more noise than they show: the fit's variance factor drops
     assert doc["residuals"]["variance_factor"] < 0.8 * base["residuals"]["variance_factor"]

@@ -15,7 +15,7 @@ import yaml
 
 from fg_calib import baseline, config, pipeline, se3
 from fg_calib.association import Association, associate, camera_centres
-from fg_calib.config import AXES, Config, ObjectsConfig, read_yaml
+from fg_calib.config import Config, ObjectsConfig, read_yaml
 from fg_calib.graph import ParamSpec, parameter_specs
 from fg_calib.observations import DataError, Dataset, Scene, load_dataset
 from fg_calib.robot import KinematicTree, Offsets
@@ -181,9 +181,8 @@ def axis_estimates(specs: Sequence[ParamSpec], offsets: Offsets) -> dict[str, fl
     out: dict[str, float] = {}
     for s in specs:
         if s.kind == "origin":
-            xyz, rpy = se3.matrix_to_xyz_rpy(offsets.origin[s.joint])
-            d = dict(zip(AXES, [*xyz, *rpy]))
-            out.update({f"{s.joint}.{a}": float(d[a]) for a in s.free})
+            d = se3.xyz_rpy_dict(offsets.origin[s.joint])
+            out.update({f"{s.joint}.{a}": d[a] for a in s.free})
         else:
             out[f"{s.joint}.angle"] = float(offsets.angle[s.joint])
     return out

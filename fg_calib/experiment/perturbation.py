@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from fg_calib import baseline, export, pipeline
+from fg_calib import baseline, export, pipeline, result_folder
 from fg_calib.association import class_radius, cross_camera_distances
 from fg_calib.config import AXES, Config
 from fg_calib.experiment.common import (
@@ -159,7 +159,7 @@ def perturbation(scenario: Path, opts: Options, work: Path) -> PerturbationResul
                         _mounts_only(new.cfg), target, opts.shift)[0]
     # (c) only the perturbed link, from the earlier result (a): fgcalib recalibrate --free LINK
     parent = data / "calibration_before"
-    pipeline.write_result(run_old, parent, report=False)
+    result_folder.write_result(run_old, parent, report=False)
     session, freed = recalibrate.open_session(new.cfg, parent, [opts.link])
     run_c = recalibrate.recalibrate_held(session, freed)
     before_c = axis_estimates(old.specs, run_old.offsets)

@@ -32,10 +32,11 @@ Three modes, all on the bags of CONFIG (the *new* data) and an earlier ``calibra
 In every mode, the "before" statistics in the result are the *earlier calibration applied to the
 new data*; association uses the earlier calibration as its model.
 
-Modules: :mod:`~fg_calib.recalibrate.session` (the earlier result, ``--free``, :func:`compose` and the
-new data), :mod:`~fg_calib.recalibrate.held` (hold mode), :mod:`~fg_calib.recalibrate.keep_covariance`
-(keep-covariance mode), :mod:`~fg_calib.recalibrate.detector` (check mode: the change detector, its
-``check.yaml`` and table), :mod:`~fg_calib.recalibrate.output` (option checks and writing the result).
+Modules: :mod:`~fg_calib.recalibrate.session` (the earlier result, ``--free``, :func:`compose`, the new
+data and what every mode shares: :func:`held_prep`, :func:`specs_of`), :mod:`~fg_calib.recalibrate.held`
+(hold mode), :mod:`~fg_calib.recalibrate.keep_covariance` (keep-covariance mode),
+:mod:`~fg_calib.recalibrate.detector` (check mode: the change detector, its ``check.yaml`` and table),
+:mod:`~fg_calib.recalibrate.output` (option checks and writing the result).
 """
 
 from fg_calib.recalibrate.detector import (
@@ -49,15 +50,17 @@ from fg_calib.recalibrate.detector import (
 )
 from fg_calib.recalibrate.held import recalibrate_held
 from fg_calib.recalibrate.keep_covariance import recalibrate_keep_covariance
-from fg_calib.recalibrate.output import check_options, write
+from fg_calib.recalibrate.output import check_options, check_out_dir, write
 from fg_calib.recalibrate.session import (
     Parent,
     RecalibrationError,
     Session,
     compose,
+    held_prep,
     load_parent,
     open_session,
     resolve_free,
+    specs_of,
 )
 
 __all__ = [
@@ -70,13 +73,16 @@ __all__ = [
     "Session",
     "check",
     "check_options",
+    "check_out_dir",
     "compose",
+    "held_prep",
     "load_parent",
     "open_session",
     "print_check",
     "recalibrate_held",
     "recalibrate_keep_covariance",
     "resolve_free",
+    "specs_of",
     "write",
     "write_check",
 ]

@@ -14,12 +14,12 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from fg_calib import __version__, analysis, export
+from fg_calib import __version__, analysis, export, se3
 from fg_calib.config import Config
 from fg_calib.graph import ParamSpec, Problem, build_problem
 from fg_calib.graph.params import axis_names
 from fg_calib.observations import DataError
-from fg_calib.recalibrate.session import RecalibrationError, Session, _held_prep, _origin_estimate, _subset
+from fg_calib.recalibrate.session import RecalibrationError, Session, held_prep, specs_of
 from fg_calib.solve import solve
 
 DEFAULT_ALPHA = 0.01  # significance of the --check chi-square test
@@ -128,7 +128,7 @@ def _plain_problem(session: Session, specs: Sequence[ParamSpec]) -> tuple[Config
     # plain least squares: the test statistic is the minimum of the sum of squares over the free
     # variables (a robust kernel's minimiser would overstate it, and converges slowly when misfit)
     cfg = replace(session.cfg, solver=replace(session.cfg.solver, robust="none"))
-    prep = _held_prep(session, specs)
+    prep = held_prep(session, specs)
     return cfg, build_problem(cfg, prep.tree, prep.data, prep.assoc, list(specs))
 
 
@@ -202,12 +202,12 @@ def check(session: Session, alpha: float = DEFAULT_ALPHA, candidates: Sequence[s
     joints = list(candidates) or list(dict.fromkeys(s.joint for s in session.specs))
     links = []
     for j in joints:
-        specs = _subset(session.specs, [j])
+        specs = specs_of(session.specs, [j])
         c2, d2, _, fitted = _fit(session, specs)
         change: dict[str, Any] = {}
         for s in specs:
             if s.kind == "origin":
-                est = _origin_estimate(fitted.atPose3(s.key).matrix())
+                est = se3.xyz_rpy_dict(fitted.atPose3(s.key).matrix())
                 change[s.name] = {a: est[a] for a in s.free}
             else:
                 change[s.name] = float(fitted.atVector(s.key)[0])

@@ -5,17 +5,15 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import replace
-from typing import Any
 
 import gtsam
 import numpy as np
 
 from fg_calib import analysis, pipeline
-from fg_calib.config import AXES
 from fg_calib.graph import ParamSpec, build_problem
 from fg_calib.graph.params import axis_names
-from fg_calib.recalibrate.session import RecalibrationError, Session, _held_prep, _origin_estimate, _subset, compose
-from fg_calib.robot import Offsets
+from fg_calib.recalibrate.session import RecalibrationError, Session, compose, held_prep, specs_of
+from fg_calib.results import HeldParameters, Recalibration
 
 
 def _propagate_held(session: Session, run: pipeline.RunResult, held: Sequence[ParamSpec]
@@ -79,74 +77,25 @@ def _propagate_held(session: Session, run: pipeline.RunResult, held: Sequence[Pa
     return f_names + h_names, 0.5 * (full + full.T)
 
 
-def _parameters_doc(session: Session, totals: Offsets, freed_specs: Sequence[ParamSpec], names: list[str],
-                    cov: np.ndarray, conditional: dict[str, float], change: Offsets) -> dict[str, Any]:
-    sig = dict(zip(names, np.sqrt(np.clip(np.diag(cov), 0.0, None))))
-    freed = {s.name for s in freed_specs}
-    out: dict[str, Any] = {}
-    for s in session.specs:
-        earlier = session.parent.doc["parameters"][s.name]
-        if s.name not in freed:
-            entry = {k: earlier[k] for k in ("kind", "joint", "free", "estimate", "sigma", "prior_sigma")
-                     if k in earlier}
-            entry["held"] = True
-            out[s.name] = entry
-            continue
-        prior = dict(zip(s.free, s.prior_sigma))
-        if s.kind == "origin":
-            est = _origin_estimate(totals.origin[s.joint])
-            out[s.name] = {
-                "kind": "origin", "joint": s.joint, "free": list(s.free), "estimate": est,
-                "sigma": {a: float(sig.get(f"{s.joint}.{a}", 0.0)) for a in AXES},
-                "sigma_given_held": {a: float(conditional.get(f"{s.joint}.{a}", 0.0)) for a in AXES},
-                "prior_sigma": prior, "held": False,
-                "change": _origin_estimate(change.origin[s.joint]),
-            }
-        else:
-            out[s.name] = {"kind": "angle", "joint": s.joint, "estimate": float(totals.angle[s.joint]),
-                           "sigma": float(sig[f"{s.joint}.angle"]),
-                           "sigma_given_held": float(conditional[f"{s.joint}.angle"]),
-                           "prior_sigma": prior["angle"], "held": False,
-                           "change": float(change.angle[s.joint])}
-    return out
-
-
-def _correlation(cov: np.ndarray) -> np.ndarray:
-    s = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.round(np.nan_to_num(cov / np.outer(s, s)), 6)
-
-
 def recalibrate_held(session: Session, freed: Sequence[str],
                      progress: Callable[[int, float], None] | None = None) -> pipeline.RunResult:
     """Hold every parameter but those of the ``freed`` joints at the parent's estimate (see the package doc)."""
     if not freed:
         raise RecalibrationError("--free: name the joint(s) whose parameters may have changed, e.g. "
                                  f"--free {session.specs[0].joint} (or use --keep-covariance or --check)")
-    freed_specs = _subset(session.specs, freed)
+    freed_specs = specs_of(session.specs, freed)
     held = [s for s in session.specs if s not in freed_specs]
-    run = pipeline.calibrate(_held_prep(session, freed_specs), progress=progress)
+    run = pipeline.calibrate(held_prep(session, freed_specs), progress=progress)
     change = run.offsets
     totals = compose(session.tree, session.parent.offsets, change)
     names, cov = _propagate_held(session, run, held)
-    conditional = dict(zip([a.name for a in run.posterior.axes], run.posterior.sigma))
-    params = _parameters_doc(session, totals, freed_specs, names, cov, conditional, change)
     # order the covariance like a full run: parameters in config order, then radii
     order = axis_names(session.specs) + [n for n in names if n.startswith("radius.")]
     idx = [names.index(n) for n in order]
-    cov = cov[np.ix_(idx, idx)]
-    extra = {
-        "parameters": params,
-        "covariance": {"names": order, "matrix": cov,
-                       "note": "freed axes include the held parameters' earlier covariance, propagated to "
-                               "first order; held blocks are the earlier result's"},
-        "correlation": {"names": order, "matrix": _correlation(cov)},
-        "mode": "hold",
-        "freed": list(freed),
-        "held": [s.name for s in held],
-        "parent": session.parent.reference(),
-    }
+    earlier = session.parent.doc["parameters"]
+    hold = HeldParameters(tuple(session.specs), {s.name: earlier[s.name] for s in held}, change, tuple(order),
+                          cov[np.ix_(idx, idx)])
+    rec = Recalibration("hold", tuple(freed), session.parent.reference(), hold)
     # write from the URDF as written, with the totals: calibrated.urdf is drop-in
-    return replace(run, prepared=replace(run.prepared, tree=session.tree), offsets=totals,
-                   extra={**run.extra, **extra})
+    return replace(run, prepared=replace(run.prepared, tree=session.tree), offsets=totals, recalibration=rec)
 

@@ -14,7 +14,8 @@ from fg_calib import pipeline
 from fg_calib.graph import ParamSpec, Problem
 from fg_calib.graph.params import axis_names, barrier_factor, prior_factor
 from fg_calib.graph.priors import PriorError, gaussian_prior_factor
-from fg_calib.recalibrate.session import Parent, RecalibrationError, Session, _subset
+from fg_calib.recalibrate.session import Parent, RecalibrationError, Session, specs_of
+from fg_calib.results import Recalibration
 
 
 def _local_jacobian(spec: ParamSpec, parent: Parent) -> np.ndarray:
@@ -29,7 +30,7 @@ def recalibrate_keep_covariance(session: Session, freed: Sequence[str] = (),
                                 progress: Callable[[int, float], None] | None = None) -> pipeline.RunResult:
     """The parent's posterior as one joint prior over all parameters (``freed`` joints excepted)."""
     parent = session.parent
-    reset = _subset(session.specs, freed)
+    reset = specs_of(session.specs, freed)
     kept = [s for s in session.specs if s not in reset]
     mean = np.concatenate([parent.locals[s.name] for s in kept]) if kept else np.zeros(0)
     # the earlier covariance is in the tangent space at its estimate (Δ·Exp(ε)); the prior is in local
@@ -65,6 +66,5 @@ def recalibrate_keep_covariance(session: Session, freed: Sequence[str] = (),
 
     prep = replace(session.prep, timings=dict(session.prep.timings))
     run = pipeline.calibrate(prep, initial_locals=parent.locals, progress=progress, problem_hook=hook)
-    extra = {"mode": "keep_covariance", "freed": list(freed), "parent": parent.reference()}
-    return replace(run, extra={**run.extra, **extra})
+    return replace(run, recalibration=Recalibration("keep_covariance", tuple(freed), parent.reference()))
 

@@ -14,11 +14,10 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from fg_calib import export, pipeline, se3
-from fg_calib.association import associate
+from fg_calib import calibration_file, export, pipeline, se3
 from fg_calib.config import AXES, Config
 from fg_calib.graph import ParamSpec, parameter_specs
-from fg_calib.observations import DataError, load_dataset
+from fg_calib.results import Prepared
 from fg_calib.robot import KinematicTree, Offsets
 
 
@@ -75,11 +74,6 @@ def _origin_matrix(est: Any, where: str) -> np.ndarray:
                                  np.array([est[a] for a in AXES[3:]], dtype=np.float64))
 
 
-def _origin_estimate(m: np.ndarray) -> dict[str, float]:
-    xyz, rpy = se3.matrix_to_xyz_rpy(m)
-    return dict(zip(AXES, map(float, [*xyz, *rpy])))
-
-
 def _check_same_urdf(doc: dict[str, Any], tree: KinematicTree, specs: Sequence[ParamSpec], where: str) -> None:
     """The earlier offsets are corrections of the URDF that result was calibrated against: refuse a config
     URDF whose calibrated joints differ from it (e.g. the earlier calibrated.urdf, which would apply the
@@ -109,7 +103,7 @@ def load_parent(result_dir: Path, tree: KinematicTree, specs: Sequence[ParamSpec
     if not result_dir.is_dir():
         raise RecalibrationError(f"--from {result_dir}: no such folder: give the output folder of an earlier "
                                  "'fgcalib run' (the one holding calibration.yaml)")
-    doc = export.load_calibration(result_dir)
+    doc = calibration_file.load(result_dir)
     where = f"{result_dir}/calibration.yaml"
     robot = doc.get("robot") or {}
     if robot.get("name") != tree.name:
@@ -204,33 +198,29 @@ class Session:
     tree: KinematicTree  # the config's URDF, as written
     specs: list[ParamSpec]
     parent: Parent
-    prep: pipeline.Prepared  # new data, associated with the earlier calibration; tree = original
+    prep: Prepared  # new data, associated with the earlier calibration; tree = original
 
 
 def open_session(cfg: Config, result_dir: Path, free: Sequence[str] = (),
                  progress: Callable[[str, int, int], None] | None = None) -> tuple[Session, list[str]]:
-    """Check the parent and --free before reading any bag, then read and associate the new data."""
+    """Check the parent and --free before reading any bag, then read and associate the new data
+    (pipeline.prepare; /tf angles are read with the URDF as written, association uses the earlier
+    calibration)."""
     tree = KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)
     specs = parameter_specs(cfg, tree)
     parent = load_parent(result_dir, tree, specs)
     freed = resolve_free(free, specs, tree)
-    data = load_dataset(cfg, tree, progress)  # /tf angles are read with the URDF as written
-    model = tree.with_offsets(parent.offsets)
-    assoc = associate(data, model, cfg.objects.surface_offset, cfg.objects.classes, cfg.association.gate,
-                      cfg.association.labels)
-    if not assoc.landmarks:
-        raise DataError(f"no object was seen by two cameras in {len(data.bag_paths)} bag(s) under the earlier "
-                        f"calibration ({len(data.views)} views): check the cameras' topics and frames, and "
-                        f"association.gate (now {cfg.association.gate} m)")
-    prep = pipeline.Prepared(cfg, tree, specs, data, assoc)
+    prep = pipeline.prepare(cfg, progress, tree=tree, model=tree.with_offsets(parent.offsets))
     return Session(cfg, tree, specs, parent, prep), freed
 
 
-def _held_prep(session: Session, specs: Sequence[ParamSpec]) -> pipeline.Prepared:
-    """The new data on the model with the earlier calibration baked in, estimating only ``specs``."""
+def held_prep(session: Session, specs: Sequence[ParamSpec]) -> Prepared:
+    """The new data on the robot with the earlier calibration baked in, estimating only ``specs`` (as
+    corrections on it): what hold mode solves and what the change detector fits."""
     model = session.tree.with_offsets(session.parent.offsets)
     return replace(session.prep, tree=model, specs=list(specs), timings=dict(session.prep.timings))
 
 
-def _subset(specs: Sequence[ParamSpec], joints: Sequence[str]) -> list[ParamSpec]:
+def specs_of(specs: Sequence[ParamSpec], joints: Sequence[str]) -> list[ParamSpec]:
+    """The parameters of ``joints`` (a --free list), in config order."""
     return [s for s in specs if s.joint in joints]

@@ -1,0 +1,251 @@
+"""calibration.yaml (DESIGN.md, "Outputs", pinned): the one owner of its layout.
+
+:func:`document` builds it from a solved run (a recalibration's own record, ``RunResult.recalibration``,
+included), :func:`write` writes it, :func:`load` and :func:`axis_rows` read it back (the report, the
+terminal, ``inspect`` of a result folder, recalibrate's ``--from``).
+
+Stage order: after results and export (it reads a RunResult and uses export's YAML writer and
+hashes), before report, which draws the document's rows and correlation. The result folder around it
+(calibrated.urdf, objects.csv, the report) is written by result_folder.py, after report.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from fg_calib import __version__, analysis, export, se3
+from fg_calib.config import Config
+from fg_calib.results import HeldParameters, RunResult
+
+NAME = "calibration.yaml"
+HEADER = f"# fg_calib {__version__} calibration result (DESIGN.md, 'Outputs')\n"
+WORST_VIEWS = 5  # listed in calibration.yaml
+TRANSLATION_AXES = ("x", "y", "z")
+
+
+# -- writing ---------------------------------------------------------------------------------------
+
+def parameter_table(run: RunResult) -> dict[str, dict[str, Any]]:
+    sig = dict(zip([a.name for a in run.posterior.axes], run.posterior.sigma))
+    out: dict[str, dict[str, Any]] = {}
+    for s in run.prepared.specs:
+        prior = dict(zip(s.free, s.prior_sigma))
+        if s.kind == "origin":
+            est = se3.xyz_rpy_dict(run.offsets.origin[s.joint])
+            out[s.name] = {
+                "kind": "origin", "joint": s.joint, "free": list(s.free), "estimate": est,
+                "sigma": {a: sig.get(f"{s.joint}.{a}", 0.0) for a in est},
+                "prior_sigma": prior,
+                # 1 − posterior/prior sigma: 0 = the data taught nothing, 1 = fully determined by data
+                "shrinkage": {a: 1.0 - sig[f"{s.joint}.{a}"] / prior[a] for a in s.free},
+            }
+        else:
+            out[s.name] = {"kind": "angle", "joint": s.joint, "estimate": run.offsets.angle[s.joint],
+                           "sigma": sig[f"{s.joint}.angle"], "prior_sigma": prior["angle"],
+                           "shrinkage": 1.0 - sig[f"{s.joint}.angle"] / prior["angle"]}
+    return out
+
+
+def held_parameter_table(run: RunResult, hold: HeldParameters) -> dict[str, dict[str, Any]]:
+    """Hold mode's parameters: the freed ones with their totals (the run's offsets), propagated sigma,
+    sigma given the held ones (the run's own posterior) and change; the held ones as the earlier result
+    wrote them, marked ``held: true``."""
+    sig = dict(zip(hold.covariance_names, np.sqrt(np.clip(np.diag(hold.covariance), 0.0, None))))
+    conditional = dict(zip([a.name for a in run.posterior.axes], run.posterior.sigma))
+    out: dict[str, Any] = {}
+    for s in hold.specs:
+        if s.name in hold.earlier:
+            earlier = hold.earlier[s.name]
+            keep = ("kind", "joint", "free", "estimate", "sigma", "prior_sigma")
+            out[s.name] = {**{k: earlier[k] for k in keep if k in earlier}, "held": True}
+            continue
+        prior = dict(zip(s.free, s.prior_sigma))
+        if s.kind == "origin":
+            out[s.name] = {
+                "kind": "origin", "joint": s.joint, "free": list(s.free),
+                "estimate": se3.xyz_rpy_dict(run.offsets.origin[s.joint]),
+                "sigma": {a: float(sig.get(f"{s.joint}.{a}", 0.0)) for a in se3.AXES},
+                "sigma_given_held": {a: float(conditional.get(f"{s.joint}.{a}", 0.0)) for a in se3.AXES},
+                "prior_sigma": prior, "held": False,
+                "change": se3.xyz_rpy_dict(hold.change.origin[s.joint]),
+            }
+        else:
+            out[s.name] = {"kind": "angle", "joint": s.joint, "estimate": float(run.offsets.angle[s.joint]),
+                           "sigma": float(sig[f"{s.joint}.angle"]),
+                           "sigma_given_held": float(conditional[f"{s.joint}.angle"]),
+                           "prior_sigma": prior["angle"], "held": False,
+                           "change": float(hold.change.angle[s.joint])}
+    return out
+
+
+def correlation(cov: np.ndarray) -> np.ndarray:
+    """The correlation matrix calibration.yaml writes (and report.html draws): 6 decimals, 0 where a
+    sigma is 0."""
+    s = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.round(np.nan_to_num(cov / np.outer(s, s)), 6)
+
+
+def _stats(x: np.ndarray) -> dict[str, float]:
+    return vars(analysis.Stats.of(x))
+
+
+def residual_breakdown(run: RunResult) -> dict[str, Any]:
+    """After solving: per camera, the residual RMS (m) and whitened RMS per axis (≈ 1 when that
+    camera's noise settings fit); the views the robust kernel down-weighted (whitened norm above
+    solver.robust_k) and the worst views, so that a bad camera or a bad view can be found by name.
+
+    The whitened RMS is scaled by √(3·observations / dof) as the variance factor is (landmarks and
+    parameters absorb part of every residual), so that over all cameras it equals √variance factor.
+    """
+    prep, cfg = run.prepared, run.prepared.cfg
+    white = np.linalg.norm(analysis.data_residuals(run.problem, run.solution.values), axis=1)
+    cams = np.array([prep.data.views[v].camera for _, v in run.problem.observations], dtype=int)
+    dof = run.posterior.dof
+    absorbed = float(np.sqrt(3 * len(white) / dof)) if dof > 0 else float("nan")
+    per_camera = {}
+    for c, cam in enumerate(prep.data.cameras):
+        m = cams == c
+        if m.any():
+            per_camera[cam.name] = {"observations": int(m.sum()),
+                                    "rms": float(np.sqrt(np.mean(run.residual_after[m] ** 2))),
+                                    "whitened_rms": absorbed * float(np.sqrt(np.mean(white[m] ** 2) / 3.0))}
+    worst = []
+    for i in np.argsort(-white, kind="stable")[:WORST_VIEWS]:
+        lm, v = run.problem.observations[int(i)]
+        view = prep.data.views[v]
+        worst.append({"scene": view.scene, "landmark": lm, "camera": prep.data.cameras[view.camera].name,
+                      "label": view.label, "frames": view.n, "whitened_norm": float(white[i]),
+                      "residual": float(run.residual_after[i])})
+    out: dict[str, Any] = {"per_camera": per_camera, "worst_views": worst}
+    if cfg.solver.robust != "none":
+        out["downweighted"] = {"count": int(np.sum(white > cfg.solver.robust_k)), "of": int(len(white)),
+                               "threshold": cfg.solver.robust_k}
+    return out
+
+
+def input_hashes(cfg: Config) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    if cfg.source is not None:
+        out["config"] = {"path": str(cfg.source), "sha256": export.sha256_path(cfg.source)}
+    out["urdf"] = {"path": str(cfg.robot.urdf), "sha256": export.sha256_path(cfg.robot.urdf)}
+    out["bags"] = [{"path": str(p), "sha256": export.sha256_path(p)} for p, _ in cfg.bag_paths()]
+    return out
+
+
+def document(run: RunResult) -> dict[str, Any]:
+    """calibration.yaml's content. Hashes every input file: build it once per run."""
+    prep, cfg = run.prepared, run.prepared.cfg
+    rec = run.recalibration
+    hold = rec.hold if rec is not None else None
+    names = [a.name for a in run.posterior.axes]
+    per_scene = []
+    for scene in prep.data.scenes:
+        m = np.array([lm.scene == scene.index for lm in prep.assoc.landmarks])
+        if m.any():
+            per_scene.append({"scene": scene.index, "bag": scene.bag.name, "group": scene.group,
+                              "landmarks": int(m.sum()),
+                              "median_before": float(np.median(run.cross_before[m])),
+                              "median_after": float(np.median(run.cross_after[m]))})
+    doc: dict[str, Any] = {
+        "fg_calib_version": __version__,
+        "robot": {"name": prep.tree.name, "urdf": str(cfg.robot.urdf), "base_frame": prep.tree.base_frame},
+        "parameters": parameter_table(run) if hold is None else held_parameter_table(run, hold),
+    }
+    if run.problem.radius_keys:
+        sig = dict(zip(names, run.posterior.sigma))
+        doc["radii"] = {lab: {"estimate": run.radii[lab], "sigma": sig[f"radius.{lab}"]}
+                        for lab in run.problem.radius_keys}
+    if hold is None:
+        covariance: dict[str, Any] = {"names": names, "matrix": run.posterior.covariance}
+    else:
+        names = list(hold.covariance_names)
+        covariance = {"names": names, "matrix": hold.covariance,
+                      "note": "freed axes include the held parameters' earlier covariance, propagated to "
+                              "first order; held blocks are the earlier result's"}
+    doc.update({
+        "covariance": covariance,
+        "correlation": {"names": names, "matrix": correlation(covariance["matrix"])},
+        "unobservable": [d.as_dict() for d in run.observability.unobservable],
+        "weakly_observable": [d.as_dict() for d in run.observability.weak],
+        "observability": {"eigenvalues": run.observability.eigenvalues, **run.observability.indices,
+                          "no_effect": run.observability.no_effect,
+                          "units": "direction components and eigenvalues are in prior-sigma units (each axis "
+                                   "divided by its prior sigma); eigenvalue = data information / prior information",
+                          "covariance_method": run.posterior.method},
+        "residuals": {"before": _stats(run.residual_before), "after": _stats(run.residual_after),
+                      "variance_factor": run.posterior.variance_factor, "dof": run.posterior.dof,
+                      **residual_breakdown(run),
+                      "units": "m (per observation, camera frame); whitened: in noise sigmas"},
+        "cross_camera": {"before": _stats(run.cross_before), "after": _stats(run.cross_after),
+                         "units": "m (per landmark, distance between the cameras' estimates)",
+                         "per_scene": per_scene},
+        "solver": {"method": run.solution.method, "status": run.solution.status,
+                   "iterations": run.solution.iterations, "time_s": run.solution.time_s,
+                   "initial_error": run.solution.initial_error, "final_error": run.solution.final_error,
+                   "robust": cfg.solver.robust, **run.solution.details},
+        "data": {"bags": len(prep.data.bag_paths), "scenes": len(prep.data.scenes),
+                 "detections": dict(prep.data.detections_per_camera), "views": len(prep.data.views),
+                 "landmarks": len(prep.assoc.landmarks), "observations": len(run.problem.observations),
+                 "dropped": dict(prep.data.dropped + prep.assoc.dropped)},
+        "timings_s": run.timings,
+        "inputs": input_hashes(cfg),
+    })
+    if rec is not None:
+        doc.update({"mode": rec.mode, "freed": list(rec.freed)})
+        if hold is not None:
+            doc["held"] = list(hold.held)
+        doc["parent"] = rec.parent
+    return doc
+
+
+def write(folder: Path, doc: dict[str, Any]) -> None:
+    export.write_yaml(Path(folder) / NAME, doc, HEADER)
+
+
+# -- reading ---------------------------------------------------------------------------------------
+
+def load(result_dir: Path) -> dict[str, Any]:
+    """The calibration.yaml of a result folder, checked to be one (robot and parameters mappings)."""
+    path = Path(result_dir) / NAME
+    if not path.is_file():
+        raise export.OutputError(f"{result_dir} holds no calibration.yaml: give the output.dir of an earlier "
+                                 "'fgcalib run'")
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as err:
+        raise export.OutputError(f"{path} is not valid YAML: {err}".replace("\n", " ")) from err
+    if not isinstance(data, dict) or "parameters" not in data:
+        raise export.OutputError(f"{path} is not an fg_calib calibration.yaml (no 'parameters')")
+    for key in ("robot", "parameters"):
+        if not isinstance(data.get(key), dict):
+            raise export.OutputError(f"{path}: '{key}' is missing or not a mapping: the file is damaged or not "
+                                     "written by fg_calib; rerun 'fgcalib run'")
+    return data
+
+
+def axis_rows(doc: dict[str, Any], radii: bool = False) -> list[dict[str, Any]]:
+    """One row per calibrated axis of calibration.yaml: name, unit ('m' or 'rad'), estimate, sigma,
+    prior sigma, shrinkage, and whether an unobservable direction involves it (|component| > 0.1);
+    with ``radii``, the estimated object radii follow (no prior sigma or shrinkage: None); ``held``:
+    a recalibration kept it at the earlier estimate."""
+    involved = {n for d in doc["unobservable"] for n, c in d["components"].items() if abs(c) > 0.1}
+    rows = []
+    for name, p in doc["parameters"].items():
+        axes = p["free"] if p["kind"] == "origin" else ["angle"]
+        for a in axes:
+            # a recalibration's held parameters carry no shrinkage (their sigma is the earlier result's)
+            est, sig, prior, shrink = (None if k not in p else p[k][a] if p["kind"] == "origin" else p[k]
+                                       for k in ("estimate", "sigma", "prior_sigma", "shrinkage"))
+            rows.append({"name": f"{name}.{a}", "unit": "m" if a in TRANSLATION_AXES else "rad",
+                         "estimate": est, "sigma": sig, "prior_sigma": prior, "shrinkage": shrink,
+                         "unobservable": f"{p['joint']}.{a}" in involved, "held": bool(p.get("held"))})
+    for label, r in (doc.get("radii") or {}).items() if radii else ():
+        rows.append({"name": f"radius.{label}", "unit": "m", "estimate": r["estimate"], "sigma": r["sigma"],
+                     "prior_sigma": None, "shrinkage": None, "unobservable": f"radius.{label}" in involved,
+                     "held": False})
+    return rows

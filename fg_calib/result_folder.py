@@ -1,0 +1,49 @@
+"""The folder a run writes (DESIGN.md, "Outputs"): calibration.yaml, calibrated.urdf, objects.csv and the
+report, atomically (export.atomic_dir).
+
+After report.py in the stage order because it calls it; calibration.yaml's layout is
+calibration_file.py's, the generic machinery export.py's.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from fg_calib import __version__, analysis, calibration_file, export
+from fg_calib.report import write_report
+from fg_calib.results import RunResult
+
+
+def object_rows(run: RunResult) -> list[list[Any]]:
+    """objects.csv: per landmark its scene, index, label, position, sigma and views per camera."""
+    prep = run.prepared
+    sigmas = analysis.landmark_sigmas(run.problem, run.solution.values)
+    rows = []
+    for lm, key, sigma in zip(prep.assoc.landmarks, run.problem.landmark_keys, sigmas):
+        p = run.solution.values.atPoint3(key)
+        counts = [sum(1 for v in lm.views if prep.data.views[v].camera == c) for c in range(len(prep.data.cameras))]
+        rows.append([prep.data.scenes[lm.scene].index, lm.index, lm.label, *map(float, p), float(sigma), *counts])
+    return rows
+
+
+def write_result(run: RunResult, out_dir: Path, report: bool = True) -> dict[str, Any]:
+    """Write the result folder; returns the calibration.yaml document it wrote (for the terminal summary,
+    so that the inputs are hashed once)."""
+    cfg = run.prepared.cfg
+    inputs = [cfg.robot.urdf] + [p for p, _ in cfg.bag_paths()] + ([cfg.source] if cfg.source else [])
+    export.check_not_input(out_dir, inputs)
+    doc = calibration_file.document(run)
+    with export.atomic_dir(out_dir) as tmp:
+        calibration_file.write(tmp, doc)
+        urdf = run.prepared.tree.calibrated_urdf(
+            run.offsets, f" calibrated by fg_calib {__version__} from {cfg.source or 'config'}; "
+                         "angle offsets are baked into the joint origins ")
+        (tmp / "calibrated.urdf").write_bytes(urdf)
+        cams = [c.name for c in run.prepared.data.cameras]
+        export.write_csv(tmp / "objects.csv",
+                         ["scene", "landmark", "label", "x", "y", "z", "sigma"] + [f"views_{c}" for c in cams],
+                         object_rows(run))
+        if report:
+            write_report(run, doc, tmp)
+    return doc
