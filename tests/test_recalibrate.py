@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import yaml
 
-from fg_calib import se3
+from fg_calib import report, se3
 from fg_calib.cli import main
 from fg_calib.config import AXES
 from fg_calib.graph import keys
@@ -162,6 +162,23 @@ def test_exp4_recalibrating_the_moved_link_recovers_the_shift(world, capsys):
               f"the held ones); full run: chest y error "
               f"{1000 * (f['chest_camera_joint.y'] - e['chest_camera_joint.y'] - SHIFT):+.2f} mm, "
               f"other parameters moved by up to {others:.4f}")
+
+
+def test_hold_mode_report_draws_the_correlation_of_calibration_yaml(world, monkeypatch):
+    """correlation.png shows the held parameters' correlations too: the matrix calibration.yaml writes,
+    not the freed-only posterior of the run (a bug once)."""
+    drawn = {}
+
+    def capture(names, matrix, path):
+        drawn.update(names=names, matrix=np.array(matrix))
+
+    monkeypatch.setattr(report, "plot_correlation", capture)
+    out = world["tmp"] / "out_B_hold_report"
+    assert main(["recalibrate", str(world["B"] / "config.yaml"), "--from", str(world["out_a"]),
+                 "--free", "chest_camera_joint", "--out", str(out), "--quiet"]) == 0
+    corr = _load(out)["correlation"]
+    assert drawn["names"] == corr["names"] and len(corr["names"]) > 3  # the held axes are in it
+    np.testing.assert_array_equal(drawn["matrix"], np.array(corr["matrix"]))
 
 
 def _offsets(params: dict) -> Offsets:
