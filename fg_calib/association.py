@@ -47,7 +47,10 @@ def class_radius(label: str, surface_offset: float | str, classes: Mapping[str, 
     return float(surface_offset) if not isinstance(surface_offset, str) else 0.0
 
 
-def _cluster(points: np.ndarray, views: Sequence[View], gate: float, strict: bool) -> list[list[int]]:
+def cluster_views(points: np.ndarray, views: Sequence[View], gate: float, strict: bool) -> list[list[int]]:
+    """Group one scene's views (their object centres ``points``) into objects, closest pairs first: all
+    members within ``gate`` of each other, one view per camera still segment, and with ``strict`` one
+    label. The association rule itself, apart from the robot model that places the points."""
     n = len(points)
     d = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=2)
     cluster = list(range(n))
@@ -85,7 +88,7 @@ def associate(data: Dataset, tree: KinematicTree, surface_offset: float | str,
         vs = [data.views[i] for i in idx]
         pts = np.array([view_point_base(v, data.cameras[v.camera], tree, NO_OFFSETS,
                                         class_radius(v.label, surface_offset, classes)) for v in vs])
-        for group in _cluster(pts, vs, gate, labels == "strict"):
+        for group in cluster_views(pts, vs, gate, labels == "strict"):
             cams = {vs[k].camera for k in group}
             if len(cams) < 2:
                 dropped["objects seen by one camera only"] += 1

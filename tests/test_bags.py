@@ -10,7 +10,6 @@ from typing import Any
 import numpy as np
 import pytest
 
-from fg_calib import bags as bags_module
 from fg_calib.bags import (
     BagError,
     BagWriter,
@@ -22,6 +21,7 @@ from fg_calib.bags import (
     quaternion_to_matrix,
     read_bag,
 )
+from fg_calib.bags.reader import header_stamp
 
 REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
 STORAGES = ("ros1", "sqlite3", "mcap")
@@ -225,9 +225,9 @@ def test_quaternion_conversion_is_exact() -> None:
 def test_zero_header_stamp_falls_back_to_record_time() -> None:
     zero = SimpleNamespace(stamp=SimpleNamespace(sec=0, nanosec=0))
     set_ = SimpleNamespace(stamp=SimpleNamespace(sec=12, nanosec=500_000_000))
-    assert bags_module._stamp(zero, 7_250_000_000) == 7.25
-    assert bags_module._stamp(None, 7_250_000_000) == 7.25
-    assert bags_module._stamp(set_, 7_250_000_000) == 12.5
+    assert header_stamp(zero, 7_250_000_000) == 7.25
+    assert header_stamp(None, 7_250_000_000) == 7.25
+    assert header_stamp(set_, 7_250_000_000) == 12.5
 
 
 # --- real bags ------------------------------------------------------------------------------

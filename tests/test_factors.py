@@ -69,7 +69,7 @@ def test_chain_cache_shares_one_chain_and_never_goes_stale(tree, monkeypatch):
     changing values equal the uncached ones exactly, and each chain is evaluated once per values."""
     rng = np.random.default_rng(11)
     _, _, model, values, _, _ = _setup(tree, rng)
-    evaluate = factors_module._evaluate
+    evaluate = factors_module.evaluate_chain
     cache = ChainCache()
     t, _ = chain_pose(model, values)
     factors = []
@@ -79,7 +79,7 @@ def test_chain_cache_shares_one_chain_and_never_goes_stale(tree, monkeypatch):
         factors.append((observation_factor(UNIT3, keys.L(i), model, z, 0.03, cache),
                         observation_factor(UNIT3, keys.L(i), model, z, 0.03)))
     evaluations = []
-    monkeypatch.setattr(factors_module, "_evaluate", lambda *a: evaluations.append(1) or evaluate(*a))
+    monkeypatch.setattr(factors_module, "evaluate_chain", lambda *a: evaluations.append(1) or evaluate(*a))
     for step in range(4):
         for cached, plain in factors:
             assert np.array_equal(cached.unwhitenedError(values), plain.unwhitenedError(values))

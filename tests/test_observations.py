@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fg_calib.association import _cluster
+from fg_calib.association import cluster_views
 from fg_calib.observations import JointTracks, View, split_scenes, still_segments, tracks_in_segment
 
 
@@ -60,11 +60,11 @@ def _view(camera, segment, label, scene=0):
 def test_cluster_constraints():
     pts = np.array([[0, 0, 0], [0.02, 0, 0], [0.04, 0, 0], [0.5, 0, 0]], dtype=float)
     views = [_view(0, 0, "apple"), _view(1, 0, "apple"), _view(1, 0, "apple"), _view(1, 1, "apple")]
-    groups = sorted(sorted(g) for g in _cluster(pts, views, gate=0.1, strict=True))
+    groups = sorted(sorted(g) for g in cluster_views(pts, views, gate=0.1, strict=True))
     # view 2 cannot join view 1's landmark (same camera segment); view 3 is far away
     assert groups == [[0, 1], [2], [3]]
     views = [_view(0, 0, "apple"), _view(1, 0, "orange"), _view(1, 1, "apple"), _view(0, 1, "x")]
-    strict = sorted(sorted(g) for g in _cluster(pts[:3], views[:3], 0.1, True))
+    strict = sorted(sorted(g) for g in cluster_views(pts[:3], views[:3], 0.1, True))
     assert strict == [[0, 2], [1]]
-    ignore = sorted(sorted(g) for g in _cluster(pts[:3], views[:3], 0.1, False))
+    ignore = sorted(sorted(g) for g in cluster_views(pts[:3], views[:3], 0.1, False))
     assert ignore == [[0, 1, 2]]  # different segments of camera 1 may see the same object

@@ -14,13 +14,11 @@ recognition), ``decoder`` (deserialising with missing definitions filled in), ``
 (bag_info, read_bag) and ``writer`` (BagWriter).
 """
 
-# The `X as X` imports keep names outside __all__ that fg_calib.bags had as one module
-# (tests/test_bags.py checks bags._stamp).
+# The `X as X` imports keep names outside __all__ that fg_calib.bags had as one module.
 from fg_calib.bags.msgtypes import TF_STATIC_TOPIC as TF_STATIC_TOPIC
 from fg_calib.bags.msgtypes import TF_TOPIC as TF_TOPIC
 from fg_calib.bags.msgtypes import DetectionKind as DetectionKind
 from fg_calib.bags.msgtypes import is_detection_type
-from fg_calib.bags.reader import _stamp as _stamp
 from fg_calib.bags.reader import bag_info, read_bag
 from fg_calib.bags.records import (
     BagError,

@@ -9,12 +9,12 @@ from rosbags.interfaces import Nodetype
 from rosbags.typesys.store import Typestore
 
 from fg_calib.bags.msgtypes import (
-    _base_store,
-    _fields,
-    _register_msgs,
-    _shared_base_store,
-    _sub,
-    _thesis_msgs,
+    base_store,
+    fields_of,
+    register_msgs,
+    shared_base_store,
+    sub_type,
+    thesis_msgs,
 )
 
 
@@ -27,9 +27,9 @@ def _dependencies(store: Typestore, typename: str) -> set[str]:
         if name in seen or name not in store.fielddefs:
             continue
         seen.add(name)
-        for desc in _fields(store, name).values():
+        for desc in fields_of(store, name).values():
             inner = desc[1][0] if desc[0] in (Nodetype.ARRAY, Nodetype.SEQUENCE) else desc
-            if (sub := _sub(inner)) is not None:
+            if (sub := sub_type(inner)) is not None:
                 todo.append(sub)
     return seen
 
@@ -61,7 +61,7 @@ def _shared_store(reader: AnyReader) -> Typestore:
     return store
 
 
-class _Decoder:
+class Decoder:
     """Deserialises raw messages, filling in types the bag does not define.
 
     A bag that stores definitions for some types only (or none: rosbag2 sqlite3 before Iron)
@@ -74,7 +74,7 @@ class _Decoder:
         self.is2 = bool(reader.is2)
         self.store: Typestore = _shared_store(reader)
         self.alternates: dict[str, list[Typestore]] = {}
-        base = _shared_base_store(not self.is2)
+        base = shared_base_store(not self.is2)
         for msgtype in sorted(msgtypes - self.store.fielddefs.keys()):
             if msgtype in base.fielddefs:
                 _adopt(self.store, base, msgtype)
@@ -85,8 +85,8 @@ class _Decoder:
         package = msgtype.split("/")[0]
         variants = []
         for header in (True, False):
-            store = _base_store(not self.is2)
-            _register_msgs(store, _thesis_msgs(package, header))
+            store = base_store(not self.is2)
+            register_msgs(store, thesis_msgs(package, header))
             variants.append(store)
         _adopt(self.store, variants[0], msgtype)
         self.alternates[msgtype] = variants

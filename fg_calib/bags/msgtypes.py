@@ -35,10 +35,11 @@ _VISION_MSGS = {
     "vision_msgs/msg/ObjectHypothesis": "string class_id\nfloat64 score",
     "vision_msgs/msg/BoundingBox3D": "geometry_msgs/Pose center\ngeometry_msgs/Vector3 size",
 }
-_VISION_ARRAY = "vision_msgs/msg/Detection3DArray"
+VISION_ARRAY = "vision_msgs/msg/Detection3DArray"
 
 
-def _thesis_msgs(package: str, header: bool) -> dict[str, str]:
+def thesis_msgs(package: str, header: bool) -> dict[str, str]:
+    """Definitions of the thesis's detection messages in ``package`` (with or without a header)."""
     array = ("std_msgs/Header header\n" if header else "") + "DetectedObject[] objects"
     return {
         f"{package}/msg/DetectedObjectArray": array,
@@ -52,38 +53,40 @@ def _parsed_msg(text: str, name: str) -> Any:
     return get_types_from_msg(text, name)
 
 
-def _register_msgs(store: Typestore, msgs: Mapping[str, str]) -> None:
+def register_msgs(store: Typestore, msgs: Mapping[str, str]) -> None:
+    """Add message definitions ({type name: .msg text}) to ``store``."""
     types: dict[str, Any] = {}
     for name, text in msgs.items():
         types.update(_parsed_msg(text, name))
     store.register(types)
 
 
-def _base_store(ros1: bool) -> Typestore:
+def base_store(ros1: bool) -> Typestore:
     """A new builtin typestore plus the types fg_calib reads or writes that it lacks (to extend)."""
     store = get_typestore(_ROS1_STORE if ros1 else _ROS2_STORE)
     if ros1:
-        _register_msgs(store, _TF2_MSGS)
-    _register_msgs(store, _VISION_MSGS)
+        register_msgs(store, _TF2_MSGS)
+    register_msgs(store, _VISION_MSGS)
     return store
 
 
 @functools.lru_cache(maxsize=2)
-def _shared_base_store(ros1: bool) -> Typestore:
-    """One ``_base_store`` per ROS version to read from, never to register into: registering generates
+def shared_base_store(ros1: bool) -> Typestore:
+    """One ``base_store`` per ROS version to read from, never to register into: registering generates
     and executes Python code (~20 ms), which every bag would otherwise pay twice."""
-    return _base_store(ros1)
+    return base_store(ros1)
 
 
 FieldDesc = tuple[Any, Any]
 
 
-def _fields(store: Typestore, typename: str) -> dict[str, FieldDesc]:
+def fields_of(store: Typestore, typename: str) -> dict[str, FieldDesc]:
+    """A message type's fields by name ({} for a type the store does not know)."""
     fielddefs = store.fielddefs.get(typename)
     return {} if fielddefs is None else dict(fielddefs[1])
 
 
-def _sub(desc: FieldDesc | None) -> str | None:
+def sub_type(desc: FieldDesc | None) -> str | None:
     """Type name of a nested message field."""
     if desc is not None and desc[0] == Nodetype.NAME:
         return str(desc[1])
@@ -93,7 +96,7 @@ def _sub(desc: FieldDesc | None) -> str | None:
 def _seq_of(desc: FieldDesc | None) -> str | None:
     """Element type name of a sequence-of-messages field."""
     if desc is not None and desc[0] == Nodetype.SEQUENCE:
-        return _sub(desc[1][0])
+        return sub_type(desc[1][0])
     return None
 
 
@@ -110,20 +113,20 @@ def _is_float_vector(desc: FieldDesc | None) -> bool:
 
 
 def _has_header(store: Typestore, desc: FieldDesc | None) -> bool:
-    sub = _sub(desc)
-    return sub is not None and {"stamp", "frame_id"} <= _fields(store, sub).keys()
+    sub = sub_type(desc)
+    return sub is not None and {"stamp", "frame_id"} <= fields_of(store, sub).keys()
 
 
 def _is_thesis(store: Typestore, msgtype: str) -> bool:
-    top = _fields(store, msgtype)
-    obj = _fields(store, _seq_of(top.get("objects")) or "")
+    top = fields_of(store, msgtype)
+    obj = fields_of(store, _seq_of(top.get("objects")) or "")
     header_ok = "header" not in top or _has_header(store, top["header"])
     return header_ok and _is_base(obj.get("label"), "string") and _is_float_vector(obj.get("pos"))
 
 
 def _hypothesis_style(store: Typestore, result_type: str) -> Literal["4.x", "old"] | None:
-    result = _fields(store, result_type)
-    hyp = _fields(store, _sub(result.get("hypothesis")) or "")
+    result = fields_of(store, result_type)
+    hyp = fields_of(store, sub_type(result.get("hypothesis")) or "")
     if _is_base(hyp.get("class_id"), "string") and _is_base(hyp.get("score"), "float64"):
         return "4.x"
     # vision_msgs before 4.0 (ROS1 noetic, ROS2 foxy) kept id/score on the result itself.
@@ -133,10 +136,10 @@ def _hypothesis_style(store: Typestore, result_type: str) -> Literal["4.x", "old
 
 
 def _is_vision(store: Typestore, msgtype: str) -> bool:
-    top = _fields(store, msgtype)
-    det = _fields(store, _seq_of(top.get("detections")) or "")
-    bbox = _fields(store, _sub(det.get("bbox")) or "")
-    center = _fields(store, _sub(bbox.get("center")) or "")
+    top = fields_of(store, msgtype)
+    det = fields_of(store, _seq_of(top.get("detections")) or "")
+    bbox = fields_of(store, sub_type(det.get("bbox")) or "")
+    center = fields_of(store, sub_type(bbox.get("center")) or "")
     result_type = _seq_of(det.get("results"))
     return (
         _has_header(store, top.get("header"))
@@ -155,7 +158,8 @@ def is_detection_type(store: Typestore, msgtype: str) -> DetectionKind | None:
     return None
 
 
-def _is_tf_type(store: Typestore, msgtype: str) -> bool:
-    stamped = _fields(store, _seq_of(_fields(store, msgtype).get("transforms")) or "")
+def is_tf_type(store: Typestore, msgtype: str) -> bool:
+    """Whether ``msgtype`` is shaped like tf2_msgs/TFMessage (transforms[] of stamped transforms)."""
+    stamped = fields_of(store, _seq_of(fields_of(store, msgtype).get("transforms")) or "")
     return {"header", "child_frame_id", "transform"} <= stamped.keys()
 

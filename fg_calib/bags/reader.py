@@ -15,17 +15,17 @@ import yaml
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Connection
 
-from fg_calib.bags.decoder import _Decoder
+from fg_calib.bags.decoder import Decoder
 from fg_calib.bags.msgtypes import (
     TF_STATIC_TOPIC,
     TF_TOPIC,
     DetectionKind,
-    _is_tf_type,
-    _shared_base_store,
     is_detection_type,
+    is_tf_type,
+    shared_base_store,
 )
 from fg_calib.bags.records import (
-    _NS,
+    NS_PER_S,
     BagError,
     BagInfo,
     DetectionArray,
@@ -33,8 +33,8 @@ from fg_calib.bags.records import (
     Record,
     TfEdge,
     TopicInfo,
-    _describe,
-    _transform_matrix,
+    describe_error,
+    transform_matrix,
 )
 
 _Handler = Literal["joint", "tf", "thesis", "vision_msgs"]
@@ -102,12 +102,12 @@ def _open(path: Path) -> Iterator[tuple[AnyReader, Path]]:
     try:
         # The fallback typestore is used only when the bag stores no definitions at all
         # (rosbag2 sqlite3 bags before Iron); otherwise AnyReader parses the bag's own.
-        reader = AnyReader([resolved], default_typestore=_shared_base_store(ros1))
+        reader = AnyReader([resolved], default_typestore=shared_base_store(ros1))
         reader.open()
     except Exception as err:  # rosbags raises many types for unreadable input
         raise BagError(
             f"bag {path}: cannot open it as a {'ROS1' if ros1 else 'ROS2'} bag "
-            f"({_describe(err)}); the file is not a bag or is corrupt: re-record it, repair it "
+            f"({describe_error(err)}); the file is not a bag or is corrupt: re-record it, repair it "
             "(`rosbag reindex` / `ros2 bag reindex` for an interrupted recording), or remove it "
             "from the config"
         ) from err
@@ -135,7 +135,7 @@ def _start_end(reader: AnyReader, count: int) -> tuple[float, float]:
     if count == 0:
         return 0.0, 0.0
     # rosbags reports the end as one nanosecond after the last message (all storages).
-    return int(reader.start_time) / _NS, (int(reader.end_time) - 1) / _NS
+    return int(reader.start_time) / NS_PER_S, (int(reader.end_time) - 1) / NS_PER_S
 
 
 def bag_info(path: Path) -> BagInfo:
@@ -146,7 +146,7 @@ def bag_info(path: Path) -> BagInfo:
             topics = _topic_table(reader)
             start, end = _start_end(reader, count)
         except Exception as err:
-            raise BagError(f"bag {path}: cannot read its index ({_describe(err)})") from err
+            raise BagError(f"bag {path}: cannot read its index ({describe_error(err)})") from err
     return BagInfo(Path(path), _storage_of(resolved), topics, start, end, count)
 
 
@@ -155,14 +155,15 @@ def bag_info(path: Path) -> BagInfo:
 # --------------------------------------------------------------------------------------------
 
 
-def _stamp(header: Any, record_ns: int) -> float:
-    """Header stamp in seconds; the record time when there is no header or it is zero."""
+def header_stamp(header: Any, record_ns: int) -> float:
+    """A message's time (every record's ``t``): its header stamp in seconds; the record time when there is
+    no header or it is zero."""
     if header is None:
-        return record_ns / _NS
+        return record_ns / NS_PER_S
     sec, nsec = int(header.stamp.sec), int(header.stamp.nanosec)
     if sec == 0 and nsec == 0:
-        return record_ns / _NS
-    return sec + nsec / _NS
+        return record_ns / NS_PER_S
+    return sec + nsec / NS_PER_S
 
 
 def _frame(header: Any) -> str | None:
@@ -181,7 +182,7 @@ def _joint_state(msg: Any, record_ns: int, where: str) -> JointState:
             "kinematics needs one position per joint: record the driver's full joint_states "
             "topic or use kinematics.source: tf"
         )
-    return JointState(_stamp(msg.header, record_ns), names, positions)
+    return JointState(header_stamp(msg.header, record_ns), names, positions)
 
 
 def _tf_edges(msg: Any, record_ns: int, static: bool, where: str) -> Iterator[TfEdge]:
@@ -189,13 +190,13 @@ def _tf_edges(msg: Any, record_ns: int, static: bool, where: str) -> Iterator[Tf
         parent = str(ts.header.frame_id).lstrip("/")
         child = str(ts.child_frame_id).lstrip("/")
         try:
-            matrix = _transform_matrix(ts.transform.translation, ts.transform.rotation)
+            matrix = transform_matrix(ts.transform.translation, ts.transform.rotation)
         except ValueError as err:
             raise BagError(
                 f"{where}: transform {parent} -> {child}: {err}; fix the publisher of this "
                 "transform or drop the bag"
             ) from err
-        yield TfEdge(_stamp(ts.header, record_ns), parent, child, matrix, static)
+        yield TfEdge(header_stamp(ts.header, record_ns), parent, child, matrix, static)
 
 
 def _thesis_items(msg: Any) -> tuple[list[str], list[Any], list[float]]:
@@ -238,7 +239,7 @@ def _detection_array(
         if vec.shape != (3,):
             raise BagError(f"{where}: detection {labels[i]!r} has {vec.size} coordinates, not 3")
         positions[i] = vec
-    stamp = _stamp(header, record_ns)
+    stamp = header_stamp(header, record_ns)
     bad = ~np.isfinite(positions).all(axis=1)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
@@ -284,7 +285,7 @@ def _check_type(
 def _plan(
     path: Path,
     reader: AnyReader,
-    decoder: _Decoder,
+    decoder: Decoder,
     joint_topic: str | None,
     tf: bool,
     detection_topics: Sequence[str],
@@ -316,7 +317,7 @@ def _plan(
             )
         for topic in present:
             _check_type(
-                path, topic, by_topic[topic], lambda t: _is_tf_type(store, t),
+                path, topic, by_topic[topic], lambda t: is_tf_type(store, t),
                 "tf2_msgs/TFMessage",
             )
             handler[topic] = "tf"
@@ -363,7 +364,7 @@ def _raw_messages(path: Path, reader: AnyReader, plan: _Plan) -> Iterator[tuple[
             return
         except Exception as err:
             raise BagError(
-                f"bag {path}: reading messages failed ({_describe(err)}); the bag is truncated "
+                f"bag {path}: reading messages failed ({describe_error(err)}); the bag is truncated "
                 "or corrupt: re-record it, or try `rosbag reindex` (ROS1) / `ros2 bag reindex` "
                 "(ROS2)"
             ) from err
@@ -393,19 +394,19 @@ def read_bag(
         wanted = {joint_topic, *detection_topics, *((TF_TOPIC, TF_STATIC_TOPIC) if tf else ())}
         msgtypes = {c.msgtype for c in reader.connections if c.topic in wanted}
         try:
-            decoder = _Decoder(reader, msgtypes)
+            decoder = Decoder(reader, msgtypes)
         except Exception as err:
             raise BagError(f"bag {path}: its message definitions are unusable "
-                           f"({_describe(err)})") from err
+                           f"({describe_error(err)})") from err
         plan = _plan(path, reader, decoder, joint_topic, tf, detection_topics)
         done = 0
         for conn, record_ns, raw in _raw_messages(path, reader, plan):
-            where = f"bag {path}, topic {conn.topic!r}, t={record_ns / _NS:.6f} s"
+            where = f"bag {path}, topic {conn.topic!r}, t={record_ns / NS_PER_S:.6f} s"
             try:
                 msg = decoder(raw, conn.msgtype)
             except Exception as err:
                 raise BagError(
-                    f"{where}: cannot decode {conn.msgtype} ({_describe(err)}); the message "
+                    f"{where}: cannot decode {conn.msgtype} ({describe_error(err)}); the message "
                     "definition does not match the data: record the bag with its message "
                     "definitions (ROS2 Iron or later, or MCAP) or fix the message package"
                 ) from err

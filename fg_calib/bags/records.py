@@ -9,14 +9,15 @@ from typing import Any
 
 import numpy as np
 
-_NS = 1_000_000_000  # nanoseconds per second: record times are integer ns
+NS_PER_S = 1_000_000_000  # nanoseconds per second: record times are integer ns
 
 
 class BagError(Exception):
     """A bag cannot be read or written; the message names the file/topic and the fix."""
 
 
-def _describe(err: BaseException) -> str:
+def describe_error(err: BaseException) -> str:
+    """A library exception as "Type: text", for BagError messages."""
     text = str(err).strip()
     return f"{type(err).__name__}: {text}" if text else type(err).__name__
 
@@ -119,7 +120,8 @@ def matrix_to_quaternion(rot: np.ndarray) -> tuple[float, float, float, float]:
     return float(qa[0]), float(qa[1]), float(qa[2]), float(qa[3])
 
 
-def _transform_matrix(translation: Any, rotation: Any) -> np.ndarray:
+def transform_matrix(translation: Any, rotation: Any) -> np.ndarray:
+    """4x4 transform of a message's translation (x, y, z) and quaternion rotation (x, y, z, w)."""
     out = np.eye(4, dtype=np.float64)
     out[:3, :3] = quaternion_to_matrix(rotation.x, rotation.y, rotation.z, rotation.w)
     out[:3, 3] = (translation.x, translation.y, translation.z)

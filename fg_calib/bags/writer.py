@@ -17,15 +17,15 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 
 from fg_calib.bags.msgtypes import (
-    _VISION_ARRAY,
     TF_STATIC_TOPIC,
     TF_TOPIC,
+    VISION_ARRAY,
     DetectionKind,
-    _base_store,
-    _register_msgs,
-    _thesis_msgs,
+    base_store,
+    register_msgs,
+    thesis_msgs,
 )
-from fg_calib.bags.records import _NS, BagError, _describe, matrix_to_quaternion
+from fg_calib.bags.records import NS_PER_S, BagError, describe_error, matrix_to_quaternion
 
 Storage = Literal["ros1", "sqlite3", "mcap"]
 # rosbag2 metadata version 8 (Iron/Jazzy) is the newest one that ROS distributions before Kilted
@@ -38,10 +38,10 @@ def _split_ns(stamp: float) -> tuple[int, int, int]:
     if not math.isfinite(stamp) or stamp < 0.0:
         raise ValueError(f"stamp {stamp!r} must be a finite non-negative time in seconds")
     sec = math.floor(stamp)
-    nsec = round((stamp - sec) * _NS)
-    if nsec >= _NS:
-        sec, nsec = sec + 1, nsec - _NS
-    return sec, nsec, sec * _NS + nsec
+    nsec = round((stamp - sec) * NS_PER_S)
+    if nsec >= NS_PER_S:
+        sec, nsec = sec + 1, nsec - NS_PER_S
+    return sec, nsec, sec * NS_PER_S + nsec
 
 
 class BagWriter:
@@ -75,8 +75,8 @@ class BagWriter:
             raise ValueError(f"{self.path}: a ROS1 bag path must end in .bag, a ROS2 bag "
                              "directory must not")
         self._ros1 = storage == "ros1"
-        self.store = _base_store(self._ros1)
-        _register_msgs(self.store, _thesis_msgs(thesis_package, thesis_header))
+        self.store = base_store(self._ros1)
+        register_msgs(self.store, thesis_msgs(thesis_package, thesis_header))
         self._thesis_type = f"{thesis_package}/msg/DetectedObjectArray"
         self._writer: Writer1 | Writer2 | None = None
         self._staging: Path | None = None
@@ -112,7 +112,7 @@ class BagWriter:
             self._writer.open()
         except Exception as err:
             self._discard()
-            raise BagError(f"bag {self.path}: cannot create it ({_describe(err)}); check that "
+            raise BagError(f"bag {self.path}: cannot create it ({describe_error(err)}); check that "
                            "the output directory is writable") from err
 
     def close(self) -> None:
@@ -123,7 +123,7 @@ class BagWriter:
             writer.close()
             (self._staging / self.path.name).rename(self.path)
         except Exception as err:
-            raise BagError(f"bag {self.path}: writing it failed ({_describe(err)})") from err
+            raise BagError(f"bag {self.path}: writing it failed ({describe_error(err)})") from err
         finally:
             self._discard()
 
@@ -170,7 +170,7 @@ class BagWriter:
             raise
         except Exception as err:
             raise BagError(f"bag {self.path}, topic {topic!r}: cannot write {msgtype} "
-                           f"({_describe(err)})") from err
+                           f"({describe_error(err)})") from err
 
     def _msg(self, typename: str, **fields: Any) -> Any:
         return self.store.types[typename](**fields)
@@ -250,7 +250,7 @@ class BagWriter:
             msgtype = self._thesis_type
             msg = self._thesis_array(topic, sec, nsec, frame, labels, pos)
         else:
-            msgtype = _VISION_ARRAY
+            msgtype = VISION_ARRAY
             msg = self._vision_array(topic, sec, nsec, frame, labels, pos, sc)
         self._write(topic, msgtype, msg, ns)
 
@@ -286,4 +286,4 @@ class BagWriter:
                              size=self._msg("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.0))
             detections.append(self._msg("vision_msgs/msg/Detection3D", header=header,
                                         results=[result], bbox=bbox, id=""))
-        return self._msg(_VISION_ARRAY, header=header, detections=detections)
+        return self._msg(VISION_ARRAY, header=header, detections=detections)

@@ -89,8 +89,10 @@ def _angle_matrix(term: ChainTerm, d: float, k: np.ndarray, k2: np.ndarray) -> n
     return out
 
 
-def _evaluate(model: ChainModel, parts: Sequence[np.ndarray | float],
-              angle: Callable[[ChainTerm, float, np.ndarray, np.ndarray], np.ndarray]) -> ChainEval:
+def evaluate_chain(model: ChainModel, parts: Sequence[np.ndarray | float],
+                   angle: Callable[[ChainTerm, float, np.ndarray, np.ndarray], np.ndarray]) -> ChainEval:
+    """The chain product and what the Jacobians need, from the variables' values ``parts``; ``angle``
+    turns an angle offset into its 4x4 (ChainCache passes its memo). The one place a chain is evaluated."""
     t = model.fixed[0]
     prefixes = []
     axes = np.zeros((len(model.terms), 3))
@@ -109,7 +111,7 @@ def _evaluate(model: ChainModel, parts: Sequence[np.ndarray | float],
 def chain_eval(model: ChainModel, values: gtsam.Values, cache: ChainCache | None = None) -> ChainEval:
     if cache is not None:
         return cache.evaluate(model, values)
-    return _evaluate(model, _read_parts(model, values), _angle_matrix)
+    return evaluate_chain(model, _read_parts(model, values), _angle_matrix)
 
 
 def chain_pose(model: ChainModel, values: gtsam.Values,
@@ -146,7 +148,7 @@ class ChainCache:
         hit = self._chains.get(id(model))
         if hit is not None and hit[0] is model and hit[1] == stamp:
             return hit[2]
-        ev = _evaluate(model, parts, self._angle)
+        ev = evaluate_chain(model, parts, self._angle)
         self._chains[id(model)] = (model, stamp, ev)
         return ev
 
