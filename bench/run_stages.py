@@ -90,7 +90,7 @@ def _read_memory(config: str) -> None:
 
     from fg_calib import config as config_mod
     from fg_calib.bags import bag_info
-    from fg_calib.observations import _DetectionBuffer, camera_chains, load_dataset
+    from fg_calib.observations import DetectionBuffer, camera_chains, load_dataset
     from fg_calib.robot import KinematicTree
 
     cfg = config_mod.load(Path(config))
@@ -113,7 +113,7 @@ def _read_memory(config: str) -> None:
 
     n = 100_000
     z = [0.1, 0.2, 0.3]
-    buffer = _DetectionBuffer()
+    buffer = DetectionBuffer()
     per_det = allocated(lambda: [buffer.add(i % 2, float(i), "apple", z) for i in range(n)] and buffer) / n
     per_det_tuple = allocated(lambda: [(i % 2, float(i), "apple", np.array(z)) for i in range(n)]) / n
     per_sample = allocated(lambda: array("d", [float(i) for i in range(2 * n)])) / n

@@ -130,7 +130,7 @@ def _joint_samples(joints: Sequence[str]) -> JointSamples:
     return {j: array("d") for j in joints}
 
 
-class _DetectionBuffer:
+class DetectionBuffer:
     """Detected objects of one bag as flat columns; ``columns()`` sorts them by (stamp, camera)."""
 
     def __init__(self) -> None:
@@ -183,14 +183,14 @@ def read_joint_tracks(path: Path, cfg: Config, tree: KinematicTree, joints: Sequ
 def read_bag_detections(path: Path, bag_index: int, cfg: Config, tree: KinematicTree,
                         cams: Sequence[CameraChain], dropped: Counter[str],
                         progress: Callable[[int, int], None] | None = None,
-                        ) -> tuple[_DetectionBuffer, JointTracks]:
+                        ) -> tuple[DetectionBuffer, JointTracks]:
     """Stream one bag: its detected objects (camera, stamp, label, z) and the joint tracks."""
     source = cfg.kinematics.source
     needed = sorted({j for c in cams for j in c.joints})
     samples = _joint_samples(needed)
     edge_joint = {(tree.joints[j].parent, tree.joints[j].child): j for j in needed}
     topic_cam = {c.topic: i for i, c in enumerate(cams)}
-    dets = _DetectionBuffer()
+    dets = DetectionBuffer()
     records = read_bag(path, joint_topic=cfg.kinematics.topic if source == "joint_states" else None,
                        tf=source == "tf", detection_topics=list(topic_cam), progress=progress)
     for rec in records:

@@ -333,6 +333,10 @@ def test_bad_inputs_exit_2_with_one_error_line(world, tmp_path, capsys):
     cfg = _config(b, "drop_in", robot={"urdf": str(out_a / "calibrated.urdf")})
     _fails(capsys, ["recalibrate", str(cfg), "--from", str(out_a), "--free", "chest_camera_joint", "--out", str(out)],
            "applied twice")
+    # nothing associates under the earlier calibration: the run's message (pipeline.prepare), saying so
+    cfg = _config(b, "no_gate", association={"gate": 1e-6})
+    _fails(capsys, ["recalibrate", str(cfg), "--from", str(out_a), "--free", "chest_camera_joint", "--out", str(out)],
+           "no object was seen by two cameras", "under the earlier calibration", "association.gate")
     assert not out.exists()
     assert not list(tmp_path.glob(".never*"))
 
