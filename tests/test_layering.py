@@ -20,10 +20,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "fg_calib"
 
-# each entry a stage; alternatives name the same stage (diagnose.py is being renamed to inspect.py)
+# each entry a stage; alternatives name the same stage (diagnose.py is being renamed to inspect.py);
+# errors.py (the one error hierarchy, every layer's base) comes first
 ORDER: list[tuple[str, ...]] = [
-    ("se3",), ("config",), ("robot",), ("bags",), ("observations",), ("association",), ("graph",), ("solve",),
-    ("analysis",), ("results",), ("export",), ("calibration_file",), ("report",), ("result_folder",),
+    ("errors",), ("se3",), ("config",), ("robot",), ("bags",), ("observations",), ("association",), ("graph",),
+    ("solve",), ("analysis",), ("results",), ("export",), ("calibration_file",), ("report",), ("result_folder",),
     ("pipeline",), ("diagnose", "inspect"), ("recalibrate",), ("incremental",), ("baseline",), ("sim",),
     ("experiment",), ("console",), ("cli",),
 ]
