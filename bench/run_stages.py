@@ -42,7 +42,7 @@ def _scaled_scenario(dst: Path, scenes: int, duration: float) -> Path:
 def _child(config: str) -> None:
     """Run the stages in this (fresh) process and print one JSON line."""
     from fg_calib import config as config_mod
-    from fg_calib import pipeline
+    from fg_calib import pipeline, result_folder
 
     t0 = time.perf_counter()
     cfg = config_mod.load(Path(config))
@@ -50,7 +50,7 @@ def _child(config: str) -> None:
     run = pipeline.calibrate(prep)
     t1 = time.perf_counter()
     out = Path(tempfile.mkdtemp()) / "out"
-    pipeline.write_result(run, out, report=False)
+    result_folder.write_result(run, out, report=False)
     t2 = time.perf_counter()
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB -> MiB (Linux)
     print(json.dumps({
@@ -90,7 +90,7 @@ def _read_memory(config: str) -> None:
 
     from fg_calib import config as config_mod
     from fg_calib.bags import bag_info
-    from fg_calib.observations import _DetectionBuffer, camera_chains, load_dataset
+    from fg_calib.observations import DetectionBuffer, camera_chains, load_dataset
     from fg_calib.robot import KinematicTree
 
     cfg = config_mod.load(Path(config))
@@ -113,7 +113,7 @@ def _read_memory(config: str) -> None:
 
     n = 100_000
     z = [0.1, 0.2, 0.3]
-    buffer = _DetectionBuffer()
+    buffer = DetectionBuffer()
     per_det = allocated(lambda: [buffer.add(i % 2, float(i), "apple", z) for i in range(n)] and buffer) / n
     per_det_tuple = allocated(lambda: [(i % 2, float(i), "apple", np.array(z)) for i in range(n)]) / n
     per_sample = allocated(lambda: array("d", [float(i) for i in range(2 * n)])) / n
