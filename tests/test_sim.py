@@ -13,7 +13,8 @@ import yourdfpy
 from fg_calib import config, se3
 from fg_calib.bags import DetectionArray, JointState, TfEdge, read_bag
 from fg_calib.observations import split_scenes
-from fg_calib.sim import CameraSpec, SimError, _in_view, _point_in_view, load_scenario, simulate
+from fg_calib.sim import CameraSpec, SimError, load_scenario, simulate
+from fg_calib.sim.plan import in_view, point_in_view
 from tests.helpers import observable_vs_truth
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -381,10 +382,10 @@ def test_field_of_view_conventions(forward):
     up = np.array([0, 0, 1.0]) if forward == "x" else np.array([0, 1.0, 0])
     pts = np.array([axis, -axis, 0.1 * axis, 3 * axis, axis + 0.6 * side, axis + 0.7 * side,
                     axis + 0.3 * up, axis + 0.35 * up])
-    assert _in_view(cam, pts).tolist() == [True, False, False, False, True, False, True, False]
+    assert in_view(cam, pts).tolist() == [True, False, False, False, True, False, True, False]
     rng = np.random.default_rng(0)
-    fp = np.array([_point_in_view(cam, *rng.random(3)) for _ in range(500)])
-    assert _in_view(cam, fp).all()
+    fp = np.array([point_in_view(cam, *rng.random(3)) for _ in range(500)])
+    assert in_view(cam, fp).all()
 
 
 def test_false_positives_lie_in_the_field_of_view(tmp_path):
@@ -398,7 +399,7 @@ def test_false_positives_lie_in_the_field_of_view(tmp_path):
         cam = sc.cameras[TOPICS.index(r.topic)]
         assert len(r.labels) <= 1 and set(r.labels) <= {"apple"}
         if r.labels:
-            assert _in_view(cam, r.positions).all()
+            assert in_view(cam, r.positions).all()
 
 
 # -- camera mounts the URDF lacks ----------------------------------------------------------------

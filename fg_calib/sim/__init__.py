@@ -28,8 +28,6 @@ Modules: :mod:`~fg_calib.sim.scenario` (schema and loader), :mod:`~fg_calib.sim.
 from fg_calib.sim.model import scenario_tree
 from fg_calib.sim.outputs import SimResult, simulate
 from fg_calib.sim.plan import Progress
-from fg_calib.sim.plan import _in_view as _in_view
-from fg_calib.sim.plan import _point_in_view as _point_in_view
 from fg_calib.sim.scenario import (
     CameraNoiseSpec,
     CameraSpec,

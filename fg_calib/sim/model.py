@@ -14,7 +14,7 @@ import numpy as np
 from fg_calib import se3
 from fg_calib.config import AXES, _fail
 from fg_calib.robot import FixedFrame, KinematicTree, Offsets, RobotError, add_fixed_frames
-from fg_calib.sim.scenario import OriginValue, RandomOrigin, Scenario
+from fg_calib.sim.scenario import OriginValue, RandomOrigin, Scenario, TruthEntry
 
 
 def _joint_limits(urdf: Path) -> dict[str, tuple[float, float]]:
@@ -27,13 +27,17 @@ def _joint_limits(urdf: Path) -> dict[str, tuple[float, float]]:
     return out
 
 
-def _close(name: str, pool: Sequence[str]) -> str:
+def did_you_mean(name: str, pool: Sequence[str]) -> str:
+    """A message suffix naming the closest of ``pool`` to a misspelt ``name`` ('' when none is close)."""
     close = difflib.get_close_matches(name, list(pool), n=1)
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 @dataclass
-class _Model:
+class Model:
+    """The scenario's robot: the nominal tree, the drawn true offsets, and what the planner and renderer
+    need of it (actuated joints, limits, camera chains)."""
+
     tree: KinematicTree
     truth: Offsets
     truth_values: dict[tuple[str, str], Any]  # (joint, 'origin'|'angle') -> {x..yaw} | δ, as drawn
@@ -93,30 +97,23 @@ def scenario_tree(sc: Scenario) -> KinematicTree:
     return KinematicTree.from_text(text, sc.robot.urdf, sc.robot.base_frame)
 
 
-def _build_model(sc: Scenario, rng: np.random.Generator) -> _Model:
+def build_model(sc: Scenario, rng: np.random.Generator) -> Model:
+    """Check the scenario's cameras and joints against the URDF and draw the true offsets from ``rng``."""
     tree = scenario_tree(sc)
     for i, cam in enumerate(sc.cameras):
         if cam.frame not in tree.links:
             _fail(f"cameras[{i}].frame", f"the URDF {sc.robot.urdf} has no frame {cam.frame!r}"
-                  f"{_close(cam.frame, sorted(tree.links))}: use a link name of the URDF")
+                  f"{did_you_mean(cam.frame, sorted(tree.links))}: use a link name of the URDF")
         if not _below(tree, cam.frame):
             _fail(f"cameras[{i}].frame", f"frame {cam.frame!r} is not below robot.base_frame "
                                          f"{tree.base_frame!r}: set robot.base_frame to a common ancestor")
     chains = [sorted({tree.position_source(j) for j in tree.chain(c.frame) if j.movable}) for c in sc.cameras]
     moving = sorted(link for link in tree.links if _below(tree, link) and any(j.movable for j in tree.chain(link)))
-    order: list[Any] = []
-    todo = [tree.root]
-    children: dict[str, list[Any]] = {}
-    for joint in tree.joints.values():
-        children.setdefault(joint.parent, []).append(joint)
-    while todo:
-        for joint in children.get(todo.pop(0), []):
-            order.append(joint)
-            todo.append(joint.child)
+    order = _parent_first(tree)
 
     def joint_of(name: str, where: str, movable: bool) -> None:
         if name not in tree.joints:
-            _fail(where, f"the URDF {sc.robot.urdf} has no joint {name!r}{_close(name, sorted(tree.joints))}: "
+            _fail(where, f"the URDF {sc.robot.urdf} has no joint {name!r}{did_you_mean(name, sorted(tree.joints))}: "
                          "use a joint name of the URDF")
         if movable and not tree.joints[name].movable:
             _fail(where, f"joint {name!r} is {tree.joints[name].type}: an angle offset needs a revolute, "
@@ -136,14 +133,7 @@ def _build_model(sc: Scenario, rng: np.random.Generator) -> _Model:
             if (j, entry.offset) in values:
                 _fail(where, f"joint {j!r} has two true {entry.offset} offsets: give one entry per joint and kind")
             if entry.offset == "origin":
-                if isinstance(entry.value, OriginValue):
-                    v = [getattr(entry.value, a) for a in AXES]
-                else:
-                    r = entry.random
-                    assert isinstance(r, RandomOrigin)
-                    draws = rng.uniform(-1.0, 1.0, len(AXES))
-                    v = [float(d) * (r.translation if a in AXES[:3] else r.rotation) if a in r.axes else 0.0
-                         for a, d in zip(AXES, draws)]
+                v = _true_origin(entry, rng)
                 origin[j] = se3.xyz_rpy_to_matrix(np.array(v[:3]), np.array(v[3:]))
                 values[(j, "origin")] = dict(zip(AXES, (float(x) for x in v)))
             else:
@@ -151,5 +141,30 @@ def _build_model(sc: Scenario, rng: np.random.Generator) -> _Model:
                 d = float(entry.value[k]) if isinstance(entry.value, tuple) else float(rng.uniform(-1.0, 1.0)) * scale
                 angle[j] = d
                 values[(j, "angle")] = d
-    return _Model(tree, Offsets(origin, angle), values, tree.actuated, _joint_limits(sc.robot.urdf), chains,
+    return Model(tree, Offsets(origin, angle), values, tree.actuated, _joint_limits(sc.robot.urdf), chains,
                   moving, order)
+
+
+def _parent_first(tree: KinematicTree) -> list[Any]:
+    """The joints in breadth-first order from the root, so each link's pose follows from its parent's."""
+    order: list[Any] = []
+    todo = [tree.root]
+    children: dict[str, list[Any]] = {}
+    for joint in tree.joints.values():
+        children.setdefault(joint.parent, []).append(joint)
+    while todo:
+        for joint in children.get(todo.pop(0), []):
+            order.append(joint)
+            todo.append(joint.child)
+    return order
+
+
+def _true_origin(entry: TruthEntry, rng: np.random.Generator) -> list[float]:
+    """The true origin offset (x, y, z, roll, pitch, yaw) of a truth entry: given, or drawn from ``rng``."""
+    if isinstance(entry.value, OriginValue):
+        return [getattr(entry.value, a) for a in AXES]
+    r = entry.random
+    assert isinstance(r, RandomOrigin)
+    draws = rng.uniform(-1.0, 1.0, len(AXES))
+    return [float(d) * (r.translation if a in AXES[:3] else r.rotation) if a in r.axes else 0.0
+            for a, d in zip(AXES, draws)]

@@ -15,9 +15,9 @@ import yaml
 from fg_calib.bags import BagError, BagWriter
 from fg_calib.config import AXES, ConfigError
 from fg_calib.config import load as load_config
-from fg_calib.sim.model import _build_model, _Model
-from fg_calib.sim.plan import Progress, _plan_scenes, _Scene, _schedule
-from fg_calib.sim.render import _Counts, _render
+from fg_calib.sim.model import Model, build_model
+from fg_calib.sim.plan import Progress, Scene, plan_scenes, schedule
+from fg_calib.sim.render import Counts, render_scenes
 from fg_calib.sim.scenario import Scenario, SimError, StereoSpec, load_scenario
 
 
@@ -42,12 +42,12 @@ class SimResult:
                 f"detections {dets}; {self.messages} messages, {self.size / 1e6:.2f} MB")
 
 
-def _bag_name(sc: Scenario, scene: _Scene | None) -> str:
+def _bag_name(sc: Scenario, scene: Scene | None) -> str:
     stem = "all" if scene is None else f"scene_{scene.index:03d}"
     return f"scenes/{stem}.bag" if sc.output.storage == "ros1" else f"scenes/{stem}"
 
 
-def _truth_yaml(sc: Scenario, model: _Model, scenes: list[_Scene], bag_of: list[str]) -> dict[str, Any]:
+def _truth_yaml(sc: Scenario, model: Model, scenes: list[Scene], bag_of: list[str]) -> dict[str, Any]:
     pairs: list[tuple[str, str]] = [(j, p.offset) for p in sc.calibrate for j in p.joints]
     calibrated = set(pairs)
     pairs += [key for key in model.truth_values if key not in calibrated]
@@ -104,7 +104,7 @@ def _config_noise(st: StereoSpec, view_sigma: float) -> dict[str, float]:
             "view_sigma": view_sigma}
 
 
-def _config_yaml(sc: Scenario, model: _Model, scenes: list[_Scene]) -> dict[str, Any]:
+def _config_yaml(sc: Scenario, model: Model, scenes: list[Scene]) -> dict[str, Any]:
     gap = sc.output.scene_gap
     if sc.output.bags == "single":
         bags = [{"path": _bag_name(sc, None), "scene_gap": gap}]
@@ -156,6 +156,51 @@ def _check_out(out: Path, source: Path) -> None:
                        "--out (or output.dir in the scenario) or delete it; outputs are never overwritten")
 
 
+def _write_bags(sc: Scenario, model: Model, scenes: list[Scene], tmp: Path,
+                progress: Progress | None) -> tuple[list[str], list[str], Counts]:
+    """Render the scenes into ``tmp``'s bags: (bag names, bag of each scene, what was written)."""
+    counts = Counts({c.name: 0 for c in sc.cameras}, {c.name: 0 for c in sc.cameras})
+    batches = [[x] for x in scenes] if sc.output.bags == "per_scene" else [scenes]
+    bags: list[str] = []
+    bag_of: list[str] = []
+    done = 0
+    for batch in batches:
+        name = _bag_name(sc, batch[0] if sc.output.bags == "per_scene" else None)
+        bags.append(name)
+        bag_of += [name] * len(batch)
+        with BagWriter(tmp / name, sc.output.storage, sc.output.detection_msg,
+                       sc.output.thesis_package, sc.output.header) as writer:
+            render_scenes(sc, model, batch, writer, counts)
+        done += len(batch)
+        if progress is not None:
+            progress("write", done, len(scenes))
+    return bags, bag_of, counts
+
+
+def _write_truth_and_config(sc: Scenario, model: Model, scenes: list[Scene], bag_of: list[str], tmp: Path,
+                            scenario_path: Path) -> None:
+    """nominal.urdf, truth.urdf, truth.yaml and config.yaml into ``tmp``; the config is loaded back as a check."""
+    assert model.tree.source is not None
+    (tmp / "nominal.urdf").write_bytes(model.tree.source)  # the scenario's URDF (+ camera mounts)
+    (tmp / "truth.urdf").write_bytes(model.tree.calibrated_urdf(
+        model.truth, comment=" fg_calib simulate: the REAL robot of this dataset = the nominal URDF with the "
+                             "true offsets of truth.yaml (angle offsets baked into the origins); drive it "
+                             "with the reported /joint_states "))
+    src = scenario_path.name
+    _dump(tmp / "truth.yaml", _truth_yaml(sc, model, scenes, bag_of),
+          f"Ground truth written by `fgcalib simulate {src}` (seed {sc.seed}).\n"
+          "parameters: the real robot's errors vs nominal.urdf, in the calibration's parameterisation\n"
+          "(origin: origin <- origin * Pose3(x, y, z, rpy); angle: real angle = reported + estimate).\n"
+          "scenes: object centres in the base frame (m); poses: the TRUE arm configuration of each hold.")
+    _dump(tmp / "config.yaml", _config_yaml(sc, model, scenes),
+          f"Calibration config written by `fgcalib simulate {src}` (seed {sc.seed}); truth in truth.yaml.\n"
+          "Run: fgcalib run config.yaml")
+    try:
+        load_config(tmp / "config.yaml")
+    except ConfigError as err:  # cannot happen for a checked scenario; keep the message clear anyway
+        raise SimError(f"{scenario_path}: calibrate: the generated config.yaml is invalid: {err}") from None
+
+
 def simulate(scenario_path: Path, out: Path | None = None, progress: Progress | None = None) -> SimResult:
     """Write bags, ground truth and a calibration config for a scenario into a new folder (atomically).
 
@@ -169,11 +214,11 @@ def simulate(scenario_path: Path, out: Path | None = None, progress: Progress | 
     _check_out(out, scenario_path)
     rng = np.random.default_rng(sc.seed)
     try:
-        model = _build_model(sc, rng)
-        scenes = _plan_scenes(sc, model, rng, progress)
+        model = build_model(sc, rng)
+        scenes = plan_scenes(sc, model, rng, progress)
     except ConfigError as err:
         raise SimError(f"{scenario_path}: {err}") from None
-    _schedule(sc, scenes)
+    schedule(sc, scenes)
 
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -183,40 +228,8 @@ def simulate(scenario_path: Path, out: Path | None = None, progress: Progress | 
                        "--out (or output.dir in the scenario)") from err
     try:
         os.chmod(tmp, 0o755)
-        counts = _Counts({c.name: 0 for c in sc.cameras}, {c.name: 0 for c in sc.cameras})
-        batches = [[x] for x in scenes] if sc.output.bags == "per_scene" else [scenes]
-        bags: list[str] = []
-        bag_of: list[str] = []
-        done = 0
-        for batch in batches:
-            name = _bag_name(sc, batch[0] if sc.output.bags == "per_scene" else None)
-            bags.append(name)
-            bag_of += [name] * len(batch)
-            with BagWriter(tmp / name, sc.output.storage, sc.output.detection_msg,
-                           sc.output.thesis_package, sc.output.header) as writer:
-                _render(sc, model, batch, writer, counts)
-            done += len(batch)
-            if progress is not None:
-                progress("write", done, len(scenes))
-        assert model.tree.source is not None
-        (tmp / "nominal.urdf").write_bytes(model.tree.source)  # the scenario's URDF (+ camera mounts)
-        (tmp / "truth.urdf").write_bytes(model.tree.calibrated_urdf(
-            model.truth, comment=" fg_calib simulate: the REAL robot of this dataset = the nominal URDF with the "
-                                 "true offsets of truth.yaml (angle offsets baked into the origins); drive it "
-                                 "with the reported /joint_states "))
-        src = scenario_path.name
-        _dump(tmp / "truth.yaml", _truth_yaml(sc, model, scenes, bag_of),
-              f"Ground truth written by `fgcalib simulate {src}` (seed {sc.seed}).\n"
-              "parameters: the real robot's errors vs nominal.urdf, in the calibration's parameterisation\n"
-              "(origin: origin <- origin * Pose3(x, y, z, rpy); angle: real angle = reported + estimate).\n"
-              "scenes: object centres in the base frame (m); poses: the TRUE arm configuration of each hold.")
-        _dump(tmp / "config.yaml", _config_yaml(sc, model, scenes),
-              f"Calibration config written by `fgcalib simulate {src}` (seed {sc.seed}); truth in truth.yaml.\n"
-              "Run: fgcalib run config.yaml")
-        try:
-            load_config(tmp / "config.yaml")
-        except ConfigError as err:  # cannot happen for a checked scenario; keep the message clear anyway
-            raise SimError(f"{scenario_path}: calibrate: the generated config.yaml is invalid: {err}") from None
+        bags, bag_of, counts = _write_bags(sc, model, scenes, tmp, progress)
+        _write_truth_and_config(sc, model, scenes, bag_of, tmp, scenario_path)
         _check_out(out, scenario_path)
         if out.exists():
             out.rmdir()

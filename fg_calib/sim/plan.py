@@ -10,8 +10,8 @@ import numpy as np
 
 from fg_calib import se3
 from fg_calib.config import ConfigError, _fail
-from fg_calib.sim.model import _close, _Model
-from fg_calib.sim.scenario import CameraSpec, Pose, Scenario
+from fg_calib.sim.model import Model, did_you_mean
+from fg_calib.sim.scenario import CameraSpec, GroupSpec, Pose, Scenario
 
 Progress = Callable[[str, int, int], None]
 
@@ -22,18 +22,22 @@ _LAYOUT_TRIES = 10
 
 
 @dataclass
-class _Object:
+class Object:
+    """One object on the table of a scene."""
+
     label: str
     radius: float
     centre: np.ndarray  # base frame
 
 
 @dataclass
-class _Scene:
+class Scene:
+    """One planned scene: its objects, the true arm poses and (after :func:`schedule`) its time line."""
+
     index: int
     group: str | None
     where: str  # key path of the scene in the scenario (for messages)
-    objects: list[_Object]
+    objects: list[Object]
     poses: list[dict[str, float]]  # true arm configurations (actuated joints)
     start: float = 0.0
     holds: list[tuple[float, float]] = field(default_factory=list)
@@ -43,23 +47,23 @@ class _Scene:
         return self.holds[-1][1]
 
 
-def _resolve_pose(sc: Scenario, model: _Model, pose: Pose, where: str) -> dict[str, float]:
+def _resolve_pose(sc: Scenario, model: Model, pose: Pose, where: str) -> dict[str, float]:
     if isinstance(pose, str):
         if pose not in sc.poses:
-            _fail(where, f"no pose named {pose!r} in poses:{_close(pose, sorted(sc.poses))}"
+            _fail(where, f"no pose named {pose!r} in poses:{did_you_mean(pose, sorted(sc.poses))}"
                          + (f" (known: {', '.join(sorted(sc.poses))})" if sc.poses else ""))
         where, pose = f"poses.{pose}", sc.poses[pose]
     q = {j: 0.0 for j in model.actuated}
     for j, v in pose.items():
         if j not in q:
-            hint = _close(j, model.actuated)
+            hint = did_you_mean(j, model.actuated)
             _fail(f"{where}.{j}", f"{j!r} is not an actuated joint of the URDF{hint} "
                                   f"(actuated: {', '.join(model.actuated)})")
         q[j] = float(v)
     return q
 
 
-def _limit_violation(model: _Model, q: Mapping[str, float]) -> str | None:
+def _limit_violation(model: Model, q: Mapping[str, float]) -> str | None:
     for j in model.actuated:
         lo, hi = model.limits.get(j, (-math.inf, math.inf))
         if not lo <= q[j] <= hi:
@@ -67,7 +71,7 @@ def _limit_violation(model: _Model, q: Mapping[str, float]) -> str | None:
     return None
 
 
-def _clearance_violation(sc: Scenario, model: _Model, poses: Mapping[str, np.ndarray]) -> str | None:
+def _clearance_violation(sc: Scenario, model: Model, poses: Mapping[str, np.ndarray]) -> str | None:
     floor = sc.objects.region.table_height + sc.scenes.clearance
     for f in model.moving_frames:
         z = float(poses[f][2, 3])
@@ -77,7 +81,7 @@ def _clearance_violation(sc: Scenario, model: _Model, poses: Mapping[str, np.nda
     return None
 
 
-def _in_view(cam: CameraSpec, p: np.ndarray) -> np.ndarray:
+def in_view(cam: CameraSpec, p: np.ndarray) -> np.ndarray:
     """Which camera-frame points (n, 3) lie in the camera's field of view and range."""
     p = np.atleast_2d(p)
     if cam.forward == "x":
@@ -90,7 +94,7 @@ def _in_view(cam: CameraSpec, p: np.ndarray) -> np.ndarray:
     return ok & (r >= cam.range[0]) & (r <= cam.range[1])
 
 
-def _point_in_view(cam: CameraSpec, h: float, v: float, r: float) -> np.ndarray:
+def point_in_view(cam: CameraSpec, h: float, v: float, r: float) -> np.ndarray:
     """A camera-frame point inside the field of view and range, from three numbers in [0, 1)."""
     ah, av = (h - 0.5) * cam.fov[0], (v - 0.5) * cam.fov[1]
     d = (np.array([1.0, math.tan(ah), math.tan(av)]) if cam.forward == "x"
@@ -98,9 +102,9 @@ def _point_in_view(cam: CameraSpec, h: float, v: float, r: float) -> np.ndarray:
     return d / np.linalg.norm(d) * (cam.range[0] + r * (cam.range[1] - cam.range[0]))
 
 
-def _place_objects(sc: Scenario, rng: np.random.Generator) -> list[_Object]:
+def _place_objects(sc: Scenario, rng: np.random.Generator) -> list[Object]:
     o = sc.objects
-    out: list[_Object] = []
+    out: list[Object] = []
     for label, cls in o.classes.items():
         lo, hi = (cls.count, cls.count) if isinstance(cls.count, int) else cls.count
         n = int(rng.integers(lo, hi + 1))
@@ -109,7 +113,7 @@ def _place_objects(sc: Scenario, rng: np.random.Generator) -> list[_Object]:
                 (x0, x1), (y0, y1) = o.region.x, o.region.y
                 c = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1), o.region.table_height + cls.radius])
                 if all(np.linalg.norm(c[:2] - other.centre[:2]) >= o.min_separation for other in out):
-                    out.append(_Object(label, cls.radius, c))
+                    out.append(Object(label, cls.radius, c))
                     break
             else:
                 _fail("objects", f"cannot place {len(out) + 1} objects at least min_separation = "
@@ -132,7 +136,7 @@ class _Failure:
             self.stage, self.detail, self.seen = stage, detail, seen
 
 
-def _check_pose(sc: Scenario, model: _Model, q: dict[str, float], objects: list[_Object],
+def _check_pose(sc: Scenario, model: Model, q: dict[str, float], objects: list[Object],
                 fail: _Failure) -> bool:
     bad = _limit_violation(model, q)
     poses = model.true_poses(q)
@@ -141,7 +145,7 @@ def _check_pose(sc: Scenario, model: _Model, q: dict[str, float], objects: list[
         fail.note(0, bad)
         return False
     centres = np.array([o.centre for o in objects]).reshape(-1, 3)
-    seen = [set(np.flatnonzero(_in_view(c, se3.apply(se3.inverse(poses[c.frame]), centres))).tolist())
+    seen = [set(np.flatnonzero(in_view(c, se3.apply(se3.inverse(poses[c.frame]), centres))).tolist())
             for c in sc.cameras]
     counts = [len(x) for x in seen]
     if min(counts) < sc.scenes.min_visible:
@@ -168,34 +172,49 @@ def _visibility_error(sc: Scenario, fail: _Failure, where: str, tried: str, fix:
                        f"(e.g. {fail.detail}); {fix}")
 
 
-def _plan_scenes(sc: Scenario, model: _Model, rng: np.random.Generator,
-                 progress: Progress | None) -> list[_Scene]:
+def plan_scenes(sc: Scenario, model: Model, rng: np.random.Generator,
+                progress: Progress | None) -> list[Scene]:
+    """The scenes of ``scenes:`` (explicit poses, or sampled around the groups' centres), each with an
+    object layout that every camera sees from every pose; ``progress('plan', done, total)`` per scene."""
+    if sc.scenes.explicit is not None:
+        return _explicit_scenes(sc, model, rng, progress)
+    return _sampled_scenes(sc, model, rng, progress)
+
+
+def _explicit_scenes(sc: Scenario, model: Model, rng: np.random.Generator,
+                     progress: Progress | None) -> list[Scene]:
+    """The given poses of each scene, with object layouts drawn until every pose sees enough of them."""
     s = sc.scenes
-    scenes: list[_Scene] = []
-    if s.explicit is not None:
-        for i, spec in enumerate(s.explicit):
-            where = f"scenes.explicit[{i}]"
-            poses = [_resolve_pose(sc, model, p, f"{where}.poses[{k}]") for k, p in enumerate(spec.poses)]
-            for k, q in enumerate(poses):
-                bad = _limit_violation(model, q) or _clearance_violation(sc, model, model.true_poses(q))
-                if bad:
-                    _fail(f"{where}.poses[{k}]", f"{bad}: change the pose")
-            fail = _Failure()
-            for _try in range(s.max_tries):
-                objects = _place_objects(sc, rng)
-                failing = [k for k, q in enumerate(poses) if not _check_pose(sc, model, q, objects, fail)]
-                if not failing:
-                    break
-            else:
-                raise _visibility_error(
-                    sc, fail, f"scene {i} ({where}.poses[{failing[0]}])",
-                    f"scenes.max_tries = {s.max_tries} random object layouts",
-                    "change the pose so that every camera looks at objects.region, or move the region")
-            scenes.append(_Scene(i, spec.group, where, objects, poses))
-            if progress is not None:
-                progress("plan", i + 1, len(s.explicit))
-        return scenes
-    sample = s.sample
+    assert s.explicit is not None
+    scenes: list[Scene] = []
+    for i, spec in enumerate(s.explicit):
+        where = f"scenes.explicit[{i}]"
+        poses = [_resolve_pose(sc, model, p, f"{where}.poses[{k}]") for k, p in enumerate(spec.poses)]
+        for k, q in enumerate(poses):
+            bad = _limit_violation(model, q) or _clearance_violation(sc, model, model.true_poses(q))
+            if bad:
+                _fail(f"{where}.poses[{k}]", f"{bad}: change the pose")
+        fail = _Failure()
+        for _try in range(s.max_tries):
+            objects = _place_objects(sc, rng)
+            failing = [k for k, q in enumerate(poses) if not _check_pose(sc, model, q, objects, fail)]
+            if not failing:
+                break
+        else:
+            raise _visibility_error(
+                sc, fail, f"scene {i} ({where}.poses[{failing[0]}])",
+                f"scenes.max_tries = {s.max_tries} random object layouts",
+                "change the pose so that every camera looks at objects.region, or move the region")
+        scenes.append(Scene(i, spec.group, where, objects, poses))
+        if progress is not None:
+            progress("plan", i + 1, len(s.explicit))
+    return scenes
+
+
+def _sampled_scenes(sc: Scenario, model: Model, rng: np.random.Generator,
+                    progress: Progress | None) -> list[Scene]:
+    """``scenes.sample.count`` scenes, taking the groups in turn."""
+    sample = sc.scenes.sample
     assert sample is not None
     groups = list(sample.groups.items())
     centres = {}
@@ -205,43 +224,54 @@ def _plan_scenes(sc: Scenario, model: _Model, rng: np.random.Generator,
             for j in g.spread:
                 if j not in model.actuated:
                     _fail(f"scenes.sample.groups.{name}.spread.{j}",
-                          f"{j!r} is not an actuated joint{_close(j, model.actuated)}")
+                          f"{j!r} is not an actuated joint{did_you_mean(j, model.actuated)}")
+    scenes: list[Scene] = []
     for i in range(sample.count):
         name, g = groups[i % len(groups)]
-        where = f"scenes.sample.groups.{name}"
-        lo, hi = (sample.poses, sample.poses) if isinstance(sample.poses, int) else sample.poses
-        n_poses = int(rng.integers(lo, hi + 1))
-        spread = np.array([g.spread.get(j, 0.0) if isinstance(g.spread, dict) else g.spread
-                           for j in model.actuated])
-        centre = np.array([centres[name][j] for j in model.actuated])
-        fail = _Failure()
-        for _layout in range(_LAYOUT_TRIES):
-            objects = _place_objects(sc, rng)
-            found: list[dict[str, float]] = []
-            for _k in range(n_poses):
-                for _try in range(s.max_tries):
-                    q = dict(zip(model.actuated, (centre + rng.uniform(-1.0, 1.0, len(centre)) * spread).tolist()))
-                    if _check_pose(sc, model, q, objects, fail):
-                        found.append(q)
-                        break
-                else:
-                    break
-            if len(found) == n_poses:
-                break
-        else:
-            raise _visibility_error(
-                sc, fail, f"scene {i} ({where})",
-                f"scenes.max_tries = {s.max_tries} arm configurations sampled for each of {_LAYOUT_TRIES} "
-                "object layouts",
-                f"move {where}.centre so that every camera looks at objects.region, change its spread, "
-                "lower scenes.min_visible, or move objects.region")
-        scenes.append(_Scene(i, name, where, objects, found))
+        scenes.append(_sampled_scene(sc, model, rng, i, name, g, centres[name]))
         if progress is not None:
             progress("plan", i + 1, sample.count)
     return scenes
 
 
-def _schedule(sc: Scenario, scenes: list[_Scene]) -> None:
+def _sampled_scene(sc: Scenario, model: Model, rng: np.random.Generator, i: int, name: str, g: GroupSpec,
+                   centre_q: dict[str, float]) -> Scene:
+    """Scene ``i`` of group ``name``: poses drawn uniformly within the group's spread of its centre, for
+    up to ``_LAYOUT_TRIES`` object layouts, until every pose sees the layout."""
+    s = sc.scenes
+    sample = s.sample
+    assert sample is not None
+    where = f"scenes.sample.groups.{name}"
+    lo, hi = (sample.poses, sample.poses) if isinstance(sample.poses, int) else sample.poses
+    n_poses = int(rng.integers(lo, hi + 1))
+    spread = np.array([g.spread.get(j, 0.0) if isinstance(g.spread, dict) else g.spread
+                       for j in model.actuated])
+    centre = np.array([centre_q[j] for j in model.actuated])
+    fail = _Failure()
+    for _layout in range(_LAYOUT_TRIES):
+        objects = _place_objects(sc, rng)
+        found: list[dict[str, float]] = []
+        for _k in range(n_poses):
+            for _try in range(s.max_tries):
+                q = dict(zip(model.actuated, (centre + rng.uniform(-1.0, 1.0, len(centre)) * spread).tolist()))
+                if _check_pose(sc, model, q, objects, fail):
+                    found.append(q)
+                    break
+            else:
+                break
+        if len(found) == n_poses:
+            break
+    else:
+        raise _visibility_error(
+            sc, fail, f"scene {i} ({where})",
+            f"scenes.max_tries = {s.max_tries} arm configurations sampled for each of {_LAYOUT_TRIES} "
+            "object layouts",
+            f"move {where}.centre so that every camera looks at objects.region, change its spread, "
+            "lower scenes.min_visible, or move objects.region")
+    return Scene(i, name, where, objects, found)
+
+
+def schedule(sc: Scenario, scenes: list[Scene]) -> None:
     """Lay the scenes out in time: holds of `duration`, moves of `move_time`, and between scenes a gap
     (no detections) of 2·scene_gap + move_time, in which the arm moves to the next scene's first pose."""
     s = sc.scenes

@@ -11,9 +11,15 @@ import numpy as np
 
 from fg_calib import se3
 from fg_calib.bags import BagWriter
-from fg_calib.sim.model import _Model
-from fg_calib.sim.plan import _in_view, _point_in_view, _Scene
-from fg_calib.sim.scenario import Scenario
+from fg_calib.sim.model import Model
+from fg_calib.sim.plan import Object, Scene, in_view, point_in_view
+from fg_calib.sim.scenario import CameraSpec, Scenario, StereoSpec
+
+# (stamp, order, index, payload): sorted into record-time order before writing; order 0 /tf_static,
+# 1 /joint_states, 2 /tf, 3 + c camera c's detections
+_Event = tuple[float, int, int, Any]
+# per camera: the objects' centres in the camera frame per view, the visible ones, the per-view biases
+_Views = tuple[list[np.ndarray], list[np.ndarray], np.ndarray]
 
 
 def _blend(a: Mapping[str, float], b: Mapping[str, float], u: float) -> dict[str, float]:
@@ -22,7 +28,7 @@ def _blend(a: Mapping[str, float], b: Mapping[str, float], u: float) -> dict[str
     return {j: a[j] + w * (b[j] - a[j]) for j in a}
 
 
-def _true_q(scenes: list[_Scene], t: float, move_time: float) -> dict[str, float]:
+def _true_q(scenes: list[Scene], t: float, move_time: float) -> dict[str, float]:
     """True joint angles at time t: holds, moves between poses, and moves across gaps between scenes."""
     for k, scene in enumerate(scenes):
         if t > scene.end:
@@ -39,7 +45,7 @@ def _true_q(scenes: list[_Scene], t: float, move_time: float) -> dict[str, float
     return scenes[-1].poses[-1]
 
 
-def _camera_view(scene: _Scene, t: float, chain: list[str], settle: float) -> int | None:
+def _camera_view(scene: Scene, t: float, chain: list[str], settle: float) -> int | None:
     """Pose index whose view the camera has at time t, or None while its chain moves (motion blur)."""
     def changes(k: int) -> bool:
         return any(scene.poses[k][j] != scene.poses[k + 1][j] for j in chain)
@@ -63,13 +69,15 @@ def _ray_basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 @dataclass
-class _Counts:
+class Counts:
+    """What :func:`render_scenes` wrote so far (summed over the bags of one simulation)."""
+
     detections: dict[str, int]
     false_positives: dict[str, int]
     messages: int = 0
 
 
-def _scene_rng(sc: Scenario, scene: _Scene, part: int) -> np.random.Generator:
+def _scene_rng(sc: Scenario, scene: Scene, part: int) -> np.random.Generator:
     """The random stream of one scene (part 0: inside it, 1: the gap after it).
 
     Streams are per scene, not per bag, so the same scenes give the same noise whether they are
@@ -78,99 +86,99 @@ def _scene_rng(sc: Scenario, scene: _Scene, part: int) -> np.random.Generator:
     return np.random.default_rng([sc.seed, 1 + part, scene.index])
 
 
-def _render(sc: Scenario, model: _Model, scenes: list[_Scene], writer: BagWriter,
-            counts: _Counts) -> None:
-    """Write consecutive scenes (one, or all of them for a single bag) into ``writer``.
-
-    Each scene is rendered on its own time grid (anchored at its start) from its own random stream:
-    encoder noise of every joint sample; per camera the view biases; per camera and frame the
-    detector's draws (per visible object: drop, flip, label, score, 3 noise normals; then one
-    false-positive draw). Between scenes of one bag the joint states go on (no detections).
-    """
+def _joint_samples(sc: Scenario, model: Model, scenes: list[Scene], start: float, stop: float,
+                   rng: np.random.Generator, inclusive: bool, events: list[_Event]) -> None:
+    """/joint_states (reported = true − δ + encoder noise) and /tf from the NOMINAL model."""
     tree = model.tree
-    s, det = sc.scenes, sc.detector
-    noise = [sc.camera_noise(c) for c in range(len(sc.cameras))]  # (stereo, view sigma) per camera
-    fixed = [(j.parent, j.child, j.origin) for j in tree.joints.values() if not j.movable]
     movable = [j for j in tree.joints.values() if j.movable]
-    labels_all = list(sc.objects.classes) + [d for d in det.distractors if d not in sc.objects.classes]
-    # (stamp, order, index, payload): sorted into record-time order before writing
-    events: list[tuple[float, int, int, Any]] = [(scenes[0].start, 0, 0, fixed)]  # /tf_static, latched, once
+    n = int(math.floor((stop - start) * sc.joint_rate + 1e-9)) + (1 if inclusive else 0)
+    if not inclusive and start + (n - 1) / sc.joint_rate >= stop - 1e-9:
+        n -= 1
+    noise = rng.standard_normal((max(n, 0), len(model.actuated))) * sc.noise.joint_sigma
+    for i in range(max(n, 0)):
+        t = start + i / sc.joint_rate
+        rep = model.reported(_true_q(scenes, t, sc.scenes.move_time))
+        q_rep = {j: rep[j] + float(noise[i, c]) for c, j in enumerate(model.actuated)}
+        values = np.array([q_rep[j] for j in model.actuated], dtype=np.float64)
+        events.append((t, 1, len(events), values))
+        if movable:
+            events.append((t, 2, len(events), [(j.parent, j.child, j.origin @ j.motion(tree.position(j, q_rep)))
+                                               for j in movable]))
 
-    def joint_samples(start: float, stop: float, rng: np.random.Generator, inclusive: bool) -> None:
-        """/joint_states (reported = true − δ + encoder noise) and /tf from the NOMINAL model."""
-        n = int(math.floor((stop - start) * sc.joint_rate + 1e-9)) + (1 if inclusive else 0)
-        if not inclusive and start + (n - 1) / sc.joint_rate >= stop - 1e-9:
-            n -= 1
-        noise = rng.standard_normal((max(n, 0), len(model.actuated))) * sc.noise.joint_sigma
-        for i in range(max(n, 0)):
-            t = start + i / sc.joint_rate
-            rep = model.reported(_true_q(scenes, t, s.move_time))
-            q_rep = {j: rep[j] + float(noise[i, c]) for c, j in enumerate(model.actuated)}
-            values = np.array([q_rep[j] for j in model.actuated], dtype=np.float64)
-            events.append((t, 1, len(events), values))
-            if movable:
-                events.append((t, 2, len(events), [(j.parent, j.child, j.origin @ j.motion(tree.position(j, q_rep)))
-                                                   for j in movable]))
 
-    for k, scene in enumerate(scenes):
-        rng = _scene_rng(sc, scene, 0)
-        joint_samples(scene.start, scene.end, rng, inclusive=True)
-        # what each camera sees in each view (true kinematics), and the per-view detector bias
-        centres = np.array([o.centre for o in scene.objects]).reshape(-1, 3)
-        link_poses = [model.true_poses(q) for q in scene.poses]
-        views: dict[int, tuple[list[np.ndarray], list[np.ndarray], np.ndarray]] = {}
-        for c, cam in enumerate(sc.cameras):
-            n_views = len(scene.poses) if model.chains[c] else 1  # a still camera has one view per scene
-            local = [se3.apply(se3.inverse(link_poses[v][cam.frame]), centres) for v in range(n_views)]
-            visible = [np.flatnonzero(_in_view(cam, p)) for p in local]
-            bias = rng.standard_normal((n_views, len(scene.objects), 3)) * noise[c][1]
-            views[c] = (local, visible, bias)
+def _scene_views(sc: Scenario, model: Model, scene: Scene, rng: np.random.Generator,
+                 view_sigma: list[float]) -> dict[int, _Views]:
+    """What each camera sees in each view (true kinematics), and the per-view detector bias."""
+    centres = np.array([o.centre for o in scene.objects]).reshape(-1, 3)
+    link_poses = [model.true_poses(q) for q in scene.poses]
+    views: dict[int, _Views] = {}
+    for c, cam in enumerate(sc.cameras):
+        n_views = len(scene.poses) if model.chains[c] else 1  # a still camera has one view per scene
+        local = [se3.apply(se3.inverse(link_poses[v][cam.frame]), centres) for v in range(n_views)]
+        visible = [np.flatnonzero(in_view(cam, p)) for p in local]
+        bias = rng.standard_normal((n_views, len(scene.objects), 3)) * view_sigma[c]
+        views[c] = (local, visible, bias)
+    return views
 
-        for c, cam in enumerate(sc.cameras):
-            st = noise[c][0]
-            phase = (c + 1) / (cam.rate * (len(sc.cameras) + 1))  # cameras are not synchronised
-            frames = int(math.floor((scene.end - scene.start - phase) * cam.rate + 1e-9)) + 1
-            for f in range(frames):
-                t = scene.start + phase + f / cam.rate
-                view = _camera_view(scene, t, model.chains[c], s.settle) if model.chains[c] else 0
-                lab: list[str] = []
-                pos: list[np.ndarray] = []
-                score: list[float] = []
-                if view is not None:
-                    local, visible, bias = views[c]
-                    for o in visible[view]:
-                        obj = scene.objects[o]
-                        u_drop, u_flip, u_pick, u_score = rng.random(4)
-                        g = rng.standard_normal(3)
-                        if u_drop < det.drop:
-                            continue
-                        p = local[view][o]
-                        r = float(np.linalg.norm(p))
-                        u = p / r
-                        e1, e2 = _ray_basis(u)
-                        z = (p - obj.radius * u if det.surface else p) + bias[view, o] \
-                            + st.sigma_lateral * (g[0] * e1 + g[1] * e2) + (st.range_a + st.range_b * r * r) * g[2] * u
-                        label = obj.label
-                        others = [x for x in labels_all if x != label]
-                        if u_flip < det.label_flip and others:
-                            label = others[min(int(u_pick * len(others)), len(others) - 1)]
-                        lab.append(label)
-                        pos.append(z)
-                        score.append(0.6 + 0.39 * float(u_score))
-                    u_fp, h, v, rr, pick, s_fp = rng.random(6)
-                    if u_fp < det.false_positive:
-                        pos.append(_point_in_view(cam, h, v, rr))
-                        lab.append(labels_all[min(int(pick * len(labels_all)), len(labels_all) - 1)])
-                        score.append(0.3 + 0.3 * float(s_fp))
-                        counts.false_positives[cam.name] += 1
-                counts.detections[cam.name] += len(lab)
-                arr = np.array(pos, dtype=np.float64).reshape(-1, 3)
-                sarr = np.array(score, dtype=np.float64)
-                # the detector publishes every frame, an empty array when it sees nothing
-                events.append((t, 3 + c, f, (lab, arr, sarr)))
-        if k + 1 < len(scenes):  # the gap to the next scene of this bag: joint states only
-            joint_samples(scene.end + 1.0 / sc.joint_rate, scenes[k + 1].start, _scene_rng(sc, scene, 1),
-                          inclusive=False)
+
+def _detection(sc: Scenario, obj: Object, p: np.ndarray, bias: np.ndarray, st: StereoSpec,
+               labels_all: list[str], rng: np.random.Generator) -> tuple[str, np.ndarray, float] | None:
+    """One visible object's detection (label, camera-frame position, score), or None when dropped."""
+    det = sc.detector
+    u_drop, u_flip, u_pick, u_score = rng.random(4)
+    g = rng.standard_normal(3)
+    if u_drop < det.drop:
+        return None
+    r = float(np.linalg.norm(p))
+    u = p / r
+    e1, e2 = _ray_basis(u)
+    z = (p - obj.radius * u if det.surface else p) + bias \
+        + st.sigma_lateral * (g[0] * e1 + g[1] * e2) + (st.range_a + st.range_b * r * r) * g[2] * u
+    label = obj.label
+    others = [x for x in labels_all if x != label]
+    if u_flip < det.label_flip and others:
+        label = others[min(int(u_pick * len(others)), len(others) - 1)]
+    return label, z, 0.6 + 0.39 * float(u_score)
+
+
+def _camera_frames(sc: Scenario, model: Model, scene: Scene, c: int, cam: CameraSpec, views: _Views,
+                   st: StereoSpec, labels_all: list[str], rng: np.random.Generator, counts: Counts,
+                   events: list[_Event]) -> None:
+    """Camera ``c``'s detection messages during ``scene``: the visible objects' detections per frame,
+    then one false-positive draw."""
+    det = sc.detector
+    phase = (c + 1) / (cam.rate * (len(sc.cameras) + 1))  # cameras are not synchronised
+    frames = int(math.floor((scene.end - scene.start - phase) * cam.rate + 1e-9)) + 1
+    for f in range(frames):
+        t = scene.start + phase + f / cam.rate
+        view = _camera_view(scene, t, model.chains[c], sc.scenes.settle) if model.chains[c] else 0
+        lab: list[str] = []
+        pos: list[np.ndarray] = []
+        score: list[float] = []
+        if view is not None:
+            local, visible, bias = views
+            for o in visible[view]:
+                found = _detection(sc, scene.objects[o], local[view][o], bias[view, o], st, labels_all, rng)
+                if found is None:
+                    continue
+                lab.append(found[0])
+                pos.append(found[1])
+                score.append(found[2])
+            u_fp, h, v, rr, pick, s_fp = rng.random(6)
+            if u_fp < det.false_positive:
+                pos.append(point_in_view(cam, h, v, rr))
+                lab.append(labels_all[min(int(pick * len(labels_all)), len(labels_all) - 1)])
+                score.append(0.3 + 0.3 * float(s_fp))
+                counts.false_positives[cam.name] += 1
+        counts.detections[cam.name] += len(lab)
+        arr = np.array(pos, dtype=np.float64).reshape(-1, 3)
+        sarr = np.array(score, dtype=np.float64)
+        # the detector publishes every frame, an empty array when it sees nothing
+        events.append((t, 3 + c, f, (lab, arr, sarr)))
+
+
+def _write_events(sc: Scenario, model: Model, events: list[_Event], writer: BagWriter) -> None:
+    """Write the messages in record-time order."""
     events.sort(key=lambda e: (e[0], e[1], e[2]))
     for t, kind, _i, payload in events:
         if kind == 0:
@@ -182,4 +190,29 @@ def _render(sc: Scenario, model: _Model, scenes: list[_Scene], writer: BagWriter
         else:
             cam = sc.cameras[kind - 3]
             writer.write_detections(cam.topic, t, cam.frame, *payload)
+
+
+def render_scenes(sc: Scenario, model: Model, scenes: list[Scene], writer: BagWriter, counts: Counts) -> None:
+    """Write consecutive scenes (one, or all of them for a single bag) into ``writer``.
+
+    Each scene is rendered on its own time grid (anchored at its start) from its own random stream:
+    encoder noise of every joint sample; per camera the view biases; per camera and frame the
+    detector's draws (per visible object: drop, flip, label, score, 3 noise normals; then one
+    false-positive draw). Between scenes of one bag the joint states go on (no detections).
+    """
+    tree = model.tree
+    noise = [sc.camera_noise(c) for c in range(len(sc.cameras))]  # (stereo, view sigma) per camera
+    fixed = [(j.parent, j.child, j.origin) for j in tree.joints.values() if not j.movable]
+    labels_all = list(sc.objects.classes) + [d for d in sc.detector.distractors if d not in sc.objects.classes]
+    events: list[_Event] = [(scenes[0].start, 0, 0, fixed)]  # /tf_static, latched, once
+    for k, scene in enumerate(scenes):
+        rng = _scene_rng(sc, scene, 0)
+        _joint_samples(sc, model, scenes, scene.start, scene.end, rng, True, events)
+        views = _scene_views(sc, model, scene, rng, [n[1] for n in noise])
+        for c, cam in enumerate(sc.cameras):
+            _camera_frames(sc, model, scene, c, cam, views[c], noise[c][0], labels_all, rng, counts, events)
+        if k + 1 < len(scenes):  # the gap to the next scene of this bag: joint states only
+            _joint_samples(sc, model, scenes, scene.end + 1.0 / sc.joint_rate, scenes[k + 1].start,
+                           _scene_rng(sc, scene, 1), False, events)
+    _write_events(sc, model, events, writer)
     counts.messages += len(events)
