@@ -20,7 +20,7 @@ EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
 def _input_errors() -> tuple[type[BaseException], ...]:
     from fg_calib.bags import BagError
     from fg_calib.config import ConfigError
-    from fg_calib.diagnose import InspectError
+    from fg_calib.inspect import InspectError
     from fg_calib.experiment import ExperimentError
     from fg_calib.export import OutputError
     from fg_calib.graph.params import ParameterError
@@ -60,7 +60,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_inspect(args: argparse.Namespace) -> int:
     import json
 
-    from fg_calib import config, diagnose, export
+    from fg_calib import config, export, inspect
 
     target = Path(args.target)
     con = console.terminal()
@@ -77,7 +77,7 @@ def cmd_inspect(args: argparse.Namespace) -> int:
         return EXIT_OK
     cfg = config.load(target)
     with console.progress(not args.json) as progress:
-        ins = diagnose.inspect_config(cfg, progress)
+        ins = inspect.inspect_config(cfg, progress)
     if args.json:
         print(json.dumps(ins.as_dict(), indent=1, default=str))
     else:
@@ -86,7 +86,7 @@ def cmd_inspect(args: argparse.Namespace) -> int:
         console.print_inspection(ins, con, topics)
     if args.strict and ins.problems:
         more = f" (and {len(ins.problems) - 1} more above)" if len(ins.problems) > 1 else ""
-        raise diagnose.InspectError(f"{target}: {ins.problems[0]}{more}")
+        raise inspect.InspectError(f"{target}: {ins.problems[0]}{more}")
     return EXIT_OK
 
 

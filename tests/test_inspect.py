@@ -99,7 +99,7 @@ def test_fk_reproduces_every_arm_tf_edge_to_1e9():
     messages) and the static arm/hand edges. The two finger edges differ from this URDF by a 180° turn
     of the right finger frame (the recording used an older franka_description); they are reported, not
     hidden."""
-    from fg_calib.diagnose import tf_consistency
+    from fg_calib.inspect import tf_consistency
     from fg_calib.robot import KinematicTree
 
     checks = tf_consistency(KinematicTree.load(PANDA), REAL / "panda_moveit_ros1.bag", "/joint_states", 1e-6)
