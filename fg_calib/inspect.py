@@ -21,6 +21,7 @@ from fg_calib.bags import BagError, JointState, TfEdge, bag_info, read_bag
 from fg_calib.config import Config
 from fg_calib.graph import build_problem
 from fg_calib.observations import DataError, JointTracks
+from fg_calib.results import Prepared
 from fg_calib.robot import KinematicTree, RobotError
 
 
@@ -139,6 +140,8 @@ def observability_report(prep, problem, values) -> dict[str, Any]:
 
 
 def inspect_config(cfg: Config, progress: Callable[[str, int, int], None] | None = None) -> Inspection:
+    """Every section of ``fgcalib inspect CONFIG``: bag contents, /tf vs the URDF, the calibration data and
+    its observability; ``progress(stage, done, total)``."""
     out = Inspection()
     tree = KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)
     chain_joints = set()
@@ -149,52 +152,69 @@ def inspect_config(cfg: Config, progress: Callable[[str, int, int], None] | None
             out.problems.append(f"cameras[{i}]: {err}")
     bag_paths = cfg.bag_paths()
     for path, bag_cfg in bag_paths:
-        try:
-            info = bag_info(path)
-        except BagError as err:
-            out.problems.append(str(err))
-            continue
-        out.bags.append({
-            "path": str(path), "storage": info.storage, "group": bag_cfg.group,
-            "messages": info.message_count, "start": info.start, "end": info.end,
-            "duration_s": info.end - info.start,
-            "topics": {t.name: {"type": t.msgtype, "count": t.count} for t in info.topics.values()},
-        })
-        for cam in cfg.cameras:
-            if cam.topic not in info.topics:
-                out.problems.append(f"{path.name}: camera {cam.name!r} topic {cam.topic} is not in the bag")
-        if cfg.kinematics.source == "joint_states" and cfg.kinematics.topic not in info.topics:
-            out.problems.append(f"{path.name}: joint topic {cfg.kinematics.topic} is not in the bag")
-        try:
-            cb = None if progress is None else (lambda what, d, t, p=path: progress(f"{what} {p.name}", d, t))
-            checks = tf_consistency(tree, path, cfg.kinematics.topic, cfg.kinematics.sync_tolerance, cb)
-        except BagError as err:
-            out.problems.append(str(err))
-            continue
-        for c in checks:
-            c.on_camera_chain = c.joint in chain_joints
-            row = {"bag": path.name, "parent": c.parent, "child": c.child, "joint": c.joint, "static": c.static,
-                   "samples": c.samples, "max_translation": c.max_translation, "max_rotation": c.max_rotation,
-                   "mode": c.mode, "consistent": c.consistent, "on_camera_chain": c.on_camera_chain}
-            out.tf.append(row)
-            if c.joint is None or c.consistent:
-                continue
-            if not c.on_camera_chain:
-                out.notes.append(
-                    f"{path.name}: /tf edge {c.parent} -> {c.child} (joint {c.joint}, on no camera chain) deviates "
-                    f"from the URDF by {c.max_translation * 1000:.3f} mm / {math.degrees(c.max_rotation):.4f} deg")
-            else:
-                out.problems.append(
-                    f"{path.name}: /tf edge {c.parent} -> {c.child} (joint {c.joint}) deviates from the URDF by "
-                    f"{c.max_translation * 1000:.3f} mm / {math.degrees(c.max_rotation):.4f} deg: the URDF does "
-                    "not describe the robot that recorded this bag")
+        _inspect_bag(cfg, tree, path, bag_cfg.group, chain_joints, out, progress)
     try:
         prep = pipeline.prepare(cfg, progress)
     except (BagError, DataError, RobotError) as err:
         out.problems.append(f"calibration data: {err}")
         return out
+    out.data = _data_summary(prep)
+    problem = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs)
+    out.observability = observability_report(prep, problem, problem.initial)
+    for name in out.observability["no_effect"]:
+        out.problems.append(f"parameter {name}: its joint is on no camera's chain, so no data can determine "
+                            "it; remove it from parameters")
+    return out
+
+
+def _inspect_bag(cfg: Config, tree: KinematicTree, path: Path, group: str | None, chain_joints: set[str],
+                 out: Inspection, progress: Callable[[str, int, int], None] | None) -> None:
+    """One bag's contents, its missing topics and its /tf edges against the URDF, into ``out``."""
+    try:
+        info = bag_info(path)
+    except BagError as err:
+        out.problems.append(str(err))
+        return
+    out.bags.append({
+        "path": str(path), "storage": info.storage, "group": group,
+        "messages": info.message_count, "start": info.start, "end": info.end,
+        "duration_s": info.end - info.start,
+        "topics": {t.name: {"type": t.msgtype, "count": t.count} for t in info.topics.values()},
+    })
+    for cam in cfg.cameras:
+        if cam.topic not in info.topics:
+            out.problems.append(f"{path.name}: camera {cam.name!r} topic {cam.topic} is not in the bag")
+    if cfg.kinematics.source == "joint_states" and cfg.kinematics.topic not in info.topics:
+        out.problems.append(f"{path.name}: joint topic {cfg.kinematics.topic} is not in the bag")
+    try:
+        cb = None if progress is None else (lambda what, d, t, p=path: progress(f"{what} {p.name}", d, t))
+        checks = tf_consistency(tree, path, cfg.kinematics.topic, cfg.kinematics.sync_tolerance, cb)
+    except BagError as err:
+        out.problems.append(str(err))
+        return
+    for c in checks:
+        c.on_camera_chain = c.joint in chain_joints
+        row = {"bag": path.name, "parent": c.parent, "child": c.child, "joint": c.joint, "static": c.static,
+               "samples": c.samples, "max_translation": c.max_translation, "max_rotation": c.max_rotation,
+               "mode": c.mode, "consistent": c.consistent, "on_camera_chain": c.on_camera_chain}
+        out.tf.append(row)
+        if c.joint is None or c.consistent:
+            continue
+        if not c.on_camera_chain:
+            out.notes.append(
+                f"{path.name}: /tf edge {c.parent} -> {c.child} (joint {c.joint}, on no camera chain) deviates "
+                f"from the URDF by {c.max_translation * 1000:.3f} mm / {math.degrees(c.max_rotation):.4f} deg")
+        else:
+            out.problems.append(
+                f"{path.name}: /tf edge {c.parent} -> {c.child} (joint {c.joint}) deviates from the URDF by "
+                f"{c.max_translation * 1000:.3f} mm / {math.degrees(c.max_rotation):.4f} deg: the URDF does "
+                "not describe the robot that recorded this bag")
+
+
+def _data_summary(prep: Prepared) -> dict[str, Any]:
+    """What the calibration would use: scenes, detections, views, landmarks and what was dropped."""
     d = prep.data
-    out.data = {
+    return {
         "scenes": len(d.scenes), "detections": dict(d.detections_per_camera), "views": len(d.views),
         "landmarks": len(prep.assoc.landmarks),
         "observations": sum(len(lm.views) for lm in prep.assoc.landmarks),
@@ -202,9 +222,3 @@ def inspect_config(cfg: Config, progress: Callable[[str, int, int], None] | None
         "landmarks_per_scene": {str(s.index): sum(1 for lm in prep.assoc.landmarks if lm.scene == s.index)
                                 for s in d.scenes},
     }
-    problem = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs)
-    out.observability = observability_report(prep, problem, problem.initial)
-    for name in out.observability["no_effect"]:
-        out.problems.append(f"parameter {name}: its joint is on no camera's chain, so no data can determine "
-                            "it; remove it from parameters")
-    return out
