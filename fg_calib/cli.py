@@ -20,10 +20,10 @@ EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
 def _input_errors() -> tuple[type[BaseException], ...]:
     from fg_calib.bags import BagError
     from fg_calib.config import ConfigError
-    from fg_calib.inspect import InspectError
     from fg_calib.experiment import ExperimentError
     from fg_calib.export import OutputError
     from fg_calib.graph.params import ParameterError
+    from fg_calib.inspect import InspectError
     from fg_calib.observations import DataError
     from fg_calib.recalibrate import RecalibrationError
     from fg_calib.robot import RobotError
@@ -153,12 +153,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="fgcalib", description=__doc__.splitlines()[0] if __doc__ else None)
-    parser.add_argument("--version", action="version", version=f"fg_calib {__version__}")
-    parser.add_argument("--debug", action="store_true", help="show tracebacks for internal errors")
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def _add_run(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``fgcalib run CONFIG``: calibrate."""
     p = sub.add_parser("run", help="calibrate: bags + URDF -> calibrated URDF, covariance, report")
     p.add_argument("config", help="config YAML (DESIGN.md schema)")
     p.add_argument("--out", help="output folder (default: output.dir of the config)")
@@ -168,6 +164,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_run)
 
+
+def _add_inspect(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``fgcalib inspect CONFIG|RESULT_DIR``: look at the inputs (or a result) without solving."""
     p = sub.add_parser("inspect", help="without solving: bag contents, URDF-vs-TF check, observability; "
                                        "or summarise a result folder")
     p.add_argument("target", help="config YAML, or a result folder written by 'fgcalib run'")
@@ -177,12 +176,18 @@ def build_parser() -> argparse.ArgumentParser:
                         "e.g. to stop a recording pipeline before calibrating")
     p.set_defaults(func=cmd_inspect)
 
+
+def _add_simulate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``fgcalib simulate SCENARIO``: write bags and ground truth."""
     p = sub.add_parser("simulate", help="write bags + ground truth for a scenario")
     p.add_argument("scenario", help="scenario YAML")
     p.add_argument("--out", help="output folder (must not exist or be empty)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_simulate)
 
+
+def _add_recalibrate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``fgcalib recalibrate CONFIG --from RESULT_DIR``: hold, keep the covariance, or check."""
     p = sub.add_parser(
         "recalibrate", help="start from an earlier result, free only the named links, solve the new data",
         description="Recalibrate on new data (the config's bags) starting from an earlier result. Default: hold "
@@ -209,6 +214,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_recalibrate)
 
+
+def _add_experiment(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``fgcalib experiment NAME INPUT``: the thesis's experiments."""
     p = sub.add_parser(
         "experiment", help="reproduce the thesis's experiments (solvers, spread, groups, perturbation) with plots",
         description="solvers: our LM/Dogleg/GN vs the thesis's scipy trf/dogbox/lm x surface offsets; spread: each "
@@ -228,6 +236,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="perturbation: the axis that moves (default y)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_experiment)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="fgcalib", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--version", action="version", version=f"fg_calib {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks for internal errors")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_run(sub)
+    _add_inspect(sub)
+    _add_simulate(sub)
+    _add_recalibrate(sub)
+    _add_experiment(sub)
     return parser
 
 
