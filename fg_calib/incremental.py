@@ -48,68 +48,88 @@ def isam2_solver(data: Dataset,
 
     def run(problem: Problem) -> SolveResult:
         start = time.perf_counter()
-        observation_scenes = [data.views[v].scene for _, v in problem.observations]
-        params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(RELINEARIZE)
-        params.relinearizeSkip = 1
-        gn = gtsam.ISAM2GaussNewtonParams()
-        gn.setWildfireThreshold(0.0)
-        params.setOptimizationParams(gn)
-        isam = gtsam.ISAM2(params)
-        kinds = {k: "point" for k in problem.landmark_keys}
-        kinds.update({s.key: "pose" for s in problem.specs if s.kind == "origin"})
-
-        initial = problem.initial
-        landmark_of_factor = [problem.landmark_keys[lm] for lm, _ in problem.observations]
-        by_scene: dict[int, list[int]] = {}
-        for i, s in enumerate(observation_scenes):
-            by_scene.setdefault(int(s), []).append(i)
-
-        # first update: parameters, priors and barriers
-        first = gtsam.NonlinearFactorGraph()
-        first.push_back(problem.prior_graph)
-        theta = gtsam.Values()
-        for key in problem.parameter_keys:
-            _copy(theta, initial, kinds, key)
-        isam.update(first, theta)
-        updates: list[dict[str, int]] = []
-        total = 1
-        for scene in sorted(by_scene):
-            graph = gtsam.NonlinearFactorGraph()
-            theta = gtsam.Values()
-            seen: set[int] = set()
-            for i in by_scene[scene]:
-                graph.push_back(problem.data_graph.at(i))
-                key = landmark_of_factor[i]
-                if key not in seen:
-                    seen.add(key)
-                    _copy(theta, initial, kinds, key)
-            isam.update(graph, theta)
-            total += 1
-            updates.append({"scene": scene, "updates": 1, "landmarks": len(seen),
-                            "observations": len(by_scene[scene])})
-            if progress is not None:
-                progress(total, float("nan"))
-
-        prev = _parameter_vector(isam.calculateEstimate(), problem)
-        status, final = "max_iterations", 0
-        for final in range(1, MAX_FINAL_UPDATES + 1):  # noqa: B007 - the count is reported after the loop
-            isam.update()
-            total += 1
-            cur = _parameter_vector(isam.calculateEstimate(), problem)
-            step = np.abs(cur - prev)
-            prev = cur
-            if np.all(step <= STEP_TOLERANCE * np.abs(cur) + STEP_ABSOLUTE):
-                status = "converged"
-                break
+        isam = _isam2()
+        updates = _add_scenes(isam, problem, data, progress)
+        total = 1 + len(updates)
+        status, final = _iterate(isam, problem)
+        total += final
         values = isam.calculateEstimate()
         graph = problem.graph
-        return SolveResult(status, "isam2", total, float(graph.error(initial)), float(graph.error(values)),
+        return SolveResult(status, "isam2", total, float(graph.error(problem.initial)), float(graph.error(values)),
                            time.perf_counter() - start, values,
                            {"updates_per_scene": updates, "final_updates": final,
                             "relinearize_threshold": RELINEARIZE})
 
     return run
+
+
+def _isam2() -> gtsam.ISAM2:
+    """ISAM2 with the module's settings (see the module doc)."""
+    params = gtsam.ISAM2Params()
+    params.setRelinearizeThreshold(RELINEARIZE)
+    params.relinearizeSkip = 1
+    gn = gtsam.ISAM2GaussNewtonParams()
+    gn.setWildfireThreshold(0.0)
+    params.setOptimizationParams(gn)
+    return gtsam.ISAM2(params)
+
+
+def _add_scenes(isam: gtsam.ISAM2, problem: Problem, data: Dataset,
+                progress: Callable[[int, float], None] | None) -> list[dict[str, int]]:
+    """The first update (parameters, priors and barriers), then one update per scene with its landmarks
+    and their observation factors; returns what each scene's update added."""
+    observation_scenes = [data.views[v].scene for _, v in problem.observations]
+    kinds = {k: "point" for k in problem.landmark_keys}
+    kinds.update({s.key: "pose" for s in problem.specs if s.kind == "origin"})
+
+    initial = problem.initial
+    landmark_of_factor = [problem.landmark_keys[lm] for lm, _ in problem.observations]
+    by_scene: dict[int, list[int]] = {}
+    for i, s in enumerate(observation_scenes):
+        by_scene.setdefault(int(s), []).append(i)
+
+    # first update: parameters, priors and barriers
+    first = gtsam.NonlinearFactorGraph()
+    first.push_back(problem.prior_graph)
+    theta = gtsam.Values()
+    for key in problem.parameter_keys:
+        _copy(theta, initial, kinds, key)
+    isam.update(first, theta)
+    updates: list[dict[str, int]] = []
+    total = 1
+    for scene in sorted(by_scene):
+        graph = gtsam.NonlinearFactorGraph()
+        theta = gtsam.Values()
+        seen: set[int] = set()
+        for i in by_scene[scene]:
+            graph.push_back(problem.data_graph.at(i))
+            key = landmark_of_factor[i]
+            if key not in seen:
+                seen.add(key)
+                _copy(theta, initial, kinds, key)
+        isam.update(graph, theta)
+        total += 1
+        updates.append({"scene": scene, "updates": 1, "landmarks": len(seen),
+                        "observations": len(by_scene[scene])})
+        if progress is not None:
+            progress(total, float("nan"))
+    return updates
+
+
+def _iterate(isam: gtsam.ISAM2, problem: Problem) -> tuple[str, int]:
+    """Updates without new factors (Gauss–Newton on the whole graph) until no parameter moves:
+    (status, number of these updates)."""
+    prev = _parameter_vector(isam.calculateEstimate(), problem)
+    status, final = "max_iterations", 0
+    for final in range(1, MAX_FINAL_UPDATES + 1):  # noqa: B007 - the count is reported after the loop
+        isam.update()
+        cur = _parameter_vector(isam.calculateEstimate(), problem)
+        step = np.abs(cur - prev)
+        prev = cur
+        if np.all(step <= STEP_TOLERANCE * np.abs(cur) + STEP_ABSOLUTE):
+            status = "converged"
+            break
+    return status, final
 
 
 def _copy(dst: gtsam.Values, src: gtsam.Values, kinds: dict[int, str], key: int) -> None:
