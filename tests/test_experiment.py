@@ -154,9 +154,16 @@ def test_solvers_rows_and_distances(all_noisy):
             assert rows[r]["bounds"] != "beyond"
     # the right surface offset matters (the thesis's verdict: 0.035 m)
     assert rows_by(doc, 0.035)["LM"]["median_after"] < rows_by(doc, 0.0)["LM"]["median_after"]
-    # unbounded lm: only recorded (it may wander along the gauge, as the thesis saw)
-    lm = rows_by(doc, 0.035)["lm"]
-    assert lm["largest_rotation"] >= 0 and isinstance(lm["bound_axes"], list)
+    # unbounded lm may wander along the gauge (as the thesis saw): its largest rotation is only recorded, as the
+    # largest |rotation| among its estimates, while the gauge's observable sum still agrees with ours (LM)
+    at_035 = rows_by(doc, 0.035)
+    lm = at_035["lm"]
+    rotations = [abs(v) for n, v in lm["estimates"].items() if n.endswith((".roll", ".pitch", ".yaw", ".angle"))]
+    assert len(rotations) == 9 and lm["largest_rotation"] == pytest.approx(max(rotations), rel=1e-12)
+    gauge_sum = {r: at_035[r]["estimates"]["joint6.angle"] + at_035[r]["estimates"]["arm_camera_joint.roll"]
+                 for r in ("lm", "LM")}
+    assert gauge_sum["lm"] == pytest.approx(gauge_sum["LM"], abs=2e-3), gauge_sum
+    assert isinstance(lm["bound_axes"], list)
     assert (all_noisy / "solvers" / "solvers.png").stat().st_size > 0
     assert "| thesis trf |" in (all_noisy / "solvers" / "README.md").read_text()
 

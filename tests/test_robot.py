@@ -36,10 +36,37 @@ def test_fk_matches_yourdfpy(path):
     assert worst < 1e-12
 
 
-def test_shared_urdfs_present_or_skip():
-    if not REAL:
-        pytest.skip("../shared/robots is absent: real-URDF FK checks skipped")
-    assert {p.name for p in REAL} >= {"panda.urdf", "open_manipulator_p.urdf"}
+def _mdh(a: float, d: float, alpha: float, theta: float) -> np.ndarray:
+    """Craig's modified Denavit-Hartenberg link transform Rx(alpha) Tx(a) Rz(theta) Tz(d)."""
+    ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
+    return np.array([[ct, -st, 0.0, a],
+                     [st * ca, ct * ca, -sa, -d * sa],
+                     [st * sa, ct * sa, ca, d * ca],
+                     [0.0, 0.0, 0.0, 1.0]])
+
+
+# Franka's published modified-DH parameters of the Panda arm (a, d, alpha per joint), then the flange
+PANDA_DH = [(0.0, 0.333, 0.0), (0.0, 0.0, -np.pi / 2), (0.0, 0.316, np.pi / 2), (0.0825, 0.0, np.pi / 2),
+            (-0.0825, 0.384, -np.pi / 2), (0.0, 0.0, np.pi / 2), (0.088, 0.0, np.pi / 2)]
+PANDA_FLANGE = (0.0, 0.107, 0.0)
+
+
+def test_panda_fk_matches_frankas_dh_table():
+    """FK of a real URDF against an independent model: Franka's DH table (flange at (0.088, 0, 0.926) at zero)."""
+    panda = SHARED / "panda.urdf"
+    if not panda.is_file():
+        pytest.skip("../shared/robots/panda.urdf is absent: real-URDF FK checks skipped")
+    tree = KinematicTree.load(panda)
+    rng = np.random.default_rng(3)
+    for k in range(6):
+        q = np.zeros(7) if k == 0 else rng.uniform(-2.5, 2.5, 7)
+        expected = np.eye(4)
+        for (a, d, alpha), theta in [*zip(PANDA_DH, q), (PANDA_FLANGE, 0.0)]:
+            expected = expected @ _mdh(a, d, alpha, theta)
+        got = tree.fk("panda_link8", {f"panda_joint{i + 1}": float(v) for i, v in enumerate(q)})
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
+        if k == 0:
+            np.testing.assert_allclose(got[:3, 3], [0.088, 0.0, 0.926], rtol=0, atol=1e-12)
 
 
 def test_base_frame_other_than_root():

@@ -30,7 +30,7 @@ from fg_calib.experiment.common import (
     simulate,
 )
 from fg_calib.experiment.output import Table, fmt_axis, mm, pyplot, save_figure, write_readme
-from fg_calib.sim.scenario import SimError
+from fg_calib.sim.scenario import Scenario, SimError
 
 
 @dataclass(frozen=True)
@@ -118,10 +118,37 @@ def _mounts_only(cfg: Config) -> Config:
 
 def perturbation(scenario: Path, opts: Options, work: Path) -> PerturbationResult:
     """Simulate before/after into ``work`` (kept: data/), calibrate and recalibrate (see module doc)."""
-    from fg_calib import recalibrate, sim
+    from fg_calib import sim
 
     sc = sim.load_scenario(scenario)
     raw = yaml.safe_load(scenario.read_text(encoding="utf-8"))
+    _check_options(sc, opts)
+    target = f"{opts.link}.{opts.axis}"
+    data = work / "data"
+    cfg_before, cfg_after = _simulate_before_after(raw, scenario, sc, opts, data)
+    old, new = load(cfg_before), load(cfg_after)
+    t_old = old.truth.axis_values(old.specs) if old.truth else {}
+    t_new = new.truth.axis_values(new.specs) if new.truth else {}
+    truth_change = {n: t_new[n] - t_old[n] for n in t_new if abs(t_new[n] - t_old[n]) > 1e-12}
+
+    # (a) every configured parameter, from zero on each dataset (the thesis's procedure)
+    cases, run_old = _from_zero("a", "all parameters, from zero", old, new, old.cfg, new.cfg, target, opts.shift)
+    # (b) only the camera mounts, from zero on each dataset
+    cases += _from_zero("b", "camera mounts only, from zero", old, new, _mounts_only(old.cfg),
+                        _mounts_only(new.cfg), target, opts.shift)[0]
+    # (c) only the perturbed link, from the earlier result (a): fgcalib recalibrate --free LINK
+    cases.append(_recalibrated(old, new, run_old, opts, target, data / "calibration_before"))
+    return PerturbationResult(str(scenario), opts.link, opts.axis, opts.shift, (int(sc.seed), int(sc.seed) + 1),
+                              truth_change, tuple(cases),
+                              "fg_calib.recalibrate.open_session + recalibrate_held (hold mode: every other "
+                              "parameter held at the earlier estimate, the link's correction estimated)",
+                              _notes(sc, opts, target, t_new, new))
+
+
+def _check_options(sc: Scenario, opts: Options) -> None:
+    """--axis, --shift and --link name an origin axis the scenario calibrates."""
+    from fg_calib import sim
+
     if opts.axis not in AXES:
         raise ExperimentError(f"--axis {opts.axis!r}: expected one of {', '.join(AXES)}")
     if not math.isfinite(opts.shift):
@@ -131,8 +158,12 @@ def perturbation(scenario: Path, opts: Options, work: Path) -> PerturbationResul
         raise ExperimentError(f"--link {opts.link} --axis {opts.axis}: the scenario's 'calibrate:' has no origin "
                               f"offset of {opts.link} with {opts.axis} free, so no case could recover the shift; "
                               "add it there or choose another --link/--axis")
+
+
+def _simulate_before_after(raw: dict[str, Any], scenario: Path, sc: Scenario, opts: Options,
+                           data: Path) -> tuple[Path, Path]:
+    """The configs of the scenario simulated as it is and with the link's truth shifted (next seed)."""
     target = f"{opts.link}.{opts.axis}"
-    data = work / "data"
     data.mkdir(parents=True, exist_ok=True)
     raw_before = absolute_scenario(raw, scenario)
     raw_after = dict(raw_before, truth=shifted_truth(raw_before, opts.link, opts.axis, opts.shift),
@@ -147,27 +178,27 @@ def perturbation(scenario: Path, opts: Options, work: Path) -> PerturbationResul
         reason = str(err).split(": ", 1)[-1]
         raise ExperimentError(f"--shift {opts.shift:+g} on {target}: the shifted scenario cannot be simulated "
                               f"({reason}); use a smaller --shift") from err
-    old, new = load(cfg_before), load(cfg_after)
-    t_old = old.truth.axis_values(old.specs) if old.truth else {}
-    t_new = new.truth.axis_values(new.specs) if new.truth else {}
-    truth_change = {n: t_new[n] - t_old[n] for n in t_new if abs(t_new[n] - t_old[n]) > 1e-12}
+    return cfg_before, cfg_after
 
-    # (a) every configured parameter, from zero on each dataset (the thesis's procedure)
-    cases, run_old = _from_zero("a", "all parameters, from zero", old, new, old.cfg, new.cfg, target, opts.shift)
-    # (b) only the camera mounts, from zero on each dataset
-    cases += _from_zero("b", "camera mounts only, from zero", old, new, _mounts_only(old.cfg),
-                        _mounts_only(new.cfg), target, opts.shift)[0]
-    # (c) only the perturbed link, from the earlier result (a): fgcalib recalibrate --free LINK
-    parent = data / "calibration_before"
+
+def _recalibrated(old: Loaded, new: Loaded, run_old: pipeline.RunResult, opts: Options, target: str,
+                  parent: Path) -> Case:
+    """Case (c): the earlier result (a) written to ``parent``, then only the link freed on the new data."""
+    from fg_calib import recalibrate
+
     pipeline.write_result(run_old, parent, report=False)
     session, freed = recalibrate.open_session(new.cfg, parent, [opts.link])
     run_c = recalibrate.recalibrate_held(session, freed)
     before_c = axis_estimates(old.specs, run_old.offsets)
     after_c = axis_estimates(new.specs, run_c.offsets)
     freed_axes = [n for s in new.specs if s.joint == opts.link for n in s.axis_names]
-    cases.append(_case("c", f"{opts.link} only, from the earlier result", "ours recalibrate",
-                       {n: before_c[n] for n in freed_axes}, {n: after_c[n] for n in freed_axes}, target,
-                       opts.shift, float(np.median(run_c.cross_after))))
+    return _case("c", f"{opts.link} only, from the earlier result", "ours recalibrate",
+                 {n: before_c[n] for n in freed_axes}, {n: after_c[n] for n in freed_axes}, target,
+                 opts.shift, float(np.median(run_c.cross_after)))
+
+
+def _notes(sc: Scenario, opts: Options, target: str, t_new: Mapping[str, float], new: Loaded) -> tuple[str, ...]:
+    """How to read the cases, and a warning when the shifted truth lies outside the prior bound."""
     notes: tuple[str, ...] = (
              f"before: seed {sc.seed}; after: seed {sc.seed + 1} (new scenes) with the true {target} shifted by "
              f"{opts.shift:+g}; every other true offset unchanged (truth_change lists what changed)",
@@ -179,10 +210,7 @@ def perturbation(scenario: Path, opts: Options, work: Path) -> PerturbationResul
         notes += (f"warning: the true {target} after the shift ({t_new[target]:+g}) lies outside the prior bound "
                   f"±{bound:g}: the barrier keeps every estimate inside it, so no case can recover the shift; "
                   "raise priors.bound_translation/bound_rotation in the scenario's config or use a smaller --shift",)
-    return PerturbationResult(str(scenario), opts.link, opts.axis, opts.shift, (int(sc.seed), int(sc.seed) + 1),
-                              truth_change, tuple(cases),
-                              "fg_calib.recalibrate.open_session + recalibrate_held (hold mode: every other "
-                              "parameter held at the earlier estimate, the link's correction estimated)", notes)
+    return notes
 
 
 def perturbation_table(res: PerturbationResult, full: bool = False) -> Table:
