@@ -180,7 +180,7 @@ def read_joint_tracks(path: Path, cfg: Config, tree: KinematicTree, joints: Sequ
     return JointTracks.build(samples)
 
 
-def read_bag_detections(path: Path, bag_index: int, cfg: Config, tree: KinematicTree,
+def read_bag_detections(path: Path, cfg: Config, tree: KinematicTree,
                         cams: Sequence[CameraChain], dropped: Counter[str],
                         progress: Callable[[int, int], None] | None = None,
                         ) -> tuple[_DetectionBuffer, JointTracks]:
@@ -281,9 +281,9 @@ def load_dataset(cfg: Config, tree: KinematicTree,
     bag_list = cfg.bag_paths()
     # frames of one still object scatter by the detector's per-frame noise only (mm to a few cm)
     track_radius = max(0.5 * cfg.association.gate, TRACK_RADIUS_MIN)
-    for b, (path, bag_cfg) in enumerate(bag_list):
+    for path, bag_cfg in bag_list:
         cb = None if progress is None else (lambda d, t, p=path: progress(str(p.name), d, t))
-        dets, tracks = read_bag_detections(path, b, cfg, tree, cams, dropped, cb)
+        dets, tracks = read_bag_detections(path, cfg, tree, cams, dropped, cb)
         if not len(dets):
             dropped[f"bag {path.name}: no detections on the camera topics"] += 1
             continue
