@@ -48,7 +48,7 @@ def _thesis_msgs(package: str, header: bool) -> dict[str, str]:
 
 @functools.lru_cache(maxsize=64)
 def _parsed_msg(text: str, name: str) -> Any:
-    """get_types_from_msg, once per definition: its parser costs ~10 ms a type, and every bag needs them."""
+    """get_types_from_msg, once per definition: its parser costs ~0.2 ms a type, and every bag needs them."""
     return get_types_from_msg(text, name)
 
 
@@ -71,7 +71,7 @@ def _base_store(ros1: bool) -> Typestore:
 @functools.lru_cache(maxsize=2)
 def _shared_base_store(ros1: bool) -> Typestore:
     """One ``_base_store`` per ROS version to read from, never to register into: registering generates
-    and executes Python code (~20 ms), which every bag would otherwise pay twice."""
+    and executes Python code (~3 ms), which every bag would otherwise pay twice."""
     return _base_store(ros1)
 
 
