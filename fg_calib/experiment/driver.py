@@ -74,15 +74,7 @@ def run(name: str, path: Path, out: Path, opts: Options = Options(), console: An
         raise ExperimentError(
             f"perturbation simulates the robot before and after a change, so it needs a simulation scenario "
             f"(e.g. data/demo/scenario.yaml), but {path} is a calibration config (it has 'bags:')")
-    inputs = [path]
-    if kind == "config":
-        cfg = config.load(path)
-        inputs += [cfg.robot.urdf] + [p for p, _ in cfg.bag_paths()]
-    else:
-        from fg_calib import sim
-
-        inputs.append(sim.load_scenario(path).robot.urdf)  # a bad scenario fails here with its own message
-    export.check_not_input(out, inputs)
+    export.check_not_input(out, _inputs(path, kind))
     names = EXPERIMENTS if name == "all" else (name,)
     skipped: dict[str, str] = {}
     ran: list[str] = []
@@ -95,14 +87,7 @@ def run(name: str, path: Path, out: Path, opts: Options = Options(), console: An
                 if kind != "scenario":
                     skipped[exp] = "needs a simulation scenario (give one instead of a config to run it)"
                     continue
-                res_p = perturbation(path, opts, tmp)
-                write_perturbation(res_p, folder)
-                print_table(console, f"Exp. 4: {res_p.link}.{res_p.axis} shifted by {res_p.shift:+g}",
-                            *perturbation_table(res_p))
-                if console is not None:
-                    for note in res_p.notes:
-                        if note.startswith("warning:"):
-                            console.print(note)
+                _run_perturbation(path, opts, tmp, folder, console)
             else:
                 if base is None:
                     base = load(_config_of(path, kind, tmp))
@@ -122,3 +107,28 @@ def run(name: str, path: Path, out: Path, opts: Options = Options(), console: An
             console.print(f"note: {e} skipped: {why}")
         console.print(f"wrote {out}")
     return Outcome(out, tuple(ran), skipped)
+
+
+def _inputs(path: Path, kind: str) -> list[Path]:
+    """The files the experiment reads (the output folder must not replace them)."""
+    inputs = [path]
+    if kind == "config":
+        cfg = config.load(path)
+        inputs += [cfg.robot.urdf] + [p for p, _ in cfg.bag_paths()]
+    else:
+        from fg_calib import sim
+
+        inputs.append(sim.load_scenario(path).robot.urdf)  # a bad scenario fails here with its own message
+    return inputs
+
+
+def _run_perturbation(path: Path, opts: Options, tmp: Path, folder: Path, console: Any) -> None:
+    """Exp. 4 into ``folder``: its table, and its warnings on the console."""
+    res_p = perturbation(path, opts, tmp)
+    write_perturbation(res_p, folder)
+    print_table(console, f"Exp. 4: {res_p.link}.{res_p.axis} shifted by {res_p.shift:+g}",
+                *perturbation_table(res_p))
+    if console is not None:
+        for note in res_p.notes:
+            if note.startswith("warning:"):
+                console.print(note)
