@@ -13,25 +13,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from fg_calib import __version__, console
+from fg_calib.errors import InputError
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
-
-
-def _input_errors() -> tuple[type[BaseException], ...]:
-    from fg_calib.bags import BagError
-    from fg_calib.config import ConfigError
-    from fg_calib.diagnose import InspectError
-    from fg_calib.experiment import ExperimentError
-    from fg_calib.export import OutputError
-    from fg_calib.graph.params import ParameterError
-    from fg_calib.observations import DataError
-    from fg_calib.recalibrate import RecalibrationError
-    from fg_calib.robot import RobotError
-    from fg_calib.sim import SimError
-    from fg_calib.solve import SolveError
-
-    return (ConfigError, RobotError, BagError, DataError, ParameterError, SolveError, OutputError, SimError,
-            RecalibrationError, ExperimentError, InspectError)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -236,7 +220,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except _input_errors() as err:
+    except InputError as err:
         msg = " ".join(str(err).split())
         print(f"error: {msg}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -17,11 +17,9 @@ from typing import Any, Literal, Union, get_args, get_origin
 
 import yaml
 
+from fg_calib.errors import ConfigError
+
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
-
-
-class ConfigError(Exception):
-    """The config file is missing, malformed or names something that does not exist."""
 
 
 @dataclass(frozen=True)

@@ -19,14 +19,10 @@ import numpy as np
 from fg_calib import analysis, pipeline, se3
 from fg_calib.bags import BagError, JointState, TfEdge, bag_info, read_bag
 from fg_calib.config import Config
+from fg_calib.errors import InspectError as InspectError  # re-exported: the inspect command's error
 from fg_calib.graph import build_problem
 from fg_calib.observations import DataError, JointTracks
 from fg_calib.robot import KinematicTree, RobotError
-
-
-class InspectError(Exception):
-    """``fgcalib inspect --strict`` found a problem (the message names the first one)."""
-
 
 CONSISTENT = 1e-6  # m / rad: larger deviations of a /tf edge from the URDF are reported
 

@@ -21,10 +21,7 @@ import numpy as np
 import yaml
 
 from fg_calib import __version__
-
-
-class OutputError(Exception):
-    """The output folder cannot be written (or would overwrite an input)."""
+from fg_calib.errors import OutputError
 
 
 def sha256_path(path: Path) -> str:

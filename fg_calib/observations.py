@@ -21,13 +21,10 @@ import numpy as np
 from fg_calib import se3
 from fg_calib.bags import DetectionArray, JointState, TfEdge, read_bag
 from fg_calib.config import Config
+from fg_calib.errors import DataError
 from fg_calib.robot import KinematicTree
 
 TRACK_RADIUS_MIN = 0.02  # m: a still camera's frames of one object lie within this of their mean
-
-
-class DataError(Exception):
-    """The recorded data cannot be used as configured (unknown frames, no joint states, ...)."""
 
 
 @dataclass

@@ -22,14 +22,9 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from fg_calib import se3
+from fg_calib.errors import RobotError
 
 MOVABLE = ("revolute", "continuous", "prismatic")
-
-
-
-
-class RobotError(Exception):
-    """A URDF that cannot be loaded, or a frame/joint the robot does not have."""
 
 
 def _check_xml(text: bytes, path: Path) -> ET.Element:

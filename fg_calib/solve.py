@@ -15,10 +15,7 @@ import gtsam
 import numpy as np
 
 from fg_calib.config import SolverConfig
-
-
-class SolveError(Exception):
-    """The solver cannot proceed (e.g. a rank-deficient system for Gauss–Newton/Dogleg)."""
+from fg_calib.errors import SolveError
 
 
 @dataclass(frozen=True)

@@ -9,11 +9,9 @@ from typing import Any
 
 import numpy as np
 
+from fg_calib.errors import BagError as BagError  # re-exported: the bags layer's error
+
 _NS = 1_000_000_000  # nanoseconds per second: record times are integer ns
-
-
-class BagError(Exception):
-    """A bag cannot be read or written; the message names the file/topic and the fix."""
 
 
 def _describe(err: BaseException) -> str:

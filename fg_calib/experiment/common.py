@@ -16,6 +16,7 @@ import yaml
 from fg_calib import baseline, config, pipeline, se3
 from fg_calib.association import Association, associate, camera_centres
 from fg_calib.config import AXES, Config, ObjectsConfig, read_yaml
+from fg_calib.errors import ExperimentError
 from fg_calib.graph import ParamSpec, parameter_specs
 from fg_calib.observations import DataError, Dataset, Scene, load_dataset
 from fg_calib.robot import KinematicTree, Offsets
@@ -24,10 +25,6 @@ DEFAULT_OFFSETS = (0.0, 0.02, 0.035, 0.05)  # m, the thesis's Exp. 1
 GRASP_TOLERANCE = 0.01  # m: a grasp "succeeds" when the estimated centre is this close to the truth
 TRUTH_MATCH = 0.06  # m: a landmark farther than this from every true object is not an object (skipped)
 NO_TRUTH_NOTE = "grasp success skipped: no truth.yaml beside the config or its URDF (simulated data only)"
-
-
-class ExperimentError(Exception):
-    """An experiment that cannot run on the given input (wrong file kind, bad option)."""
 
 
 @dataclass(frozen=True)

@@ -15,16 +15,13 @@ import gtsam
 import numpy as np
 
 from fg_calib.config import AXES, Config
+from fg_calib.errors import ParameterError
 from fg_calib.graph import keys
 from fg_calib.robot import KinematicTree
 
 TANGENT = {"roll": 0, "pitch": 1, "yaw": 2, "x": 3, "y": 4, "z": 5}
 LOCKED_SIGMA = 1e-7  # m or rad: "locked" axes are held at zero by this prior
 BARRIER_STEEPNESS = 0.01  # barrier residual is 1 sigma at 1% of the bound past it
-
-
-class ParameterError(Exception):
-    """A configured parameter that does not fit the robot (unknown joint, angle on a fixed joint)."""
 
 
 @dataclass(frozen=True)

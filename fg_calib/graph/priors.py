@@ -21,11 +21,8 @@ import gtsam
 import numpy as np
 import scipy.linalg
 
+from fg_calib.errors import PriorError
 from fg_calib.graph.params import LOCKED_SIGMA, TANGENT, ParamSpec
-
-
-class PriorError(Exception):
-    """A prior covariance that is not symmetric positive definite, or does not fit the parameters."""
 
 
 def locked_tangent(spec: ParamSpec) -> np.ndarray:

@@ -17,14 +17,10 @@ import numpy as np
 from fg_calib import export, pipeline, se3
 from fg_calib.association import associate
 from fg_calib.config import AXES, Config
+from fg_calib.errors import RecalibrationError
 from fg_calib.graph import ParamSpec, parameter_specs
 from fg_calib.observations import DataError, load_dataset
 from fg_calib.robot import KinematicTree, Offsets
-
-
-class RecalibrationError(Exception):
-    """An earlier result that does not fit the config, or recalibrate options that do not fit together."""
-
 
 # -- the earlier result ------------------------------------------------------------------------
 

@@ -18,11 +18,7 @@ from fg_calib.config import (
     _suggest,
     read_yaml,
 )
-
-
-class SimError(Exception):
-    """A scenario that cannot be simulated; the message names the file, the key and the fix."""
-
+from fg_calib.errors import SimError
 
 # -- scenario schema ---------------------------------------------------------------------------
 
