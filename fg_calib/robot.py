@@ -17,6 +17,7 @@ import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -34,10 +35,10 @@ def _check_xml(text: bytes, path: Path) -> ET.Element:
     except ET.ParseError as err:
         line, column = err.position
         raise RobotError(f"URDF {path} is not valid XML (line {line}, column {column + 1}): "
-                         "check that it is a URDF file (expand xacro first)") from err
+                         "check that it is a URDF file (expand xacro first)", file=path) from err
     if root.tag != "robot":
         raise RobotError(f"URDF {path}: the top element is <{root.tag}>, not <robot>: "
-                         "check that it is the robot's URDF (expand xacro first)")
+                         "check that it is the robot's URDF (expand xacro first)", file=path)
     return root
 
 
@@ -64,18 +65,20 @@ def add_fixed_frames(text: bytes, frames: list[FixedFrame], path: Path) -> bytes
     joints = {e.get("name") for e in root.iter("joint")}
     for f in frames:
         if f.parent not in links:
-            raise RobotError(f"URDF {path} has no link {f.parent!r} to mount {f.frame!r} on: use a link of the URDF")
+            raise RobotError(f"URDF {path} has no link {f.parent!r} to mount {f.frame!r} on: use a link of the URDF",
+                             file=path, frame=f.parent)
         if f.frame in links:
             raise RobotError(f"URDF {path} already has a link {f.frame!r}: drop the mount (the URDF has the "
-                             "camera) or name another frame")
+                             "camera) or name another frame", file=path, frame=f.frame)
         if f.joint in joints:
-            raise RobotError(f"URDF {path} already has a joint {f.joint!r}: name the mount's joint differently")
+            raise RobotError(f"URDF {path} already has a joint {f.joint!r}: name the mount's joint differently",
+                             file=path, joint=f.joint)
         links.add(f.frame)
         joints.add(f.joint)
     body = text.decode("utf-8")
     end = body.rfind("</robot>")
     if end < 0:  # <robot .../>: nothing to append inside
-        raise RobotError(f"URDF {path}: an empty <robot/> element: check that it is the robot's URDF")
+        raise RobotError(f"URDF {path}: an empty <robot/> element: check that it is the robot's URDF", file=path)
 
     def block(f: FixedFrame) -> str:
         note = f"camera mount {f.frame} on {f.parent}".replace("--", "- -")  # '--' may not occur in a comment
@@ -150,20 +153,21 @@ class KinematicTree:
         self._parent_joint = {j.child: j for j in joints.values()}
         self.base_frame = base_frame or root
         if self.base_frame not in self.links:
-            raise RobotError(self._unknown("frame", self.base_frame, "robot.base_frame"))
+            raise self._unknown("frame", self.base_frame, "robot.base_frame")
 
     # -- loading -------------------------------------------------------------------------------
     @classmethod
-    def load(cls, path: Path, base_frame: str | None = None) -> KinematicTree:
+    def load(cls, path: Path, base_frame: str | None = None, named_in: str = "config") -> KinematicTree:
+        """Read the URDF at ``path``; ``named_in`` is the kind of file whose ``robot.urdf`` gave it."""
         path = Path(path)
         if path.is_dir():
-            raise RobotError(f"URDF {path} is a folder, not a file: fix robot.urdf in the config")
+            raise RobotError(f"URDF {path} is a folder, not a file: fix robot.urdf in the {named_in}", file=path)
         if not path.is_file():
-            raise RobotError(f"URDF {path} does not exist: fix robot.urdf in the config")
+            raise RobotError(f"URDF {path} does not exist: fix robot.urdf in the {named_in}", file=path)
         try:
             text = path.read_bytes()
         except OSError as err:
-            raise RobotError(f"URDF {path} cannot be read ({err.strerror}): check its permissions") from err
+            raise RobotError(f"URDF {path} cannot be read ({err.strerror}): check its permissions", file=path) from err
         return cls.from_text(text, path, base_frame)
 
     @classmethod
@@ -183,55 +187,59 @@ class KinematicTree:
                                       filename_handler=yourdfpy.filename_handler_null)
         except Exception as err:  # yourdfpy/lxml raise many types for bad XML
             raise RobotError(f"URDF {path} cannot be parsed ({type(err).__name__}: {err}): "
-                             "check that it is a valid URDF (expand xacro first)") from err
+                             "check that it is a valid URDF (expand xacro first)", file=path) from err
         finally:
             log.setLevel(level)
         joints: dict[str, Joint] = {}
         for j in urdf.robot.joints:
             if j.type not in MOVABLE + ("fixed",):
                 raise RobotError(f"URDF {path}: joint {j.name!r} has type {j.type!r}; "
-                                 "only revolute, continuous, prismatic and fixed joints are supported")
+                                 "only revolute, continuous, prismatic and fixed joints are supported",
+                                 file=path, joint=j.name)
             origin = np.eye(4) if j.origin is None else np.asarray(j.origin, dtype=np.float64)
             axis = np.array([1.0, 0.0, 0.0]) if j.axis is None else np.asarray(j.axis, dtype=np.float64)
             norm = float(np.linalg.norm(axis))
             if j.type in MOVABLE and norm == 0.0:
-                raise RobotError(f"URDF {path}: joint {j.name!r} has a zero axis")
+                raise RobotError(f"URDF {path}: joint {j.name!r} has a zero axis", file=path, joint=j.name)
             mimic = None
             if j.mimic is not None:
                 mimic = (j.mimic.joint, float(j.mimic.multiplier or 1.0), float(j.mimic.offset or 0.0))
             joints[j.name] = Joint(j.name, j.type, j.parent, j.child, origin, axis / (norm or 1.0), mimic)
         links = {link.name for link in urdf.robot.links}
         if not links:
-            raise RobotError(f"URDF {path}: it has no links: check that it is the robot's URDF (expand xacro first)")
+            raise RobotError(f"URDF {path}: it has no links: check that it is the robot's URDF (expand xacro first)",
+                             file=path)
         for j in joints.values():
             for role, link in (("parent", j.parent), ("child", j.child)):
                 if link not in links:
                     raise RobotError(f"URDF {path}: joint {j.name!r} names {role} link {link!r}, which is not a "
-                                     "<link> of the URDF: fix the joint or add the link")
+                                     "<link> of the URDF: fix the joint or add the link", file=path, joint=j.name)
         children = {j.child for j in joints.values()}
         roots = [link.name for link in urdf.robot.links if link.name not in children]
         if len(roots) != 1:
-            raise RobotError(f"URDF {path}: expected one root link, found {roots or 'none (a cycle)'}")
+            raise RobotError(f"URDF {path}: expected one root link, found {roots or 'none (a cycle)'}", file=path)
         root = roots[0]
         return cls(joints, root, base_frame, path, urdf.robot.name, text)
 
     # -- structure -----------------------------------------------------------------------------
-    def _unknown(self, kind: str, name: str, where: str) -> str:
+    def _unknown(self, kind: Literal["frame", "joint"], name: str, where: str) -> RobotError:
+        """``where`` (the key path or option that names it) gives a frame or joint the URDF lacks."""
         import difflib
 
         pool = sorted(self.links if kind == "frame" else self.joints)
         close = difflib.get_close_matches(name, pool, n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         src = f" {self.path}" if self.path else ""
-        return f"{where}: the URDF{src} has no {kind} {name!r}{hint}"
+        detail = f"the URDF{src} has no {kind} {name!r}{hint}"
+        return RobotError(f"{where}: {detail}", file=self.path, key=where, detail=detail, **{kind: name})
 
     def check_frame(self, frame: str, where: str) -> None:
         if frame not in self.links:
-            raise RobotError(self._unknown("frame", frame, where))
+            raise self._unknown("frame", frame, where)
 
     def joint(self, name: str, where: str = "joint") -> Joint:
         if name not in self.joints:
-            raise RobotError(self._unknown("joint", name, where))
+            raise self._unknown("joint", name, where)
         return self.joints[name]
 
     def parent_joint(self, link: str) -> Joint:
@@ -255,7 +263,8 @@ class KinematicTree:
         names = [j.child for j in full]
         if self.base_frame not in names:
             raise RobotError(f"frame {frame!r} is not below the base frame {self.base_frame!r}: "
-                             "set robot.base_frame to a common ancestor of all camera frames")
+                             "set robot.base_frame to a common ancestor of all camera frames", file=self.path,
+                             frame=frame)
         return full[names.index(self.base_frame) + 1:]
 
     @property
@@ -291,7 +300,8 @@ class KinematicTree:
             try:
                 t = t @ offsets.edge(j, self.position(j, q))
             except KeyError as err:
-                raise RobotError(f"no position for joint {err.args[0]!r} (needed for frame {frame!r})") from err
+                raise RobotError(f"no position for joint {err.args[0]!r} (needed for frame {frame!r})",
+                                 joint=str(err.args[0]), frame=frame) from err
         return t
 
     def joint_position_from_edge(self, joint: Joint, parent_T_child: np.ndarray) -> float:
