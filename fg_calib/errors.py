@@ -81,6 +81,11 @@ class SchemaError(InputError):
                  joint: str | None = None) -> None:
         super().__init__(f"{key}: {reason}", key=key, topic=topic, frame=frame, joint=joint, detail=reason)
 
+    @classmethod
+    def within(cls, key: str, err: InputError) -> SchemaError:
+        """``KEY: ERR`` for another layer's error met at key path ``key`` (its topic, frame and joint kept)."""
+        return cls(key, str(err), topic=err.topic, frame=err.frame, joint=err.joint)
+
     def __reduce__(self) -> tuple[Any, ...]:
         return _rebuild_schema, (self.where, self.detail)
 

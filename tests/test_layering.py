@@ -4,9 +4,9 @@ import re
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "fg_calib"
-ORDER = ["errors", "se3", "schema", "config", "robot", "bags", "observations", "association", "graph", "solve", "analysis",
-         "results", "export", "report", "pipeline", "diagnose", "recalibrate", "incremental", "baseline", "sim",
-         "experiment", "console", "cli"]
+ORDER = ["errors", "se3", "schema", "config", "robot", "bags", "observations", "association", "graph", "solve",
+         "analysis", "results", "export", "report", "pipeline", "diagnose", "recalibrate", "incremental", "baseline",
+         "sim", "experiment", "console", "cli"]
 IMPORT = re.compile(r"^\s*(?:from|import) fg_calib\.?(\w*)(?: import ([\w, ]+))?", re.M)
 
 

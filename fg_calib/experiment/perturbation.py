@@ -144,7 +144,7 @@ def perturbation(scenario: Path, opts: Options, work: Path) -> PerturbationResul
     try:
         cfg_after = simulate(raw_after, data / "scenario_after.yaml", data / "after")
     except SimError as err:  # it names a file in the temporary work folder: say what the user asked for
-        reason = str(err).split(": ", 1)[-1]
+        reason = err.detail
         raise ExperimentError(f"--shift {opts.shift:+g} on {target}: the shifted scenario cannot be simulated "
                               f"({reason}); use a smaller --shift") from err
     old, new = load(cfg_before), load(cfg_after)

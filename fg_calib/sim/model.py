@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 
 from fg_calib import se3
-from fg_calib.config import AXES, _fail
+from fg_calib.config import AXES
+from fg_calib.errors import SchemaError
 from fg_calib.robot import FixedFrame, KinematicTree, Offsets, RobotError, add_fixed_frames
 from fg_calib.sim.scenario import OriginValue, RandomOrigin, Scenario
 
@@ -73,9 +74,9 @@ def scenario_tree(sc: Scenario) -> KinematicTree:
     """The nominal robot: the scenario's URDF with the cameras' ``mount:`` frames added (its text,
     ``tree.source``, becomes nominal.urdf)."""
     try:
-        tree = KinematicTree.load(sc.robot.urdf, sc.robot.base_frame)
+        tree = KinematicTree.load(sc.robot.urdf, sc.robot.base_frame, named_in="scenario")
     except RobotError as err:
-        _fail("robot", str(err).replace("in the config", "in the scenario"))
+        raise SchemaError.within("robot", err) from err
     assert tree.source is not None
     text = tree.source
     for i, cam in enumerate(sc.cameras):
@@ -87,7 +88,7 @@ def scenario_tree(sc: Scenario) -> KinematicTree:
         try:
             text = add_fixed_frames(text, [frame], sc.robot.urdf)
         except RobotError as err:
-            _fail(f"cameras[{i}].mount", str(err))
+            raise SchemaError.within(f"cameras[{i}].mount", err) from err
     if text is tree.source:
         return tree
     return KinematicTree.from_text(text, sc.robot.urdf, sc.robot.base_frame)
@@ -97,11 +98,12 @@ def _build_model(sc: Scenario, rng: np.random.Generator) -> _Model:
     tree = scenario_tree(sc)
     for i, cam in enumerate(sc.cameras):
         if cam.frame not in tree.links:
-            _fail(f"cameras[{i}].frame", f"the URDF {sc.robot.urdf} has no frame {cam.frame!r}"
-                  f"{_close(cam.frame, sorted(tree.links))}: use a link name of the URDF")
+            raise SchemaError(f"cameras[{i}].frame", f"the URDF {sc.robot.urdf} has no frame {cam.frame!r}"
+                              f"{_close(cam.frame, sorted(tree.links))}: use a link name of the URDF", frame=cam.frame)
         if not _below(tree, cam.frame):
-            _fail(f"cameras[{i}].frame", f"frame {cam.frame!r} is not below robot.base_frame "
-                                         f"{tree.base_frame!r}: set robot.base_frame to a common ancestor")
+            raise SchemaError(f"cameras[{i}].frame", f"frame {cam.frame!r} is not below robot.base_frame "
+                                                     f"{tree.base_frame!r}: set robot.base_frame to a common ancestor",
+                              frame=cam.frame)
     chains = [sorted({tree.position_source(j) for j in tree.chain(c.frame) if j.movable}) for c in sc.cameras]
     moving = sorted(link for link in tree.links if _below(tree, link) and any(j.movable for j in tree.chain(link)))
     order: list[Any] = []
@@ -116,11 +118,12 @@ def _build_model(sc: Scenario, rng: np.random.Generator) -> _Model:
 
     def joint_of(name: str, where: str, movable: bool) -> None:
         if name not in tree.joints:
-            _fail(where, f"the URDF {sc.robot.urdf} has no joint {name!r}{_close(name, sorted(tree.joints))}: "
-                         "use a joint name of the URDF")
+            raise SchemaError(where, f"the URDF {sc.robot.urdf} has no joint {name!r}"
+                                     f"{_close(name, sorted(tree.joints))}: use a joint name of the URDF", joint=name)
         if movable and not tree.joints[name].movable:
-            _fail(where, f"joint {name!r} is {tree.joints[name].type}: an angle offset needs a revolute, "
-                         "continuous or prismatic joint; use 'offset: origin' for a fixed joint")
+            raise SchemaError(where, f"joint {name!r} is {tree.joints[name].type}: an angle offset needs a revolute, "
+                                     "continuous or prismatic joint; use 'offset: origin' for a fixed joint",
+                              joint=name)
 
     for i, p in enumerate(sc.calibrate):
         for k, j in enumerate(p.joints):
@@ -134,7 +137,8 @@ def _build_model(sc: Scenario, rng: np.random.Generator) -> _Model:
             where = f"truth[{i}].joints[{k}]" if len(entry.joints) > 1 else f"truth[{i}].joint"
             joint_of(j, where, entry.offset == "angle")
             if (j, entry.offset) in values:
-                _fail(where, f"joint {j!r} has two true {entry.offset} offsets: give one entry per joint and kind")
+                raise SchemaError(where, f"joint {j!r} has two true {entry.offset} offsets: give one entry per joint "
+                                         "and kind", joint=j)
             if entry.offset == "origin":
                 if isinstance(entry.value, OriginValue):
                     v = [getattr(entry.value, a) for a in AXES]

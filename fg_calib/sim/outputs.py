@@ -15,6 +15,7 @@ import yaml
 from fg_calib.bags import BagError, BagWriter
 from fg_calib.config import AXES, ConfigError
 from fg_calib.config import load as load_config
+from fg_calib.errors import SchemaError
 from fg_calib.sim.model import _build_model, _Model
 from fg_calib.sim.plan import Progress, _plan_scenes, _Scene, _schedule
 from fg_calib.sim.render import _Counts, _render
@@ -152,8 +153,9 @@ def _dump(path: Path, data: Any, comment: str) -> None:
 
 def _check_out(out: Path, source: Path) -> None:
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise SimError(f"{source}: output folder {out} already exists and is not empty: choose another "
-                       "--out (or output.dir in the scenario) or delete it; outputs are never overwritten")
+        raise SimError.in_file(source, f"output folder {out} already exists and is not empty: choose another "
+                                       "--out (or output.dir in the scenario) or delete it; outputs are never "
+                                       "overwritten")
 
 
 def simulate(scenario_path: Path, out: Path | None = None, progress: Progress | None = None) -> SimResult:
@@ -171,16 +173,16 @@ def simulate(scenario_path: Path, out: Path | None = None, progress: Progress | 
     try:
         model = _build_model(sc, rng)
         scenes = _plan_scenes(sc, model, rng, progress)
-    except ConfigError as err:
-        raise SimError(f"{scenario_path}: {err}") from None
+    except SchemaError as err:
+        raise SimError.in_file(scenario_path, err) from None
     _schedule(sc, scenes)
 
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     except OSError as err:
-        raise SimError(f"{scenario_path}: cannot create the output folder {out}: {err.strerror}: choose another "
-                       "--out (or output.dir in the scenario)") from err
+        raise SimError.in_file(scenario_path, f"cannot create the output folder {out}: {err.strerror}: choose "
+                                              "another --out (or output.dir in the scenario)") from err
     try:
         os.chmod(tmp, 0o755)
         counts = _Counts({c.name: 0 for c in sc.cameras}, {c.name: 0 for c in sc.cameras})
@@ -216,14 +218,14 @@ def simulate(scenario_path: Path, out: Path | None = None, progress: Progress | 
         try:
             load_config(tmp / "config.yaml")
         except ConfigError as err:  # cannot happen for a checked scenario; keep the message clear anyway
-            raise SimError(f"{scenario_path}: calibrate: the generated config.yaml is invalid: {err}") from None
+            raise SimError.in_file(scenario_path, f"calibrate: the generated config.yaml is invalid: {err}") from None
         _check_out(out, scenario_path)
         if out.exists():
             out.rmdir()
         os.rename(tmp, out)
     except BagError as err:
         shutil.rmtree(tmp, ignore_errors=True)
-        raise SimError(f"{scenario_path}: writing the bags failed: {err}") from None
+        raise SimError.in_file(scenario_path, f"writing the bags failed: {err}") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

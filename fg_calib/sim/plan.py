@@ -9,7 +9,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fg_calib import se3
-from fg_calib.config import ConfigError, _fail
+from fg_calib.errors import SchemaError
+from fg_calib.schema import fail as _fail  # _plan_scenes names its visibility record `fail`
 from fg_calib.sim.model import _close, _Model
 from fg_calib.sim.scenario import CameraSpec, Pose, Scenario
 
@@ -53,8 +54,8 @@ def _resolve_pose(sc: Scenario, model: _Model, pose: Pose, where: str) -> dict[s
     for j, v in pose.items():
         if j not in q:
             hint = _close(j, model.actuated)
-            _fail(f"{where}.{j}", f"{j!r} is not an actuated joint of the URDF{hint} "
-                                  f"(actuated: {', '.join(model.actuated)})")
+            raise SchemaError(f"{where}.{j}", f"{j!r} is not an actuated joint of the URDF{hint} "
+                                              f"(actuated: {', '.join(model.actuated)})", joint=j)
         q[j] = float(v)
     return q
 
@@ -155,17 +156,17 @@ def _check_pose(sc: Scenario, model: _Model, q: dict[str, float], objects: list[
     return True
 
 
-def _visibility_error(sc: Scenario, fail: _Failure, where: str, tried: str, fix: str) -> ConfigError:
+def _visibility_error(sc: Scenario, fail: _Failure, where: str, tried: str, fix: str) -> SchemaError:
     names = " and ".join(c.name for c in sc.cameras)
     both = "both" if len(sc.cameras) == 2 else "all"
     if fail.stage == 2:
-        return ConfigError(f"{where}: no object is seen by {both} cameras ({names}) in any of {tried} "
-                           f"({fail.detail}): their fields of view do not overlap on the objects; {fix}")
+        return SchemaError(where, f"no object is seen by {both} cameras ({names}) in any of {tried} "
+                                  f"({fail.detail}): their fields of view do not overlap on the objects; {fix}")
     if fail.stage == 1:
-        return ConfigError(f"{where}: impossible visibility: in none of {tried} does every camera see at "
-                           f"least scenes.min_visible = {sc.scenes.min_visible} objects ({fail.detail}); {fix}")
-    return ConfigError(f"{where}: impossible visibility: all of {tried} violate the robot's limits "
-                       f"(e.g. {fail.detail}); {fix}")
+        return SchemaError(where, f"impossible visibility: in none of {tried} does every camera see at "
+                                  f"least scenes.min_visible = {sc.scenes.min_visible} objects ({fail.detail}); {fix}")
+    return SchemaError(where, f"impossible visibility: all of {tried} violate the robot's limits "
+                              f"(e.g. {fail.detail}); {fix}")
 
 
 def _plan_scenes(sc: Scenario, model: _Model, rng: np.random.Generator,
