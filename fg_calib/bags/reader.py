@@ -52,7 +52,7 @@ def _resolve(path: Path) -> Path:
     """The path to hand to rosbags for a user-given bag path."""
     path = Path(path)
     if not path.exists():
-        raise BagError(f"bag {path}: no such file or directory; {_FIX_PATH}")
+        raise BagError(f"bag {path}: no such file or directory; {_FIX_PATH}", file=path)
     if path.is_dir():
         if (path / "metadata.yaml").is_file():
             return path
@@ -64,7 +64,7 @@ def _resolve(path: Path) -> Path:
         raise BagError(
             f"bag {path}: directory is not a ROS2 bag (no metadata.yaml and "
             f"{len(storage_files)} .mcap/.db3 files); point the config at a ROS1 .bag file, "
-            "a ROS2 bag directory, or a single .mcap/.db3 file"
+            "a ROS2 bag directory, or a single .mcap/.db3 file", file=path
         )
     if path.suffix == ".bag":
         return path
@@ -76,7 +76,7 @@ def _resolve(path: Path) -> Path:
         return path
     raise BagError(
         f"bag {path}: unknown bag format {path.suffix!r}; expected a ROS1 .bag file, a ROS2 "
-        "bag directory, or a .mcap/.db3 file; " + _FIX_PATH
+        "bag directory, or a .mcap/.db3 file; " + _FIX_PATH, file=path
     )
 
 
@@ -109,7 +109,7 @@ def _open(path: Path) -> Iterator[tuple[AnyReader, Path]]:
             f"bag {path}: cannot open it as a {'ROS1' if ros1 else 'ROS2'} bag "
             f"({_describe(err)}); the file is not a bag or is corrupt: re-record it, repair it "
             "(`rosbag reindex` / `ros2 bag reindex` for an interrupted recording), or remove it "
-            "from the config"
+            "from the config", file=path
         ) from err
     try:
         yield reader, resolved
@@ -146,7 +146,7 @@ def bag_info(path: Path) -> BagInfo:
             topics = _topic_table(reader)
             start, end = _start_end(reader, count)
         except Exception as err:
-            raise BagError(f"bag {path}: cannot read its index ({_describe(err)})") from err
+            raise BagError(f"bag {path}: cannot read its index ({_describe(err)})", file=path) from err
     return BagInfo(Path(path), _storage_of(resolved), topics, start, end, count)
 
 
@@ -236,7 +236,7 @@ def _detection_array(
     for i, pos in enumerate(raw_positions):
         vec = np.asarray(pos, dtype=np.float64).reshape(-1)
         if vec.shape != (3,):
-            raise BagError(f"{where}: detection {labels[i]!r} has {vec.size} coordinates, not 3")
+            raise BagError(f"{where}: detection {labels[i]!r} has {vec.size} coordinates, not 3", topic=topic)
         positions[i] = vec
     stamp = _stamp(header, record_ns)
     bad = ~np.isfinite(positions).all(axis=1)
@@ -245,7 +245,7 @@ def _detection_array(
         raise BagError(
             f"{where}: detection {labels[i]!r} at t={stamp:.6f} s has a non-finite position "
             f"{positions[i].tolist()}; fix the detector output or filter such detections out "
-            "before recording"
+            "before recording", topic=topic,
         )
     return DetectionArray(
         stamp, topic, _frame(header), tuple(labels), positions,
@@ -266,7 +266,7 @@ def _missing_topic(path: Path, topic: str, what: str, topics: Mapping[str, Topic
     listing = ", ".join(f"{t.name} [{t.msgtype}]" for t in topics.values()) or "none"
     return BagError(
         f"bag {path}: {what} topic {topic!r} is not in the bag; fix the topic in the config. "
-        f"The bag has: {listing}"
+        f"The bag has: {listing}", file=path, topic=topic
     )
 
 
@@ -277,7 +277,7 @@ def _check_type(
     if bad:
         raise BagError(
             f"bag {path}: topic {topic!r} has type {', '.join(bad)}, expected {expected}; "
-            "fix the topic in the config"
+            "fix the topic in the config", file=path, topic=topic
         )
 
 
@@ -312,7 +312,7 @@ def _plan(
             raise BagError(
                 f"bag {path}: has neither {TF_TOPIC} nor {TF_STATIC_TOPIC}, which reading "
                 "transforms needs; record /tf and /tf_static, or use kinematics.source: "
-                f"joint_states in the config. The bag has: {listing}"
+                f"joint_states in the config. The bag has: {listing}", file=path
             )
         for topic in present:
             _check_type(
@@ -331,12 +331,12 @@ def _plan(
                 f"{', '.join(sorted(by_topic[topic]))}, which is neither the thesis's "
                 "DetectedObjectArray {[Header header] DetectedObject[] objects {string label, "
                 "float64[3] pos, ...}} nor vision_msgs/Detection3DArray; fix the camera's topic "
-                "in the config"
+                "in the config", file=path, topic=topic
             )
         kind = kinds.pop()
         assert kind is not None
         if topic in handler:
-            raise BagError(f"bag {path}: topic {topic!r} is configured twice; fix the config")
+            raise BagError(f"bag {path}: topic {topic!r} is configured twice; fix the config", file=path, topic=topic)
         handler[topic] = kind
 
     conns = tuple(c for c in reader.connections if c.topic in handler)
@@ -365,7 +365,7 @@ def _raw_messages(path: Path, reader: AnyReader, plan: _Plan) -> Iterator[tuple[
             raise BagError(
                 f"bag {path}: reading messages failed ({_describe(err)}); the bag is truncated "
                 "or corrupt: re-record it, or try `rosbag reindex` (ROS1) / `ros2 bag reindex` "
-                "(ROS2)"
+                "(ROS2)", file=path
             ) from err
         yield item
 
@@ -389,14 +389,14 @@ def read_bag(
     with _open(path) as (reader, _resolved):
         if int(reader.message_count) == 0:
             raise BagError(f"bag {path}: contains no messages; re-record it or remove it from "
-                           "the config")
+                           "the config", file=path)
         wanted = {joint_topic, *detection_topics, *((TF_TOPIC, TF_STATIC_TOPIC) if tf else ())}
         msgtypes = {c.msgtype for c in reader.connections if c.topic in wanted}
         try:
             decoder = _Decoder(reader, msgtypes)
         except Exception as err:
             raise BagError(f"bag {path}: its message definitions are unusable "
-                           f"({_describe(err)})") from err
+                           f"({_describe(err)})", file=path) from err
         plan = _plan(path, reader, decoder, joint_topic, tf, detection_topics)
         done = 0
         for conn, record_ns, raw in _raw_messages(path, reader, plan):
@@ -407,7 +407,8 @@ def read_bag(
                 raise BagError(
                     f"{where}: cannot decode {conn.msgtype} ({_describe(err)}); the message "
                     "definition does not match the data: record the bag with its message "
-                    "definitions (ROS2 Iron or later, or MCAP) or fix the message package"
+                    "definitions (ROS2 Iron or later, or MCAP) or fix the message package",
+                    file=path, topic=conn.topic,
                 ) from err
             yield from _record(msg, plan.handler[conn.topic], conn.topic, record_ns, where)
             done += 1

@@ -98,7 +98,7 @@ class BagWriter:
     def open(self) -> None:
         if self.path.exists():
             raise BagError(f"bag {self.path}: exists already; choose another output path or "
-                           "delete it (bags are never overwritten)")
+                           "delete it (bags are never overwritten)", file=self.path)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._staging = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.",
@@ -113,7 +113,7 @@ class BagWriter:
         except Exception as err:
             self._discard()
             raise BagError(f"bag {self.path}: cannot create it ({_describe(err)}); check that "
-                           "the output directory is writable") from err
+                           "the output directory is writable", file=self.path) from err
 
     def close(self) -> None:
         writer, self._writer = self._writer, None
@@ -123,7 +123,7 @@ class BagWriter:
             writer.close()
             (self._staging / self.path.name).rename(self.path)
         except Exception as err:
-            raise BagError(f"bag {self.path}: writing it failed ({_describe(err)})") from err
+            raise BagError(f"bag {self.path}: writing it failed ({_describe(err)})", file=self.path) from err
         finally:
             self._discard()
 
@@ -157,7 +157,7 @@ class BagWriter:
     def _require_open(self) -> Writer1 | Writer2:
         if self._writer is None:
             raise BagError(f"bag {self.path}: writer is not open; use BagWriter as a "
-                           "context manager")
+                           "context manager", file=self.path)
         return self._writer
 
     def _write(self, topic: str, msgtype: str, msg: object, record_ns: int) -> None:
@@ -170,7 +170,7 @@ class BagWriter:
             raise
         except Exception as err:
             raise BagError(f"bag {self.path}, topic {topic!r}: cannot write {msgtype} "
-                           f"({_describe(err)})") from err
+                           f"({_describe(err)})", file=self.path, topic=topic) from err
 
     def _msg(self, typename: str, **fields: Any) -> Any:
         return self.store.types[typename](**fields)

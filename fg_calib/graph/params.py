@@ -68,10 +68,12 @@ def parameter_specs(cfg: Config, tree: KinematicTree) -> list[ParamSpec]:
             if p.offset == "angle":
                 if not joint.movable:
                     raise ParameterError(f"parameters[{i}]: joint {joint_name!r} is {joint.type}: it has no "
-                                         "angle; use 'offset: origin' to calibrate its mount")
+                                         "angle; use 'offset: origin' to calibrate its mount",
+                                         key=f"parameters[{i}]", joint=joint_name)
                 if joint.mimic is not None:
                     raise ParameterError(f"parameters[{i}]: joint {joint_name!r} mimics {joint.mimic[0]!r}: "
-                                         "calibrate the source joint's angle instead")
+                                         "calibrate the source joint's angle instead", key=f"parameters[{i}]",
+                                         joint=joint_name)
                 prismatic = joint.type == "prismatic"
                 sigma = np.array([cfg.priors.translation if prismatic else cfg.priors.rotation])
                 bound = np.array([bound_t if prismatic else bound_r])
