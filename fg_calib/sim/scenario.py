@@ -14,10 +14,10 @@ from fg_calib.schema import build, check, convert, fail, suggest
 # -- scenario schema ---------------------------------------------------------------------------
 # (range checks as field metadata, see fg_calib.schema; the checks across fields are in _check)
 
-SIGMA = check(">= 0", message="expected a sigma >= 0")
-PROBABILITY = check(">= 0", "<= 1", message="expected a probability in [0, 1]")
-POSITIVE_TIME = "expected a positive time in s"
-AT_LEAST_ONE_POSE = "expected at least 1 pose per scene"
+_SIGMA = check(">= 0", message="expected a sigma >= 0")
+_PROBABILITY = check(">= 0", "<= 1", message="expected a probability in [0, 1]")
+_POSITIVE_TIME = "expected a positive time in s"
+_AT_LEAST_ONE_POSE = "expected at least 1 pose per scene"
 
 Pose = str | dict[str, float]  # a name from `poses:` or {joint: angle}; omitted joints are 0
 
@@ -95,7 +95,7 @@ class SampleSpec:
     groups: dict[str, GroupSpec] = field(metadata=check(
         "non-empty", message="give at least one group {{NAME: {{centre: POSE, spread: rad}}}}"))
     # poses per scene: n or [min, max]
-    poses: int | tuple[int, ...] = field(default=1, metadata=check(">= 1", message=AT_LEAST_ONE_POSE))
+    poses: int | tuple[int, ...] = field(default=1, metadata=check(">= 1", message=_AT_LEAST_ONE_POSE))
 
 
 @dataclass(frozen=True)
@@ -109,8 +109,8 @@ class ScenesSpec:
     explicit: tuple[SceneSpec, ...] | None = field(
         default=None, metadata=check("non-empty", message="the list is empty: give at least one scene"))
     sample: SampleSpec | None = None
-    duration: float = field(default=2.0, metadata=check("> 0", message=POSITIVE_TIME))  # s the arm holds each pose
-    move_time: float = field(default=1.0, metadata=check("> 0", message=POSITIVE_TIME))  # s to move between poses
+    duration: float = field(default=2.0, metadata=check("> 0", message=_POSITIVE_TIME))  # s the arm holds each pose
+    move_time: float = field(default=1.0, metadata=check("> 0", message=_POSITIVE_TIME))  # s to move between poses
     settle: float = 0.2  # s around each move in which cameras on the moving chain report nothing
     # objects every camera must see in every pose
     min_visible: int = field(default=1, metadata=check(">= 0", message="expected a positive integer"))
@@ -144,9 +144,9 @@ class ObjectsSpec:
 
 @dataclass(frozen=True)
 class StereoSpec:
-    sigma_lateral: float = field(default=0.0, metadata=SIGMA)  # m, per frame, across the viewing ray
-    range_a: float = field(default=0.0, metadata=SIGMA)  # m, sigma_range(r) = a + b r^2 along the ray
-    range_b: float = field(default=0.0, metadata=SIGMA)  # 1/m
+    sigma_lateral: float = field(default=0.0, metadata=_SIGMA)  # m, per frame, across the viewing ray
+    range_a: float = field(default=0.0, metadata=_SIGMA)  # m, sigma_range(r) = a + b r^2 along the ray
+    range_b: float = field(default=0.0, metadata=_SIGMA)  # 1/m
 
 
 @dataclass(frozen=True)
@@ -154,7 +154,7 @@ class CameraNoiseSpec:
     """A camera's own noise: each block given replaces that of the scenario's ``noise:``."""
 
     stereo: StereoSpec | None = None
-    view_sigma: float | None = field(default=None, metadata=SIGMA)
+    view_sigma: float | None = field(default=None, metadata=_SIGMA)
 
 
 @dataclass(frozen=True)
@@ -162,9 +162,9 @@ class NoiseSpec:
     stereo: StereoSpec = StereoSpec()
     # m, a constant bias per (camera, object, view) that does not average down over frames; a view is
     # one arm pose for a camera on a moving chain, the whole scene for a still camera (chest)
-    view_sigma: float = field(default=0.0, metadata=SIGMA)
+    view_sigma: float = field(default=0.0, metadata=_SIGMA)
     # rad (m), white encoder noise on the reported joint states
-    joint_sigma: float = field(default=0.0, metadata=SIGMA)
+    joint_sigma: float = field(default=0.0, metadata=_SIGMA)
 
     @property
     def free(self) -> bool:
@@ -175,10 +175,12 @@ class NoiseSpec:
 @dataclass(frozen=True)
 class DetectorSpec:
     surface: bool = True  # report the surface point facing the camera (else the centre)
-    drop: float = field(default=0.0, metadata=PROBABILITY)  # that a visible object is missed in a frame
-    label_flip: float = field(default=0.0, metadata=PROBABILITY)  # that a detection carries another class's label
+    # probability that a visible object is missed in a frame
+    drop: float = field(default=0.0, metadata=_PROBABILITY)
+    # probability that a detection carries another class's label
+    label_flip: float = field(default=0.0, metadata=_PROBABILITY)
     # probability per frame per camera of one spurious detection
-    false_positive: float = field(default=0.0, metadata=PROBABILITY)
+    false_positive: float = field(default=0.0, metadata=_PROBABILITY)
     distractors: tuple[str, ...] = ()  # extra labels for flips and false positives
 
 
@@ -191,7 +193,7 @@ class OutputSpec:
     header: bool = True  # thesis message with a std_msgs/Header
     bags: Literal["per_scene", "single"] = "per_scene"
     # s, written into config.yaml; `single` bags leave longer gaps
-    scene_gap: float = field(default=1.0, metadata=check("> 0", message=POSITIVE_TIME))
+    scene_gap: float = field(default=1.0, metadata=check("> 0", message=_POSITIVE_TIME))
 
 
 @dataclass(frozen=True)
@@ -313,7 +315,7 @@ def _check(sc: Scenario) -> None:
     if s.sample is not None and not isinstance(s.sample.poses, int):
         _pair(s.sample.poses, "scenes.sample.poses", positive=True, integer=True)
         if s.sample.poses[0] < 1:
-            fail("scenes.sample.poses", AT_LEAST_ONE_POSE)
+            fail("scenes.sample.poses", _AT_LEAST_ONE_POSE)
     o = sc.objects
     for name, cls in o.classes.items():
         if not isinstance(cls.count, int):
