@@ -7,8 +7,9 @@ InputError says *where* the problem is, as plain attributes that are None when u
 * ``file``: the input file (config, scenario, bag, URDF, result folder) the message is about;
 * ``key``: the key path in that file (``parameters[2].free[1]``, ``cameras[0].frame``);
 * ``topic``, ``frame``, ``joint``: the bag topic, robot frame or joint concerned;
-* ``detail``: the message without its leading location (``FILE: `` or ``KEY: ``), for callers that
-  name the place themselves; the whole message when there is no such prefix.
+* ``detail``: the message without the location its raiser put in front (``FILE: `` of
+  :meth:`InputError.in_file`, ``KEY: `` of a :class:`SchemaError`), for callers that name the place
+  themselves (a temporary file, one alternative of several); else the whole message.
 
 ``str(err)`` is exactly the message the raising code built; the fields never change it.
 
@@ -53,15 +54,13 @@ class InputError(FgCalibError):
         return {k: v for k in _WHERE if (v := getattr(self, k)) is not None}
 
     @classmethod
-    def in_file(cls, file: str | Path | None, detail: str | InputError, *, name: str | None = None,
-                **where: str | None) -> Self:
+    def in_file(cls, file: str | Path | None, detail: str | InputError, *, name: str | None = None) -> Self:
         """The error ``NAME: DETAIL`` about ``file`` (NAME defaults to the file's path).
 
         ``detail`` may be an error raised relative to the file (a :class:`SchemaError`): its key,
         topic, frame and joint are kept, and ``file`` becomes this file, the one its key is in.
         """
-        inner = detail.where if isinstance(detail, InputError) else {}
-        fields: dict[str, Any] = {**inner, **{k: v for k, v in where.items() if v is not None}, "file": file}
+        fields: dict[str, Any] = {**(detail.where if isinstance(detail, InputError) else {}), "file": file}
         return cls(f"{file if name is None else name}: {detail}", detail=str(detail), **fields)
 
     def __reduce__(self) -> tuple[Any, ...]:
