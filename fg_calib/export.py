@@ -22,9 +22,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-
-class OutputError(Exception):
-    """The output folder cannot be written (or would overwrite an input)."""
+from fg_calib.errors import OutputError
 
 
 def sha256_path(path: Path) -> str:

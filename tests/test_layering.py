@@ -23,9 +23,9 @@ PACKAGE = ROOT / "fg_calib"
 # each entry a stage; alternatives name the same stage;
 # errors.py (the one error hierarchy, every layer's base) comes first
 ORDER: list[tuple[str, ...]] = [
-    ("errors",), ("se3",), ("config",), ("robot",), ("bags",), ("observations",), ("association",), ("graph",),
-    ("solve",), ("analysis",), ("results",), ("export",), ("calibration_file",), ("report",), ("result_folder",),
-    ("pipeline",), ("inspect",), ("recalibrate",), ("incremental",), ("baseline",), ("sim",),
+    ("errors",), ("se3",), ("schema",), ("config",), ("robot",), ("bags",), ("observations",), ("association",),
+    ("graph",), ("solve",), ("analysis",), ("results",), ("export",), ("calibration_file",), ("report",),
+    ("result_folder",), ("pipeline",), ("inspect",), ("recalibrate",), ("incremental",), ("baseline",), ("sim",),
     ("experiment",), ("console",), ("cli",),
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {

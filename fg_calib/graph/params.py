@@ -15,16 +15,13 @@ import gtsam
 import numpy as np
 
 from fg_calib.config import AXES, Config
+from fg_calib.errors import ParameterError
 from fg_calib.graph import keys
 from fg_calib.robot import KinematicTree
 
 TANGENT = {"roll": 0, "pitch": 1, "yaw": 2, "x": 3, "y": 4, "z": 5}
 LOCKED_SIGMA = 1e-7  # m or rad: "locked" axes are held at zero by this prior
 BARRIER_STEEPNESS = 0.01  # barrier residual is 1 sigma at 1% of the bound past it
-
-
-class ParameterError(Exception):
-    """A configured parameter that does not fit the robot (unknown joint, angle on a fixed joint)."""
 
 
 @dataclass(frozen=True)
@@ -71,10 +68,12 @@ def parameter_specs(cfg: Config, tree: KinematicTree) -> list[ParamSpec]:
             if p.offset == "angle":
                 if not joint.movable:
                     raise ParameterError(f"parameters[{i}]: joint {joint_name!r} is {joint.type}: it has no "
-                                         "angle; use 'offset: origin' to calibrate its mount")
+                                         "angle; use 'offset: origin' to calibrate its mount",
+                                         key=f"parameters[{i}]", joint=joint_name)
                 if joint.mimic is not None:
                     raise ParameterError(f"parameters[{i}]: joint {joint_name!r} mimics {joint.mimic[0]!r}: "
-                                         "calibrate the source joint's angle instead")
+                                         "calibrate the source joint's angle instead", key=f"parameters[{i}]",
+                                         joint=joint_name)
                 prismatic = joint.type == "prismatic"
                 sigma = np.array([cfg.priors.translation if prismatic else cfg.priors.rotation])
                 bound = np.array([bound_t if prismatic else bound_r])

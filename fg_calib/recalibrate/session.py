@@ -16,14 +16,10 @@ import numpy as np
 
 from fg_calib import calibration_file, export, pipeline, se3
 from fg_calib.config import AXES, Config
+from fg_calib.errors import RecalibrationError
 from fg_calib.graph import ParamSpec, parameter_specs
 from fg_calib.results import Prepared
 from fg_calib.robot import KinematicTree, Offsets
-
-
-class RecalibrationError(Exception):
-    """An earlier result that does not fit the config, or recalibrate options that do not fit together."""
-
 
 # -- the earlier result ------------------------------------------------------------------------
 
