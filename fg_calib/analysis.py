@@ -16,6 +16,7 @@ import gtsam
 import numpy as np
 
 from fg_calib.graph.build import Problem
+from fg_calib.graph.marginals import key_dims, marginal_information, touched_keys
 from fg_calib.robot import KinematicTree
 
 NULL_RELATIVE = 1e-7  # eigenvalue / largest eigenvalue below this: a null direction of the data
@@ -109,11 +110,6 @@ def calibration_axes(problem: Problem) -> list[Axis]:
     return axes
 
 
-def _key_dims(values: gtsam.Values, keys: Sequence[int]) -> dict[int, int]:
-    zero = values.zeroVectors()
-    return {k: len(zero.at(k)) for k in keys}
-
-
 def data_residuals(problem: Problem, values: gtsam.Values) -> np.ndarray:
     """Whitened residual vectors (n_obs, 3) of the observation factors, without the robust weights."""
     out = np.zeros((len(problem.observations), 3))
@@ -140,13 +136,13 @@ def posterior(problem: Problem, values: gtsam.Values) -> Posterior:
     """
     axes = calibration_axes(problem)
     keys = list(dict.fromkeys(a.key for a in axes))
-    dims = _key_dims(values, keys)
+    dims = key_dims(values, keys)
     offset, pos = {}, 0
     for k in keys:
         offset[k], pos = pos, pos + dims[k]
     vf, dof = variance_factor(problem, values)
     if np.isfinite(vf) and vf > 1.0:
-        full = _dense_covariance(problem, values, keys, dims, data_scale=1.0 / vf)
+        full = _dense_covariance(problem, values, keys, data_scale=1.0 / vf)
         method = f"dense inverse with the data information divided by the variance factor {vf:.3g}"
     else:
         try:
@@ -158,66 +154,28 @@ def posterior(problem: Problem, values: gtsam.Values) -> Posterior:
                     full[offset[a]:offset[a] + dims[a], offset[b]:offset[b] + dims[b]] = joint.at(a, b)
             method = "gtsam.Marginals"
         except RuntimeError:
-            full = _dense_covariance(problem, values, keys, dims)
+            full = _dense_covariance(problem, values, keys)
             method = "dense pseudo-inverse (singular system: sigmas along null directions are not meaningful)"
     sel = [offset[a.key] + a.index for a in axes]
     return Posterior(axes, full[np.ix_(sel, sel)], vf, dof, method)
 
 
-def _dense_covariance(problem: Problem, values: gtsam.Values, keys: list[int], dims: dict[int, int],
-                      data_scale: float = 1.0) -> np.ndarray:
-    """Parameter block of (H_prior + data_scale·H_data)⁻¹, parameters first in the ordering."""
-    ordering = gtsam.Ordering()
-    for k in keys + list(problem.landmark_keys):
-        ordering.push_back(k)
-    h, _ = problem.graph.linearize(values).hessian(ordering)
-    n = sum(dims.values())
-    if data_scale != 1.0:
-        # every parameter key has a prior, so the prior graph's Hessian is exactly the top-left block
-        prior_order = gtsam.Ordering()
-        for k in keys:
-            prior_order.push_back(k)
-        hp, _ = problem.prior_graph.linearize(values).hessian(prior_order)
-        h_prior = np.zeros_like(h)
-        h_prior[:n, :n] = hp
-        h = h_prior + data_scale * (h - h_prior)
+def _dense_covariance(problem: Problem, values: gtsam.Values, keys: list[int], data_scale: float = 1.0) -> np.ndarray:
+    """(H_prior + data_scale·S_data)⁻¹ over the parameter keys, S_data the data's information with the
+    landmarks eliminated. The landmarks are in data factors only, so this is the parameter block of
+    the whole graph's (H_prior + data_scale·H_data)⁻¹; only the parameter-sized matrix is dense."""
+    h = (marginal_information(problem.prior_graph, values, keys).matrix
+         + data_scale * marginal_information(problem.data_graph, values, keys).matrix)
     try:
-        return np.linalg.inv(h)[:n, :n]
+        return np.linalg.inv(h)
     except np.linalg.LinAlgError:
-        return np.linalg.pinv(h, rcond=1e-15)[:n, :n]
+        return np.linalg.pinv(h, rcond=1e-15)
 
 
 def schur_information(problem: Problem, values: gtsam.Values, axes: Sequence[Axis]) -> tuple[np.ndarray, int]:
     """Data-only information of the calibration axes with landmarks marginalised (unscaled)."""
-    present = set()
-    for i in range(problem.data_graph.size()):
-        present.update(problem.data_graph.at(i).keys())
-    pkeys = [k for k in dict.fromkeys(a.key for a in axes) if k in present]
-    lkeys = [k for k in problem.landmark_keys if k in present]
-    dims = _key_dims(values, pkeys)
-    ordering = gtsam.Ordering()
-    for k in pkeys + lkeys:
-        ordering.push_back(k)
-    gfg = problem.data_graph.linearize(values)
-    h, _ = gfg.hessian(ordering)
-    n = sum(dims.values())
-    hpp, hpl, hll = h[:n, :n], h[:n, n:], h[n:, n:]
-    schur = hpp
-    if hll.size:
-        # landmark blocks are 3x3 and independent: solve block by block
-        x = np.zeros_like(hpl)
-        for b in range(0, hll.shape[0], 3):
-            blk = hll[b:b + 3, b:b + 3]
-            x[:, b:b + 3] = np.linalg.solve(blk, hpl[:, b:b + 3].T).T
-        schur = hpp - x @ hpl.T
-    offset, pos = {}, 0
-    for k in pkeys:
-        offset[k], pos = pos, pos + dims[k]
-    info = np.zeros((len(axes), len(axes)))
-    idx = [(i, offset[a.key] + a.index) for i, a in enumerate(axes) if a.key in offset]
-    rows = [i for i, _ in idx]
-    cols = [c for _, c in idx]
-    info[np.ix_(rows, rows)] = schur[np.ix_(cols, cols)]
+    info = marginal_information(problem.data_graph, values, [a.key for a in axes]).block(
+        [(a.key, a.index) for a in axes])
     rows_m = 3 * len(problem.observations)
     return 0.5 * (info + info.T), rows_m
 
@@ -254,9 +212,7 @@ def observability(problem: Problem, values: gtsam.Values, post: Posterior | None
     wmax = float(w.max()) if len(w) else 0.0
     structural = absorbing_mounts(problem, tree) if tree is not None else {}
     no_effect = []
-    present = set()
-    for i in range(problem.data_graph.size()):
-        present.update(problem.data_graph.at(i).keys())
+    present = touched_keys(problem.data_graph)
     for s in problem.specs:
         if s.key not in present:
             no_effect.append(s.name)

@@ -12,7 +12,7 @@ from fg_calib.association import Association, class_radius
 from fg_calib.config import ClassConfig, Config
 from fg_calib.graph import keys
 from fg_calib.graph.factors import ChainCache, ChainModel, build_chain_model, observation_factor, view_covariance
-from fg_calib.graph.params import ParamSpec, barrier_factor, insert_initial, prior_factor
+from fg_calib.graph.params import ParamSpec, barrier_factor, prior_factor
 from fg_calib.observations import Dataset
 from fg_calib.robot import KinematicTree
 
@@ -70,7 +70,7 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
     problem_sigma: dict[str, float] = {}
     priors = gtsam.NonlinearFactorGraph()
     for s in specs:
-        insert_initial(initial, s, None if initial_locals is None else initial_locals.get(s.name))
+        s.insert(initial, None if initial_locals is None else initial_locals.get(s.name))
         priors.add(prior_factor(s, None if prior_means is None else prior_means.get(s.name)))
         priors.add(barrier_factor(s))
     for lab, key in radius_keys.items():

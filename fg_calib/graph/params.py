@@ -52,11 +52,66 @@ class ParamSpec:
     def axis_names(self) -> list[str]:
         return [f"{self.joint}.{a}" for a in self.free]
 
+    @property
+    def locked(self) -> np.ndarray:
+        """Indices of the locked axes in the tangent vector (none for an angle offset)."""
+        if self.kind != "origin":
+            return np.zeros(0, dtype=int)
+        free = set(self.tangent.tolist())
+        return np.array([i for i in sorted(TANGENT.values()) if i not in free], dtype=int)
+
+    # The variable's manifold, in one place: a Pose3 Δ (tangent [ω, v], retracted on the right) for
+    # an origin offset, a 1-vector δ for an angle offset. Nothing outside fg_calib/graph needs to know
+    # which GTSAM type holds a parameter.
+
+    def zero(self) -> gtsam.Pose3 | np.ndarray:
+        """The GTSAM value of no offset (identity Δ, or δ = 0)."""
+        return gtsam.Pose3() if self.kind == "origin" else np.zeros(1)
+
+    def value(self, values: gtsam.Values) -> np.ndarray:
+        """The current value as plain numbers: the 4x4 matrix of Δ, or the 1-vector δ."""
+        if self.kind == "origin":
+            return np.asarray(values.atPose3(self.key).matrix(), dtype=np.float64)
+        return np.asarray(values.atVector(self.key), dtype=np.float64)
+
+    def logmap(self, values: gtsam.Values) -> np.ndarray:
+        """Full tangent coordinates of the current value (Pose3 logmap [ω, v], or δ)."""
+        if self.kind == "origin":
+            return np.asarray(gtsam.Pose3.Logmap(values.atPose3(self.key)), dtype=np.float64)
+        return np.asarray(values.atVector(self.key), dtype=np.float64)
+
+    def logmap_of(self, value: np.ndarray | float) -> np.ndarray:
+        """Full tangent coordinates of a plain value (a 4x4 Δ matrix, or δ)."""
+        if self.kind == "origin":
+            return np.asarray(gtsam.Pose3.Logmap(gtsam.Pose3(np.asarray(value, dtype=np.float64))),
+                              dtype=np.float64)
+        return np.asarray(value, dtype=np.float64).reshape(1)
+
     def local(self, values: gtsam.Values) -> np.ndarray:
         """Free-axis coordinates of the current value (Pose3 logmap components, or δ)."""
+        return self.logmap(values)[self.tangent]
+
+    def local_of(self, value: np.ndarray | float) -> np.ndarray:
+        """Free-axis coordinates of a plain value (a 4x4 Δ matrix, or δ)."""
+        return self.logmap_of(value)[self.tangent]
+
+    def local_derivative(self, xi: np.ndarray, axes: np.ndarray | None = None) -> np.ndarray:
+        """∂(tangent coordinates ``axes``, default the free ones)/∂ε at Exp(ξ)·Exp(ε): rows of
+        Pose3.LogmapDerivative(ξ) for an origin offset, of the identity for an angle offset."""
+        rows = self.tangent if axes is None else axes
         if self.kind == "origin":
-            return gtsam.Pose3.Logmap(values.atPose3(self.key))[self.tangent]
-        return np.asarray(values.atVector(self.key), dtype=np.float64)
+            return np.asarray(gtsam.Pose3.LogmapDerivative(xi), dtype=np.float64)[rows]
+        return np.eye(1)[rows]
+
+    def insert(self, values: gtsam.Values, local: np.ndarray | None = None) -> None:
+        """Insert the variable at zero offset, or at free-axis coordinates ``local``."""
+        x = np.zeros(self.dim)
+        if local is not None:
+            x[self.tangent] = local
+        if self.kind == "origin":
+            values.insert(self.key, gtsam.Pose3.Expmap(x))
+        else:
+            values.insert(self.key, x)
 
 
 def parameter_specs(cfg: Config, tree: KinematicTree) -> list[ParamSpec]:
@@ -99,17 +154,6 @@ def prior_sigmas(specs: Sequence[ParamSpec]) -> np.ndarray:
     return np.concatenate([s.prior_sigma for s in specs]) if specs else np.zeros(0)
 
 
-def insert_initial(values: gtsam.Values, spec: ParamSpec, local: np.ndarray | None = None) -> None:
-    """Insert the variable at zero offset, or at free-axis coordinates ``local``."""
-    x = np.zeros(spec.dim)
-    if local is not None:
-        x[spec.tangent] = local
-    if spec.kind == "origin":
-        values.insert(spec.key, gtsam.Pose3.Expmap(x))
-    else:
-        values.insert(spec.key, x)
-
-
 def prior_factor(spec: ParamSpec, mean: np.ndarray | None = None) -> gtsam.NonlinearFactor:
     """N(mean, σ_prior) on free axes (mean 0 unless given), near-zero sigma on locked axes."""
     x = np.zeros(spec.dim)
@@ -133,18 +177,13 @@ def barrier_error(spec: ParamSpec, xi: np.ndarray) -> tuple[np.ndarray, np.ndarr
     over = np.abs(x) - spec.bound
     active = over > 0
     r = np.where(active, over / scale, 0.0)
-    dlocal = gtsam.Pose3.LogmapDerivative(xi)[spec.tangent] if spec.kind == "origin" else np.eye(1)
-    jac = np.where(active, np.sign(x) / scale, 0.0)[:, None] * dlocal
+    jac = np.where(active, np.sign(x) / scale, 0.0)[:, None] * spec.local_derivative(xi)
     return r, jac
 
 
 def barrier_factor(spec: ParamSpec) -> gtsam.CustomFactor:
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
-        if spec.kind == "origin":
-            xi = gtsam.Pose3.Logmap(values.atPose3(spec.key))
-        else:
-            xi = np.asarray(values.atVector(spec.key), dtype=np.float64)
-        r, jac = barrier_error(spec, xi)
+        r, jac = barrier_error(spec, spec.logmap(values))
         if H is not None:
             H[0] = np.ascontiguousarray(jac, dtype=np.float64).reshape(len(spec.free), spec.dim)
         return r

@@ -21,19 +21,11 @@ import gtsam
 import numpy as np
 import scipy.linalg
 
-from fg_calib.graph.params import LOCKED_SIGMA, TANGENT, ParamSpec
+from fg_calib.graph.params import LOCKED_SIGMA, ParamSpec
 
 
 class PriorError(Exception):
     """A prior covariance that is not symmetric positive definite, or does not fit the parameters."""
-
-
-def locked_tangent(spec: ParamSpec) -> np.ndarray:
-    """Tangent indices of the locked axes of an origin offset (empty for an angle offset)."""
-    if spec.kind != "origin":
-        return np.zeros(0, dtype=int)
-    free = set(spec.tangent.tolist())
-    return np.array([i for i in sorted(TANGENT.values()) if i not in free], dtype=int)
 
 
 def sqrt_information(covariance: np.ndarray) -> np.ndarray:
@@ -54,29 +46,21 @@ def gaussian_prior_residual(specs: Sequence[ParamSpec], mean: np.ndarray, sqrt_i
                             locked_sigma: float = LOCKED_SIGMA) -> tuple[np.ndarray, list[np.ndarray]]:
     """Residual [W (l − μ); l_locked / σ_locked] and its Jacobian block per spec (rows × spec.dim)."""
     n_free = sum(len(s.free) for s in specs)
-    n_locked = sum(len(locked_tangent(s)) for s in specs)
+    n_locked = sum(len(s.locked) for s in specs)
     local = np.zeros(n_free)
     locked = np.zeros(n_locked)
     dlocal: list[np.ndarray] = []  # per spec: d(free coords)/d(tangent), d(locked coords)/d(tangent)
     dlocked: list[np.ndarray] = []
     i = k = 0
     for s in specs:
-        lt = locked_tangent(s)
-        if s.kind == "origin":
-            xi = gtsam.Pose3.Logmap(values.atPose3(s.key))
-            local[i:i + len(s.free)] = xi[s.tangent]
-            locked[k:k + len(lt)] = xi[lt]
-            if want_jacobians:
-                d = np.asarray(gtsam.Pose3.LogmapDerivative(xi), dtype=np.float64)
-                dlocal.append(d[s.tangent])
-                dlocked.append(d[lt])
-        else:
-            local[i] = float(values.atVector(s.key)[0])
-            if want_jacobians:
-                dlocal.append(np.eye(1))
-                dlocked.append(np.zeros((0, 1)))
+        xi = s.logmap(values)
+        local[i:i + len(s.free)] = xi[s.tangent]
+        locked[k:k + len(s.locked)] = xi[s.locked]
+        if want_jacobians:
+            dlocal.append(s.local_derivative(xi))
+            dlocked.append(s.local_derivative(xi, s.locked))
         i += len(s.free)
-        k += len(lt)
+        k += len(s.locked)
     r = np.concatenate([sqrt_info @ (local - mean), locked / locked_sigma])
     if not want_jacobians:
         return r, []
@@ -103,7 +87,7 @@ def gaussian_prior_factor(specs: Sequence[ParamSpec], mean: np.ndarray, covarian
         raise PriorError(f"the prior has {len(mean)} means and a {np.shape(covariance)} covariance; "
                          f"the parameters have {n_free} free axes")
     w = sqrt_information(covariance)
-    dim = n_free + sum(len(locked_tangent(s)) for s in specs)
+    dim = n_free + sum(len(s.locked) for s in specs)
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
         r, blocks = gaussian_prior_residual(specs, mean, w, values, H is not None, locked_sigma)
