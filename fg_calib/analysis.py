@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import gtsam
 import numpy as np
@@ -35,21 +35,27 @@ class Axis:
     prior_sigma: float
 
 
+# why a direction is poorly determined: its joints are on no camera's chain; a free-rotation mount
+# absorbs an angle offset; another null direction of the data; weak (data sigma > prior sigma)
+DirectionKind = Literal["no_effect", "structural", "null", "weak"]
+
+
 @dataclass(frozen=True)
 class Direction:
     components: dict[str, float]  # axis name -> coefficient (unit vector in prior-scaled coordinates)
     eigenvalue: float  # data information in prior units
     sigma_ratio: float  # posterior sigma / prior sigma along the direction
     note: str
+    kind: DirectionKind  # decides the suggestion; not written (note says it in words)
 
     @property
     def suggestion(self) -> str:
         """What the user can do about it, in their parameter names."""
         main = [n for n, c in self.components.items() if abs(c) >= 0.3] or list(self.components)[:1]
-        if self.note.startswith("structural"):
+        if self.kind == "structural":
             angle = next((n for n in self.components if n.endswith(".angle")), "the angle offset")
             return f"lock {angle} (remove it from parameters): the camera mount then carries it exactly"
-        if "affects no camera" in self.note:
+        if self.kind == "no_effect":
             joints = sorted({n.rsplit(".", 1)[0] for n in main})
             return f"remove {', '.join(joints)} from parameters: no camera's chain passes through it"
         return ("lock one of " + ", ".join(main) + " (drop that axis from 'free' or that angle offset), or add "
@@ -229,19 +235,21 @@ def observability(problem: Problem, values: gtsam.Values, post: Posterior | None
         if null or w[i] < WEAK:
             names = {n.split(".")[0] for n in comps if abs(comps[n]) >= COMPONENT_MIN}
             names_all = {n for n in comps if abs(comps[n]) >= 0.3}
+            kind: DirectionKind
             if names and names <= set(no_effect):
-                note = "affects no camera: the joint is on no camera's chain"
+                kind, note = "no_effect", "affects no camera: the joint is on no camera's chain"
             elif null and structural and any(
                     f"{j}.angle" in names_all and any(f"{m}.{r}" in names_all for r in ("roll", "pitch", "yaw"))
                     for j, m in structural.items()):
                 joint, mount = next((j, m) for j, m in structural.items() if f"{j}.angle" in names_all)
+                kind = "structural"
                 note = (f"structural: the free rotation of {mount}'s mount absorbs {joint}'s angle offset "
                         "(no data can separate them); the prior decides the split")
             elif null:
-                note = "the data cannot determine this combination; the prior decides it"
+                kind, note = "null", "the data cannot determine this combination; the prior decides it"
             else:
-                note = "weakly determined: the data's sigma along it exceeds the prior sigma"
-            (unobs if null else weak).append(Direction(comps, float(max(w[i], 0.0)), ratio, note))
+                kind, note = "weak", "weakly determined: the data's sigma along it exceeds the prior sigma"
+            (unobs if null else weak).append(Direction(comps, float(max(w[i], 0.0)), ratio, note, kind))
     s = np.sqrt(np.clip(w, 0.0, None))
     n = len(s)
     indices = {}
@@ -272,6 +280,16 @@ class Stats:
             return cls(0, *(float("nan"),) * 5)
         return cls(int(x.size), float(np.median(x)), float(np.mean(x)), float(np.sqrt(np.mean(x**2))),
                    float(np.percentile(x, 95)), float(np.max(x)))
+
+
+def landmark_sigmas(problem: Problem, values: gtsam.Values) -> np.ndarray:
+    """Per landmark (in ``problem.landmark_keys`` order), √(trace Σ / 3) of its position on the full
+    graph (m); NaN for all when the graph is singular."""
+    try:
+        marg = gtsam.Marginals(problem.graph, values)
+    except RuntimeError:
+        return np.full(len(problem.landmark_keys), np.nan)
+    return np.array([float(np.sqrt(np.trace(marg.marginalCovariance(k)) / 3)) for k in problem.landmark_keys])
 
 
 def residual_norms(problem: Problem, values: gtsam.Values) -> np.ndarray:

@@ -36,8 +36,9 @@ AT_BOUND = 1e-3  # relative: an estimate within 0.1% of its bound counts as "at 
 
 
 @dataclass(frozen=True)
-class Axis:
-    """One scalar of θ, named like the graph's axes (``joint.x``, ``joint.angle``)."""
+class BaselineAxis:
+    """One scalar of the thesis baseline's parameter vector θ, named like the graph's axes (``joint.x``,
+    ``joint.angle``); not analysis.Axis, which is keyed by GTSAM variable."""
 
     name: str
     joint: str
@@ -50,7 +51,7 @@ class Axis:
 @dataclass(frozen=True)
 class BaselineResult:
     method: str
-    axes: tuple[Axis, ...]
+    axes: tuple[BaselineAxis, ...]
     theta: np.ndarray  # estimate, one value per axis
     estimates: dict[str, Any]  # calibration.yaml naming: origin -> {x, y, z, roll, pitch, yaw}; angle -> δ
     offsets: Offsets
@@ -71,7 +72,7 @@ class BaselineResult:
         return {a.name: float(v) for a, v in zip(self.axes, self.theta)}
 
 
-def parameter_axes(cfg: Config, tree: KinematicTree) -> list[Axis]:
+def parameter_axes(cfg: Config, tree: KinematicTree) -> list[BaselineAxis]:
     """θ's layout: the configured parameters in config order, origin axes in x..yaw order.
 
     Names match graph.parameter_specs (an angle offset on a joint that also has an origin offset is
@@ -80,21 +81,21 @@ def parameter_axes(cfg: Config, tree: KinematicTree) -> list[Axis]:
     bound_t, bound_r = cfg.priors.bounds
     both = {j for p in cfg.parameters for j in p.joints if p.offset == "origin"} & {
         j for p in cfg.parameters for j in p.joints if p.offset == "angle"}
-    out: list[Axis] = []
+    out: list[BaselineAxis] = []
     for p in cfg.parameters:
         for j in p.joints:
             joint = tree.joint(j)
             if p.offset == "angle":
                 bound = bound_t if joint.type == "prismatic" else bound_r
-                out.append(Axis(f"{j}.angle", j, f"{j}.angle" if j in both else j, "angle", "angle", bound))
+                out.append(BaselineAxis(f"{j}.angle", j, f"{j}.angle" if j in both else j, "angle", "angle", bound))
             else:
                 for a in AXES:
                     if a in p.free:
-                        out.append(Axis(f"{j}.{a}", j, j, "origin", a, bound_r if a in ROTATIONS else bound_t))
+                        out.append(BaselineAxis(f"{j}.{a}", j, j, "origin", a, bound_r if a in ROTATIONS else bound_t))
     return out
 
 
-def offsets_of(axes: Sequence[Axis], theta: np.ndarray) -> Offsets:
+def offsets_of(axes: Sequence[BaselineAxis], theta: np.ndarray) -> Offsets:
     """θ -> Offsets (locked axes are 0)."""
     origin_vals: dict[str, dict[str, float]] = {}
     angle: dict[str, float] = {}
@@ -109,7 +110,7 @@ def offsets_of(axes: Sequence[Axis], theta: np.ndarray) -> Offsets:
     return Offsets(origin, angle)
 
 
-def estimates_of(axes: Sequence[Axis], offsets: Offsets) -> dict[str, Any]:
+def estimates_of(axes: Sequence[BaselineAxis], offsets: Offsets) -> dict[str, Any]:
     """The pipeline.parameter_table 'estimate' field of every parameter."""
     out: dict[str, Any] = {}
     for a in axes:
@@ -163,7 +164,7 @@ def _batch_points(batch: _CameraBatch, offsets: Offsets) -> np.ndarray:
 class PairProblem:
     """The thesis's residual, precomputed for fast repeated evaluation."""
 
-    axes: tuple[Axis, ...]
+    axes: tuple[BaselineAxis, ...]
     batches: tuple[_CameraBatch, ...]
     pairs_a: tuple[tuple[int, np.ndarray], ...]  # per camera pair: (camera, row in its batch) of side A
     pairs_b: tuple[tuple[int, np.ndarray], ...]

@@ -35,8 +35,7 @@ MAX_FINAL_UPDATES = 50
 def _parameter_vector(values: gtsam.Values, problem: Problem) -> np.ndarray:
     out = []
     for s in problem.specs:
-        out.append(gtsam.Pose3.Logmap(values.atPose3(s.key)) if s.kind == "origin"
-                   else np.asarray(values.atVector(s.key), dtype=np.float64))
+        out.append(s.logmap(values))
     for key in problem.radius_keys.values():
         out.append(np.asarray(values.atVector(key), dtype=np.float64))
     return np.concatenate(out) if out else np.zeros(0)

@@ -16,7 +16,7 @@ import numpy as np
 from fg_calib import __version__, analysis, export, se3
 from fg_calib.association import associate, cross_camera_distances
 from fg_calib.config import Config
-from fg_calib.graph import ParamSpec, Problem, build_problem, parameter_specs
+from fg_calib.graph import ParamSpec, Problem, Values, build_problem, parameter_specs
 from fg_calib.observations import DataError, load_dataset
 from fg_calib.report import write_report
 from fg_calib.results import Prepared, RunResult
@@ -50,17 +50,14 @@ def prepare(cfg: Config, progress: Callable[[str, int, int], None] | None = None
     return Prepared(cfg, tree, specs, data, assoc, {"robot": t0 - t_robot, "read": t1 - t0, "associate": t2 - t1})
 
 
-def offsets_from(values: gtsam.Values, specs: list[ParamSpec]) -> Offsets:
-    origin = {s.joint: values.atPose3(s.key).matrix() for s in specs if s.kind == "origin"}
-    angle = {s.joint: float(values.atVector(s.key)[0]) for s in specs if s.kind == "angle"}
+def offsets_from(values: Values, specs: list[ParamSpec]) -> Offsets:
+    origin = {s.joint: s.value(values) for s in specs if s.kind == "origin"}
+    angle = {s.joint: float(s.value(values)[0]) for s in specs if s.kind == "angle"}
     return Offsets(origin, angle)
 
 
-def radii_from(problem: Problem, values: gtsam.Values) -> dict[str, float]:
-    out = dict(problem.fixed_radius)
-    for label, key in problem.radius_keys.items():
-        out[label] = float(values.atVector(key)[0])
-    return out
+def radii_from(problem: Problem, values: Values) -> dict[str, float]:
+    return problem.radii(values)
 
 
 def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = None,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TypeAlias
 
 import gtsam
 import numpy as np
@@ -17,6 +18,10 @@ from fg_calib.observations import Dataset
 from fg_calib.robot import KinematicTree
 
 UNCONFIGURED_RADIUS = (0.03, 0.02)  # m: prior (mean, sigma) of a class with no radius in objects.classes
+
+# The estimate other layers hand around (a solution, the initial values) and read through ParamSpec
+# and Problem, without calling GTSAM themselves.
+Values: TypeAlias = gtsam.Values
 
 
 @dataclass
@@ -45,6 +50,36 @@ class Problem:
     @property
     def parameter_keys(self) -> list[int]:
         return [s.key for s in self.specs] + list(self.radius_keys.values())
+
+    def landmark_positions(self, values: gtsam.Values) -> np.ndarray:
+        """(n, 3) landmark positions in the base frame (m), in ``landmark_keys`` order."""
+        return np.array([values.atPoint3(k) for k in self.landmark_keys], dtype=np.float64).reshape(-1, 3)
+
+    def radii(self, values: gtsam.Values) -> dict[str, float]:
+        """Surface offset per class (m): the estimate when radii are estimated, else the fixed one."""
+        out = dict(self.fixed_radius)
+        for label, key in self.radius_keys.items():
+            out[label] = float(values.atVector(key)[0])
+        return out
+
+    @property
+    def radius_priors(self) -> gtsam.NonlinearFactorGraph:
+        """The class radii's priors: the factors of ``prior_graph`` on radius keys only."""
+        out = gtsam.NonlinearFactorGraph()
+        radius = set(self.radius_keys.values())
+        for i in range(self.prior_graph.size()):
+            f = self.prior_graph.at(i)
+            if set(f.keys()) <= radius:
+                out.add(f)
+        return out
+
+    def replace_parameter_priors(self, factors: Sequence[gtsam.NonlinearFactor]) -> None:
+        """Swap the calibration parameters' priors and barriers for ``factors``; the class radii keep
+        theirs (e.g. recalibrate's joint prior from an earlier posterior)."""
+        priors = self.radius_priors
+        for f in factors:
+            priors.add(f)
+        self.prior_graph = priors
 
 
 def robust(noise: gtsam.noiseModel.Base, kind: str, k: float) -> gtsam.noiseModel.Base:

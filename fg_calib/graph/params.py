@@ -154,6 +154,14 @@ def prior_sigmas(specs: Sequence[ParamSpec]) -> np.ndarray:
     return np.concatenate([s.prior_sigma for s in specs]) if specs else np.zeros(0)
 
 
+def with_zero(values: gtsam.Values, specs: Sequence[ParamSpec]) -> gtsam.Values:
+    """A copy of ``values`` with ``specs`` added at zero offset (e.g. held parameters, as variables)."""
+    out = gtsam.Values(values)
+    for s in specs:
+        out.insert(s.key, s.zero())
+    return out
+
+
 def prior_factor(spec: ParamSpec, mean: np.ndarray | None = None) -> gtsam.NonlinearFactor:
     """N(mean, σ_prior) on free axes (mean 0 unless given), near-zero sigma on locked axes."""
     x = np.zeros(spec.dim)

@@ -11,13 +11,13 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import gtsam
 import numpy as np
 
 from fg_calib import __version__, analysis, export
 from fg_calib.config import Config
-from fg_calib.graph import ParamSpec, Problem, build_problem
-from fg_calib.graph.params import axis_names
+from fg_calib.graph import ParamSpec, Problem, Values, build_problem
+from fg_calib.graph.marginals import marginal_information
+from fg_calib.graph.params import axis_names, with_zero
 from fg_calib.observations import DataError
 from fg_calib.recalibrate.session import RecalibrationError, Session, _held_prep, _origin_estimate, _subset
 from fg_calib.solve import solve
@@ -132,7 +132,7 @@ def _plain_problem(session: Session, specs: Sequence[ParamSpec]) -> tuple[Config
     return cfg, build_problem(cfg, prep.tree, prep.data, prep.assoc, list(specs))
 
 
-def _fit(session: Session, specs: Sequence[ParamSpec]) -> tuple[float, int, Problem, gtsam.Values]:
+def _fit(session: Session, specs: Sequence[ParamSpec]) -> tuple[float, int, Problem, Values]:
     """Solve the new data with only ``specs`` free (on the earlier model); chi2 and dof of the data."""
     cfg, problem = _plain_problem(session, specs)
     result = solve(problem.graph, problem.initial, cfg.solver)
@@ -141,23 +141,14 @@ def _fit(session: Session, specs: Sequence[ParamSpec]) -> tuple[float, int, Prob
     return float(np.sum(r**2)), r.size - 3 * len(problem.landmark_keys) - free_axes, problem, result.values
 
 
-def _new_information(session: Session, values: gtsam.Values) -> tuple[list[str], np.ndarray]:
+def _new_information(session: Session, values: Values) -> tuple[list[str], np.ndarray]:
     """The new data's information on every parameter axis at the fixed-parameter fit (landmarks
     marginalised, class radii marginalised with their priors), in axis_names(specs) order."""
     _, problem = _plain_problem(session, session.specs)
-    v = gtsam.Values(values)
-    for s in session.specs:
-        v.insert(s.key, gtsam.Pose3() if s.kind == "origin" else np.zeros(1))
-    axes = analysis.calibration_axes(problem)
-    info, _ = analysis.schur_information(problem, v, axes)
-    names = [a.name for a in axes]
-    p = [i for i, a in enumerate(axes) if not a.name.startswith("radius.")]
-    r = [i for i, a in enumerate(axes) if a.name.startswith("radius.")]
-    out = info[np.ix_(p, p)]
-    if r:
-        prior = np.diag([1.0 / axes[i].prior_sigma**2 for i in r])
-        out = out - info[np.ix_(p, r)] @ np.linalg.solve(info[np.ix_(r, r)] + prior, info[np.ix_(r, p)])
-    return [names[i] for i in p], 0.5 * (out + out.T)
+    axes = [(s.key, int(i)) for s in session.specs for i in s.tangent]
+    info = marginal_information([problem.data_graph, problem.radius_priors], with_zero(values, session.specs),
+                                [s.key for s in session.specs]).block(axes)
+    return axis_names(session.specs), 0.5 * (info + info.T)
 
 
 def _null(dof: int, info: np.ndarray | None, cov: np.ndarray | None, free: Sequence[int], scale: float
@@ -207,10 +198,10 @@ def check(session: Session, alpha: float = DEFAULT_ALPHA, candidates: Sequence[s
         change: dict[str, Any] = {}
         for s in specs:
             if s.kind == "origin":
-                est = _origin_estimate(fitted.atPose3(s.key).matrix())
+                est = _origin_estimate(s.value(fitted))
                 change[s.name] = {a: est[a] for a in s.free}
             else:
-                change[s.name] = float(fitted.atVector(s.key)[0])
+                change[s.name] = float(s.value(fitted)[0])
         free = [i for i, n in enumerate(names) if n in set(axis_names(specs))]
         pj = _null(d2, info, cov, free, scale).sf(c2 / scale)
         links.append(LinkTest(j, [s.name for s in specs], sum(len(s.free) for s in specs), c2 / scale, d2,

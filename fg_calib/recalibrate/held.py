@@ -7,13 +7,13 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import Any
 
-import gtsam
 import numpy as np
 
-from fg_calib import analysis, pipeline
+from fg_calib import pipeline
 from fg_calib.config import AXES
 from fg_calib.graph import ParamSpec, build_problem
-from fg_calib.graph.params import axis_names
+from fg_calib.graph.marginals import marginal_information
+from fg_calib.graph.params import axis_names, with_zero
 from fg_calib.recalibrate.session import RecalibrationError, Session, _held_prep, _origin_estimate, _subset, compose
 from fg_calib.robot import Offsets
 
@@ -36,43 +36,16 @@ def _propagate_held(session: Session, run: pipeline.RunResult, held: Sequence[Pa
     model = session.tree.with_offsets(session.parent.offsets)
     problem = build_problem(session.cfg, model, session.prep.data, session.prep.assoc,
                             list(run.prepared.specs) + list(held))
-    graph = gtsam.NonlinearFactorGraph()
-    graph.push_back(problem.data_graph)
-    graph.push_back(run.problem.prior_graph)  # priors/barriers of the freed parameters and the radii only
-    present: set[int] = set()
-    for i in range(graph.size()):
-        present.update(graph.at(i).keys())
-    values = gtsam.Values(run.solution.values)
-    for s in held:
-        if s.key in present:
-            values.insert(s.key, gtsam.Pose3() if s.kind == "origin" else np.zeros(1))
-    axes = post.axes
-    held_axes = [analysis.Axis(n, s.key, int(i), float(sg)) for s in held if s.key in present
-                 for n, i, sg in zip(s.axis_names, s.tangent, s.prior_sigma)]
-    keys = list(dict.fromkeys([a.key for a in axes] + [a.key for a in held_axes]))
-    zero = values.zeroVectors()
-    dims = {k: len(zero.at(k)) for k in keys}
-    ordering = gtsam.Ordering()
-    for k in keys + list(problem.landmark_keys):
-        ordering.push_back(k)
-    h, _ = graph.linearize(values).hessian(ordering)
-    n = sum(dims.values())
-    hpp, hpl, hll = h[:n, :n], h[:n, n:], h[n:, n:]
-    if hll.size:
-        x = np.zeros_like(hpl)
-        for b in range(0, hll.shape[0], 3):
-            x[:, b:b + 3] = np.linalg.solve(hll[b:b + 3, b:b + 3], hpl[:, b:b + 3].T).T
-        hpp = hpp - x @ hpl.T
-    offset, pos = {}, 0
-    for k in keys:
-        offset[k], pos = pos, pos + dims[k]
-    fi = [offset[a.key] + a.index for a in axes]
-    hi = [offset[a.key] + a.index for a in held_axes]
-    # columns of held axes no data factor touches stay zero
-    h_fh = np.zeros((len(fi), len(h_names)))
-    present_names = [a.name for a in held_axes]
-    h_fh[:, [h_names.index(nm) for nm in present_names]] = hpp[np.ix_(fi, hi)]
-    k_gain = np.linalg.solve(hpp[np.ix_(fi, fi)], h_fh)
+    values = with_zero(run.solution.values, held)
+    f_axes = [(a.key, a.index) for a in post.axes]
+    h_axes = [(s.key, int(i)) for s in held for i in s.tangent]  # in h_names order
+    # priors/barriers of the freed parameters and the radii only; held axes no data factor touches
+    # get zero information
+    info = marginal_information([problem.data_graph, run.problem.prior_graph], values,
+                                [k for k, _ in f_axes + h_axes]).block(f_axes + h_axes)
+    nf = len(f_axes)
+    hpp, h_fh = info[:nf, :nf], info[:nf, nf:]
+    k_gain = np.linalg.solve(hpp, h_fh)
     cov_f = post.covariance + k_gain @ sigma_h @ k_gain.T
     cov_fh = -k_gain @ sigma_h
     full = np.block([[cov_f, cov_fh], [cov_fh.T, sigma_h]])

@@ -6,7 +6,6 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 
-import gtsam
 import numpy as np
 import scipy.linalg
 
@@ -21,8 +20,8 @@ def _local_jacobian(spec: ParamSpec, parent: Parent) -> np.ndarray:
     """∂(free-axis local coordinates)/∂(free tangent) at the parent's estimate."""
     if spec.kind != "origin":
         return np.eye(1)
-    xi = gtsam.Pose3.Logmap(gtsam.Pose3(parent.offsets.origin[spec.joint]))
-    return np.asarray(gtsam.Pose3.LogmapDerivative(xi))[np.ix_(spec.tangent, spec.tangent)]
+    xi = spec.logmap_of(parent.offsets.origin[spec.joint])
+    return spec.local_derivative(xi)[:, spec.tangent]
 
 
 def recalibrate_keep_covariance(session: Session, freed: Sequence[str] = (),
@@ -48,19 +47,9 @@ def recalibrate_keep_covariance(session: Session, freed: Sequence[str] = (),
                                  "prior (rerun without --keep-covariance)") from err
 
     def hook(problem: Problem) -> Problem:
-        priors = gtsam.NonlinearFactorGraph()
-        radius = set(problem.radius_keys.values())
-        for i in range(problem.prior_graph.size()):
-            f = problem.prior_graph.at(i)
-            if set(f.keys()) <= radius:
-                priors.add(f)
-        for s in problem.specs:
-            priors.add(barrier_factor(s))
-        for s in reset:
-            priors.add(prior_factor(s, parent.locals[s.name]))
-        if joint is not None:
-            priors.add(joint)
-        problem.prior_graph = priors
+        problem.replace_parameter_priors([*(barrier_factor(s) for s in problem.specs),
+                                          *(prior_factor(s, parent.locals[s.name]) for s in reset),
+                                          *([joint] if joint is not None else [])])
         return problem
 
     prep = replace(session.prep, timings=dict(session.prep.timings))

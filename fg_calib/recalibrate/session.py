@@ -11,7 +11,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import gtsam
 import numpy as np
 
 from fg_calib import export, pipeline, se3
@@ -151,7 +150,7 @@ def load_parent(result_dir: Path, tree: KinematicTree, specs: Sequence[ParamSpec
         if s.kind == "origin":
             m = _origin_matrix(est, f"{where}: parameters.{s.name}.estimate")
             origin[s.joint] = m
-            local[s.name] = gtsam.Pose3.Logmap(gtsam.Pose3(m))[s.tangent]
+            local[s.name] = s.local_of(m)
         else:
             if not isinstance(est, (int, float)):
                 raise RecalibrationError(f"{where}: parameters.{s.name}.estimate: expected a number")
