@@ -101,7 +101,7 @@ def test_thesis_parameter_set_has_one_gauge_and_honest_sigmas(tree):
     # joint 6 turns about end_link's x axis = the arm camera's x axis (mount rpy 0): roll absorbs it
     assert "arm_camera_joint.roll" in big
     assert all(n.startswith(("joint6", "arm_camera_joint")) for n, c in d.items() if abs(c) > 0.05)
-    assert obs.unobservable[0].note.startswith("structural")
+    assert obs.unobservable[0].note.startswith("structural") and obs.unobservable[0].kind == "structural"
     assert obs.unobservable[0].suggestion.startswith("lock joint6.angle")
 
     # Monte Carlo: 30 noise draws, each solved from zero
@@ -139,7 +139,7 @@ def test_joint_on_no_camera_chain_is_reported(tree):
     assert obs.no_effect == ["chest_camera_left_joint"]
     assert len(obs.unobservable) == 1
     assert obs.unobservable[0].components == {"chest_camera_left_joint.y": 1.0}
-    assert "affects no camera" in obs.unobservable[0].note
+    assert "affects no camera" in obs.unobservable[0].note and obs.unobservable[0].kind == "no_effect"
 
 
 def test_chest_off_joint1_axis_needs_free_translation_for_the_gauge(tree):
