@@ -9,8 +9,8 @@ of origin offsets, which the replaced priors used to hold at zero, get rows ``l_
 in the same factor, so one factor does the whole job. The barriers stay separate.
 
 Jacobian: for a Pose3 Δ = Exp(ξ) retracted on the right, ``∂Logmap(Δ·Exp(ε))/∂ε = LogmapDerivative(ξ)``;
-its rows at the free (locked) tangent indices give the local coordinates' derivative. For an angle
-offset the derivative is 1.
+its rows at the free (locked) tangent indices give the local coordinates' derivative
+(``ParamSpec.local_derivative``). For an angle offset the derivative is 1.
 """
 
 from __future__ import annotations
