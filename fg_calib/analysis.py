@@ -10,12 +10,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import gtsam
 import numpy as np
 
 from fg_calib.graph.build import Problem
+from fg_calib.graph.marginals import key_dims, marginal_information, touched_keys
 from fg_calib.robot import KinematicTree
 
 NULL_RELATIVE = 1e-7  # eigenvalue / largest eigenvalue below this: a null direction of the data
@@ -34,21 +35,27 @@ class Axis:
     prior_sigma: float
 
 
+# why a direction is poorly determined: its joints are on no camera's chain; a free-rotation mount
+# absorbs an angle offset; another null direction of the data; weak (data sigma > prior sigma)
+DirectionKind = Literal["no_effect", "structural", "null", "weak"]
+
+
 @dataclass(frozen=True)
 class Direction:
     components: dict[str, float]  # axis name -> coefficient (unit vector in prior-scaled coordinates)
     eigenvalue: float  # data information in prior units
     sigma_ratio: float  # posterior sigma / prior sigma along the direction
     note: str
+    kind: DirectionKind  # decides the suggestion; not written (note says it in words)
 
     @property
     def suggestion(self) -> str:
         """What the user can do about it, in their parameter names."""
         main = [n for n, c in self.components.items() if abs(c) >= 0.3] or list(self.components)[:1]
-        if self.note.startswith("structural"):
+        if self.kind == "structural":
             angle = next((n for n in self.components if n.endswith(".angle")), "the angle offset")
             return f"lock {angle} (remove it from parameters): the camera mount then carries it exactly"
-        if "affects no camera" in self.note:
+        if self.kind == "no_effect":
             joints = sorted({n.rsplit(".", 1)[0] for n in main})
             return f"remove {', '.join(joints)} from parameters: no camera's chain passes through it"
         return ("lock one of " + ", ".join(main) + " (drop that axis from 'free' or that angle offset), or add "
@@ -109,11 +116,6 @@ def calibration_axes(problem: Problem) -> list[Axis]:
     return axes
 
 
-def _key_dims(values: gtsam.Values, keys: Sequence[int]) -> dict[int, int]:
-    zero = values.zeroVectors()
-    return {k: len(zero.at(k)) for k in keys}
-
-
 def data_residuals(problem: Problem, values: gtsam.Values) -> np.ndarray:
     """Whitened residual vectors (n_obs, 3) of the observation factors, without the robust weights."""
     out = np.zeros((len(problem.observations), 3))
@@ -140,13 +142,13 @@ def posterior(problem: Problem, values: gtsam.Values) -> Posterior:
     """
     axes = calibration_axes(problem)
     keys = list(dict.fromkeys(a.key for a in axes))
-    dims = _key_dims(values, keys)
+    dims = key_dims(values, keys)
     offset, pos = {}, 0
     for k in keys:
         offset[k], pos = pos, pos + dims[k]
     vf, dof = variance_factor(problem, values)
     if np.isfinite(vf) and vf > 1.0:
-        full = _dense_covariance(problem, values, keys, dims, data_scale=1.0 / vf)
+        full = _dense_covariance(problem, values, keys, data_scale=1.0 / vf)
         method = f"dense inverse with the data information divided by the variance factor {vf:.3g}"
     else:
         try:
@@ -158,66 +160,28 @@ def posterior(problem: Problem, values: gtsam.Values) -> Posterior:
                     full[offset[a]:offset[a] + dims[a], offset[b]:offset[b] + dims[b]] = joint.at(a, b)
             method = "gtsam.Marginals"
         except RuntimeError:
-            full = _dense_covariance(problem, values, keys, dims)
+            full = _dense_covariance(problem, values, keys)
             method = "dense pseudo-inverse (singular system: sigmas along null directions are not meaningful)"
     sel = [offset[a.key] + a.index for a in axes]
     return Posterior(axes, full[np.ix_(sel, sel)], vf, dof, method)
 
 
-def _dense_covariance(problem: Problem, values: gtsam.Values, keys: list[int], dims: dict[int, int],
-                      data_scale: float = 1.0) -> np.ndarray:
-    """Parameter block of (H_prior + data_scale·H_data)⁻¹, parameters first in the ordering."""
-    ordering = gtsam.Ordering()
-    for k in keys + list(problem.landmark_keys):
-        ordering.push_back(k)
-    h, _ = problem.graph.linearize(values).hessian(ordering)
-    n = sum(dims.values())
-    if data_scale != 1.0:
-        # every parameter key has a prior, so the prior graph's Hessian is exactly the top-left block
-        prior_order = gtsam.Ordering()
-        for k in keys:
-            prior_order.push_back(k)
-        hp, _ = problem.prior_graph.linearize(values).hessian(prior_order)
-        h_prior = np.zeros_like(h)
-        h_prior[:n, :n] = hp
-        h = h_prior + data_scale * (h - h_prior)
+def _dense_covariance(problem: Problem, values: gtsam.Values, keys: list[int], data_scale: float = 1.0) -> np.ndarray:
+    """(H_prior + data_scale·S_data)⁻¹ over the parameter keys, S_data the data's information with the
+    landmarks eliminated. The landmarks are in data factors only, so this is the parameter block of
+    the whole graph's (H_prior + data_scale·H_data)⁻¹; only the parameter-sized matrix is dense."""
+    h = (marginal_information(problem.prior_graph, values, keys).matrix
+         + data_scale * marginal_information(problem.data_graph, values, keys).matrix)
     try:
-        return np.linalg.inv(h)[:n, :n]
+        return np.linalg.inv(h)
     except np.linalg.LinAlgError:
-        return np.linalg.pinv(h, rcond=1e-15)[:n, :n]
+        return np.linalg.pinv(h, rcond=1e-15)
 
 
 def schur_information(problem: Problem, values: gtsam.Values, axes: Sequence[Axis]) -> tuple[np.ndarray, int]:
     """Data-only information of the calibration axes with landmarks marginalised (unscaled)."""
-    present = set()
-    for i in range(problem.data_graph.size()):
-        present.update(problem.data_graph.at(i).keys())
-    pkeys = [k for k in dict.fromkeys(a.key for a in axes) if k in present]
-    lkeys = [k for k in problem.landmark_keys if k in present]
-    dims = _key_dims(values, pkeys)
-    ordering = gtsam.Ordering()
-    for k in pkeys + lkeys:
-        ordering.push_back(k)
-    gfg = problem.data_graph.linearize(values)
-    h, _ = gfg.hessian(ordering)
-    n = sum(dims.values())
-    hpp, hpl, hll = h[:n, :n], h[:n, n:], h[n:, n:]
-    schur = hpp
-    if hll.size:
-        # landmark blocks are 3x3 and independent: solve block by block
-        x = np.zeros_like(hpl)
-        for b in range(0, hll.shape[0], 3):
-            blk = hll[b:b + 3, b:b + 3]
-            x[:, b:b + 3] = np.linalg.solve(blk, hpl[:, b:b + 3].T).T
-        schur = hpp - x @ hpl.T
-    offset, pos = {}, 0
-    for k in pkeys:
-        offset[k], pos = pos, pos + dims[k]
-    info = np.zeros((len(axes), len(axes)))
-    idx = [(i, offset[a.key] + a.index) for i, a in enumerate(axes) if a.key in offset]
-    rows = [i for i, _ in idx]
-    cols = [c for _, c in idx]
-    info[np.ix_(rows, rows)] = schur[np.ix_(cols, cols)]
+    info = marginal_information(problem.data_graph, values, [a.key for a in axes]).block(
+        [(a.key, a.index) for a in axes])
     rows_m = 3 * len(problem.observations)
     return 0.5 * (info + info.T), rows_m
 
@@ -254,9 +218,7 @@ def observability(problem: Problem, values: gtsam.Values, post: Posterior | None
     wmax = float(w.max()) if len(w) else 0.0
     structural = absorbing_mounts(problem, tree) if tree is not None else {}
     no_effect = []
-    present = set()
-    for i in range(problem.data_graph.size()):
-        present.update(problem.data_graph.at(i).keys())
+    present = touched_keys(problem.data_graph)
     for s in problem.specs:
         if s.key not in present:
             no_effect.append(s.name)
@@ -273,19 +235,21 @@ def observability(problem: Problem, values: gtsam.Values, post: Posterior | None
         if null or w[i] < WEAK:
             names = {n.split(".")[0] for n in comps if abs(comps[n]) >= COMPONENT_MIN}
             names_all = {n for n in comps if abs(comps[n]) >= 0.3}
+            kind: DirectionKind
             if names and names <= set(no_effect):
-                note = "affects no camera: the joint is on no camera's chain"
+                kind, note = "no_effect", "affects no camera: the joint is on no camera's chain"
             elif null and structural and any(
                     f"{j}.angle" in names_all and any(f"{m}.{r}" in names_all for r in ("roll", "pitch", "yaw"))
                     for j, m in structural.items()):
                 joint, mount = next((j, m) for j, m in structural.items() if f"{j}.angle" in names_all)
+                kind = "structural"
                 note = (f"structural: the free rotation of {mount}'s mount absorbs {joint}'s angle offset "
                         "(no data can separate them); the prior decides the split")
             elif null:
-                note = "the data cannot determine this combination; the prior decides it"
+                kind, note = "null", "the data cannot determine this combination; the prior decides it"
             else:
-                note = "weakly determined: the data's sigma along it exceeds the prior sigma"
-            (unobs if null else weak).append(Direction(comps, float(max(w[i], 0.0)), ratio, note))
+                kind, note = "weak", "weakly determined: the data's sigma along it exceeds the prior sigma"
+            (unobs if null else weak).append(Direction(comps, float(max(w[i], 0.0)), ratio, note, kind))
     s = np.sqrt(np.clip(w, 0.0, None))
     n = len(s)
     indices = {}
@@ -318,17 +282,17 @@ class Stats:
                    float(np.percentile(x, 95)), float(np.max(x)))
 
 
-def residual_norms(problem: Problem, values: gtsam.Values) -> np.ndarray:
-    """Per observation, the residual length in metres (unwhitened)."""
-    factors: list[Any] = [problem.data_graph.at(i) for i in range(problem.data_graph.size())]
-    return np.array([np.linalg.norm(f.unwhitenedError(values)) for f in factors])
-
-
 def landmark_sigmas(problem: Problem, values: gtsam.Values) -> np.ndarray:
-    """Per landmark, the RMS of its posterior position sigmas, √(tr Σ / 3) in m (NaN when the full
-    graph's marginals cannot be computed)."""
+    """Per landmark (in ``problem.landmark_keys`` order), √(trace Σ / 3) of its position on the full
+    graph (m); NaN for all when the graph is singular."""
     try:
         marg = gtsam.Marginals(problem.graph, values)
     except RuntimeError:
         return np.full(len(problem.landmark_keys), np.nan)
     return np.array([float(np.sqrt(np.trace(marg.marginalCovariance(k)) / 3)) for k in problem.landmark_keys])
+
+
+def residual_norms(problem: Problem, values: gtsam.Values) -> np.ndarray:
+    """Per observation, the residual length in metres (unwhitened)."""
+    factors: list[Any] = [problem.data_graph.at(i) for i in range(problem.data_graph.size())]
+    return np.array([np.linalg.norm(f.unwhitenedError(values)) for f in factors])

@@ -123,7 +123,7 @@ def _scene3d(run: RunResult, path: Path) -> None:
     prep = run.prepared
     fig = plt.figure(figsize=(5, 5))
     ax = fig.add_subplot(projection="3d")
-    pts = np.array([run.solution.values.atPoint3(k) for k in run.problem.landmark_keys])
+    pts = run.problem.landmark_positions(run.solution.values)
     ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=8, c="tab:red", label="landmarks")
     for c, cam in enumerate(prep.data.cameras):
         views = [v for v in prep.data.views if v.camera == c]

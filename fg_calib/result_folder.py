@@ -19,9 +19,9 @@ def object_rows(run: RunResult) -> list[list[Any]]:
     """objects.csv: per landmark its scene, index, label, position, sigma and views per camera."""
     prep = run.prepared
     sigmas = analysis.landmark_sigmas(run.problem, run.solution.values)
+    positions = run.problem.landmark_positions(run.solution.values)
     rows = []
-    for lm, key, sigma in zip(prep.assoc.landmarks, run.problem.landmark_keys, sigmas):
-        p = run.solution.values.atPoint3(key)
+    for lm, p, sigma in zip(prep.assoc.landmarks, positions, sigmas):
         counts = [sum(1 for v in lm.views if prep.data.views[v].camera == c) for c in range(len(prep.data.cameras))]
         rows.append([prep.data.scenes[lm.scene].index, lm.index, lm.label, *map(float, p), float(sigma), *counts])
     return rows
