@@ -8,7 +8,7 @@ landmarks. For each size and method a child process builds the problem, then run
 * ``schur``: the data's information over the calibration axes with the landmarks eliminated
   (analysis.schur_information, used by observability and recalibrate);
 * ``covariance``: the posterior's path when the variance factor > 1, (prior + data/vf)⁻¹ over the
-  parameter keys (analysis._dense_covariance).
+  parameter keys (analysis.parameter_covariance).
 ``old`` is a copy of the code before graph.marginals (one dense Hessian of parameters + 3·landmarks),
 ``new`` is the code in fg_calib. Printed per run: seconds, the peak RSS above the RSS after building
 (VmHWM reset through /proc/self/clear_refs, so it counts GTSAM's C++ allocations too), tracemalloc's
@@ -136,7 +136,7 @@ def _child(landmarks: int, what: str, method: str, out: Path) -> None:
             return fn(problem, values, axes)[0]
         if method == "old":
             return _old_dense_covariance(problem, values, keys, _old_key_dims(values, keys), 1.0 / VF)
-        return analysis._dense_covariance(problem, values, keys, 1.0 / VF)
+        return analysis.parameter_covariance(problem, values, keys, 1.0 / VF)
 
     Path("/proc/self/clear_refs").write_text("5")  # reset the peak RSS to the current RSS
     base = _status("VmRSS")

@@ -148,7 +148,7 @@ def posterior(problem: Problem, values: gtsam.Values) -> Posterior:
         offset[k], pos = pos, pos + dims[k]
     vf, dof = variance_factor(problem, values)
     if np.isfinite(vf) and vf > 1.0:
-        full = _dense_covariance(problem, values, keys, data_scale=1.0 / vf)
+        full = parameter_covariance(problem, values, keys, data_scale=1.0 / vf)
         method = f"dense inverse with the data information divided by the variance factor {vf:.3g}"
     else:
         try:
@@ -160,13 +160,14 @@ def posterior(problem: Problem, values: gtsam.Values) -> Posterior:
                     full[offset[a]:offset[a] + dims[a], offset[b]:offset[b] + dims[b]] = joint.at(a, b)
             method = "gtsam.Marginals"
         except RuntimeError:
-            full = _dense_covariance(problem, values, keys)
+            full = parameter_covariance(problem, values, keys)
             method = "dense pseudo-inverse (singular system: sigmas along null directions are not meaningful)"
     sel = [offset[a.key] + a.index for a in axes]
     return Posterior(axes, full[np.ix_(sel, sel)], vf, dof, method)
 
 
-def _dense_covariance(problem: Problem, values: gtsam.Values, keys: list[int], data_scale: float = 1.0) -> np.ndarray:
+def parameter_covariance(problem: Problem, values: gtsam.Values, keys: list[int],
+                         data_scale: float = 1.0) -> np.ndarray:
     """(H_prior + data_scale·S_data)⁻¹ over the parameter keys, S_data the data's information with the
     landmarks eliminated. The landmarks are in data factors only, so this is the parameter block of
     the whole graph's (H_prior + data_scale·H_data)⁻¹; only the parameter-sized matrix is dense."""

@@ -25,7 +25,7 @@ LAYERS = [("fg_calib.config", "ConfigError"), ("fg_calib.robot", "RobotError"), 
           ("fg_calib.observations", "DataError"), ("fg_calib.graph.params", "ParameterError"),
           ("fg_calib.solve", "SolveError"), ("fg_calib.export", "OutputError"), ("fg_calib.sim", "SimError"),
           ("fg_calib.recalibrate", "RecalibrationError"), ("fg_calib.experiment", "ExperimentError"),
-          ("fg_calib.diagnose", "InspectError")]
+          ("fg_calib.inspect", "InspectError")]
 
 
 @pytest.mark.parametrize("module, name", LAYERS)

@@ -30,7 +30,7 @@ ORDER: list[tuple[str, ...]] = [
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {
     "bags": ["records", "msgtypes", "decoder", "reader", "writer"],
-    "graph": ["keys", "params", "priors", "factors", "build"],
+    "graph": ["keys", "marginals", "params", "priors", "factors", "build"],
     "recalibrate": ["session", "held", "keep_covariance", "detector", "output"],
     "sim": ["scenario", "model", "plan", "render", "outputs"],
     "experiment": ["common", "output", "groups", "solvers", "spread", "perturbation", "driver"],
