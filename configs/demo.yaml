@@ -1,6 +1,6 @@
 # fg_calib demo: calibrate the thesis's 15 parameters on the committed simulated OM-P dataset.
 #   fgcalib run configs/demo.yaml
-# Every key of the schema is shown (DESIGN.md, "Inputs"); only robot.urdf, bags, cameras and
+# Every key of the schema is shown (docs/config.md); only robot.urdf, bags, cameras and
 # parameters are required. Paths are relative to this file. Lengths in m, angles in rad, times in s.
 robot:
   urdf: ../data/demo/sim/nominal.urdf     # what we believe the robot is (the truth is in ../data/demo/sim/truth.yaml)

@@ -1,6 +1,6 @@
 """What the solution means: posterior covariance, variance factor, observability, residual statistics.
 
-Observability (DESIGN.md, "Gauge / observability"): linearise the *data* factors only, Schur-complement
+Observability (docs/model.md, "Observability"): linearise the *data* factors only, Schur-complement
 the landmarks out, keep the free axes (locked axes are conditioned on), scale each axis by its prior
 sigma and eigen-decompose. An eigenvalue is the data's information along a direction in units of the
 prior: near zero means the data says nothing there and the prior alone decides the estimate.

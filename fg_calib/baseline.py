@@ -1,4 +1,4 @@
-"""The thesis's formulation, kept as a comparison row (THESIS.md, "The thesis formulation").
+"""The thesis's formulation, kept as a comparison row (docs/model.md, "The thesis baseline").
 
 Parameters θ are the configured parameter set as plain numbers: for an origin offset, its free axes
 (translations added in the joint frame, rotation composed from per-axis rotations in URDF rpy order,

@@ -1,4 +1,4 @@
-"""calibration.yaml (DESIGN.md, "Outputs", pinned): the one owner of its layout.
+"""calibration.yaml (docs/outputs.md; key names are pinned): the one owner of its layout.
 
 :func:`document` builds it from a solved run (a recalibration's own record, ``RunResult.recalibration``,
 included), :func:`write` writes it, :func:`load` and :func:`axis_rows` read it back (the report, the
@@ -22,7 +22,7 @@ from fg_calib.config import Config
 from fg_calib.results import HeldParameters, RunResult
 
 NAME = "calibration.yaml"
-HEADER = f"# fg_calib {__version__} calibration result (DESIGN.md, 'Outputs')\n"
+HEADER = f"# fg_calib {__version__} calibration result (fields: docs/outputs.md)\n"
 WORST_VIEWS = 5  # listed in calibration.yaml
 TRANSLATION_AXES = ("x", "y", "z")
 

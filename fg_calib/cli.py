@@ -16,6 +16,9 @@ from fg_calib import __version__, console
 from fg_calib.errors import InputError
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
+# the documentation ships inside the package (the repository's docs/ links here), so --help can name
+# files that exist wherever fg_calib is installed
+DOCS = Path(__file__).resolve().parent / "docs"
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -138,8 +141,12 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 def _add_run(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """``fgcalib run CONFIG``: calibrate."""
-    p = sub.add_parser("run", help="calibrate: bags + URDF -> calibrated URDF, covariance, report")
-    p.add_argument("config", help="config YAML (DESIGN.md schema)")
+    p = sub.add_parser("run", help="calibrate: bags + URDF -> calibrated URDF, covariance, report",
+                       description="Calibrate: read the bags, associate the objects both cameras see, solve the "
+                                   "bundle adjustment, write calibration.yaml, calibrated.urdf, objects.csv and "
+                                   f"report.html. Config schema: {DOCS / 'config.md'}; output files: "
+                                   f"{DOCS / 'outputs.md'}; the model: {DOCS / 'model.md'}.")
+    p.add_argument("config", help=f"config YAML (schema: {DOCS / 'config.md'})")
     p.add_argument("--out", help="output folder (default: output.dir of the config)")
     p.add_argument("--no-report", action="store_true", help="skip report.html and the plots")
     p.add_argument("--incremental", action="store_true",

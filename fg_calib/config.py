@@ -1,4 +1,4 @@
-"""The config schema (DESIGN.md, "Inputs", pinned) as frozen dataclasses, and its YAML loader.
+"""The config schema (docs/config.md; key names are pinned) as frozen dataclasses, and its YAML loader.
 
 Every error names the file and the key path (``parameters[2].free[1]``) and, for unknown keys, the
 closest known key. Paths in the file are relative to the config file.
@@ -163,6 +163,22 @@ class Config:
         return out
 
 
+def joint_names(entry: Any, here: str) -> list[str]:
+    """The joints an entry of ``parameters:`` (or of a scenario's ``truth:``) names: ``joint: NAME`` or
+    ``joints: [NAMES]``, exactly one of them; the entry must also give its ``offset``."""
+    if not isinstance(entry, dict):
+        fail(here, "expected a mapping")
+    if ("joint" in entry) == ("joints" in entry):
+        fail(here, "give exactly one of 'joint: NAME' or 'joints: [NAMES]'")
+    key = "joint" if "joint" in entry else "joints"
+    names = [entry[key]] if key == "joint" else entry[key]
+    if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+        fail(f"{here}.{key}", "expected a joint name" if key == "joint" else "expected a list of joint names")
+    if "offset" not in entry:
+        fail(f"{here}.offset", "required key is missing (origin or angle)")
+    return names
+
+
 def parse_parameters(raw: Any, where: str) -> tuple[ParameterConfig, ...]:
     """The ``parameters:`` list (the scenario's ``calibrate:``): ``joint``/``joints`` entries, free axes in
     canonical order; SchemaError at ``where`` (the list's key) for a bad entry."""
@@ -171,16 +187,8 @@ def parse_parameters(raw: Any, where: str) -> tuple[ParameterConfig, ...]:
     out = []
     for i, entry in enumerate(raw):
         here = f"{where}[{i}]"
-        if not isinstance(entry, dict):
-            fail(here, "expected a mapping")
-        entry = dict(entry)
-        if ("joint" in entry) == ("joints" in entry):
-            fail(here, "give exactly one of 'joint: NAME' or 'joints: [NAMES]'")
-        names = [entry.pop("joint")] if "joint" in entry else entry.pop("joints")
-        if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
-            fail(f"{here}.joints", "expected a list of joint names")
-        if "offset" not in entry:
-            fail(f"{here}.offset", "required key is missing (origin or angle)")
+        names = joint_names(entry, here)
+        entry = {k: v for k, v in entry.items() if k not in ("joint", "joints")}
         p = build(entry, ParameterConfig, here, skip=("joints",), extra={"joints": tuple(names)})
         for k, axis in enumerate(p.free):
             if axis not in AXES:

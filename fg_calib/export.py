@@ -1,5 +1,5 @@
 """The output machinery every command shares: hashes of inputs, the checks that an output folder may
-be written, YAML and CSV writers, and the atomic folder (DESIGN.md, "Outputs").
+be written, YAML and CSV writers, and the atomic folder (docs/outputs.md).
 
 Everything is written into a temporary folder beside ``output.dir`` and renamed into place at the
 end, so a failed run leaves the previous result (or nothing) behind, never half a result. What goes

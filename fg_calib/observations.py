@@ -1,8 +1,8 @@
 """From bag records to per-view observations: time sync, scenes, static segments, per-camera tracks.
 
-Merging (documented choice, DESIGN.md "Observations"): while the joints on a camera's chain stay
-still, every frame in which that camera sees the same object is one *view*. A view becomes one
-averaged observation: mean point z̄ in the camera frame, frame count n, and the joint positions of
+Merging (documented choice; docs/model.md, "From detections to views and landmarks"): while the joints
+on a camera's chain stay still, every frame in which that camera sees the same object is one *view*.
+A view becomes one averaged observation: mean point z̄ in the camera frame, frame count n, and the joint positions of
 the segment. Its covariance is Σ_frame(z̄)/n + view_sigma²·I (noise model in graph/), because the
 per-view systematic part of a detector's error does not average down.
 """

@@ -1,4 +1,4 @@
-"""The folder a run writes (DESIGN.md, "Outputs"): calibration.yaml, calibrated.urdf, objects.csv and the
+"""The folder a run writes (docs/outputs.md): calibration.yaml, calibrated.urdf, objects.csv and the
 report, atomically (export.atomic_dir).
 
 After report.py in the stage order because it calls it; calibration.yaml's layout is

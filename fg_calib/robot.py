@@ -4,7 +4,7 @@ This is the only module that imports yourdfpy. FK is our own (a product of 4x4 t
 path) so that offsets can be applied anywhere and Jacobians can be built around them; it is tested
 against yourdfpy's ``get_transform`` to 1e-12.
 
-Offsets (DESIGN.md, "The model"): an origin offset ``Δ_j`` replaces ``origin_j`` by ``origin_j · Δ_j``;
+Offsets (docs/model.md, "Calibration parameters"): an origin offset ``Δ_j`` replaces ``origin_j`` by ``origin_j · Δ_j``;
 an angle offset ``δ_j`` replaces ``q_j`` by ``q_j + δ_j``. Lengths in metres, angles in radians.
 """
 

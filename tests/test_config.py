@@ -38,7 +38,7 @@ def test_defaults_and_relative_paths(tmp_path):
 
 
 def test_pinned_example_parses(tmp_path):
-    """The example in DESIGN.md, verbatim in structure."""
+    """The complete example of docs/config.md, in structure."""
     data = dict(MINIMAL)
     data.update({
         "robot": {"urdf": "../data/demo/robot.urdf", "base_frame": "robot_base_link"},

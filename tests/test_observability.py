@@ -1,4 +1,4 @@
-"""Observability analysis against known answers (DESIGN.md, 'Gauge / observability')."""
+"""Observability analysis against known answers (docs/model.md, 'Observability')."""
 
 import numpy as np
 import pytest

@@ -3,7 +3,7 @@ the CLI on simulated data (fg_calib.sim) with known ground truth; plus the joint
 
 Scenarios: the demo robot and truth (data/demo/scenario.yaml), made small (1 s per pose, 10 Hz).
 * A: 16 scenes x 3 poses, the robot as calibrated first (the "earlier" result);
-* B: 10 new scenes after the chest camera mount moved +0.03 m in y (THESIS.md, Exp. 4);
+* B: 10 new scenes after the chest camera mount moved +0.03 m in y (the thesis's Exp. 4);
 * C: 8 new scenes of the unchanged robot.
 """
 
@@ -103,7 +103,7 @@ def world(tmp_path_factory):
     return {"tmp": tmp, "A": a, "B": b, "C": c, "cfg_a": cfg_a, "out_a": out_a}
 
 
-# -- THESIS.md, Exp. 4 ---------------------------------------------------------------------------
+# -- the thesis's Exp. 4 ---------------------------------------------------------------------------
 
 def test_exp4_recalibrating_the_moved_link_recovers_the_shift(world, capsys):
     tmp, out_a = world["tmp"], world["out_a"]

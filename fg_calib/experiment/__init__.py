@@ -1,4 +1,4 @@
-"""``fgcalib experiment``: the thesis's experiments (THESIS.md, "Experiments") reproduced on our product.
+"""``fgcalib experiment``: the thesis's experiments (docs/outputs.md, "fgcalib experiment") reproduced on our product.
 
 * solvers (Exp. 1, solvers.py): our LM / Dogleg / Gauss-Newton next to the thesis's scipy trf / dogbox /
   lm (baseline.py) × surface offsets; cross-camera distance after, time, bounds hit.

@@ -211,7 +211,7 @@ def largest(values: Mapping[str, float]) -> tuple[float, float]:
     return (max(t, default=0.0), max(r, default=0.0))
 
 
-# -- simulated grasp success (THESIS.md Exp. 5) ---------------------------------------------------
+# -- simulated grasp success (the thesis's Exp. 5) ---------------------------------------------------
 
 def landmark_centres(data: Dataset, assoc: Association, tree: KinematicTree, offsets: Offsets,
                      radius: Mapping[str, float]) -> np.ndarray:

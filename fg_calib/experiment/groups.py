@@ -76,7 +76,7 @@ def groups_table(res: GroupsResult) -> Table:
 
 def write_groups(res: GroupsResult, out: Path) -> None:
     export.write_yaml(out / "experiment.yaml", {
-        "experiment": "pose groups (THESIS.md Exp. 3)", "config": res.config, "truth": res.truth,
+        "experiment": "pose groups (thesis Exp. 3)", "config": res.config, "truth": res.truth,
         "median_before": res.median_before, "median_after": res.median_after, "units": "m",
         "notes": list(res.notes), "rows": [r.as_dict() for r in res.rows]})
     plt = pyplot()

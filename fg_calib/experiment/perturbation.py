@@ -231,7 +231,7 @@ def perturbation_table(res: PerturbationResult, full: bool = False) -> Table:
 
 def write_perturbation(res: PerturbationResult, out: Path) -> None:
     export.write_yaml(out / "experiment.yaml", {
-        "experiment": "perturbation and recalibration (THESIS.md Exp. 4)", "scenario": res.scenario,
+        "experiment": "perturbation and recalibration (thesis Exp. 4)", "scenario": res.scenario,
         "link": res.link, "axis": res.axis, "shift": res.shift, "seeds": list(res.seeds),
         "truth_change": res.truth_change, "recalibration": res.recalibration, "notes": list(res.notes),
         "units": "m, rad", "cases": [asdict(c) for c in res.cases]})

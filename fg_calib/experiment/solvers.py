@@ -132,7 +132,7 @@ def solver_table(res: SolversResult, full: bool = False) -> Table:
 
 def write_solvers(res: SolversResult, out: Path) -> None:
     export.write_yaml(out / "experiment.yaml", {
-        "experiment": "solvers (THESIS.md Exp. 1)", "config": res.config, "offsets": list(res.offsets),
+        "experiment": "solvers (thesis Exp. 1)", "config": res.config, "offsets": list(res.offsets),
         "truth": res.truth, "units": "m, rad, s; distances per landmark between the cameras' estimates",
         "notes": list(res.notes), "rows": [r.as_dict() for r in res.rows]})
     plt = pyplot()

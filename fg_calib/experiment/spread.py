@@ -119,7 +119,7 @@ def spread_table(res: SpreadResult) -> Table:
 
 def write_spread(res: SpreadResult, out: Path) -> None:
     export.write_yaml(out / "experiment.yaml", {
-        "experiment": "spread across scenes (THESIS.md Exp. 2)", "config": res.config, "scenes": list(res.scenes),
+        "experiment": "spread across scenes (thesis Exp. 2)", "config": res.config, "scenes": list(res.scenes),
         "unobservable": list(res.unobservable), "notes": list(res.notes), "units": "m, rad",
         "rows": [asdict(r) for r in res.rows]})
     plt = pyplot()

@@ -1,6 +1,6 @@
 """The observation factor: a landmark seen through one camera chain, with analytic Jacobians.
 
-Residual (DESIGN.md, "The model"): ``p = base_T_c(q; Δ, δ)⁻¹ · L``, ``h = p − ρ·p/‖p‖``, ``r = h − z``.
+Residual (docs/model.md, "The observation model"): ``p = base_T_c(q; Δ, δ)⁻¹ · L``, ``h = p − ρ·p/‖p‖``, ``r = h − z``.
 
 For a fixed joint vector the chain is ``F0 · V1 · F1 · … · Vk · Fk``: fixed products ``F`` (origins
 and joint motions at the recorded q, computed once per view) and the variable parts ``V`` (a Pose3
@@ -122,8 +122,8 @@ def chain_pose(model: ChainModel, values: gtsam.Values,
 
 
 class ChainCache:
-    """Chain products shared by the factors of one graph (DESIGN.md: keep Python work per factor
-    evaluation small). The views of one still segment share a ChainModel, so each linearisation or
+    """Chain products shared by the factors of one graph (docs/conventions.md, "Working with GTSAM":
+    keep Python work per factor evaluation small). The views of one still segment share a ChainModel, so each linearisation or
     error evaluation needs its chain product once, not once per object seen; an angle offset's
     rotation is needed once per value, not once per chain through it. Every entry is checked against
     the variable values just read, so a stale entry can only miss, never be wrong.

@@ -1,4 +1,5 @@
-"""``fgcalib recalibrate``: start from an earlier result and correct only what changed (THESIS.md, Exp. 4).
+"""``fgcalib recalibrate``: start from an earlier result and correct only what changed (the thesis's Exp. 4;
+docs/model.md, "Recalibration").
 
 Three modes, all on the bags of CONFIG (the *new* data) and an earlier ``calibration.yaml`` (the
 *parent*, which must be for the same robot and the same parameter set):

@@ -7,7 +7,7 @@ would record (``/tf_static`` from the nominal URDF, ``/joint_states`` and ``/tf`
 joint angles, detections of the true object points seen through the *true* kinematics) plus the
 ground truth (``truth.yaml``, ``truth.urdf``) and a ready-to-run ``config.yaml`` in the pinned schema.
 
-Truth model (the same parameterisation as the calibration, DESIGN.md "The model"):
+Truth model (the same parameterisation as the calibration, docs/model.md, "Calibration parameters"):
 * origin offset Δ_j: real origin_j = nominal origin_j · Δ_j, Δ from (x, y, z) and URDF rpy;
 * angle offset δ_j: real angle = reported angle + δ_j, so the encoders report q_true − δ_j (+ noise).
 

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from fg_calib.config import AXES, ParameterConfig, parse_parameters, read_yaml
+from fg_calib.config import AXES, ParameterConfig, RobotConfig, joint_names, parse_parameters, read_yaml
 from fg_calib.errors import SchemaError, SimError
 from fg_calib.schema import build, check, convert, fail, suggest
 
@@ -22,10 +22,8 @@ _AT_LEAST_ONE_POSE = "expected at least 1 pose per scene"
 Pose = str | dict[str, float]  # a name from `poses:` or {joint: angle}; omitted joints are 0
 
 
-@dataclass(frozen=True)
-class RobotSpec:
-    urdf: Path
-    base_frame: str | None = None
+# a scenario names its robot exactly as a config does (its URDF path relative to the file, the base frame)
+RobotSpec = RobotConfig
 
 
 @dataclass(frozen=True)
@@ -235,20 +233,11 @@ def _truth(raw: Any, where: str) -> tuple[TruthEntry, ...]:
     out = []
     for i, entry in enumerate(raw):
         here = f"{where}[{i}]"
-        if not isinstance(entry, dict):
-            fail(here, "expected a mapping")
-        if ("joint" in entry) == ("joints" in entry):
-            fail(here, "give exactly one of 'joint: NAME' or 'joints: [NAMES]'")
+        names = joint_names(entry, here)
         known = ["joint" if "joint" in entry else "joints", "offset", "value", "random"]
         for key in entry:
             if key not in known:
                 fail(f"{here}.{key}", "unknown key" + suggest(str(key), known))
-        names = [entry["joint"]] if "joint" in entry else entry["joints"]
-        if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
-            fail(f"{here}.{known[0]}",
-                 "expected a joint name" if "joint" in entry else "expected a list of joint names")
-        if "offset" not in entry:
-            fail(f"{here}.offset", "required key is missing (origin or angle)")
         offset = convert(entry["offset"], Literal["origin", "angle"], f"{here}.offset")
         if ("value" in entry) == ("random" in entry):
             fail(here, "give exactly one of 'value' (the true error) or 'random' (a scale drawn from the seed)")
