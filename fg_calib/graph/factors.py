@@ -123,8 +123,8 @@ def chain_pose(model: ChainModel, values: gtsam.Values,
 
 class ChainCache:
     """Chain products shared by the factors of one graph (docs/conventions.md, "Working with GTSAM":
-    keep Python work per factor evaluation small). The views of one still segment share a ChainModel, so each linearisation or
-    error evaluation needs its chain product once, not once per object seen; an angle offset's
+    keep Python work per factor evaluation small). The views of one still segment share a ChainModel, so
+    each linearisation or error evaluation needs its chain product once, not once per object seen; an angle offset's
     rotation is needed once per value, not once per chain through it. Every entry is checked against
     the variable values just read, so a stale entry can only miss, never be wrong.
     """
