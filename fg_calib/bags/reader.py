@@ -307,21 +307,37 @@ def _plan(
         handler[joint_topic] = "joint"
 
     if tf:
-        present = [t for t in (TF_TOPIC, TF_STATIC_TOPIC) if t in by_topic]
-        if not present:
-            listing = ", ".join(topics) or "none"
-            raise BagError(
-                f"bag {path}: has neither {TF_TOPIC} nor {TF_STATIC_TOPIC}, which reading "
-                "transforms needs; record /tf and /tf_static, or use kinematics.source: "
-                f"joint_states in the config. The bag has: {listing}", file=path
-            )
-        for topic in present:
-            _check_type(
-                path, topic, by_topic[topic], lambda t: is_tf_type(store, t),
-                "tf2_msgs/TFMessage",
-            )
-            handler[topic] = "tf"
+        handler.update(_tf_handlers(path, store, by_topic, topics))
+    for topic, kind in _detection_handlers(path, store, by_topic, topics, detection_topics).items():
+        if topic in handler:
+            raise BagError(f"bag {path}: topic {topic!r} is configured twice; fix the config", file=path, topic=topic)
+        handler[topic] = kind
 
+    conns = tuple(c for c in reader.connections if c.topic in handler)
+    total = sum(topics[t].count for t in handler)
+    return _Plan(conns, handler, total)
+
+
+def _tf_handlers(path: Path, store: Any, by_topic: dict[str, set[str]], topics: dict[str, TopicInfo]
+                 ) -> dict[str, _Handler]:
+    """/tf and /tf_static, whichever the bag has (at least one, of the TFMessage shape)."""
+    present = [t for t in (TF_TOPIC, TF_STATIC_TOPIC) if t in by_topic]
+    if not present:
+        listing = ", ".join(topics) or "none"
+        raise BagError(
+            f"bag {path}: has neither {TF_TOPIC} nor {TF_STATIC_TOPIC}, which reading "
+            "transforms needs; record /tf and /tf_static, or use kinematics.source: "
+            f"joint_states in the config. The bag has: {listing}", file=path
+        )
+    for topic in present:
+        _check_type(path, topic, by_topic[topic], lambda t: is_tf_type(store, t), "tf2_msgs/TFMessage")
+    return {topic: "tf" for topic in present}
+
+
+def _detection_handlers(path: Path, store: Any, by_topic: dict[str, set[str]], topics: dict[str, TopicInfo],
+                        detection_topics: Sequence[str]) -> dict[str, _Handler]:
+    """Each configured detection topic and the one detection kind its message type has."""
+    out: dict[str, _Handler] = {}
     for topic in dict.fromkeys(detection_topics):
         if topic not in by_topic:
             raise _missing_topic(path, topic, "detection", topics)
@@ -336,13 +352,8 @@ def _plan(
             )
         kind = kinds.pop()
         assert kind is not None
-        if topic in handler:
-            raise BagError(f"bag {path}: topic {topic!r} is configured twice; fix the config", file=path, topic=topic)
-        handler[topic] = kind
-
-    conns = tuple(c for c in reader.connections if c.topic in handler)
-    total = sum(topics[t].count for t in handler)
-    return _Plan(conns, handler, total)
+        out[topic] = kind
+    return out
 
 
 def _record(msg: Any, kind: _Handler, topic: str, record_ns: int, where: str) -> Iterator[Record]:
