@@ -17,11 +17,13 @@ from typing import Any
 import numpy as np
 import yaml
 
-from fg_calib import __version__, analysis, export, se3
+from fg_calib import __version__, analysis, export, schema, se3
 from fg_calib.config import Config
 from fg_calib.results import HeldParameters, RunResult
 
 NAME = "calibration.yaml"
+# it grows with the scenes and parameters (the covariance), not the landmarks: the demo's is 18 kB
+MAX_BYTES = 100_000_000
 HEADER = f"# fg_calib {__version__} calibration result (fields: docs/outputs.md)\n"
 WORST_VIEWS = 5  # listed in calibration.yaml
 TRANSLATION_AXES = ("x", "y", "z")
@@ -216,7 +218,9 @@ def load(result_dir: Path) -> dict[str, Any]:
         raise export.OutputError(f"{result_dir} holds no calibration.yaml: give the output.dir of an earlier "
                                  "'fgcalib run'")
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = schema.load_yaml(path, MAX_BYTES)
+    except schema.YamlLimitError as err:
+        raise export.OutputError(f"{path}: {err}") from None
     except yaml.YAMLError as err:
         raise export.OutputError(f"{path} is not valid YAML: {err}".replace("\n", " ")) from err
     if not isinstance(data, dict) or "parameters" not in data:

@@ -14,7 +14,7 @@ from typing import Any, Literal
 import yaml
 
 from fg_calib.errors import ConfigError, InputError, SchemaError
-from fg_calib.schema import build, check, fail, suggest
+from fg_calib.schema import YamlLimitError, build, check, fail, load_yaml, suggest
 from fg_calib.se3 import AXES
 
 
@@ -292,7 +292,9 @@ def read_yaml(path: Path, error: type[InputError] = ConfigError, what: str = "co
     if not path.is_file():
         raise error(f"{what} {path} is not a file (a folder or a device): give the path of a YAML file", file=path)
     try:
-        return yaml.safe_load(path.read_text(encoding="utf-8"))
+        return load_yaml(path)
+    except YamlLimitError as err:
+        raise error(f"{path}: {err}", file=path) from None
     except (yaml.YAMLError, UnicodeDecodeError) as err:
         raise error(f"{path}: not valid YAML: {err}".replace("\n", " "), file=path) from err
     except OSError as err:

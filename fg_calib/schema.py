@@ -21,6 +21,12 @@ mapping. ``None`` (an optional field left empty) passes. The message, by default
 COND, got {value}``, may use ``{value}``. Checks run on the keys the file gives, right after their
 value is converted, so errors come in field order; defaults are not checked (they are valid by
 construction). Checks across fields (unique names, ``min <= max`` pairs) stay with the caller.
+
+:func:`load_yaml` reads a YAML input file with bounded work: at most ``max_bytes`` (a config or a
+scenario is a few kB: :data:`MAX_INPUT_BYTES`), at most :data:`MAX_ALIASES` aliases, and aliases that
+add at most :data:`MAX_ALIAS_VALUES` values once expanded (a billion-laughs file is 90 nodes that
+expand to 10^9), else :class:`YamlLimitError`. Aliases are not refused outright: PyYAML's own dumper
+writes them for shared values, and anchors for repeated poses are a fair use.
 """
 
 from __future__ import annotations
@@ -34,6 +40,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import MISSING, dataclass, fields, is_dataclass
 from pathlib import Path
 from typing import Any, Literal, Union, get_args, get_origin
+
+import yaml
 
 from fg_calib.errors import SchemaError
 
@@ -168,3 +176,83 @@ def build(value: Any, cls: Any, where: str, skip: tuple[str, ...] = (),
         elif f.default is MISSING and f.default_factory is MISSING:
             fail(path, "required key is missing")
     return cls(**kwargs, **(extra or {}))
+
+
+# -- bounded YAML reading ------------------------------------------------------------------------
+
+MAX_INPUT_BYTES = 10_000_000  # a config or scenario: 2,000 explicit scenes of 10 poses are ~1.5 MB
+MAX_ALIASES = 10_000
+MAX_ALIAS_VALUES = 1_000_000  # values the aliases may add to the document once expanded
+
+
+class YamlLimitError(yaml.YAMLError):
+    """A YAML input asks for more work than fg_calib does for one (size, aliases, nesting); a
+    YAMLError, so that a caller's "not valid YAML" handling also covers it."""
+
+
+class _BoundedLoader(yaml.SafeLoader):
+    """SafeLoader that counts the nodes and aliases it composes (refusing past MAX_ALIASES)."""
+
+    def __init__(self, stream: str) -> None:
+        super().__init__(stream)
+        self.nodes = 0
+        self.aliases = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        self.nodes += 1
+        if self.check_event(yaml.AliasEvent):
+            self.aliases += 1
+            if self.aliases > MAX_ALIASES:
+                raise YamlLimitError(f"too many YAML aliases (more than {MAX_ALIASES:,}): write the values out "
+                                     "instead of repeating *aliases")
+        return super().compose_node(parent, index)
+
+
+def expanded_size(node: yaml.Node, limit: int) -> int:
+    """The number of values ``node`` stands for with every alias expanded, counted up to ``limit + 1``
+    (so the walk costs at most that many steps, also for a recursive alias)."""
+    count, stack = 0, [node]
+    while stack and count <= limit:
+        n = stack.pop()
+        count += 1
+        if isinstance(n, yaml.SequenceNode):
+            stack.extend(n.value)
+        elif isinstance(n, yaml.MappingNode):
+            stack.extend(item for pair in n.value for item in pair)
+    return count
+
+
+def parse_yaml(text: str) -> Any:
+    """``yaml.safe_load(text)`` with aliases and nesting bounded (YamlLimitError, see the module doc)."""
+    loader = _BoundedLoader(text)
+    try:
+        try:
+            node = loader.get_single_node()
+        except RecursionError:  # the composer recurses once per nesting level
+            raise YamlLimitError("the YAML is nested too deeply (thousands of levels): no input of "
+                                 "fg_calib nests more than a few levels") from None
+        if node is None:
+            return None
+        if loader.aliases:
+            limit = loader.nodes + MAX_ALIAS_VALUES
+            if expanded_size(node, limit) > limit:
+                raise YamlLimitError(f"too many YAML aliases ({loader.aliases:,}): they expand to more than "
+                                     f"{limit:,} values (an alias bomb, or an alias inside its own anchor?): "
+                                     "write the values out or use fewer *aliases")
+        return loader.construct_document(node)
+    finally:
+        loader.dispose()
+
+
+def load_yaml(path: Path, max_bytes: int = MAX_INPUT_BYTES) -> Any:
+    """The YAML file at ``path`` (UTF-8), parsed by :func:`parse_yaml`; YamlLimitError if it is larger
+    than ``max_bytes``. OSError and UnicodeDecodeError are the caller's to report."""
+    size = Path(path).stat().st_size
+    if size > max_bytes:
+        raise YamlLimitError(f"the file is {size / 1e6:.1f} MB, more than fg_calib reads for one "
+                             f"({max_bytes / 1e6:g} MB): is it the right file?")
+    with open(path, encoding="utf-8") as f:
+        text = f.read(max_bytes + 1)  # a file growing while read stays bounded too
+    if len(text) > max_bytes:
+        raise YamlLimitError(f"the file is larger than fg_calib reads for one ({max_bytes / 1e6:g} MB)")
+    return parse_yaml(text)

@@ -19,6 +19,18 @@ _PROBABILITY = check(">= 0", "<= 1", message="expected a probability in [0, 1]")
 _POSITIVE_TIME = "expected a positive time in s"
 _AT_LEAST_ONE_POSE = "expected at least 1 pose per scene"
 
+# What one scenario may ask for (docs/config.md "Limits"): far beyond any calibration dataset (the
+# demo is 11 scenes, 15 Hz, ~8,000 detections, 1.9 MB), and small enough that a typo (a rate of 1e6,
+# 100000 scenes) is refused at once instead of running for hours and filling the disk.
+MAX_SCENES = 2_000
+MAX_POSES_PER_SCENE = 100
+MAX_OBJECTS_PER_SCENE = 1_000
+MAX_RATE = 1_000.0  # Hz, a camera's or the joint states'
+MAX_TRIES = 100_000
+MAX_DETECTIONS = 10_000_000  # ~1 GB of bags and ~20 min of rendering
+MAX_MESSAGES = 10_000_000  # joint states, /tf and camera frames
+_RATE = check("> 0", f"<= {MAX_RATE:g}", message=f"expected a rate in Hz > 0 and <= {MAX_RATE:g}, got {{value}}")
+
 Pose = str | dict[str, float]  # a name from `poses:` or {joint: angle}; omitted joints are 0
 
 
@@ -43,7 +55,7 @@ class CameraSpec:
     topic: str
     fov: tuple[float, ...] = (1.5, 1.0)  # rad, [horizontal, vertical] full angles
     range: tuple[float, ...] = (0.1, 2.0)  # m, [min, max] distance to the object centre
-    rate: float = field(default=15.0, metadata=check("> 0", message="expected a positive rate in Hz"))
+    rate: float = field(default=15.0, metadata=_RATE)
     forward: Literal["x", "z"] = "x"  # optical axis: x (ROS body, ZED camera_link) or z (optical frame)
     mount: MountSpec | None = None  # add the camera to the URDF (nominal.urdf then holds it)
     noise: CameraNoiseSpec | None = None  # this camera's own stereo / view noise (else noise:'s)
@@ -88,12 +100,15 @@ class GroupSpec:
 
 @dataclass(frozen=True)
 class SampleSpec:
-    count: int = field(metadata=check(">= 1", message="expected at least 1 scene"))
+    count: int = field(metadata=check(">= 1", f"<= {MAX_SCENES}",
+                                      message=f"expected 1 to {MAX_SCENES:,} scenes, got {{value}}"))
     # scenes are assigned to groups round-robin, in this order
     groups: dict[str, GroupSpec] = field(metadata=check(
         "non-empty", message="give at least one group {{NAME: {{centre: POSE, spread: rad}}}}"))
     # poses per scene: n or [min, max]
-    poses: int | tuple[int, ...] = field(default=1, metadata=check(">= 1", message=_AT_LEAST_ONE_POSE))
+    poses: int | tuple[int, ...] = field(default=1, metadata=check(
+        ">= 1", f"<= {MAX_POSES_PER_SCENE}",
+        message=f"expected 1 to {MAX_POSES_PER_SCENE} poses per scene, got {{value}}"))
 
 
 @dataclass(frozen=True)
@@ -113,7 +128,8 @@ class ScenesSpec:
     # objects every camera must see in every pose
     min_visible: int = field(default=1, metadata=check(">= 0", message="expected a positive integer"))
     # arm configurations (sample) or object layouts (explicit) per pose
-    max_tries: int = field(default=2000, metadata=check(">= 1", message="expected a positive integer"))
+    max_tries: int = field(default=2000, metadata=check(
+        ">= 1", f"<= {MAX_TRIES}", message=f"expected an integer from 1 to {MAX_TRIES:,}, got {{value}}"))
     clearance: float = 0.05  # m: every moving link frame stays this far above the table
 
 
@@ -206,7 +222,7 @@ class Scenario:
     noise: NoiseSpec = NoiseSpec()
     detector: DetectorSpec = DetectorSpec()
     # Hz of /joint_states and /tf
-    joint_rate: float = field(default=20.0, metadata=check("> 0", message="expected a positive rate in Hz"))
+    joint_rate: float = field(default=20.0, metadata=_RATE)
     joint_topic: str = "/joint_states"
     seed: int = field(default=0, metadata=check(">= 0", message="expected an integer >= 0, got {value}"))
     # s, stamp of the first message
@@ -314,6 +330,86 @@ def _check(sc: Scenario) -> None:
     for i, entry in enumerate(sc.truth):
         if entry.offset == "angle" and isinstance(entry.random, float) and entry.random < 0:
             fail(f"truth[{i}].random", "expected a scale >= 0")
+    _check_demand(sc)
+
+
+@dataclass(frozen=True)
+class Demand:
+    """What a scenario asks the simulator for, estimated before anything is planned or rendered
+    (pose and object counts [min, max] at their mean; every object seen in every frame)."""
+
+    scenes: int
+    poses: float  # arm poses in all
+    max_poses: int  # in the longest scene
+    max_objects: int  # in the most crowded scene
+    objects: float  # per scene, on average
+    frame_time: float  # s of camera frames in all (scene time x cameras)
+    frames: float  # camera frames in all cameras
+    detections: float
+    messages: float  # joint states, /tf and camera frames
+    bag_bytes: float
+
+    def __str__(self) -> str:
+        return (f"{self.scenes:,} scenes, {self.poses:,.0f} poses, {self.frames:.3g} camera frames, "
+                f"{self.detections:.3g} detections, {self.messages:.3g} messages, ~{_size(self.bag_bytes)} of bags")
+
+
+def _size(n: float) -> str:
+    return next(f"{n / f:.3g} {u}" for f, u in ((1e12, "TB"), (1e9, "GB"), (1e6, "MB"), (1.0, "B")) if n >= f or f == 1)
+
+
+def _mean(n: int | tuple[int, ...]) -> float:
+    return float(n) if isinstance(n, int) else (n[0] + n[-1]) / 2.0
+
+
+def _most(n: int | tuple[int, ...]) -> int:
+    return n if isinstance(n, int) else max(n)
+
+
+def demand(sc: Scenario) -> Demand:
+    """The estimate of what ``sc`` asks for (see :class:`Demand`); the bag size from the demo's bags."""
+    s = sc.scenes
+    if s.explicit is not None:
+        per_scene = [float(len(x.poses)) for x in s.explicit]
+        max_poses = max(len(x.poses) for x in s.explicit)
+    else:
+        assert s.sample is not None
+        per_scene = [_mean(s.sample.poses)] * s.sample.count
+        max_poses = _most(s.sample.poses)
+    scene_time = sum(n * s.duration + (n - 1) * s.move_time for n in per_scene)
+    gaps = (len(per_scene) - 1) * (2.0 * sc.output.scene_gap + s.move_time)
+    objects = sum(_mean(c.count) for c in sc.objects.classes.values())
+    frames = scene_time * sum(c.rate for c in sc.cameras)
+    detections = frames * objects
+    joint_samples = (scene_time + gaps) * sc.joint_rate
+    return Demand(len(per_scene), sum(per_scene), max_poses, sum(_most(c.count) for c in sc.objects.classes.values()),
+                  objects, scene_time * len(sc.cameras), frames, detections, frames + 2.0 * joint_samples,
+                  100.0 * detections + 400.0 * joint_samples)
+
+
+def _check_demand(sc: Scenario) -> None:
+    """Refuse a scenario past the limits (MAX_*): a typo must not run for hours or fill the disk."""
+    d = demand(sc)
+    explicit = sc.scenes.explicit is not None
+    if d.scenes > MAX_SCENES:  # a sampled count is the field's own check
+        fail("scenes.explicit", f"{d.scenes:,} scenes, more than the {MAX_SCENES:,} fg_calib simulates: "
+                                "split the scenario")
+    if d.max_poses > MAX_POSES_PER_SCENE:
+        fail("scenes.explicit" if explicit else "scenes.sample.poses",
+             f"a scene of {d.max_poses} poses, more than the {MAX_POSES_PER_SCENE} fg_calib simulates")
+    if d.max_objects > MAX_OBJECTS_PER_SCENE:
+        fail("objects.classes", f"up to {d.max_objects:,} objects per scene, more than the "
+                                f"{MAX_OBJECTS_PER_SCENE:,} fg_calib simulates: reduce objects.classes.*.count")
+    count = "the scenes.explicit list" if explicit else "scenes.sample.count"
+    if d.detections > MAX_DETECTIONS:
+        fail("scenes", f"the scenario asks for about {d.detections:.3g} detections, more than the "
+                       f"{MAX_DETECTIONS:,} fg_calib simulates ({d}; {d.frame_time:.3g} s of camera time x "
+                       f"{d.objects:.3g} objects per scene): reduce {count}, scenes.duration, "
+                       "cameras[].rate or objects.classes.*.count")
+    if d.messages > MAX_MESSAGES:
+        fail("scenes", f"the scenario asks for about {d.messages:.3g} bag messages, more than the "
+                       f"{MAX_MESSAGES:,} fg_calib simulates ({d}): reduce {count}, scenes.duration, "
+                       "scenes.move_time, output.scene_gap, joint_rate or cameras[].rate")
 
 
 def parse_scenario(data: Any, source: Path | None = None) -> Scenario:
