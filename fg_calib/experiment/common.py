@@ -20,6 +20,7 @@ from fg_calib.errors import ExperimentError
 from fg_calib.graph import ParamSpec, parameter_specs
 from fg_calib.observations import DataError, Dataset, Scene, load_dataset
 from fg_calib.robot import KinematicTree, Offsets
+from fg_calib.schema import load_yaml
 
 DEFAULT_OFFSETS = (0.0, 0.02, 0.035, 0.05)  # m, the thesis's Exp. 1
 GRASP_TOLERANCE = 0.01  # m: a grasp "succeeds" when the estimated centre is this close to the truth
@@ -116,7 +117,7 @@ def find_truth(cfg: Config) -> Truth | None:
         if not path.is_file():
             continue
         try:
-            doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+            doc = load_yaml(path)
             scenes = tuple((Path(path.parent / s["bag"]).resolve(), float(s["start"]), float(s["end"]),
                             np.array([o["centre"] for o in s["objects"]], dtype=np.float64).reshape(-1, 3))
                            for s in doc["scenes"])

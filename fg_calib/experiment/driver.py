@@ -8,8 +8,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from fg_calib import config, export
 from fg_calib.experiment.common import ExperimentError, Loaded, Options, absolute_scenario, input_kind, load, simulate
 from fg_calib.experiment.groups import groups, groups_table, write_groups
@@ -17,6 +15,7 @@ from fg_calib.experiment.output import Table, bullets, print_table
 from fg_calib.experiment.perturbation import perturbation, perturbation_table, write_perturbation
 from fg_calib.experiment.solvers import solver_table, solvers, write_solvers
 from fg_calib.experiment.spread import spread, spread_table, write_spread
+from fg_calib.schema import load_yaml
 
 EXPERIMENTS = ("solvers", "spread", "groups", "perturbation")
 NAMES = EXPERIMENTS + ("all",)
@@ -53,7 +52,7 @@ def _config_of(path: Path, kind: str, work: Path) -> Path:
     """The config to run solvers/spread/groups on: the input, or the simulation of a scenario."""
     if kind == "config":
         return path
-    raw = absolute_scenario(yaml.safe_load(path.read_text(encoding="utf-8")), path)
+    raw = absolute_scenario(load_yaml(path), path)
     (work / "data").mkdir(parents=True, exist_ok=True)
     return simulate(raw, work / "data" / "scenario_before.yaml", work / "data" / "before")
 

@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from fg_calib import baseline, export, pipeline, result_folder
 from fg_calib.association import class_radius, cross_camera_distances
@@ -30,6 +29,7 @@ from fg_calib.experiment.common import (
     simulate,
 )
 from fg_calib.experiment.output import Table, fmt_axis, mm, pyplot, save_figure, write_readme
+from fg_calib.schema import load_yaml
 from fg_calib.sim.scenario import Scenario, SimError
 
 
@@ -121,7 +121,7 @@ def perturbation(scenario: Path, opts: Options, work: Path) -> PerturbationResul
     from fg_calib import sim
 
     sc = sim.load_scenario(scenario)
-    raw = yaml.safe_load(scenario.read_text(encoding="utf-8"))
+    raw = load_yaml(scenario)
     _check_options(sc, opts)
     target = f"{opts.link}.{opts.axis}"
     data = work / "data"
