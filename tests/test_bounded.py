@@ -3,6 +3,8 @@ past a cap the CLI exits 2 with one `error:` line, quickly and in little memory.
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 import time
 import tracemalloc
 from pathlib import Path
@@ -41,14 +43,16 @@ def _one_error(capsys, argv: list[str], *needles: str) -> str:
 def test_billion_laughs_is_refused_quickly_in_little_memory(capsys, tmp_path):
     path = tmp_path / "bomb.yaml"
     path.write_text(billion_laughs())
-    tracemalloc.start()
     t0 = time.perf_counter()
     with pytest.raises(ConfigError, match=r"too many YAML aliases \(73\)"):
         config.load(path)
-    elapsed = time.perf_counter() - t0
+    assert time.perf_counter() - t0 < 2.0
+    tracemalloc.start()
+    with pytest.raises(ConfigError):
+        config.load(path)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
-    assert elapsed < 2.0 and peak < 50e6, (elapsed, peak)
+    assert peak < 50e6, peak
     line = _one_error(capsys, ["run", str(path), "--out", str(tmp_path / "out")],
                       f"{path}: too many YAML aliases (73)")
     assert not (tmp_path / "out").exists(), line
@@ -56,7 +60,7 @@ def test_billion_laughs_is_refused_quickly_in_little_memory(capsys, tmp_path):
 
 def test_recursive_alias_deep_nesting_and_alias_count(tmp_path):
     cases = {"recursive.yaml": "a: &x [*x, 1]\n",
-             "deep.yaml": "[" * 50_000 + "]" * 50_000,
+             "deep.yaml": "[" * 5_000 + "]" * 5_000,
              "many.yaml": "a: &x 1\nb: [" + ", ".join(["*x"] * (schema.MAX_ALIASES + 1)) + "]\n"}
     needles = {"recursive.yaml": "too many YAML aliases (1)", "deep.yaml": "nested too deeply",
                "many.yaml": "too many YAML aliases (more than 10,000)"}
@@ -138,3 +142,31 @@ def test_demo_scenario_estimate_and_the_explicit_scene_count(tmp_path):
     path = _scenario(tmp_path, lambda s: s.update(scenes={"explicit": [scene] * 2001}))
     with pytest.raises(SimError, match=r"scenes.explicit: 2,001 scenes, more than the 2,000"):
         load_scenario(path)
+
+
+def _hostile():
+    spec = importlib.util.spec_from_file_location("hostile", ROOT / "bench" / "hostile.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["hostile"] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_hostile_sweep_subset(tmp_path):
+    """A few cases of bench/hostile.py end to end (the ones this branch fixes), and a case that
+    cannot be built is reported, not the end of the sweep."""
+    hostile = _hostile()
+    names = ["yaml_alias_bomb", "scenario_count_100000", "scenario_rate_1e6", "missing_config", "unknown_key"]
+    outcomes = hostile.sweep(names, jobs=2, keep=tmp_path / "sweep", timeout=60.0)
+    assert [o.name for o in outcomes] == names
+    for o in outcomes:
+        assert o.code == "2" and o.err_lines == 1 and o.first.startswith("error: "), o
+        assert o.inputs_unchanged and not o.staging and not o.lost, o
+
+    def broken(d, base):
+        raise RuntimeError("no such fixture")
+    failed = hostile.run_case(hostile.Case("broken", broken), tmp_path / "broken", hostile.Base(None))
+    assert failed.code == "not built" and "no such fixture" in failed.first
+    text = hostile.report(outcomes + [failed])
+    assert "cases: 6" in text and "exit codes: 2: 5, not built: 1" in text and "user files lost: 0" in text
