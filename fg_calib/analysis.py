@@ -23,6 +23,12 @@ NULL_RELATIVE = 1e-7  # eigenvalue / largest eigenvalue below this: a null direc
 NULL_ABSOLUTE = 1e-4  # or data sigma more than 100x the prior sigma along it
 WEAK = 1.0  # data sigma larger than the prior sigma along a direction: weakly observable
 COMPONENT_MIN = 0.05  # components smaller than this are left out of a direction's text
+# when a run's result deserves a warning (docs/outputs.md, "warnings"); the demo is far from all of them
+AT_BOUND = 0.99  # |estimate| ≥ this × bound: the barrier is active, the bound holds the estimate
+BOUND_TIGHT = 10.0  # data σ > this × bound: the bound, not the data, decides the axis (wherever it sits)
+VARIANCE_FACTOR_RANGE = (0.3, 3.0)  # outside: the noise model does not describe the residuals
+DOWNWEIGHTED_SHARE = 0.25  # more views than this beyond the robust kernel's threshold: not a few outliers
+LISTED = 4  # axes named in one warning
 
 
 @dataclass(frozen=True)
@@ -297,3 +303,61 @@ def residual_norms(problem: Problem, values: gtsam.Values) -> np.ndarray:
     """Per observation, the residual length in metres (unwhitened)."""
     factors: list[Any] = [problem.data_graph.at(i) for i in range(problem.data_graph.size())]
     return np.array([np.linalg.norm(f.unwhitenedError(values)) for f in factors])
+
+
+def bound_warnings(problem: Problem, values: gtsam.Values, post: Posterior) -> list[str]:
+    """One warning per ``priors.bound_*`` key that pins a free axis: the estimate at its bound (the
+    barrier active), or a bound so much tighter than the data's σ that the bound decides the axis."""
+    sigma = dict(zip([a.name for a in post.axes], post.sigma))
+    pinned: dict[str, list[tuple[str, float, float, float]]] = {}
+    for s in problem.specs:
+        x = s.logmap(values)[s.tangent]
+        for name, axis, xi, bound in zip(s.axis_names, s.free, x, s.bound):
+            sig = float(sigma.get(name, 0.0))
+            if abs(xi) >= AT_BOUND * bound or sig > BOUND_TIGHT * bound:
+                translation = axis in ("x", "y", "z") or (s.kind == "angle" and s.joint_type == "prismatic")
+                key = "priors.bound_translation" if translation else "priors.bound_rotation"
+                pinned.setdefault(key, []).append((name, float(xi), sig, float(bound)))
+    out = []
+    for key, rows in pinned.items():
+        unit = "m" if key.endswith("translation") else "rad"
+        named = ", ".join(f"{n} (estimate {x:+.3g}, data σ {sig:.3g})" for n, x, sig, _ in rows[:LISTED])
+        more = f" and {len(rows) - LISTED} more" if len(rows) > LISTED else ""
+        bounds = ", ".join(f"{b:.3g}" for b in sorted({b for *_, b in rows}))
+        axes = "axis" if len(rows) == 1 else "axes"
+        out.append(f"the bound pins {len(rows)} {axes} ({key} = {bounds} {unit}; "
+                   f"estimate at ≥ {AT_BOUND:g}× the bound, or data σ over {BOUND_TIGHT:g}× it): {named}{more}: "
+                   f"the bound, not the data, decides them; raise {key}")
+    return out
+
+
+def fit_warnings(problem: Problem, values: gtsam.Values, post: Posterior, robust: str,
+                 robust_k: float) -> list[str]:
+    """Warnings about the fit: a variance factor far from 1, and (with a robust kernel) more than
+    DOWNWEIGHTED_SHARE of the views beyond its threshold."""
+    out = []
+    vf = post.variance_factor
+    low, high = VARIANCE_FACTOR_RANGE
+    if np.isfinite(vf) and vf > high:
+        out.append(f"variance factor {vf:.3g} (above {high:g}): the residuals are {np.sqrt(vf):.2g}× what the noise "
+                   f"model expects, and the error bars were widened by that much; check the noise settings "
+                   "(noise.*), the URDF and the cameras' frames, and priors.bound_* (a bound that pins the solution "
+                   "leaves the data unfit)")
+    elif np.isfinite(vf) and vf < low:
+        out.append(f"variance factor {vf:.3g} (below {low:g}): the residuals are {np.sqrt(vf):.2g}× what the noise "
+                   "model expects, so the error bars are too wide; set noise.* to the detector's real noise")
+    if robust != "none" and problem.observations:
+        white = np.linalg.norm(data_residuals(problem, values), axis=1)
+        n, m = int(np.sum(white > robust_k)), len(white)
+        if n > DOWNWEIGHTED_SHARE * m:
+            out.append(f"the robust kernel down-weighted {n} of {m} views ({100 * n / m:.0f} %, beyond {robust_k:g} σ; "
+                       f"more than {DOWNWEIGHTED_SHARE:.0%}): the model does not fit most of the data, these are "
+                       "not a few outliers; check the URDF, the cameras' frames, the noise settings and "
+                       "priors.bound_* (residuals.worst_views names the worst)")
+    return out
+
+
+def run_warnings(problem: Problem, values: gtsam.Values, post: Posterior, robust: str, robust_k: float) -> list[str]:
+    """What calibration.yaml's ``warnings`` lists and the terminal prints: bounds that pin the solution,
+    a variance factor far from 1, most views down-weighted (empty for a sound run)."""
+    return bound_warnings(problem, values, post) + fit_warnings(problem, values, post, robust, robust_k)

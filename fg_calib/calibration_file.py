@@ -151,11 +151,15 @@ def document(run: RunResult) -> dict[str, Any]:
                               "landmarks": int(m.sum()),
                               "median_before": float(np.median(run.cross_before[m])),
                               "median_after": float(np.median(run.cross_after[m]))})
-    doc: dict[str, Any] = {
-        "fg_calib_version": __version__,
+    doc: dict[str, Any] = {"fg_calib_version": __version__}
+    warnings = analysis.run_warnings(run.problem, run.solution.values, run.posterior, cfg.solver.robust,
+                                     cfg.solver.robust_k)
+    if warnings:  # only then: a sound run's file keeps the layout it always had
+        doc["warnings"] = warnings
+    doc.update({
         "robot": {"name": prep.tree.name, "urdf": str(cfg.robot.urdf), "base_frame": prep.tree.base_frame},
         "parameters": parameter_table(run) if hold is None else held_parameter_table(run, hold),
-    }
+    })
     if run.problem.radius_keys:
         sig = dict(zip(names, run.posterior.sigma))
         doc["radii"] = {lab: {"estimate": run.radii[lab], "sigma": sig[f"radius.{lab}"]}

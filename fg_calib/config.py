@@ -7,6 +7,8 @@ closest known key. Paths in the file are relative to the config file.
 from __future__ import annotations
 
 import glob
+import os
+import stat
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -149,11 +151,17 @@ class Config:
         for i, b in enumerate(self.bags):
             pattern = str(self.base_dir / b.path)
             hits = sorted(glob.glob(pattern)) if any(c in b.path for c in "*?[") else [pattern]
-            hits = [h for h in hits if Path(h).exists()]
+            hits = [h for h in hits if os.path.lexists(h)]  # a dangling link is named below, not skipped
             if not hits:
                 raise ConfigError(f"{self.source}: bags[{i}].path: no bag at {pattern}: "
                                   "fix the path (relative to the config file)", file=self.source, key=f"bags[{i}].path")
             for h in hits:
+                # reading a FIFO or a device blocks forever, a symlink loop reads as no file at all
+                kind = special_file(Path(h))
+                if kind is not None:
+                    raise ConfigError(f"{self.source}: bags[{i}].path: {h} is {kind}: a bag must be a regular file "
+                                      "or a ROS 2 bag folder; fix the path or remove it", file=self.source,
+                                      key=f"bags[{i}].path")
                 first = named.setdefault(Path(h).resolve(), i)
                 if first != i:
                     raise ConfigError(f"{self.source}: bags[{i}].path: {h} is already named by bags[{first}]: "
@@ -161,6 +169,20 @@ class Config:
                                       key=f"bags[{i}].path")
             out += [(Path(h), b) for h in hits]
         return out
+
+
+def special_file(path: Path) -> str | None:
+    """What ``path`` is when it is neither a regular file nor a folder (following symlinks): "a FIFO",
+    "a socket", "a device", "a symbolic link that leads nowhere (dangling or a loop)"; None otherwise."""
+    try:
+        mode = path.stat().st_mode
+    except OSError as err:  # ENOENT through a dangling link, ELOOP for a loop
+        return ("a symbolic link that leads nowhere (dangling or a loop)" if path.is_symlink()
+                else f"not accessible ({err.strerror})")
+    if stat.S_ISREG(mode) or stat.S_ISDIR(mode):
+        return None
+    return ("a FIFO (named pipe)" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode)
+            else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "not a regular file")
 
 
 def joint_names(entry: Any, here: str) -> list[str]:

@@ -87,7 +87,14 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
         for u in doc["unobservable"]:
             con.print(f"  {u['direction']}  ({u['note']})")
             con.print(f"    -> {u['suggestion']}")
+    print_warnings(doc, con)
     con.print(f"wrote {out_dir}/calibration.yaml, calibrated.urdf, objects.csv, report.html")
+
+
+def print_warnings(doc: dict[str, Any], con) -> None:
+    """calibration.yaml's ``warnings`` (bounds that pin the solution, a poor fit), one line each."""
+    for w in doc.get("warnings") or []:
+        con.print(f"warning: {w}", style="bold yellow")
 
 
 def print_inspection(ins, con, topics: list[str]) -> None:
@@ -114,8 +121,8 @@ def print_inspection(ins, con, topics: list[str]) -> None:
             e["samples"] += r["samples"]
             if (r["max_translation"], r["max_rotation"]) > (e["max_translation"], e["max_rotation"]):
                 e["worst_bag"] = r["bag"]
-            e["max_translation"] = max(e["max_translation"], r["max_translation"])
-            e["max_rotation"] = max(e["max_rotation"], r["max_rotation"])
+            for k in ("max_translation", "max_rotation"):  # a NaN deviation stays NaN (max() would drop it)
+                e[k] = math.nan if math.isnan(e[k]) or math.isnan(r[k]) else max(e[k], r[k])
             e["consistent"] = e["consistent"] and r["consistent"]
             e["mode"] = "/".join(sorted(set(e["mode"].split("/")) | {r["mode"]}))
         t = Table(title=f"URDF vs /tf: largest deviation per edge over {len(ins.bags)} bag(s)")
@@ -188,6 +195,7 @@ def print_result(doc, con) -> None:
         con.print(f"cross-camera distance median {cc['before']['median'] * 1000:.1f} mm -> "
                   f"{cc['after']['median'] * 1000:.1f} mm")
     print_residuals(doc, con)
+    print_warnings(doc, con)
 
 
 def print_residuals(doc, con) -> None:

@@ -21,7 +21,7 @@ from fg_calib.bags import BagError, JointState, TfEdge, bag_info, read_bag
 from fg_calib.config import Config
 from fg_calib.errors import InspectError as InspectError  # re-exported: the inspect command's error
 from fg_calib.graph import build_problem
-from fg_calib.observations import DataError, JointTracks
+from fg_calib.observations import DataError, JointTracks, joint_value_problem
 from fg_calib.results import Prepared
 from fg_calib.robot import KinematicTree, RobotError
 
@@ -42,7 +42,14 @@ class EdgeCheck:
 
     @property
     def consistent(self) -> bool:
+        # False for NaN deviations too (comparisons with NaN are false)
         return self.joint is not None and self.max_translation < CONSISTENT and self.max_rotation < CONSISTENT
+
+
+def _worst(a: float, b: float) -> float:
+    """The larger deviation, NaN if either is (``max`` keeps its first argument over a NaN: a non-finite
+    edge would read as "consistent, 0.00 mm")."""
+    return float("nan") if math.isnan(a) or math.isnan(b) else max(a, b)
 
 
 def _rotation_angle(r: np.ndarray) -> float:
@@ -73,7 +80,8 @@ def tf_consistency(tree: KinematicTree, bag: Path, joint_topic: str | None, sync
         for rec in read_bag(bag, joint_topic=joint_topic, tf=False, detection_topics=[], progress=cb):
             if isinstance(rec, JointState):
                 for n, v in zip(rec.names, rec.positions):
-                    samples.setdefault(n, array("d")).extend((rec.stamp, float(v)))
+                    if joint_value_problem(float(v)) is None:  # else the edge's own angle is used
+                        samples.setdefault(n, array("d")).extend((rec.stamp, float(v)))
     tracks = JointTracks.build(samples)
     checks: dict[tuple[str, str, bool], EdgeCheck] = {}
     cb = None if progress is None else (lambda d, t: progress("tf", d, t))
@@ -101,8 +109,8 @@ def tf_consistency(tree: KinematicTree, bag: Path, joint_topic: str | None, sync
                 q, chk.mode = tree.joint_position_from_edge(joint, e.transform), "from_tf"
             expected = joint.origin @ joint.motion(q)
         diff = se3.inverse(expected) @ e.transform
-        chk.max_translation = max(chk.max_translation, float(np.linalg.norm(diff[:3, 3])))
-        chk.max_rotation = max(chk.max_rotation, _rotation_angle(diff[:3, :3]))
+        chk.max_translation = _worst(chk.max_translation, float(np.linalg.norm(diff[:3, 3])))
+        chk.max_rotation = _worst(chk.max_rotation, _rotation_angle(diff[:3, :3]))
     return sorted(checks.values(), key=lambda c: (-max(c.max_translation, c.max_rotation), c.parent, c.child))
 
 
@@ -156,6 +164,10 @@ def inspect_config(cfg: Config, progress: Callable[[str, int, int], None] | None
         return out
     out.data = _data_summary(prep)
     problem = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs)
+    try:
+        pipeline.check_redundancy(problem)
+    except DataError as err:
+        out.problems.append(f"calibration data: {err}")
     out.observability = observability_report(prep, problem, problem.initial)
     for name in out.observability["no_effect"]:
         out.problems.append(f"parameter {name}: its joint is on no camera's chain, so no data can determine "

@@ -25,6 +25,9 @@ from fg_calib.errors import DataError
 from fg_calib.robot import KinematicTree
 
 TRACK_RADIUS_MIN = 0.02  # m: a still camera's frames of one object lie within this of their mean
+# rad or m: a joint position beyond this is a driver's garbage (1e308, a sentinel), not a pose; such
+# samples are dropped like NaN ones (counted), as their products overflow in FK (docs/inputs.md)
+JOINT_LIMIT = 1e3
 
 
 @dataclass
@@ -154,16 +157,40 @@ class DetectionBuffer:
         return cam[order], stamps[order], [self.label[i] for i in order], z[order]
 
 
+POSITION_PROBLEMS = {"nan": "NaN or infinite", "absurd": f"beyond ±{JOINT_LIMIT:g} rad or m"}
+
+
+def joint_value_problem(value: float) -> str | None:
+    """Why a reported joint position cannot be used (a key of POSITION_PROBLEMS), or None."""
+    if not math.isfinite(value):
+        return "nan"
+    if abs(value) > JOINT_LIMIT:
+        return "absurd"
+    return None
+
+
+def _add_sample(samples: JointSamples, rejected: Counter[tuple[str, str]] | None, joint: str, stamp: float,
+                value: float) -> None:
+    if -JOINT_LIMIT <= value <= JOINT_LIMIT:  # False for NaN too; the common case, kept cheap
+        samples[joint].extend((stamp, value))
+    elif rejected is not None:
+        rejected[joint, joint_value_problem(value) or "nan"] += 1
+
+
 def _joint_samples_from_record(rec: JointState | TfEdge | DetectionArray, tree: KinematicTree, source: str,
-                               edge_joint: Mapping[tuple[str, str], str], samples: JointSamples) -> None:
+                               edge_joint: Mapping[tuple[str, str], str], samples: JointSamples,
+                               rejected: Counter[tuple[str, str]] | None = None) -> None:
+    """Add ``rec``'s samples of the joints in ``samples``; unusable positions are left out and counted
+    in ``rejected`` per (joint, problem)."""
     if source == "joint_states" and isinstance(rec, JointState):
         for name, value in zip(rec.names, rec.positions):
             if name in samples:
-                samples[name].extend((rec.stamp, float(value)))
+                _add_sample(samples, rejected, name, rec.stamp, float(value))
     elif source == "tf" and isinstance(rec, TfEdge) and not rec.static:
         joint = edge_joint.get((rec.parent, rec.child))
         if joint is not None:
-            samples[joint].extend((rec.stamp, tree.joint_position_from_edge(tree.joints[joint], rec.transform)))
+            _add_sample(samples, rejected, joint, rec.stamp,
+                        tree.joint_position_from_edge(tree.joints[joint], rec.transform))
 
 
 def read_joint_tracks(path: Path, cfg: Config, tree: KinematicTree, joints: Sequence[str]) -> JointTracks:
@@ -188,6 +215,7 @@ def read_bag_detections(path: Path, cfg: Config, tree: KinematicTree,
     edge_joint = {(tree.joints[j].parent, tree.joints[j].child): j for j in needed}
     topic_cam = {c.topic: i for i, c in enumerate(cams)}
     dets = DetectionBuffer()
+    rejected: Counter[tuple[str, str]] = Counter()
     records = read_bag(path, joint_topic=cfg.kinematics.topic if source == "joint_states" else None,
                        tf=source == "tf", detection_topics=list(topic_cam), progress=progress)
     for rec in records:
@@ -202,9 +230,20 @@ def read_bag_detections(path: Path, cfg: Config, tree: KinematicTree,
                     continue
                 dets.add(cam, rec.stamp, label, z)
         else:
-            _joint_samples_from_record(rec, tree, source, edge_joint, samples)
+            _joint_samples_from_record(rec, tree, source, edge_joint, samples, rejected)
+    origin = cfg.kinematics.topic if source == "joint_states" else "/tf"
+    for (j, problem), n in sorted(rejected.items()):
+        dropped[f"{j}: {origin} samples with a position {POSITION_PROBLEMS[problem]}"] += n
     for j in needed:
         if not samples[j] and len(dets):
+            bad = {problem: n for (joint, problem), n in rejected.items() if joint == j}
+            if bad:
+                total = sum(bad.values())
+                why = (POSITION_PROBLEMS[next(iter(bad))] if len(bad) == 1 else "unusable (" + ", ".join(
+                    f"{POSITION_PROBLEMS[p]}: {n}" for p, n in sorted(bad.items())) + ")")
+                raise DataError(f"{path}: joint {j}'s {origin} positions are {why} in all {total} samples of "
+                                "this bag, so no view can be placed: fix the joint state publisher, or remove "
+                                "the bag from the config", file=path, joint=j, topic=origin)
             what = (f"topic {cfg.kinematics.topic}" if source == "joint_states"
                     else f"/tf (edge {tree.joints[j].parent} -> {tree.joints[j].child})")
             raise DataError(f"{path}: joint {j!r} (on a camera chain) never appears in {what}: "

@@ -64,18 +64,40 @@ def radii_from(problem: Problem, values: Values) -> dict[str, float]:
     return problem.radii(values)
 
 
+def check_redundancy(problem: Problem) -> None:
+    """DataError unless the observations outnumber the unknowns (3 residuals per observation; 3 per
+    landmark, one per free calibration axis and estimated radius): with no redundancy the priors
+    decide the calibration and the variance factor and the error bars are undefined (NaN)."""
+    n, landmarks = len(problem.observations), len(problem.landmark_keys)
+    radii = len(problem.radius_keys)
+    axes = len(analysis.calibration_axes(problem)) - radii
+    unknowns = 3 * landmarks + axes + radii
+    if 3 * n > unknowns:
+        return
+    parts = f"{landmarks} landmark(s) × 3 + {axes} calibration axes" + (f" + {radii} radii" if radii else "")
+    raise DataError(f"{n} observations ({3 * n} residuals) for {unknowns} unknowns ({parts}): "
+                    f"{'fewer residuals than' if 3 * n < unknowns else 'no more residuals than'} unknowns, so the "
+                    "data cannot determine the calibration nor check its fit: record more scenes, or more objects "
+                    "seen by both cameras")
+
+
 def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = None,
               initial_locals: Mapping[str, np.ndarray] | None = None,
               progress: Callable[[int, float], None] | None = None,
               solver: Callable[[Problem], SolveResult] | None = None,
-              problem_hook: Callable[[Problem], Problem] | None = None) -> RunResult:
+              problem_hook: Callable[[Problem], Problem] | None = None,
+              redundancy: bool = True) -> RunResult:
     """Build, solve and analyse. ``solver`` replaces the batch solve (e.g. incremental.isam2_solver);
-    ``problem_hook`` may edit the built problem first (e.g. recalibrate's joint prior)."""
+    ``problem_hook`` may edit the built problem first (e.g. recalibrate's joint prior). Raises DataError
+    before solving when the data has no redundancy (:func:`check_redundancy`), unless ``redundancy``
+    is False (a subset solved only to compare with others, as the spread experiment's single scenes)."""
     cfg = prep.cfg
     t0 = time.perf_counter()
     problem = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs, prior_means, initial_locals)
     if problem_hook is not None:
         problem = problem_hook(problem)
+    if redundancy:
+        check_redundancy(problem)
     graph = problem.graph
     t1 = time.perf_counter()
     result = solve(graph, problem.initial, cfg.solver, progress) if solver is None else solver(problem)

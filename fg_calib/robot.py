@@ -10,6 +10,7 @@ an angle offset ``δ_j`` replaces ``q_j`` by ``q_j + δ_j``. Lengths in metres, 
 
 from __future__ import annotations
 
+import codecs
 import logging
 import math
 import re
@@ -26,6 +27,86 @@ from fg_calib import se3
 from fg_calib.errors import RobotError
 
 MOVABLE = ("revolute", "continuous", "prismatic")
+# |length| (m) or |angle| (rad) of a joint's origin, axis or mimic beyond this is a typo or a poisoned
+# file, not a robot (1 km; 1000 rad is 159 turns): refused at load like NaN and infinity, because
+# downstream it only shows up as "nothing associates" or a meaningless fit
+URDF_LIMIT = 1e3
+
+# the joint numbers fg_calib reads or a user relies on: (element, attribute, count, bounded by URDF_LIMIT)
+_JOINT_NUMBERS = (("origin", "xyz", 3, True), ("origin", "rpy", 3, True), ("axis", "xyz", 3, True),
+                  ("limit", "lower", 1, False), ("limit", "upper", 1, False), ("limit", "effort", 1, False),
+                  ("limit", "velocity", 1, False), ("mimic", "multiplier", 1, True), ("mimic", "offset", 1, True))
+_XML_ENCODING = re.compile(rb"""^<\?xml[^>]*?encoding\s*=\s*["']([A-Za-z0-9._-]+)["']""")
+
+
+def urdf_utf8(text: bytes, path: Path) -> bytes:
+    """The URDF ``text`` as UTF-8 without a byte-order mark: what every later step parses and export writes.
+
+    UTF-8 text (with or without a BOM) is kept byte for byte apart from the BOM; UTF-16 with a BOM and
+    text in the encoding its XML declaration names are decoded and re-encoded as UTF-8, the declaration
+    saying so (docs/inputs.md, "URDF"). Anything else is refused here, before any bag is read, rather
+    than when the calibrated URDF is written after the whole solve.
+    """
+    if text.startswith((codecs.BOM_UTF32_LE, codecs.BOM_UTF32_BE)):
+        raise RobotError(f"URDF {path} is UTF-32 text: save it as UTF-8", file=path)
+    if text.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
+        encoding = "utf-16"
+    else:
+        text = text.removeprefix(codecs.BOM_UTF8)
+        if b"\0" in text:
+            raise RobotError(f"URDF {path} holds NUL bytes (UTF-16 without a byte-order mark?): save it as UTF-8",
+                             file=path)
+        declared = _XML_ENCODING.match(text.lstrip())
+        encoding = declared.group(1).decode("ascii") if declared else "utf-8"
+        try:
+            encoding = codecs.lookup(encoding).name
+        except LookupError:
+            raise RobotError(f"URDF {path} declares the unknown encoding {encoding!r}: save it as UTF-8",
+                             file=path) from None
+        if encoding in ("utf-8", "ascii"):
+            encoding = "utf-8"
+        elif encoding.startswith(("utf-16", "utf-32")):
+            raise RobotError(f"URDF {path} declares {encoding.upper()} but has no byte-order mark: save it as "
+                             "UTF-8 (or as UTF-16 with a byte-order mark)", file=path)
+    try:
+        body = text.decode(encoding)
+    except UnicodeDecodeError as err:
+        raise RobotError(f"URDF {path} is not {encoding.upper()} text (byte 0x{text[err.start]:02x} at offset "
+                         f"{err.start}): save it as UTF-8", file=path) from err
+    if encoding == "utf-8":
+        return text
+    body = body.removeprefix("\ufeff")
+    body = re.sub(r"""^(\s*<\?xml[^>]*?encoding\s*=\s*)(["'])[^"']*\2""", r"\1\2utf-8\2", body, count=1)
+    return body.encode("utf-8")
+
+
+def _check_joint_numbers(root: ET.Element, path: Path) -> None:
+    """Every number of every joint is finite, and lengths and angles within ±URDF_LIMIT (yourdfpy takes
+    "nan" and "1e308" as they are; a NaN origin later surfaces as an association failure)."""
+    for joint in root.findall("joint"):
+        name = joint.get("name")
+        for tag, attr, count, bounded in _JOINT_NUMBERS:
+            elem = joint.find(tag)
+            raw = None if elem is None else elem.get(attr)
+            if raw is None:
+                continue
+            where = f"URDF {path}: joint {name!r} <{tag} {attr}=\"{raw}\">"
+            try:
+                values = [float(v) for v in raw.split()]
+            except ValueError:
+                values = []
+            if len(values) != count:
+                raise RobotError(f"{where}: expected {'one number' if count == 1 else f'{count} numbers'}: "
+                                 f"fix the joint's <{tag}>", file=path, joint=name)
+            for i, v in enumerate(values):
+                part = f"{'xyz'[i] if attr == 'xyz' else 'rpy'[i] if attr == 'rpy' else attr} = {raw.split()[i]}"
+                if not math.isfinite(v):
+                    raise RobotError(f"{where}: {part} is not a finite number: fix the joint's <{tag}>",
+                                     file=path, joint=name)
+                if bounded and abs(v) > URDF_LIMIT:
+                    unit = "m" if (tag, attr) == ("origin", "xyz") else "rad" if attr == "rpy" else ""
+                    raise RobotError(f"{where}: {part} is beyond ±{URDF_LIMIT:g}{' ' + unit if unit else ''} "
+                                     f"(not a plausible robot): fix the joint's <{tag}>", file=path, joint=name)
 
 
 def _check_xml(text: bytes, path: Path) -> ET.Element:
@@ -60,6 +141,7 @@ def add_fixed_frames(text: bytes, frames: list[FixedFrame], path: Path) -> bytes
     ``path`` only names the source in errors. Raises RobotError for a parent that is not a link, or a
     frame/joint name the URDF already has.
     """
+    text = urdf_utf8(text, path)
     root = _check_xml(text, path)
     links = {e.get("name") for e in root.iter("link")}
     joints = {e.get("name") for e in root.iter("joint")}
@@ -177,7 +259,8 @@ class KinematicTree:
 
         import yourdfpy  # the project's only yourdfpy import
 
-        _check_xml(text, path)
+        text = urdf_utf8(text, path)
+        _check_joint_numbers(_check_xml(text, path), path)
         log = logging.getLogger("yourdfpy")
         level = log.level
         log.setLevel(logging.CRITICAL)  # it logs parse errors to stderr itself; ours is the one error: line
@@ -191,7 +274,16 @@ class KinematicTree:
         finally:
             log.setLevel(level)
         joints: dict[str, Joint] = {}
+        parent_joint: dict[str, str] = {}  # child link -> the joint it hangs from
         for j in urdf.robot.joints:
+            if j.name in joints:
+                raise RobotError(f"URDF {path}: two joints are named {j.name!r}: give each joint its own name",
+                                 file=path, joint=j.name)
+            if j.child in parent_joint:
+                raise RobotError(f"URDF {path}: link {j.child!r} is the child of two joints, "
+                                 f"{parent_joint[j.child]!r} and {j.name!r}: a link hangs from one joint; "
+                                 "remove one of them or give it another child link", file=path, joint=j.name)
+            parent_joint[j.child] = j.name
             if j.type not in MOVABLE + ("fixed",):
                 raise RobotError(f"URDF {path}: joint {j.name!r} has type {j.type!r}; "
                                  "only revolute, continuous, prismatic and fixed joints are supported",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -36,6 +37,7 @@ from fg_calib.bags.records import (
     describe_error,
     transform_matrix,
 )
+from fg_calib.config import special_file
 
 _Handler = Literal["joint", "tf", "thesis", "vision_msgs"]
 _PROGRESS_EVERY = 1000
@@ -51,9 +53,17 @@ _FIX_PATH = "check the bag path in the config (paths are relative to the config 
 def _resolve(path: Path) -> Path:
     """The path to hand to rosbags for a user-given bag path."""
     path = Path(path)
+    kind = special_file(path) if os.path.lexists(path) else None
+    if kind is not None:  # opening a FIFO or a device would block forever
+        raise BagError(f"bag {path}: it is {kind}, not a regular file or a ROS 2 bag folder; {_FIX_PATH}",
+                       file=path)
     if not path.exists():
         raise BagError(f"bag {path}: no such file or directory; {_FIX_PATH}", file=path)
     if path.is_dir():
+        odd = [(p, k) for p in sorted(path.iterdir()) if (k := special_file(p)) is not None]
+        if odd:
+            raise BagError(f"bag {path}: its {odd[0][0].name} is {odd[0][1]}: a ROS 2 bag folder must hold regular "
+                           "files; replace it by the file or remove it", file=path)
         if (path / "metadata.yaml").is_file():
             return path
         storage_files = sorted(p for p in path.iterdir() if p.suffix in (".mcap", ".db3"))

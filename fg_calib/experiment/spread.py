@@ -76,7 +76,7 @@ def spread(base: Loaded) -> SpreadResult:
     thesis: list[dict[str, float]] = []
     for s in scenes:
         sub = replace(prep, assoc=scene_subset(prep.assoc, s), timings={})
-        one = pipeline.calibrate(sub)
+        one = pipeline.calibrate(sub, redundancy=False)  # one scene may have fewer residuals than unknowns
         ours.append(axis_estimates(prep.specs, one.offsets))
         scene_sigma.append(dict(zip([a.name for a in one.posterior.axes], map(float, one.posterior.sigma))))
         thesis.append(baseline.calibrate(prep.cfg, prep.tree, prep.data, sub.assoc, "trf").axis_values())

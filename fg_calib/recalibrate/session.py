@@ -52,7 +52,12 @@ class Parent:
             raise RecalibrationError(f"{self.dir}/calibration.yaml: covariance.matrix is {m.shape}, "
                                      f"expected {len(have)}x{len(have)}")
         idx = [have.index(n) for n in names]
-        return m[np.ix_(idx, idx)]
+        m = m[np.ix_(idx, idx)]
+        if not np.isfinite(m).all():
+            row = names[int(np.flatnonzero(~np.isfinite(m).all(axis=1))[0])]
+            raise RecalibrationError(f"{self.dir}/calibration.yaml: covariance row {row} is not finite: it cannot "
+                                     "serve as a prior (rerun without --keep-covariance)")
+        return m
 
     def sigma(self, spec: ParamSpec) -> Any:
         return self.doc["parameters"][spec.name].get("sigma")
@@ -62,9 +67,16 @@ def _file_sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+_NOT_FINITE = ("is {value}, not a finite number: that result cannot be the starting point; rerun "
+               "'fgcalib run' for a new one, or give the result folder of another run")
+
+
 def _origin_matrix(est: Any, where: str) -> np.ndarray:
     if not isinstance(est, dict) or any(not isinstance(est.get(a), (int, float)) for a in AXES):
         raise RecalibrationError(f"{where}: expected an estimate {{x, y, z, roll, pitch, yaw}}")
+    for a in AXES:
+        if not math.isfinite(est[a]):
+            raise RecalibrationError(f"{where}.{a} " + _NOT_FINITE.format(value=est[a]))
     return se3.xyz_rpy_to_matrix(np.array([est[a] for a in AXES[:3]], dtype=np.float64),
                                  np.array([est[a] for a in AXES[3:]], dtype=np.float64))
 
@@ -144,6 +156,8 @@ def load_parent(result_dir: Path, tree: KinematicTree, specs: Sequence[ParamSpec
         else:
             if not isinstance(est, (int, float)):
                 raise RecalibrationError(f"{where}: parameters.{s.name}.estimate: expected a number")
+            if not math.isfinite(est):
+                raise RecalibrationError(f"{where}: parameters.{s.name}.estimate " + _NOT_FINITE.format(value=est))
             angle[s.joint] = float(est)
             local[s.name] = np.array([float(est)])
     return Parent(result_dir, doc, _file_sha256(result_dir / "calibration.yaml"), Offsets(origin, angle), local)
