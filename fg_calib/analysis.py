@@ -321,12 +321,12 @@ def bound_warnings(problem: Problem, values: gtsam.Values, post: Posterior) -> l
     out = []
     for key, rows in pinned.items():
         unit = "m" if key.endswith("translation") else "rad"
-        named = ", ".join(f"{n} (estimate {x:+.3g}, data σ {sig:.3g})" for n, x, sig, _ in rows[:LISTED])
+        named = ", ".join(f"{n} (estimate {x:+.3g}, data sigma {sig:.3g})" for n, x, sig, _ in rows[:LISTED])
         more = f" and {len(rows) - LISTED} more" if len(rows) > LISTED else ""
         bounds = ", ".join(f"{b:.3g}" for b in sorted({b for *_, b in rows}))
         axes = "axis" if len(rows) == 1 else "axes"
         out.append(f"the bound pins {len(rows)} {axes} ({key} = {bounds} {unit}; "
-                   f"estimate at ≥ {AT_BOUND:g}× the bound, or data σ over {BOUND_TIGHT:g}× it): {named}{more}: "
+                   f"estimate at >= {AT_BOUND:g} x the bound, or data sigma over {BOUND_TIGHT:g} x it): {named}{more}: "
                    f"the bound, not the data, decides them; raise {key}")
     return out
 
@@ -339,25 +339,26 @@ def fit_warnings(problem: Problem, values: gtsam.Values, post: Posterior, robust
     vf = post.variance_factor
     low, high = VARIANCE_FACTOR_RANGE
     if np.isfinite(vf) and vf > high:
-        out.append(f"variance factor {vf:.3g} (above {high:g}): the residuals are {np.sqrt(vf):.2g}× what the noise "
+        out.append(f"variance factor {vf:.3g} (above {high:g}): the residuals are {np.sqrt(vf):.2g} x what the noise "
                    f"model expects, and the error bars were widened by that much; check the noise settings "
                    "(noise.*), the URDF and the cameras' frames, and priors.bound_* (a bound that pins the solution "
                    "leaves the data unfit)")
     elif np.isfinite(vf) and vf < low:
-        out.append(f"variance factor {vf:.3g} (below {low:g}): the residuals are {np.sqrt(vf):.2g}× what the noise "
+        out.append(f"variance factor {vf:.3g} (below {low:g}): the residuals are {np.sqrt(vf):.2g} x what the noise "
                    "model expects, so the error bars are too wide; set noise.* to the detector's real noise")
     if robust != "none" and problem.observations:
         white = np.linalg.norm(data_residuals(problem, values), axis=1)
         n, m = int(np.sum(white > robust_k)), len(white)
         if n > DOWNWEIGHTED_SHARE * m:
-            out.append(f"the robust kernel down-weighted {n} of {m} views ({100 * n / m:.0f} %, beyond {robust_k:g} σ; "
-                       f"more than {DOWNWEIGHTED_SHARE:.0%}): the model does not fit most of the data, these are "
-                       "not a few outliers; check the URDF, the cameras' frames, the noise settings and "
-                       "priors.bound_* (residuals.worst_views names the worst)")
+            out.append(f"the robust kernel down-weighted {n} of {m} views ({100 * n / m:.0f} %, beyond "
+                       f"{robust_k:g} sigma; more than {DOWNWEIGHTED_SHARE:.0%}): the model does not fit most of "
+                       "the data, these are not a few outliers; check the URDF, the cameras' frames, the noise "
+                       "settings and priors.bound_* (residuals.worst_views names the worst)")
     return out
 
 
 def run_warnings(problem: Problem, values: gtsam.Values, post: Posterior, robust: str, robust_k: float) -> list[str]:
-    """What calibration.yaml's ``warnings`` lists and the terminal prints: bounds that pin the solution,
-    a variance factor far from 1, most views down-weighted (empty for a sound run)."""
+    """What calibration.yaml's ``warnings`` lists and the terminal prints (plain ASCII: the file escapes
+    anything else): bounds that pin the solution, a variance factor far from 1, most views down-weighted
+    (empty for a sound run)."""
     return bound_warnings(problem, values, post) + fit_warnings(problem, values, post, robust, robust_k)

@@ -26,7 +26,7 @@ from fg_calib.robot import KinematicTree
 
 TRACK_RADIUS_MIN = 0.02  # m: a still camera's frames of one object lie within this of their mean
 # rad or m: a joint position beyond this is a driver's garbage (1e308, a sentinel), not a pose; such
-# samples are dropped like NaN ones (counted), as their products overflow in FK (docs/inputs.md)
+# samples are dropped like NaN ones (counted), as their products overflow in FK (docs/config.md, kinematics)
 JOINT_LIMIT = 1e3
 
 

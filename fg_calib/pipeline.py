@@ -74,7 +74,8 @@ def check_redundancy(problem: Problem) -> None:
     unknowns = 3 * landmarks + axes + radii
     if 3 * n > unknowns:
         return
-    parts = f"{landmarks} landmark(s) × 3 + {axes} calibration axes" + (f" + {radii} radii" if radii else "")
+    parts = (f"{landmarks} landmark{'s' * (landmarks != 1)} x 3 + {axes} calibration ax{'i' if axes == 1 else 'e'}s"
+             + (f" + {radii} radi{'us' if radii == 1 else 'i'}" if radii else ""))
     raise DataError(f"{n} observations ({3 * n} residuals) for {unknowns} unknowns ({parts}): "
                     f"{'fewer residuals than' if 3 * n < unknowns else 'no more residuals than'} unknowns, so the "
                     "data cannot determine the calibration nor check its fit: record more scenes, or more objects "

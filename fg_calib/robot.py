@@ -36,6 +36,7 @@ URDF_LIMIT = 1e3
 _JOINT_NUMBERS = (("origin", "xyz", 3, True), ("origin", "rpy", 3, True), ("axis", "xyz", 3, True),
                   ("limit", "lower", 1, False), ("limit", "upper", 1, False), ("limit", "effort", 1, False),
                   ("limit", "velocity", 1, False), ("mimic", "multiplier", 1, True), ("mimic", "offset", 1, True))
+_COMPONENTS = {"xyz": ("x", "y", "z"), "rpy": ("roll", "pitch", "yaw")}
 _XML_ENCODING = re.compile(rb"""^<\?xml[^>]*?encoding\s*=\s*["']([A-Za-z0-9._-]+)["']""")
 
 
@@ -44,7 +45,7 @@ def urdf_utf8(text: bytes, path: Path) -> bytes:
 
     UTF-8 text (with or without a BOM) is kept byte for byte apart from the BOM; UTF-16 with a BOM and
     text in the encoding its XML declaration names are decoded and re-encoded as UTF-8, the declaration
-    saying so (docs/inputs.md, "URDF"). Anything else is refused here, before any bag is read, rather
+    saying so (docs/config.md, "robot"). Anything else is refused here, before any bag is read, rather
     than when the calibrated URDF is written after the whole solve.
     """
     if text.startswith((codecs.BOM_UTF32_LE, codecs.BOM_UTF32_BE)):
@@ -99,7 +100,7 @@ def _check_joint_numbers(root: ET.Element, path: Path) -> None:
                 raise RobotError(f"{where}: expected {'one number' if count == 1 else f'{count} numbers'}: "
                                  f"fix the joint's <{tag}>", file=path, joint=name)
             for i, v in enumerate(values):
-                part = f"{'xyz'[i] if attr == 'xyz' else 'rpy'[i] if attr == 'rpy' else attr} = {raw.split()[i]}"
+                part = f"{_COMPONENTS.get(attr, (attr,))[i]} = {raw.split()[i]}"
                 if not math.isfinite(v):
                     raise RobotError(f"{where}: {part} is not a finite number: fix the joint's <{tag}>",
                                      file=path, joint=name)
