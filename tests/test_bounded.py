@@ -4,6 +4,7 @@ past a cap the CLI exits 2 with one `error:` line, quickly and in little memory.
 from __future__ import annotations
 
 import importlib.util
+import shutil
 import sys
 import time
 import tracemalloc
@@ -170,3 +171,18 @@ def test_hostile_sweep_subset(tmp_path):
     assert failed.code == "not built" and "no such fixture" in failed.first
     text = hostile.report(outcomes + [failed])
     assert "cases: 6" in text and "exit codes: 2: 5, not built: 1" in text and "user files lost: 0" in text
+
+
+def test_ros2_metadata_bomb_is_refused_before_rosbags_parses_it(capsys, tmp_path):
+    """rosbags would parse a ROS 2 bag's metadata.yaml without bounds: the bags layer reads it first."""
+    sim = tmp_path / "sim"
+    shutil.copytree(ROOT / "data" / "demo" / "sim", sim)
+    bag = sim / "scenes" / "ros2_bag"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text(billion_laughs().replace("bags:", "rosbag2_bagfile_information:"))
+    (bag / "ros2_bag_0.db3").write_bytes(b"")
+    cfg = yaml.safe_load((sim / "config.yaml").read_text())
+    cfg["bags"] = [{"path": "scenes/ros2_bag"}]
+    (sim / "bomb_bag.yaml").write_text(yaml.safe_dump(cfg))
+    _one_error(capsys, ["run", str(sim / "bomb_bag.yaml"), "--out", str(tmp_path / "out")],
+               "metadata.yaml: too many YAML aliases (73)")

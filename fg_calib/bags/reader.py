@@ -38,6 +38,9 @@ from fg_calib.bags.records import (
     transform_matrix,
 )
 from fg_calib.config import special_file
+from fg_calib.schema import YamlLimitError, load_yaml
+
+METADATA_MAX_BYTES = 10_000_000  # a rosbag2 metadata.yaml lists its files and topics: kilobytes, not megabytes
 
 _Handler = Literal["joint", "tf", "thesis", "vision_msgs"]
 _PROGRESS_EVERY = 1000
@@ -65,6 +68,7 @@ def _resolve(path: Path) -> Path:
             raise BagError(f"bag {path}: its {odd[0][0].name} is {odd[0][1]}: a ROS 2 bag folder must hold regular "
                            "files; replace it by the file or remove it", file=path)
         if (path / "metadata.yaml").is_file():
+            _check_metadata(path)
             return path
         storage_files = sorted(p for p in path.iterdir() if p.suffix in (".mcap", ".db3"))
         if len(storage_files) == 1:
@@ -90,16 +94,27 @@ def _resolve(path: Path) -> Path:
     )
 
 
+def _check_metadata(path: Path) -> None:
+    """rosbags parses metadata.yaml without bounds (an alias bomb there takes minutes and gigabytes):
+    parse it bounded first; other faults are left to rosbags, which names them better."""
+    try:
+        load_yaml(path / "metadata.yaml", METADATA_MAX_BYTES)
+    except YamlLimitError as err:
+        raise BagError(f"bag {path}: metadata.yaml: {err}", file=path) from None
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        pass
+
+
 def _storage_of(resolved: Path) -> str:
     if resolved.suffix == ".bag":
         return "ros1"
     if resolved.is_dir():
         try:
-            meta = yaml.safe_load((resolved / "metadata.yaml").read_text("utf8"))
+            meta = load_yaml(resolved / "metadata.yaml", METADATA_MAX_BYTES)
             ident = meta["rosbag2_bagfile_information"]["storage_identifier"]
             if ident in ("sqlite3", "mcap"):
                 return str(ident)
-        except (OSError, yaml.YAMLError, KeyError, TypeError):
+        except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError):
             pass  # rosbags reports the broken metadata itself, with a better message
         return "mcap" if any(resolved.glob("*.mcap*")) else "sqlite3"
     return "mcap" if resolved.suffix == ".mcap" else "sqlite3"
