@@ -95,6 +95,19 @@ def check(*conditions: str, message: str | None = None) -> Mapping[str, Check]:
     return {_CHECK: Check(conditions, message or f"must be {' and '.join(conditions)}, got {{value}}")}
 
 
+def _exponent_hint(value: Any) -> str:
+    """YAML 1.1 (PyYAML) reads ``1e6`` or ``5e-3`` -- an exponent without a decimal point -- as text."""
+    if isinstance(value, str):
+        try:
+            number = float(value)
+        except ValueError:
+            return ""
+        if "e" in value.lower() and "." not in value and math.isfinite(number):
+            mantissa, exponent = value.lower().split("e", 1)
+            return f" (YAML reads {value} as text: write {mantissa}.0e{exponent})"
+    return ""
+
+
 def convert(value: Any, tp: Any, where: str) -> Any:
     """``value`` (parsed YAML) as type ``tp``; SchemaError at ``where`` if it is not one."""
     origin = get_origin(tp)
@@ -135,7 +148,7 @@ def convert(value: Any, tp: Any, where: str) -> Any:
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            fail(where, f"expected a number, got {value!r}")
+            fail(where, f"expected a number, got {value!r}" + _exponent_hint(value))
         if not math.isfinite(value):
             fail(where, f"expected a finite number, got {value!r}")
         return float(value)

@@ -15,7 +15,7 @@ import yaml
 
 from fg_calib import calibration_file, config, schema
 from fg_calib.cli import main
-from fg_calib.errors import ConfigError, OutputError, SimError
+from fg_calib.errors import ConfigError, OutputError, SchemaError, SimError
 from fg_calib.sim.scenario import MAX_DETECTIONS, demand, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -186,3 +186,11 @@ def test_ros2_metadata_bomb_is_refused_before_rosbags_parses_it(capsys, tmp_path
     (sim / "bomb_bag.yaml").write_text(yaml.safe_dump(cfg))
     _one_error(capsys, ["run", str(sim / "bomb_bag.yaml"), "--out", str(tmp_path / "out")],
                "metadata.yaml: too many YAML aliases (73)")
+
+
+def test_an_exponent_without_a_point_gets_a_hint(tmp_path):
+    """PyYAML reads `rate: 1e6` as the string '1e6': say so and how to write it."""
+    with pytest.raises(SchemaError, match=r"expected a number, got '1e6' \(YAML reads 1e6 as text: write 1\.0e6\)"):
+        schema.convert("1e6", float, "cameras[0].rate")
+    with pytest.raises(SchemaError, match=r"got 'fast'$"):
+        schema.convert("fast", float, "cameras[0].rate")
