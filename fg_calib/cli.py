@@ -1,34 +1,40 @@
-"""The ``fgcalib`` command: each subcommand returns an exit code (0 ok, 2 bad input, 1 internal error).
+"""The ``fgcalib`` command: each subcommand returns an exit code (0 ok, 2 bad input, 1 internal error,
+130 interrupted).
 
 Every layer raises its own error class with a built message; they are turned into one ``error:``
-line here and nowhere else.
+line here and nowhere else. The module imports only the standard library at first, so that the
+interrupt handling (interrupts.py) is in place before the heavy libraries load.
 """
 
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 import traceback
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn, cast
 
-from fg_calib import __version__, console
+from fg_calib import __version__, interrupts
 from fg_calib.errors import InputError
 
-EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+# an error line longer than this is cut (a message quoting a huge value must not flood the terminal)
+MAX_ERROR_CHARS = 2000
 # the documentation ships inside the package (the repository's docs/ links here), so --help can name
 # files that exist wherever fg_calib is installed
 DOCS = Path(__file__).resolve().parent / "docs"
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from fg_calib import config, export, pipeline, result_folder
+    from fg_calib import config, console, export, pipeline, result_folder
 
     cfg = config.load(Path(args.config))
     out_dir = Path(args.out) if args.out else cfg.output.dir
     # refuse a bad output folder before the (long) read and solve, not after
-    export.check_not_input(out_dir, [cfg.robot.urdf] + [p for p, _ in cfg.bag_paths()]
-                           + ([cfg.source] if cfg.source else []))
+    bags = [p for p, _ in cfg.bag_paths()]
+    export.check_not_input(out_dir, [cfg.robot.urdf, *bags] + ([cfg.source] if cfg.source else []), bags)
     export.check_replaceable(out_dir)
     with console.progress(not args.quiet) as progress:
         prep = pipeline.prepare(cfg, progress)
@@ -47,7 +53,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_inspect(args: argparse.Namespace) -> int:
     import json
 
-    from fg_calib import calibration_file, config, export, inspect
+    from fg_calib import calibration_file, config, console, export, inspect
 
     target = Path(args.target)
     con = console.terminal()
@@ -78,7 +84,7 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from fg_calib import sim
+    from fg_calib import console, sim
 
     result = sim.simulate(Path(args.scenario), Path(args.out) if args.out else None)
     if not args.quiet:
@@ -88,7 +94,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_recalibrate(args: argparse.Namespace) -> int:
-    from fg_calib import config, recalibrate
+    from fg_calib import config, console, recalibrate
 
     cfg = config.load(Path(args.config))
     free = [j.strip() for j in (args.free or "").split(",") if j.strip()]
@@ -105,8 +111,9 @@ def cmd_recalibrate(args: argparse.Namespace) -> int:
 
         result = recalibrate.check(session, args.alpha, freed)
         if args.out:
-            inputs = [cfg.robot.urdf] + [p for p, _ in cfg.bag_paths()] + ([cfg.source] if cfg.source else [])
-            path = recalibrate.write_check(result, Path(args.out), inputs)
+            bags = [p for p, _ in cfg.bag_paths()]
+            inputs = [cfg.robot.urdf, *bags] + ([cfg.source] if cfg.source else [])
+            path = recalibrate.write_check(result, Path(args.out), inputs, bags)
         width = None if sys.stdout.isatty() else 160
         recalibrate.print_check(result, Console(highlight=False, markup=False, width=width))
         if args.out and not args.quiet:
@@ -228,11 +235,21 @@ def _add_experiment(sub: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.set_defaults(func=cmd_experiment)
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with the contract's error form: one ``error:`` line naming the command and where its
+    help is, exit 2 (the usage block stays on ``--help``). Subcommands' parsers are of this class too."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_BAD_INPUT, f"error: {self.prog}: {message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="fgcalib", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser = Parser(prog="fgcalib", description=__doc__.splitlines()[0] if __doc__ else None)
     parser.add_argument("--version", action="version", version=f"fg_calib {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks for internal errors")
-    sub = parser.add_subparsers(dest="command", required=True)
+    # the subcommands' parsers are Parsers too (add_subparsers takes the parser's class)
+    sub = cast("argparse._SubParsersAction[argparse.ArgumentParser]",
+               parser.add_subparsers(dest="command", required=True))
     _add_run(sub)
     _add_inspect(sub)
     _add_simulate(sub)
@@ -241,24 +258,44 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def one_line(message: str, limit: int = MAX_ERROR_CHARS) -> str:
+    """The message on one line (whitespace collapsed), cut to ``limit`` characters with a note of how many
+    were cut."""
+    msg = " ".join(message.split())
+    if len(msg) <= limit:
+        return msg
+    return f"{msg[:limit]}… ({len(msg) - limit} characters cut)"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    with interrupts.handling():
+        try:
+            return _main(sys.argv[1:] if argv is None else list(argv))
+        except KeyboardInterrupt as err:
+            # ignore a second press while we report and leave: one line, no second traceback
+            interrupts.ignore()
+            print(f"error: interrupted ({interrupts.signal_name(err)})", file=sys.stderr)
+            return EXIT_INTERRUPTED
+
+
+def _main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    from fg_calib import manifest
+
+    manifest.COMMAND.set(shlex.join(["fgcalib", *argv]))
     try:
-        return int(args.func(args))
+        code = int(args.func(args))
     except InputError as err:
-        msg = " ".join(str(err).split())
-        print(f"error: {msg}", file=sys.stderr)
+        print(f"error: {one_line(str(err))}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return EXIT_INTERNAL
     except Exception as err:  # a bug of ours, not bad input
         if args.debug:
             traceback.print_exc()
-        print(f"internal error: {type(err).__name__}: {err} (rerun with --debug for the traceback; "
-              "please report it)", file=sys.stderr)
+        print(one_line(f"internal error: {type(err).__name__}: {err} (rerun with --debug for the traceback; "
+                       "please report it)"), file=sys.stderr)
         return EXIT_INTERNAL
+    interrupts.raise_pending()  # an interrupt during the final rename: the result is complete, still exit 130
+    return code
 
 
 if __name__ == "__main__":

@@ -31,10 +31,10 @@ def write_result(run: RunResult, out_dir: Path, report: bool = True) -> dict[str
     """Write the result folder; returns the calibration.yaml document it wrote (for the terminal summary,
     so that the inputs are hashed once)."""
     cfg = run.prepared.cfg
-    inputs = [cfg.robot.urdf] + [p for p, _ in cfg.bag_paths()] + ([cfg.source] if cfg.source else [])
-    export.check_not_input(out_dir, inputs)
+    bags = [p for p, _ in cfg.bag_paths()]
+    export.check_not_input(out_dir, [cfg.robot.urdf, *bags] + ([cfg.source] if cfg.source else []), bags)
     doc = calibration_file.document(run)
-    with export.atomic_dir(out_dir) as tmp:
+    with export.atomic_dir(out_dir, "run" if run.recalibration is None else "recalibrate") as tmp:
         calibration_file.write(tmp, doc)
         urdf = run.prepared.tree.calibrated_urdf(
             run.offsets, f" calibrated by fg_calib {__version__} from {cfg.source or 'config'}; "

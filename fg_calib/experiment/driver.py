@@ -74,11 +74,11 @@ def run(name: str, path: Path, out: Path, opts: Options = Options(), console: An
         raise ExperimentError(
             f"perturbation simulates the robot before and after a change, so it needs a simulation scenario "
             f"(e.g. data/demo/scenario.yaml), but {path} is a calibration config (it has 'bags:')")
-    export.check_not_input(out, _inputs(path, kind))
+    export.check_not_input(out, *_inputs(path, kind))
     names = EXPERIMENTS if name == "all" else (name,)
     skipped: dict[str, str] = {}
     ran: list[str] = []
-    with export.atomic_dir(out) as tmp:
+    with export.atomic_dir(out, "experiment") as tmp:
         base: Loaded | None = None
         for exp in names:
             folder = tmp / exp if name == "all" else tmp
@@ -109,17 +109,20 @@ def run(name: str, path: Path, out: Path, opts: Options = Options(), console: An
     return Outcome(out, tuple(ran), skipped)
 
 
-def _inputs(path: Path, kind: str) -> list[Path]:
-    """The files the experiment reads (the output folder must not replace them)."""
+def _inputs(path: Path, kind: str) -> tuple[list[Path], list[Path]]:
+    """The files the experiment reads (the output folder must not replace them), and the bags among them
+    (nor lie inside one)."""
     inputs = [path]
+    bags: list[Path] = []
     if kind == "config":
         cfg = config.load(path)
-        inputs += [cfg.robot.urdf] + [p for p, _ in cfg.bag_paths()]
+        bags = [p for p, _ in cfg.bag_paths()]
+        inputs += [cfg.robot.urdf, *bags]
     else:
         from fg_calib import sim
 
         inputs.append(sim.load_scenario(path).robot.urdf)  # a bad scenario fails here with its own message
-    return inputs
+    return inputs, bags
 
 
 def _run_perturbation(path: Path, opts: Options, tmp: Path, folder: Path, console: Any) -> None:

@@ -5,7 +5,6 @@ doc)? Writes ``check.yaml`` and prints the table."""
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -13,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from fg_calib import __version__, analysis, export, se3
+from fg_calib import __version__, analysis, export, interrupts, manifest, se3
 from fg_calib.config import Config
 from fg_calib.graph import ParamSpec, Problem, Values, build_problem
 from fg_calib.graph.marginals import marginal_information
@@ -210,25 +209,50 @@ def check(session: Session, alpha: float = DEFAULT_ALPHA, candidates: Sequence[s
     return replace(res, links=links, most_likely=best.joint if best else None)
 
 
-def write_check(result: CheckResult, out_dir: Path, inputs: Sequence[Path]) -> Path:
-    """Write ``check.yaml`` into ``out_dir`` (created if needed; other files there are left alone)."""
-    out_dir = Path(out_dir)
-    export.check_not_input(out_dir, list(inputs))
+CHECK_FILE = "check.yaml"
+
+
+def write_check(result: CheckResult, out_dir: Path, inputs: Sequence[Path], folders: Sequence[Path] = ()) -> Path:
+    """Write ``check.yaml`` into ``out_dir`` (created if needed; other files there are left alone).
+
+    An existing check.yaml is replaced only if fg_calib wrote it (the folder's manifest lists it, or it
+    is an older fg_calib's); the manifest gains check.yaml (docs/outputs.md, "The manifest")."""
+    shown, out_dir = Path(out_dir), export.resolve_target(Path(out_dir))
+    export.check_not_input(out_dir, inputs, folders)
+    header = f"# fg_calib {__version__} recalibrate --check: is the new data consistent with the earlier calibration?\n"
+    if not out_dir.exists() or (out_dir.is_dir() and not any(out_dir.iterdir())):
+        with export.atomic_dir(shown, "check") as tmp:
+            export.write_yaml(tmp / CHECK_FILE, result.document(), header)
+        return shown / CHECK_FILE
+    if not out_dir.is_dir():
+        raise export.OutputError(f"--out {shown} is an existing file: give a folder for check.yaml")
+    found = manifest.read(out_dir)
+    legacy = manifest.legacy_kind(out_dir) if found is None else None
+    target = out_dir / CHECK_FILE
+    if target.exists() or target.is_symlink():
+        ours = (CHECK_FILE in found.files if found is not None
+                else target.is_file() and not target.is_symlink() and manifest.is_legacy_check(target))
+        if not ours:
+            raise export.OutputError(f"{shown / CHECK_FILE} was not written by fg_calib (it is not in {manifest.NAME}) "
+                                     "and would be overwritten: move it away or give another --out")
+    listed = (found.files if found is not None
+              else frozenset(manifest.files_in(out_dir)) if legacy is not None else frozenset())
+    kind = found.kind if found is not None else legacy or "check"
+    for stale in out_dir.glob(f".{CHECK_FILE}.tmp-*"):  # left by a killed --check
+        if stale.name.rsplit("-", 1)[-1].isdigit() and not export.alive(int(stale.name.rsplit("-", 1)[-1])):
+            stale.unlink(missing_ok=True)
+    tmp = out_dir / f".{CHECK_FILE}.tmp-{os.getpid()}"
     try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".check.yaml.tmp-", dir=out_dir)
-        os.close(fd)
+        export.write_yaml(tmp, result.document(), header)
+        with interrupts.shielded():
+            os.replace(tmp, target)
+            manifest.write(out_dir, kind, listed | {CHECK_FILE})
     except OSError as err:
-        raise export.OutputError(f"cannot write into {out_dir}: {err.strerror}") from err
-    try:
-        export.write_yaml(Path(tmp), result.document(),
-                          f"# fg_calib {__version__} recalibrate --check: is the new data consistent with the earlier "
-                          "calibration?\n")
-        os.replace(tmp, out_dir / "check.yaml")
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return out_dir / "check.yaml"
+        raise export.OutputError(f"cannot write {CHECK_FILE} into {shown}: {export.os_reason(err)}") from err
+    finally:
+        with interrupts.shielded():
+            tmp.unlink(missing_ok=True)
+    return shown / CHECK_FILE
 
 
 def _p(p: float) -> str:

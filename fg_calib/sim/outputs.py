@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -12,10 +9,11 @@ from typing import Any
 import numpy as np
 import yaml
 
+from fg_calib import export
 from fg_calib.bags import BagError, BagWriter
 from fg_calib.config import AXES, ConfigError
 from fg_calib.config import load as load_config
-from fg_calib.errors import SchemaError
+from fg_calib.errors import OutputError, SchemaError
 from fg_calib.sim.model import Model, build_model
 from fg_calib.sim.plan import Progress, Scene, plan_scenes, schedule
 from fg_calib.sim.render import Counts, render_scenes
@@ -223,25 +221,14 @@ def simulate(scenario_path: Path, out: Path | None = None, progress: Progress | 
     schedule(sc, scenes)
 
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
-    except OSError as err:
-        raise SimError.in_file(scenario_path, f"cannot create the output folder {out}: {err.strerror}: choose "
-                                              "another --out (or output.dir in the scenario)") from err
-    try:
-        os.chmod(tmp, 0o755)
-        bags, bag_of, counts = _write_bags(sc, model, scenes, tmp, progress)
-        _write_truth_and_config(sc, model, scenes, bag_of, tmp, scenario_path)
-        _check_out(out, scenario_path)
-        if out.exists():
-            out.rmdir()
-        os.rename(tmp, out)
+        # staging beside, manifest, rename (export.atomic_dir); a dataset folder is never replaced
+        with export.atomic_dir(out, "simulate", replace=False) as tmp:
+            bags, bag_of, counts = _write_bags(sc, model, scenes, tmp, progress)
+            _write_truth_and_config(sc, model, scenes, bag_of, tmp, scenario_path)
     except BagError as err:
-        shutil.rmtree(tmp, ignore_errors=True)
         raise SimError.in_file(scenario_path, f"writing the bags failed: {err}") from None
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    except OutputError as err:
+        raise SimError.in_file(scenario_path, f"{err}: choose another --out (or output.dir in the scenario)") from err
     size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
     return SimResult(out, out / "config.yaml", out / "truth.yaml", tuple(out / b for b in bags), len(scenes),
                      sum(len(x.poses) for x in scenes), sum(len(x.objects) for x in scenes),
