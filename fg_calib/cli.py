@@ -8,16 +8,21 @@ interrupt handling (interrupts.py) is in place before the heavy libraries load.
 
 from __future__ import annotations
 
-import argparse
-import shlex
 import sys
-import traceback
-from collections.abc import Sequence
-from pathlib import Path
-from typing import NoReturn, cast
 
 from fg_calib import __version__, interrupts
-from fg_calib.errors import InputError
+
+if __name__ == "__main__" or getattr(sys, "argv", [""])[0].endswith("fgcalib"):
+    interrupts.early_exit()  # the program, not an import by a test or a script: Ctrl-C from the first moment
+
+import argparse  # noqa: E402 (after the early handler on purpose)
+import shlex  # noqa: E402
+import traceback  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import NoReturn, cast  # noqa: E402
+
+from fg_calib.errors import InputError  # noqa: E402
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 # an error line longer than this is cut (a message quoting a huge value must not flood the terminal)

@@ -19,7 +19,7 @@ without it, :func:`shielded` and :func:`raise_pending` do nothing.
 
 from __future__ import annotations
 
-import inspect
+import os
 import signal
 import time
 from collections.abc import Iterator
@@ -44,6 +44,7 @@ class _State:
     pending: int | None = None  # a signal received but not raised yet
     raised_at: float | None = None  # when the last interrupt was raised
     shield = 0  # depth of shielded() sections
+    leaving = False  # ignore() was called: the program is exiting after an interrupt
 
 
 def _in_import(frame: FrameType | None) -> bool:
@@ -89,13 +90,15 @@ def handling() -> Iterator[None]:
     signal.signal(signal.SIGTERM, _on_signal)
     if hasattr(signal, "setitimer"):
         signal.signal(signal.SIGALRM, _on_alarm)
-    _State.installed, _State.pending, _State.raised_at, _State.shield = True, None, None, 0
+    _State.installed, _State.pending, _State.raised_at, _State.shield, _State.leaving = True, None, None, 0, False
     try:
         yield
     finally:
         if hasattr(signal, "setitimer"):
             signal.setitimer(signal.ITIMER_REAL, 0)
-        for s, h in before.items():
+        # after an interrupt the signals stay ignored: a second press while the process exits would
+        # otherwise meet Python's default handler (a traceback, or death by SIGINT instead of exit 130)
+        for s, h in before.items() if not _State.leaving else ():
             signal.signal(s, h)
         _State.installed, _State.pending = False, None
 
@@ -106,8 +109,9 @@ def pending() -> int | None:
 
 
 def ignore() -> None:
-    """Ignore further interrupts (the program is reporting one and exiting)."""
+    """Ignore further interrupts (the program is reporting one and exiting; they stay ignored)."""
     if _State.installed:
+        _State.leaving = True
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         if hasattr(signal, "setitimer"):
@@ -130,10 +134,22 @@ def raise_pending() -> None:
 
     Called before a result is committed, so that an interrupted run never leaves a result behind."""
     if _State.pending is not None and not _State.shield:
-        _deliver(inspect.currentframe())
+        _deliver(None)  # not inside an import: called from fg_calib's code
     elif _State.raised_at is not None and not _State.shield and _State.installed:
         # an interrupt was raised but the program went on: a library caught it; do not commit
         raise Interrupted(signal.SIGINT)
+
+
+def early_exit() -> None:
+    """Until :func:`handling` takes over, an interrupt exits at once with 130 and one line: the command is
+    still importing its modules (nothing has been read or written yet). For the ``fgcalib`` program only."""
+
+    def leave(signum: int, frame: FrameType | None) -> None:
+        os.write(2, f"error: interrupted ({signal.Signals(signum).name})\n".encode())
+        os._exit(130)
+
+    signal.signal(signal.SIGINT, leave)
+    signal.signal(signal.SIGTERM, leave)
 
 
 def signal_name(err: BaseException) -> str:
