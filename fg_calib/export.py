@@ -243,8 +243,9 @@ def atomic_dir(target: Path, kind: str = "run", replace: bool = True) -> Iterato
             shutil.rmtree(tmp, ignore_errors=True)
         if not _ours(err, tmp, target):
             raise
+        where = err.filename and not any(_under(err.filename, f) for f in (tmp, target))
         raise OutputError(f"cannot write the output folder {shown}: {os_reason(err)}"
-                          + (f" ({err.filename})" if err.filename and not _under(err.filename, tmp) else "")) from err
+                          + (f" ({err.filename})" if where else "")) from err
     except BaseException:
         with interrupts.shielded():
             shutil.rmtree(tmp, ignore_errors=True)
@@ -252,8 +253,8 @@ def atomic_dir(target: Path, kind: str = "run", replace: bool = True) -> Iterato
 
 
 def _under(name: str | bytes, folder: Path) -> bool:
-    p = Path(os.path.realpath(os.fsdecode(name)))
-    return p == folder or folder.resolve() in p.parents
+    p, f = Path(os.path.realpath(os.fsdecode(name))), Path(os.path.realpath(folder))
+    return p == f or f in p.parents
 
 
 def _plain(x: Any) -> Any:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -60,7 +61,7 @@ def _deliver(frame: FrameType | None) -> None:
     signum = _State.pending
     if signum is None or _State.shield:
         return
-    if _in_import(frame):
+    if hasattr(signal, "setitimer") and _in_import(frame):
         signal.setitimer(signal.ITIMER_REAL, _POLL_S)
         return
     _State.pending = None
@@ -84,6 +85,9 @@ def _on_alarm(signum: int, frame: FrameType | None) -> None:
 def handling() -> Iterator[None]:
     """Handle SIGINT and SIGTERM as described in the module doc while the block runs (the CLI's
     command); the previous handlers are restored after it."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signals are the main thread's (signal.signal would raise): leave them as they are
+        return
     names = [signal.SIGINT, signal.SIGTERM] + ([signal.SIGALRM] if hasattr(signal, "setitimer") else [])
     before = {s: signal.getsignal(s) for s in names}
     signal.signal(signal.SIGINT, _on_signal)

@@ -260,6 +260,24 @@ def test_full_or_read_only_disk(tmp_path, capsys, options, reason):
         subprocess.run(["umount", str(disk)], check=False)
 
 
+def test_immutable_folder(tmp_path, capsys, result):
+    """chattr +i: neither a new folder inside nor replacing the result itself is possible."""
+    res = tmp_path / "res"
+    shutil.copytree(result, res)
+    if shutil.which("chattr") is None or subprocess.run(["chattr", "+i", str(res)], capture_output=True).returncode:
+        pytest.skip("chattr +i is not possible here")
+    try:
+        cfg = str(demo_config(tmp_path))
+        for out in (res, res / "sub"):
+            assert main(["run", cfg, "--quiet", "--no-report", "--out", str(out)]) == 2
+            line = error_line(capsys)
+            assert str(out) in line and "Operation not permitted" in line
+        assert manifest.read(res) is not None
+        no_staging(tmp_path)
+    finally:
+        subprocess.run(["chattr", "-i", str(res)], check=False)
+
+
 # -- recalibrate --check --out ----------------------------------------------------------------------
 
 def test_check_yaml_of_the_user_is_not_overwritten(tmp_path, capsys, result):
