@@ -226,11 +226,10 @@ def atomic_dir(target: Path, kind: str = "run", replace: bool = True) -> Iterato
     shown, target = Path(target), resolve_target(Path(target))
     check = check_replaceable if replace else check_empty
     check(shown)
+    tmp: Path | None = None
     try:
-        tmp = _make_staging(target)
-    except OSError as err:
-        raise OutputError(f"cannot create the output folder {shown}: {os_reason(err)}") from err
-    try:
+        with interrupts.shielded():  # an interrupt between mkdtemp and `tmp = ` would leave it behind
+            tmp = _make_staging(target)
         yield tmp
         interrupts.raise_pending()  # an interrupt a library swallowed: no result from an interrupted run
         (tmp / STAGING_MARK).unlink()
@@ -239,6 +238,8 @@ def atomic_dir(target: Path, kind: str = "run", replace: bool = True) -> Iterato
         with interrupts.shielded():
             _commit(tmp, target, replace)
     except OSError as err:
+        if tmp is None:
+            raise OutputError(f"cannot create the output folder {shown}: {os_reason(err)}") from err
         with interrupts.shielded():
             shutil.rmtree(tmp, ignore_errors=True)
         if not _ours(err, tmp, target):
@@ -247,8 +248,9 @@ def atomic_dir(target: Path, kind: str = "run", replace: bool = True) -> Iterato
         raise OutputError(f"cannot write the output folder {shown}: {os_reason(err)}"
                           + (f" ({err.filename})" if where else "")) from err
     except BaseException:
-        with interrupts.shielded():
-            shutil.rmtree(tmp, ignore_errors=True)
+        if tmp is not None:
+            with interrupts.shielded():
+                shutil.rmtree(tmp, ignore_errors=True)
         raise
 
 

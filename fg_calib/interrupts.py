@@ -124,13 +124,18 @@ def ignore() -> None:
 
 @contextmanager
 def shielded() -> Iterator[None]:
-    """A section an interrupt must not cut short (removing a staging folder, renaming a result into
-    place): an interrupt arriving meanwhile stays pending; :func:`raise_pending` raises it later."""
+    """A section an interrupt must not cut short (making or removing a staging folder, renaming a result
+    into place): an interrupt arriving meanwhile waits, and is raised when the section ends (unless the
+    section ends with an exception, which is then under way; :func:`raise_pending` raises it later)."""
     _State.shield += 1
     try:
         yield
-    finally:
+    except BaseException:
         _State.shield -= 1
+        raise
+    _State.shield -= 1
+    if _State.pending is not None and _State.installed:
+        _deliver(None)
 
 
 def raise_pending() -> None:
