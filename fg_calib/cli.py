@@ -12,7 +12,7 @@ import sys
 
 from fg_calib import __version__, interrupts
 
-if __name__ == "__main__" or getattr(sys, "argv", [""])[0].endswith("fgcalib"):
+if __name__ == "__main__" or (getattr(sys, "argv", None) or [""])[0].endswith("fgcalib"):
     interrupts.early_exit()  # the program, not an import by a test or a script: Ctrl-C from the first moment
 
 import argparse  # noqa: E402 (after the early handler on purpose)
@@ -245,7 +245,7 @@ class Parser(argparse.ArgumentParser):
     help is, exit 2 (the usage block stays on ``--help``). Subcommands' parsers are of this class too."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_BAD_INPUT, f"error: {self.prog}: {message} (see '{self.prog} --help')\n")
+        self.exit(EXIT_BAD_INPUT, f"error: {one_line(f'{self.prog}: {message}')} (see '{self.prog} --help')\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -265,11 +265,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def one_line(message: str, limit: int = MAX_ERROR_CHARS) -> str:
     """The message on one line (whitespace collapsed), cut to ``limit`` characters with a note of how many
-    were cut."""
-    msg = " ".join(message.split())
-    if len(msg) <= limit:
+    were cut (of a huge message only the head is collapsed: the count is then of its raw characters)."""
+    huge = len(message) > 4 * limit
+    msg = " ".join((message[: 4 * limit] if huge else message).split())
+    total = len(message) if huge else len(msg)
+    if total <= limit:
         return msg
-    return f"{msg[:limit]}… ({len(msg) - limit} characters cut)"
+    return f"{msg[:limit]}… ({total - limit} characters cut)"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
