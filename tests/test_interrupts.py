@@ -61,7 +61,8 @@ def assert_interrupted(proc: subprocess.Popen[str], tmp_path: Path, name: str) -
         assert m is not None and all((out / f).is_file() for f in m.files)
 
 
-@pytest.mark.parametrize("delay", [0.15, 0.5, 1.0, "write"])
+# from 0.2 s: a signal in the interpreter's own start-up (site, before any fg_calib code) is Python's
+@pytest.mark.parametrize("delay", [0.2, 0.5, 1.0, "write"])
 def test_ctrl_c_during_run(tmp_path, delay):
     proc = start(tmp_path, "run", str(config(tmp_path)), "--quiet")
     if delay == "write":
