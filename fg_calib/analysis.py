@@ -3,7 +3,10 @@
 Observability (docs/model.md, "Observability"): linearise the *data* factors only, Schur-complement
 the landmarks out, keep the free axes (locked axes are conditioned on), scale each axis by its prior
 sigma and eigen-decompose. An eigenvalue is the data's information along a direction in units of the
-prior: near zero means the data says nothing there and the prior alone decides the estimate.
+prior: numerically zero means the data says nothing there (null); a posterior sigma along it above
+WEAK_RATIO of the prior's means the data leave it mostly to the prior (weak). Each such direction
+carries its effect on the calibration's objects: how far a 1σ move along it shifts the cameras'
+estimates of them, against each other and all together.
 """
 
 from __future__ import annotations
@@ -19,9 +22,14 @@ from fg_calib.graph.build import Problem
 from fg_calib.graph.marginals import key_dims, marginal_information, touched_keys
 from fg_calib.robot import KinematicTree
 
-NULL_RELATIVE = 1e-7  # eigenvalue / largest eigenvalue below this: a null direction of the data
-NULL_ABSOLUTE = 1e-4  # or data sigma more than 100x the prior sigma along it
-WEAK = 1.0  # data sigma larger than the prior sigma along a direction: weakly observable
+# eigenvalue / largest eigenvalue at or below this: numerically zero, a null direction of the data. The
+# rounding of the Schur complement leaves exact gauges near 1e-16 of the largest; anything the data
+# really see, however little (a mobile manipulator's 2e-5 against 1e6), lies well above 1e-12.
+NULL_RELATIVE = 1e-12
+# posterior sigma / prior sigma along a direction above this: the data leave it mostly to the prior
+# (weakly observable); with independent priors, an eigenvalue below 1/0.2² − 1 = 24
+WEAK_RATIO = 0.2
+HARMLESS_MM = 0.1  # a 1σ move changing how the views agree on an object by less than this is harmless
 COMPONENT_MIN = 0.05  # components smaller than this are left out of a direction's text
 
 
@@ -36,7 +44,7 @@ class Axis:
 
 
 # why a direction is poorly determined: its joints are on no camera's chain; a free-rotation mount
-# absorbs an angle offset; another null direction of the data; weak (data sigma > prior sigma)
+# absorbs an angle offset; another null direction of the data; weak (posterior sigma > WEAK_RATIO prior sigma)
 DirectionKind = Literal["no_effect", "structural", "null", "weak"]
 
 
@@ -47,6 +55,22 @@ class Direction:
     sigma_ratio: float  # posterior sigma / prior sigma along the direction
     note: str
     kind: DirectionKind  # decides the suggestion; not written (note says it in words)
+    # a 1σ (posterior) move along it, at the calibration's objects (mm): the largest change of the
+    # distance between two views' estimates of one object, and the largest shift of an object's estimate
+    effect_mm: float = float("nan")
+    shift_mm: float = float("nan")
+
+    @property
+    def effect(self) -> str:
+        """What a 1σ move along the direction does to the objects, in words."""
+        if not np.isfinite(self.effect_mm):
+            return "effect on the objects not computed"
+        together = f"; it moves them together by up to {self.shift_mm:.1f} mm" if self.shift_mm >= HARMLESS_MM else ""
+        if self.effect_mm < HARMLESS_MM:
+            return (f"harmless for the objects: a 1σ move along it changes how the views agree on the "
+                    f"calibration's objects by less than {HARMLESS_MM:g} mm{together}")
+        return (f"a 1σ move along it changes how the views agree on the calibration's objects by up to "
+                f"{self.effect_mm:.1f} mm{together}")
 
     @property
     def suggestion(self) -> str:
@@ -64,7 +88,8 @@ class Direction:
     def as_dict(self) -> dict[str, Any]:
         return {"direction": self.text, "components": {k: round(v, 6) for k, v in self.components.items()},
                 "eigenvalue": self.eigenvalue, "sigma_ratio": self.sigma_ratio, "note": self.note,
-                "suggestion": self.suggestion}
+                "suggestion": self.suggestion, "effect_mm": self.effect_mm, "shift_mm": self.shift_mm,
+                "effect": self.effect}
 
     @property
     def text(self) -> str:
@@ -209,6 +234,41 @@ def absorbing_mounts(problem: Problem, tree: KinematicTree) -> dict[str, str]:
     return out
 
 
+def object_jacobians(problem: Problem, values: gtsam.Values, axes: Sequence[Axis]) -> np.ndarray:
+    """Per observation, how the camera's estimate of its object (base frame, m) moves with the axes
+    (n_obs, 3, n_axes), the measurement held: h(θ, L) = z gives ∂L/∂θ = −(∂h/∂L)⁻¹ ∂h/∂θ. The
+    factors' whitening (noise and robust weight) multiplies both blocks alike and cancels."""
+    column = {(a.key, a.index): j for j, a in enumerate(axes)}
+    out = np.zeros((problem.data_graph.size(), 3, len(axes)))
+    for i in range(problem.data_graph.size()):
+        f = problem.data_graph.at(i)
+        keys = list(f.keys())  # the landmark first (graph.factors.observation_factor)
+        a, _ = f.linearize(values).jacobian()
+        dims = key_dims(values, keys)
+        d_theta = np.zeros((3, len(axes)))
+        pos = dims[keys[0]]
+        for k in keys[1:]:
+            for t in range(dims[k]):
+                j = column.get((k, t))
+                if j is not None:
+                    d_theta[:, j] = a[:, pos + t]
+            pos += dims[k]
+        out[i] = -np.linalg.solve(a[:, :3], d_theta)
+    return out
+
+
+def object_effect(jac: np.ndarray, landmarks: np.ndarray, step: np.ndarray) -> tuple[float, float]:
+    """For a parameter step (physical units per axis): the largest change, over objects, of the distance
+    between two views' estimates of one object, and the largest shift of an object's mean estimate (mm)."""
+    moved = jac @ step  # (n_obs, 3)
+    effect = shift = 0.0
+    for lm in np.unique(landmarks):
+        d = moved[landmarks == lm]
+        effect = max(effect, float(np.max(np.linalg.norm(d[:, None, :] - d[None, :, :], axis=2))))
+        shift = max(shift, float(np.linalg.norm(d.mean(axis=0))))
+    return 1000.0 * effect, 1000.0 * shift
+
+
 def observability(problem: Problem, values: gtsam.Values, post: Posterior | None = None,
                   tree: KinematicTree | None = None) -> Observability:
     axes = calibration_axes(problem)
@@ -224,6 +284,8 @@ def observability(problem: Problem, values: gtsam.Values, post: Posterior | None
         if s.key not in present:
             no_effect.append(s.name)
     cov_s = None if post is None else post.covariance / np.outer(d, d)
+    jac: np.ndarray | None = None  # object_jacobians, computed once there is a direction to report
+    landmarks = np.array([lm for lm, _ in problem.observations], dtype=int)
     unobs: list[Direction] = []
     weak: list[Direction] = []
     for i in range(len(w)):
@@ -231,9 +293,11 @@ def observability(problem: Problem, values: gtsam.Values, post: Posterior | None
         vec = vec * np.sign(vec[np.argmax(np.abs(vec))])
         order = np.argsort(-np.abs(vec))
         comps = {axes[j].name: float(vec[j]) for j in order if abs(vec[j]) >= 1e-3}
-        ratio = float(np.sqrt(max(vec @ cov_s @ vec, 0.0))) if cov_s is not None else float("nan")
-        null = w[i] < max(NULL_RELATIVE * wmax, NULL_ABSOLUTE)
-        if null or w[i] < WEAK:
+        # without a posterior, the ratio independent priors give: 1/√(1 + λ)
+        ratio = (float(np.sqrt(max(vec @ cov_s @ vec, 0.0))) if cov_s is not None
+                 else float(1.0 / np.sqrt(1.0 + max(w[i], 0.0))))
+        null = w[i] <= NULL_RELATIVE * wmax
+        if null or ratio > WEAK_RATIO:
             names = {n.split(".")[0] for n in comps if abs(comps[n]) >= COMPONENT_MIN}
             names_all = {n for n in comps if abs(comps[n]) >= 0.3}
             kind: DirectionKind
@@ -249,8 +313,13 @@ def observability(problem: Problem, values: gtsam.Values, post: Posterior | None
             elif null:
                 kind, note = "null", "the data cannot determine this combination; the prior decides it"
             else:
-                kind, note = "weak", "weakly determined: the data's sigma along it exceeds the prior sigma"
-            (unobs if null else weak).append(Direction(comps, float(max(w[i], 0.0)), ratio, note, kind))
+                kind, note = "weak", (f"weakly determined: the posterior sigma along it is {ratio:.0%} of the "
+                                      "prior sigma (the data leave it mostly to the prior)")
+            if jac is None:
+                jac = object_jacobians(problem, values, axes)
+            effect, shift = object_effect(jac, landmarks, d * vec * (ratio if np.isfinite(ratio) else 1.0))
+            (unobs if null else weak).append(Direction(comps, float(max(w[i], 0.0)), ratio, note, kind,
+                                                       effect, shift))
     s = np.sqrt(np.clip(w, 0.0, None))
     n = len(s)
     indices = {}
