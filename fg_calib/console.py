@@ -87,6 +87,11 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
         for u in doc["unobservable"]:
             con.print(f"  {u['direction']}  ({u['note']})")
             con.print(f"    -> {u['suggestion']}")
+    if doc.get("weakly_observable"):
+        con.print("warning: the data leave these directions mostly to the prior (posterior/prior σ > 0.2):",
+                  style="bold yellow")
+        for u in doc["weakly_observable"]:
+            con.print(f"  {weak_line(u)}")
     con.print(f"wrote {out_dir}/calibration.yaml, calibrated.urdf, objects.csv, report.html")
 
 
@@ -154,13 +159,23 @@ def print_observability(obs, con) -> None:
             con.print(f"  {u['direction']}   [{u['note']}]")
             if "suggestion" in u:
                 con.print(f"    -> {u['suggestion']}")
+            if "effect" in u:
+                con.print(f"    effect: {u['effect']}")
     else:
         con.print("every configured parameter axis is observable from this data")
     for u in obs.get("weakly_observable", []):
-        con.print(f"  weak: {u['direction']} (eigenvalue {u['eigenvalue']:.3g})")
+        con.print(f"  weak: {weak_line(u)}")
     idx = obs.get("indices", {})
     if idx:
         con.print("observability indices: " + ", ".join(f"{k} {v:.3g}" for k, v in idx.items()))
+
+
+def weak_line(u: dict[str, Any]) -> str:
+    """A weakly observable direction on one line: its σ ratio, eigenvalue and effect (results written
+    before the effect existed lack it)."""
+    effect = f"; {u['effect']}" if "effect" in u else ""
+    return (f"{u['direction']} (posterior/prior σ {u['sigma_ratio']:.2f}, eigenvalue {u['eigenvalue']:.3g}"
+            f"{effect})")
 
 
 def print_result(doc, con) -> None:
