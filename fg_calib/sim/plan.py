@@ -42,6 +42,9 @@ class Scene:
     poses: list[dict[str, float]]  # true arm configurations (actuated joints)
     start: float = 0.0
     holds: list[tuple[float, float]] = field(default_factory=list)
+    # objects[:drawn] take their noise from the scene's main random stream; the rest (detector.twins)
+    # from the stream of the persistent failures, so that the others' detections stay the clean run's
+    drawn: int | None = None
 
     @property
     def end(self) -> float:
@@ -177,9 +180,42 @@ def plan_scenes(sc: Scenario, model: Model, rng: np.random.Generator,
                 progress: Progress | None) -> list[Scene]:
     """The scenes of ``scenes:`` (explicit poses, or sampled around the groups' centres), each with an
     object layout that every camera sees from every pose; ``progress('plan', done, total)`` per scene."""
-    if sc.scenes.explicit is not None:
-        return _explicit_scenes(sc, model, rng, progress)
-    return _sampled_scenes(sc, model, rng, progress)
+    scenes = (_explicit_scenes if sc.scenes.explicit is not None else _sampled_scenes)(sc, model, rng, progress)
+    _add_twins(sc, scenes)
+    return scenes
+
+
+def hard_rng(sc: Scenario, scene: int, part: int) -> np.random.Generator:
+    """The random stream of a scene's persistent detector failures (part 0: planning, 1: rendering),
+    apart from the clean run's streams."""
+    return np.random.default_rng([sc.seed, 3 + part, scene])
+
+
+def table_direction(rng: np.random.Generator) -> np.ndarray:
+    a = rng.uniform(0.0, 2.0 * math.pi)
+    return np.array([math.cos(a), math.sin(a), 0.0])
+
+
+def _add_twins(sc: Scenario, scenes: list[Scene]) -> None:
+    """detector.twins: a second object of the class of the scene's first object, ``distance`` from it
+    (and the checks of detector.bumps, which name a scene's objects and poses)."""
+    for i, bump in enumerate(sc.detector.bumps):
+        scene = scenes[bump.scene]
+        if bump.object >= len(scene.objects):
+            _fail(f"detector.bumps[{i}].object", f"scene {bump.scene} has {len(scene.objects)} objects")
+        if bump.pose >= len(scene.poses):
+            _fail(f"detector.bumps[{i}].pose", f"scene {bump.scene} has {len(scene.poses)} poses")
+    rngs: dict[int, np.random.Generator] = {}
+    for i, twin in enumerate(sc.detector.twins):
+        scene = scenes[twin.scene]
+        if not scene.objects:
+            _fail(f"detector.twins[{i}].scene", f"scene {twin.scene} has no object to give a twin")
+        first = scene.objects[0]
+        if scene.drawn is None:
+            scene.drawn = len(scene.objects)
+        rng = rngs.setdefault(scene.index, hard_rng(sc, scene.index, 0))
+        centre = first.centre + twin.distance * table_direction(rng)
+        scene.objects.append(Object(first.label, first.radius, centre))
 
 
 def _explicit_scenes(sc: Scenario, model: Model, rng: np.random.Generator,

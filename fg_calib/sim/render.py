@@ -12,7 +12,7 @@ import numpy as np
 from fg_calib import se3
 from fg_calib.bags import BagWriter
 from fg_calib.sim.model import Model
-from fg_calib.sim.plan import Object, Scene, in_view, point_in_view
+from fg_calib.sim.plan import Object, Scene, hard_rng, in_view, point_in_view, table_direction
 from fg_calib.sim.scenario import CameraSpec, Scenario, StereoSpec
 
 # (stamp, order, index, payload): sorted into record-time order before writing; order 0 /tf_static,
@@ -97,7 +97,7 @@ def _joint_samples(sc: Scenario, model: Model, scenes: list[Scene], start: float
     noise = rng.standard_normal((max(n, 0), len(model.actuated))) * sc.noise.joint_sigma
     for i in range(max(n, 0)):
         t = start + i / sc.joint_rate
-        rep = model.reported(_true_q(scenes, t, sc.scenes.move_time))
+        rep = model.reported(_true_q(scenes, t - sc.detector.joint_lag, sc.scenes.move_time))
         q_rep = {j: rep[j] + float(noise[i, c]) for c, j in enumerate(model.actuated)}
         values = np.array([q_rep[j] for j in model.actuated], dtype=np.float64)
         events.append((t, 1, len(events), values))
@@ -107,18 +107,91 @@ def _joint_samples(sc: Scenario, model: Model, scenes: list[Scene], start: float
 
 
 def _scene_views(sc: Scenario, model: Model, scene: Scene, rng: np.random.Generator,
-                 view_sigma: list[float]) -> dict[int, _Views]:
-    """What each camera sees in each view (true kinematics), and the per-view detector bias."""
-    centres = np.array([o.centre for o in scene.objects]).reshape(-1, 3)
+                 view_sigma: list[float]) -> tuple[dict[int, _Views], _Hard | None]:
+    """What each camera sees in each view (true kinematics), the per-view detector bias, and the
+    scene's persistent failures (None without any)."""
+    objects = scene.objects if scene.drawn is None else scene.objects[:scene.drawn]
+    centres = np.array([o.centre for o in objects]).reshape(-1, 3)
     link_poses = [model.true_poses(q) for q in scene.poses]
     views: dict[int, _Views] = {}
+    n_views = [len(scene.poses) if model.chains[c] else 1 for c in range(len(sc.cameras))]  # still: 1 a scene
     for c, cam in enumerate(sc.cameras):
-        n_views = len(scene.poses) if model.chains[c] else 1  # a still camera has one view per scene
-        local = [se3.apply(se3.inverse(link_poses[v][cam.frame]), centres) for v in range(n_views)]
+        local = [se3.apply(se3.inverse(link_poses[v][cam.frame]), centres) for v in range(n_views[c])]
         visible = [np.flatnonzero(in_view(cam, p)) for p in local]
-        bias = rng.standard_normal((n_views, len(scene.objects), 3)) * view_sigma[c]
+        bias = rng.standard_normal((n_views[c], len(objects), 3)) * view_sigma[c]
         views[c] = (local, visible, bias)
-    return views
+    hard = _hard_effects(sc, model, scene, link_poses, n_views) if sc.detector.persistent else None
+    return views, hard
+
+
+@dataclass
+class _Hard:
+    """One scene's persistent detector failures (detector.phantoms, twins, bumps, camera_bias), with
+    their own random stream so that the scene's other detections are those of the clean run."""
+
+    rng: np.random.Generator
+    # per camera: extra sources (twins, phantoms) with their camera-frame centre per view
+    extras: dict[int, list[tuple[Object, list[np.ndarray]]]]
+    # bumped object, time it moves, per camera its camera-frame centre per view afterwards
+    bumps: list[tuple[int, float, dict[int, list[np.ndarray]]]]
+    bias: dict[int, np.ndarray]  # per camera: a camera-frame shift of its every detection
+
+    def moved(self, c: int, obj: int, view: int, t: float) -> np.ndarray | None:
+        out = None
+        for o, t0, local in self.bumps:
+            if o == obj and t >= t0:
+                out = local[c][view]
+        return out
+
+
+def _phantom_place(sc: Scenario, scene: Scene, label: str, rng: np.random.Generator) -> Object:
+    """A table point away from the scene's objects (so that it is not confused with one of them)."""
+    o = sc.objects
+    radius = o.classes[label].radius if label in o.classes else next(iter(o.classes.values())).radius
+    far = max(o.min_separation, 0.1)
+    c = np.zeros(3)
+    for _try in range(200):
+        (x0, x1), (y0, y1) = o.region.x, o.region.y
+        c = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1), o.region.table_height + radius])
+        if all(np.linalg.norm(c[:2] - other.centre[:2]) >= far for other in scene.objects):
+            break
+    return Object(label, radius, c)
+
+
+def _hard_effects(sc: Scenario, model: Model, scene: Scene, link_poses: list[dict[str, np.ndarray]],
+                  n_views: list[int]) -> _Hard:
+    det = sc.detector
+    rng = hard_rng(sc, scene.index, 1)
+    names = [c.name for c in sc.cameras]
+
+    def local(c: int, centre: np.ndarray) -> list[np.ndarray]:
+        frame = sc.cameras[c].frame
+        return [se3.apply(se3.inverse(link_poses[v][frame]), centre) for v in range(n_views[c])]
+
+    extras: dict[int, list[tuple[Object, list[np.ndarray]]]] = {c: [] for c in range(len(names))}
+    for twin in scene.objects[len(scene.objects) if scene.drawn is None else scene.drawn:]:
+        for c in extras:
+            extras[c].append((twin, local(c, twin.centre)))
+    for ph in det.phantoms:
+        if ph.scene != scene.index:
+            continue
+        obj = _phantom_place(sc, scene, ph.label or next(iter(sc.objects.classes)), rng)
+        away = table_direction(rng) * ph.separation
+        for k, cam in enumerate(ph.cameras):
+            seen = Object(obj.label, obj.radius, obj.centre + (away if k else 0.0))
+            extras[names.index(cam)].append((seen, local(names.index(cam), seen.centre)))
+    bumps = []
+    for b in det.bumps:
+        if b.scene == scene.index:
+            a, e = scene.holds[b.pose]
+            centre = scene.objects[b.object].centre + b.distance * table_direction(rng)
+            bumps.append((b.object, 0.5 * (a + e), {c: local(c, centre) for c in extras}))
+    bias = {}
+    for cb in det.camera_bias:
+        if cb.scene == scene.index:
+            u = rng.standard_normal(3)
+            bias[names.index(cb.camera)] = cb.bias * u / np.linalg.norm(u)
+    return _Hard(rng, extras, bumps, bias)
 
 
 def _detection(sc: Scenario, obj: Object, p: np.ndarray, bias: np.ndarray, st: StereoSpec,
@@ -143,9 +216,9 @@ def _detection(sc: Scenario, obj: Object, p: np.ndarray, bias: np.ndarray, st: S
 
 def _camera_frames(sc: Scenario, model: Model, scene: Scene, c: int, cam: CameraSpec, views: _Views,
                    st: StereoSpec, labels_all: list[str], rng: np.random.Generator, counts: Counts,
-                   events: list[_Event]) -> None:
+                   events: list[_Event], hard: _Hard | None = None) -> None:
     """Camera ``c``'s detection messages during ``scene``: the visible objects' detections per frame,
-    then one false-positive draw."""
+    then one false-positive draw, then (from their own stream) the persistent failures' detections."""
     det = sc.detector
     phase = (c + 1) / (cam.rate * (len(sc.cameras) + 1))  # cameras are not synchronised
     frames = int(math.floor((scene.end - scene.start - phase) * cam.rate + 1e-9)) + 1
@@ -158,11 +231,13 @@ def _camera_frames(sc: Scenario, model: Model, scene: Scene, c: int, cam: Camera
         if view is not None:
             local, visible, bias = views
             for o in visible[view]:
-                found = _detection(sc, scene.objects[o], local[view][o], bias[view, o], st, labels_all, rng)
-                if found is None:
-                    continue
+                p = local[view][o] if hard is None else hard.moved(c, int(o), view, t)
+                p = local[view][o] if p is None else p
+                found = _detection(sc, scene.objects[o], p, bias[view, o], st, labels_all, rng)
+                if found is None or (p is not local[view][o] and not in_view(cam, p)[0]):
+                    continue  # (a bumped object out of view still takes its draws: the stream stays aligned)
                 lab.append(found[0])
-                pos.append(found[1])
+                pos.append(found[1] if hard is None else found[1] + hard.bias.get(c, 0.0))
                 score.append(found[2])
             u_fp, h, v, rr, pick, s_fp = rng.random(6)
             if u_fp < det.false_positive:
@@ -170,6 +245,14 @@ def _camera_frames(sc: Scenario, model: Model, scene: Scene, c: int, cam: Camera
                 lab.append(labels_all[min(int(pick * len(labels_all)), len(labels_all) - 1)])
                 score.append(0.3 + 0.3 * float(s_fp))
                 counts.false_positives[cam.name] += 1
+            for obj, where in [] if hard is None else hard.extras[c]:
+                assert hard is not None
+                if in_view(cam, where[view])[0]:
+                    found = _detection(sc, obj, where[view], np.zeros(3), st, labels_all, hard.rng)
+                    if found is not None:
+                        lab.append(found[0])
+                        pos.append(found[1] + hard.bias.get(c, 0.0))
+                        score.append(found[2])
         counts.detections[cam.name] += len(lab)
         arr = np.array(pos, dtype=np.float64).reshape(-1, 3)
         sarr = np.array(score, dtype=np.float64)
@@ -208,9 +291,9 @@ def render_scenes(sc: Scenario, model: Model, scenes: list[Scene], writer: BagWr
     for k, scene in enumerate(scenes):
         rng = _scene_rng(sc, scene, 0)
         _joint_samples(sc, model, scenes, scene.start, scene.end, rng, True, events)
-        views = _scene_views(sc, model, scene, rng, [n[1] for n in noise])
+        views, hard = _scene_views(sc, model, scene, rng, [n[1] for n in noise])
         for c, cam in enumerate(sc.cameras):
-            _camera_frames(sc, model, scene, c, cam, views[c], noise[c][0], labels_all, rng, counts, events)
+            _camera_frames(sc, model, scene, c, cam, views[c], noise[c][0], labels_all, rng, counts, events, hard)
         if k + 1 < len(scenes):  # the gap to the next scene of this bag: joint states only
             _joint_samples(sc, model, scenes, scene.end + 1.0 / sc.joint_rate, scenes[k + 1].start,
                            _scene_rng(sc, scene, 1), False, events)

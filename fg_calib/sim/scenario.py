@@ -170,6 +170,50 @@ class NoiseSpec:
         return not any((s.sigma_lateral, s.range_a, s.range_b, self.view_sigma, self.joint_sigma))
 
 
+_SCENE = check(">= 0", message="expected a scene index >= 0")
+_DISTANCE = check(">= 0", message="expected a distance >= 0 (m)")
+
+
+@dataclass(frozen=True)
+class PhantomSpec:
+    """Something only a detector sees, detected in every frame of one scene (a reflection, a picture):
+    one camera sees it (no partner), or two see it at places ``separation`` apart (a wrong match)."""
+
+    scene: int = field(metadata=_SCENE)
+    cameras: tuple[str, ...] = field(metadata=check("non-empty", message="name the cameras that see it"))
+    label: str | None = None  # default: the first class
+    separation: float = field(default=0.04, metadata=_DISTANCE)  # m, base frame, between the cameras' places
+
+
+@dataclass(frozen=True)
+class TwinSpec:
+    """A second object of the class of the scene's first object, ``distance`` from it (a real object)."""
+
+    scene: int = field(metadata=_SCENE)
+    distance: float = field(default=0.04, metadata=_DISTANCE)  # m, centre to centre, on the table
+
+
+@dataclass(frozen=True)
+class BumpSpec:
+    """The scene's object ``object`` pushed ``distance`` along the table halfway through hold ``pose``,
+    while the arm is still (truth.yaml keeps its first place)."""
+
+    scene: int = field(metadata=_SCENE)
+    distance: float = field(default=0.05, metadata=_DISTANCE)
+    object: int = field(default=0, metadata=check(">= 0", message="expected an object index >= 0"))
+    pose: int = field(default=0, metadata=check(">= 0", message="expected a pose index >= 0"))
+
+
+@dataclass(frozen=True)
+class CameraBiasSpec:
+    """Every detection of one camera in one scene shifted by ``bias`` in the camera frame (a dirty
+    lens, a stale extrinsic), in a direction drawn from the seed."""
+
+    scene: int = field(metadata=_SCENE)
+    camera: str
+    bias: float = field(default=0.02, metadata=_DISTANCE)  # m
+
+
 @dataclass(frozen=True)
 class DetectorSpec:
     surface: bool = True  # report the surface point facing the camera (else the centre)
@@ -180,6 +224,18 @@ class DetectorSpec:
     # probability per frame per camera of one spurious detection
     false_positive: float = field(default=0.0, metadata=_PROBABILITY)
     distractors: tuple[str, ...] = ()  # extra labels for flips and false positives
+    # persistent failures (all off by default; drawn from their own random stream per scene, so the
+    # other detections of the scene are those of the clean run of the same seed)
+    phantoms: tuple[PhantomSpec, ...] = ()
+    twins: tuple[TwinSpec, ...] = ()
+    bumps: tuple[BumpSpec, ...] = ()
+    camera_bias: tuple[CameraBiasSpec, ...] = ()
+    # s: /joint_states and /tf stamped t report the arm at t - joint_lag (a late joint state publisher)
+    joint_lag: float = field(default=0.0, metadata=check(">= 0", message="expected a time >= 0 s"))
+
+    @property
+    def persistent(self) -> bool:
+        return bool(self.phantoms or self.twins or self.bumps or self.camera_bias)
 
 
 @dataclass(frozen=True)
@@ -314,6 +370,27 @@ def _check(sc: Scenario) -> None:
     for i, entry in enumerate(sc.truth):
         if entry.offset == "angle" and isinstance(entry.random, float) and entry.random < 0:
             fail(f"truth[{i}].random", "expected a scale >= 0")
+    _check_detector(sc)
+
+
+def _check_detector(sc: Scenario) -> None:
+    """The persistent failures name scenes and cameras that exist."""
+    s, det = sc.scenes, sc.detector
+    count = len(s.explicit) if s.explicit is not None else s.sample.count if s.sample is not None else 0
+    names = [c.name for c in sc.cameras]
+    for key in ("phantoms", "twins", "bumps", "camera_bias"):
+        for i, entry in enumerate(getattr(det, key)):
+            if entry.scene >= count:
+                fail(f"detector.{key}[{i}].scene", f"scene {entry.scene} does not exist (scenes 0-{count - 1})")
+            for k, cam in enumerate(getattr(entry, "cameras", ())):
+                if cam not in names:
+                    fail(f"detector.{key}[{i}].cameras[{k}]", f"no camera {cam!r}{suggest(cam, names)}")
+            cam = getattr(entry, "camera", None)
+            if cam is not None and cam not in names:
+                fail(f"detector.{key}[{i}].camera", f"no camera {cam!r}{suggest(cam, names)}")
+    for i, ph in enumerate(det.phantoms):
+        if len(set(ph.cameras)) != len(ph.cameras) or len(ph.cameras) > 2:
+            fail(f"detector.phantoms[{i}].cameras", "name one camera, or two different ones")
 
 
 def parse_scenario(data: Any, source: Path | None = None) -> Scenario:
