@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -128,3 +128,50 @@ def camera_centres(data: Dataset, lm: Landmark, tree: KinematicTree, offsets,
         per_cam.setdefault(view.camera, []).append(
             view_point_base(view, cam, tree, offsets, radius.get(lm.label, 0.0)))
     return [np.mean(p, axis=0) for p in per_cam.values()]
+
+
+# After a first solve, a view whose whitened residual norm exceeds REJECT_SIGMA robust sigmas is an
+# outlier the robust kernel only bounds (a wrong cross-camera match, a biased camera in one scene): it
+# is taken out and the problem solved again. For a 3-D standard normal P(norm > 5) ≈ 1e-5, so a
+# correct view is not rejected; the robust scale (median norm / CHI3_MEDIAN, at least 1) keeps a
+# too-small noise setting from rejecting everything.
+REJECT_SIGMA = 5.0
+CHI3_MEDIAN = 1.5382  # median norm of a 3-D standard normal
+REJECT_ROUNDS = 4
+REJECT_MAX_FRACTION = 0.1  # never reject more than this share of the observations (then it is the model)
+
+
+def reject_threshold(white: np.ndarray) -> float:
+    """The whitened norm beyond which a view is rejected, for the observations' norms ``white``."""
+    scale = float(np.median(white)) / CHI3_MEDIAN if len(white) else 1.0
+    return REJECT_SIGMA * max(1.0, scale)
+
+
+def outlying_views(observations: Sequence[tuple[int, int]], white: np.ndarray, threshold: float) -> dict[int, float]:
+    """Per landmark its worst view, if its whitened norm exceeds ``threshold``: view index -> norm. One a
+    landmark a round, because one bad view also pulls the landmark's other views off."""
+    worst: dict[int, tuple[float, int]] = {}
+    for (lm, v), w in zip(observations, white):
+        if w > threshold and w > worst.get(lm, (0.0, -1))[0]:
+            worst[lm] = (float(w), v)
+    return {v: w for w, v in worst.values()}
+
+
+def without_views(data: Dataset, assoc: Association, rejected: Mapping[int, float], threshold: float) -> Association:
+    """``assoc`` without the ``rejected`` views (each named in ``dropped``); a landmark left with one
+    camera is dropped too (it no longer constrains the calibration)."""
+    dropped = Counter(assoc.dropped)
+    landmarks: list[Landmark] = []
+    for lm in assoc.landmarks:
+        views = tuple(v for v in lm.views if v not in rejected)
+        for v in lm.views:
+            if v in rejected:
+                view = data.views[v]
+                dropped[f"view rejected after the solve ({rejected[v]:.1f} σ > {threshold:.1f} σ): scene "
+                        f"{view.scene}, {data.cameras[view.camera].name} camera, {view.label} "
+                        f"(a wrong match or a biased camera)"] += 1
+        if len({data.views[v].camera for v in views}) < 2:
+            dropped[f"landmark left with one camera after a view rejection: scene {lm.scene}, {lm.label}"] += 1
+            continue
+        landmarks.append(replace(lm, index=len(landmarks), views=views))
+    return Association(landmarks, dropped)

@@ -9,11 +9,20 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
+from dataclasses import replace
 
 import numpy as np
 
 from fg_calib import analysis
-from fg_calib.association import associate, cross_camera_distances
+from fg_calib.association import (
+    REJECT_MAX_FRACTION,
+    REJECT_ROUNDS,
+    associate,
+    cross_camera_distances,
+    outlying_views,
+    reject_threshold,
+    without_views,
+)
 from fg_calib.config import Config
 from fg_calib.graph import ParamSpec, Problem, Values, build_problem, parameter_specs
 from fg_calib.observations import DataError, load_dataset
@@ -73,12 +82,30 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
     ``problem_hook`` may edit the built problem first (e.g. recalibrate's joint prior)."""
     cfg = prep.cfg
     t0 = time.perf_counter()
-    problem = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs, prior_means, initial_locals)
-    if problem_hook is not None:
-        problem = problem_hook(problem)
-    graph = problem.graph
+
+    def build_and_solve(prep: Prepared) -> tuple[Problem, SolveResult]:
+        problem = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs, prior_means, initial_locals)
+        if problem_hook is not None:
+            problem = problem_hook(problem)
+        return problem, (solve(problem.graph, problem.initial, cfg.solver, progress) if solver is None
+                         else solver(problem))
+
+    problem, result = build_and_solve(prep)
     t1 = time.perf_counter()
-    result = solve(graph, problem.initial, cfg.solver, progress) if solver is None else solver(problem)
+    # outlying views (association.REJECT_SIGMA) out, solve again: the robust kernel only bounds them
+    first, rejected = len(problem.observations), 0
+    for _round in range(REJECT_ROUNDS):
+        white = np.linalg.norm(analysis.data_residuals(problem, result.values), axis=1)
+        threshold = reject_threshold(white)
+        bad = outlying_views(problem.observations, white, threshold)
+        rejected += len(bad)
+        if not bad or rejected > REJECT_MAX_FRACTION * first:
+            break
+        assoc = without_views(prep.data, prep.assoc, bad, threshold)
+        if not assoc.landmarks:
+            break
+        prep = replace(prep, assoc=assoc)
+        problem, result = build_and_solve(prep)
     t2 = time.perf_counter()
     post = analysis.posterior(problem, result.values)
     obs = analysis.observability(problem, result.values, post, prep.tree)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -144,16 +144,18 @@ class _Hard:
         return out
 
 
-def _phantom_place(sc: Scenario, scene: Scene, label: str, rng: np.random.Generator) -> Object:
-    """A table point away from the scene's objects (so that it is not confused with one of them)."""
+def _phantom_place(sc: Scenario, scene: Scene, label: str, rng: np.random.Generator,
+                   seen: Callable[[np.ndarray], bool]) -> Object:
+    """A table point away from the scene's objects (so that it is not confused with one of them) that
+    ``seen`` accepts (its cameras see it); the last one drawn if none is."""
     o = sc.objects
     radius = o.classes[label].radius if label in o.classes else next(iter(o.classes.values())).radius
     far = max(o.min_separation, 0.1)
     c = np.zeros(3)
-    for _try in range(200):
+    for _try in range(500):
         (x0, x1), (y0, y1) = o.region.x, o.region.y
         c = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1), o.region.table_height + radius])
-        if all(np.linalg.norm(c[:2] - other.centre[:2]) >= far for other in scene.objects):
+        if all(np.linalg.norm(c[:2] - other.centre[:2]) >= far for other in scene.objects) and seen(c):
             break
     return Object(label, radius, c)
 
@@ -175,11 +177,17 @@ def _hard_effects(sc: Scenario, model: Model, scene: Scene, link_poses: list[dic
     for ph in det.phantoms:
         if ph.scene != scene.index:
             continue
-        obj = _phantom_place(sc, scene, ph.label or next(iter(sc.objects.classes)), rng)
         away = table_direction(rng) * ph.separation
+        cams = [names.index(cam) for cam in ph.cameras]
+
+        def seen(centre: np.ndarray, cams: list[int] = cams, away: np.ndarray = away) -> bool:
+            return all(in_view(sc.cameras[c], p)[0] for k, c in enumerate(cams)
+                       for p in local(c, centre + (away if k else 0.0)))
+
+        obj = _phantom_place(sc, scene, ph.label or next(iter(sc.objects.classes)), rng, seen)
         for k, cam in enumerate(ph.cameras):
-            seen = Object(obj.label, obj.radius, obj.centre + (away if k else 0.0))
-            extras[names.index(cam)].append((seen, local(names.index(cam), seen.centre)))
+            ghost = Object(obj.label, obj.radius, obj.centre + (away if k else 0.0))
+            extras[names.index(cam)].append((ghost, local(names.index(cam), ghost.centre)))
     bumps = []
     for b in det.bumps:
         if b.scene == scene.index:
