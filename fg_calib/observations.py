@@ -25,6 +25,9 @@ from fg_calib.errors import DataError
 from fg_calib.robot import KinematicTree
 
 TRACK_RADIUS_MIN = 0.02  # m: a still camera's frames of one object lie within this of their mean
+# m and per-frame sigmas: a track's level shift beyond both is an object that moved (see split_at_jump)
+TRACK_JUMP = 0.015
+TRACK_JUMP_SIGMA = 6.0
 
 
 @dataclass
@@ -267,6 +270,44 @@ def tracks_in_segment(idx: Sequence[int], stamps: np.ndarray, z: np.ndarray, rad
     return tracks
 
 
+def split_at_jump(tr: list[int], z: np.ndarray, min_side: int) -> tuple[list[int], list[int], float] | None:
+    """A track whose points jump inside one still segment (the object was bumped): the split (before,
+    after, jump in m) where the two sides' means are farthest apart in units of their noise, if the jump
+    exceeds TRACK_JUMP and TRACK_JUMP_SIGMA times the sides' scatter and each side has ``min_side``
+    frames; else None (noise, or a single stray frame, which the mean absorbs)."""
+    n = len(tr)
+    if n < 2 * min_side:
+        return None
+    zt = z[tr]
+    csum = np.cumsum(zt, axis=0)
+    k = np.arange(min_side, n - min_side + 1)
+    before = csum[k - 1] / k[:, None]
+    after = (csum[-1] - csum[k - 1]) / (n - k)[:, None]
+    gap = np.linalg.norm(after - before, axis=1)
+    best = int(np.argmax(gap * np.sqrt(k * (n - k) / n)))
+    cut, jump = int(k[best]), float(gap[best])
+    scatter = float(np.sqrt((np.sum((zt[:cut] - before[best]) ** 2) + np.sum((zt[cut:] - after[best]) ** 2)) / n))
+    if jump <= max(TRACK_JUMP, TRACK_JUMP_SIGMA * scatter):
+        return None
+    return tr[:cut], tr[cut:], jump
+
+
+def _split_moved(tracks: list[list[int]], z: np.ndarray, labels: Sequence[str], min_side: int, camera: str,
+                 scene: int, dropped: Counter[str]) -> list[list[int]]:
+    """Tracks split where their object moved (split_at_jump), each split named in ``dropped``."""
+    out = []
+    for tr in tracks:
+        split = split_at_jump(tr, z, min_side)
+        if split is None:
+            out.append(tr)
+            continue
+        label = Counter(labels[i] for i in tr).most_common(1)[0][0]
+        dropped[f"{camera}: scene {scene}, {label} moved {split[2] * 100:.1f} cm during a still segment "
+                "(track split at the jump)"] += 1
+        out.extend(split[:2])
+    return out
+
+
 def load_dataset(cfg: Config, tree: KinematicTree,
                  progress: Callable[[str, int, int], None] | None = None) -> Dataset:
     """Read every configured bag and reduce it to views (see the module docstring)."""
@@ -310,7 +351,9 @@ def load_dataset(cfg: Config, tree: KinematicTree,
                 for g in np.unique(seg):
                     idx_g = idx_s[seg == g]
                     q_g = q_s[seg == g].mean(axis=0)
-                    for tr in tracks_in_segment(list(idx_g), stamps, z, track_radius):
+                    for tr in _split_moved(tracks_in_segment(list(idx_g), stamps, z, track_radius), z, labels,
+                                           cfg.association.min_detections, cam.name, first_scene + int(s),
+                                           dropped):
                         if len(tr) < cfg.association.min_detections:
                             dropped[f"{cam.name}: tracks with fewer than {cfg.association.min_detections} "
                                     "detections (flicker or false positive)"] += 1
