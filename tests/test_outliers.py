@@ -1,0 +1,170 @@
+"""Persistent detector failures (the simulator's detector.phantoms, twins, bumps, camera_bias, joint_lag),
+each against the clean run of the same seed: it costs at most 10 % of held-out accuracy, and what was
+rejected is named in calibration.yaml.
+
+Held-out accuracy as in test_run: the median cross-camera distance on 4 held-out scenes of the clean
+simulation (the same truth), evaluated with the calibrated URDF. The failures' own random stream leaves
+the other detections those of the clean run, so a case differs from clean only by its failure.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from fg_calib import calibration_file, config, pipeline
+from fg_calib.association import cross_camera_distances
+from fg_calib.cli import main
+from fg_calib.errors import SimError
+from fg_calib.experiment.common import find_truth, landmark_centres
+from fg_calib.robot import NO_OFFSETS, KinematicTree
+from fg_calib.sim import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+BAGS = [f"scene_{i:03d}.bag" for i in range(12)]
+TRAIN, HELD = BAGS[:8], BAGS[8:]
+MAX_COST = 0.10
+
+CASES = {
+    # a reflection only one camera sees, persistently: no partner in the other camera
+    "phantom, one camera": ({"phantoms": [{"scene": 2, "cameras": ["chest"]}, {"scene": 5, "cameras": ["arm"]}]},
+                            {}),
+    # both cameras see "an apple", 4 cm apart: within the gate, a wrong cross-camera association
+    "phantom, two cameras": ({"phantoms": [{"scene": 3, "cameras": ["chest", "arm"], "separation": 0.04}]}, {}),
+    "twins 3-4 cm apart": ({"twins": [{"scene": 1, "distance": 0.04}, {"scene": 4, "distance": 0.03}]}, {}),
+    "bumped object": ({"bumps": [{"scene": 2, "distance": 0.05, "pose": 0}]}, {}),
+    "biased camera": ({"camera_bias": [{"scene": 3, "camera": "chest", "bias": 0.02}]}, {}),
+    # settle 0: the arm camera reports from the first frame of a hold, where the late joint states still move
+    "joint states 100 ms late": ({"joint_lag": 0.1}, {"settle": 0.0}),
+}
+
+
+def scenario(tmp: Path, name: str, detector: dict, scenes: dict) -> Path:
+    sc = yaml.safe_load((ROOT / "data" / "demo" / "scenario.yaml").read_text())
+    sc["robot"]["urdf"] = str(ROOT / "data" / "demo" / "robot.urdf")
+    sc["scenes"]["sample"]["count"] = 12
+    sc["scenes"]["duration"] = 1.5
+    sc["scenes"].update(scenes)
+    sc["detector"].update(detector)
+    sc["output"]["dir"] = str(tmp / name)
+    path = tmp / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(sc))
+    return path
+
+
+def simulate(tmp: Path, name: str, detector: dict, scenes: dict) -> Path:
+    assert main(["simulate", str(scenario(tmp, name, detector, scenes)), "--quiet"]) == 0
+    return tmp / name
+
+
+def bag_config(sim: Path, bags: list[str], name: str) -> config.Config:
+    cfg = yaml.safe_load((sim / "config.yaml").read_text())
+    cfg["bags"] = [b for b in cfg["bags"] if Path(b["path"]).name in bags]
+    cfg["output"] = {"dir": f"out_{name}"}
+    path = sim / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return config.load(path)
+
+
+class Bench:
+    """The clean simulations (one per scenes: override), their held-out scenes and accuracy."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp = tmp
+        self.clean: dict[str, tuple[Path, float, pipeline.Prepared, dict[str, float]]] = {}
+
+    def held_out(self, scenes: dict) -> tuple[Path, float, pipeline.Prepared, dict[str, float]]:
+        """(clean simulation, its held-out accuracy, the held-out scenes, the classes' radii)."""
+        key = yaml.safe_dump(scenes)
+        if key not in self.clean:
+            sim = simulate(self.tmp, f"clean{len(self.clean)}", {}, scenes)
+            held = pipeline.prepare(bag_config(sim, HELD, "held"))
+            truth = yaml.safe_load((sim / "truth.yaml").read_text())
+            radius = {o["label"]: o["radius"] for s in truth["scenes"] for o in s["objects"]}
+            run, _ = self.calibrate(sim)
+            self.clean[key] = (sim, self.median(run, held, radius), held, radius)
+        return self.clean[key]
+
+    def median(self, run, held: pipeline.Prepared, radius: dict[str, float]) -> float:
+        urdf = self.tmp / "calibrated.urdf"
+        urdf.write_bytes(run.prepared.tree.calibrated_urdf(run.offsets))
+        tree = KinematicTree.load(urdf)
+        return float(np.median(cross_camera_distances(held.data, held.assoc, tree, NO_OFFSETS, radius)))
+
+    @staticmethod
+    def calibrate(sim: Path):
+        run = pipeline.calibrate(pipeline.prepare(bag_config(sim, TRAIN, "train")))
+        return run, calibration_file.document(run)
+
+
+@pytest.fixture(scope="module")
+def bench(tmp_path_factory):
+    return Bench(tmp_path_factory.mktemp("outliers"))
+
+
+def dropped(doc: dict) -> dict[str, int]:
+    return doc["data"]["dropped"]
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_persistent_failure_costs_at_most_ten_percent(bench, case):
+    detector, scenes = CASES[case]
+    clean_sim, clean, held, radius = bench.held_out(scenes)
+    sim = simulate(bench.tmp, case.replace(" ", "_").replace(",", ""), detector, scenes)
+    run, doc = bench.calibrate(sim)
+    acc = bench.median(run, held, radius)
+    print(f"\n{case}: held-out {clean * 1000:.2f} mm clean -> {acc * 1000:.2f} mm ({(acc / clean - 1) * 100:+.1f} %); "
+          f"dropped {dropped(doc)}")
+    assert acc <= (1 + MAX_COST) * clean
+    names = " | ".join(dropped(doc))
+    if case == "phantom, one camera":
+        _, clean_doc = bench.calibrate(clean_sim)
+        key = "objects seen by one camera only"
+        assert dropped(doc)[key] == dropped(clean_doc)[key] + 2
+    elif case == "phantom, two cameras":
+        assert "view rejected after the solve" in names and "scene 3, chest camera, apple" in names
+    elif case == "twins 3-4 cm apart":
+        assert_no_swap(sim, run)
+    elif case == "bumped object":
+        assert "chest: scene 2, apple moved" in names and "during a still segment (track split at the jump)" in names
+    elif case == "biased camera":
+        rejected = [k for k in dropped(doc) if k.startswith("view rejected") and "scene 3, chest camera" in k]
+        assert len(rejected) >= 3  # most of the scene's chest views: down-weighted, then rejected by name
+        assert any(w["scene"] == 3 for w in doc["residuals"]["worst_views"])
+
+
+def assert_no_swap(sim: Path, run) -> None:
+    """Every landmark of the twin scenes lies on a true object, each on its own (not a merge or a swap)."""
+    prep = run.prepared
+    truth = find_truth(prep.cfg)
+    assert truth is not None
+    centres = landmark_centres(prep.data, prep.assoc, prep.tree, run.offsets, run.radii)
+    for scene in (1, 4):
+        true = truth.centres(prep.data.scenes[scene])
+        assert true is not None
+        mine = [i for i, lm in enumerate(prep.assoc.landmarks) if lm.scene == scene]
+        nearest = [int(np.argmin(np.linalg.norm(true - centres[i], axis=1))) for i in mine]
+        error = [float(np.min(np.linalg.norm(true - centres[i], axis=1))) for i in mine]
+        assert len(set(nearest)) == len(nearest) == len(true)
+        assert max(error) < 0.01
+
+
+def test_defaults_leave_the_demo_dataset_unchanged():
+    det = load_scenario(ROOT / "data" / "demo" / "scenario.yaml").detector
+    assert not det.persistent and det.joint_lag == 0.0
+
+
+@pytest.mark.parametrize("detector, message", [
+    ({"phantoms": [{"scene": 12, "cameras": ["chest"]}]}, "detector.phantoms[0].scene: scene 12 does not exist"),
+    ({"phantoms": [{"scene": 0, "cameras": ["chets"]}]}, "no camera 'chets' (did you mean 'chest'?)"),
+    ({"camera_bias": [{"scene": 0, "camera": "wrist"}]}, "detector.camera_bias[0].camera: no camera 'wrist'"),
+    ({"joint_lag": -0.1}, "detector.joint_lag: expected a time >= 0 s"),
+    ({"bumps": [{"scene": 0, "distance": -1}]}, "detector.bumps[0].distance: expected a distance >= 0"),
+])
+def test_bad_failure_keys_are_named(tmp_path, detector, message):
+    with pytest.raises(SimError, match=message.replace("[", r"\[").replace("]", r"\]").replace("(", r"\(")
+                       .replace(")", r"\)").replace("?", r"\?")):
+        load_scenario(scenario(tmp_path, "bad", detector, {}))
