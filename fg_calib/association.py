@@ -5,6 +5,9 @@ are merged closest-first (complete linkage: every pair inside a landmark within 
 merging two views of the same still camera segment (those are different objects) and, with
 ``labels: strict``, never across classes. This generalises the thesis's "closest pair" rule to any
 number of cameras and arm poses.
+
+After a first solve, :func:`outlying_views` and :func:`without_views` take out what the robust kernel
+only bounds (a wrong match, a biased camera in one scene), naming each view (pipeline.calibrate).
 """
 
 from __future__ import annotations

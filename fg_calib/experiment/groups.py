@@ -46,6 +46,7 @@ def _iqr(x: np.ndarray) -> tuple[float, float]:
 def groups(base: Loaded) -> GroupsResult:
     prep = prepared(base, base.cfg)
     run = pipeline.calibrate(prep)
+    prep = run.prepared  # without the views the solve rejected (cross_before/after are per its landmarks)
     scene_group = [prep.data.scenes[lm.scene].group or "(none)" for lm in prep.assoc.landmarks]
     rows = []
     for g in sorted(set(scene_group)):

@@ -18,7 +18,8 @@ byte-identical bags and truth files. Lengths in metres, angles in radians, times
 Timeline of a scene: the arm holds each pose for ``duration`` and moves (smoothstep, ``move_time``)
 to the next; a camera whose chain moves reports empty arrays while moving and for ``settle`` around
 each move, a still camera (the chest) keeps detecting. Not modelled: occlusion (every object in a
-camera's field of view and range is visible), lens distortion, latency between sensors.
+camera's field of view and range is visible), lens distortion, latency between the cameras
+(``detector.joint_lag`` delays the joint states; the persistent failures are in ``detector``, docs/config.md).
 
 Modules: :mod:`~fg_calib.sim.scenario` (schema and loader), :mod:`~fg_calib.sim.model` (truth model),
 :mod:`~fg_calib.sim.plan` (scene planning and schedule), :mod:`~fg_calib.sim.render` (bag rendering),
