@@ -73,6 +73,44 @@ def radii_from(problem: Problem, values: Values) -> dict[str, float]:
     return problem.radii(values)
 
 
+def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared], tuple[Problem, SolveResult]],
+                           ) -> tuple[Prepared, Problem, SolveResult]:
+    """Solve; if some views lie beyond association.REJECT_SIGMA (what the robust kernel only bounds: a
+    swapped or wrong match, a biased camera in one scene), associate once more under the solved model
+    (which recovers swaps of close objects) and solve again, then reject the remaining outlying views by
+    name (one per landmark a round) and solve again. Data without such views is solved once."""
+    cfg = prep.cfg
+    problem, result = build_and_solve(prep)
+    first, rejected, reassociated = len(problem.observations), 0, False
+    for _round in range(REJECT_ROUNDS):
+        white = np.linalg.norm(analysis.data_residuals(problem, result.values), axis=1)
+        threshold = reject_threshold(white)
+        bad = outlying_views(problem.observations, white, threshold)
+        if not bad:
+            break
+        if not reassociated:
+            reassociated = True
+            solved = prep.tree.with_offsets(offsets_from(result.values, prep.specs))
+            again = associate(prep.data, solved, cfg.objects.surface_offset, cfg.objects.classes,
+                              cfg.association.gate, cfg.association.labels)
+            changed = {lm.views for lm in again.landmarks} ^ {lm.views for lm in prep.assoc.landmarks}
+            if again.landmarks and changed:
+                again.dropped[f"re-associated under the first solve's calibration ({len(changed)} landmark "
+                              "changes: views beyond the rejection threshold)"] += 1
+                prep = replace(prep, assoc=again)
+                problem, result = build_and_solve(prep)
+                continue
+        rejected += len(bad)
+        if rejected > REJECT_MAX_FRACTION * first:
+            break
+        assoc = without_views(prep.data, prep.assoc, bad, threshold)
+        if not assoc.landmarks:
+            break
+        prep = replace(prep, assoc=assoc)
+        problem, result = build_and_solve(prep)
+    return prep, problem, result
+
+
 def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = None,
               initial_locals: Mapping[str, np.ndarray] | None = None,
               progress: Callable[[int, float], None] | None = None,
@@ -90,22 +128,8 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
         return problem, (solve(problem.graph, problem.initial, cfg.solver, progress) if solver is None
                          else solver(problem))
 
-    problem, result = build_and_solve(prep)
     t1 = time.perf_counter()
-    # outlying views (association.REJECT_SIGMA) out, solve again: the robust kernel only bounds them
-    first, rejected = len(problem.observations), 0
-    for _round in range(REJECT_ROUNDS):
-        white = np.linalg.norm(analysis.data_residuals(problem, result.values), axis=1)
-        threshold = reject_threshold(white)
-        bad = outlying_views(problem.observations, white, threshold)
-        rejected += len(bad)
-        if not bad or rejected > REJECT_MAX_FRACTION * first:
-            break
-        assoc = without_views(prep.data, prep.assoc, bad, threshold)
-        if not assoc.landmarks:
-            break
-        prep = replace(prep, assoc=assoc)
-        problem, result = build_and_solve(prep)
+    prep, problem, result = solve_with_second_look(prep, build_and_solve)
     t2 = time.perf_counter()
     post = analysis.posterior(problem, result.values)
     obs = analysis.observability(problem, result.values, post, prep.tree)

@@ -34,7 +34,9 @@ CASES = {
                             {}),
     # both cameras see "an apple", 4 cm apart: within the gate, a wrong cross-camera association
     "phantom, two cameras": ({"phantoms": [{"scene": 3, "cameras": ["chest", "arm"], "separation": 0.04}]}, {}),
-    "twins 3-4 cm apart": ({"twins": [{"scene": 1, "distance": 0.04}, {"scene": 4, "distance": 0.03}]}, {}),
+    # in every calibration scene: under the nominal model (2 cm off) some are swapped, which the views
+    # beyond the rejection threshold reveal; associating again under the first solve recovers them
+    "twins 3 cm apart": ({"twins": [{"scene": s, "distance": 0.03} for s in range(8)]}, {}),
     "bumped object": ({"bumps": [{"scene": 2, "distance": 0.05, "pose": 0}]}, {}),
     "biased camera": ({"camera_bias": [{"scene": 3, "camera": "chest", "bias": 0.02}]}, {}),
     # settle 0: the arm camera reports from the first frame of a hold, where the late joint states still move
@@ -126,8 +128,11 @@ def test_persistent_failure_costs_at_most_ten_percent(bench, case):
         assert dropped(doc)[key] == dropped(clean_doc)[key] + 2
     elif case == "phantom, two cameras":
         assert "view rejected after the solve" in names and "scene 3, chest camera, apple" in names
-    elif case == "twins 3-4 cm apart":
-        assert_no_swap(sim, run)
+    elif case == "twins 3 cm apart":
+        assert_no_swap(run)
+        assert "re-associated under the first solve's calibration" in names
+        _, clean_doc = bench.calibrate(clean_sim)
+        assert doc["data"]["landmarks"] == clean_doc["data"]["landmarks"] + 8  # every twin a landmark
     elif case == "bumped object":
         assert "chest: scene 2, apple moved" in names and "during a still segment (track split at the jump)" in names
     elif case == "biased camera":
@@ -136,19 +141,20 @@ def test_persistent_failure_costs_at_most_ten_percent(bench, case):
         assert any(w["scene"] == 3 for w in doc["residuals"]["worst_views"])
 
 
-def assert_no_swap(sim: Path, run) -> None:
-    """Every landmark of the twin scenes lies on a true object, each on its own (not a merge or a swap)."""
+def assert_no_swap(run) -> None:
+    """Every landmark lies on a true object (within 1 cm under the calibration), each on its own: no
+    merge, no swap."""
     prep = run.prepared
     truth = find_truth(prep.cfg)
     assert truth is not None
     centres = landmark_centres(prep.data, prep.assoc, prep.tree, run.offsets, run.radii)
-    for scene in (1, 4):
-        true = truth.centres(prep.data.scenes[scene])
+    for scene in prep.data.scenes:
+        true = truth.centres(scene)
         assert true is not None
-        mine = [i for i, lm in enumerate(prep.assoc.landmarks) if lm.scene == scene]
+        mine = [i for i, lm in enumerate(prep.assoc.landmarks) if lm.scene == scene.index]
         nearest = [int(np.argmin(np.linalg.norm(true - centres[i], axis=1))) for i in mine]
         error = [float(np.min(np.linalg.norm(true - centres[i], axis=1))) for i in mine]
-        assert len(set(nearest)) == len(nearest) == len(true)
+        assert len(set(nearest)) == len(nearest)
         assert max(error) < 0.01
 
 
