@@ -351,11 +351,17 @@ def load_dataset(cfg: Config, tree: KinematicTree,
                 for g in np.unique(seg):
                     idx_g = idx_s[seg == g]
                     q_g = q_s[seg == g].mean(axis=0)
+                    # a segment of fewer frames than a track needs: the joints were moving (frames at a
+                    # hold's edges the detector did not blank out, or joint states late on the camera)
+                    moving = bool(cam.joints) and len(np.unique(stamps[idx_g])) < cfg.association.min_detections
                     for tr in _split_moved(tracks_in_segment(list(idx_g), stamps, z, track_radius), z, labels,
                                            cfg.association.min_detections, cam.name, first_scene + int(s),
                                            dropped):
                         if len(tr) < cfg.association.min_detections:
-                            dropped[f"{cam.name}: tracks with fewer than {cfg.association.min_detections} "
+                            dropped[f"{cam.name}: detections while the joints moved (still segments shorter "
+                                    f"than {cfg.association.min_detections} frames; joint states late on the "
+                                    "camera?)" if moving else
+                                    f"{cam.name}: tracks with fewer than {cfg.association.min_detections} "
                                     "detections (flicker or false positive)"] += 1
                             continue
                         zt = z[tr]

@@ -139,6 +139,10 @@ def test_persistent_failure_costs_at_most_ten_percent(bench, case):
         rejected = [k for k in dropped(doc) if k.startswith("view rejected") and "scene 3, chest camera" in k]
         assert len(rejected) >= 3  # most of the scene's chest views: down-weighted, then rejected by name
         assert any(w["scene"] == 3 for w in doc["residuals"]["worst_views"])
+    elif case == "joint states 100 ms late":
+        _, clean_doc = bench.calibrate(clean_sim)
+        late = [n for k, n in dropped(doc).items() if "detections while the joints moved" in k]
+        assert late and late[0] > 10 * sum(n for k, n in dropped(clean_doc).items() if "while the joints moved" in k)
 
 
 def assert_no_swap(run) -> None:
