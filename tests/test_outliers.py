@@ -178,3 +178,17 @@ def test_bad_failure_keys_are_named(tmp_path, detector, message):
     with pytest.raises(SimError, match=message.replace("[", r"\[").replace("]", r"\]").replace("(", r"\(")
                        .replace(")", r"\)").replace("?", r"\?")):
         load_scenario(scenario(tmp_path, "bad", detector, {}))
+
+
+def test_the_terminal_names_what_was_rejected(tmp_path, capsys):
+    """Through the CLI: the run's summary lists the split track and the rejected views by scene and camera."""
+    detector = {"bumps": [{"scene": 2}], "camera_bias": [{"scene": 3, "camera": "chest"}]}
+    sim = simulate(tmp_path, "both", detector, {})
+    cfg = bag_config(sim, TRAIN, "train")
+    capsys.readouterr()
+    assert main(["run", str(cfg.source), "--out", str(tmp_path / "out")]) == 0
+    out = " ".join(capsys.readouterr().err.split())  # the summary is on stderr
+    assert "chest: scene 2, apple moved" in out
+    assert "view rejected after the solve" in out and "scene 3, chest camera" in out
+    doc = yaml.safe_load((tmp_path / "out" / "calibration.yaml").read_text())
+    assert any("scene 3, chest camera" in k for k in doc["data"]["dropped"])
