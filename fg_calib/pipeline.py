@@ -97,6 +97,12 @@ def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared],
             if again.landmarks and changed:
                 again.dropped[f"re-associated under the first solve's calibration ({len(changed)} landmark "
                               "changes: views beyond the rejection threshold)"] += 1
+                kept = {v for lm in again.landmarks for v in lm.views}
+                for v in sorted(set(bad) - kept):  # the outlying views that now match nothing
+                    view = prep.data.views[v]
+                    again.dropped[f"view unmatched after the re-association ({bad[v]:.1f} σ > {threshold:.1f} σ "
+                                  f"before): scene {view.scene}, {prep.data.cameras[view.camera].name} camera, "
+                                  f"{view.label}"] += 1
                 prep = replace(prep, assoc=again)
                 problem, result = build_and_solve(prep)
                 continue

@@ -333,8 +333,9 @@ def test_three_cameras_calibrate_jointly(tmp_path):
 
 
 def test_residual_breakdown_names_a_corrupted_view():
-    """One view moved by 15 cm (a detector glitch): the robust kernel down-weights it, calibration.yaml's
-    worst view names it (scene, landmark, camera), the calibration stays good, and the per-camera
+    """One view moved by 15 cm (a detector glitch): beyond the rejection threshold after the first solve,
+    it is left out (re-associated under the solved model, it matches nothing) and calibration.yaml's
+    data.dropped names it (scene, camera, label), the calibration stays good, and the per-camera
     whitened RMS combine to the variance factor."""
     from dataclasses import replace
 
@@ -348,12 +349,12 @@ def test_residual_breakdown_names_a_corrupted_view():
     run = pipeline.calibrate(prep)
     doc = calibration_file.document(run)
     res = doc["residuals"]
-    worst = res["worst_views"][0]
     view = views[bad]
-    assert (worst["scene"], worst["landmark"], worst["camera"]) == (view.scene, lm.index,
-                                                                    prep.data.cameras[view.camera].name)
-    assert worst["whitened_norm"] > 10 and worst["residual"] > 0.05
-    assert res["downweighted"]["count"] >= 1 and res["downweighted"]["count"] <= 0.1 * res["downweighted"]["of"]
+    rejected = [k for k in doc["data"]["dropped"] if k.startswith("view unmatched after the re-association")]
+    assert len(rejected) == 1
+    assert f"scene {view.scene}, {prep.data.cameras[view.camera].name} camera, {view.label}" in rejected[0]
+    assert res["worst_views"][0]["whitened_norm"] < 5
+    assert res["downweighted"]["count"] <= 0.1 * res["downweighted"]["of"]
     assert np.median(run.cross_after) < 0.005  # the kernel kept the glitch from bending the solution
     n = {c: v["observations"] for c, v in res["per_camera"].items()}
     assert sum(n.values()) == len(run.problem.observations) and set(n) == {"chest", "arm"}
