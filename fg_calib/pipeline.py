@@ -126,17 +126,20 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
     ``problem_hook`` may edit the built problem first (e.g. recalibrate's joint prior)."""
     cfg = prep.cfg
     t0 = time.perf_counter()
+    building = [0.0]  # s spent building (the second look may build and solve more than once)
 
     def build_and_solve(prep: Prepared) -> tuple[Problem, SolveResult]:
+        start = time.perf_counter()
         problem = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs, prior_means, initial_locals)
         if problem_hook is not None:
             problem = problem_hook(problem)
+        building[0] += time.perf_counter() - start
         return problem, (solve(problem.graph, problem.initial, cfg.solver, progress) if solver is None
                          else solver(problem))
 
-    t1 = time.perf_counter()
     prep, problem, result = solve_with_second_look(prep, build_and_solve)
     t2 = time.perf_counter()
+    t1 = t0 + building[0]
     post = analysis.posterior(problem, result.values)
     obs = analysis.observability(problem, result.values, post, prep.tree)
     t3 = time.perf_counter()
