@@ -9,11 +9,20 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
+from dataclasses import replace
 
 import numpy as np
 
 from fg_calib import analysis
-from fg_calib.association import associate, cross_camera_distances
+from fg_calib.association import (
+    REJECT_MAX_FRACTION,
+    REJECT_ROUNDS,
+    associate,
+    cross_camera_distances,
+    outlying_views,
+    reject_threshold,
+    without_views,
+)
 from fg_calib.config import Config
 from fg_calib.graph import ParamSpec, Problem, Values, build_problem, parameter_specs
 from fg_calib.observations import DataError, load_dataset
@@ -82,6 +91,50 @@ def check_redundancy(problem: Problem) -> None:
                     "seen by both cameras")
 
 
+def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared], tuple[Problem, SolveResult]],
+                           ) -> tuple[Prepared, Problem, SolveResult]:
+    """Solve; if some views lie beyond association.REJECT_SIGMA (what the robust kernel only bounds: a
+    swapped or wrong match, a biased camera in one scene), associate once more under the solved model
+    (which recovers swaps of close objects) and solve again, then reject the remaining outlying views by
+    name (one per landmark a round) and solve again. Data without such views is solved once."""
+    cfg = prep.cfg
+    problem, result = build_and_solve(prep)
+    first, rejected, reassociated = len(problem.observations), 0, False
+    for _round in range(REJECT_ROUNDS):
+        white = np.linalg.norm(analysis.data_residuals(problem, result.values), axis=1)
+        threshold = reject_threshold(white)
+        bad = outlying_views(problem.observations, white, threshold)
+        if not bad:
+            break
+        if not reassociated:
+            reassociated = True
+            solved = prep.tree.with_offsets(offsets_from(result.values, prep.specs))
+            again = associate(prep.data, solved, cfg.objects.surface_offset, cfg.objects.classes,
+                              cfg.association.gate, cfg.association.labels)
+            changed = {lm.views for lm in again.landmarks} ^ {lm.views for lm in prep.assoc.landmarks}
+            if again.landmarks and changed:
+                again.dropped[f"re-associated under the first solve's calibration ({len(changed)} landmark "
+                              "changes: views beyond the rejection threshold)"] += 1
+                kept = {v for lm in again.landmarks for v in lm.views}
+                for v in sorted(set(bad) - kept):  # the outlying views that now match nothing
+                    view = prep.data.views[v]
+                    again.dropped[f"view unmatched after the re-association ({bad[v]:.1f} σ > {threshold:.1f} σ "
+                                  f"before): scene {view.scene}, {prep.data.cameras[view.camera].name} camera, "
+                                  f"{view.label}"] += 1
+                prep = replace(prep, assoc=again)
+                problem, result = build_and_solve(prep)
+                continue
+        rejected += len(bad)
+        if rejected > REJECT_MAX_FRACTION * first:
+            break
+        assoc = without_views(prep.data, prep.assoc, bad, threshold)
+        if not assoc.landmarks:
+            break
+        prep = replace(prep, assoc=assoc)
+        problem, result = build_and_solve(prep)
+    return prep, problem, result
+
+
 def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = None,
               initial_locals: Mapping[str, np.ndarray] | None = None,
               progress: Callable[[int, float], None] | None = None,
@@ -94,15 +147,22 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
     is False (a subset solved only to compare with others, as the spread experiment's single scenes)."""
     cfg = prep.cfg
     t0 = time.perf_counter()
-    problem = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs, prior_means, initial_locals)
-    if problem_hook is not None:
-        problem = problem_hook(problem)
-    if redundancy:
-        check_redundancy(problem)
-    graph = problem.graph
-    t1 = time.perf_counter()
-    result = solve(graph, problem.initial, cfg.solver, progress) if solver is None else solver(problem)
+    building = [0.0]  # s spent building (the second look may build and solve more than once)
+
+    def build_and_solve(prep: Prepared) -> tuple[Problem, SolveResult]:
+        start = time.perf_counter()
+        problem = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs, prior_means, initial_locals)
+        if problem_hook is not None:
+            problem = problem_hook(problem)
+        if redundancy:
+            check_redundancy(problem)
+        building[0] += time.perf_counter() - start
+        return problem, (solve(problem.graph, problem.initial, cfg.solver, progress) if solver is None
+                         else solver(problem))
+
+    prep, problem, result = solve_with_second_look(prep, build_and_solve)
     t2 = time.perf_counter()
+    t1 = t0 + building[0]
     post = analysis.posterior(problem, result.values)
     obs = analysis.observability(problem, result.values, post, prep.tree)
     t3 = time.perf_counter()
