@@ -19,7 +19,7 @@ import yaml
 
 from fg_calib import __version__, analysis, export, se3
 from fg_calib.config import Config
-from fg_calib.results import HeldParameters, RunResult
+from fg_calib.results import HeldParameters, RunResult, SelfCheck
 
 NAME = "calibration.yaml"
 HEADER = f"# fg_calib {__version__} calibration result (fields: docs/outputs.md)\n"
@@ -128,6 +128,17 @@ def residual_breakdown(run: RunResult) -> dict[str, Any]:
     return out
 
 
+def self_check_block(check: SelfCheck) -> dict[str, Any]:
+    """``self_check:`` (docs/outputs.md): the held-out figures against in-sample and nominal, per scene."""
+    return {"method": check.method, "folds": check.folds,
+            **{k: vars(getattr(check, k)) for k in ("held_out", "in_sample", "nominal")},
+            "generalises": check.generalises, "reading": check.reading,
+            "outlier_scenes": list(check.outlier_scenes), "scenes": [vars(s) for s in check.scenes],
+            "time_s": check.time_s,
+            "units": "m (per landmark cross-camera distance; held_out: each scene's landmarks under the calibration "
+                     "of the other folds)"}
+
+
 def input_hashes(cfg: Config) -> dict[str, Any]:
     out: dict[str, Any] = {}
     if cfg.source is not None:
@@ -195,6 +206,8 @@ def document(run: RunResult) -> dict[str, Any]:
         "timings_s": run.timings,
         "inputs": input_hashes(cfg),
     })
+    if run.self_check is not None:
+        doc["self_check"] = self_check_block(run.self_check)
     if rec is not None:
         doc.update({"mode": rec.mode, "freed": list(rec.freed)})
         if hold is not None:

@@ -39,6 +39,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         solver = incremental.isam2_solver(prep.data)
     with console.solving(not args.quiet, "isam2" if args.incremental else cfg.solver.method) as on_iteration:
         run = pipeline.calibrate(prep, progress=on_iteration, solver=solver)
+    if not args.no_check:
+        from fg_calib import selfcheck
+
+        run.self_check = selfcheck.check(run)
     doc = result_folder.write_result(run, out_dir, report=not args.no_report)
     console.print_summary(doc, out_dir, args.quiet)
     return EXIT_OK
@@ -151,6 +155,9 @@ def _add_run(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--no-report", action="store_true", help="skip report.html and the plots")
     p.add_argument("--incremental", action="store_true",
                    help="solve with gtsam.ISAM2, adding the scenes one by one (same answer as the batch solve)")
+    p.add_argument("--no-check", action="store_true",
+                   help="skip the held-out self-check (with 3 or more scenes, each of up to 5 folds of scenes is "
+                        "calibrated on the others and predicts the left-out ones: up to 5 more solves)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_run)
 

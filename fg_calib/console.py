@@ -81,6 +81,7 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
     cc = doc["cross_camera"]
     con.print(f"cross-camera distance median {cc['before']['median'] * 1000:.1f} mm -> "
               f"{cc['after']['median'] * 1000:.1f} mm; variance factor {doc['residuals']['variance_factor']:.2f}")
+    print_self_check(doc, con)
     print_residuals(doc, con)
     if doc["unobservable"]:
         con.print("warning: the data cannot determine these directions (the prior decides them):", style="bold yellow")
@@ -187,7 +188,25 @@ def print_result(doc, con) -> None:
     if cc:
         con.print(f"cross-camera distance median {cc['before']['median'] * 1000:.1f} mm -> "
                   f"{cc['after']['median'] * 1000:.1f} mm")
+    print_self_check(doc, con)
     print_residuals(doc, con)
+
+
+def print_self_check(doc, con) -> None:
+    """The held-out self-check's figures, its reading and the scenes it names (when the run has one)."""
+    sc = doc.get("self_check")
+    if not sc:
+        return
+    method = f"{sc['folds']}-fold" if sc["method"] == "k-fold" else sc["method"]
+    con.print(f"self-check ({method} over {len(sc['scenes'])} scenes), median / p90: "
+              + "; ".join(f"{name} {sc[k]['median'] * 1000:.1f} / {sc[k]['p90'] * 1000:.1f} mm" for k, name in
+                          (("held_out", "held-out"), ("in_sample", "in-sample"), ("nominal", "nominal"))))
+    con.print(f"  {sc['reading']}", style=None if sc["generalises"] else "bold yellow")
+    for s in sc["scenes"]:
+        if s["scene"] in sc["outlier_scenes"]:
+            con.print(f"  scene {s['scene']} ({s['bag']}, {s['landmarks']} landmarks): held-out "
+                      f"{s['held_out_median'] * 1000:.1f} mm, in-sample {s['in_sample_median'] * 1000:.1f} mm, "
+                      f"nominal {s['nominal_median'] * 1000:.1f} mm")
 
 
 def print_residuals(doc, con) -> None:

@@ -1,4 +1,4 @@
-"""What the stages hand on: the prepared data of a run, and a solved and analysed run.
+"""What the stages hand on: the prepared data of a run, a solved and analysed run, and its self-check.
 
 Kept apart from pipeline.py so that the export stage (calibration_file.py, report.py) can read a run
 without importing the pipeline that makes it.
@@ -57,6 +57,50 @@ class Recalibration:
     hold: HeldParameters | None = None  # hold mode only
 
 
+@dataclass(frozen=True)
+class Figure:
+    """Median and 90th percentile of per-landmark cross-camera distances (m)."""
+
+    median: float
+    p90: float
+
+    @classmethod
+    def of(cls, x: np.ndarray) -> Figure:
+        if len(x) == 0:
+            return cls(float("nan"), float("nan"))
+        return cls(float(np.median(x)), float(np.percentile(x, 90)))
+
+
+@dataclass(frozen=True)
+class SceneCheck:
+    scene: int  # the scene's index (as in cross_camera.per_scene)
+    bag: str
+    landmarks: int
+    held_out_median: float  # m
+    in_sample_median: float
+    nominal_median: float
+
+
+@dataclass(frozen=True)
+class SelfCheck:
+    """The held-out self-check of a run (selfcheck.py; docs/model.md, "Held-out self-check")."""
+
+    method: Literal["k-fold", "leave-one-scene-out"]
+    folds: int
+    held_out: Figure  # every landmark under the fold that left its scene out
+    in_sample: Figure  # the full solution on its own data
+    nominal: Figure  # the nominal URDF
+    generalises: bool
+    reading: str  # one plain sentence
+    outlier_scenes: tuple[int, ...]  # scene indices
+    scenes: tuple[SceneCheck, ...]
+    held_out_distances: np.ndarray  # per landmark (assoc order), m: each under the fold that left it out
+    # candidates after the first: (scene index, held-out median with the scenes named before it left out too)
+    rechecked: tuple[tuple[int, float], ...]
+    fold_iterations: tuple[int, ...]
+    time_s: float
+
+
 @dataclass
 class RunResult:
     prepared: Prepared
@@ -72,3 +116,4 @@ class RunResult:
     residual_after: np.ndarray
     timings: dict[str, float]
     recalibration: Recalibration | None = None  # set by recalibrate (None: a plain run)
+    self_check: SelfCheck | None = None  # set by ``fgcalib run`` (None: skipped, or too few scenes)

@@ -25,7 +25,8 @@ PACKAGE = ROOT / "fg_calib"
 ORDER: list[tuple[str, ...]] = [
     ("errors",), ("se3",), ("schema",), ("config",), ("robot",), ("bags",), ("observations",), ("association",),
     ("graph",), ("solve",), ("analysis",), ("results",), ("export",), ("calibration_file",), ("report",),
-    ("result_folder",), ("pipeline",), ("inspect",), ("recalibrate",), ("incremental",), ("baseline",), ("sim",),
+    ("result_folder",), ("pipeline",), ("selfcheck",), ("inspect",), ("recalibrate",), ("incremental",),
+    ("baseline",), ("sim",),
     ("experiment",), ("console",), ("cli",),
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {
