@@ -95,7 +95,8 @@ def test_names_the_corrupted_scene(demo, scene, camera):
 
 def test_held_out_matches_truth_on_separate_scenes(clean):
     """The self-check's held-out median (on the calibration scenes) against the calibration's median
-    cross-camera distance on as many other scenes simulated with the same truth."""
+    cross-camera distance on as many other scenes simulated with the same truth. Deterministic (seeded);
+    over other seeds the ratio scattered 0.88-1.16 with the scene sets (docs/model.md, "Held-out self-check")."""
     bags = bag_names(clean)
     run, check = checked(pipeline.prepare(config.load(with_bags(clean, bags[:SCENES], "calibrate"))))
     held = pipeline.prepare(config.load(with_bags(clean, bags[SCENES:], "separate")))
