@@ -4,8 +4,8 @@
 
 Each run is a fresh ``python -m fg_calib.cli run configs/demo.yaml --no-report --quiet`` process (import,
 read, solve, covariance, write); the fastest of ``--repeat`` is printed, with the self-check's own time
-and the fold solves' LM iterations from calibration.yaml (self_check.time_s; the full solve's iterations
-for comparison). Nothing is asserted.
+(calibration.yaml's timings_s.self_check) and the full solve's time and LM iterations for comparison.
+Nothing is asserted.
 """
 
 from __future__ import annotations
@@ -50,8 +50,8 @@ def main() -> None:
     t_on, doc = best["with the self-check"]
     t_off, _ = best["--no-check"]
     sc = doc["self_check"]
-    print(f"  self-check: {sc['method']}, {sc['folds']} fold solves, {sc['time_s']:.2f} s inside the run; "
-          f"end to end +{t_on - t_off:.2f} s ({t_on / t_off:.2f}x)")
+    print(f"  self-check: {sc['method']}, {sc['folds']} fold solves, {doc['timings_s']['self_check']:.2f} s inside "
+          f"the run; end to end +{t_on - t_off:.2f} s ({t_on / t_off:.2f}x)")
     print(f"  reading: {sc['reading']}")
 
 

@@ -134,7 +134,6 @@ def self_check_block(check: SelfCheck) -> dict[str, Any]:
             **{k: vars(getattr(check, k)) for k in ("held_out", "in_sample", "nominal")},
             "generalises": check.generalises, "reading": check.reading,
             "outlier_scenes": list(check.outlier_scenes), "scenes": [vars(s) for s in check.scenes],
-            "time_s": check.time_s,
             "units": "m (per landmark cross-camera distance; held_out: each scene's landmarks under the calibration "
                      "of the other folds)"}
 
@@ -208,6 +207,7 @@ def document(run: RunResult) -> dict[str, Any]:
     })
     if run.self_check is not None:
         doc["self_check"] = self_check_block(run.self_check)
+        doc["timings_s"] = {**run.timings, "self_check": run.self_check.time_s}  # times stay in one place
     if rec is not None:
         doc.update({"mode": rec.mode, "freed": list(rec.freed)})
         if hold is not None:
