@@ -95,16 +95,15 @@ class Folds:
                                       offsets_from(result.values, prep.specs), radii)
 
 
-def check(run: RunResult, folds: int | None = None) -> SelfCheck | None:
-    """The self-check of a solved run; None with fewer than MIN_SCENES scenes with landmarks.
-    ``folds`` overrides k (capped at the number of scenes)."""
+def check(run: RunResult) -> SelfCheck | None:
+    """The self-check of a solved run; None with fewer than MIN_SCENES scenes with landmarks."""
     start = time.perf_counter()
     prep = run.prepared
     lms = prep.assoc.landmarks
     scenes = sorted({lm.scene for lm in lms})
     if len(scenes) < MIN_SCENES:
         return None
-    k = min(folds or MAX_FOLDS, len(scenes))
+    k = min(MAX_FOLDS, len(scenes))
     fold = fold_of_scenes(scenes, k)
     solver = Folds(run)
     held = np.full(len(lms), np.nan)
