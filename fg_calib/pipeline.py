@@ -160,6 +160,7 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
         return problem, (solve(problem.graph, problem.initial, cfg.solver, progress) if solver is None
                          else solver(problem))
 
+    recorded = prep.assoc
     prep, problem, result = solve_with_second_look(prep, build_and_solve)
     t2 = time.perf_counter()
     t1 = t0 + building[0]
@@ -176,4 +177,4 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
         cross_camera_distances(prep.data, prep.assoc, prep.tree, before_offsets, before_radii),
         cross_camera_distances(prep.data, prep.assoc, prep.tree, offsets, radii),
         analysis.residual_norms(problem, problem.initial), analysis.residual_norms(problem, result.values),
-        timings)
+        timings, recorded=None if prep.assoc is recorded else recorded)

@@ -117,3 +117,6 @@ class RunResult:
     timings: dict[str, float]
     recalibration: Recalibration | None = None  # set by recalibrate (None: a plain run)
     self_check: SelfCheck | None = None  # set by ``fgcalib run`` (None: skipped, or too few scenes)
+    # the association as first made, when the second look (pipeline.solve_with_second_look) changed it:
+    # the self-check predicts the scenes as recorded, so a scene whose views were rejected still shows
+    recorded: Association | None = None

@@ -7,6 +7,10 @@ fold: leave-one-scene-out). Each fold is calibrated on the other scenes (the sam
 from the full solution; just the solve, no covariance), then predicts its own scenes: each camera's
 estimate of each left-out object under the fold's calibration, and the distance between the cameras'
 estimates (association.cross_camera_distances, the in-sample metric). Every landmark is predicted once.
+The folds train on the landmarks the run kept, and predict the scenes *as recorded*
+(``RunResult.recorded``): views the run's second look rejected (a camera biased in one scene, a wrong
+match) are left out of every calibration but still count in the scene's held-out figure, so such a
+scene is named here as well as in the rejected-views list.
 
 After the pipeline in the stage order: it re-runs the pipeline's build and solve stages.
 """
@@ -16,10 +20,11 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections import Counter
+from collections.abc import Sequence
 
 import numpy as np
 
-from fg_calib.association import Association, cross_camera_distances
+from fg_calib.association import Association, Landmark, class_radius, cross_camera_distances
 from fg_calib.graph import build_problem
 from fg_calib.pipeline import offsets_from, radii_from
 from fg_calib.results import Figure, RunResult, SceneCheck, SelfCheck
@@ -80,26 +85,49 @@ class Folds:
         self.landmarks = [dataclasses.replace(lm, initial=p) for lm, p in zip(prep.assoc.landmarks, positions)]
         self.iterations: list[int] = []
 
-    def predict(self, left_out: set[int], test: list[int]) -> np.ndarray:
+    def predict(self, left_out: set[int], test: Sequence[Landmark]) -> np.ndarray:
         """Calibrate without the scenes ``left_out``; the cross-camera distances of the landmarks
-        ``test`` (indices into the association) under that calibration (m)."""
+        ``test`` (of those scenes, as recorded) under that calibration (m)."""
         run, prep = self.run, self.run.prepared
         train = Association([lm for lm in self.landmarks if lm.scene not in left_out], Counter())
         problem = build_problem(prep.cfg, prep.tree, prep.data, train, prep.specs, initial_locals=self.warm_params)
         result = solve(problem.graph, problem.initial, prep.cfg.solver)
         self.iterations.append(result.iterations)
         # a class seen only in the left-out scenes keeps the full solution's radius
-        radii = {**run.radii, **radii_from(problem, result.values)}
-        lms = [prep.assoc.landmarks[i] for i in test]
-        return cross_camera_distances(prep.data, Association(lms, Counter()), prep.tree,
+        radii = {**recorded_radii(run), **radii_from(problem, result.values)}
+        return cross_camera_distances(prep.data, Association(list(test), Counter()), prep.tree,
                                       offsets_from(result.values, prep.specs), radii)
+
+
+def recorded_radii(run: RunResult) -> dict[str, float]:
+    """The solved surface offset of every class, and the configured one of a class the second look left
+    with no landmark (its views were all rejected)."""
+    objects = run.prepared.cfg.objects
+    labels = {lm.label for lm in (run.recorded or run.prepared.assoc).landmarks}
+    return {**{lab: class_radius(lab, objects.surface_offset, objects.classes) for lab in labels}, **run.radii}
+
+
+def recorded_distances(run: RunResult) -> tuple[np.ndarray, np.ndarray]:
+    """Per landmark of the scenes as recorded (:attr:`RunResult.recorded`), the cross-camera distance
+    under the calibration and under the nominal model (m): the run's own when nothing was rejected."""
+    if run.recorded is None:
+        return run.cross_after, run.cross_before
+    prep = run.prepared
+    radii = recorded_radii(run)
+    before = {**radii, **radii_from(run.problem, run.problem.initial)}
+    return (cross_camera_distances(prep.data, run.recorded, prep.tree, run.offsets, radii),
+            cross_camera_distances(prep.data, run.recorded, prep.tree, offsets_from(run.problem.initial, prep.specs),
+                                   before))
 
 
 def check(run: RunResult) -> SelfCheck | None:
     """The self-check of a solved run; None with fewer than MIN_SCENES scenes with landmarks."""
     start = time.perf_counter()
     prep = run.prepared
-    lms = prep.assoc.landmarks
+    # train on the run's landmarks (what the second look kept), predict the scenes as recorded: a
+    # scene whose views the run rejected is still compared with the others
+    lms = (run.recorded or prep.assoc).landmarks
+    after, before = recorded_distances(run)
     scenes = sorted({lm.scene for lm in lms})
     if len(scenes) < MIN_SCENES:
         return None
@@ -109,7 +137,7 @@ def check(run: RunResult) -> SelfCheck | None:
     held = np.full(len(lms), np.nan)
     for f in range(k):
         test = [i for i, lm in enumerate(lms) if fold[lm.scene] == f]
-        held[test] = solver.predict({s for s in scenes if fold[s] == f}, test)
+        held[test] = solver.predict({s for s in scenes if fold[s] == f}, [lms[i] for i in test])
     of_scene = {s: [i for i, lm in enumerate(lms) if lm.scene == s] for s in scenes}
     medians = {s: float(np.median(held[of_scene[s]])) for s in scenes}
     # A bad scene also spoils the folds it trains: a scene that is the only other one covering the same
@@ -119,20 +147,20 @@ def check(run: RunResult) -> SelfCheck | None:
     rechecked: list[tuple[int, float]] = []
     for s in sorted((s for s in scenes if outlying(medians, s, medians[s])), key=lambda s: -medians[s]):
         again = medians[s] if not named else float(np.median(
-            solver.predict({t for t in scenes if fold[t] == fold[s]} | set(named), of_scene[s])))
+            solver.predict({t for t in scenes if fold[t] == fold[s]} | set(named), [lms[i] for i in of_scene[s]])))
         if named:
             rechecked.append((prep.data.scenes[s].index, again))
         if outlying(medians, s, again):
             named.append(s)
-    held_fig, in_fig = Figure.of(held), Figure.of(run.cross_after)
+    held_fig, in_fig = Figure.of(held), Figure.of(after)
     ratio_ok = held_fig.median <= GENERALISES_RATIO * in_fig.median
     index = {s: prep.data.scenes[s].index for s in scenes}
     per_scene = tuple(SceneCheck(index[s], prep.data.scenes[s].bag.name, len(of_scene[s]), medians[s],
-                                 float(np.median(run.cross_after[of_scene[s]])),
-                                 float(np.median(run.cross_before[of_scene[s]]))) for s in scenes)
+                                 float(np.median(after[of_scene[s]])),
+                                 float(np.median(before[of_scene[s]]))) for s in scenes)
     outlier = tuple(index[s] for s in sorted(named))
     by_index = {index[s]: medians[s] for s in scenes}
     return SelfCheck("leave-one-scene-out" if k == len(scenes) else "k-fold", k, held_fig, in_fig,
-                     Figure.of(run.cross_before), bool(ratio_ok and not outlier),
+                     Figure.of(before), bool(ratio_ok and not outlier),
                      reading(held_fig, in_fig, ratio_ok, outlier, by_index), outlier, per_scene, held,
                      tuple(rechecked), tuple(solver.iterations), time.perf_counter() - start)
