@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from fg_calib import __version__, analysis, export, se3
+from fg_calib import __version__, analysis, export, se3, verdict
 from fg_calib.config import Config
 from fg_calib.results import HeldParameters, RunResult
 
@@ -200,7 +200,9 @@ def document(run: RunResult) -> dict[str, Any]:
         if hold is not None:
             doc["held"] = list(hold.held)
         doc["parent"] = rec.parent
-    return doc
+    # built last, from the finished document; written first (after the version): what a person reads first
+    head = {"fg_calib_version": doc.pop("fg_calib_version"), "verdict": verdict.verdict(doc).as_dict()}
+    return {**head, **doc}
 
 
 def write(folder: Path, doc: dict[str, Any]) -> None:

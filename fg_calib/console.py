@@ -10,7 +10,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from fg_calib import calibration_file
+from fg_calib import calibration_file, verdict
 
 
 def terminal():
@@ -58,6 +58,7 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
     from rich.table import Table
 
     con = terminal()
+    print_verdict(doc, con)
     d = doc["data"]
     con.print(f"read {d['bags']} bag(s): {d['scenes']} scenes, detections "
               + ", ".join(f"{k} {v}" for k, v in d["detections"].items())
@@ -88,6 +89,16 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
             con.print(f"  {u['direction']}  ({u['note']})")
             con.print(f"    -> {u['suggestion']}")
     con.print(f"wrote {out_dir}/calibration.yaml, calibrated.urdf, objects.csv, report.html")
+
+
+def print_verdict(doc: dict[str, Any], con) -> None:
+    """The verdict, read first: built from the document itself, so that an older calibration.yaml (no
+    ``verdict`` block) gets one too."""
+    v = verdict.verdict(doc)
+    con.print(("verdict: " if v.ok else "verdict (needs attention): ") + v.headline,
+              style="bold green" if v.ok else "bold yellow")
+    for line in v.details:
+        con.print(f"  - {line}")
 
 
 def print_inspection(ins, con, topics: list[str]) -> None:
@@ -166,6 +177,7 @@ def print_observability(obs, con) -> None:
 def print_result(doc, con) -> None:
     from rich.table import Table
 
+    print_verdict(doc, con)
     t = Table(title=f"calibration of {doc['robot']['name']} (estimate ± 1σ; m, rad)")
     for col in ("parameter", "axis", "estimate", "sigma", "prior sigma"):
         t.add_column(col, justify="right" if col != "parameter" else "left")

@@ -1,17 +1,39 @@
-"""report.html and its PNG plots (matplotlib, headless): the thesis's figures and ours."""
+"""report.html and its PNG plots (matplotlib, headless): the thesis's figures and ours.
+
+Read at a glance (docs/outputs.md, "report.html"): the verdict first, then the figures with captions,
+then the tables. One palette for every figure (BEFORE, AFTER, HELD_OUT), so that a colour means the same
+thing everywhere. The page is one self-contained file (the PNGs embedded as data URIs) that can be
+mailed; the PNGs are written beside it too.
+"""
 
 from __future__ import annotations
 
+import base64
 import html
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from fg_calib import calibration_file
+from fg_calib import calibration_file, verdict
 
 if TYPE_CHECKING:
     from fg_calib.results import RunResult
+
+
+@dataclass(frozen=True)
+class Series:
+    label: str
+    colour: str
+
+
+# Okabe-Ito colours (told apart with the common colour-vision deficiencies)
+BEFORE = Series("nominal URDF", "#E69F00")
+AFTER = Series("calibrated (in-sample)", "#0072B2")
+HELD_OUT = Series("calibrated, scene held out", "#009E73")
+UNOBSERVABLE = "0.6"  # grey: the prior, not the data, decides it
 
 
 def pyplot() -> Any:
@@ -24,24 +46,68 @@ def pyplot() -> Any:
     return plt
 
 
-def _boxplots(run: RunResult, path: Path, by: str) -> None:
+def held_out_by_scene(doc: dict[str, Any]) -> dict[int, np.ndarray | tuple[float, float | None]]:
+    """self_check.scenes' held-out cross-camera distances (m) per scene index: the distances when the
+    entry lists them, else its (median, p90). Empty without a self-check (older results, --no-check)."""
+    sc = doc.get("self_check")
+    out: dict[int, np.ndarray | tuple[float, float | None]] = {}
+    for e in (sc.get("scenes") or []) if isinstance(sc, dict) else []:
+        ho = e.get("held_out") if isinstance(e, dict) else None
+        if not isinstance(e, dict) or not isinstance(e.get("scene"), int) or ho is None:
+            continue
+        if isinstance(ho, list) and ho:
+            out[e["scene"]] = np.asarray(ho, dtype=np.float64)
+        elif isinstance(ho, dict) and isinstance(ho.get("median"), (int, float)):
+            p90 = ho.get("p90")
+            out[e["scene"]] = (float(ho["median"]), float(p90) if isinstance(p90, (int, float)) else None)
+        elif isinstance(ho, (int, float)) and not isinstance(ho, bool):
+            out[e["scene"]] = (float(ho), None)
+    return out
+
+
+def _legend(ax: Any, series: list[Series], **kw: Any) -> None:
+    from matplotlib.patches import Patch
+
+    ax.legend(handles=[Patch(facecolor=s.colour, label=s.label) for s in series], fontsize=8, **kw)
+
+
+def _boxplots(run: RunResult, doc: dict[str, Any], path: Path, by: str) -> None:
+    """Per scene (or group): nominal / calibrated in-sample / held out (per scene, with a self-check)."""
     plt = pyplot()
     prep = run.prepared
     groups: dict[str, list[int]] = {}
+    index: dict[str, int] = {}
     for i, lm in enumerate(prep.assoc.landmarks):
         scene = prep.data.scenes[lm.scene]
         key = f"s{scene.index}" if by == "scene" else (scene.group or "all")
         groups.setdefault(key, []).append(i)
+        index[key] = scene.index
     names = sorted(groups, key=lambda k: (len(k), k))
-    fig, ax = plt.subplots(figsize=(max(5, 0.6 * len(names) + 2), 3.5))
+    held = held_out_by_scene(doc) if by == "scene" else {}
+    series = [BEFORE, AFTER] + ([HELD_OUT] if held else [])
+    width = 0.8 / len(series)
+    fig, ax = plt.subplots(figsize=(max(5, 0.25 * len(series) * len(names) + 2.5), 3.5))
     pos = np.arange(len(names))
-    b = [run.cross_before[groups[n]] * 1000 for n in names]
-    a = [run.cross_after[groups[n]] * 1000 for n in names]
-    ax.boxplot(b, positions=pos - 0.18, widths=0.3, patch_artist=True, boxprops={"facecolor": "#f4a582"})
-    ax.boxplot(a, positions=pos + 0.18, widths=0.3, patch_artist=True, boxprops={"facecolor": "#92c5de"})
+    at = [pos + (k - (len(series) - 1) / 2) * width for k in range(len(series))]
+    for k, (s, data) in enumerate(((BEFORE, run.cross_before), (AFTER, run.cross_after))):
+        ax.boxplot([data[groups[n]] * 1000 for n in names], positions=at[k], widths=0.85 * width,
+                   patch_artist=True, boxprops={"facecolor": s.colour}, medianprops={"color": "black"})
+    if held:
+        boxes = [(p, v) for p, n in zip(at[2], names) if isinstance(v := held.get(index[n]), np.ndarray)]
+        if boxes:
+            ax.boxplot([v * 1000 for _, v in boxes], positions=[p for p, _ in boxes], widths=0.85 * width,
+                       patch_artist=True, boxprops={"facecolor": HELD_OUT.colour}, medianprops={"color": "black"})
+        for p, n in zip(at[2], names):  # a scene summarised by its median (and p90): a marker, a line up
+            if isinstance(v := held.get(index[n]), tuple):
+                median, p90 = v
+                if p90 is not None:
+                    ax.plot([p, p], [median * 1000, p90 * 1000], color=HELD_OUT.colour, lw=2)
+                ax.plot(p, median * 1000, "D", color=HELD_OUT.colour, markeredgecolor="black")
     ax.set_xticks(pos, names)
+    ax.set_xlim(-0.6, len(names) - 0.4)
     ax.set_ylabel("cross-camera distance (mm)")
-    ax.set_title(f"before (orange) / after (blue) calibration, per {by}")
+    ax.set_title(f"cross-camera distance per {by}")
+    _legend(ax, series, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -66,12 +132,12 @@ def _estimates(doc: dict[str, Any], path: Path) -> None:
         lim = 1.3 * float(max(np.max(span, initial=0.0), 1e-6))
         lo, hi = np.minimum(err, est + lim), np.minimum(err, lim - est)  # bars stop at the plot's edges
         y = np.arange(len(rs))
-        for mask, colour in ((~weak, "C0"), (weak, "0.6")):
+        for mask, colour in ((~weak, AFTER.colour), (weak, UNOBSERVABLE)):
             if mask.any():
                 ax.errorbar(est[mask], y[mask], xerr=[lo[mask], hi[mask]], fmt="o", capsize=3, color=colour)
         cut = err > np.minimum(lo, hi) + 1e-12
-        ax.plot(np.full(int(cut.sum()), lim), y[cut], ">", color="0.6", clip_on=False)
-        ax.plot(np.full(int(cut.sum()), -lim), y[cut], "<", color="0.6", clip_on=False)
+        ax.plot(np.full(int(cut.sum()), lim), y[cut], ">", color=UNOBSERVABLE, clip_on=False)
+        ax.plot(np.full(int(cut.sum()), -lim), y[cut], "<", color=UNOBSERVABLE, clip_on=False)
         ax.axvline(0, color="grey", lw=0.5)
         ax.set_xlim(-lim, lim)
         ax.set_yticks(y, [r["name"] + (" *" if r["unobservable"] else "") for r in rs], fontsize=7)
@@ -95,7 +161,8 @@ def correlation_matrix(doc: dict[str, Any]) -> tuple[list[str], np.ndarray]:
 def plot_correlation(names: list[str], c: np.ndarray, path: Path) -> None:
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(0.3 * len(names) + 2.5, 0.3 * len(names) + 2))
-    im = ax.imshow(c, vmin=-1, vmax=1, cmap="RdBu_r")
+    # red / grey, not blue / orange: those are the palette's calibrated / nominal
+    im = ax.imshow(c, vmin=-1, vmax=1, cmap="RdGy_r")
     ax.set_xticks(range(len(names)), names, rotation=90, fontsize=6)
     ax.set_yticks(range(len(names)), names, fontsize=6)
     fig.colorbar(im, ax=ax, shrink=0.8)
@@ -109,13 +176,19 @@ def _residuals(run: RunResult, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(5, 3))
     hi = max(float(np.percentile(run.residual_before, 99)) * 1000, 1e-3)
     bins = np.linspace(0, hi, 40)
-    ax.hist(run.residual_before * 1000, bins=bins, alpha=0.6, label="before")
-    ax.hist(run.residual_after * 1000, bins=bins, alpha=0.6, label="after")
+    for s, r in ((BEFORE, run.residual_before), (AFTER, run.residual_after)):
+        # a light fill where they overlap, the outline in the palette's own colour
+        ax.hist(r * 1000, bins=bins, histtype="stepfilled", alpha=0.3, color=s.colour)
+        ax.hist(r * 1000, bins=bins, histtype="step", lw=1.6, color=s.colour, label=s.label)
     ax.set_xlabel("observation residual (mm)")
-    ax.legend()
+    ax.set_ylabel("observations")
+    ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+CAMERA_MARKERS = ("^", "s", "D", "v", "P", "X")
 
 
 def _scene3d(run: RunResult, path: Path) -> None:
@@ -124,8 +197,10 @@ def _scene3d(run: RunResult, path: Path) -> None:
     fig = plt.figure(figsize=(5, 5))
     ax = fig.add_subplot(projection="3d")
     pts = run.problem.landmark_positions(run.solution.values)
-    ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=8, c="tab:red", label="landmarks")
+    # all of it the calibrated model (AFTER's colour); cameras told apart by their marker
+    ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=8, c="0.25", label="landmarks")
     for c, cam in enumerate(prep.data.cameras):
+        marker = CAMERA_MARKERS[c % len(CAMERA_MARKERS)]
         views = [v for v in prep.data.views if v.camera == c]
         seen = set()
         for v in views:
@@ -135,12 +210,13 @@ def _scene3d(run: RunResult, path: Path) -> None:
             seen.add(key)
             q = dict(zip(cam.joints, v.q))
             t = prep.tree.fk(cam.frame, q, run.offsets)
-            ax.scatter(*t[:3, 3], s=20, marker="^", c=f"C{c}")
+            ax.scatter(*t[:3, 3], s=20, marker=marker, c=AFTER.colour,
+                       label=f"{cam.name} camera" if len(seen) == 1 else None)
             # the kinematic chain to the camera: one polyline through every joint frame
             chain = np.array([[0.0, 0.0, 0.0]] + [prep.tree.fk(j.child, q, run.offsets)[:3, 3]
                                                   for j in prep.tree.chain(cam.frame)])
             ax.plot(chain[:, 0], chain[:, 1], chain[:, 2], c="grey", lw=0.6, alpha=0.6)
-            ax.plot(*np.stack([t[:3, 3], t[:3, 3] + 0.1 * t[:3, 0]]).T, c=f"C{c}", lw=1)
+            ax.plot(*np.stack([t[:3, 3], t[:3, 3] + 0.1 * t[:3, 0]]).T, c=AFTER.colour, lw=1)
     ax.scatter(0, 0, 0, c="k", s=30, label=prep.tree.base_frame)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -151,17 +227,95 @@ def _scene3d(run: RunResult, path: Path) -> None:
     plt.close(fig)
 
 
+@dataclass(frozen=True)
+class Figure:
+    name: str  # the PNG beside report.html
+    caption: str  # HTML
+    draw: Callable[[Path], None]
+
+
+def swatch(s: Series) -> str:
+    return f'<span class="sw" style="background:{s.colour}"></span>{html.escape(s.label)}'
+
+
+def figures(run: RunResult, doc: dict[str, Any]) -> list[Figure]:
+    held = ("; " + swatch(HELD_OUT) + ": calibrated on the other scenes, this one left out (the self-check)"
+            if held_out_by_scene(doc) else " (no held-out self-check in this result)")
+    return [
+        Figure("cross_camera_per_scene.png",
+               "Cross-camera distance per scene: how far apart the cameras place the same object (mm; boxes: "
+               f"quartiles, whiskers 1.5 IQR). {swatch(BEFORE)}; {swatch(AFTER)}{held}.",
+               lambda p: _boxplots(run, doc, p, "scene")),
+        Figure("cross_camera_per_group.png", f"The same per bag group: {swatch(BEFORE)}; {swatch(AFTER)}.",
+               lambda p: _boxplots(run, doc, p, "group")),
+        Figure("residuals.png", "Observation residuals (mm): where a camera saw a landmark against where the "
+                                f"model puts it. {swatch(BEFORE)}; {swatch(AFTER)}.",
+               lambda p: _residuals(run, p)),
+        Figure("estimates.png", f"Estimates ± 2σ ({swatch(AFTER)}), translations in mm, angles in mrad; grey "
+                                "and starred: on an unobservable direction (the prior decides it), its bar cut "
+                                "at the plot's edge (▸).",
+               lambda p: _estimates(doc, p)),
+        Figure("correlation.png", "Correlation of the estimates (−1 dark grey … +1 red): strongly correlated "
+                                  "axes trade off against each other.",
+               lambda p: plot_correlation(*correlation_matrix(doc), p)),
+        Figure("scene3d.png", f"The calibrated model in 3-D ({swatch(AFTER)}): each camera per pose (one marker "
+                              "per camera) with its x axis, the kinematic chain to it (grey), the landmarks (dark "
+                              "grey), the base frame (black).",
+               lambda p: _scene3d(run, p)),
+    ]
+
+
+def embedded(path: Path) -> str | None:
+    """The PNG as a data URI (the page travels alone); None when nothing was drawn there."""
+    if not path.is_file():
+        return None
+    return "data:image/png;base64," + base64.b64encode(path.read_bytes()).decode("ascii")
+
+
+def verdict_html(doc: dict[str, Any]) -> str:
+    v = verdict.verdict(doc)
+    details = "".join(f"<li>{html.escape(d)}</li>" for d in v.details)
+    return (f'<section id="verdict" class="verdict {"ok" if v.ok else "attention"}">'
+            f'<p class="headline">{"" if v.ok else "<b>Needs attention:</b> "}{html.escape(v.headline)}</p>'
+            f"<ul>{details}</ul></section>")
+
+
+def self_check_html(doc: dict[str, Any]) -> str:
+    sc = doc.get("self_check")
+    if not isinstance(sc, dict):
+        return ""
+
+    def row(series: Series, key: str) -> str:
+        b = sc[key] if isinstance(sc.get(key), dict) else {}
+        cells = "".join("<td>—</td>" if not isinstance(b.get(k), (int, float)) else f"<td>{b[k] * 1000:.2f} mm</td>"
+                        for k in ("median", "p90"))
+        return f"<tr><td>{swatch(series)}</td>{cells}</tr>"
+
+    reading = f"<p>{html.escape(str(sc['reading']))}</p>" if sc.get("reading") else ""
+    outliers = sc.get("outlier_scenes") or []
+    named = (f"<p>Scenes whose left-out error is far above the others': {html.escape(', '.join(map(str, outliers)))}"
+             "</p>" if outliers else "")
+    how = ", ".join(f"{k} {html.escape(str(sc[k]))}" for k in ("method", "folds") if k in sc)
+    return (f"<h2>Held-out self-check</h2>{reading}{named}<table><tr><th>cross-camera distance"
+            f"{f' ({how})' if how else ''}</th><th>median</th><th>p90</th></tr>"
+            f"{row(BEFORE, 'nominal')}{row(AFTER, 'in_sample')}{row(HELD_OUT, 'held_out')}</table>")
+
+
+STYLE = """body{font-family:sans-serif;max-width:1000px;margin:auto;padding:0 12px;color:#222}
+td,th{padding:2px 8px;font-size:12px;text-align:right}
+td:first-child,th:first-child{text-align:left}tr.weak{color:#888}
+.verdict{border-left:6px solid #444;background:#f4f4f4;padding:6px 14px;margin:12px 0}
+.verdict.attention{border-left-color:#c00}
+.verdict .headline{font-size:17px;font-weight:bold;margin:6px 0}.verdict li{font-size:13px}
+.sw{display:inline-block;width:11px;height:11px;margin-right:4px;vertical-align:-1px;border:1px solid #333}
+figure{margin:18px 0}figure img{max-width:100%;height:auto;display:block}
+figcaption{font-size:13px;color:#333;margin-top:4px}.key{font-size:13px}"""
+
+
 def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
-    plots = {
-        "cross_camera_per_scene.png": lambda p: _boxplots(run, p, "scene"),
-        "cross_camera_per_group.png": lambda p: _boxplots(run, p, "group"),
-        "estimates.png": lambda p: _estimates(doc, p),
-        "correlation.png": lambda p: plot_correlation(*correlation_matrix(doc), p),
-        "residuals.png": lambda p: _residuals(run, p),
-        "scene3d.png": lambda p: _scene3d(run, p),
-    }
-    for name, fn in plots.items():
-        fn(out / name)
+    figs = figures(run, doc)
+    for f in figs:
+        f.draw(out / f.name)
     cc = doc["cross_camera"]
     def cell(v: float | None, unit: str, sign: bool = False) -> str:
         return "—" if v is None else f"{v * 1000:{'+' if sign else ''}.3f} {'mm' if unit == 'm' else 'mrad'}"
@@ -174,8 +328,16 @@ def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
         f"<td>{'unobservable' if r['unobservable'] else 'held' if r['held'] else ''}</td></tr>"
         for r in calibration_file.axis_rows(doc, radii=True))
     unobs = "".join(f"<li>{html.escape(d['direction'])} — {html.escape(d['note'])}"
+                    + (f"<br><b>effect:</b> {html.escape(str(d['effect']))}" if d.get("effect") else "")
                     + (f"<br><b>fix:</b> {html.escape(d['suggestion'])}" if d.get("suggestion") else "") + "</li>"
                     for d in doc["unobservable"]) or "<li>none: the data determines every configured axis</li>"
+    weak = "".join(f"<li>{html.escape(d['direction'])}"
+                   + (f" (σ ratio {d['sigma_ratio']:.2f})" if isinstance(d.get("sigma_ratio"), float) else "")
+                   + f" — {html.escape(str(d.get('note', '')))}"
+                   + (f"<br><b>effect:</b> {html.escape(str(d['effect']))}" if d.get("effect") else "")
+                   + (f"<br><b>fix:</b> {html.escape(d['suggestion'])}" if d.get("suggestion") else "") + "</li>"
+                   for d in doc.get("weakly_observable") or [])
+    weak_html = f"<h2>Weakly observable directions</h2><ul>{weak}</ul>" if weak else ""
     res = doc["residuals"]
     cams = "".join(f"<tr><td>{html.escape(n)}</td><td>{c['observations']}</td><td>{c['rms'] * 1000:.2f} mm</td>"
                    f"<td>{c['whitened_rms']:.2f}</td></tr>" for n, c in res.get("per_camera", {}).items())
@@ -189,20 +351,24 @@ def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
                      f"<th>whitened RMS (σ)</th></tr>{cams}</table>{kernel}<h3>worst views</h3>"
                      f"<table><tr><th>scene</th><th>landmark</th><th>camera</th><th>label</th><th>whitened norm</th>"
                      f"<th>residual</th></tr>{worst}</table>")
-    imgs = "".join(f'<h3>{n[:-4].replace("_", " ")}</h3><img src="{n}">' for n in plots)
-    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>fg_calib report</title>
-<style>body{{font-family:sans-serif;max-width:1000px;margin:auto}}
-td,th{{padding:2px 8px;font-size:12px;text-align:right}}
-td:first-child,th:first-child{{text-align:left}}tr.weak{{color:#888}}</style>
-</head><body><h1>fg_calib calibration report</h1>
-<p>Robot {html.escape(doc['robot']['name'])}; {doc['data']['scenes']} scenes, {doc['data']['landmarks']} landmarks,
-{doc['data']['observations']} observations. Solver {doc['solver']['method']}: {doc['solver']['status']} after
-{doc['solver']['iterations']} iterations ({doc['solver']['time_s']:.2f} s).</p>
-<p>Median cross-camera distance: {cc['before']['median'] * 1000:.1f} mm before, {cc['after']['median'] * 1000:.1f} mm
-after. Variance factor {doc['residuals']['variance_factor']:.2f}.</p>
+    imgs = "".join(f'<figure id="{f.name[:-4]}"><img src="{uri}" alt="{f.name}"><figcaption>{f.caption}'
+                   "</figcaption></figure>" for f in figs if (uri := embedded(out / f.name)) is not None)
+    robot = html.escape(doc["robot"]["name"])
+    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>fg_calib report: {robot}</title>
+<style>{STYLE}</style>
+</head><body><h1>fg_calib calibration report: {robot}</h1>
+{verdict_html(doc)}
+<p class="key">Colours, the same in every figure: {swatch(BEFORE)} &nbsp; {swatch(AFTER)} &nbsp; {swatch(HELD_OUT)}</p>
+<p>{doc['data']['scenes']} scenes, {doc['data']['landmarks']} landmarks, {doc['data']['observations']} observations.
+Solver {doc['solver']['method']}: {doc['solver']['status']} after {doc['solver']['iterations']} iterations
+({doc['solver']['time_s']:.2f} s). Median cross-camera distance: {cc['before']['median'] * 1000:.1f} mm before,
+{cc['after']['median'] * 1000:.1f} mm after (in-sample). Variance factor {doc['residuals']['variance_factor']:.2f}.</p>
+{imgs}
+{self_check_html(doc)}
 <h2>Unobservable directions</h2><ul>{unobs}</ul>
+{weak_html}
 <h2>Parameters</h2><p>Shrinkage = 1 − posterior σ / prior σ: near 1, the data decided; near 0, the prior did.</p>
 <table><tr><th>axis</th><th>estimate</th><th>σ</th><th>prior σ</th><th>shrinkage</th><th></th></tr>{rows}</table>
 {residual_html}
-{imgs}</body></html>"""
+</body></html>"""
     (out / "report.html").write_text(page, encoding="utf-8")

@@ -24,9 +24,9 @@ PACKAGE = ROOT / "fg_calib"
 # errors.py (the one error hierarchy, every layer's base) comes first
 ORDER: list[tuple[str, ...]] = [
     ("errors",), ("se3",), ("schema",), ("config",), ("robot",), ("bags",), ("observations",), ("association",),
-    ("graph",), ("solve",), ("analysis",), ("results",), ("export",), ("calibration_file",), ("report",),
-    ("result_folder",), ("pipeline",), ("inspect",), ("recalibrate",), ("incremental",), ("baseline",), ("sim",),
-    ("experiment",), ("console",), ("cli",),
+    ("graph",), ("solve",), ("analysis",), ("results",), ("export",), ("verdict",), ("calibration_file",),
+    ("report",), ("result_folder",), ("pipeline",), ("inspect",), ("recalibrate",), ("incremental",), ("baseline",),
+    ("sim",), ("experiment",), ("console",), ("cli",),
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {
     "bags": ["records", "msgtypes", "decoder", "reader", "writer"],
