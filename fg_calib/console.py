@@ -95,10 +95,11 @@ def print_verdict(doc: dict[str, Any], con) -> None:
     """The verdict, read first: built from the document itself, so that an older calibration.yaml (no
     ``verdict`` block) gets one too."""
     v = verdict.verdict(doc)
+    # soft_wrap: one line each, however wide (the terminal wraps it; a log keeps it whole)
     con.print(("verdict: " if v.ok else "verdict (needs attention): ") + v.headline,
-              style="bold green" if v.ok else "bold yellow")
+              style="bold green" if v.ok else "bold yellow", soft_wrap=True)
     for line in v.details:
-        con.print(f"  - {line}")
+        con.print(f"  - {line}", soft_wrap=True)
 
 
 def print_inspection(ins, con, topics: list[str]) -> None:
