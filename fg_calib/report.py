@@ -48,12 +48,18 @@ def pyplot() -> Any:
 
 def held_out_by_scene(doc: dict[str, Any]) -> dict[int, np.ndarray | tuple[float, float | None]]:
     """self_check.scenes' held-out cross-camera distances (m) per scene index: the distances when the
-    entry lists them, else its (median, p90). Empty without a self-check (older results, --no-check)."""
+    entry lists them (``held_out: [...]``), else its (median, p90) (``held_out: {median, p90}``, or
+    ``median_held_out`` / ``p90_held_out`` as cross_camera.per_scene names its medians). Empty without
+    a self-check (older results, --no-check)."""
     sc = doc.get("self_check")
     out: dict[int, np.ndarray | tuple[float, float | None]] = {}
     for e in (sc.get("scenes") or []) if isinstance(sc, dict) else []:
-        ho = e.get("held_out") if isinstance(e, dict) else None
-        if not isinstance(e, dict) or not isinstance(e.get("scene"), int) or ho is None:
+        if not isinstance(e, dict) or not isinstance(e.get("scene"), int):
+            continue
+        ho = e.get("held_out")
+        if ho is None and isinstance(e.get("median_held_out"), (int, float)):
+            ho = {"median": e["median_held_out"], "p90": e.get("p90_held_out")}
+        if ho is None:
             continue
         if isinstance(ho, list) and ho:
             out[e["scene"]] = np.asarray(ho, dtype=np.float64)

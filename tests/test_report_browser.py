@@ -145,6 +145,8 @@ def test_held_out_boxes_beside_in_sample(demo, tmp_path):
     assert has_colour(tmp_path / "cross_camera_per_scene.png", report.HELD_OUT.colour)
     assert not has_colour(tmp_path / "cross_camera_per_group.png", report.HELD_OUT.colour)
     assert report.held_out_by_scene({}) == {} and report.held_out_by_scene({"self_check": {"scenes": [1]}}) == {}
+    assert report.held_out_by_scene({"self_check": {"scenes": [{"scene": 2, "median_held_out": 0.004}]}}) == {
+        2: (0.004, None)}
 
 
 @needs_chromium
