@@ -205,24 +205,31 @@ def _scene3d(run: RunResult, path: Path) -> None:
     pts = run.problem.landmark_positions(run.solution.values)
     # all of it the calibrated model (AFTER's colour); cameras told apart by their marker
     ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=8, c="0.25", label="landmarks")
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
     for c, cam in enumerate(prep.data.cameras):
-        marker = CAMERA_MARKERS[c % len(CAMERA_MARKERS)]
-        views = [v for v in prep.data.views if v.camera == c]
         seen = set()
-        for v in views:
+        poses, chains, axes = [], [], []
+        for v in (v for v in prep.data.views if v.camera == c):
             key = tuple(np.round(v.q, 3))
             if key in seen:
                 continue
             seen.add(key)
             q = dict(zip(cam.joints, v.q))
             t = prep.tree.fk(cam.frame, q, run.offsets)
-            ax.scatter(*t[:3, 3], s=20, marker=marker, c=AFTER.colour,
-                       label=f"{cam.name} camera" if len(seen) == 1 else None)
+            poses.append(t[:3, 3])
             # the kinematic chain to the camera: one polyline through every joint frame
-            chain = np.array([[0.0, 0.0, 0.0]] + [prep.tree.fk(j.child, q, run.offsets)[:3, 3]
-                                                  for j in prep.tree.chain(cam.frame)])
-            ax.plot(chain[:, 0], chain[:, 1], chain[:, 2], c="grey", lw=0.6, alpha=0.6)
-            ax.plot(*np.stack([t[:3, 3], t[:3, 3] + 0.1 * t[:3, 0]]).T, c=AFTER.colour, lw=1)
+            chains.append(np.array([[0.0, 0.0, 0.0]] + [prep.tree.fk(j.child, q, run.offsets)[:3, 3]
+                                                        for j in prep.tree.chain(cam.frame)]))
+            axes.append(np.stack([t[:3, 3], t[:3, 3] + 0.1 * t[:3, 0]]))
+        if not poses:
+            continue
+        # one artist per kind and camera, not per pose: drawing time grows with artists, not points
+        ax.add_collection3d(Line3DCollection(chains, colors="grey", linewidths=0.6, alpha=0.6))
+        ax.add_collection3d(Line3DCollection(axes, colors=AFTER.colour, linewidths=1))
+        p = np.array(poses)
+        ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=20, marker=CAMERA_MARKERS[c % len(CAMERA_MARKERS)],
+                   c=AFTER.colour, depthshade=False, label=f"{cam.name} camera")
     ax.scatter(0, 0, 0, c="k", s=30, label=prep.tree.base_frame)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
