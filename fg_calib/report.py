@@ -49,18 +49,16 @@ def pyplot() -> Any:
 def held_out_by_scene(doc: dict[str, Any]) -> dict[int, np.ndarray | tuple[float, float | None]]:
     """self_check.scenes' held-out cross-camera distances (m) per scene index: the distances when the
     entry lists them (``held_out: [...]``), else its (median, p90) (``held_out: {median, p90}``, or
-    ``median_held_out`` / ``p90_held_out`` as cross_camera.per_scene names its medians). Empty without
-    a self-check (older results, --no-check)."""
+    ``held_out_median`` and an optional ``held_out_p90``). Empty without a self-check (older results,
+    --no-check)."""
     sc = doc.get("self_check")
     out: dict[int, np.ndarray | tuple[float, float | None]] = {}
     for e in (sc.get("scenes") or []) if isinstance(sc, dict) else []:
         if not isinstance(e, dict) or not isinstance(e.get("scene"), int):
             continue
         ho = e.get("held_out")
-        if ho is None and isinstance(e.get("median_held_out"), (int, float)):
-            ho = {"median": e["median_held_out"], "p90": e.get("p90_held_out")}
-        if ho is None:
-            continue
+        if ho is None and isinstance(e.get("held_out_median"), (int, float)):
+            ho = {"median": e["held_out_median"], "p90": e.get("held_out_p90")}
         if isinstance(ho, list) and ho:
             out[e["scene"]] = np.asarray(ho, dtype=np.float64)
         elif isinstance(ho, dict) and isinstance(ho.get("median"), (int, float)):
@@ -71,6 +69,25 @@ def held_out_by_scene(doc: dict[str, Any]) -> dict[int, np.ndarray | tuple[float
     return out
 
 
+def held_out_landmarks(run: RunResult) -> np.ndarray | None:
+    """The run's self-check distances per landmark (m, association order), when the run carries them
+    (``RunResult.self_check.held_out_distances``): boxes per scene and per group, not only medians."""
+    d = getattr(getattr(run, "self_check", None), "held_out_distances", None)
+    if d is None or len(d) != len(run.prepared.assoc.landmarks):
+        return None
+    return np.asarray(d, dtype=np.float64)
+
+
+def held_out_groups(run: RunResult, doc: dict[str, Any], groups: dict[str, list[int]], index: dict[str, int],
+                    by: str) -> dict[str, np.ndarray | tuple[float, float | None]]:
+    """Per box group: the held-out distances (the run's, per landmark), else (per scene) the document's."""
+    d = held_out_landmarks(run)
+    if d is not None:
+        return {n: v for n, i in groups.items() if len(v := d[i][np.isfinite(d[i])])}
+    per_scene = held_out_by_scene(doc) if by == "scene" else {}
+    return {n: per_scene[index[n]] for n in groups if index[n] in per_scene}
+
+
 def _legend(ax: Any, series: list[Series], **kw: Any) -> None:
     from matplotlib.patches import Patch
 
@@ -78,7 +95,7 @@ def _legend(ax: Any, series: list[Series], **kw: Any) -> None:
 
 
 def _boxplots(run: RunResult, doc: dict[str, Any], path: Path, by: str) -> None:
-    """Per scene (or group): nominal / calibrated in-sample / held out (per scene, with a self-check)."""
+    """Per scene (or group): nominal / calibrated in-sample / held out (with a self-check)."""
     plt = pyplot()
     prep = run.prepared
     groups: dict[str, list[int]] = {}
@@ -89,7 +106,7 @@ def _boxplots(run: RunResult, doc: dict[str, Any], path: Path, by: str) -> None:
         groups.setdefault(key, []).append(i)
         index[key] = scene.index
     names = sorted(groups, key=lambda k: (len(k), k))
-    held = held_out_by_scene(doc) if by == "scene" else {}
+    held = held_out_groups(run, doc, groups, index, by)
     series = [BEFORE, AFTER] + ([HELD_OUT] if held else [])
     width = 0.8 / len(series)
     fig, ax = plt.subplots(figsize=(max(5, 0.25 * len(series) * len(names) + 2.5), 3.5))
@@ -99,12 +116,12 @@ def _boxplots(run: RunResult, doc: dict[str, Any], path: Path, by: str) -> None:
         ax.boxplot([data[groups[n]] * 1000 for n in names], positions=at[k], widths=0.85 * width,
                    patch_artist=True, boxprops={"facecolor": s.colour}, medianprops={"color": "black"})
     if held:
-        boxes = [(p, v) for p, n in zip(at[2], names) if isinstance(v := held.get(index[n]), np.ndarray)]
+        boxes = [(p, v) for p, n in zip(at[2], names) if isinstance(v := held.get(n), np.ndarray)]
         if boxes:
             ax.boxplot([v * 1000 for _, v in boxes], positions=[p for p, _ in boxes], widths=0.85 * width,
                        patch_artist=True, boxprops={"facecolor": HELD_OUT.colour}, medianprops={"color": "black"})
         for p, n in zip(at[2], names):  # a scene summarised by its median (and p90): a marker, a line up
-            if isinstance(v := held.get(index[n]), tuple):
+            if isinstance(v := held.get(n), tuple):
                 median, p90 = v
                 if p90 is not None:
                     ax.plot([p, p], [median * 1000, p90 * 1000], color=HELD_OUT.colour, lw=2)
@@ -252,14 +269,16 @@ def swatch(s: Series) -> str:
 
 
 def figures(run: RunResult, doc: dict[str, Any]) -> list[Figure]:
+    per_landmark = held_out_landmarks(run) is not None
     held = ("; " + swatch(HELD_OUT) + ": calibrated on the other scenes, this one left out (the self-check)"
-            if held_out_by_scene(doc) else " (no held-out self-check in this result)")
+            if per_landmark or held_out_by_scene(doc) else " (no held-out self-check in this result)")
     return [
         Figure("cross_camera_per_scene.png",
                "Cross-camera distance per scene: how far apart the cameras place the same object (mm; boxes: "
                f"quartiles, whiskers 1.5 IQR). {swatch(BEFORE)}; {swatch(AFTER)}{held}.",
                lambda p: _boxplots(run, doc, p, "scene")),
-        Figure("cross_camera_per_group.png", f"The same per bag group: {swatch(BEFORE)}; {swatch(AFTER)}.",
+        Figure("cross_camera_per_group.png", f"The same per bag group: {swatch(BEFORE)}; {swatch(AFTER)}"
+                                             + (f"; {swatch(HELD_OUT)}." if per_landmark else "."),
                lambda p: _boxplots(run, doc, p, "group")),
         Figure("residuals.png", "Observation residuals (mm): where a camera saw a landmark against where the "
                                 f"model puts it. {swatch(BEFORE)}; {swatch(AFTER)}.",

@@ -12,6 +12,7 @@ script: any message is a fault). Skipped where chromium is not installed (it is 
 
 from __future__ import annotations
 
+import copy
 import html
 import json
 import os
@@ -19,6 +20,7 @@ import re
 import shutil
 import struct
 import subprocess
+import types
 from pathlib import Path
 
 import numpy as np
@@ -145,8 +147,14 @@ def test_held_out_boxes_beside_in_sample(demo, tmp_path):
     assert has_colour(tmp_path / "cross_camera_per_scene.png", report.HELD_OUT.colour)
     assert not has_colour(tmp_path / "cross_camera_per_group.png", report.HELD_OUT.colour)
     assert report.held_out_by_scene({}) == {} and report.held_out_by_scene({"self_check": {"scenes": [1]}}) == {}
-    assert report.held_out_by_scene({"self_check": {"scenes": [{"scene": 2, "median_held_out": 0.004}]}}) == {
+    # the self-check's own layout (per scene medians), and per landmark distances on the run: boxes everywhere
+    assert report.held_out_by_scene({"self_check": {"scenes": [{"scene": 2, "held_out_median": 0.004}]}}) == {
         2: (0.004, None)}
+    with_check = copy.copy(run)
+    with_check.self_check = types.SimpleNamespace(held_out_distances=np.full(len(run.cross_after), 0.006))
+    assert report.held_out_landmarks(with_check) is not None
+    report.write_report(with_check, {**doc, "self_check": sc}, tmp_path)
+    assert has_colour(tmp_path / "cross_camera_per_group.png", report.HELD_OUT.colour)
 
 
 @needs_chromium

@@ -58,13 +58,21 @@ def test_held_out_improvement_and_generalising():
 
 
 def test_over_fitted_does_not_generalise():
-    doc = {**base(), "self_check": self_check(0.009, 0.003, 0.0197, False, outliers=[4])}
+    doc = {**base(), "self_check": self_check(0.009, 0.003, 0.0197, False)}
     v = verdict(doc)
     assert not v.ok
-    assert v.headline.startswith("does not generalise: held-out 9.0 mm vs 3.0 mm in-sample")
-    assert "over-fitted" in v.headline
-    assert "look at scene 4" in v.headline  # the outlier scene is named
-    assert any("scene 4" in d for d in v.details)
+    assert v.headline.startswith("does not generalise: held-out 9.0 mm vs 3.0 mm in-sample (nominal URDF 19.7 mm): "
+                                 "over-fitted;")
+
+
+def test_a_scene_that_disagrees_is_named():
+    doc = {**base(), "self_check": self_check(0.0041, 0.0033, 0.0197, False, outliers=[4])}
+    v = verdict(doc)
+    assert not v.ok
+    assert v.headline.startswith("does not generalise: held-out 4.1 mm vs 3.3 mm in-sample (nominal URDF 19.7 mm): "
+                                 "scene 4 disagrees with the others;")
+    assert v.headline.endswith("look at scene 4")
+    assert any(d.startswith("look at scene 4: left out") for d in v.details)
 
 
 def test_not_improved():
