@@ -107,9 +107,9 @@ def accuracy(doc: Mapping[str, Any]) -> Part | None:
         if sc.get("generalises") is False:
             # a scene that disagrees with the others is not an over-fit: say which it is
             outliers = [str(s) for s in sc.get("outlier_scenes") or [] if isinstance(s, int)]
-            why = (f"scene{'s' if len(outliers) > 1 else ''} {', '.join(outliers)} "
-                   f"disagree{'' if len(outliers) > 1 else 's'} with the others" if outliers else "over-fitted")
-            return Part(f"does not generalise: held-out {mm(held)} mm{vs} (nominal URDF {mm(nominal)} mm): {why}",
+            cause = (f"scene{'s' if len(outliers) > 1 else ''} {', '.join(outliers)} "
+                     f"disagree{'' if len(outliers) > 1 else 's'} with the others" if outliers else "over-fitted")
+            return Part(f"does not generalise: held-out {mm(held)} mm{vs} (nominal URDF {mm(nominal)} mm): {cause}",
                         details, ok=False)
         if held < nominal:
             return Part(f"improved from {mm(nominal)} to {mm(held)} mm held-out"
