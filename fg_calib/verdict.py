@@ -163,7 +163,8 @@ def directions(doc: Mapping[str, Any]) -> Part | None:
         head = f"{kind} direction {d.get('direction', '?')}" + (f" (σ ratio {ratio:.2f})" if ratio is not None else "")
         effect = d.get("effect") if isinstance(d.get("effect"), str) else None
         if k == "harmless":
-            why = f"harmless for the objects ({number(d, 'effect_mm'):.2f} mm)"
+            e = number(d, "effect_mm") or 0.0
+            why = f"harmless for the objects ({f'{e:.2f} mm' if e >= 0.01 else 'below 0.01 mm'})"
         elif k == "harmful":
             why = effect or f"moves the objects by {number(d, 'effect_mm'):.1f} mm"
         else:
