@@ -94,7 +94,7 @@ def _legend(ax: Any, series: list[Series], **kw: Any) -> None:
     ax.legend(handles=[Patch(facecolor=s.colour, label=s.label) for s in series], fontsize=8, **kw)
 
 
-def _boxplots(run: RunResult, doc: dict[str, Any], path: Path, by: str) -> None:
+def boxplots(run: RunResult, doc: dict[str, Any], path: Path, by: str) -> None:
     """Per scene (or group): nominal / calibrated in-sample / held out (with a self-check)."""
     plt = pyplot()
     prep = run.prepared
@@ -276,10 +276,10 @@ def figures(run: RunResult, doc: dict[str, Any]) -> list[Figure]:
         Figure("cross_camera_per_scene.png",
                "Cross-camera distance per scene: how far apart the cameras place the same object (mm; boxes: "
                f"quartiles, whiskers 1.5 IQR). {swatch(BEFORE)}; {swatch(AFTER)}{held}.",
-               lambda p: _boxplots(run, doc, p, "scene")),
+               lambda p: boxplots(run, doc, p, "scene")),
         Figure("cross_camera_per_group.png", f"The same per bag group: {swatch(BEFORE)}; {swatch(AFTER)}"
                                              + (f"; {swatch(HELD_OUT)}." if per_landmark else "."),
-               lambda p: _boxplots(run, doc, p, "group")),
+               lambda p: boxplots(run, doc, p, "group")),
         Figure("residuals.png", "Observation residuals (mm): where a camera saw a landmark against where the "
                                 f"model puts it. {swatch(BEFORE)}; {swatch(AFTER)}.",
                lambda p: _residuals(run, p)),

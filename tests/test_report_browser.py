@@ -12,7 +12,6 @@ script: any message is a fault). Skipped where chromium is not installed (it is 
 
 from __future__ import annotations
 
-import copy
 import html
 import json
 import os
@@ -25,8 +24,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
-from fg_calib import config, pipeline, report, result_folder
+from fg_calib import report
+from fg_calib.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -105,15 +106,14 @@ def has_colour(png: Path, colour: str, tol: int = 24) -> bool:
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
-    """The demo's run and result folder (what `fgcalib run configs/demo.yaml` writes)."""
+    """The result folder and calibration.yaml of `fgcalib run configs/demo.yaml`."""
     out = tmp_path_factory.mktemp("report") / "demo"
-    run = pipeline.calibrate(pipeline.prepare(config.load(ROOT / "configs" / "demo.yaml")))
-    doc = result_folder.write_result(run, out)
-    return run, doc, out
+    assert main(["run", str(ROOT / "configs" / "demo.yaml"), "--out", str(out), "--quiet"]) == 0
+    return yaml.safe_load((out / "calibration.yaml").read_text(encoding="utf-8")), out
 
 
 def test_report_is_one_file_verdict_first_one_palette(demo):
-    _, doc, out = demo
+    doc, out = demo
     page = (out / "report.html").read_text(encoding="utf-8")
     # self-contained: every figure embedded, nothing fetched from beside the page or the network
     assert not re.search(r"""(src|href)=["'](?!data:)""", page)
@@ -125,41 +125,55 @@ def test_report_is_one_file_verdict_first_one_palette(demo):
     # one palette: nominal and calibrated in the same colours in the boxplots and the residual histogram
     for name in ("cross_camera_per_scene.png", "cross_camera_per_group.png", "residuals.png"):
         assert has_colour(out / name, report.BEFORE.colour) and has_colour(out / name, report.AFTER.colour), name
-        assert not has_colour(out / name, report.HELD_OUT.colour), name  # no self-check in this document
+    # held out in its own colour, where (and only where) the run made a self-check
+    assert has_colour(out / "cross_camera_per_scene.png", report.HELD_OUT.colour) == ("self_check" in doc)
+    assert not has_colour(out / "residuals.png", report.HELD_OUT.colour)
 
 
-def test_held_out_boxes_beside_in_sample(demo, tmp_path):
-    """With a self-check in the document, each scene gets a third box (its held-out distances) or, when
-    the entry only summarises them, a marker at its median; the caption and a table say so."""
-    run, doc, _ = demo
-    scenes = [s["scene"] for s in doc["cross_camera"]["per_scene"]]
-    entries = [{"scene": s, "held_out": [0.004, 0.005, 0.006, 0.009]} for s in scenes[:-1]]
-    entries.append({"scene": scenes[-1], "held_out": {"median": 0.02, "p90": 0.03}})
-    sc = {"method": "k-fold", "folds": 4, "held_out": {"median": 0.0036, "p90": 0.008},
+def fake_run(self_check=None):
+    """What boxplots() reads of a run: 3 scenes in 2 groups, 4 landmarks each."""
+    scenes = [types.SimpleNamespace(index=k, group="ab"[k % 2]) for k in range(3)]
+    landmarks = [types.SimpleNamespace(scene=k) for k in range(3) for _ in range(4)]
+    rng = np.random.default_rng(0)
+    return types.SimpleNamespace(
+        prepared=types.SimpleNamespace(assoc=types.SimpleNamespace(landmarks=landmarks),
+                                       data=types.SimpleNamespace(scenes=scenes)),
+        cross_before=0.02 + 0.01 * rng.random(12), cross_after=0.003 + 0.001 * rng.random(12),
+        self_check=self_check)
+
+
+def test_held_out_beside_in_sample(tmp_path):
+    """With a self-check, each scene gets a third series in HELD_OUT's colour: boxes from the run's per
+    landmark distances (per group too), else a marker at each scene's median from the document."""
+    sc = {"method": "k-fold", "folds": 3, "held_out": {"median": 0.0036, "p90": 0.008},
           "in_sample": {"median": 0.0033, "p90": 0.007}, "nominal": {"median": 0.0197, "p90": 0.04},
           "generalises": True, "reading": "held-out 3.6 mm vs in-sample 3.3 mm: the calibration generalises",
-          "outlier_scenes": [scenes[-1]], "scenes": entries}
-    held = report.held_out_by_scene({"self_check": sc})
-    assert set(held) == set(scenes) and held[scenes[-1]] == (0.02, 0.03)
-    report.write_report(run, {**doc, "self_check": sc}, tmp_path)
-    page = (tmp_path / "report.html").read_text(encoding="utf-8")
-    assert "this one left out" in page and "<h2>Held-out self-check</h2>" in page and sc["reading"] in page
-    assert has_colour(tmp_path / "cross_camera_per_scene.png", report.HELD_OUT.colour)
-    assert not has_colour(tmp_path / "cross_camera_per_group.png", report.HELD_OUT.colour)
+          "outlier_scenes": [], "scenes": [{"scene": k, "held_out_median": 0.004 + 0.001 * k} for k in range(3)]}
+    assert report.held_out_by_scene({"self_check": sc}) == {0: (0.004, None), 1: (0.005, None), 2: (0.006, None)}
+    assert report.held_out_by_scene({"self_check": {"scenes": [{"scene": 1, "held_out": {"median": 0.02,
+                                                                                          "p90": 0.03}}]}}) == {
+        1: (0.02, 0.03)}
     assert report.held_out_by_scene({}) == {} and report.held_out_by_scene({"self_check": {"scenes": [1]}}) == {}
-    # the self-check's own layout (per scene medians), and per landmark distances on the run: boxes everywhere
-    assert report.held_out_by_scene({"self_check": {"scenes": [{"scene": 2, "held_out_median": 0.004}]}}) == {
-        2: (0.004, None)}
-    with_check = copy.copy(run)
-    with_check.self_check = types.SimpleNamespace(held_out_distances=np.full(len(run.cross_after), 0.006))
-    assert report.held_out_landmarks(with_check) is not None
-    report.write_report(with_check, {**doc, "self_check": sc}, tmp_path)
-    assert has_colour(tmp_path / "cross_camera_per_group.png", report.HELD_OUT.colour)
+
+    run = fake_run()  # a result folder's document only: medians per scene
+    report.boxplots(run, {"self_check": sc}, tmp_path / "scene.png", "scene")
+    report.boxplots(run, {"self_check": sc}, tmp_path / "group.png", "group")
+    assert has_colour(tmp_path / "scene.png", report.HELD_OUT.colour)
+    assert not has_colour(tmp_path / "group.png", report.HELD_OUT.colour)
+    report.boxplots(run, {}, tmp_path / "none.png", "scene")
+    assert not has_colour(tmp_path / "none.png", report.HELD_OUT.colour)
+
+    run = fake_run(types.SimpleNamespace(held_out_distances=np.full(12, 0.006)))  # the run's own distances
+    assert report.held_out_landmarks(run) is not None
+    report.boxplots(run, {"self_check": sc}, tmp_path / "group.png", "group")
+    assert has_colour(tmp_path / "group.png", report.HELD_OUT.colour)
+    table = report.self_check_html({"self_check": sc})
+    assert sc["reading"] in table and "3.60 mm" in table and report.HELD_OUT.colour in table
 
 
 @needs_chromium
 def test_report_renders_in_a_browser(demo, tmp_path, capsys):
-    _, _, out = demo
+    _, out = demo
     page = (out / "report.html").read_text(encoding="utf-8")
     found, console = probe(page, tmp_path)
     assert found["errors"] == [] and console == []
