@@ -178,13 +178,14 @@ def print_observability(obs, con) -> None:
 def print_result(doc, con) -> None:
     from rich.table import Table
 
-    print_verdict(doc, con)
     t = Table(title=f"calibration of {doc['robot']['name']} (estimate ± 1σ; m, rad)")
     for col in ("parameter", "axis", "estimate", "sigma", "prior sigma"):
         t.add_column(col, justify="right" if col != "parameter" else "left")
     for r in calibration_file.axis_rows(doc):
         prior = "-" if r["prior_sigma"] is None else f"{r['prior_sigma']:.4g}"
         t.add_row(*r["name"].rsplit(".", 1), f"{r['estimate']:+.5f}", f"{r['sigma']:.5f}", prior)
+    # after the table is built: a damaged file is one error line, not a verdict and then the error
+    print_verdict(doc, con)
     con.print(t)
     print_observability(doc, con)
     corr = doc.get("correlation", {})
