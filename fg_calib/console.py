@@ -10,7 +10,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from fg_calib import calibration_file
+from fg_calib import calibration_file, verdict
 
 
 def terminal():
@@ -58,6 +58,7 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
     from rich.table import Table
 
     con = terminal()
+    print_verdict(doc, con)
     d = doc["data"]
     con.print(f"read {d['bags']} bag(s): {d['scenes']} scenes, detections "
               + ", ".join(f"{k} {v}" for k, v in d["detections"].items())
@@ -101,6 +102,17 @@ def print_warnings(doc: dict[str, Any], con) -> None:
     """calibration.yaml's ``warnings`` (bounds that pin the solution, a poor fit), one line each."""
     for w in doc.get("warnings") or []:
         con.print(f"warning: {w}", style="bold yellow")
+
+
+def print_verdict(doc: dict[str, Any], con) -> None:
+    """The verdict, read first: built from the document itself, so that an older calibration.yaml (no
+    ``verdict`` block) gets one too."""
+    v = verdict.verdict(doc)
+    # soft_wrap: one line each, however wide (the terminal wraps it; a log keeps it whole)
+    con.print(("verdict: " if v.ok else "verdict (needs attention): ") + v.headline,
+              style="bold green" if v.ok else "bold yellow", soft_wrap=True)
+    for line in v.details:
+        con.print(f"  - {line}", soft_wrap=True)
 
 
 def print_inspection(ins, con, topics: list[str]) -> None:
@@ -195,6 +207,8 @@ def print_result(doc, con) -> None:
     for r in calibration_file.axis_rows(doc):
         prior = "-" if r["prior_sigma"] is None else f"{r['prior_sigma']:.4g}"
         t.add_row(*r["name"].rsplit(".", 1), f"{r['estimate']:+.5f}", f"{r['sigma']:.5f}", prior)
+    # after the table is built: a damaged file is one error line, not a verdict and then the error
+    print_verdict(doc, con)
     con.print(t)
     print_observability(doc, con)
     corr = doc.get("correlation", {})

@@ -25,8 +25,8 @@ PACKAGE = ROOT / "fg_calib"
 ORDER: list[tuple[str, ...]] = [
     ("errors",), ("interrupts",), ("se3",), ("schema",), ("config",), ("robot",), ("bags",), ("observations",),
     ("association",), ("graph",), ("solve",), ("analysis",), ("results",), ("manifest",), ("export",),
-    ("calibration_file",), ("report",), ("result_folder",), ("pipeline",), ("selfcheck",), ("inspect",),
-    ("recalibrate",), ("incremental",), ("baseline",), ("sim",), ("experiment",), ("console",), ("cli",),
+    ("verdict",), ("calibration_file",), ("report",), ("result_folder",), ("pipeline",), ("selfcheck",),
+    ("inspect",), ("recalibrate",), ("incremental",), ("baseline",), ("sim",), ("experiment",), ("console",), ("cli",),
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {
     "bags": ["records", "msgtypes", "decoder", "reader", "writer"],
