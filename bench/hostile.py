@@ -218,8 +218,18 @@ def c_user_check_yaml(d: Path, base: Base) -> Prepared:
 
 
 def c_out_inside_input(d: Path, base: Base) -> Prepared:
-    edit_yaml(d / "config.yaml", lambda c: c.update(output={"dir": "scenes/out"}))
-    return Prepared(("run", "config.yaml"), d, outputs=(d / "scenes" / "out",), input_dirs=(d / "scenes",))
+    """output.dir inside an input ROS 2 bag folder (a folder that is itself an input: writing there would
+    change its hash). A folder that merely holds bag files is not an input: an output beside them is fine."""
+    rec = d / "scenes" / "rec2"
+    rec.mkdir()
+    (rec / "metadata.yaml").write_text("rosbag2_bagfile_information: {storage_identifier: sqlite3}\n")
+    (rec / "rec2_0.db3").write_bytes(b"")
+
+    def edit(c: dict) -> None:
+        c["bags"].append({"path": "scenes/rec2"})
+        c["output"] = {"dir": "scenes/rec2/out"}
+    edit_yaml(d / "config.yaml", edit)
+    return Prepared(("run", "config.yaml"), d, outputs=(rec / "out",), input_dirs=(rec,))
 
 
 def c_out_is_input_file(d: Path, base: Base) -> Prepared:

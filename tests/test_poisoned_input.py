@@ -414,7 +414,7 @@ def test_bound_that_pins_the_solution_warns(capsys, tmp_path):
     assert "chest_camera_joint.x" in warnings[0] and warnings[0].endswith("raise priors.bound_translation")
     assert warnings[1].startswith("variance factor ") and "(above 3)" in warnings[1]
     assert warnings[2].startswith("the robust kernel down-weighted ") and "more than 25%" in warnings[2]
-    assert list(doc)[:2] == ["fg_calib_version", "warnings"]
+    assert list(doc)[:3] == ["fg_calib_version", "verdict", "warnings"]
     for w in warnings:
         assert f"warning: {w[:60]}" in err.replace("\n", " ")
     assert main(["inspect", str(tmp_path / "out")]) == 0
