@@ -52,6 +52,9 @@ class CameraConfig:
     # this camera's noise: the config's `noise:` with the keys given under the camera's own `noise:`
     # replaced (a wrist ZED mini and a chest ZED 2 differ); None: the config's `noise:` as it is
     noise: NoiseConfig | None = None
+    # the detector's class id (as the message gives it, e.g. ROS 1 vision_msgs' int64 id) -> object label;
+    # ids not listed are used as the label text
+    labels: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)

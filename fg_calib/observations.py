@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from fg_calib import se3
-from fg_calib.bags import DetectionArray, JointState, TfEdge, read_bag
+from fg_calib.bags import BagError, DetectionArray, JointState, TfEdge, read_bag
 from fg_calib.config import Config
 from fg_calib.errors import DataError
 from fg_calib.robot import KinematicTree
@@ -210,28 +210,33 @@ def read_joint_tracks(path: Path, cfg: Config, tree: KinematicTree, joints: Sequ
 def read_bag_detections(path: Path, cfg: Config, tree: KinematicTree,
                         cams: Sequence[CameraChain], dropped: Counter[str],
                         progress: Callable[[int, int], None] | None = None,
+                        on_absent: Callable[[BagError], None] | None = None,
                         ) -> tuple[DetectionBuffer, JointTracks]:
-    """Stream one bag: its detected objects (camera, stamp, label, z) and the joint tracks."""
+    """Stream one bag: its detected objects (camera, stamp, label, z) and the joint tracks; a camera topic
+    the bag lacks goes to `on_absent` (when given) instead of raising."""
     source = cfg.kinematics.source
     needed = sorted({j for c in cams for j in c.joints})
     samples = _joint_samples(needed)
     edge_joint = {(tree.joints[j].parent, tree.joints[j].child): j for j in needed}
     topic_cam = {c.topic: i for i, c in enumerate(cams)}
+    labels_of = {c.topic: c.labels for c in cfg.cameras}  # class id -> label (cameras[].labels)
     dets = DetectionBuffer()
     rejected: Counter[tuple[str, str]] = Counter()
     records = read_bag(path, joint_topic=cfg.kinematics.topic if source == "joint_states" else None,
-                       tf=source == "tf", detection_topics=list(topic_cam), progress=progress)
+                       tf=source == "tf", detection_topics=list(topic_cam), progress=progress,
+                       on_absent_detections=on_absent)
     for rec in records:
         if isinstance(rec, DetectionArray):
             cam = topic_cam[rec.topic]
             if rec.frame is not None and rec.frame != cams[cam].frame:
                 raise DataError(f"{path}: topic {rec.topic} reports frame {rec.frame!r} but cameras[{cam}].frame "
                                 f"is {cams[cam].frame!r}: set the camera's frame to the detector's frame")
+            names = labels_of.get(rec.topic, {})
             for label, z, score in zip(rec.labels, rec.positions, rec.scores):
                 if score < cfg.association.min_score:
                     dropped[f"{cams[cam].name}: detections with score below {cfg.association.min_score}"] += 1
                     continue
-                dets.add(cam, rec.stamp, label, z)
+                dets.add(cam, rec.stamp, names.get(label, label), z)
         else:
             _joint_samples_from_record(rec, tree, source, edge_joint, samples, rejected)
     origin = cfg.kinematics.topic if source == "joint_states" else "/tf"
@@ -358,9 +363,13 @@ def load_dataset(cfg: Config, tree: KinematicTree,
     bag_list = cfg.bag_paths()
     # frames of one still object scatter by the detector's per-frame noise only (mm to a few cm)
     track_radius = max(0.5 * cfg.association.gate, TRACK_RADIUS_MIN)
+    # A split recording (`rosbag record --split`) has splits without any detection, even without the
+    # detection topics: such a bag is counted and skipped; only a dataset without any detection aborts.
+    absent: list[BagError] = []
+    on_absent = absent.append if len(bag_list) > 1 else None
     for path, bag_cfg in bag_list:
         cb = None if progress is None else (lambda d, t, p=path: progress(str(p.name), d, t))
-        dets, tracks = read_bag_detections(path, cfg, tree, cams, dropped, cb)
+        dets, tracks = read_bag_detections(path, cfg, tree, cams, dropped, cb, on_absent)
         if not len(dets):
             dropped[f"bag {path.name}: no detections on the camera topics"] += 1
             continue
@@ -409,6 +418,8 @@ def load_dataset(cfg: Config, tree: KinematicTree,
                         scatter = float(math.sqrt(np.mean(np.sum((zt - mean) ** 2, axis=1))))
                         views.append(View(first_scene + int(s), c, int(g), label, mean, len(tr), q_g,
                                           scatter, float(stamps[tr[0]])))
+    if absent and not sum(per_camera.values()):
+        raise absent[0]  # no bag has the topic: most likely a wrong topic in the config
     return Dataset(cams, scenes, views, per_camera, dropped, [p for p, _ in bag_list])
 
 

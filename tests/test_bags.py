@@ -68,7 +68,9 @@ def write_scenario(path: Path, storage: str, variant: str, seed: int = 0) -> dic
             tfs.append((t + 0.01, edges))
             for topic, frame, dt in (("/cam_a", "cam_a_link", 0.02), ("/cam_b", "/cam_b_link", 0.03)):
                 n = k % 3  # includes an empty array
-                labels = [f"obj{i}" for i in range(n)]
+                # ROS1 vision_msgs (noetic) carry numeric class ids, not labels
+                numeric = storage == "ros1" and detection_msg == "vision_msgs"
+                labels = [str(i) if numeric else f"obj{i}" for i in range(n)]
                 pos = rng.normal(size=(n, 3))
                 scores = rng.uniform(0.5, 1.0, size=n)
                 w.write_detections(topic, t + dt, frame, labels, pos, scores)

@@ -30,7 +30,7 @@ ORDER: list[tuple[str, ...]] = [
     ("experiment",), ("console",), ("cli",),
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {
-    "bags": ["records", "msgtypes", "decoder", "reader", "writer"],
+    "bags": ["records", "ros1defs", "msgtypes", "decoder", "reader", "writer"],
     "graph": ["keys", "marginals", "params", "priors", "factors", "build"],
     "recalibrate": ["session", "held", "keep_covariance", "detector", "output"],
     "sim": ["scenario", "model", "plan", "render", "outputs"],

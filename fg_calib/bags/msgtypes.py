@@ -14,6 +14,8 @@ from rosbags.interfaces import Nodetype
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
+from fg_calib.bags.ros1defs import packaged_text
+
 DetectionKind = Literal["thesis", "vision_msgs"]
 
 TF_TOPIC = "/tf"
@@ -36,6 +38,12 @@ _VISION_MSGS = {
     "vision_msgs/msg/BoundingBox3D": "geometry_msgs/Pose center\ngeometry_msgs/Vector3 size",
 }
 VISION_ARRAY = "vision_msgs/msg/Detection3DArray"
+# ROS1 noetic's vision_msgs (int64 id and score on the hypothesis, a source_cloud per detection): what a
+# noetic subscriber expects (md5 05c51d9a...); the texts are the noetic package's, comments included.
+_VISION_MSGS_NOETIC = {
+    f"vision_msgs/msg/{name}": packaged_text(f"vision_msgs/{name}")
+    for name in ("Detection3DArray", "Detection3D", "ObjectHypothesisWithPose", "BoundingBox3D")
+}
 
 
 def thesis_msgs(package: str, header: bool) -> dict[str, str]:
@@ -66,7 +74,7 @@ def base_store(ros1: bool) -> Typestore:
     store = get_typestore(_ROS1_STORE if ros1 else _ROS2_STORE)
     if ros1:
         register_msgs(store, _TF2_MSGS)
-    register_msgs(store, _VISION_MSGS)
+    register_msgs(store, _VISION_MSGS_NOETIC if ros1 else _VISION_MSGS)
     return store
 
 
@@ -129,8 +137,8 @@ def _hypothesis_style(store: Typestore, result_type: str) -> Literal["4.x", "old
     hyp = fields_of(store, sub_type(result.get("hypothesis")) or "")
     if _is_base(hyp.get("class_id"), "string") and _is_base(hyp.get("score"), "float64"):
         return "4.x"
-    # vision_msgs before 4.0 (ROS1 noetic, ROS2 foxy) kept id/score on the result itself.
-    if _is_base(result.get("id"), "string") and _is_base(result.get("score"), "float64"):
+    # vision_msgs before 4.0 kept id/score on the result itself: ROS1 noetic an int64 class id, ROS2 foxy a string.
+    if _is_base(result.get("id"), "string", "int64") and _is_base(result.get("score"), "float64"):
         return "old"
     return None
 

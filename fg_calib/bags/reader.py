@@ -21,6 +21,7 @@ from fg_calib.bags.msgtypes import (
     TF_STATIC_TOPIC,
     TF_TOPIC,
     DetectionKind,
+    fields_of,
     is_detection_type,
     is_tf_type,
     shared_base_store,
@@ -314,6 +315,7 @@ def _plan(
     joint_topic: str | None,
     tf: bool,
     detection_topics: Sequence[str],
+    on_absent: Callable[[BagError], None] | None = None,
 ) -> _Plan:
     topics = _topic_table(reader)
     by_topic: dict[str, set[str]] = {}
@@ -333,7 +335,7 @@ def _plan(
 
     if tf:
         handler.update(_tf_handlers(path, store, by_topic, topics))
-    for topic, kind in _detection_handlers(path, store, by_topic, topics, detection_topics).items():
+    for topic, kind in _detection_handlers(path, store, by_topic, topics, detection_topics, on_absent).items():
         if topic in handler:
             raise BagError(f"bag {path}: topic {topic!r} is configured twice; fix the config", file=path, topic=topic)
         handler[topic] = kind
@@ -360,25 +362,41 @@ def _tf_handlers(path: Path, store: Any, by_topic: dict[str, set[str]], topics: 
 
 
 def _detection_handlers(path: Path, store: Any, by_topic: dict[str, set[str]], topics: dict[str, TopicInfo],
-                        detection_topics: Sequence[str]) -> dict[str, _Handler]:
+                        detection_topics: Sequence[str], on_absent: Callable[[BagError], None] | None = None,
+                        ) -> dict[str, _Handler]:
     """Each configured detection topic and the one detection kind its message type has."""
     out: dict[str, _Handler] = {}
     for topic in dict.fromkeys(detection_topics):
         if topic not in by_topic:
-            raise _missing_topic(path, topic, "detection", topics)
+            error = _missing_topic(path, topic, "detection", topics)
+            if on_absent is None:
+                raise error
+            on_absent(error)
+            continue
         kinds = {is_detection_type(store, t) for t in by_topic[topic]}
         if None in kinds or len(kinds) != 1:
-            raise BagError(
-                f"bag {path}: detection topic {topic!r} has type "
-                f"{', '.join(sorted(by_topic[topic]))}, which is neither the thesis's "
-                "DetectedObjectArray {[Header header] DetectedObject[] objects {string label, "
-                "float64[3] pos, ...}} nor vision_msgs/Detection3DArray; fix the camera's topic "
-                "in the config", file=path, topic=topic
-            )
+            raise _unrecognised_detections(path, store, topic, sorted(by_topic[topic]))
         kind = kinds.pop()
         assert kind is not None
         out[topic] = kind
     return out
+
+
+_SHAPES = ("the thesis's DetectedObjectArray {[Header header] DetectedObject[] objects {string label, "
+           "float64[3] pos, ...}} or vision_msgs/Detection3DArray (ROS 2 4.x: results[].hypothesis.class_id/score; "
+           "ROS 1 noetic / ROS 2 foxy: results[].id/score; the position in detections[].bbox.center)")
+
+
+def _unrecognised_detections(path: Path, store: Any, topic: str, msgtypes: list[str]) -> BagError:
+    """Which shape the topic's type lacks: the type's name alone can be right while its layout is not."""
+    if len(msgtypes) > 1:
+        detail = (f"the topic was recorded with {len(msgtypes)} different types ({', '.join(msgtypes)}); "
+                  "record one detection type per topic")
+    else:
+        fields = ", ".join(f"{name}" for name in fields_of(store, msgtypes[0])) or "none the bag defines"
+        detail = (f"its type {msgtypes[0]} (fields: {fields}) does not have the layout fg_calib reads: "
+                  f"expected {_SHAPES}; fix the camera's topic in the config, or convert the messages")
+    return BagError(f"bag {path}: detection topic {topic!r}: {detail}", file=path, topic=topic)
 
 
 def _record(msg: Any, kind: _Handler, topic: str, record_ns: int, where: str) -> Iterator[Record]:
@@ -414,13 +432,16 @@ def read_bag(
     tf: bool,
     detection_topics: Sequence[str],
     progress: Callable[[int, int], None] | None = None,
+    on_absent_detections: Callable[[BagError], None] | None = None,
 ) -> Iterator[Record]:
     """Stream joint states, tf edges and detections of a bag in record-time order.
 
     One TfEdge per transform of every TFMessage on /tf and /tf_static. `progress(done, total)`
     is called every ~1000 messages of the selected topics and once at the end.
     Raises BagError for unreadable bags, empty bags, absent topics and unusable messages; being
-    a generator, it raises them when iteration starts, not at the call.
+    a generator, it raises them when iteration starts, not at the call. With `on_absent_detections`, a
+    detection topic the bag lacks is handed to it (as the BagError it would raise) and skipped instead:
+    `rosbag record --split` writes a topic's connection only into the splits its messages fall in.
     """
     path = Path(path)
     with _open(path) as (reader, _resolved):
@@ -434,7 +455,7 @@ def read_bag(
         except Exception as err:
             raise BagError(f"bag {path}: its message definitions are unusable "
                            f"({describe_error(err)})", file=path) from err
-        plan = _plan(path, reader, decoder, joint_topic, tf, detection_topics)
+        plan = _plan(path, reader, decoder, joint_topic, tf, detection_topics, on_absent_detections)
         done = 0
         for conn, record_ns, raw in _raw_messages(path, reader, plan):
             where = f"bag {path}, topic {conn.topic!r}, t={record_ns / NS_PER_S:.6f} s"

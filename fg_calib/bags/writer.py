@@ -6,12 +6,20 @@ import contextlib
 import math
 import shutil
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from rosbags.interfaces import Connection
+from rosbags.interfaces import (
+    Connection,
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
@@ -26,11 +34,24 @@ from fg_calib.bags.msgtypes import (
     thesis_msgs,
 )
 from fg_calib.bags.records import NS_PER_S, BagError, describe_error, matrix_to_quaternion
+from fg_calib.bags.ros1defs import Ros1Definitions, ros1_name
 
 Storage = Literal["ros1", "sqlite3", "mcap"]
 # rosbag2 metadata version 8 (Iron/Jazzy) is the newest one that ROS distributions before Kilted
 # read; rosbags stores message definitions with either 8 or 9, so nothing is lost.
 _ROS2_VERSION: Literal[8, 9] = 8
+# The node name a ROS1 recorder stores with each connection (`rosbag info --freq`, rqt_bag show it).
+CALLERID = "/fg_calib"
+_DEFAULT_TIME = QosTime(0, 0)  # rmw's "default" deadline/lifespan/lease: unlimited
+
+
+def _qos(static: bool) -> Qos:
+    """The publisher QoS `ros2 bag record` stores: /tf_static is latched (transient_local, depth 1, what
+    tf2_ros's static broadcaster offers) so `ros2 bag play` re-delivers it to late subscribers; the rest
+    reliable + volatile like the default publisher."""
+    return Qos(QosHistory.KEEP_LAST, 1 if static else 10, QosReliability.RELIABLE,
+               QosDurability.TRANSIENT_LOCAL if static else QosDurability.VOLATILE, _DEFAULT_TIME,
+               _DEFAULT_TIME, QosLiveliness.AUTOMATIC, _DEFAULT_TIME, False)
 
 
 def _split_ns(stamp: float) -> tuple[int, int, int]:
@@ -62,7 +83,10 @@ class BagWriter:
         detection_msg: DetectionKind = "thesis",
         thesis_package: str = "yolo_msgs",
         thesis_header: bool = True,
+        class_ids: Mapping[str, int] | None = None,
     ) -> None:
+        """`class_ids`: the numeric class id of each label, for ROS1 vision_msgs (noetic's hypotheses carry an
+        int64 id, not a label; the reader maps it back with the config's `cameras[].labels`)."""
         self.path = Path(path)
         self.storage: Storage = storage
         self.detection_msg: DetectionKind = detection_msg
@@ -78,6 +102,9 @@ class BagWriter:
         self.store = base_store(self._ros1)
         register_msgs(self.store, thesis_msgs(thesis_package, thesis_header))
         self._thesis_type = f"{thesis_package}/msg/DetectedObjectArray"
+        self.class_ids = dict(class_ids or {})
+        self._ros1_defs = Ros1Definitions({
+            ros1_name(name): text for name, text in thesis_msgs(thesis_package, thesis_header).items()})
         self._writer: Writer1 | Writer2 | None = None
         self._staging: Path | None = None
         self._connections: dict[tuple[str, str], Connection] = {}
@@ -145,12 +172,16 @@ class BagWriter:
         key = (topic, msgtype)
         if (conn := self._connections.get(key)) is None:
             writer = self._require_open()
+            static = topic == TF_STATIC_TOPIC
             if isinstance(writer, Writer1):
-                latching = 1 if topic == TF_STATIC_TOPIC else None
-                conn = writer.add_connection(topic, msgtype, typestore=self.store,
-                                             latching=latching)
+                # genmsg's full text and md5, not rosbags' comment-free one: see ros1defs
+                name = ros1_name(msgtype)
+                conn = writer.add_connection(topic, msgtype, msgdef=self._ros1_defs.full_text(name),
+                                             md5sum=self._ros1_defs.md5(name), callerid=CALLERID,
+                                             latching=1 if static else None)
             else:
-                conn = writer.add_connection(topic, msgtype, typestore=self.store)
+                conn = writer.add_connection(topic, msgtype, typestore=self.store,
+                                             offered_qos_profiles=[_qos(static)])
             self._connections[key] = conn
         return conn
 
@@ -276,14 +307,33 @@ class BagWriter:
         header = self._header(topic, sec, nsec, frame)
         detections = []
         for i, label in enumerate(labels):
-            hypothesis = self._msg("vision_msgs/msg/ObjectHypothesis", class_id=str(label),
-                                   score=float(scores[i]))
             pose_cov = self._msg("geometry_msgs/msg/PoseWithCovariance", pose=self._pose(pos[i]),
                                  covariance=np.zeros(36, dtype=np.float64))
-            result = self._msg("vision_msgs/msg/ObjectHypothesisWithPose",
-                               hypothesis=hypothesis, pose=pose_cov)
             bbox = self._msg("vision_msgs/msg/BoundingBox3D", center=self._pose(pos[i]),
                              size=self._msg("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.0))
+            if self._ros1:  # noetic: the class id and score on the hypothesis, a source cloud (empty)
+                result = self._msg("vision_msgs/msg/ObjectHypothesisWithPose", id=self._class_id(label),
+                                   score=float(scores[i]), pose=pose_cov)
+                detections.append(self._msg("vision_msgs/msg/Detection3D", header=header, results=[result],
+                                            bbox=bbox, source_cloud=self._empty_cloud(header)))
+                continue
+            hypothesis = self._msg("vision_msgs/msg/ObjectHypothesis", class_id=str(label),
+                                   score=float(scores[i]))
+            result = self._msg("vision_msgs/msg/ObjectHypothesisWithPose",
+                               hypothesis=hypothesis, pose=pose_cov)
             detections.append(self._msg("vision_msgs/msg/Detection3D", header=header,
                                         results=[result], bbox=bbox, id=""))
         return self._msg(VISION_ARRAY, header=header, detections=detections)
+
+    def _class_id(self, label: str) -> int:
+        if label in self.class_ids:
+            return self.class_ids[label]
+        if label.isdecimal():  # a label that is an id already (what the reader gives without a map)
+            return int(label)
+        raise ValueError(f"label {label!r} has no class id: ROS1 vision_msgs carry numeric ids; give "
+                         "BagWriter class_ids for every label")
+
+    def _empty_cloud(self, header: Any) -> Any:
+        return self._msg("sensor_msgs/msg/PointCloud2", header=header, height=0, width=0, fields=[],
+                         is_bigendian=False, point_step=0, row_step=0, data=np.zeros(0, dtype=np.uint8),
+                         is_dense=False)
