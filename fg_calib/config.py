@@ -154,6 +154,9 @@ class Config:
         for i, b in enumerate(self.bags):
             pattern = str(self.base_dir / b.path)
             hits = sorted(glob.glob(pattern)) if any(c in b.path for c in "*?[") else [pattern]
+            if pattern.endswith(".bag") and hits != [pattern]:
+                # a killed `rosbag record` leaves X.bag.active: list it, so reading says to reindex it
+                hits = sorted(hits + glob.glob(pattern + ".active"))
             hits = [h for h in hits if os.path.lexists(h)]  # a dangling link is named below, not skipped
             if not hits:
                 raise ConfigError(f"{self.source}: bags[{i}].path: no bag at {pattern}: "

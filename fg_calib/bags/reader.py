@@ -82,7 +82,10 @@ def _resolve(path: Path) -> Path:
             "a ROS2 bag directory, or a single .mcap/.db3 file", file=path
         )
     if path.suffix == ".bag":
+        _check_indexed(path)
         return path
+    if path.name.endswith(".bag.active"):
+        raise _interrupted(path, "it is still named .bag.active")
     if path.suffix in (".mcap", ".db3"):
         # Inside a bag directory, read the directory: metadata.yaml covers split files and
         # compression. rosbags (>= 0.10) also reads a bare .mcap/.db3 file without it.
@@ -93,6 +96,31 @@ def _resolve(path: Path) -> Path:
         f"bag {path}: unknown bag format {path.suffix!r}; expected a ROS1 .bag file, a ROS2 "
         "bag directory, or a .mcap/.db3 file; " + _FIX_PATH, file=path
     )
+
+
+_ROS1_MAGIC = b"#ROSBAG V2.0\n"
+
+
+def _interrupted(path: Path, why: str) -> BagError:
+    """`rosbag record` writes the index at a clean stop and renames X.bag.active to X.bag; a killed
+    recording has neither. `rosbag reindex` rebuilds the index in place (keeping the name)."""
+    final = path.name.removesuffix(".active")
+    rename = f", rename it to {final}" if path.name != final else ""
+    return BagError(f"bag {path}: the recording was interrupted ({why}): run "
+                    f"`rosbag reindex {path}`{rename} and use the reindexed file", file=path)
+
+
+def _check_indexed(path: Path) -> None:
+    """A ROS1 bag whose header's index_pos is 0 was never closed by its recorder."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return  # opening reports it, with the reason
+    at = head.find(b"index_pos=")
+    if head.startswith(_ROS1_MAGIC) and at >= 0 and len(head) >= at + 18:
+        if int.from_bytes(head[at + 10:at + 18], "little") == 0:
+            raise _interrupted(path, "it has no index")
 
 
 def _check_metadata(path: Path) -> None:
