@@ -118,9 +118,9 @@ def _check_indexed(path: Path) -> None:
     except OSError:
         return  # opening reports it, with the reason
     at = head.find(b"index_pos=")
-    if head.startswith(_ROS1_MAGIC) and at >= 0 and len(head) >= at + 18:
-        if int.from_bytes(head[at + 10:at + 18], "little") == 0:
-            raise _interrupted(path, "it has no index")
+    if (head.startswith(_ROS1_MAGIC) and at >= 0 and len(head) >= at + 18
+            and int.from_bytes(head[at + 10:at + 18], "little") == 0):
+        raise _interrupted(path, "it has no index")
 
 
 def _check_metadata(path: Path) -> None:
@@ -469,13 +469,18 @@ def read_bag(
     Raises BagError for unreadable bags, empty bags, absent topics and unusable messages; being
     a generator, it raises them when iteration starts, not at the call. With `on_absent_detections`, a
     detection topic the bag lacks is handed to it (as the BagError it would raise) and skipped instead:
-    `rosbag record --split` writes a topic's connection only into the splits its messages fall in.
+    `rosbag record --split` writes a topic's connection only into the splits its messages fall in (an empty
+    bag goes the same way).
     """
     path = Path(path)
     with _open(path) as (reader, _resolved):
         if int(reader.message_count) == 0:
-            raise BagError(f"bag {path}: contains no messages; re-record it or remove it from "
-                           "the config", file=path)
+            empty = BagError(f"bag {path}: contains no messages; re-record it or remove it from "
+                             "the config", file=path)
+            if on_absent_detections is None:
+                raise empty
+            on_absent_detections(empty)  # an empty split of a split recording: nothing to read
+            return
         wanted = {joint_topic, *detection_topics, *((TF_TOPIC, TF_STATIC_TOPIC) if tf else ())}
         msgtypes = {c.msgtype for c in reader.connections if c.topic in wanted}
         try:

@@ -103,6 +103,15 @@ def _config_noise(st: StereoSpec, view_sigma: float) -> dict[str, float]:
             "view_sigma": view_sigma}
 
 
+def _class_ids(sc: Scenario) -> dict[str, int]:
+    """ROS1 vision_msgs (noetic) carry a numeric class id per hypothesis: every label the detector can
+    report, numbered; {} where the messages carry the label itself."""
+    if sc.output.storage != "ros1" or sc.output.detection_msg != "vision_msgs":
+        return {}
+    labels = [*sc.objects.classes, *sc.detector.distractors, *(p.label for p in sc.detector.phantoms if p.label)]
+    return {label: i for i, label in enumerate(dict.fromkeys(labels))}
+
+
 def _config_yaml(sc: Scenario, model: Model, scenes: list[Scene]) -> dict[str, Any]:
     gap = sc.output.scene_gap
     if sc.output.bags == "single":
@@ -128,12 +137,14 @@ def _config_yaml(sc: Scenario, model: Model, scenes: list[Scene]) -> dict[str, A
             entry["free"] = list(p.free)
         params.append(entry)
     st = sc.noise.stereo
+    ids = _class_ids(sc)
     return {
         "robot": {"urdf": "nominal.urdf", "base_frame": model.tree.base_frame},
         "bags": bags,
         "kinematics": {"source": "joint_states", "topic": sc.joint_topic},
         "cameras": [{"name": c.name, "frame": c.frame, "topic": c.topic,
-                     **({"noise": _config_noise(*sc.camera_noise(i))} if c.noise is not None else {})}
+                     **({"noise": _config_noise(*sc.camera_noise(i))} if c.noise is not None else {}),
+                     **({"labels": {i: label for label, i in ids.items()}} if ids else {})}
                     for i, c in enumerate(sc.cameras)],
         "association": {"labels": "strict"},
         "objects": {"surface_offset": surface, "classes": {k: {"radius": v.radius} for k, v in classes.items()}},
@@ -169,7 +180,7 @@ def _write_bags(sc: Scenario, model: Model, scenes: list[Scene], tmp: Path,
         bags.append(name)
         bag_of += [name] * len(batch)
         with BagWriter(tmp / name, sc.output.storage, sc.output.detection_msg,
-                       sc.output.thesis_package, sc.output.header) as writer:
+                       sc.output.thesis_package, sc.output.header, class_ids=_class_ids(sc)) as writer:
             render_scenes(sc, model, batch, writer, counts)
         done += len(batch)
         if progress is not None:
