@@ -256,3 +256,92 @@ def test_a_split_without_detection_topics_does_not_abort(tmp_path: Path) -> None
     (tmp_path / "sim" / "bad.yaml").write_text(yaml.safe_dump(cfg))
     bad = _cli("run", str(tmp_path / "sim" / "bad.yaml"), "--out", str(tmp_path / "bad"))
     assert bad.returncode == 2 and "detection topic '/typo' is not in the bag" in bad.stderr, bad.stderr
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _wait(condition, what: str, timeout: float = 20.0) -> None:  # type: ignore[no-untyped-def]
+    import time
+
+    end = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > end:
+            pytest.fail(f"timed out waiting for {what}")
+        time.sleep(0.2)
+
+
+def _stop(proc: subprocess.Popen[bytes], sig: int) -> None:
+    """Signal one process we started (its own session: roscore's children, record's C++ recorder)."""
+    import signal
+
+    if proc.poll() is None:
+        os.killpg(proc.pid, sig)
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def test_real_rosbag_record_split_set_and_a_killed_recording(tmp_path: Path) -> None:
+    """roscore on a free port; `rosbag record --split --duration 1` of the demo bags played back (its first
+    splits hold no detection: only joint states, or nothing); `fgcalib run` on the split set calibrates;
+    a `rosbag record` killed with SIGKILL leaves X.bag.active, which fg_calib says to reindex, and which
+    reads after `rosbag reindex` and the rename."""
+    import signal
+
+    roscore, rosbag, rostopic = _tool("roscore"), _tool("rosbag"), _tool("rostopic")
+    port = _free_port()
+    env = {**os.environ, "ROS_MASTER_URI": f"http://127.0.0.1:{port}", "ROS_HOME": str(tmp_path / "home"),
+           "ROS_LOG_DIR": str(tmp_path / "log")}
+    env.pop("PYTHONPATH", None)
+
+    def start(*cmd: str) -> subprocess.Popen[bytes]:
+        return subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                start_new_session=True)
+
+    scenes = ROOT / "data/demo/sim/scenes"
+    topics = ["/joint_states", "/tf", "/tf_static", "/yolo_chest_detection", "/yolo_arm_detection"]
+    core = start(roscore, "-p", str(port))
+    procs = [core]
+    try:
+        _wait(lambda: subprocess.run([rostopic, "list"], env=env, capture_output=True).returncode == 0, "roscore")
+        split = start(rosbag, "record", "--split", "--duration=1", "-O", "split", *topics)
+        # small chunks: a killed recorder loses its open chunk, and the test wants messages on disk
+        killed = start(rosbag, "record", "--chunksize=1", "-O", "killed", "/joint_states")
+        procs += [split, killed]
+        _wait(lambda: (tmp_path / "split_0.bag.active").exists() and (tmp_path / "killed.bag.active").exists(),
+              "rosbag record")
+        play = [rosbag, "play", "-q", "-d", "1"]
+        subprocess.run([*play, "-u", "1.5", "--topics", "/joint_states", "/tf", "/tf_static", "--",
+                        str(scenes / "scene_010.bag")], env=env, check=True, capture_output=True, cwd=tmp_path)
+        subprocess.run([*play, "-r", "4", str(scenes / "scene_000.bag"), str(scenes / "scene_001.bag")], env=env,
+                       check=True, capture_output=True, cwd=tmp_path)
+        _stop(split, signal.SIGINT)  # a clean stop: every split indexed and renamed to .bag
+        _stop(killed, signal.SIGKILL)
+    finally:
+        for proc in reversed(procs):
+            _stop(proc, signal.SIGINT)
+    splits = sorted(tmp_path.glob("split_*.bag"))
+    first = [bag_info(p) for p in splits[:2]]
+    assert not any(t in info.topics for info in first for t in topics[3:]), "the first splits hold no detection"
+    cfg = yaml.safe_load((ROOT / "data/demo/sim/config.yaml").read_text())
+    cfg["robot"]["urdf"] = str(ROOT / "data/demo/sim/nominal.urdf")
+    cfg["bags"] = [{"path": "split_*.bag", "scene_gap": 1.0}]
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(cfg))
+    done = _cli("run", str(tmp_path / "config.yaml"), "--out", str(tmp_path / "out"))
+    assert done.returncode == 0, done.stderr
+    assert f"bag {splits[0].name}: no detections on the camera topics" in done.stdout + done.stderr
+
+    active = tmp_path / "killed.bag.active"
+    with pytest.raises(BagError, match=r"interrupted .*run `rosbag reindex .*killed\.bag\.active`, rename it"):
+        bag_info(active)
+    subprocess.run([rosbag, "reindex", str(active)], env=env, check=True, capture_output=True, cwd=tmp_path)
+    active.rename(tmp_path / "killed.bag")
+    assert bag_info(tmp_path / "killed.bag").message_count > 0
