@@ -9,7 +9,8 @@ Every failure that a user can cause (wrong path, wrong topic, corrupt bag, odd m
 raised as :class:`BagError` with a message that names the file and topic and says what to fix;
 no rosbags exception escapes this package.
 
-Modules: ``records`` (the records, BagError, rotations), ``msgtypes`` (typestores and message
+Modules: ``records`` (the records, BagError, rotations), ``ros1defs`` (ROS 1 definition texts and md5s
+as a noetic system has them, from ``msg/``), ``msgtypes`` (typestores and message
 recognition), ``decoder`` (deserialising with missing definitions filled in), ``reader``
 (bag_info, read_bag) and ``writer`` (BagWriter).
 """
