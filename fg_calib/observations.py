@@ -418,8 +418,10 @@ def load_dataset(cfg: Config, tree: KinematicTree,
                         scatter = float(math.sqrt(np.mean(np.sum((zt - mean) ** 2, axis=1))))
                         views.append(View(first_scene + int(s), c, int(g), label, mean, len(tr), q_g,
                                           scatter, float(stamps[tr[0]])))
-    if absent and not sum(per_camera.values()):
-        raise absent[0]  # no bag has the topic: most likely a wrong topic in the config
+    for cam in cams:  # a topic no bag has (an empty bag has none): most likely a wrong topic in the config
+        missing = [e for e in absent if e.topic in (cam.topic, None)]
+        if len(missing) == len(bag_list):
+            raise next((e for e in missing if e.topic is not None), missing[0])
     return Dataset(cams, scenes, views, per_camera, dropped, [p for p, _ in bag_list])
 
 

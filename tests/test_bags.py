@@ -381,7 +381,7 @@ def test_unrecognised_detection_type(tmp_path: Path) -> None:
         conn = writer.add_connection("/chatter", "std_msgs/msg/String", typestore=store)
         msg = store.types["std_msgs/msg/String"](data="hello")
         writer.write(conn, 1_000_000_000, store.serialize_cdr(msg, "std_msgs/msg/String"))
-    expect_bag_error(path, "'/chatter'", "std_msgs/msg/String", "neither",
+    expect_bag_error(path, "'/chatter'", "std_msgs/msg/String", "fields: data", "does not have the layout",
                      joint_topic=None, tf=False, detection_topics=["/chatter"])
     expect_bag_error(path, "'/chatter'", "sensor_msgs/JointState",
                      joint_topic="/chatter", tf=False, detection_topics=[])

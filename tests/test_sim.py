@@ -184,7 +184,9 @@ def test_arm_camera_is_blind_while_the_arm_moves(tmp_path):
 
 # -- message types and storages ----------------------------------------------------------------
 
-def _content(recs: list) -> list:
+def _content(recs: list, names: dict | None = None) -> list:
+    """`names`: each topic's class id -> label map (ROS 1 vision_msgs carry ids; the config maps them)."""
+    names = names or {}
     out = []
     for r in recs:
         if isinstance(r, JointState):
@@ -192,7 +194,8 @@ def _content(recs: list) -> list:
         elif isinstance(r, TfEdge):
             out.append(("tf", round(r.stamp, 6), r.parent, r.child, r.static, np.round(r.transform, 12).tolist()))
         else:
-            out.append(("det", round(r.stamp, 6), r.topic, r.labels, r.positions.tolist()))
+            labels = tuple(names.get(r.topic, {}).get(label, label) for label in r.labels)
+            out.append(("det", round(r.stamp, 6), r.topic, labels, r.positions.tolist()))
     return sorted(out, key=repr)
 
 
@@ -208,10 +211,12 @@ def test_message_types_and_storages_read_back_the_same(tmp_path):
         assert len(res.bags) == 2
         suffix = ".bag" if storage == "ros1" else ""
         assert [b.name for b in res.bags] == [f"scene_000{suffix}", f"scene_001{suffix}"]
-        contents.append([_content(records(b)) for b in res.bags])
+        cfg = config.load(res.config)
+        names = {c.topic: c.labels for c in cfg.cameras}
+        assert bool(names[cfg.cameras[0].topic]) == (storage == "ros1" and msg == "vision_msgs")
+        contents.append([_content(records(b), names) for b in res.bags])
         frames = {r.frame for b in res.bags for r in records(b) if isinstance(r, DetectionArray)}
         assert frames == ({None} if not header and msg == "thesis" else {"chest_camera_link", "arm_camera_link"})
-        cfg = config.load(res.config)
         assert [p.name for p, _ in cfg.bag_paths()] == [b.name for b in res.bags]
     for other in contents[1:]:
         assert other == contents[0]
