@@ -210,7 +210,7 @@ def test_interrupted_recording_says_to_reindex(tmp_path: Path) -> None:
 def _scenario(tmp_path: Path, name: str, output: dict[str, object]) -> Path:
     sc = yaml.safe_load((ROOT / "data/demo/scenario.yaml").read_text())
     sc["robot"]["urdf"] = str(ROOT / "data/demo/robot.urdf")
-    sc["scenes"]["sample"]["count"] = 4
+    sc["scenes"]["sample"]["count"] = 3
     sc["output"] = {**sc["output"], **output, "dir": name}
     path = tmp_path / f"{name}.yaml"
     path.write_text(yaml.safe_dump(sc))
