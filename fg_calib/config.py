@@ -52,6 +52,9 @@ class CameraConfig:
     # this camera's noise: the config's `noise:` with the keys given under the camera's own `noise:`
     # replaced (a wrist ZED mini and a chest ZED 2 differ); None: the config's `noise:` as it is
     noise: NoiseConfig | None = None
+    # the detector's class id (as the message gives it, e.g. ROS 1 vision_msgs' int64 id) -> object label;
+    # ids not listed are used as the label text
+    labels: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -151,6 +154,9 @@ class Config:
         for i, b in enumerate(self.bags):
             pattern = str(self.base_dir / b.path)
             hits = sorted(glob.glob(pattern)) if any(c in b.path for c in "*?[") else [pattern]
+            if pattern.endswith(".bag") and hits != [pattern]:
+                # a killed `rosbag record` leaves X.bag.active: list it, so reading says to reindex it
+                hits = sorted(hits + glob.glob(pattern + ".active"))
             hits = [h for h in hits if os.path.lexists(h)]  # a dangling link is named below, not skipped
             if not hits:
                 raise ConfigError(f"{self.source}: bags[{i}].path: no bag at {pattern}: "

@@ -68,7 +68,9 @@ def write_scenario(path: Path, storage: str, variant: str, seed: int = 0) -> dic
             tfs.append((t + 0.01, edges))
             for topic, frame, dt in (("/cam_a", "cam_a_link", 0.02), ("/cam_b", "/cam_b_link", 0.03)):
                 n = k % 3  # includes an empty array
-                labels = [f"obj{i}" for i in range(n)]
+                # ROS1 vision_msgs (noetic) carry numeric class ids, not labels
+                numeric = storage == "ros1" and detection_msg == "vision_msgs"
+                labels = [str(i) if numeric else f"obj{i}" for i in range(n)]
                 pos = rng.normal(size=(n, 3))
                 scores = rng.uniform(0.5, 1.0, size=n)
                 w.write_detections(topic, t + dt, frame, labels, pos, scores)
@@ -379,7 +381,7 @@ def test_unrecognised_detection_type(tmp_path: Path) -> None:
         conn = writer.add_connection("/chatter", "std_msgs/msg/String", typestore=store)
         msg = store.types["std_msgs/msg/String"](data="hello")
         writer.write(conn, 1_000_000_000, store.serialize_cdr(msg, "std_msgs/msg/String"))
-    expect_bag_error(path, "'/chatter'", "std_msgs/msg/String", "neither",
+    expect_bag_error(path, "'/chatter'", "std_msgs/msg/String", "fields: data", "does not have the layout",
                      joint_topic=None, tf=False, detection_topics=["/chatter"])
     expect_bag_error(path, "'/chatter'", "sensor_msgs/JointState",
                      joint_topic="/chatter", tf=False, detection_topics=[])
