@@ -15,7 +15,7 @@ import logging
 import math
 import re
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -23,7 +23,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from fg_calib import se3
+from fg_calib import se3, urdf_text
 from fg_calib.errors import RobotError
 
 MOVABLE = ("revolute", "continuous", "prismatic")
@@ -426,37 +426,100 @@ class KinematicTree:
                   for name, j in self.joints.items()}
         return KinematicTree(joints, self.root, self.base_frame, self.path, self.name, self.source)
 
-    def calibrated_urdf(self, offsets: Offsets, comment: str | None = None) -> bytes:
-        """The source URDF text with corrected ``<origin>`` elements; everything else is kept as written.
+    def calibrated_urdf(self, offsets: Offsets, comment: str | None = None,
+                        free: Mapping[str, Collection[str]] | None = None) -> bytes:
+        """The source URDF text with the calibrated joints' ``<origin>`` numbers replaced; every other byte
+        is kept as written (docs/outputs.md, "calibrated.urdf").
 
-        Editing the XML (rather than re-serialising a parsed model) keeps mesh URIs, comments,
-        gazebo/transmission tags and attribute order untouched.
+        ``free``: per joint with an origin offset, its free config axes (x, y, z, roll, pitch, yaw); the
+        ``xyz`` (``rpy``) of an origin is rewritten only when a translation (rotation) axis was free or an
+        angle offset of a prismatic (revolute) joint is baked in, and a number that did not change keeps
+        its text, so that axes held by the locked prior do not gain ~1e-12 of noise. Without ``free``
+        every axis whose part of Δ is not exactly the identity counts as free. ``comment`` goes on a new
+        line after the ``<robot>`` tag. The text is edited (urdf_text.py) rather than re-serialised, so
+        mesh URIs, comments, CDATA, ``xacro:`` prefixes, transmission blocks and attribute order stay.
         """
         if self.source is None:
             raise RobotError("no source URDF to export from")
-        parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
-        parser.feed(self.source)
-        root = parser.close()
-        touched = set(offsets.origin) | set(offsets.angle)
-        for elem in root.iter("joint"):
-            name = elem.get("name")
-            if name not in touched:
-                continue
-            joint = self.joints[name]
-            xyz, rpy = se3.matrix_to_xyz_rpy(self.corrected_origin(joint, offsets))
-            origin = elem.find("origin")
-            if origin is None:
-                origin = ET.SubElement(elem, "origin")
-            origin.set("xyz", " ".join(_fmt(v) for v in xyz))
-            origin.set("rpy", " ".join(_fmt(v) for v in rpy))
-        if comment:
-            root.insert(0, ET.Comment(comment))
-        # ElementTree drops what precedes the root element (licence/attribution comments): keep it.
         text = self.source.decode("utf-8")
-        start = text.find("<" + root.tag)
-        prolog = re.sub(r"^\s*<\?xml[^>]*\?>\s*", "", text[:start]) if start > 0 else ""
-        body = ET.tostring(root, encoding="unicode")
-        return ('<?xml version="1.0" encoding="utf-8"?>\n' + prolog + body + "\n").encode("utf-8")
+        try:
+            found = urdf_text.top_level_joints(text)
+            root = urdf_text.root_tag(text)
+        except urdf_text.ScanError as err:
+            raise RobotError(f"URDF {self.path}: cannot locate its joints in the text ({err})", file=self.path) from err
+        nl = urdf_text.newline(text)
+        edits: list[tuple[int, int, str]] = []
+        for name in sorted(set(offsets.origin) | set(offsets.angle)):
+            joint, where = self.joints[name], found.get(name)
+            if where is None:
+                raise RobotError(f"URDF {self.path}: joint {name!r} is not a top-level <joint> of the text",
+                                 file=self.path, joint=name)
+            moved_t, moved_r = _moved_parts(joint, offsets, None if free is None else free.get(name, ()))
+            corrected = self.corrected_origin(joint, offsets)
+            values: dict[str, str] = {}
+            origin = where.origin
+            for attr, moved, new in (("xyz", moved_t, corrected[:3, 3]),
+                                     ("rpy", moved_r, np.array(se3.matrix_to_rpy(corrected[:3, :3])))):
+                raw = None if origin is None or attr not in origin.attrs else origin.attrs[attr].value
+                patched = _patched_numbers(raw, new, attr == "rpy") if moved else None
+                if patched is None:
+                    continue
+                values[attr] = patched
+                if origin is not None and raw is not None:
+                    a = origin.attrs[attr]
+                    edits.append((a.start, a.end, patched))
+            if origin is None:
+                if values:
+                    xyz, rpy = values.get("xyz", "0 0 0"), values.get("rpy", "0 0 0")
+                    indent = urdf_text.child_indent(text, where.tag)
+                    edits.append((where.tag.end, where.tag.end, f'{nl}{indent}<origin xyz="{xyz}" rpy="{rpy}"/>'))
+            else:
+                added = "".join(f' {attr}="{v}"' for attr, v in values.items() if attr not in origin.attrs)
+                if added:
+                    edits.append((origin.attrs_end, origin.attrs_end, added))
+        if comment:
+            note = comment.replace("--", "- -")  # '--' may not occur in a comment
+            edits.append((root.end, root.end, f"{nl}{urdf_text.child_indent(text, root)}<!--{note}-->"))
+        return urdf_text.apply(text, edits).encode("utf-8")
+
+
+def _moved_parts(joint: Joint, offsets: Offsets, free: Collection[str] | None) -> tuple[bool, bool]:
+    """Whether the corrected origin's translation and rotation may differ from the URDF's (free axes, or
+    a baked-in angle offset); ``free`` None: judged from Δ itself."""
+    delta = offsets.origin.get(joint.name)
+    if delta is None:
+        moved_t = moved_r = False
+    elif free is None:
+        moved_t = bool(np.any(delta[:3, 3] != 0.0))
+        moved_r = not np.array_equal(delta[:3, :3], np.eye(3))
+    else:
+        moved_t = any(a in free for a in ("x", "y", "z"))
+        moved_r = any(a in free for a in ("roll", "pitch", "yaw"))
+    if joint.name in offsets.angle and joint.movable:
+        moved_t |= joint.type == "prismatic"
+        moved_r |= joint.type != "prismatic"
+    return moved_t, moved_r
+
+
+# a recomputed angle this close to the URDF's is the rpy round trip's rounding, not a correction: its text stays
+_RPY_UNCHANGED = 1e-12
+
+
+def _patched_numbers(raw: str | None, new: np.ndarray, angles: bool) -> str | None:
+    """The attribute text for the numbers ``new``: each number that did not change keeps its text (angles
+    are first moved by whole turns next to the URDF's); None when none changed."""
+    tokens = raw.split() if raw is not None else ["0", "0", "0"]
+    old = [float(t) for t in tokens]
+    out, changed = [], False
+    for token, was, value in zip(tokens, old, map(float, new)):
+        if angles:
+            value += 2 * math.pi * round((was - value) / (2 * math.pi))
+            same = abs(value - was) <= _RPY_UNCHANGED
+        else:
+            same = value == was
+        out.append(token if same else _fmt(value))
+        changed |= not same
+    return " ".join(out) if changed else None
 
 
 def _fmt(v: float) -> str:

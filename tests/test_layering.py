@@ -23,7 +23,7 @@ PACKAGE = ROOT / "fg_calib"
 # each entry a stage; alternatives name the same stage;
 # errors.py (the one error hierarchy, every layer's base) comes first
 ORDER: list[tuple[str, ...]] = [
-    ("errors",), ("interrupts",), ("se3",), ("schema",), ("config",), ("robot",), ("bags",), ("observations",),
+    ("errors",), ("interrupts",), ("se3",), ("schema",), ("config",), ("urdf_text",), ("robot",), ("bags",), ("observations",),
     ("association",), ("graph",), ("solve",), ("analysis",), ("results",), ("manifest",), ("export",),
     ("calibration_file",), ("report",),
     ("result_folder",), ("pipeline",), ("inspect",), ("recalibrate",), ("incremental",), ("baseline",), ("sim",),

@@ -227,7 +227,7 @@ def _utf16(text: str) -> bytes:
 
 def test_urdf_encodings(tmp_path):
     """UTF-8 with or without a BOM, UTF-16 with a BOM and a declared 8-bit encoding load the same robot
-    and export the same UTF-8 calibrated URDF; anything else is refused when loading."""
+    and export the same UTF-8 calibrated URDF (but for its declaration); anything else is refused when loading."""
     text = (SIM / "nominal.urdf").read_text().replace("Derived from", "Derived (é) from")
     path = tmp_path / "r.urdf"
     plain = KinematicTree.from_text(text.encode(), path)
@@ -238,7 +238,8 @@ def test_urdf_encodings(tmp_path):
         tree = KinematicTree.from_text(raw, path)
         assert tree.source is not None and tree.source.decode("utf-8")
         assert tree.joints.keys() == plain.joints.keys()
-        assert tree.calibrated_urdf(offsets) == expected
+        # the same text after the XML declaration (which says utf-8 when the source was re-encoded)
+        assert tree.calibrated_urdf(offsets).split(b"?>", 1)[1] == expected.split(b"?>", 1)[1]
         assert KinematicTree.from_text(tree.source, path).joints.keys() == plain.joints.keys()
     assert plain.source == text.encode()  # UTF-8 is kept byte for byte
     refused = [(text.encode("utf-16")[2:], "NUL bytes"), (text.encode("latin-1"), "is not UTF-8 text"),
