@@ -151,6 +151,53 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_export_bag(args: argparse.Namespace) -> int:
+    from fg_calib import calibration_file, config, console, export, ros_outputs
+    from fg_calib.errors import ConfigError
+    from fg_calib.robot import KinematicTree
+
+    result, bag, out = Path(args.result), Path(args.bag), Path(args.out)
+    doc = calibration_file.load(result)
+    recorded = ((doc.get("inputs") or {}).get("config") or {}).get("path")
+    if args.config is None and not (isinstance(recorded, str) and Path(recorded).is_file()):
+        raise ConfigError(f"{result}/calibration.yaml names no config file that exists here ({recorded!r}): give the "
+                          "run's config with --config (its cameras' topics and frames, and the joint states topic)")
+    cfg = config.load(Path(args.config) if args.config else Path(str(recorded)))
+    if cfg.kinematics.source != "joint_states":
+        raise ConfigError(f"{cfg.source}: kinematics.source is {cfg.kinematics.source!r}: export-bag republishes /tf "
+                          "from /joint_states (a bag of /tf alone already is what robot_state_publisher made)",
+                          key="kinematics.source")
+    export.check_not_input(out, [bag, result], [bag, result])
+    base_frame = (doc.get("robot") or {}).get("base_frame") or cfg.robot.base_frame
+    tree = KinematicTree.load(result / "calibrated.urdf", base_frame, named_in="result folder")
+    done = ros_outputs.export_bag(tree, bag, out, joint_topic=cfg.kinematics.topic,
+                                  cameras={c.topic: c.frame for c in cfg.cameras},
+                                  sync_tolerance=cfg.kinematics.sync_tolerance)
+    if not args.quiet:
+        console.terminal().print(f"wrote {done.out}: {done.messages} messages; /tf from {done.joint_states} joint "
+                                 f"states and calibrated.urdf, {done.objects} {ros_outputs.OBJECTS_TOPIC} messages, "
+                                 f"{done.kept_tf} other transforms kept")
+    return EXIT_OK
+
+
+def _add_export_bag(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``fgcalib export-bag RESULT_DIR BAG --out OUT``: a corrected copy of a bag."""
+    p = sub.add_parser(
+        "export-bag", help="a corrected copy of a bag: /tf, /tf_static from calibrated.urdf, /object_positions",
+        description="Copy BAG to --out with /tf and /tf_static republished from RESULT_DIR/calibrated.urdf "
+                    "(robot_state_publisher-style: the movable joints at each joint state, the fixed joints "
+                    "latched; transforms of frames that are not the robot's are kept) and each detection of the "
+                    "config's cameras transformed into the base frame with the calibrated chain on "
+                    "/object_positions (the thesis's DetectedObjectArray). Every other topic is copied as "
+                    f"recorded. The input is never changed. Details: {DOCS / 'outputs.md'}.")
+    p.add_argument("result", metavar="RESULT_DIR", help="output folder of 'fgcalib run' (calibrated.urdf)")
+    p.add_argument("bag", help="ROS 1 .bag file or ROS 2 bag folder")
+    p.add_argument("--out", required=True, help="the new bag (.bag for ROS 1, a new folder for ROS 2); never replaced")
+    p.add_argument("--config", help="the run's config (default: the one calibration.yaml names)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_export_bag)
+
+
 def _add_run(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """``fgcalib run CONFIG``: calibrate."""
     p = sub.add_parser("run", help="calibrate: bags + URDF -> calibrated URDF, covariance, report",
@@ -260,6 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_simulate(sub)
     _add_recalibrate(sub)
     _add_experiment(sub)
+    _add_export_bag(sub)
     return parser
 
 

@@ -1,5 +1,5 @@
-"""The folder a run writes (docs/outputs.md): calibration.yaml, calibrated.urdf, objects.csv and the
-report, atomically (export.atomic_dir).
+"""The folder a run writes (docs/outputs.md): calibration.yaml, calibrated.urdf, the camera mounts as
+static transforms (ros_outputs), objects.csv and the report, atomically (export.atomic_dir).
 
 After report.py in the stage order because it calls it; calibration.yaml's layout is
 calibration_file.py's, the generic machinery export.py's.
@@ -10,9 +10,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from fg_calib import __version__, analysis, calibration_file, export
+from fg_calib import __version__, analysis, calibration_file, export, ros_outputs
 from fg_calib.report import write_report
 from fg_calib.results import RunResult
+from fg_calib.robot import KinematicTree
 
 
 def object_rows(run: RunResult) -> list[list[Any]]:
@@ -41,6 +42,9 @@ def write_result(run: RunResult, out_dir: Path, report: bool = True) -> dict[str
             run.offsets, f" calibrated by fg_calib {__version__} from {cfg.source or 'config'}; "
                          "angle offsets are baked into the joint origins ", free)
         (tmp / "calibrated.urdf").write_bytes(urdf)
+        # the mounts as calibrated.urdf says them (its text read back), not as the solver's numbers
+        calibrated = KinematicTree.from_text(urdf, out_dir / "calibrated.urdf", run.prepared.tree.base_frame)
+        ros_outputs.write_static_tf(tmp, calibrated, run.offsets.origin, str(cfg.source or "config"))
         cams = [c.name for c in run.prepared.data.cameras]
         export.write_csv(tmp / "objects.csv",
                          ["scene", "landmark", "label", "x", "y", "z", "sigma"] + [f"views_{c}" for c in cams],

@@ -23,14 +23,14 @@ PACKAGE = ROOT / "fg_calib"
 # each entry a stage; alternatives name the same stage;
 # errors.py (the one error hierarchy, every layer's base) comes first
 ORDER: list[tuple[str, ...]] = [
-    ("errors",), ("interrupts",), ("se3",), ("schema",), ("config",), ("urdf_text",), ("robot",), ("bags",), ("observations",),
-    ("association",), ("graph",), ("solve",), ("analysis",), ("results",), ("manifest",), ("export",),
-    ("calibration_file",), ("report",),
+    ("errors",), ("interrupts",), ("se3",), ("schema",), ("config",), ("urdf_text",), ("robot",), ("bags",),
+    ("observations",), ("association",), ("graph",), ("solve",), ("analysis",), ("results",), ("manifest",),
+    ("export",), ("calibration_file",), ("report",), ("ros_outputs",),
     ("result_folder",), ("pipeline",), ("inspect",), ("recalibrate",), ("incremental",), ("baseline",), ("sim",),
     ("experiment",), ("console",), ("cli",),
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {
-    "bags": ["records", "msgtypes", "decoder", "reader", "writer"],
+    "bags": ["records", "msgtypes", "decoder", "reader", "writer", "merge"],
     "graph": ["keys", "marginals", "params", "priors", "factors", "build"],
     "recalibrate": ["session", "held", "keep_covariance", "detector", "output"],
     "sim": ["scenario", "model", "plan", "render", "outputs"],

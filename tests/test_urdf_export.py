@@ -8,7 +8,6 @@ import subprocess
 from pathlib import Path
 
 import numpy as np
-import pytest
 import yourdfpy
 
 from fg_calib import se3
@@ -27,7 +26,8 @@ ODD = """<?xml version='1.0' encoding='UTF-8'?>
 <robot name='odd' xmlns:xacro="http://www.ros.org/wiki/xacro">
   <xacro:property name="pi" value="3.14159"/>
   <link name="base"/>   <link name='l1'/>
-  <link name="l2"><visual><geometry><mesh filename="package://odd/meshes/l2.stl"   scale="1 1 1"/></geometry></visual></link>
+  <link name="l2"><visual><geometry><mesh filename="package://odd/meshes/l2.stl"   scale="1 1 1"/></geometry>
+    </visual></link>
   <link name="cam &amp; mount"/>
   <link name="tool"/>
   <!-- <joint name="j1" type="revolute"><origin xyz="9 9 9"/></joint> -->
@@ -61,7 +61,8 @@ ODD = """<?xml version='1.0' encoding='UTF-8'?>
     <joint name="j1"><command_interface name="position"/></joint>
     <joint name="cam_joint"><state_interface name="position"/></joint>
   </ros2_control>
-  <gazebo><plugin name="p" filename="x.so"><![CDATA[<joint name="j1"><origin xyz="1 2 3"/></joint> & <raw>]]></plugin></gazebo>
+  <gazebo><plugin name="p" filename="x.so"><![CDATA[<joint name="j1"><origin xyz="1 2 3"/></joint> & <raw>]]>
+  </plugin></gazebo>
   <xacro:macro name="m" params="x"><joint name="j1"><origin xyz="${x} 0 0"/></joint></xacro:macro>
 </robot>
 """
