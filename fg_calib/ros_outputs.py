@@ -98,7 +98,8 @@ def write_static_tf(folder: Path, calibrated: KinematicTree, joints: Iterable[st
     note = (f" written by fg_calib {__version__} from {source}: the calibrated camera mounts (fixed joints) of "
             "calibrated.urdf as static transforms; use them instead of the URDF's mounts (docs/outputs.md) ")
     (folder / "static_tf.launch").write_text(launch_text(ms, note), encoding="utf-8")
-    export.write_yaml(folder / "static_tf.yaml", yaml_doc(ms), f"#{note.rstrip()}\n# quaternion: x, y, z, w; xyz in m\n")
+    export.write_yaml(folder / "static_tf.yaml", yaml_doc(ms),
+                      f"#{note.rstrip()}\n# quaternion: x, y, z, w; xyz in m\n")
     (folder / "static_tf.txt").write_text(
         "".join(f"rosrun tf2_ros static_transform_publisher {m.args}\n" for m in ms), encoding="utf-8")
     return ms

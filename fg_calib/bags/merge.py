@@ -77,8 +77,10 @@ def merge_bags(base: Path, drop: Collection[str], extra: Path, out: Path, storag
         try:
             writer.open()
             conns: dict[tuple[object, ...], Connection] = {}
-            extra_reader = reader.readers[1]
-            wanted = [c for c in reader.connections if c.owner is extra_reader or c.topic not in drop]
+            # a connection's owner is the ROS 1 reader, or the ROS 2 folder's: both know their path
+            extra_path = Path(str(reader.readers[1].path))
+            wanted = [c for c in reader.connections
+                      if c.topic not in drop or Path(str(getattr(c.owner, "path", ""))) == extra_path]
             for conn, stamp, raw in reader.messages(connections=wanted):
                 if (target := conns.get(_key(conn))) is None:
                     target = conns[_key(conn)] = _add(writer, conn)
