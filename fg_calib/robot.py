@@ -454,8 +454,9 @@ class KinematicTree:
             if where is None:
                 raise RobotError(f"URDF {self.path}: joint {name!r} is not a top-level <joint> of the text",
                                  file=self.path, joint=name)
-            moved_t, moved_r = _moved_parts(joint, offsets, None if free is None else free.get(name, ()))
-            corrected = self.corrected_origin(joint, offsets)
+            axes = None if free is None else free.get(name, ())
+            moved_t, moved_r = _moved_parts(joint, offsets, axes)
+            corrected = self.corrected_origin(joint, _without_locked(offsets, name, axes))
             values: dict[str, str] = {}
             origin = where.origin
             for attr, moved, new in (("xyz", moved_t, corrected[:3, 3]),
@@ -499,6 +500,17 @@ def _moved_parts(joint: Joint, offsets: Offsets, free: Collection[str] | None) -
         moved_t |= joint.type == "prismatic"
         moved_r |= joint.type != "prismatic"
     return moved_t, moved_r
+
+
+def _without_locked(offsets: Offsets, joint: str, free: Collection[str] | None) -> Offsets:
+    """``offsets`` with the locked axes of ``joint``'s Δ set to exactly zero: the locked prior leaves
+    ~1e-12 there, which is not a correction (``free`` None: Δ as it is)."""
+    delta = offsets.origin.get(joint)
+    if delta is None or free is None or set(se3.AXES) <= set(free):
+        return offsets
+    values = dict(se3.xyz_rpy_dict(delta))
+    clean = np.array([values[a] if a in free else 0.0 for a in se3.AXES])
+    return Offsets({**offsets.origin, joint: se3.xyz_rpy_to_matrix(clean[:3], clean[3:])}, offsets.angle)
 
 
 # a recomputed angle this close to the URDF's is the rpy round trip's rounding, not a correction: its text stays

@@ -137,6 +137,13 @@ def test_locked_axes_keep_their_text(tmp_path):
                        '    <origin xyz="0.0 0.0 0.7" rpy="0.0 0.8 0.0"/>']
     assert added[0] == '    <origin xyz="0.0 0.069 0.033" rpy="0.0 0.01 0.0"/>'
     assert added[1].endswith(' rpy="0.0 0.8 0.0"/>') and "0.7" not in added[1]
+    # only x free: the locked y, z (and rotation) noise moves no other number of the origin
+    only_x = tree.calibrated_urdf(Offsets({"chest_camera_joint": noisy}), free={"chest_camera_joint": ("x",)})
+    removed, added = _changed_lines(text, only_x.decode("utf-8"))
+    assert removed == ['    <origin xyz="0.0 0.0 0.7" rpy="0.0 0.8 0.0"/>']
+    x, y, z = (float(v) for v in added[0].split('"')[1].split())
+    assert y == 0.0 and np.allclose((x, z), (0.01 * np.cos(0.8), 0.7 - 0.01 * np.sin(0.8)), rtol=0, atol=1e-15)
+    assert added[0].endswith('rpy="0.0 0.8 0.0"/>')
     # without the free axes, the noise is a (tiny) rotation and is written
     assert "0.8 0.0\"" not in tree.calibrated_urdf(offsets).decode("utf-8").split("chest_camera_joint")[1][:300]
 
