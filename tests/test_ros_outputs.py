@@ -169,8 +169,9 @@ def test_export_bag_ros1(result, tmp_path):
         assert topics["/tf_static"]["messages"] == 1
 
 
-def test_export_bag_ros2_keeps_foreign_transforms(tmp_path):
-    """A ROS 2 (sqlite3) bag with a world -> base transform that is not the robot's: it is kept."""
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_export_bag_ros2_keeps_foreign_transforms(tmp_path, storage):
+    """A ROS 2 bag with a world -> base transform that is not the robot's: it is kept."""
     nominal = KinematicTree.load(ROOT / "data" / "demo" / "sim" / "nominal.urdf", "robot_base_link")
     offsets = Offsets({"arm_camera_joint": se3.xyz_rpy_to_matrix([0.01, 0.0, 0.002], [0.0, 0.02, 0.01])},
                       {"joint2": 0.01})
@@ -178,7 +179,7 @@ def test_export_bag_ros2_keeps_foreign_transforms(tmp_path):
     bag = tmp_path / "in_bag"
     names = nominal.actuated
     world = se3.xyz_rpy_to_matrix([1.0, 2.0, 0.0], [0.0, 0.0, 0.5])
-    with BagWriter(bag, "sqlite3") as w:
+    with BagWriter(bag, storage) as w:
         w.write_tf(10.0, [("world", "robot_base_link", world)], static=True)
         for k in range(5):
             t = 10.0 + 0.1 * k
@@ -192,7 +193,7 @@ def test_export_bag_ros2_keeps_foreign_transforms(tmp_path):
                       sync_tolerance=0.05)
     assert (done.joint_states, done.objects, done.kept_tf) == (5, 5, 1)
     assert hashlib.sha256(b"".join(p.read_bytes() for p in sorted(bag.iterdir()))).hexdigest() == before
-    assert bag_info(out).storage == "sqlite3"
+    assert bag_info(out).storage == storage
     _check_export(out, tree, {"/yolo_arm_detection": "arm_camera_link"})
     static = [r for r in read_bag(out, joint_topic=None, tf=True, detection_topics=[]) if isinstance(r, TfEdge)
               and r.static and r.child == "robot_base_link"]
@@ -217,3 +218,10 @@ def test_real_rosbag_reads_the_corrected_bag(result, tmp_path):
                          env={"ROS_HOME": str(tmp_path), "PATH": "/usr/bin:/bin"})
     assert res.returncode == 0, res.stderr
     assert "('/object_positions'," in res.stdout and "('/tf_static', 1)" in res.stdout
+
+
+def test_export_bag_needs_the_config(result, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)  # calibration.yaml names configs/demo.yaml, relative to where run ran
+    assert cli.main(["export-bag", str(result), str(SCENE), "--out", str(tmp_path / "o.bag")]) == 2
+    assert "give the run's config with --config" in capsys.readouterr().err
+    assert not (tmp_path / "o.bag").exists()
