@@ -220,8 +220,14 @@ def test_real_rosbag_reads_the_corrected_bag(result, tmp_path):
     assert "('/object_positions'," in res.stdout and "('/tf_static', 1)" in res.stdout
 
 
-def test_export_bag_needs_the_config(result, tmp_path, monkeypatch, capsys):
-    monkeypatch.chdir(tmp_path)  # calibration.yaml names configs/demo.yaml, relative to where run ran
-    assert cli.main(["export-bag", str(result), str(SCENE), "--out", str(tmp_path / "o.bag")]) == 2
+def test_export_bag_finds_the_config_or_asks_for_it(result, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    # the run's config, as calibration.yaml names it (absolute here)
+    assert cli.main(["export-bag", str(result), str(SCENE), "--out", str(tmp_path / "a.bag"), "--quiet"]) == 0
+    moved = tmp_path / "moved"
+    shutil.copytree(result, moved)
+    doc = (moved / "calibration.yaml").read_text()
+    (moved / "calibration.yaml").write_text(doc.replace(str(DEMO_CFG), "gone/demo.yaml"))
+    assert cli.main(["export-bag", str(moved), str(SCENE), "--out", str(tmp_path / "o.bag")]) == 2
     assert "give the run's config with --config" in capsys.readouterr().err
     assert not (tmp_path / "o.bag").exists()
