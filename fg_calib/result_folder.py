@@ -37,7 +37,9 @@ def write_result(run: RunResult, out_dir: Path, report: bool = True) -> dict[str
     doc = calibration_file.document(run)
     with export.atomic_dir(out_dir, "run" if run.recalibration is None else "recalibrate") as tmp:
         calibration_file.write(tmp, doc)
-        free = {s.joint: s.free for s in run.prepared.specs if s.kind == "origin"}
+        hold = run.recalibration.hold if run.recalibration is not None else None
+        specs = hold.specs if hold is not None else run.prepared.specs  # hold mode: the held ones too
+        free = {s.joint: s.free for s in specs if s.kind == "origin"}
         urdf = run.prepared.tree.calibrated_urdf(
             run.offsets, f" calibrated by fg_calib {__version__} from {cfg.source or 'config'}; "
                          "angle offsets are baked into the joint origins ", free)

@@ -435,9 +435,10 @@ class KinematicTree:
         ``xyz`` (``rpy``) of an origin is rewritten only when a translation (rotation) axis was free or an
         angle offset of a prismatic (revolute) joint is baked in, and a number that did not change keeps
         its text, so that axes held by the locked prior do not gain ~1e-12 of noise. Without ``free``
-        every axis whose part of Δ is not exactly the identity counts as free. ``comment`` goes on a new
-        line after the ``<robot>`` tag. The text is edited (urdf_text.py) rather than re-serialised, so
-        mesh URIs, comments, CDATA, ``xacro:`` prefixes, transmission blocks and attribute order stay.
+        (or for a joint it does not name) every axis whose part of Δ is not exactly the identity counts
+        as free. ``comment`` goes on a new line after the ``<robot>`` tag. The text is edited
+        (urdf_text.py) rather than re-serialised, so mesh URIs, comments, CDATA, ``xacro:`` prefixes,
+        transmission blocks and attribute order stay.
         """
         if self.source is None:
             raise RobotError("no source URDF to export from")
@@ -454,7 +455,7 @@ class KinematicTree:
             if where is None:
                 raise RobotError(f"URDF {self.path}: joint {name!r} is not a top-level <joint> of the text",
                                  file=self.path, joint=name)
-            axes = None if free is None else free.get(name, ())
+            axes = None if free is None else free.get(name)  # a joint it does not name: judged from Δ
             moved_t, moved_r = _moved_parts(joint, offsets, axes)
             corrected = self.corrected_origin(joint, _without_locked(offsets, name, axes))
             values: dict[str, str] = {}

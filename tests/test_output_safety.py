@@ -113,6 +113,8 @@ def test_result_of_an_older_version_without_manifest(tmp_path, result):
     old = tmp_path / "old"
     shutil.copytree(result, old)
     (old / manifest.NAME).unlink()
+    for newer in old.glob("static_tf.*"):  # the versions before the manifest did not write these
+        newer.unlink()
     assert manifest.legacy_kind(old) == "run"
     export.check_replaceable(old)
     (old / "notes.md").write_text("x")

@@ -140,7 +140,8 @@ def test_exp4_recalibrating_the_moved_link_recovers_the_shift(world, capsys):
     totals = _offsets(doc["parameters"])
     q = {f"joint{i}": 0.1 * i for i in range(1, 7)}
     for frame in ("chest_camera_link", "arm_camera_link"):
-        assert np.allclose(calibrated.fk(frame, q), nominal.fk(frame, q, totals), atol=1e-12)
+        # up to the locked axes' ~1e-12 (the locked prior's), which calibrated.urdf writes as exactly 0
+        assert np.allclose(calibrated.fk(frame, q), nominal.fk(frame, q, totals), atol=1e-10)
 
     # contrast: a full recalibration on the same new data spreads the change over many links
     full = tmp / "out_B_full"
