@@ -10,6 +10,7 @@ into a run's folder: calibration_file.py (calibration.yaml) and result_folder.py
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
@@ -155,10 +156,15 @@ def clean_stale(target: Path) -> list[Path]:
     for p in beside:
         if p.is_symlink() or not p.is_dir():
             continue
-        if (m := tmp_re.match(p.name)) and _owner(p) == int(m[1]) and not alive(int(m[1])):
-            with interrupts.shielded():
-                shutil.rmtree(p, ignore_errors=True)
-            done.append(p)
+        if (m := tmp_re.match(p.name)) and not alive(int(m[1])):
+            if _owner(p) == int(m[1]):
+                with interrupts.shielded():
+                    shutil.rmtree(p, ignore_errors=True)
+                done.append(p)
+            elif _empty(p):  # killed between mkdtemp and writing the mark: nothing in it to lose
+                with contextlib.suppress(OSError):
+                    p.rmdir()
+                    done.append(p)
         elif ((m := old_re.match(p.name)) and int(m[1]) != os.getpid() and not alive(int(m[1]))
               and (manifest.read(p) is not None or manifest.legacy_kind(p) is not None)):
             with interrupts.shielded():
@@ -168,6 +174,13 @@ def clean_stale(target: Path) -> list[Path]:
                     shutil.rmtree(p, ignore_errors=True)
             done.append(p)
     return done
+
+
+def _empty(folder: Path) -> bool:
+    try:
+        return next(folder.iterdir(), None) is None
+    except OSError:
+        return False
 
 
 def _make_staging(target: Path) -> Path:

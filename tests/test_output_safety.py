@@ -347,3 +347,18 @@ def test_long_error_line_is_cut(tmp_path, capsys, monkeypatch):
     assert line.startswith("error: x.yaml: bad value lol") and line.endswith(
         f"… ({len('x.yaml: bad value ') + 300_000 - cli.MAX_ERROR_CHARS} characters cut)")
     assert cli.one_line("a \n b") == "a b"
+
+
+def test_an_unmarked_staging_folder_of_a_dead_process_is_removed_only_when_empty(tmp_path):
+    """A kill between mkdtemp and writing the staging mark leaves an empty, unmarked folder: nothing in
+    it can be lost, so the next run removes it; an unmarked folder with files is not ours to delete."""
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True)
+    pid = int(dead.stdout)
+    empty = tmp_path / f".out.tmp-{pid}-abcdefgh"
+    empty.mkdir()
+    full = tmp_path / f".out.tmp-{pid}-ijklmnop"
+    full.mkdir()
+    (full / "notes.md").write_text("mine\n")
+    assert export.clean_stale(tmp_path / "out") == [empty]
+    assert not empty.exists() and (full / "notes.md").read_text() == "mine\n"
