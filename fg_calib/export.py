@@ -19,6 +19,7 @@ import re
 import shutil
 import socket
 import tempfile
+import time
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -116,6 +117,7 @@ def os_reason(err: OSError) -> str:
 
 # -- staging folders -----------------------------------------------------------------------------
 
+UNMARKED_GRACE = 60.0  # s: an empty unmarked staging folder older than this is a killed run's
 STAGING_MARK = ".fg_calib-staging"  # inside a staging folder: the process and host that own it
 
 
@@ -161,7 +163,9 @@ def clean_stale(target: Path) -> list[Path]:
                 with interrupts.shielded():
                     shutil.rmtree(p, ignore_errors=True)
                 done.append(p)
-            elif _empty(p):  # killed between mkdtemp and writing the mark: nothing in it to lose
+            elif _empty(p) and _age(p) > UNMARKED_GRACE:
+                # killed between mkdtemp and writing the mark: nothing in it to lose (a fresh one may be
+                # another host's process on a shared disk, microseconds from writing its mark)
                 with contextlib.suppress(OSError):
                     p.rmdir()
                     done.append(p)
@@ -174,6 +178,13 @@ def clean_stale(target: Path) -> list[Path]:
                     shutil.rmtree(p, ignore_errors=True)
             done.append(p)
     return done
+
+
+def _age(folder: Path) -> float:
+    try:
+        return time.time() - folder.stat().st_mtime
+    except OSError:
+        return 0.0
 
 
 def _empty(folder: Path) -> bool:

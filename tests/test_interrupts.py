@@ -112,5 +112,10 @@ def test_sigkill_leaves_a_staging_folder_the_next_run_removes(tmp_path):
     proc.communicate(timeout=60)
     left = staging(tmp_path, "out")
     assert left and all(p.name.startswith(f".out.tmp-{proc.pid}-") for p in left)
+    # the next run comes later: a kill between mkdtemp and the staging mark leaves an empty unmarked
+    # folder, removed once it is older than export.UNMARKED_GRACE
+    old = time.time() - 2 * export.UNMARKED_GRACE
+    for p in left:
+        os.utime(p, (old, old))
     assert sorted(export.clean_stale(tmp_path / "out")) == sorted(left)
     assert not staging(tmp_path, "out")

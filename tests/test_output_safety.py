@@ -10,6 +10,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -360,5 +361,11 @@ def test_an_unmarked_staging_folder_of_a_dead_process_is_removed_only_when_empty
     full = tmp_path / f".out.tmp-{pid}-ijklmnop"
     full.mkdir()
     (full / "notes.md").write_text("mine\n")
+    fresh = tmp_path / f".out.tmp-{pid}-qrstuvwx"  # maybe another host's, microseconds from its mark
+    fresh.mkdir()
+    old = time.time() - 2 * export.UNMARKED_GRACE
+    for p in (empty, full):
+        os.utime(p, (old, old))
     assert export.clean_stale(tmp_path / "out") == [empty]
+    assert fresh.exists()
     assert not empty.exists() and (full / "notes.md").read_text() == "mine\n"
