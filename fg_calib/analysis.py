@@ -304,40 +304,46 @@ def observability(problem: Problem, values: gtsam.Values, post: Posterior | None
                  else float(1.0 / np.sqrt(1.0 + max(w[i], 0.0))))
         null = w[i] <= NULL_RELATIVE * wmax
         if null or ratio > WEAK_RATIO:
-            names = {n.split(".")[0] for n in comps if abs(comps[n]) >= COMPONENT_MIN}
-            names_all = {n for n in comps if abs(comps[n]) >= 0.3}
-            kind: DirectionKind
-            if names and names <= set(no_effect):
-                kind, note = "no_effect", "affects no camera: the joint is on no camera's chain"
-            elif null and structural and any(
-                    f"{j}.angle" in names_all and any(f"{m}.{r}" in names_all for r in ("roll", "pitch", "yaw"))
-                    for j, m in structural.items()):
-                joint, mount = next((j, m) for j, m in structural.items() if f"{j}.angle" in names_all)
-                kind = "structural"
-                note = (f"structural: the free rotation of {mount}'s mount absorbs {joint}'s angle offset "
-                        "(no data can separate them); the prior decides the split")
-            elif null:
-                kind, note = "null", "the data cannot determine this combination; the prior decides it"
-            else:
-                kind, note = "weak", (f"weakly determined: the posterior sigma along it is {ratio:.0%} of the "
-                                      "prior sigma (the data leave it mostly to the prior)")
+            kind, note = _classify(comps, null, ratio, no_effect, structural)
             if jac is None:
                 jac = object_jacobians(problem, values, axes)
             effect, shift = object_effect(jac, landmarks, d * vec * (ratio if np.isfinite(ratio) else 1.0))
             (unobs if null else weak).append(Direction(comps, float(max(w[i], 0.0)), ratio, note, kind,
                                                        effect, shift))
+    return Observability(axes, w, unobs, weak, no_effect, _indices(w, m))
+
+
+def _classify(comps: dict[str, float], null: bool, ratio: float, no_effect: list[str],
+              structural: dict[str, str]) -> tuple[DirectionKind, str]:
+    """What kind of direction it is, and the note that says so (``comps``: axis name -> component)."""
+    names = {n.split(".")[0] for n in comps if abs(comps[n]) >= COMPONENT_MIN}
+    names_all = {n for n in comps if abs(comps[n]) >= 0.3}
+    if names and names <= set(no_effect):
+        return "no_effect", "affects no camera: the joint is on no camera's chain"
+    if null and structural and any(
+            f"{j}.angle" in names_all and any(f"{m}.{r}" in names_all for r in ("roll", "pitch", "yaw"))
+            for j, m in structural.items()):
+        joint, mount = next((j, m) for j, m in structural.items() if f"{j}.angle" in names_all)
+        return "structural", (f"structural: the free rotation of {mount}'s mount absorbs {joint}'s angle offset "
+                              "(no data can separate them); the prior decides the split")
+    if null:
+        return "null", "the data cannot determine this combination; the prior decides it"
+    return "weak", (f"weakly determined: the posterior sigma along it is {ratio:.0%} of the "
+                    "prior sigma (the data leave it mostly to the prior)")
+
+
+def _indices(w: np.ndarray, rows: int) -> dict[str, float]:
+    """Observability indices of the prior-scaled information's eigenvalues ``w`` over ``rows`` residuals."""
     s = np.sqrt(np.clip(w, 0.0, None))
-    n = len(s)
-    indices = {}
-    if n:
-        smin, smax = float(s.min()), float(s.max())
-        indices = {
-            "smallest_singular_value": smin,
-            "condition_number": float(smax / smin) if smin > 0 else float("inf"),
-            "O1": float(np.exp(np.mean(np.log(np.clip(s, 1e-300, None)))) / np.sqrt(max(m, 1))),
-            "O4": float(smin**2 / smax) if smax > 0 else 0.0,
-        }
-    return Observability(axes, w, unobs, weak, no_effect, indices)
+    if not len(s):
+        return {}
+    smin, smax = float(s.min()), float(s.max())
+    return {
+        "smallest_singular_value": smin,
+        "condition_number": float(smax / smin) if smin > 0 else float("inf"),
+        "O1": float(np.exp(np.mean(np.log(np.clip(s, 1e-300, None)))) / np.sqrt(max(rows, 1))),
+        "O4": float(smin**2 / smax) if smax > 0 else 0.0,
+    }
 
 
 @dataclass(frozen=True)

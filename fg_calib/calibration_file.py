@@ -154,15 +154,6 @@ def document(run: RunResult) -> dict[str, Any]:
     prep, cfg = run.prepared, run.prepared.cfg
     rec = run.recalibration
     hold = rec.hold if rec is not None else None
-    names = [a.name for a in run.posterior.axes]
-    per_scene = []
-    for scene in prep.data.scenes:
-        m = np.array([lm.scene == scene.index for lm in prep.assoc.landmarks])
-        if m.any():
-            per_scene.append({"scene": scene.index, "bag": scene.bag.name, "group": scene.group,
-                              "landmarks": int(m.sum()),
-                              "median_before": float(np.median(run.cross_before[m])),
-                              "median_after": float(np.median(run.cross_after[m]))})
     doc: dict[str, Any] = {"fg_calib_version": __version__}
     warnings = analysis.run_warnings(run.problem, run.solution.values, run.posterior, cfg.solver.robust,
                                      cfg.solver.robust_k)
@@ -173,19 +164,13 @@ def document(run: RunResult) -> dict[str, Any]:
         "parameters": parameter_table(run) if hold is None else held_parameter_table(run, hold),
     })
     if run.problem.radius_keys:
-        sig = dict(zip(names, run.posterior.sigma))
+        sig = dict(zip([a.name for a in run.posterior.axes], run.posterior.sigma))
         doc["radii"] = {lab: {"estimate": run.radii[lab], "sigma": sig[f"radius.{lab}"]}
                         for lab in run.problem.radius_keys}
-    if hold is None:
-        covariance: dict[str, Any] = {"names": names, "matrix": run.posterior.covariance}
-    else:
-        names = list(hold.covariance_names)
-        covariance = {"names": names, "matrix": hold.covariance,
-                      "note": "freed axes include the held parameters' earlier covariance, propagated to "
-                              "first order; held blocks are the earlier result's"}
+    covariance = _covariance(run)
     doc.update({
         "covariance": covariance,
-        "correlation": {"names": names, "matrix": correlation(covariance["matrix"])},
+        "correlation": {"names": covariance["names"], "matrix": correlation(covariance["matrix"])},
         "unobservable": [d.as_dict() for d in run.observability.unobservable],
         "weakly_observable": [d.as_dict() for d in run.observability.weak],
         "observability": {"eigenvalues": run.observability.eigenvalues, **run.observability.indices,
@@ -199,7 +184,7 @@ def document(run: RunResult) -> dict[str, Any]:
                       "units": "m (per observation, camera frame); whitened: in noise sigmas"},
         "cross_camera": {"before": _stats(run.cross_before), "after": _stats(run.cross_after),
                          "units": "m (per landmark, distance between the cameras' estimates)",
-                         "per_scene": per_scene},
+                         "per_scene": _cross_camera_per_scene(run)},
         "solver": {"method": run.solution.method, "status": run.solution.status,
                    "iterations": run.solution.iterations, "time_s": run.solution.time_s,
                    "initial_error": run.solution.initial_error, "final_error": run.solution.final_error,
@@ -222,6 +207,29 @@ def document(run: RunResult) -> dict[str, Any]:
     # built last, from the finished document; written first (after the version): what a person reads first
     head = {"fg_calib_version": doc.pop("fg_calib_version"), "verdict": verdict.verdict(doc).as_dict()}
     return {**head, **doc}
+
+
+def _covariance(run: RunResult) -> dict[str, Any]:
+    """The posterior over the calibrated axes; a hold-mode recalibration's over every axis, held included."""
+    hold = run.recalibration.hold if run.recalibration is not None else None
+    if hold is None:
+        return {"names": [a.name for a in run.posterior.axes], "matrix": run.posterior.covariance}
+    return {"names": list(hold.covariance_names), "matrix": hold.covariance,
+            "note": "freed axes include the held parameters' earlier covariance, propagated to "
+                    "first order; held blocks are the earlier result's"}
+
+
+def _cross_camera_per_scene(run: RunResult) -> list[dict[str, Any]]:
+    prep = run.prepared
+    out = []
+    for scene in prep.data.scenes:
+        m = np.array([lm.scene == scene.index for lm in prep.assoc.landmarks])
+        if m.any():
+            out.append({"scene": scene.index, "bag": scene.bag.name, "group": scene.group,
+                        "landmarks": int(m.sum()),
+                        "median_before": float(np.median(run.cross_before[m])),
+                        "median_after": float(np.median(run.cross_after[m]))})
+    return out
 
 
 def write(folder: Path, doc: dict[str, Any]) -> None:

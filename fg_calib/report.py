@@ -45,6 +45,12 @@ def pyplot() -> Any:
 
     return plt
 
+def save(plt: Any, fig: Any, path: Path) -> None:
+    """Every figure of the report: laid out, written at one resolution, closed (pyplot keeps figures)."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
 
 def held_out_by_scene(doc: dict[str, Any]) -> dict[int, np.ndarray | tuple[float, float | None]]:
     """self_check.scenes' held-out cross-camera distances (m) per scene index: the distances when the
@@ -131,9 +137,7 @@ def boxplots(run: RunResult, doc: dict[str, Any], path: Path, by: str) -> None:
     ax.set_ylabel("cross-camera distance (mm)")
     ax.set_title(f"cross-camera distance per {by}")
     _legend(ax, series, loc="upper right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save(plt, fig, path)
 
 
 WEAK_ROW = ' class="weak"'
@@ -169,9 +173,7 @@ def _estimates(doc: dict[str, Any], path: Path) -> None:
         ax.set_xlabel(f"estimate ± 2σ ({'mm' if unit == 'm' else 'mrad'})")
     if any(r["unobservable"] for r in rows):
         fig.suptitle("* on an unobservable direction (the prior decides it); ▸ ±2σ beyond the plot", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save(plt, fig, path)
 
 
 def correlation_matrix(doc: dict[str, Any]) -> tuple[list[str], np.ndarray]:
@@ -189,9 +191,7 @@ def plot_correlation(names: list[str], c: np.ndarray, path: Path) -> None:
     ax.set_xticks(range(len(names)), names, rotation=90, fontsize=6)
     ax.set_yticks(range(len(names)), names, fontsize=6)
     fig.colorbar(im, ax=ax, shrink=0.8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save(plt, fig, path)
 
 
 def _residuals(run: RunResult, path: Path) -> None:
@@ -206,12 +206,11 @@ def _residuals(run: RunResult, path: Path) -> None:
     ax.set_xlabel("observation residual (mm)")
     ax.set_ylabel("observations")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save(plt, fig, path)
 
 
 CAMERA_MARKERS = ("^", "s", "D", "v", "P", "X")
+
 
 
 def _scene3d(run: RunResult, path: Path) -> None:
@@ -252,9 +251,7 @@ def _scene3d(run: RunResult, path: Path) -> None:
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save(plt, fig, path)
 
 
 @dataclass(frozen=True)

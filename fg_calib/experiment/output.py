@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from fg_calib.experiment.common import is_rotation
-from fg_calib.report import pyplot  # the project's one headless-matplotlib switch
+from fg_calib.report import pyplot, save  # the project's one headless-matplotlib switch
 
 Table = tuple[list[str], list[list[str]]]  # header, rows
 
@@ -99,6 +99,4 @@ def print_table(console: Any, title: str, header: Sequence[str], rows: Sequence[
 # -- plots ---------------------------------------------------------------------------------------
 
 def save_figure(fig: Any, path: Path) -> None:
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    pyplot().close(fig)
+    save(pyplot(), fig, path)
