@@ -41,16 +41,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     bags = [p for p, _ in cfg.bag_paths()]
     export.check_not_input(out_dir, [cfg.robot.urdf, *bags] + ([cfg.source] if cfg.source else []), bags)
     export.check_replaceable(out_dir)
-    with console.progress(not args.quiet) as progress:
-        prep = pipeline.prepare(cfg, progress)
-    solver = None
-    if args.incremental:
-        from fg_calib import incremental
+    # one live display over the whole run (stderr, a terminal only): reading, solving, writing
+    with console.progress(not args.quiet, bags=len(bags)) as progress:
+        prep = pipeline.prepare(cfg, progress, status=console.status)
+        solver = None
+        if args.incremental:
+            from fg_calib import incremental
 
-        solver = incremental.isam2_solver(prep.data)
-    with console.solving(not args.quiet, "isam2" if args.incremental else cfg.solver.method) as on_iteration:
-        run = pipeline.calibrate(prep, progress=on_iteration, solver=solver)
-    doc = result_folder.write_result(run, out_dir, report=not args.no_report)
+            solver = incremental.isam2_solver(prep.data)
+        with console.solving(not args.quiet, "isam2" if args.incremental else cfg.solver.method) as on_iteration:
+            run = pipeline.calibrate(prep, progress=on_iteration, solver=solver, status=console.status)
+        console.stage("writing")
+        doc = result_folder.write_result(run, out_dir, report=not args.no_report, status=console.status)
     console.print_summary(doc, out_dir, args.quiet)
     return EXIT_OK
 
@@ -74,8 +76,8 @@ def cmd_inspect(args: argparse.Namespace) -> int:
                                          f"{err}): rerun 'fgcalib run' to rewrite it") from err
         return EXIT_OK
     cfg = config.load(target)
-    with console.progress(not args.json) as progress:
-        ins = inspect.inspect_config(cfg, progress)
+    with console.progress(not args.json, kind="inspect", bags=len(cfg.bag_paths())) as progress:
+        ins = inspect.inspect_config(cfg, progress, status=console.status)
     if args.json:
         print(json.dumps(ins.as_dict(), indent=1, default=str))
     else:
@@ -91,7 +93,9 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from fg_calib import console, sim
 
-    result = sim.simulate(Path(args.scenario), Path(args.out) if args.out else None)
+    with console.progress(not args.quiet, kind="simulate") as progress:
+        result = sim.simulate(Path(args.scenario), Path(args.out) if args.out else None, progress,
+                              status=console.status)
     if not args.quiet:
         console.terminal().print(f"wrote {result.out}: {result.summary}" if hasattr(result, "summary")
                          else f"wrote {result.out}")

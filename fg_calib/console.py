@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -21,34 +23,235 @@ def terminal():
     return Console(stderr=True, highlight=False, markup=False, width=None if sys.stderr.isatty() else 160)
 
 
+# the live display is redrawn this often by rich's own thread; the callbacks only store numbers, so the
+# read and solve loops pay (next to) nothing for it however often they report
+REFRESH_PER_SECOND = 5
+BAR_WIDTH = 30
+# kinds of command, for the names the libraries report progress under (Display.route)
+KINDS = ("bags", "inspect", "simulate")
+
+
+@dataclass
+class Stage:
+    """One line of the live display: a stage's overall bar. Mutable (not frozen like the rest): it is
+    the running count that the callbacks update and the refresh thread reads."""
+
+    title: str
+    items: int  # how many items (bags) the stage goes through; 0: its counts are the stage's own
+    unit: str  # of done/known ("msgs", "scenes"; "" for a stage without a total, e.g. the solve)
+    started: float
+    done: int = 0  # over the items seen
+    known: int = 0  # their totals
+    seen: int = 0  # items seen so far
+    item: str = ""  # the current item (a bag's name)
+    note: str = ""  # after the count (the solver's error)
+    finished: float | None = None
+
+    def estimate(self) -> int | None:
+        """The stage's total: the items seen, plus the unseen ones at the seen ones' mean (exact once every
+        item has been seen; reading every bag's index first would cost seconds on hundreds of bags)."""
+        if self.items and self.seen:
+            return self.known + (self.known * max(0, self.items - self.seen)) // self.seen
+        return self.known or None
+
+    def count(self) -> str:
+        if self.items:
+            return f"bag {self.seen}/{self.items} · {self.done:,} {self.unit}"
+        if self.known:
+            return f"{self.done:,}/{self.known:,} {self.unit}"
+        return " · ".join(x for x in (f"{self.unit} {self.done}" if self.unit and self.done else "", self.note) if x)
+
+
+def clock(seconds: float) -> str:
+    m, s = divmod(int(seconds), 60)
+    return f"{m}:{s:02d}"
+
+
+class Display:
+    """The live display of one command on stderr: one line per stage (its overall bar: reading the
+    bags, the /tf check, solving, writing) and one status line (what is happening now: "covariance",
+    "writing report.html"). rich redraws it REFRESH_PER_SECOND times a second from its own thread;
+    the callbacks (:meth:`__call__`, :meth:`iteration`, :meth:`status`) only store numbers. Never more
+    lines than the terminal has (the oldest stages go first), so the display cannot outgrow the screen.
+
+    Calling it is the libraries' ``progress(name, done, total)``: ``name`` (a bag, or for ``kind``
+    "inspect" a /tf check pass of one, "tf BAG" / "joint states BAG"; for "simulate" 'plan' or 'write')
+    says which stage; the stage's bar counts the messages over all ``bags``."""
+
+    def __init__(self, con: Any, kind: str = "bags", bags: int = 0) -> None:
+        if kind not in KINDS:
+            raise ValueError(f"kind {kind!r} is not one of {KINDS}")
+        self.con = con
+        self.kind = kind
+        self.bags = bags
+        self.stages: list[Stage] = []
+        self.counts: dict[tuple[str, str], tuple[int, int]] = {}  # (stage, name) -> last (done, total)
+        self.routes: dict[str, tuple[str, str]] = {}  # name -> (stage, item): routed once per name
+        self.text = ""
+        self.text_since = 0.0
+        self.frames = 0  # renders so far (the throttling is tested on it)
+        self.live: Any = None
+
+    # -- the callbacks -------------------------------------------------------------------------------
+
+    def __call__(self, name: str, done: int, total: int) -> None:
+        route = self.routes.get(name)
+        if route is None:
+            route = self.routes[name] = self.route(name)
+        title, item = route
+        st = self.stages[-1] if self.stages and self.stages[-1].title == title else None
+        if st is None:
+            multi = self.kind != "simulate"
+            st = self.stage(title, items=self.bags if multi else 0, unit="msgs" if multi else "scenes")
+        if not st.items:
+            st.done, st.known = done, total
+            return
+        key = (title, name)
+        last = self.counts.get(key, (0, 0))
+        if item != st.item and key not in self.counts:
+            st.seen, st.item = st.seen + 1, item
+        self.counts[key] = (done, total)
+        st.done += done - last[0]
+        st.known += total - last[1]
+
+    def iteration(self, it: int, err: float) -> None:
+        """The solver's ``progress(iteration, error)``."""
+        st = self.stages[-1] if self.stages and self.stages[-1].unit == "iteration" else \
+            self.stage("solving", unit="iteration")
+        st.done = it
+        st.note = f"error {err:.6g}" if math.isfinite(err) else ""
+
+    def status(self, text: str) -> None:
+        """What is happening now, under the bars (replaces the previous status)."""
+        self.text, self.text_since = text, time.monotonic()
+
+    def stage(self, title: str, total: int | None = None, items: int = 0, unit: str = "") -> Stage:
+        """Start a stage (the previous one is finished); ``total``: its steps, if known (:meth:`step`)."""
+        now = time.monotonic()
+        for st in self.stages:
+            if st.finished is None:
+                st.finished = now
+        st = Stage(title, items, unit if unit or total is None else "steps", now, known=total or 0)
+        self.stages.append(st)
+        self.text = ""
+        return st
+
+    def step(self, done: int, total: int | None = None) -> None:
+        """The current stage's own count (e.g. folds of a self-check: stage("self-check", 5), step(2))."""
+        st = self.stages[-1] if self.stages else self.stage("working")
+        st.done = done
+        if total is not None:
+            st.known = total
+
+    def route(self, name: str) -> tuple[str, str]:
+        """(stage, item) of a progress name."""
+        if self.kind == "simulate":
+            return {"plan": ("planning scenes", ""), "write": ("simulating scenes", "")}.get(name, (name, ""))
+        if self.kind == "inspect":
+            for prefix in ("tf ", "joint states "):
+                if name.startswith(prefix):
+                    return "checking /tf against the URDF", name[len(prefix):]
+        return "reading bags", name
+
+    # -- rendering (rich's refresh thread) ------------------------------------------------------------
+
+    def render(self) -> Any:
+        """The display now: at most the terminal's height less one line (the cursor's)."""
+        from rich.progress_bar import ProgressBar
+        from rich.table import Table
+        from rich.text import Text
+
+        self.frames += 1
+        now = time.monotonic()
+        room = max(1, self.con.height - 1)
+        text = self.text
+        snapshot = list(self.stages)  # the callbacks may append meanwhile
+        keep = max(0, room - (1 if text else 0))
+        stages = snapshot[len(snapshot) - keep:] if keep else []
+        grid = Table.grid(padding=(0, 1), expand=True)
+        grid.add_column(no_wrap=True, overflow="ellipsis", ratio=1, min_width=10)
+        grid.add_column(no_wrap=True, width=BAR_WIDTH)
+        grid.add_column(no_wrap=True, justify="right")
+        grid.add_column(no_wrap=True, justify="right", width=5)
+        for st in stages:
+            total = st.estimate()
+            finished = st.finished is not None
+            bar = ProgressBar(total=1 if finished else total, completed=1 if finished else min(st.done, total or 0),
+                              width=BAR_WIDTH, pulse=total is None and not finished, animation_time=now)
+            label = ("✓ " if finished else "  ") + st.title + (f": {st.item}" if st.item and not finished else "")
+            grid.add_row(Text(label), bar, Text(st.count()), Text(clock((st.finished or now) - st.started)))
+        if text and room > len(stages):
+            grid.add_row(Text(f"  {text}", style="dim"), "", "", Text(clock(now - self.text_since), style="dim"))
+        return grid
+
+    def start(self) -> None:
+        from rich.live import Live
+
+        # stdout is left alone (--json writes there); stderr prints (warnings) go above the display
+        self.live = Live(get_renderable=self.render, console=self.con, refresh_per_second=REFRESH_PER_SECOND,
+                         transient=True, redirect_stdout=False, vertical_overflow="crop")
+        self.live.start()
+
+    def stop(self) -> None:
+        if self.live is not None:
+            self.live.stop()
+            self.live = None
+
+
+# the display of the running command, for status() / stage() / step() from code that is not handed it
+ACTIVE: list[Display] = []
+
+
 @contextmanager
-def progress(enabled: bool) -> Iterator[Callable[[str, int, int], None] | None]:
-    """A rich progress bar for bag reading (stderr; silent when not a terminal or --quiet)."""
-    if not enabled or not sys.stderr.isatty():
+def progress(enabled: bool, kind: str = "bags", bags: int = 0, con: Any = None) -> Iterator[Display | None]:
+    """The command's live display (stderr), or None when ``enabled`` is false (--quiet) or stderr is not
+    a terminal (``con``: its console, default :func:`terminal`): piped, nothing is drawn. The display is
+    the libraries' ``progress(name, done, total)``; inside an active one this yields that one."""
+    if ACTIVE:
+        yield ACTIVE[-1]
+        return
+    if not enabled or not (sys.stderr.isatty() if con is None else con.is_terminal):
         yield None
         return
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
-
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=terminal(), transient=True) as bar:
-        tasks: dict[str, TaskID] = {}
-
-        def update(name: str, done: int, total: int) -> None:
-            if name not in tasks:
-                tasks[name] = bar.add_task(f"reading {name}", total=total)
-            bar.update(tasks[name], completed=done, total=total)
-
-        yield update
+    display = Display(con or terminal(), kind, bags)
+    display.start()
+    ACTIVE.append(display)
+    try:
+        yield display
+    finally:
+        ACTIVE.remove(display)
+        display.stop()
 
 
 @contextmanager
 def solving(enabled: bool, method: str) -> Iterator[Callable[[int, float], None] | None]:
-    """A live status line while the solver iterates (terminal only)."""
-    if not enabled or not sys.stderr.isatty():
-        yield None
-        return
-    with terminal().status(f"{method}: building the graph") as status:
-        yield lambda it, err: status.update(f"{method}: iteration {it}, error {err:.6g}")
+    """A "solving" stage (on the running display, or a display of its own) whose count is the solver's
+    iterations: yields the solver's ``progress(iteration, error)``."""
+    with progress(enabled) as display:
+        if display is None:
+            yield None
+            return
+        display.stage(f"solving ({method})", unit="iteration")
+        display.status("building the graph")
+        yield display.iteration
+
+
+def status(text: str) -> None:
+    """The running display's status line ("covariance", "self-check fold 2/5"); nothing without one."""
+    if ACTIVE:
+        ACTIVE[-1].status(text)
+
+
+def stage(title: str, total: int | None = None) -> None:
+    """Start a stage on the running display (its bar counts :func:`step` up to ``total``, or pulses)."""
+    if ACTIVE:
+        ACTIVE[-1].stage(title, total)
+
+
+def step(done: int, total: int | None = None) -> None:
+    """The current stage's count on the running display."""
+    if ACTIVE:
+        ACTIVE[-1].step(done, total)
 
 
 def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:

@@ -143,9 +143,11 @@ def observability_report(prep, problem, values) -> dict[str, Any]:
     }
 
 
-def inspect_config(cfg: Config, progress: Callable[[str, int, int], None] | None = None) -> Inspection:
+def inspect_config(cfg: Config, progress: Callable[[str, int, int], None] | None = None,
+                   status: Callable[[str], None] | None = None) -> Inspection:
     """Every section of ``fgcalib inspect CONFIG``: bag contents, /tf vs the URDF, the calibration data and
-    its observability; ``progress(stage, done, total)``."""
+    its observability; ``progress(stage, done, total)``, ``status(text)`` for the steps after the reading."""
+    say = status or (lambda _text: None)
     out = Inspection()
     tree = KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)
     chain_joints = set()
@@ -158,16 +160,18 @@ def inspect_config(cfg: Config, progress: Callable[[str, int, int], None] | None
     for path, bag_cfg in bag_paths:
         _inspect_bag(cfg, tree, path, bag_cfg.group, chain_joints, out, progress)
     try:
-        prep = pipeline.prepare(cfg, progress)
+        prep = pipeline.prepare(cfg, progress, status=status)
     except (BagError, DataError, RobotError) as err:
         out.problems.append(f"calibration data: {err}")
         return out
     out.data = _data_summary(prep)
+    say("building the graph")
     problem = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs)
     try:
         pipeline.check_redundancy(problem)
     except DataError as err:
         out.problems.append(f"calibration data: {err}")
+    say("observability (at the nominal calibration)")
     out.observability = observability_report(prep, problem, problem.initial)
     for name in out.observability["no_effect"]:
         out.problems.append(f"parameter {name}: its joint is on no camera's chain, so no data can determine "

@@ -32,8 +32,10 @@ from fg_calib.solve import SolveResult, solve
 
 
 def prepare(cfg: Config, progress: Callable[[str, int, int], None] | None = None,
-            tree: KinematicTree | None = None, model: KinematicTree | None = None) -> Prepared:
-    """Load the robot, read the bags and associate views into landmarks (no solving).
+            tree: KinematicTree | None = None, model: KinematicTree | None = None,
+            status: Callable[[str], None] | None = None) -> Prepared:
+    """Load the robot, read the bags and associate views into landmarks (no solving); ``progress(bag,
+    done, total)`` per bag read, ``status(text)`` names the step after the reading.
 
     ``tree`` (default: the config's URDF) reads the bags (/tf angles) and is the Prepared's robot;
     ``model`` (default: ``tree``) is the robot association projects the views with: recalibrate passes
@@ -44,6 +46,8 @@ def prepare(cfg: Config, progress: Callable[[str, int, int], None] | None = None
     t0 = time.perf_counter()
     data = load_dataset(cfg, tree, progress)
     t1 = time.perf_counter()
+    if status is not None:
+        status(f"associating {len(data.views)} views")
     assoc = associate(data, model or tree, cfg.objects.surface_offset, cfg.objects.classes, cfg.association.gate,
                       cfg.association.labels)
     t2 = time.perf_counter()
@@ -92,12 +96,14 @@ def check_redundancy(problem: Problem) -> None:
 
 
 def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared], tuple[Problem, SolveResult]],
-                           ) -> tuple[Prepared, Problem, SolveResult]:
+                           status: Callable[[str], None] | None = None) -> tuple[Prepared, Problem, SolveResult]:
     """Solve; if some views lie beyond association.REJECT_SIGMA (what the robust kernel only bounds: a
     swapped or wrong match, a biased camera in one scene), associate once more under the solved model
     (which recovers swaps of close objects) and solve again, then reject the remaining outlying views by
-    name (one per landmark a round) and solve again. Data without such views is solved once."""
+    name (one per landmark a round) and solve again. Data without such views is solved once.
+    ``status(text)`` says which of these steps runs."""
     cfg = prep.cfg
+    say = status or (lambda _text: None)
     problem, result = build_and_solve(prep)
     first, rejected, reassociated = len(problem.observations), 0, False
     for _round in range(REJECT_ROUNDS):
@@ -108,6 +114,7 @@ def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared],
             break
         if not reassociated:
             reassociated = True
+            say(f"second look: {len(bad)} outlying views, associating again under the solved calibration")
             solved = prep.tree.with_offsets(offsets_from(result.values, prep.specs))
             again = associate(prep.data, solved, cfg.objects.surface_offset, cfg.objects.classes,
                               cfg.association.gate, cfg.association.labels)
@@ -122,6 +129,7 @@ def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared],
                                   f"before): scene {view.scene}, {prep.data.cameras[view.camera].name} camera, "
                                   f"{view.label}"] += 1
                 prep = replace(prep, assoc=again)
+                say("second look: solving the re-associated data")
                 problem, result = build_and_solve(prep)
                 continue
         rejected += len(bad)
@@ -131,6 +139,7 @@ def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared],
         if not assoc.landmarks:
             break
         prep = replace(prep, assoc=assoc)
+        say(f"second look: solving without {rejected} outlying views")
         problem, result = build_and_solve(prep)
     return prep, problem, result
 
@@ -140,32 +149,40 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
               progress: Callable[[int, float], None] | None = None,
               solver: Callable[[Problem], SolveResult] | None = None,
               problem_hook: Callable[[Problem], Problem] | None = None,
-              redundancy: bool = True) -> RunResult:
+              redundancy: bool = True, status: Callable[[str], None] | None = None) -> RunResult:
     """Build, solve and analyse. ``solver`` replaces the batch solve (e.g. incremental.isam2_solver);
     ``problem_hook`` may edit the built problem first (e.g. recalibrate's joint prior). Raises DataError
     before solving when the data has no redundancy (:func:`check_redundancy`), unless ``redundancy``
-    is False (a subset solved only to compare with others, as the spread experiment's single scenes)."""
+    is False (a subset solved only to compare with others, as the spread experiment's single scenes).
+    ``progress(iteration, error)`` per solver iteration; ``status(text)`` names the step (building, the
+    second look, covariance, observability)."""
     cfg = prep.cfg
+    say = status or (lambda _text: None)
     t0 = time.perf_counter()
     building = [0.0]  # s spent building (the second look may build and solve more than once)
 
     def build_and_solve(prep: Prepared) -> tuple[Problem, SolveResult]:
         start = time.perf_counter()
+        say(f"building the graph ({len(prep.assoc.landmarks)} landmarks)")
         problem = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs, prior_means, initial_locals)
         if problem_hook is not None:
             problem = problem_hook(problem)
         if redundancy:
             check_redundancy(problem)
         building[0] += time.perf_counter() - start
+        say(f"solving ({len(problem.observations)} observations)")
         return problem, (solve(problem.graph, problem.initial, cfg.solver, progress) if solver is None
                          else solver(problem))
 
-    prep, problem, result = solve_with_second_look(prep, build_and_solve)
+    prep, problem, result = solve_with_second_look(prep, build_and_solve, status)
     t2 = time.perf_counter()
     t1 = t0 + building[0]
+    say("covariance")
     post = analysis.posterior(problem, result.values)
+    say("observability")
     obs = analysis.observability(problem, result.values, post, prep.tree)
     t3 = time.perf_counter()
+    say("residuals and cross-camera distances")
     offsets = offsets_from(result.values, prep.specs)
     radii = radii_from(problem, result.values)
     before_offsets = offsets_from(problem.initial, prep.specs)

@@ -7,6 +7,7 @@ calibration_file.py's, the generic machinery export.py's.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -27,23 +28,30 @@ def object_rows(run: RunResult) -> list[list[Any]]:
     return rows
 
 
-def write_result(run: RunResult, out_dir: Path, report: bool = True) -> dict[str, Any]:
+def write_result(run: RunResult, out_dir: Path, report: bool = True,
+                 status: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Write the result folder; returns the calibration.yaml document it wrote (for the terminal summary,
-    so that the inputs are hashed once)."""
+    so that the inputs are hashed once). ``status(text)`` names the file being written."""
+    say = status or (lambda _text: None)
     cfg = run.prepared.cfg
     bags = [p for p, _ in cfg.bag_paths()]
     export.check_not_input(out_dir, [cfg.robot.urdf, *bags] + ([cfg.source] if cfg.source else []), bags)
+    say("writing calibration.yaml")
     doc = calibration_file.document(run)
     with export.atomic_dir(out_dir, "run" if run.recalibration is None else "recalibrate") as tmp:
         calibration_file.write(tmp, doc)
+        say("writing calibrated.urdf")
         urdf = run.prepared.tree.calibrated_urdf(
             run.offsets, f" calibrated by fg_calib {__version__} from {cfg.source or 'config'}; "
                          "angle offsets are baked into the joint origins ")
         (tmp / "calibrated.urdf").write_bytes(urdf)
         cams = [c.name for c in run.prepared.data.cameras]
+        say("writing objects.csv")
         export.write_csv(tmp / "objects.csv",
                          ["scene", "landmark", "label", "x", "y", "z", "sigma"] + [f"views_{c}" for c in cams],
                          object_rows(run))
         if report:
+            say("writing report.html")
             write_report(run, doc, tmp)
+        say(f"moving the result into {out_dir}")
     return doc

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -156,9 +157,18 @@ def _check_out(out: Path, source: Path) -> None:
                                        "overwritten")
 
 
+def _scene_progress(progress: Progress | None, base: int, total: int, batch: int) -> Callable[[int, int], None] | None:
+    """render_scenes' per-scene callback for a bag of ``batch`` scenes: a single bag holds every scene, so
+    count them as they are rendered, not only when the bag is done."""
+    if progress is None or batch == 1:
+        return None
+    return lambda k, _n: progress("write", base + k, total)
+
+
 def _write_bags(sc: Scenario, model: Model, scenes: list[Scene], tmp: Path,
                 progress: Progress | None) -> tuple[list[str], list[str], Counts]:
-    """Render the scenes into ``tmp``'s bags: (bag names, bag of each scene, what was written)."""
+    """Render the scenes into ``tmp``'s bags: (bag names, bag of each scene, what was written);
+    ``progress('write', scenes done, scenes)`` per scene."""
     counts = Counts({c.name: 0 for c in sc.cameras}, {c.name: 0 for c in sc.cameras})
     batches = [[x] for x in scenes] if sc.output.bags == "per_scene" else [scenes]
     bags: list[str] = []
@@ -170,7 +180,7 @@ def _write_bags(sc: Scenario, model: Model, scenes: list[Scene], tmp: Path,
         bag_of += [name] * len(batch)
         with BagWriter(tmp / name, sc.output.storage, sc.output.detection_msg,
                        sc.output.thesis_package, sc.output.header) as writer:
-            render_scenes(sc, model, batch, writer, counts)
+            render_scenes(sc, model, batch, writer, counts, _scene_progress(progress, done, len(scenes), len(batch)))
         done += len(batch)
         if progress is not None:
             progress("write", done, len(scenes))
@@ -201,19 +211,22 @@ def _write_truth_and_config(sc: Scenario, model: Model, scenes: list[Scene], bag
         raise SimError.in_file(scenario_path, f"calibrate: the generated config.yaml is invalid: {err}") from None
 
 
-def simulate(scenario_path: Path, out: Path | None = None, progress: Progress | None = None) -> SimResult:
+def simulate(scenario_path: Path, out: Path | None = None, progress: Progress | None = None,
+             status: Callable[[str], None] | None = None) -> SimResult:
     """Write bags, ground truth and a calibration config for a scenario into a new folder (atomically).
 
     ``out`` defaults to the scenario's ``output.dir``. ``progress(stage, done, total)`` is called with
     stage 'plan' and then 'write', once per scene. Raises SimError for a bad scenario or an existing
-    non-empty output folder; on any failure nothing is left behind.
+    non-empty output folder; on any failure nothing is left behind. ``status(text)`` names the other steps.
     """
     scenario_path = Path(scenario_path)
     sc = load_scenario(scenario_path)
     out = Path(out) if out is not None else sc.output.dir
     _check_out(out, scenario_path)
+    say = status or (lambda _text: None)
     rng = np.random.default_rng(sc.seed)
     try:
+        say("building the true robot")
         model = build_model(sc, rng)
         scenes = plan_scenes(sc, model, rng, progress)
     except SchemaError as err:
@@ -224,6 +237,7 @@ def simulate(scenario_path: Path, out: Path | None = None, progress: Progress | 
         # staging beside, manifest, rename (export.atomic_dir); a dataset folder is never replaced
         with export.atomic_dir(out, "simulate", replace=False) as tmp:
             bags, bag_of, counts = _write_bags(sc, model, scenes, tmp, progress)
+            say("writing truth.yaml, config.yaml and the URDFs")
             _write_truth_and_config(sc, model, scenes, bag_of, tmp, scenario_path)
     except BagError as err:
         raise SimError.in_file(scenario_path, f"writing the bags failed: {err}") from None

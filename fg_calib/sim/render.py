@@ -283,8 +283,10 @@ def _write_events(sc: Scenario, model: Model, events: list[_Event], writer: BagW
             writer.write_detections(cam.topic, t, cam.frame, *payload)
 
 
-def render_scenes(sc: Scenario, model: Model, scenes: list[Scene], writer: BagWriter, counts: Counts) -> None:
-    """Write consecutive scenes (one, or all of them for a single bag) into ``writer``.
+def render_scenes(sc: Scenario, model: Model, scenes: list[Scene], writer: BagWriter, counts: Counts,
+                  progress: Callable[[int, int], None] | None = None) -> None:
+    """Write consecutive scenes (one, or all of them for a single bag) into ``writer``; ``progress(done,
+    total)`` after each scene is rendered (the bag is written after the last).
 
     Each scene is rendered on its own time grid (anchored at its start) from its own random stream:
     encoder noise of every joint sample; per camera the view biases; per camera and frame the
@@ -305,5 +307,7 @@ def render_scenes(sc: Scenario, model: Model, scenes: list[Scene], writer: BagWr
         if k + 1 < len(scenes):  # the gap to the next scene of this bag: joint states only
             _joint_samples(sc, model, scenes, scene.end + 1.0 / sc.joint_rate, scenes[k + 1].start,
                            _scene_rng(sc, scene, 1), False, events)
+        if progress is not None:
+            progress(k + 1, len(scenes))
     _write_events(sc, model, events, writer)
     counts.messages += len(events)
