@@ -28,6 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SOCKET = f"fg_calib-bench-progress-{os.getpid()}"  # our own tmux server: other sessions are not touched
 WIDTH, HEIGHT = 120, 40
 BAR = "━"  # rich's bar character: a line holding it is a progress line
+BOX = set("┏┳┓┡╇┩┗┻┛")  # unless it is a table's border (the summaries' tables)
 
 
 def dataset(data: Path, scenes: int, code: Path) -> Path:
@@ -79,7 +80,7 @@ def in_terminal(cmd: list[str], log: Path) -> tuple[float, int, int]:
     while not stamp.exists():
         pane = tmux("capture-pane", "-p", "-t", "bench")
         frames.add(pane)
-        most = max(most, sum(BAR in line for line in pane.splitlines()))
+        most = max(most, sum(BAR in line and not BOX & set(line) for line in pane.splitlines()))
         time.sleep(0.5)
     log.with_suffix(".pane").write_text(tmux("capture-pane", "-p", "-S", "-", "-t", "bench"))
     tmux("kill-server")

@@ -113,7 +113,7 @@ def cmd_recalibrate(args: argparse.Namespace) -> int:
     out_dir = Path(args.out) if args.out else cfg.output.dir
     if not args.check:
         recalibrate.check_options(free, args.keep_covariance, out_dir, Path(args.parent))
-    with console.progress(not args.quiet) as progress:
+    with console.progress(not args.quiet, bags=len(cfg.bag_paths())) as progress:
         session, freed = recalibrate.open_session(cfg, Path(args.parent), free, progress)
     if args.check:
         from rich.console import Console

@@ -37,7 +37,8 @@ class Stage:
     the running count that the callbacks update and the refresh thread reads."""
 
     title: str
-    items: int  # how many items (bags) the stage goes through; 0: its counts are the stage's own
+    per_item: bool  # counts summed over items (bags), or the stage's own (scenes, steps, iterations)
+    items: int  # how many items the stage goes through (0: not known)
     unit: str  # of done/known ("msgs", "scenes"; "" for a stage without a total, e.g. the solve)
     started: float
     done: int = 0  # over the items seen
@@ -50,13 +51,13 @@ class Stage:
     def estimate(self) -> int | None:
         """The stage's total: the items seen, plus the unseen ones at the seen ones' mean (exact once every
         item has been seen; reading every bag's index first would cost seconds on hundreds of bags)."""
-        if self.items and self.seen:
+        if self.per_item and self.items and self.seen:
             return self.known + (self.known * max(0, self.items - self.seen)) // self.seen
         return self.known or None
 
     def count(self) -> str:
-        if self.items:
-            return f"bag {self.seen}/{self.items} · {self.done:,} {self.unit}"
+        if self.per_item:
+            return f"bag {self.seen}{f'/{self.items}' if self.items else ''} · {self.done:,} {self.unit}"
         if self.known:
             return f"{self.done:,}/{self.known:,} {self.unit}"
         return " · ".join(x for x in (f"{self.unit} {self.done}" if self.unit and self.done else "", self.note) if x)
@@ -101,9 +102,9 @@ class Display:
         title, item = route
         st = self.stages[-1] if self.stages and self.stages[-1].title == title else None
         if st is None:
-            multi = self.kind != "simulate"
-            st = self.stage(title, items=self.bags if multi else 0, unit="msgs" if multi else "scenes")
-        if not st.items:
+            st = self.stage(title, unit="scenes") if self.kind == "simulate" else \
+                self.stage(title, items=self.bags, unit="msgs", per_item=True)
+        if not st.per_item:
             st.done, st.known = done, total
             return
         key = (title, name)
@@ -125,13 +126,14 @@ class Display:
         """What is happening now, under the bars (replaces the previous status)."""
         self.text, self.text_since = text, time.monotonic()
 
-    def stage(self, title: str, total: int | None = None, items: int = 0, unit: str = "") -> Stage:
+    def stage(self, title: str, total: int | None = None, items: int = 0, unit: str = "",
+              per_item: bool = False) -> Stage:
         """Start a stage (the previous one is finished); ``total``: its steps, if known (:meth:`step`)."""
         now = time.monotonic()
         for st in self.stages:
             if st.finished is None:
                 st.finished = now
-        st = Stage(title, items, unit if unit or total is None else "steps", now, known=total or 0)
+        st = Stage(title, per_item, items, unit if unit or total is None else "steps", now, known=total or 0)
         self.stages.append(st)
         self.text = ""
         return st
@@ -207,11 +209,11 @@ def progress(enabled: bool, kind: str = "bags", bags: int = 0, con: Any = None) 
     """The command's live display (stderr), or None when ``enabled`` is false (--quiet) or stderr is not
     a terminal (``con``: its console, default :func:`terminal`): piped, nothing is drawn. The display is
     the libraries' ``progress(name, done, total)``; inside an active one this yields that one."""
+    if not enabled or not (ACTIVE or (sys.stderr.isatty() if con is None else con.is_terminal)):
+        yield None
+        return
     if ACTIVE:
         yield ACTIVE[-1]
-        return
-    if not enabled or not (sys.stderr.isatty() if con is None else con.is_terminal):
-        yield None
         return
     display = Display(con or terminal(), kind, bags)
     display.start()

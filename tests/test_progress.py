@@ -78,6 +78,14 @@ def test_the_total_is_estimated_from_the_bags_seen() -> None:
     assert st.count() == "bag 2/10 · 150 msgs"
 
 
+def test_without_a_bag_count_the_bags_are_summed() -> None:
+    display = console.Display(terminal())
+    display("a.bag", 100, 100)
+    display("b.bag", 50, 300)
+    st = display.stages[-1]
+    assert (st.estimate(), st.count()) == (400, "bag 2 · 150 msgs")
+
+
 def test_more_stages_than_lines_show_the_latest() -> None:
     for height in (HEIGHT, 5, 1):
         con = terminal(height)
