@@ -165,8 +165,8 @@ def _scene_progress(progress: Progress | None, base: int, total: int, batch: int
     return lambda k, _n: progress("write", base + k, total)
 
 
-def _write_bags(sc: Scenario, model: Model, scenes: list[Scene], tmp: Path,
-                progress: Progress | None) -> tuple[list[str], list[str], Counts]:
+def _write_bags(sc: Scenario, model: Model, scenes: list[Scene], tmp: Path, progress: Progress | None,
+                status: Callable[[str], None] | None = None) -> tuple[list[str], list[str], Counts]:
     """Render the scenes into ``tmp``'s bags: (bag names, bag of each scene, what was written);
     ``progress('write', scenes done, scenes)`` per scene."""
     counts = Counts({c.name: 0 for c in sc.cameras}, {c.name: 0 for c in sc.cameras})
@@ -178,6 +178,8 @@ def _write_bags(sc: Scenario, model: Model, scenes: list[Scene], tmp: Path,
         name = _bag_name(sc, batch[0] if sc.output.bags == "per_scene" else None)
         bags.append(name)
         bag_of += [name] * len(batch)
+        if status is not None:
+            status(f"rendering {name}")
         with BagWriter(tmp / name, sc.output.storage, sc.output.detection_msg,
                        sc.output.thesis_package, sc.output.header) as writer:
             render_scenes(sc, model, batch, writer, counts, _scene_progress(progress, done, len(scenes), len(batch)))
@@ -236,7 +238,7 @@ def simulate(scenario_path: Path, out: Path | None = None, progress: Progress | 
     try:
         # staging beside, manifest, rename (export.atomic_dir); a dataset folder is never replaced
         with export.atomic_dir(out, "simulate", replace=False) as tmp:
-            bags, bag_of, counts = _write_bags(sc, model, scenes, tmp, progress)
+            bags, bag_of, counts = _write_bags(sc, model, scenes, tmp, progress, status)
             say("writing truth.yaml, config.yaml and the URDFs")
             _write_truth_and_config(sc, model, scenes, bag_of, tmp, scenario_path)
     except BagError as err:
