@@ -49,7 +49,9 @@ def dataset(data: Path, scenes: int, code: Path) -> Path:
 
 
 def fgcalib(code: Path, *args: str) -> list[str]:
-    return ["env", f"PYTHONPATH={code}", sys.executable, "-m", "fg_calib.cli", *args]
+    # run from ``code`` (the commands' paths are absolute): ``python -m`` puts the working directory ahead
+    # of PYTHONPATH, so from another checkout it would import that one's fg_calib
+    return ["env", "-C", str(code), f"PYTHONPATH={code}", sys.executable, "-m", "fg_calib.cli", *args]
 
 
 def command(name: str, config: Path, out: Path) -> list[str]:
