@@ -41,20 +41,23 @@ def cmd_run(args: argparse.Namespace) -> int:
     bags = [p for p, _ in cfg.bag_paths()]
     export.check_not_input(out_dir, [cfg.robot.urdf, *bags] + ([cfg.source] if cfg.source else []), bags)
     export.check_replaceable(out_dir)
-    with console.progress(not args.quiet) as progress:
-        prep = pipeline.prepare(cfg, progress)
-    solver = None
-    if args.incremental:
-        from fg_calib import incremental
+    # one live display over the whole run (stderr, a terminal only): reading, solving, writing
+    with console.progress(not args.quiet, bags=len(bags)) as progress:
+        prep = pipeline.prepare(cfg, progress, status=console.status)
+        solver = None
+        if args.incremental:
+            from fg_calib import incremental
 
-        solver = incremental.isam2_solver(prep.data)
-    with console.solving(not args.quiet, "isam2" if args.incremental else cfg.solver.method) as on_iteration:
-        run = pipeline.calibrate(prep, progress=on_iteration, solver=solver)
-    if not args.no_check:
-        from fg_calib import selfcheck
+            solver = incremental.isam2_solver(prep.data)
+        with console.solving(not args.quiet, "isam2" if args.incremental else cfg.solver.method) as on_iteration:
+            run = pipeline.calibrate(prep, progress=on_iteration, solver=solver, status=console.status)
+        if not args.no_check:
+            from fg_calib import selfcheck
 
-        run.self_check = selfcheck.check(run)
-    doc = result_folder.write_result(run, out_dir, report=not args.no_report)
+            console.stage("self-check")
+            run.self_check = selfcheck.check(run, status=console.status)
+        console.stage("writing")
+        doc = result_folder.write_result(run, out_dir, report=not args.no_report, status=console.status)
     console.print_summary(doc, out_dir, args.quiet)
     return EXIT_OK
 
@@ -78,8 +81,8 @@ def cmd_inspect(args: argparse.Namespace) -> int:
                                          f"{err}): rerun 'fgcalib run' to rewrite it") from err
         return EXIT_OK
     cfg = config.load(target)
-    with console.progress(not args.json) as progress:
-        ins = inspect.inspect_config(cfg, progress)
+    with console.progress(not args.json, kind="inspect", bags=len(cfg.bag_paths())) as progress:
+        ins = inspect.inspect_config(cfg, progress, status=console.status)
     if args.json:
         print(json.dumps(ins.as_dict(), indent=1, default=str))
     else:
@@ -95,7 +98,9 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from fg_calib import console, sim
 
-    result = sim.simulate(Path(args.scenario), Path(args.out) if args.out else None)
+    with console.progress(not args.quiet, kind="simulate") as progress:
+        result = sim.simulate(Path(args.scenario), Path(args.out) if args.out else None, progress,
+                              status=console.status)
     if not args.quiet:
         console.terminal().print(f"wrote {result.out}: {result.summary}" if hasattr(result, "summary")
                          else f"wrote {result.out}")
@@ -113,7 +118,7 @@ def cmd_recalibrate(args: argparse.Namespace) -> int:
     out_dir = Path(args.out) if args.out else cfg.output.dir
     if not args.check:
         recalibrate.check_options(free, args.keep_covariance, out_dir, Path(args.parent))
-    with console.progress(not args.quiet) as progress:
+    with console.progress(not args.quiet, bags=len(cfg.bag_paths())) as progress:
         session, freed = recalibrate.open_session(cfg, Path(args.parent), free, progress)
     if args.check:
         from rich.console import Console

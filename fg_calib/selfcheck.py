@@ -20,7 +20,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -120,8 +120,9 @@ def recorded_distances(run: RunResult) -> tuple[np.ndarray, np.ndarray]:
                                    before))
 
 
-def check(run: RunResult) -> SelfCheck | None:
-    """The self-check of a solved run; None with fewer than MIN_SCENES scenes with landmarks."""
+def check(run: RunResult, status: Callable[[str], None] | None = None) -> SelfCheck | None:
+    """The self-check of a solved run; None with fewer than MIN_SCENES scenes with landmarks. ``status``
+    hears which fold is being solved (the terminal's status line)."""
     start = time.perf_counter()
     prep = run.prepared
     # train on the run's landmarks (what the second look kept), predict the scenes as recorded: a
@@ -136,6 +137,8 @@ def check(run: RunResult) -> SelfCheck | None:
     solver = Folds(run)
     held = np.full(len(lms), np.nan)
     for f in range(k):
+        if status is not None:
+            status(f"self-check: calibrating without fold {f + 1} of {k}")
         test = [i for i, lm in enumerate(lms) if fold[lm.scene] == f]
         held[test] = solver.predict({s for s in scenes if fold[s] == f}, [lms[i] for i in test])
     of_scene = {s: [i for i, lm in enumerate(lms) if lm.scene == s] for s in scenes}
