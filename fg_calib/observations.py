@@ -384,45 +384,68 @@ def load_dataset(cfg: Config, tree: KinematicTree,
             m = scene_of == s
             scenes.append(Scene(first_scene + s, path, bag_cfg.group, float(stamps[m].min()), float(stamps[m].max())))
         for c, cam in enumerate(cams):
-            mine = np.flatnonzero(cam_of == c)
-            if len(mine) == 0:
-                continue
-            q = np.stack([q_all[j][mine] for j in cam.joints], axis=1) if cam.joints else np.zeros((len(mine), 0))
-            synced = ~np.isnan(q).any(axis=1)
-            if (~synced).any():
-                dropped[f"{cam.name}: no joint state within {cfg.kinematics.sync_tolerance} s"] += int((~synced).sum())
-            mine, q = mine[synced], q[synced]
-            for s in np.unique(scene_of[mine]):
-                in_scene = scene_of[mine] == s
-                idx_s, q_s = mine[in_scene], q[in_scene]
-                seg = still_segments(q_s, cfg.kinematics.static_tolerance)
-                for g in np.unique(seg):
-                    idx_g = idx_s[seg == g]
-                    q_g = q_s[seg == g].mean(axis=0)
-                    # a segment of fewer frames than a track needs: the joints were moving (frames at a
-                    # hold's edges the detector did not blank out, or joint states late on the camera)
-                    moving = bool(cam.joints) and len(np.unique(stamps[idx_g])) < cfg.association.min_detections
-                    for tr in _split_moved(tracks_in_segment(list(idx_g), stamps, z, track_radius), z, labels,
-                                           cfg.association.min_detections, cam.name, first_scene + int(s),
-                                           dropped):
-                        if len(tr) < cfg.association.min_detections:
-                            dropped[f"{cam.name}: detections while the joints moved (still segments shorter "
-                                    f"than {cfg.association.min_detections} frames; joint states late on the "
-                                    "camera?)" if moving else
-                                    f"{cam.name}: tracks with fewer than {cfg.association.min_detections} "
-                                    "detections (flicker or false positive)"] += 1
-                            continue
-                        zt = z[tr]
-                        mean = zt.mean(axis=0)
-                        label = Counter(labels[i] for i in tr).most_common(1)[0][0]
-                        scatter = float(math.sqrt(np.mean(np.sum((zt - mean) ** 2, axis=1))))
-                        views.append(View(first_scene + int(s), c, int(g), label, mean, len(tr), q_g,
-                                          scatter, float(stamps[tr[0]])))
+            views += _camera_views(cfg, c, cam, BagColumns(cam_of, stamps, labels, z), q_all, scene_of,
+                                   first_scene, track_radius, dropped)
     for cam in cams:  # a topic no bag has (an empty bag has none): most likely a wrong topic in the config
         missing = [e for e in absent if e.topic in (cam.topic, None)]
         if len(missing) == len(bag_list):
             raise next((e for e in missing if e.topic is not None), missing[0])
     return Dataset(cams, scenes, views, per_camera, dropped, [p for p, _ in bag_list])
+
+
+@dataclass(frozen=True)
+class BagColumns:
+    """One bag's detections as columns: camera index, stamp (s), label, point in the camera frame (m)."""
+
+    camera: np.ndarray
+    stamps: np.ndarray
+    labels: Sequence[str]
+    z: np.ndarray
+
+
+def _camera_views(cfg: Config, c: int, cam: CameraChain, cols: BagColumns, q_all: dict[str, np.ndarray],
+                  scene_of: np.ndarray, first_scene: int, track_radius: float, dropped: Counter[str]) -> list[View]:
+    """Camera ``c``'s views in one bag: its detections synced to the joints, per scene and still segment."""
+    mine = np.flatnonzero(cols.camera == c)
+    if len(mine) == 0:
+        return []
+    q = np.stack([q_all[j][mine] for j in cam.joints], axis=1) if cam.joints else np.zeros((len(mine), 0))
+    synced = ~np.isnan(q).any(axis=1)
+    if (~synced).any():
+        dropped[f"{cam.name}: no joint state within {cfg.kinematics.sync_tolerance} s"] += int((~synced).sum())
+    mine, q = mine[synced], q[synced]
+    views: list[View] = []
+    for s in np.unique(scene_of[mine]):
+        in_scene = scene_of[mine] == s
+        idx_s, q_s = mine[in_scene], q[in_scene]
+        seg = still_segments(q_s, cfg.kinematics.static_tolerance)
+        for g in np.unique(seg):
+            views += _segment_views(cfg, c, cam, cols, idx_s[seg == g], q_s[seg == g].mean(axis=0), int(g),
+                                    first_scene + int(s), track_radius, dropped)
+    return views
+
+
+def _segment_views(cfg: Config, c: int, cam: CameraChain, cols: BagColumns, idx: np.ndarray, q: np.ndarray,
+                   segment: int, scene: int, track_radius: float, dropped: Counter[str]) -> list[View]:
+    """The views of one still segment (detections ``idx``, mean joint positions ``q``): one per track."""
+    need = cfg.association.min_detections
+    # a segment of fewer frames than a track needs: the joints were moving (frames at a hold's edges
+    # the detector did not blank out, or joint states late on the camera)
+    moving = bool(cam.joints) and len(np.unique(cols.stamps[idx])) < need
+    views: list[View] = []
+    for tr in _split_moved(tracks_in_segment(list(idx), cols.stamps, cols.z, track_radius), cols.z, cols.labels,
+                           need, cam.name, scene, dropped):
+        if len(tr) < need:
+            dropped[f"{cam.name}: detections while the joints moved (still segments shorter than {need} frames; "
+                    "joint states late on the camera?)" if moving else
+                    f"{cam.name}: tracks with fewer than {need} detections (flicker or false positive)"] += 1
+            continue
+        zt = cols.z[tr]
+        mean = zt.mean(axis=0)
+        label = Counter(cols.labels[i] for i in tr).most_common(1)[0][0]
+        scatter = float(math.sqrt(np.mean(np.sum((zt - mean) ** 2, axis=1))))
+        views.append(View(scene, c, segment, label, mean, len(tr), q, scatter, float(cols.stamps[tr[0]])))
+    return views
 
 
 def view_point_base(view: View, cam: CameraChain, tree: KinematicTree, offsets, radius: float) -> np.ndarray:
