@@ -202,6 +202,16 @@ def _add_export_bag(sub: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.set_defaults(func=cmd_export_bag)
 
 
+def cmd_node(args: argparse.Namespace) -> int:
+    from fg_calib import config, node
+
+    cfg = config.load(Path(args.config))
+    opts = node.NodeOptions(Path(args.out) if args.out else cfg.output.dir, report=not args.no_report,
+                            auto_scenes=args.auto_scenes, argv=tuple(args.ros_args))
+    node.run_node(cfg, opts)
+    return EXIT_OK
+
+
 def _add_run(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """``fgcalib run CONFIG``: calibrate."""
     p = sub.add_parser("run", help="calibrate: bags + URDF -> calibrated URDF, covariance, report",
@@ -294,6 +304,29 @@ def _add_experiment(sub: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.set_defaults(func=cmd_experiment)
 
 
+def _add_node(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``fgcalib node CONFIG``: the live calibration node on ROS 1."""
+    p = sub.add_parser(
+        "node", help="the live node on ROS 1: record the topics, calibrate on request, publish the result",
+        description="The thesis's live calibration node (ROS 1; needs rospy: README, 'ROS 1: the live node'). "
+                    "Records the config's joint-state (or /tf) and detection topics; on a message on ~calibrate "
+                    "(std_msgs/Empty), or by itself every --auto-scenes scenes, calibrates on what it received "
+                    "exactly as 'fgcalib run' would, writes OUT/NNN/ (a result folder) beside OUT/NNN.bag (the "
+                    "data) and publishes /object_positions, the calibrated camera mounts on /tf_static and "
+                    "~result (calibration.yaml; all latched). ~recalibrate (std_msgs/String 'JOINT[,JOINT]') "
+                    f"frees only those links on the data since the last result. Details: {DOCS / 'ros.md'}.")
+    p.add_argument("config", help=f"config YAML (schema: {DOCS / 'config.md'}; its bags: only the first entry's "
+                                  "group and scene_gap are used)")
+    p.add_argument("ros_args", nargs="*", metavar="NAME:=VALUE",
+                   help="ROS remappings (/yolo_arm_detection:=/zed/objects) and private parameters (_auto_scenes:=3)")
+    p.add_argument("--out", help="session folder for the results (default: output.dir of the config)")
+    p.add_argument("--auto-scenes", type=int, default=0, metavar="N",
+                   help="also calibrate by itself when N scenes have been recorded since the last result (0: only "
+                        "on request)")
+    p.add_argument("--no-report", action="store_true", help="skip report.html and the plots")
+    p.set_defaults(func=cmd_node)
+
+
 class Parser(argparse.ArgumentParser):
     """argparse with the contract's error form: one ``error:`` line naming the command and where its
     help is, exit 2 (the usage block stays on ``--help``). Subcommands' parsers are of this class too."""
@@ -315,6 +348,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_recalibrate(sub)
     _add_experiment(sub)
     _add_export_bag(sub)
+    _add_node(sub)
     return parser
 
 

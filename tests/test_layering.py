@@ -26,7 +26,7 @@ ORDER: list[tuple[str, ...]] = [
     ("errors",), ("interrupts",), ("se3",), ("schema",), ("config",), ("urdf_text",), ("robot",), ("bags",),
     ("observations",), ("association",), ("graph",), ("solve",), ("analysis",), ("results",), ("manifest",),
     ("export",), ("verdict",), ("calibration_file",), ("report",), ("ros_outputs",), ("result_folder",),
-    ("pipeline",), ("selfcheck",), ("inspect",), ("recalibrate",), ("incremental",), ("baseline",), ("sim",),
+    ("pipeline",), ("selfcheck",), ("inspect",), ("recalibrate",), ("incremental",), ("node",), ("baseline",), ("sim",),
     ("experiment",), ("console",), ("cli",),
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {

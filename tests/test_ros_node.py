@@ -1,0 +1,226 @@
+"""``fgcalib node`` end to end on real ROS 1 (Debian's packages under /usr/bin/python3): roscore on a free port,
+``rosbag play`` of the demo bags into the node, a calibration on request; the published corrected object
+positions and camera mounts must agree with ``fgcalib run`` on the same bags to 1e-6.
+
+The node runs under the system Python (rospy lives there) with this repository and the test's own
+site-packages (gtsam, yourdfpy, rosbags: cp311 wheels) on PYTHONPATH; it skips, saying what is missing,
+where ROS 1 or a Python 3.11 system interpreter is not installed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import site
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from fg_calib.bags import quaternion_to_matrix
+from fg_calib.robot import KinematicTree
+
+ROOT = Path(__file__).resolve().parents[1]
+SYSTEM_PYTHON = Path("/usr/bin/python3")
+BAGS = sorted((ROOT / "data" / "demo" / "sim" / "scenes").glob("*.bag"))
+TOPICS = ["/joint_states", "/yolo_chest_detection", "/yolo_arm_detection"]
+MOUNTS = ["chest_camera_joint", "arm_camera_joint"]
+
+# run under /usr/bin/python3: wait for the node's latched outputs and print them as JSON
+LISTENER = r"""
+import json, sys, threading
+import rospy, genpy.dynamic
+from std_msgs.msg import String
+from tf2_msgs.msg import TFMessage
+got, done = {}, threading.Event()
+def check():
+    if {"objects", "tf", "result"} <= got.keys():
+        done.set()
+def on_objects(m):
+    h = m._connection_header
+    cls = genpy.dynamic.generate_dynamic(h["type"], h["message_definition"])[h["type"]]
+    msg = cls().deserialize(m._buff)
+    got["objects"] = {"frame": msg.header.frame_id if hasattr(msg, "header") else None,
+                      "objects": [[o.label, list(o.pos)] for o in msg.objects]}
+    check()
+def on_tf(m):
+    if m._connection_header.get("callerid") != "/fg_calib":
+        return
+    got["tf"] = [[t.header.frame_id, t.child_frame_id,
+                  [t.transform.translation.x, t.transform.translation.y, t.transform.translation.z],
+                  [t.transform.rotation.x, t.transform.rotation.y, t.transform.rotation.z, t.transform.rotation.w]]
+                 for t in m.transforms]
+    check()
+def on_result(m):
+    got["result"] = m.data
+    check()
+rospy.init_node("listener", anonymous=True, disable_signals=True)
+rospy.Subscriber("/object_positions", rospy.AnyMsg, on_objects)
+rospy.Subscriber("/tf_static", TFMessage, on_tf)
+rospy.Subscriber("/fg_calib/result", String, on_result)
+sys.exit(0 if done.wait(float(sys.argv[1])) and print(json.dumps(got)) is None else 3)
+"""
+
+
+def _missing() -> str | None:
+    for tool in ("roscore", "rosbag", "rostopic"):
+        if shutil.which(tool) is None:
+            return f"{tool} is not installed (Debian: apt install ros-core python3-rosbag python3-rostopic)"
+    if not SYSTEM_PYTHON.exists():
+        return f"{SYSTEM_PYTHON} does not exist"
+    probe = subprocess.run([str(SYSTEM_PYTHON), "-c", "import sys, rospy, rosbag, genpy.dynamic, tf2_msgs.msg; "
+                            "print('%d.%d' % sys.version_info[:2])"], capture_output=True, text=True)
+    if probe.returncode != 0:
+        return f"{SYSTEM_PYTHON} cannot import rospy/rosbag/genpy/tf2_msgs: {probe.stderr.strip().splitlines()[-1:]}"
+    mine = "%d.%d" % sys.version_info[:2]
+    if probe.stdout.strip() != mine:
+        return f"{SYSTEM_PYTHON} is Python {probe.stdout.strip()}, these tests' {mine}: its wheels would not import"
+    return None
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _env(tmp: Path, port: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env.update(ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_IP="127.0.0.1", ROS_HOME=str(tmp / "ros_home"),
+               ROS_LOG_DIR=str(tmp / "ros_log"),
+               PYTHONPATH=os.pathsep.join([str(ROOT), *site.getsitepackages()]))
+    env.pop("ROS_HOSTNAME", None)
+    return env
+
+
+def _stop(proc: subprocess.Popen[bytes], sig: int = signal.SIGINT, timeout: float = 10.0) -> int:
+    if proc.poll() is None:
+        os.killpg(proc.pid, sig)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    return int(proc.returncode)
+
+
+def _wait_master(env: dict[str, str], deadline: float) -> None:
+    probe = "import rosgraph, sys; sys.exit(0 if rosgraph.is_master_online() else 1)"
+    while subprocess.run([str(SYSTEM_PYTHON), "-c", probe], env=env).returncode != 0:
+        assert time.monotonic() < deadline, "roscore did not come up"
+        time.sleep(0.2)
+
+
+def _bag_count(bag: Path, topics: list[str]) -> int:
+    info = yaml.safe_load(subprocess.run(["rosbag", "info", "--yaml", str(bag)], capture_output=True, text=True,
+                                         check=True).stdout)
+    return sum(t["messages"] for t in info.get("topics", []) if t["topic"] in topics)
+
+
+def test_live_node_matches_the_offline_run(tmp_path):
+    missing = _missing()
+    if missing:
+        pytest.skip(f"real ROS 1 not available: {missing}")
+    start = time.monotonic()
+    port = _free_port()
+    env = _env(tmp_path, port)
+    procs: list[subprocess.Popen[bytes]] = []
+
+    def spawn(*cmd: str, **kw) -> subprocess.Popen[bytes]:
+        proc = subprocess.Popen(list(cmd), env=env, cwd=ROOT, start_new_session=True, **kw)
+        procs.append(proc)
+        return proc
+
+    offline = tmp_path / "offline"
+    try:
+        # the offline answer, computed while ROS comes up
+        batch = spawn(sys.executable, "-m", "fg_calib.cli", "run", "configs/demo.yaml", "--out", str(offline),
+                      "--no-report", "--quiet")
+        spawn("roscore", "-p", str(port), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        _wait_master(env, start + 30)
+        live = tmp_path / "live"
+        node_log = open(tmp_path / "node.log", "wb")  # noqa: SIM115 (closed with the process)
+        node = spawn(str(SYSTEM_PYTHON), "-m", "fg_calib.cli", "node", "configs/demo.yaml", "--out", str(live),
+                     "--no-report", stdout=node_log, stderr=subprocess.STDOUT)
+        # --wait-for-subscribers: nothing is published before the node listens; a deep queue: nothing dropped
+        play = subprocess.run(["rosbag", "play", "-q", "--wait-for-subscribers", "--queue=100000", "-r", "25",
+                               "--skip-empty=0.5", *map(str, BAGS), "--topics", *TOPICS],
+                              env=env, cwd=ROOT, capture_output=True, timeout=60)
+        assert play.returncode == 0, play.stderr
+        time.sleep(1.0)  # the last messages reach the node's queue
+        subprocess.run(["rostopic", "pub", "-1", "/fg_calib/calibrate", "std_msgs/Empty"], env=env, check=True,
+                       capture_output=True, timeout=30)
+        listen = subprocess.run([str(SYSTEM_PYTHON), "-c", LISTENER, "60"], env=env, capture_output=True, text=True,
+                                timeout=90)
+        assert listen.returncode == 0, (listen.stderr, (tmp_path / "node.log").read_text())
+        got = json.loads(listen.stdout.strip().splitlines()[-1])
+        assert batch.wait(60) == 0
+
+        # the node calibrated on everything rosbag play sent
+        recorded = live / "001.bag"
+        assert _bag_count(recorded, TOPICS) == sum(_bag_count(b, TOPICS) for b in BAGS)
+
+        # corrected object positions: objects.csv of the offline run, same order
+        rows = [line.split(",") for line in (offline / "objects.csv").read_text().splitlines()[1:]]
+        assert got["objects"]["frame"] == "robot_base_link"
+        assert [o[0] for o in got["objects"]["objects"]] == [r[2] for r in rows]
+        published = np.array([o[1] for o in got["objects"]["objects"]])
+        expected = np.array([[float(v) for v in r[3:6]] for r in rows])
+        worst = {"objects": float(np.abs(published - expected).max())}
+        assert worst["objects"] < 1e-6
+
+        # corrected camera mounts: the offline calibrated.urdf's fixed joints
+        tree = KinematicTree.load(offline / "calibrated.urdf", "robot_base_link")
+        by_child = {child: (parent, xyz, q) for parent, child, xyz, q in got["tf"]}
+        for name in MOUNTS:
+            joint = tree.joints[name]
+            parent, xyz, q = by_child[joint.child]
+            assert parent == joint.parent
+            m = np.eye(4)
+            m[:3, :3], m[:3, 3] = quaternion_to_matrix(*q), xyz
+            worst[name] = float(np.abs(m - joint.origin).max())
+            assert worst[name] < 1e-6, name
+        print(f"live vs offline, largest difference: {worst}")
+
+        # ~result is the result folder's calibration.yaml, whose estimates are the offline ones
+        assert got["result"] == (live / "001" / "calibration.yaml").read_text()
+        mine, theirs = yaml.safe_load(got["result"]), yaml.safe_load((offline / "calibration.yaml").read_text())
+        assert mine["parameters"].keys() == theirs["parameters"].keys()
+        for name, p in mine["parameters"].items():
+            a, b = p["estimate"], theirs["parameters"][name]["estimate"]
+            a, b = (a, b) if isinstance(a, float) else (list(a.values()), list(b.values()))
+            assert np.abs(np.subtract(a, b)).max() < 1e-9, name
+            assert p["sigma"] == theirs["parameters"][name]["sigma"] or np.allclose(
+                list(np.atleast_1d(list(p["sigma"].values()) if isinstance(p["sigma"], dict) else p["sigma"])),
+                list(np.atleast_1d(list(theirs["parameters"][name]["sigma"].values())
+                                   if isinstance(p["sigma"], dict) else theirs["parameters"][name]["sigma"])),
+                rtol=1e-9, atol=1e-12), name
+        assert (live / "latest").resolve() == (live / "001").resolve()
+
+        # Ctrl-C: exit 130, the result stays
+        assert _stop(node) == 130, (tmp_path / "node.log").read_text()
+        assert (live / "001" / "calibration.yaml").is_file()
+    finally:
+        for proc in reversed(procs):
+            _stop(proc)
+    assert time.monotonic() - start < 90
+
+
+def test_node_without_rospy_says_how_to_install(tmp_path):
+    """Under an interpreter without rospy (this venv), one error: line and exit 2."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    probe = subprocess.run([sys.executable, "-c", "import rospy"], env=env, capture_output=True)
+    if probe.returncode == 0:
+        pytest.skip("rospy is importable here")
+    res = subprocess.run([sys.executable, "-m", "fg_calib.cli", "node", "configs/demo.yaml", "--out",
+                          str(tmp_path / "x")], env=env, cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "--system-site-packages" in lines[0]
