@@ -25,6 +25,7 @@ import pytest
 import yaml
 
 from fg_calib.bags import quaternion_to_matrix
+from fg_calib.node import Message, Recording, next_index
 from fg_calib.robot import KinematicTree
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -79,7 +80,7 @@ def _missing() -> str | None:
                             "print('%d.%d' % sys.version_info[:2])"], capture_output=True, text=True)
     if probe.returncode != 0:
         return f"{SYSTEM_PYTHON} cannot import rospy/rosbag/genpy/tf2_msgs: {probe.stderr.strip().splitlines()[-1:]}"
-    mine = "%d.%d" % sys.version_info[:2]
+    mine = f"{sys.version_info[0]}.{sys.version_info[1]}"
     if probe.stdout.strip() != mine:
         return f"{SYSTEM_PYTHON} is Python {probe.stdout.strip()}, these tests' {mine}: its wheels would not import"
     return None
@@ -204,9 +205,39 @@ def test_live_node_matches_the_offline_run(tmp_path):
                 rtol=1e-9, atol=1e-12), name
         assert (live / "latest").resolve() == (live / "001").resolve()
 
+        # recalibrate one link on new data (the first four scenes again): what `fgcalib recalibrate` gives
+        again = BAGS[:4]
+        cfg = yaml.safe_load((ROOT / "configs" / "demo.yaml").read_text())
+        cfg["robot"]["urdf"] = str(ROOT / "data" / "demo" / "sim" / "nominal.urdf")
+        cfg["bags"] = [{"path": str(b), "group": "demo", "scene_gap": 1.0} for b in again]
+        (tmp_path / "again.yaml").write_text(yaml.safe_dump(cfg))
+        held = spawn(sys.executable, "-m", "fg_calib.cli", "recalibrate", str(tmp_path / "again.yaml"), "--from",
+                     str(offline), "--free", "chest_camera_joint", "--out", str(tmp_path / "held"), "--no-report",
+                     "--quiet")
+        play = subprocess.run(["rosbag", "play", "-q", "--queue=100000", "-r", "25", "--skip-empty=0.5",
+                               *map(str, again), "--topics", *TOPICS], env=env, cwd=ROOT, capture_output=True,
+                              timeout=60)
+        assert play.returncode == 0, play.stderr
+        time.sleep(1.0)
+        subprocess.run(["rostopic", "pub", "-1", "/fg_calib/recalibrate", "std_msgs/String", "chest_camera_joint"],
+                       env=env, check=True, capture_output=True, timeout=30)
+        for _ in range(300):
+            if (live / "002" / "calibration.yaml").is_file():
+                break
+            time.sleep(0.1)
+        assert held.wait(60) == 0
+        mine = yaml.safe_load((live / "002" / "calibration.yaml").read_text())
+        theirs = yaml.safe_load((tmp_path / "held" / "calibration.yaml").read_text())
+        for name, p in mine["parameters"].items():
+            a, b = p["estimate"], theirs["parameters"][name]["estimate"]
+            a, b = (a, b) if isinstance(a, float) else (list(a.values()), list(b.values()))
+            assert np.abs(np.subtract(a, b)).max() < 1e-9, name
+        assert mine["mode"] == theirs["mode"]
+        assert _bag_count(live / "002.bag", TOPICS) == sum(_bag_count(b, TOPICS) for b in again)
+
         # Ctrl-C: exit 130, the result stays
         assert _stop(node) == 130, (tmp_path / "node.log").read_text()
-        assert (live / "001" / "calibration.yaml").is_file()
+        assert (live / "002" / "calibration.yaml").is_file()
     finally:
         for proc in reversed(procs):
             _stop(proc)
@@ -224,3 +255,28 @@ def test_node_without_rospy_says_how_to_install(tmp_path):
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and "--system-site-packages" in lines[0]
+
+
+def test_recording_counts_scenes_as_load_dataset_splits_them(tmp_path):
+    """No ROS needed: scenes begin after more than scene_gap s without detections; joint states do not count;
+    the mark starts the count (and the data of a recalibration) again."""
+    rec = Recording(scene_gap=1.0)
+
+    def add(topic: str, stamp: float | None) -> None:
+        rec.add(Message(topic, "t/T", "0" * 32, "", b"", 0, stamp))
+
+    for t in (0.0, 0.5, 1.4):
+        add("/cam", t)
+        add("/joint_states", None)
+    assert rec.scenes_since_mark() == 1
+    add("/cam", 2.6)  # 1.2 s gap: a second scene
+    add("/cam", 2.5)  # late message of the same scene
+    assert rec.scenes_since_mark() == 2
+    rec.set_mark(len(rec))
+    assert rec.scenes_since_mark() == 0 and rec.snapshot(since_mark=True) == []
+    add("/cam", 9.0)
+    assert rec.scenes_since_mark() == 1 and len(rec.snapshot(since_mark=True)) == 1 and len(rec) == 9
+    (tmp_path / "001").mkdir()
+    (tmp_path / "001.bag").touch()
+    (tmp_path / "latest").symlink_to("001")
+    assert next_index(tmp_path) == 2 and next_index(tmp_path / "none") == 1
