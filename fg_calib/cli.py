@@ -207,7 +207,8 @@ def cmd_node(args: argparse.Namespace) -> int:
 
     cfg = config.load(Path(args.config))
     opts = node.NodeOptions(Path(args.out) if args.out else cfg.output.dir, report=not args.no_report,
-                            auto_scenes=args.auto_scenes, argv=tuple(args.ros_args))
+                            auto_scenes=args.auto_scenes, robot_description=args.robot_description,
+                            argv=tuple(args.ros_args))
     node.run_node(cfg, opts)
     return EXIT_OK
 
@@ -323,6 +324,9 @@ def _add_node(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--auto-scenes", type=int, default=0, metavar="N",
                    help="also calibrate by itself when N scenes have been recorded since the last result (0: only "
                         "on request)")
+    p.add_argument("--robot-description", action="store_true",
+                   help="take the URDF from the robot_description parameter (robot_state_publisher's) instead of "
+                        "robot.urdf of the config; saved as OUT/robot_description.urdf")
     p.add_argument("--no-report", action="store_true", help="skip report.html and the plots")
     p.set_defaults(func=cmd_node)
 

@@ -224,6 +224,7 @@ class NodeOptions:
     out: Path  # the session folder: NNN/ results, NNN.bag recordings, latest -> NNN
     report: bool = True
     auto_scenes: int = 0  # calibrate by itself once this many scenes have begun since the last result; 0: off
+    robot_description: bool = False  # the URDF from the robot_description parameter instead of robot.urdf
     argv: tuple[str, ...] = ()  # ROS remappings and _private:=params
 
 
@@ -248,6 +249,8 @@ class Node:
         rospy.init_node(NODE_NAME, argv=["fgcalib", *self.opts.argv], anonymous=False, disable_signals=True)
         auto = int(rospy.get_param("~auto_scenes", self.opts.auto_scenes))
         self.opts = replace(self.opts, auto_scenes=auto)
+        if self.opts.robot_description:
+            self.cfg = replace(self.cfg, robot=replace(self.cfg.robot, urdf=self.robot_description()))
         topics = list(self.detection_topics)
         if self.cfg.kinematics.source == "joint_states":
             topics.append(self.cfg.kinematics.topic)
@@ -265,6 +268,19 @@ class Node:
         self.pub_objects: Any = None
         self.status(f"ready: recording {', '.join(dict.fromkeys(topics))}; calibrate with "
                     f"`rostopic pub -1 {rospy.resolve_name('~calibrate')} std_msgs/Empty`")
+
+    def robot_description(self) -> Path:
+        """The robot_description parameter (what robot_state_publisher uses) saved in the session folder,
+        where the results' manifests can hash it like any input."""
+        name = self.rospy.resolve_name("robot_description")
+        if not self.rospy.has_param(name):
+            raise NodeError(f"--robot-description: the parameter {name} is not set: load the URDF "
+                            f"(`rosparam set -t robot.urdf {name}`) or leave the option out to use robot.urdf "
+                            "of the config", key="robot_description")
+        path = self.opts.out / "robot_description.urdf"
+        self.opts.out.mkdir(parents=True, exist_ok=True)
+        path.write_text(str(self.rospy.get_param(name)), encoding="utf-8")
+        return path
 
     def status(self, text: str) -> None:
         self.rospy.loginfo(text)

@@ -244,6 +244,98 @@ def test_live_node_matches_the_offline_run(tmp_path):
     assert time.monotonic() - start < 90
 
 
+def _listen(env: dict[str, str]) -> dict:
+    listen = subprocess.run([str(SYSTEM_PYTHON), "-c", LISTENER, "60"], env=env, capture_output=True, text=True,
+                            timeout=90)
+    assert listen.returncode == 0, listen.stderr
+    return json.loads(listen.stdout.strip().splitlines()[-1])
+
+
+def test_live_node_on_tf_from_robot_state_publisher(tmp_path):
+    """kinematics.source: tf, the URDF from robot_description: robot_state_publisher turns the played
+    /joint_states into /tf (and the fixed joints into /tf_static, which the node must tell from its own); the
+    joint angles the node recovers from /tf are the joint states', so the result is `fgcalib run`'s on
+    /joint_states (three scenes)."""
+    missing = _missing()
+    rsp = Path("/usr/lib/robot_state_publisher/robot_state_publisher")
+    if missing or not rsp.exists():
+        pytest.skip(f"real ROS 1 not available: {missing or f'{rsp} is not installed (ros-robot-state-publisher)'}")
+    start = time.monotonic()
+    port = _free_port()
+    env = _env(tmp_path, port)
+    bags = BAGS[:3]
+    cfg = yaml.safe_load((ROOT / "configs" / "demo.yaml").read_text())
+    cfg["robot"]["urdf"] = str(ROOT / "data" / "demo" / "sim" / "nominal.urdf")
+    cfg["bags"] = [{"path": str(b), "group": "demo", "scene_gap": 1.0} for b in bags]
+    (tmp_path / "offline.yaml").write_text(yaml.safe_dump(cfg))
+    cfg["kinematics"]["source"] = "tf"
+    cfg["robot"]["urdf"] = "/nonexistent.urdf"  # --robot-description replaces it
+    (tmp_path / "live.yaml").write_text(yaml.safe_dump(cfg))
+    procs: list[subprocess.Popen[bytes]] = []
+
+    def spawn(*cmd: str, **kw) -> subprocess.Popen[bytes]:
+        proc = subprocess.Popen(list(cmd), env=env, cwd=ROOT, start_new_session=True, **kw)
+        procs.append(proc)
+        return proc
+
+    offline, live = tmp_path / "offline", tmp_path / "live"
+    try:
+        batch = spawn(sys.executable, "-m", "fg_calib.cli", "run", str(tmp_path / "offline.yaml"), "--out",
+                      str(offline), "--no-report", "--quiet")
+        spawn("roscore", "-p", str(port), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        _wait_master(env, start + 30)
+        subprocess.run(["rosparam", "set", "-t", str(ROOT / "data" / "demo" / "sim" / "nominal.urdf"),
+                        "robot_description"], env=env, check=True, capture_output=True, timeout=30)
+        spawn(str(rsp), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        node_log = open(tmp_path / "node.log", "wb")  # noqa: SIM115 (closed with the process)
+        spawn(str(SYSTEM_PYTHON), "-m", "fg_calib.cli", "node", str(tmp_path / "live.yaml"), "--out", str(live),
+              "--robot-description", "--no-report", stdout=node_log, stderr=subprocess.STDOUT)
+        # the node subscribes to /tf, which robot_state_publisher (not the bag) publishes: wait for the node
+        # on the detection topics only, and play /joint_states to robot_state_publisher
+        # robot_state_publisher keeps one joint state in its queue: slower, so that it drops none
+        play = subprocess.run(["rosbag", "play", "-q", "--wait-for-subscribers", "--queue=100000", "-r", "4",
+                               "--skip-empty=0.5", *map(str, bags), "--topics", *TOPICS],
+                              env=env, cwd=ROOT, capture_output=True, timeout=60)
+        assert play.returncode == 0, play.stderr
+        time.sleep(1.0)
+        subprocess.run(["rostopic", "pub", "-1", "/fg_calib/calibrate", "std_msgs/Empty"], env=env, check=True,
+                       capture_output=True, timeout=30)
+        got = _listen(env)
+        assert batch.wait(60) == 0, (tmp_path / "node.log").read_text()
+        info = yaml.safe_load(subprocess.run(["rosbag", "info", "--yaml", str(live / "001.bag")], capture_output=True,
+                                             text=True, check=True).stdout)
+        assert {t["topic"] for t in info["topics"]} == {"/tf", "/tf_static", *TOPICS[1:]}
+        rows = [line.split(",") for line in (offline / "objects.csv").read_text().splitlines()[1:]]
+        published = np.array([o[1] for o in got["objects"]["objects"]])
+        expected = np.array([[float(v) for v in r[3:6]] for r in rows])
+        assert published.shape == expected.shape
+        worst = {"objects": float(np.abs(published - expected).max())}
+        tree = KinematicTree.load(offline / "calibrated.urdf", "robot_base_link")
+        by_child = {child: (parent, xyz, q) for parent, child, xyz, q in got["tf"]}
+        for name in MOUNTS:
+            joint = tree.joints[name]
+            m = np.eye(4)
+            m[:3, :3], m[:3, 3] = quaternion_to_matrix(*by_child[joint.child][2]), by_child[joint.child][1]
+            worst[name] = float(np.abs(m - joint.origin).max())
+        print(f"live (tf from robot_state_publisher) vs offline (joint states), largest difference: {worst}")
+        # robot_state_publisher may drop a joint state (its subscriber queue holds one): not 1e-6 then, but close
+        assert max(worst.values()) < 1e-4, worst
+        # on exactly what the node received, the node's result is `fgcalib run`'s
+        cfg["robot"]["urdf"] = str(live / "robot_description.urdf")
+        cfg["bags"] = [{"path": str(live / "001.bag"), "group": "demo", "scene_gap": 1.0}]
+        (tmp_path / "received.yaml").write_text(yaml.safe_dump(cfg))
+        subprocess.run([sys.executable, "-m", "fg_calib.cli", "run", str(tmp_path / "received.yaml"), "--out",
+                        str(tmp_path / "received"), "--no-report", "--quiet"], cwd=ROOT, check=True, timeout=60)
+        rows = [line.split(",") for line in (tmp_path / "received" / "objects.csv").read_text().splitlines()[1:]]
+        assert np.abs(published - np.array([[float(v) for v in r[3:6]] for r in rows])).max() < 1e-9
+        mine = yaml.safe_load((live / "001" / "calibration.yaml").read_text())["parameters"]
+        theirs = yaml.safe_load((tmp_path / "received" / "calibration.yaml").read_text())["parameters"]
+        assert {k: p["estimate"] for k, p in mine.items()} == {k: p["estimate"] for k, p in theirs.items()}
+    finally:
+        for proc in reversed(procs):
+            _stop(proc)
+
+
 def test_node_without_rospy_says_how_to_install(tmp_path):
     """Under an interpreter without rospy (this venv), one error: line and exit 2."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
