@@ -110,7 +110,7 @@ class Recording:
     def set_mark(self, at: int) -> None:
         with self._lock:
             self.mark = at
-            self._scenes_since_mark = 0 if at >= len(self.messages) else self._scenes_since_mark
+            self._scenes_since_mark = 0
 
     def scenes_since_mark(self) -> int:
         """Scenes begun since the mark (the one still under way counts)."""
