@@ -30,11 +30,11 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from fg_calib import pipeline, recalibrate, result_folder
-from fg_calib.bags import matrix_to_quaternion
+from fg_calib import pipeline, recalibrate, result_folder, ros_outputs
 from fg_calib.config import BagConfig, Config
 from fg_calib.errors import InputError
 from fg_calib.results import RunResult
+from fg_calib.robot import KinematicTree
 
 NODE_NAME = "fg_calib"
 README_ROS = "README.md, section 'ROS 1: the live node'"
@@ -177,35 +177,18 @@ class ObjectPosition:
     position: tuple[float, float, float]  # m, base frame
 
 
-@dataclass(frozen=True)
-class Mount:
-    """A calibrated fixed joint as a static transform: parent_T_child."""
-
-    parent: str
-    child: str
-    translation: tuple[float, float, float]
-    rotation: tuple[float, float, float, float]  # quaternion x, y, z, w
-
-
 def object_positions(run: RunResult) -> list[ObjectPosition]:
     """Every landmark of the result, in objects.csv's order."""
     return [ObjectPosition(str(row[2]), (float(row[3]), float(row[4]), float(row[5])))
             for row in result_folder.object_rows(run)]
 
 
-def mounts(run: RunResult) -> list[Mount]:
-    """The calibrated fixed joints (camera mounts), for /tf_static; moving joints' corrections reach tf
-    through calibrated.urdf and robot_state_publisher."""
-    tree = run.prepared.tree
-    out = []
-    for name in sorted(set(run.offsets.origin) | set(run.offsets.angle)):
-        joint = tree.joints[name]
-        if joint.movable:
-            continue
-        m = tree.corrected_origin(joint, run.offsets)
-        out.append(Mount(joint.parent, joint.child, (float(m[0, 3]), float(m[1, 3]), float(m[2, 3])),
-                         matrix_to_quaternion(m[:3, :3])))
-    return out
+def mounts(run: RunResult, folder: Path) -> list[ros_outputs.Mount]:
+    """The calibrated fixed joints (camera mounts) for /tf_static, read back from the result's calibrated.urdf
+    as static_tf.yaml is (ros_outputs.mounts): what robot_state_publisher on that URDF would publish. Moving
+    joints' corrections reach tf through calibrated.urdf and robot_state_publisher only."""
+    calibrated = KinematicTree.load(folder / "calibrated.urdf", run.prepared.tree.base_frame, named_in="result folder")
+    return ros_outputs.mounts(calibrated, run.offsets.origin)
 
 
 def next_index(session: Path) -> int:
@@ -362,11 +345,11 @@ class Node:
         rospy, geo = self.rospy, self.ros["geometry_msgs"]
         now = rospy.Time.now()
         transforms = []
-        for m in mounts(run):
+        for m in mounts(run, folder):
             ts = geo.TransformStamped()
             ts.header.stamp, ts.header.frame_id, ts.child_frame_id = now, m.parent, m.child
-            ts.transform.translation = geo.Vector3(*m.translation)
-            ts.transform.rotation = geo.Quaternion(*m.rotation)
+            ts.transform.translation = geo.Vector3(*m.xyz)
+            ts.transform.rotation = geo.Quaternion(*m.quaternion)
             transforms.append(ts)
         self.pub_tf.publish(self.ros["tf2_msgs"].TFMessage(transforms=transforms))
         if self.detection_class is not None:
@@ -384,7 +367,7 @@ class Node:
         if "objects" not in slots:
             return
         if self.pub_objects is None:
-            self.pub_objects = self.rospy.Publisher("/object_positions", cls, queue_size=1, latch=True)
+            self.pub_objects = self.rospy.Publisher(ros_outputs.OBJECTS_TOPIC, cls, queue_size=1, latch=True)
         msg = cls()
         if "header" in slots:
             msg.header.stamp, msg.header.frame_id = now, run.prepared.tree.base_frame
@@ -393,7 +376,7 @@ class Node:
             item = element()
             item.label, item.pos, item.rot = obj.label, list(obj.position), [0.0, 0.0, 0.0]
             msg.objects.append(item)
-        self.pub_objects.publish(msg)
+        self.pub_objects.publish(msg)  # topic ros_outputs.OBJECTS_TOPIC
 
 
 def run_node(cfg: Config, opts: NodeOptions) -> None:
