@@ -61,14 +61,20 @@ def assert_interrupted(proc: subprocess.Popen[str], tmp_path: Path, name: str) -
         assert m is not None and all((out / f).is_file() for f in m.files)
 
 
-# from 0.2 s: a signal in the interpreter's own start-up (site, before any fg_calib code) is Python's
-@pytest.mark.parametrize("delay", [0.2, 0.5, 1.0, "write"])
-def test_ctrl_c_during_run(tmp_path, delay):
+def run_until(tmp_path, delay: float | str) -> subprocess.Popen:
+    """`fgcalib run` started and left running for ``delay`` s, or until it writes ("write")."""
     proc = start(tmp_path, "run", str(config(tmp_path)), "--quiet")
     if delay == "write":
         wait_for_staging(proc, tmp_path, "out")
     else:
         time.sleep(float(delay))
+    return proc
+
+
+# from 0.2 s: a signal in the interpreter's own start-up (site, before any fg_calib code) is Python's
+@pytest.mark.parametrize("delay", [0.2, 0.5, 1.0, "write"])
+def test_ctrl_c_during_run(tmp_path, delay):
+    proc = run_until(tmp_path, delay)
     proc.send_signal(signal.SIGINT)
     assert_interrupted(proc, tmp_path, "out")
     if delay != "write":
@@ -77,11 +83,7 @@ def test_ctrl_c_during_run(tmp_path, delay):
 
 @pytest.mark.parametrize("delay", [0.5, "write"])
 def test_ctrl_c_twice_20_ms_apart(tmp_path, delay):
-    proc = start(tmp_path, "run", str(config(tmp_path)), "--quiet")
-    if delay == "write":
-        wait_for_staging(proc, tmp_path, "out")
-    else:
-        time.sleep(float(delay))
+    proc = run_until(tmp_path, delay)
     proc.send_signal(signal.SIGINT)
     time.sleep(0.02)
     if proc.poll() is None:
