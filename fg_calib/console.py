@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from fg_calib import calibration_file, verdict
+from fg_calib import calibration_file, manifest, verdict
 
 
 def terminal():
@@ -300,7 +300,12 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
         for u in doc["weakly_observable"]:
             con.print(f"  {weak_line(u)}")
     print_warnings(doc, con)
-    con.print(f"wrote {out_dir}/calibration.yaml, calibrated.urdf, objects.csv, report.html")
+    written = manifest.read(Path(out_dir))
+    # what the folder's manifest lists (the figures are inside report.html too)
+    first = ("calibration.yaml", "calibrated.urdf", "objects.csv", "report.html")
+    names = sorted((f for f in written.files if not f.endswith(".png")) if written is not None else (),
+                   key=lambda f: (first.index(f) if f in first else len(first), f))
+    con.print(f"wrote {out_dir}/" + (", ".join(names) if names else "calibration.yaml"))
 
 
 def print_warnings(doc: dict[str, Any], con) -> None:
