@@ -81,7 +81,7 @@ def test_parallel_pans_are_weak_not_null_and_the_effect_is_the_objects_shift(urd
     assert _main_axes(weak.as_dict()) == WEAK and weak.kind == "weak"
     # the data see it (far above rounding), yet leave it mostly to the prior; the former rule
     # (eigenvalue below 1) would not have listed it
-    assert 1.0 < weak.eigenvalue < 24.0
+    assert weak.eigenvalue > 1.0 and weak.eigenvalue < 24.0  # 24 = 1/0.2² − 1: a σ ratio above 0.2
     assert weak.eigenvalue > 1e6 * obs.eigenvalues[0]
     assert weak.sigma_ratio == pytest.approx(1.0 / np.sqrt(1.0 + weak.eigenvalue), rel=1e-6)
     assert 0.2 < weak.sigma_ratio < 1.0
