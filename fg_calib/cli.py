@@ -345,7 +345,10 @@ class Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = Parser(prog="fgcalib", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser = Parser(prog="fgcalib", description=(
+        "Calibrate a robot's kinematic model (URDF) from two or more cameras on different branches seeing the "
+        "same objects: a GTSAM bundle adjustment with error bars and the directions the data cannot determine. "
+        f"Exit codes: 0 ok, 2 bad input (one 'error:' line), 1 internal error, 130 interrupted. Docs: {DOCS}"))
     parser.add_argument("--version", action="version", version=f"fg_calib {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks for internal errors")
     # the subcommands' parsers are Parsers too (add_subparsers takes the parser's class)
