@@ -207,6 +207,31 @@ def _add_export_bag(sub: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.set_defaults(func=cmd_export_bag)
 
 
+def cmd_urdf_from_dh(args: argparse.Namespace) -> int:
+    from fg_calib import console, dh
+
+    table = dh.write_urdf(Path(args.table), Path(args.out))
+    if not args.quiet:
+        console.terminal().print(f"wrote {args.out}: {table.robot}, {table.convention} DH, "
+                                 f"{dh.joint_count_text(table)} joints, base {table.base_frame}, "
+                                 f"flange {table.flange_name}" + (f", tool {table.tool_name}" if table.tool else ""))
+    return EXIT_OK
+
+
+def _add_urdf_from_dh(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``fgcalib urdf-from-dh TABLE --out ROBOT.urdf``: a URDF from a DH table."""
+    p = sub.add_parser(
+        "urdf-from-dh", help="a URDF from a Denavit-Hartenberg table (standard or modified DH), to calibrate with",
+        description="Write a URDF whose joints carry the frames of a DH table (standard or modified convention, "
+                    "revolute and prismatic joints): each row becomes a joint with axis z whose origin is the "
+                    "row's constant transform, so that a calibration's origin offsets on these joints correct "
+                    f"the DH parameters. Table format and the mapping: {DOCS / 'config.md'} (\"DH tables\").")
+    p.add_argument("table", metavar="TABLE", help="DH table YAML")
+    p.add_argument("--out", required=True, help="the URDF to write (written atomically; never the table itself)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_urdf_from_dh)
+
+
 def cmd_node(args: argparse.Namespace) -> int:
     from fg_calib import config, node
 
@@ -358,6 +383,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_experiment(sub)
     _add_export_bag(sub)
     _add_node(sub)
+    _add_urdf_from_dh(sub)
     return parser
 
 
