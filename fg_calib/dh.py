@@ -197,7 +197,8 @@ def urdf(table: DHTable, source: Path | str) -> str:
         parent = link
     fixed = [("flange", table.flange_name, flange)]
     if table.tool is not None:
-        fixed.append(("tool", table.tool_name, se3.xyz_rpy_to_matrix(np.array(table.tool.xyz), np.array(table.tool.rpy))))
+        tool = se3.xyz_rpy_to_matrix(np.array(table.tool.xyz), np.array(table.tool.rpy))
+        fixed.append(("tool", table.tool_name, tool))
     for name, link, origin in fixed:
         lines += [f"  <link name={quoteattr(link)}/>",
                   f"  <joint name={quoteattr(name)} type=\"fixed\">",
