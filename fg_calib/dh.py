@@ -156,10 +156,13 @@ def origins(table: DHTable) -> tuple[list[np.ndarray], np.ndarray]:
 
 # -- the URDF --------------------------------------------------------------------------------------
 
+ROUNDING = 1e-15  # m or rad: what cos(pi/2) leaves in a product of DH matrices, written as 0
+
+
 def _num(v: float) -> str:
-    """Full precision (repr round-trips the double); -0.0 written as 0."""
+    """Full precision (repr round-trips the double); -0.0 and rounding residue (|v| < ROUNDING) as 0."""
     v = float(v)
-    return "0" if v == 0.0 else repr(v)
+    return "0" if abs(v) < ROUNDING else repr(v)
 
 
 def _origin(t: np.ndarray) -> str:
