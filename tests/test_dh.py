@@ -172,33 +172,10 @@ def test_simulate_and_run_calibrate_the_dh_panda(tmp_path, capsys):
     """Smoke test: the Panda's modified-DH URDF, with a stand and a wrist camera added by ``mount:``,
     is simulated and calibrated: the run converges and every observable axis is within 3 sigma of the truth."""
     from tests.helpers import observable_vs_truth
-    from tests.test_sim import scenario
+    from tests.test_sim import panda_scenario
 
     _, urdf = _write(tmp_path, "dh_panda.yaml")
-    arm = [f"panda_joint{i}" for i in range(1, 8)]
-    path = scenario(
-        tmp_path, "panda.yaml",
-        robot={"urdf": str(urdf), "base_frame": "base_link"},
-        cameras=[{"name": "stand", "frame": "stand_camera_link", "topic": "/chest", "fov": [1.9, 1.1],
-                  "range": [0.3, 2.5], "rate": 10,
-                  "mount": {"parent": "base_link", "xyz": [1.2, 0.0, 0.7], "rpy": [0.0, 0.75, 3.14159265]}},
-                 {"name": "wrist", "frame": "wrist_camera_link", "topic": "/arm", "fov": [1.5, 1.0],
-                  "range": [0.1, 1.5], "rate": 10, "forward": "z",
-                  "mount": {"parent": "panda_flange_d107", "xyz": [0.05, 0.0, 0.04], "joint": "wrist_camera_mount"}}],
-        truth=[{"joint": "stand_camera_link_joint", "offset": "origin", "value": {"x": 0.01, "y": -0.012, "z": 0.008}},
-               {"joints": arm, "offset": "angle", "value": [0.01, -0.012, 0.008, 0.015, -0.01, 0.012, 0.02]},
-               {"joint": "wrist_camera_mount", "offset": "origin",
-                "value": {"x": 0.006, "y": -0.005, "z": 0.004, "roll": 0.02, "pitch": -0.015, "yaw": 0.01}}],
-        calibrate=[{"joint": "stand_camera_link_joint", "offset": "origin", "free": ["x", "y", "z"]},
-                   {"joints": arm, "offset": "angle"},
-                   {"joint": "wrist_camera_mount", "offset": "origin"}],
-        poses={"home": dict(zip(arm, [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785], strict=True))},
-        scenes={"explicit": None, "sample": {"count": 8, "poses": [2, 3], "groups": {"A": {"centre": "home",
-                                                                                       "spread": 0.3}}},
-                "duration": 1.0, "min_visible": 2, "max_tries": 2000},
-        objects={"classes": {"apple": {"radius": 0.035, "count": [3, 5]}},
-                 "region": {"x": [0.35, 0.65], "y": [-0.25, 0.25]}},
-        detector={"surface": True}, seed=7)
+    path = panda_scenario(tmp_path, urdf, base_frame="base_link", flange="panda_flange_d107")
     out, res = tmp_path / "sim", tmp_path / "res"
     assert cli.main(["simulate", str(path), "--out", str(out), "--quiet"]) == 0
     assert cli.main(["run", str(out / "config.yaml"), "--out", str(res), "--quiet", "--no-check", "--no-report"]) == 0

@@ -415,15 +415,17 @@ STAND_MOUNT = {"parent": "world", "xyz": [1.2, 0.0, 0.7], "rpy": [0.0, 0.75, 3.1
 WRIST_MOUNT = {"parent": "panda_hand", "xyz": [0.05, 0.0, 0.04], "joint": "wrist_camera_mount"}
 
 
-def _panda_scenario(tmp_path: Path) -> Path:
-    """The Panda (no cameras in its URDF) with a stand camera and a wrist camera added by ``mount:``."""
+def panda_scenario(tmp_path: Path, urdf: Path = PANDA, base_frame: str = "world",
+                   flange: str = "panda_hand") -> Path:
+    """A Panda URDF (no cameras in it) with a stand camera on ``base_frame`` and a wrist camera on
+    ``flange`` added by ``mount:``; also used on the Panda written from its DH table (test_dh)."""
     return scenario(
         tmp_path, "panda.yaml",
-        robot={"urdf": str(PANDA), "base_frame": "world"},
+        robot={"urdf": str(urdf), "base_frame": base_frame},
         cameras=[{"name": "stand", "frame": "stand_camera_link", "topic": "/chest", "fov": [1.9, 1.1],
-                  "range": [0.3, 2.5], "rate": 10, "mount": STAND_MOUNT},
+                  "range": [0.3, 2.5], "rate": 10, "mount": {**STAND_MOUNT, "parent": base_frame}},
                  {"name": "wrist", "frame": "wrist_camera_link", "topic": "/arm", "fov": [1.5, 1.0],
-                  "range": [0.1, 1.5], "rate": 10, "forward": "z", "mount": WRIST_MOUNT}],
+                  "range": [0.1, 1.5], "rate": 10, "forward": "z", "mount": {**WRIST_MOUNT, "parent": flange}}],
         truth=[{"joint": "stand_camera_link_joint", "offset": "origin", "value": {"x": 0.01, "y": -0.012, "z": 0.008}},
                {"joints": PANDA_ARM, "offset": "angle", "value": [0.01, -0.012, 0.008, 0.015, -0.01, 0.012, 0.02]},
                {"joint": "wrist_camera_mount", "offset": "origin",
@@ -449,7 +451,7 @@ def test_camera_mounts_added_to_a_urdf_without_cameras(tmp_path, capsys):
 
     before = PANDA.read_bytes()
     out = tmp_path / "out"
-    assert main(["simulate", str(_panda_scenario(tmp_path)), "--out", str(out), "--quiet"]) == 0
+    assert main(["simulate", str(panda_scenario(tmp_path)), "--out", str(out), "--quiet"]) == 0
     assert PANDA.read_bytes() == before
     nominal, truth = load_urdf(out / "nominal.urdf"), load_urdf(out / "truth.urdf")
     stand = se3.xyz_rpy_to_matrix(np.array(STAND_MOUNT["xyz"]), np.array(STAND_MOUNT["rpy"]))
