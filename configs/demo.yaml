@@ -14,6 +14,7 @@ kinematics:
   topic: /joint_states
   sync_tolerance: 0.05                    # s: detections further than this from a joint sample are dropped
   static_tolerance: 0.001                 # rad: joints moving less than this count as still (frames merge into one view)
+  stillness: auto                         # auto: still against each joint's measured jitter (the tolerance a floor) | fixed
 cameras:                                  # a camera may add its own noise: keys (they replace those of noise: below)
   - {name: chest, frame: chest_camera_link, topic: /yolo_chest_detection}
   - {name: arm, frame: arm_camera_link, topic: /yolo_arm_detection}   # e.g. noise: {sigma_lateral: 0.002}

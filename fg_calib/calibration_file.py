@@ -11,6 +11,7 @@ hashes), before report, which draws the document's rows and correlation. The res
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +21,7 @@ import yaml
 from fg_calib import __version__, analysis, export, schema, se3, verdict
 from fg_calib.config import Config
 from fg_calib.results import HeldParameters, RunResult, SelfCheck
+from fg_calib.stillness import Jitter
 
 NAME = "calibration.yaml"
 # it grows with the scenes and parameters (the covariance), not the landmarks: the demo's is 18 kB
@@ -130,6 +132,13 @@ def residual_breakdown(run: RunResult) -> dict[str, Any]:
     return out
 
 
+def jitter_block(jitter: Mapping[str, Jitter]) -> dict[str, Any]:
+    """``data.joint_jitter`` (white jitter per chain joint, rad or m) and ``data.joint_step`` (the
+    quantisation step found, 0: none), as measured while the joints were still (stillness.py)."""
+    return {"joint_jitter": {j: float(x.sigma) for j, x in jitter.items()},
+            "joint_step": {j: float(x.step) for j, x in jitter.items()}}
+
+
 def self_check_block(check: SelfCheck) -> dict[str, Any]:
     """``self_check:`` (docs/outputs.md): the held-out figures against in-sample and nominal, per scene."""
     return {"method": check.method, "folds": check.folds,
@@ -192,7 +201,8 @@ def document(run: RunResult) -> dict[str, Any]:
         "data": {"bags": len(prep.data.bag_paths), "scenes": len(prep.data.scenes),
                  "detections": dict(prep.data.detections_per_camera), "views": len(prep.data.views),
                  "landmarks": len(prep.assoc.landmarks), "observations": len(run.problem.observations),
-                 "dropped": dict(prep.data.dropped + prep.assoc.dropped)},
+                 "dropped": dict(prep.data.dropped + prep.assoc.dropped),
+                 **jitter_block(prep.data.joint_jitter)},
         "timings_s": run.timings,
         "inputs": input_hashes(cfg),
     })

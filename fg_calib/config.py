@@ -42,6 +42,9 @@ class KinematicsConfig:
     sync_tolerance: float = field(default=0.05, metadata=check("> 0"))
     # rad or m: joints moving less than this count as still (views merge)
     static_tolerance: float = field(default=1e-3, metadata=check(">= 0"))
+    # auto: still while no joint moves beyond its measured jitter (static_tolerance the floor);
+    # fixed: while no joint leaves the segment's first position by more than static_tolerance
+    stillness: Literal["auto", "fixed"] = "auto"
 
 
 @dataclass(frozen=True)

@@ -256,6 +256,12 @@ def step(done: int, total: int | None = None) -> None:
         ACTIVE[-1].step(done, total)
 
 
+def joint_jitter_line(jitter: dict[str, float], step: dict[str, float]) -> str:
+    """The measured joint jitter (calibration.yaml data.joint_jitter / joint_step) as one line."""
+    parts = [f"{j} {s:.2e}" + (f" (step {step[j]:.3e})" if step.get(j) else "") for j, s in jitter.items()]
+    return "joint jitter while still (rad or m, white part): " + ", ".join(parts)
+
+
 def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
     """The run's summary from the calibration.yaml document it wrote."""
     if quiet:
@@ -270,6 +276,8 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
               + f"; {d['views']} views -> {d['landmarks']} landmarks, {d['observations']} observations")
     for reason, n in d["dropped"].items():
         con.print(f"  dropped {n}: {reason}")
+    if d.get("joint_jitter"):
+        con.print(joint_jitter_line(d["joint_jitter"], d.get("joint_step", {})))
     s = doc["solver"]
     con.print(f"{s['method']}: {s['status']} in {s['iterations']} iterations, {s['time_s']:.2f} s "
               f"(error {s['initial_error']:.4g} -> {s['final_error']:.4g})")

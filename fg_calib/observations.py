@@ -23,6 +23,7 @@ from fg_calib.bags import BagError, DetectionArray, JointState, TfEdge, read_bag
 from fg_calib.config import Config
 from fg_calib.errors import DataError
 from fg_calib.robot import KinematicTree
+from fg_calib.stillness import Jitter, analyse, pieces_at, segments
 
 TRACK_RADIUS_MIN = 0.02  # m: a still camera's frames of one object lie within this of their mean
 # rad or m: a joint position beyond this is a driver's garbage (1e308, a sentinel), not a pose; such
@@ -111,6 +112,7 @@ class Dataset:
     detections_per_camera: Counter[str]
     dropped: Counter[str]  # reason -> count
     bag_paths: list[Path]
+    joint_jitter: dict[str, Jitter] = field(default_factory=dict)  # per chain joint, pooled over the bags
 
 
 def camera_chains(cfg: Config, tree: KinematicTree) -> list[CameraChain]:
@@ -361,6 +363,7 @@ def load_dataset(cfg: Config, tree: KinematicTree,
     scenes: list[Scene] = []
     views: list[View] = []
     bag_list = cfg.bag_paths()
+    jitter: dict[str, list[Jitter]] = {}
     # frames of one still object scatter by the detector's per-frame noise only (mm to a few cm)
     track_radius = max(0.5 * cfg.association.gate, TRACK_RADIUS_MIN)
     # A split recording (`rosbag record --split`) has splits without any detection, even without the
@@ -378,19 +381,25 @@ def load_dataset(cfg: Config, tree: KinematicTree,
         for cam in cams:
             per_camera[cam.name] += int(np.sum(cam_of == cams.index(cam)))
         q_all = {j: tracks.at(j, stamps, cfg.kinematics.sync_tolerance) for j in tracks.stamps}
+        piece_all = {}
+        for j in tracks.stamps:
+            piece, jit = analyse(tracks.stamps[j], tracks.values[j], cfg.kinematics.static_tolerance)
+            jitter.setdefault(j, []).append(jit)
+            piece_all[j] = pieces_at(tracks.stamps[j], piece, stamps, cfg.kinematics.sync_tolerance)
         scene_of = split_scenes(stamps, bag_cfg.scene_gap)
         first_scene = len(scenes)
         for s in range(int(scene_of.max()) + 1):
             m = scene_of == s
             scenes.append(Scene(first_scene + s, path, bag_cfg.group, float(stamps[m].min()), float(stamps[m].max())))
         for c, cam in enumerate(cams):
-            views += _camera_views(cfg, c, cam, BagColumns(cam_of, stamps, labels, z), q_all, scene_of,
+            views += _camera_views(cfg, c, cam, BagColumns(cam_of, stamps, labels, z), q_all, piece_all, scene_of,
                                    first_scene, track_radius, dropped)
     for cam in cams:  # a topic no bag has (an empty bag has none): most likely a wrong topic in the config
         missing = [e for e in absent if e.topic in (cam.topic, None)]
         if len(missing) == len(bag_list):
             raise next((e for e in missing if e.topic is not None), missing[0])
-    return Dataset(cams, scenes, views, per_camera, dropped, [p for p, _ in bag_list])
+    return Dataset(cams, scenes, views, per_camera, dropped, [p for p, _ in bag_list],
+                   {j: Jitter.pooled(parts) for j, parts in sorted(jitter.items())})
 
 
 @dataclass(frozen=True)
@@ -404,8 +413,10 @@ class BagColumns:
 
 
 def _camera_views(cfg: Config, c: int, cam: CameraChain, cols: BagColumns, q_all: dict[str, np.ndarray],
-                  scene_of: np.ndarray, first_scene: int, track_radius: float, dropped: Counter[str]) -> list[View]:
-    """Camera ``c``'s views in one bag: its detections synced to the joints, per scene and still segment."""
+                  piece_all: dict[str, np.ndarray], scene_of: np.ndarray, first_scene: int, track_radius: float,
+                  dropped: Counter[str]) -> list[View]:
+    """Camera ``c``'s views in one bag: its detections synced to the joints, per scene and still segment
+    (``piece_all``: each joint's still piece at every detection, stillness.pieces_at)."""
     mine = np.flatnonzero(cols.camera == c)
     if len(mine) == 0:
         return []
@@ -414,11 +425,13 @@ def _camera_views(cfg: Config, c: int, cam: CameraChain, cols: BagColumns, q_all
     if (~synced).any():
         dropped[f"{cam.name}: no joint state within {cfg.kinematics.sync_tolerance} s"] += int((~synced).sum())
     mine, q = mine[synced], q[synced]
+    keys = np.stack([piece_all[j][mine] for j in cam.joints], axis=1) if cam.joints else np.zeros((len(mine), 0), int)
     views: list[View] = []
     for s in np.unique(scene_of[mine]):
         in_scene = scene_of[mine] == s
         idx_s, q_s = mine[in_scene], q[in_scene]
-        seg = still_segments(q_s, cfg.kinematics.static_tolerance)
+        seg = (still_segments(q_s, cfg.kinematics.static_tolerance) if cfg.kinematics.stillness == "fixed"
+               else segments(keys[in_scene], cols.stamps[idx_s]))
         for g in np.unique(seg):
             views += _segment_views(cfg, c, cam, cols, idx_s[seg == g], q_s[seg == g].mean(axis=0), int(g),
                                     first_scene + int(s), track_radius, dropped)
