@@ -35,6 +35,7 @@ K_SIGMA = 6.0
 SCREEN_SPAN = 0.05
 BLOCK = 16  # second differences per block of the start value
 MIN_PIECE = 5  # samples a piece needs to count in the noise estimate
+CLIP = 4.0  # second differences beyond this many of their RMS are motion (a normal one: 6e-5 of them)
 # A step is accepted when this share of the position changes are whole multiples of it (within STEP_TOL
 # of the step): a continuous signal passes that test for a share ~2·STEP_TOL of its changes.
 STEP_SHARE = 0.99
@@ -149,14 +150,22 @@ def pieces(t: np.ndarray, v: np.ndarray, noise: float, step: float, floor: float
 
 
 def still_noise(v: np.ndarray, piece: np.ndarray) -> tuple[float, int]:
-    """(sum of squared second differences / 6, their count) over pieces of ≥ MIN_PIECE samples."""
+    """(sum of squared second differences / 6, their count) over pieces of ≥ MIN_PIECE samples, those
+    beyond CLIP times their RMS left out (repeatedly): the last sample of a move that came within the
+    floor of the hold belongs to the hold's piece, but its second difference is motion, not jitter."""
     e = v[2:] - 2.0 * v[1:-1] + v[:-2]
     p = piece[1:-1]
     same = (p >= 0) & (piece[:-2] == p) & (piece[2:] == p)
     if same.any():
         sizes = np.bincount(piece[piece >= 0])
         same &= sizes[np.where(p >= 0, p, 0)] >= MIN_PIECE
-    return float(np.sum(e[same] ** 2)) / 6.0, int(np.sum(same))
+    e = e[same]
+    for _ in range(5):
+        keep = np.abs(e) <= CLIP * math.sqrt(float(np.mean(e ** 2))) if len(e) else np.zeros(0, dtype=bool)
+        if keep.all():
+            break
+        e = e[keep]
+    return float(np.sum(e ** 2)) / 6.0, len(e)
 
 
 def analyse(t: np.ndarray, v: np.ndarray, floor: float) -> tuple[np.ndarray, Jitter]:
