@@ -1,7 +1,8 @@
 """From bag records to per-view observations: time sync, scenes, static segments, per-camera tracks.
 
 Merging (documented choice; docs/model.md, "From detections to views and landmarks"): while the joints
-on a camera's chain stay still, every frame in which that camera sees the same object is one *view*.
+on a camera's chain stay still (stillness.py: against each joint's measured jitter), every frame in which
+that camera sees the same object is one *view*.
 A view becomes one averaged observation: mean point z̄ in the camera frame, frame count n, and the joint positions of
 the segment. Its covariance is Σ_frame(z̄)/n + view_sigma²·I (noise model in graph/), because the
 per-view systematic part of a detector's error does not average down.
@@ -270,7 +271,7 @@ def split_scenes(stamps: np.ndarray, gap: float | None) -> np.ndarray:
 
 def still_segments(q: np.ndarray, tolerance: float) -> np.ndarray:
     """Segment index per row of ``q`` (time-ordered): a new segment when any joint leaves the
-    segment's first position by more than ``tolerance``."""
+    segment's first position by more than ``tolerance`` (``kinematics.stillness: fixed``)."""
     seg = np.zeros(len(q), dtype=int)
     if q.shape[1] == 0 or len(q) == 0:
         return seg
