@@ -522,3 +522,83 @@ def test_per_camera_noise(tmp_path):
     cams[1]["noise"] = {"view_sigma": -1.0}
     with pytest.raises(SimError, match=r"cameras\[1\]\.noise\.view_sigma: expected a sigma >= 0"):
         load_scenario(scenario(tmp_path, "c.yaml", cameras=cams))
+
+
+# -- static stereo share and encoder quantisation -------------------------------------------------
+
+def _view_noise(a: Path, b: Path) -> list[np.ndarray]:
+    """Per (bag, camera, view, object) the per-frame noise of run ``b`` against the noise-free run ``a``
+    of the same draws, expressed in the ray basis: rows (along, across 1, across 2)."""
+    truth = yaml.safe_load((a / "truth.yaml").read_text())
+    groups: dict[tuple, list[np.ndarray]] = {}
+    for scene in truth["scenes"]:
+        ends = [p["end"] for p in scene["poses"]]
+        for x, y in zip(records(a / scene["bag"]), records(b / scene["bag"])):
+            if not isinstance(x, DetectionArray):
+                continue
+            view = 0 if x.topic == "/chest" else int(np.searchsorted(ends, x.stamp))
+            for p, q in zip(np.asarray(x.positions), np.asarray(y.positions)):
+                u = p / np.linalg.norm(p)
+                e1 = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+                e1 /= np.linalg.norm(e1)
+                d = q - p
+                groups.setdefault((scene["bag"], x.topic, view, tuple(np.round(p, 9))), []).append(
+                    np.array([d @ u, d @ e1, d @ np.cross(u, e1)]))
+    return [np.array(g) for g in groups.values()]
+
+
+def test_static_share_is_drawn_once_per_view_in_the_stereo_shape(tmp_path):
+    """noise.static_share: a view's frames share that part of the stereo variance (along the ray with
+    sigma_range, across it with sigma_lateral), the rest is per frame; a frame keeps the full variance."""
+    quiet = {"drop": 0.0, "label_flip": 0.0, "false_positive": 0.0}
+    scenes = {"explicit": [{"poses": ["above", "left"]}] * 8}
+    lat, rng = 0.002, 0.01  # range_a only: sigma_range does not depend on r
+    share = 0.5
+
+    def run(name: str, s: float, stereo: dict) -> Path:
+        noise = {"stereo": stereo, "static_share": s, "view_sigma": 0.0, "joint_sigma": 0.0}
+        return simulate(scenario(tmp_path, f"{name}.yaml", noise=noise, detector=quiet, scenes=scenes),
+                        tmp_path / name).out
+
+    a, b = run("a", share, {}), run("b", share, {"sigma_lateral": lat, "range_a": rng})
+    views = [g for g in _view_noise(a, b) if len(g) >= 3]
+    sigma = np.array([rng, lat, lat])
+    # view means against their predicted sigma sigma·sqrt(s + (1 − s)/n): along and across the ray
+    z = np.array([g.mean(axis=0) / (sigma * np.sqrt(share + (1 - share) / len(g))) for g in views])
+    # within a view the frames scatter with the per-frame part only: sigma²·(1 − s)·(n − 1)/n
+    w = np.array([((g - g.mean(axis=0)) ** 2).sum(axis=0) / (sigma**2 * (1 - share) * (len(g) - 1))
+                  for g in views])
+    along, across = np.sqrt(np.mean(z[:, 0] ** 2)), np.sqrt(np.mean(z[:, 1:] ** 2))
+    assert len(views) > 40, len(views)
+    assert abs(along - 1) < 0.25 and abs(across - 1) < 0.2, (along, across)
+    assert abs(np.mean(w[:, 0]) - 1) < 0.2 and abs(np.mean(w[:, 1:]) - 1) < 0.15, w.mean(axis=0)
+    # without a static share the view means average down: sqrt(n) times smaller than with s = 0.5
+    assert np.sqrt(np.mean([np.mean(g[:, 0]) ** 2 * len(g) for g in views])) / rng > 2.0
+    # s = 1: every frame of a view carries the same noise
+    for g in _view_noise(run("a1", 1.0, {}), run("c", 1.0, {"sigma_lateral": lat, "range_a": rng})):
+        np.testing.assert_allclose(g, g[:1].repeat(len(g), axis=0), atol=1e-12)
+    assert yaml.safe_load((b / "truth.yaml").read_text())["noise"]["static_share"] == share
+    cams = copy.deepcopy(BASE["cameras"])
+    cams[1]["noise"] = {"static_share": 1.5}
+    with pytest.raises(SimError, match=r"cameras\[1\]\.noise\.static_share: expected a share in \[0, 1\]"):
+        load_scenario(scenario(tmp_path, "d.yaml", cameras=cams))
+
+
+def test_joint_states_quantised_to_the_encoder_step(tmp_path):
+    """noise.joint_step: every reported joint position is a whole number of steps (after the jitter),
+    /tf follows the reported positions; zeros for the new keys leave the bytes as without them."""
+    step = 2 * np.pi / 4096
+    res = simulate(scenario(tmp_path, "q.yaml", noise={"joint_sigma": 5e-4, "joint_step": float(step)}),
+                   tmp_path / "q")
+    positions = np.array([js.positions for bag in sorted((res.out / "scenes").iterdir())
+                          for js in records(bag) if isinstance(js, JointState)])
+    ticks = positions / step
+    np.testing.assert_allclose(ticks, np.round(ticks), atol=1e-9, rtol=0)
+    assert len(np.unique(positions[:, 0])) > 2  # the jitter still moves it by whole ticks
+    assert yaml.safe_load(res.truth.read_text())["noise"]["joint_step"] == pytest.approx(step)
+    plain = simulate(scenario(tmp_path, "p.yaml"), tmp_path / "p")
+    zeros = simulate(scenario(tmp_path, "z.yaml", noise={"joint_step": 0.0, "static_share": 0.0}), tmp_path / "z")
+    fp, fz = files(plain.out), files(zeros.out)
+    bags = [k for k in fp if k.startswith("scenes/")]
+    assert bags and all(fp[k] == fz[k] for k in bags)
+    assert fp["truth.yaml"].replace(b"p.yaml", b"z.yaml") == fz["truth.yaml"]

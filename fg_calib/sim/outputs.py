@@ -12,7 +12,7 @@ import yaml
 
 from fg_calib import export
 from fg_calib.bags import BagError, BagWriter
-from fg_calib.config import AXES, ConfigError
+from fg_calib.config import AXES, ConfigError, NoiseConfig
 from fg_calib.config import load as load_config
 from fg_calib.errors import OutputError, SchemaError
 from fg_calib.sim.model import Model, build_model
@@ -66,8 +66,10 @@ def _truth_yaml(sc: Scenario, model: Model, scenes: list[Scene], bag_of: list[st
         "scenario": sc.source.name if sc.source else None,
         "seed": sc.seed,
         "base_frame": model.tree.base_frame,
-        "noise": {**_noise_block(st, sc.noise.view_sigma), "joint_sigma": sc.noise.joint_sigma,
-                  **({"cameras": {c.name: _noise_block(*sc.camera_noise(i)) for i, c in enumerate(sc.cameras)}}
+        "noise": {**_noise_block(st, sc.noise.view_sigma, sc.noise.static_share), "joint_sigma": sc.noise.joint_sigma,
+                  **({"joint_step": sc.noise.joint_step} if sc.noise.joint_step else {}),
+                  **({"cameras": {c.name: _noise_block(*sc.camera_noise(i), sc.camera_static_share(i))
+                                  for i, c in enumerate(sc.cameras)}}
                      if any(c.noise is not None for c in sc.cameras) else {})},
         "detector": {"surface": sc.detector.surface, "drop": sc.detector.drop,
                      "label_flip": sc.detector.label_flip, "false_positive": sc.detector.false_positive},
@@ -90,18 +92,21 @@ def _truth_yaml(sc: Scenario, model: Model, scenes: list[Scene], bag_of: list[st
     }
 
 
-def _noise_block(st: StereoSpec, view_sigma: float) -> dict[str, Any]:
-    """truth.yaml's record of simulated stereo and view noise."""
+def _noise_block(st: StereoSpec, view_sigma: float, share: float) -> dict[str, Any]:
+    """truth.yaml's record of simulated stereo and view noise (the static share only when there is one,
+    so that older scenarios keep their files)."""
     return {"stereo": {"sigma_lateral": st.sigma_lateral, "range_a": st.range_a, "range_b": st.range_b},
-            "view_sigma": view_sigma}
+            "view_sigma": view_sigma, **({"static_share": share} if share else {})}
 
 
-def _config_noise(st: StereoSpec, view_sigma: float) -> dict[str, float]:
+def _config_noise(st: StereoSpec, view_sigma: float, share: float) -> dict[str, float]:
     """The calibration config's noise keys for simulated stereo noise; noise-free data gets a tiny sigma,
-    which keeps the solver's weights finite."""
+    which keeps the solver's weights finite. The static share is written only when there is one and the
+    config knows the key (``noise.static_share``)."""
     floor = 1e-4
+    known = share > 0 and "static_share" in NoiseConfig.__dataclass_fields__
     return {"sigma_lateral": st.sigma_lateral or floor, "range_a": st.range_a or floor, "range_b": st.range_b,
-            "view_sigma": view_sigma}
+            "view_sigma": view_sigma, **({"static_share": share} if known else {})}
 
 
 def _class_ids(sc: Scenario) -> dict[str, int]:
@@ -144,13 +149,14 @@ def _config_yaml(sc: Scenario, model: Model, scenes: list[Scene]) -> dict[str, A
         "bags": bags,
         "kinematics": {"source": "joint_states", "topic": sc.joint_topic},
         "cameras": [{"name": c.name, "frame": c.frame, "topic": c.topic,
-                     **({"noise": _config_noise(*sc.camera_noise(i))} if c.noise is not None else {}),
+                     **({"noise": _config_noise(*sc.camera_noise(i), sc.camera_static_share(i))}
+                        if c.noise is not None else {}),
                      **({"labels": {i: label for label, i in ids.items()}} if ids else {})}
                     for i, c in enumerate(sc.cameras)],
         "association": {"labels": "strict"},
         "objects": {"surface_offset": surface, "classes": {k: {"radius": v.radius} for k, v in classes.items()}},
         "parameters": params,
-        "noise": {"model": "stereo", **_config_noise(st, sc.noise.view_sigma)},
+        "noise": {"model": "stereo", **_config_noise(st, sc.noise.view_sigma, sc.noise.static_share)},
         "solver": {"method": "levenberg_marquardt", "robust": "huber", "max_iterations": 100},
         "output": {"dir": "out"},
     }

@@ -18,8 +18,9 @@ from fg_calib.sim.scenario import CameraSpec, Scenario, StereoSpec
 # (stamp, order, index, payload): sorted into record-time order before writing; order 0 /tf_static,
 # 1 /joint_states, 2 /tf, 3 + c camera c's detections
 _Event = tuple[float, int, int, Any]
-# per camera: the objects' centres in the camera frame per view, the visible ones, the per-view biases
-_Views = tuple[list[np.ndarray], list[np.ndarray], np.ndarray]
+# per camera: the objects' centres in the camera frame per view, the visible ones, the per-view biases,
+# the per-view static stereo normals (None without noise.static_share)
+_Views = tuple[list[np.ndarray], list[np.ndarray], np.ndarray, np.ndarray | None]
 
 
 def _blend(a: Mapping[str, float], b: Mapping[str, float], u: float) -> dict[str, float]:
@@ -95,10 +96,13 @@ def _joint_samples(sc: Scenario, model: Model, scenes: list[Scene], start: float
     if not inclusive and start + (n - 1) / sc.joint_rate >= stop - 1e-9:
         n -= 1
     noise = rng.standard_normal((max(n, 0), len(model.actuated))) * sc.noise.joint_sigma
+    step = sc.noise.joint_step
     for i in range(max(n, 0)):
         t = start + i / sc.joint_rate
         rep = model.reported(_true_q(scenes, t - sc.detector.joint_lag, sc.scenes.move_time))
         q_rep = {j: rep[j] + float(noise[i, c]) for c, j in enumerate(model.actuated)}
+        if step > 0:  # the encoder's ticks: what it reports is a whole number of steps
+            q_rep = {j: step * round(v / step) for j, v in q_rep.items()}
         values = np.array([q_rep[j] for j in model.actuated], dtype=np.float64)
         events.append((t, 1, len(events), values))
         if movable:
@@ -107,9 +111,9 @@ def _joint_samples(sc: Scenario, model: Model, scenes: list[Scene], start: float
 
 
 def _scene_views(sc: Scenario, model: Model, scene: Scene, rng: np.random.Generator,
-                 view_sigma: list[float]) -> tuple[dict[int, _Views], _Hard | None]:
-    """What each camera sees in each view (true kinematics), the per-view detector bias, and the
-    scene's persistent failures (None without any)."""
+                 view_sigma: list[float], share: list[float]) -> tuple[dict[int, _Views], _Hard | None]:
+    """What each camera sees in each view (true kinematics), the per-view detector bias and static
+    stereo normals, and the scene's persistent failures (None without any)."""
     objects = scene.objects if scene.drawn is None else scene.objects[:scene.drawn]
     centres = np.array([o.centre for o in objects]).reshape(-1, 3)
     link_poses = [model.true_poses(q) for q in scene.poses]
@@ -119,7 +123,9 @@ def _scene_views(sc: Scenario, model: Model, scene: Scene, rng: np.random.Genera
         local = [se3.apply(se3.inverse(link_poses[v][cam.frame]), centres) for v in range(n_views[c])]
         visible = [np.flatnonzero(in_view(cam, p)) for p in local]
         bias = rng.standard_normal((n_views[c], len(objects), 3)) * view_sigma[c]
-        views[c] = (local, visible, bias)
+        # drawn only with a static share, so that scenarios without one keep their random stream
+        static = rng.standard_normal((n_views[c], len(objects), 3)) if share[c] > 0 else None
+        views[c] = (local, visible, bias, static)
     hard = _hard_effects(sc, model, scene, link_poses, n_views) if sc.detector.persistent else None
     return views, hard
 
@@ -203,11 +209,18 @@ def _hard_effects(sc: Scenario, model: Model, scene: Scene, link_poses: list[dic
 
 
 def _detection(sc: Scenario, obj: Object, p: np.ndarray, bias: np.ndarray, st: StereoSpec,
-               labels_all: list[str], rng: np.random.Generator) -> tuple[str, np.ndarray, float] | None:
-    """One visible object's detection (label, camera-frame position, score), or None when dropped."""
+               labels_all: list[str], rng: np.random.Generator,
+               static: tuple[np.ndarray, float] | None = None) -> tuple[str, np.ndarray, float] | None:
+    """One visible object's detection (label, camera-frame position, score), or None when dropped.
+
+    ``static``: the view's static stereo normals and their share s of the variance; the frame's own
+    normals then carry 1 − s of it, so a frame's noise keeps the stereo covariance of ``st``.
+    """
     det = sc.detector
     u_drop, u_flip, u_pick, u_score = rng.random(4)
     g = rng.standard_normal(3)
+    if static is not None:
+        g = math.sqrt(1.0 - static[1]) * g + math.sqrt(static[1]) * static[0]
     if u_drop < det.drop:
         return None
     r = float(np.linalg.norm(p))
@@ -228,6 +241,7 @@ def _camera_frames(sc: Scenario, model: Model, scene: Scene, c: int, cam: Camera
     """Camera ``c``'s detection messages during ``scene``: the visible objects' detections per frame,
     then one false-positive draw, then (from their own stream) the persistent failures' detections."""
     det = sc.detector
+    share = sc.camera_static_share(c)
     phase = (c + 1) / (cam.rate * (len(sc.cameras) + 1))  # cameras are not synchronised
     frames = int(math.floor((scene.end - scene.start - phase) * cam.rate + 1e-9)) + 1
     for f in range(frames):
@@ -237,11 +251,12 @@ def _camera_frames(sc: Scenario, model: Model, scene: Scene, c: int, cam: Camera
         pos: list[np.ndarray] = []
         score: list[float] = []
         if view is not None:
-            local, visible, bias = views
+            local, visible, bias, static = views
             for o in visible[view]:
                 p = local[view][o] if hard is None else hard.moved(c, int(o), view, t)
                 p = local[view][o] if p is None else p
-                found = _detection(sc, scene.objects[o], p, bias[view, o], st, labels_all, rng)
+                found = _detection(sc, scene.objects[o], p, bias[view, o], st, labels_all, rng,
+                                   None if static is None else (static[view, o], share))
                 if found is None or (p is not local[view][o] and not in_view(cam, p)[0]):
                     continue  # (a bumped object out of view still takes its draws: the stream stays aligned)
                 lab.append(found[0])
@@ -289,7 +304,8 @@ def render_scenes(sc: Scenario, model: Model, scenes: list[Scene], writer: BagWr
     total)`` after each scene is rendered (the bag is written after the last).
 
     Each scene is rendered on its own time grid (anchored at its start) from its own random stream:
-    encoder noise of every joint sample; per camera the view biases; per camera and frame the
+    encoder noise of every joint sample; per camera the view biases (then, with a static share, the
+    views' static stereo normals); per camera and frame the
     detector's draws (per visible object: drop, flip, label, score, 3 noise normals; then one
     false-positive draw). Between scenes of one bag the joint states go on (no detections).
     """
@@ -301,7 +317,8 @@ def render_scenes(sc: Scenario, model: Model, scenes: list[Scene], writer: BagWr
     for k, scene in enumerate(scenes):
         rng = _scene_rng(sc, scene, 0)
         _joint_samples(sc, model, scenes, scene.start, scene.end, rng, True, events)
-        views, hard = _scene_views(sc, model, scene, rng, [n[1] for n in noise])
+        views, hard = _scene_views(sc, model, scene, rng, [n[1] for n in noise],
+                                   [sc.camera_static_share(c) for c in range(len(sc.cameras))])
         for c, cam in enumerate(sc.cameras):
             _camera_frames(sc, model, scene, c, cam, views[c], noise[c][0], labels_all, rng, counts, events, hard)
         if k + 1 < len(scenes):  # the gap to the next scene of this bag: joint states only

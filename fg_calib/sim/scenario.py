@@ -16,6 +16,7 @@ from fg_calib.schema import build, check, convert, fail, suggest
 
 _SIGMA = check(">= 0", message="expected a sigma >= 0")
 _PROBABILITY = check(">= 0", "<= 1", message="expected a probability in [0, 1]")
+_SHARE = check(">= 0", "<= 1", message="expected a share in [0, 1]")
 _POSITIVE_TIME = "expected a positive time in s"
 _AT_LEAST_ONE_POSE = "expected at least 1 pose per scene"
 
@@ -169,6 +170,7 @@ class CameraNoiseSpec:
 
     stereo: StereoSpec | None = None
     view_sigma: float | None = field(default=None, metadata=_SIGMA)
+    static_share: float | None = field(default=None, metadata=_SHARE)
 
 
 @dataclass(frozen=True)
@@ -177,13 +179,18 @@ class NoiseSpec:
     # m, a constant bias per (camera, object, view) that does not average down over frames; a view is
     # one arm pose for a camera on a moving chain, the whole scene for a still camera (chest)
     view_sigma: float = field(default=0.0, metadata=_SIGMA)
+    # share of the per-frame stereo variance drawn once per view (fixed over its frames), in the stereo
+    # shape (sigma_lateral across the ray, sigma_range(r) along it); the rest is drawn per frame
+    static_share: float = field(default=0.0, metadata=_SHARE)
     # rad (m), white encoder noise on the reported joint states
     joint_sigma: float = field(default=0.0, metadata=_SIGMA)
+    # rad (m), encoder quantisation: reported positions rounded to multiples of it (after joint_sigma)
+    joint_step: float = field(default=0.0, metadata=check(">= 0", message="expected a step >= 0 (rad or m)"))
 
     @property
     def free(self) -> bool:
         s = self.stereo
-        return not any((s.sigma_lateral, s.range_a, s.range_b, self.view_sigma, self.joint_sigma))
+        return not any((s.sigma_lateral, s.range_a, s.range_b, self.view_sigma, self.joint_sigma, self.joint_step))
 
 
 _SCENE = check(">= 0", message="expected a scene index >= 0")
@@ -293,6 +300,12 @@ class Scenario:
         stereo = own.stereo if own is not None and own.stereo is not None else self.noise.stereo
         view = own.view_sigma if own is not None and own.view_sigma is not None else self.noise.view_sigma
         return stereo, view
+
+    def camera_static_share(self, camera: int) -> float:
+        """Camera ``camera``'s static share of the stereo variance: its own ``noise.static_share``, else the
+        scenario's."""
+        own = self.cameras[camera].noise
+        return own.static_share if own is not None and own.static_share is not None else self.noise.static_share
 
 
 # -- loading -----------------------------------------------------------------------------------
