@@ -13,11 +13,10 @@ import numpy as np
 import pytest
 import yaml
 
-from fg_calib import config, observations
+from fg_calib import config
 from fg_calib.observations import Dataset, load_dataset
 from fg_calib.robot import KinematicTree
 from fg_calib.sim import simulate
-from fg_calib.sim.scenario import NoiseSpec
 from fg_calib.stillness import Jitter, analyse, pieces, quantisation_step, segments
 from tests.test_sim import ABOVE, BASE, LEFT
 
@@ -29,8 +28,7 @@ def _nudged(pose: dict[str, float], joint: str, by: float) -> dict[str, float]:
     return {**pose, joint: pose[joint] + by}
 
 
-def _simulate(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, sigma: float, step: float,
-              move: float) -> tuple[config.Config, int, list[int]]:
+def _simulate(tmp_path: Path, sigma: float, step: float, move: float) -> tuple[config.Config, int, list[int]]:
     """Simulate six scenes (the last one a hold, a move of ``move`` rad on joint2, a hold) with the given
     joint jitter and encoder step; (the config, the false positives written, poses per scene)."""
     data = copy.deepcopy(BASE)
@@ -39,17 +37,7 @@ def _simulate(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, sigma: float, ste
                       "explicit": [{"poses": ["above", "left"]}, {"poses": ["left", "right"]},
                                    {"poses": ["right", "above"]}, {"poses": ["above", "right", "left"]},
                                    {"poses": ["left"]}, {"poses": ["above", "nudged"]}]}
-    data["noise"] = {**data["noise"], "joint_sigma": sigma}
-    if "joint_step" in {f.name for f in dataclasses.fields(NoiseSpec)}:
-        data["noise"]["joint_step"] = step
-    elif step > 0:  # until the simulator quantises: the same rounding applied to what the bags report
-        build = observations.JointTracks.build.__func__  # type: ignore[attr-defined]
-
-        def quantised(cls, samples):  # type: ignore[no-untyped-def]
-            out = build(cls, samples)
-            out.values = {j: step * np.round(v / step) for j, v in out.values.items()}
-            return out
-        monkeypatch.setattr(observations.JointTracks, "build", classmethod(quantised))
+    data["noise"] = {**data["noise"], "joint_sigma": sigma, "joint_step": step}
     path = tmp_path / f"scenario_{sigma:g}.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     res = simulate(path, tmp_path / f"sim_{sigma:g}")
@@ -80,11 +68,11 @@ def _check_one_view_per_hold(ds: Dataset, poses: list[int]) -> None:
 
 
 @pytest.mark.parametrize("sigma, move", [(5e-4, 2e-3), (1.5e-3, 5e-3)])
-def test_one_view_per_hold_under_quantised_jitter(tmp_path, monkeypatch, sigma, move):
+def test_one_view_per_hold_under_quantised_jitter(tmp_path, sigma, move):
     """Encoder jitter (quantised at 4096 ticks) does not fragment a hold; the smallest move the data can
     tell from the jitter (module docstring of stillness: max(floor, step) and K_SIGMA standard errors of
     the two holds' means; 1.5 s holds at 20 Hz) still splits; the jitter is measured within 20 %."""
-    cfg, false_positives, poses = _simulate(tmp_path, monkeypatch, sigma, TICK, move)
+    cfg, false_positives, poses = _simulate(tmp_path, sigma, TICK, move)
     ds = _load(cfg)
     _check_one_view_per_hold(ds, poses)
     assert _flicker(ds) <= false_positives + 0.01 * len(ds.views)
@@ -94,11 +82,11 @@ def test_one_view_per_hold_under_quantised_jitter(tmp_path, monkeypatch, sigma, 
 
 
 @pytest.mark.parametrize("step", [0.0, TICK])
-def test_fixed_tolerance_fragments_the_same_data(tmp_path, monkeypatch, step):
+def test_fixed_tolerance_fragments_the_same_data(tmp_path, step):
     """The rule before `auto` on 5e-4 rad of jitter: holds fragment into more segments than there are holds
     (white jitter), or into pieces too short for a view (quantised: every tick change is a new segment);
     kinematics.stillness: fixed keeps that rule."""
-    cfg, _, poses = _simulate(tmp_path, monkeypatch, 5e-4, step, 2e-3)
+    cfg, _, poses = _simulate(tmp_path, 5e-4, step, 2e-3)
     auto, fixed = _load(cfg), _load(cfg, "fixed")
     arm = next(i for i, c in enumerate(fixed.cameras) if c.joints)
     n_fixed, n_auto = (Counter(v.camera for v in d.views)[arm] for d in (fixed, auto))
