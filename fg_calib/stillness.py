@@ -14,7 +14,8 @@ encoder's step (Δ, 0 when the positions are not quantised). Per joint and bag:
    than both ``max(static_tolerance, Δ)`` and ``K_SIGMA`` standard errors of that difference
    (binary segmentation). Noise cannot split a hold (the significance test), a toggle between two
    encoder ticks cannot either (means of such samples differ by less than Δ), a real step of a few
-   standard errors of the two sides' means does.
+   standard errors of the two sides' means does. A glitch of up to MAX_GLITCH samples between two
+   pieces of one level does not end the hold.
 
 A camera's still segment is then a run of its frames during which every joint on its chain stays in
 one piece (:func:`pieces_at`, then observations.py).
@@ -34,6 +35,7 @@ K_SIGMA = 6.0
 # Neighbour lags (s) the motion screen looks at; a hold shorter than twice the largest is lost to it.
 SCREEN_SPAN = 0.05
 BLOCK = 16  # second differences per block of the start value
+MAX_GLITCH = 2  # samples in motion between two pieces of one level that do not end the hold
 MIN_PIECE = 5  # samples a piece needs to count in the noise estimate
 CLIP = 4.0  # second differences beyond this many of their RMS are motion (a normal one: 6e-5 of them)
 # A step is accepted when this share of the position changes are whole multiples of it (within STEP_TOL
@@ -144,9 +146,23 @@ def pieces(t: np.ndarray, v: np.ndarray, noise: float, step: float, floor: float
             found.append((a, b))
         else:
             runs += [(a, a + best + 1), (a + best + 1, b)]
-    for i, (a, b) in enumerate(sorted(found)):
-        out[a:b] = i
+    # hysteresis: a stray sample or two (a glitch, a burst of jitter beyond the screen) does not end a
+    # hold; the pieces on both sides stay one piece unless their means pass the same split test
+    label, total, count, end = -1, 0.0, 0, -1
+    for a, b in sorted(found):
+        piece_sum, n = float(np.sum(v[a:b])), b - a
+        if not (label >= 0 and 0 < a - end <= MAX_GLITCH and
+                not _distinct(total / count, count, piece_sum / n, n, effect, noise)):
+            label, total, count = label + 1, 0.0, 0
+        out[a:b] = label
+        total, count, end = total + piece_sum, count + n, b
     return out
+
+
+def _distinct(m1: float, n1: int, m2: float, n2: int, effect: float, noise: float) -> bool:
+    """Two runs of samples with means m1, m2 are different holds (the split test of :func:`pieces`)."""
+    gap = abs(m1 - m2)
+    return gap > effect and gap > K_SIGMA * noise * math.sqrt(1.0 / n1 + 1.0 / n2)
 
 
 def still_noise(v: np.ndarray, piece: np.ndarray) -> tuple[float, int]:
@@ -198,11 +214,20 @@ def pieces_at(ts: np.ndarray, piece: np.ndarray, t: np.ndarray, tolerance: float
 def segments(keys: np.ndarray, stamps: np.ndarray) -> np.ndarray:
     """Segment index per row (time order) from each row's piece per joint ``keys`` (rows × joints):
     a new segment where any joint changes piece; a frame with a joint in motion (−1) is a segment of
-    its own (dropped later as a moving frame)."""
+    its own (dropped later as a moving frame), and the segment around it goes on when every joint is
+    back in its piece (a glitch, :func:`pieces`). Numbered in order of first appearance."""
     n = len(keys)
     if n == 0:
         return np.zeros(0, dtype=int)
     moving = np.asarray(np.any(keys < 0, axis=1), dtype=bool)
-    change = np.zeros(n, dtype=bool)
-    change[1:] = np.any(keys[1:] != keys[:-1], axis=1) | ((moving[1:] | moving[:-1]) & (stamps[1:] != stamps[:-1]))
-    return np.cumsum(change).astype(int)
+    still = keys[~moving]
+    change = np.zeros(len(still), dtype=bool)
+    change[1:] = np.any(still[1:] != still[:-1], axis=1)
+    code = np.zeros(n, dtype=np.int64)
+    code[~moving] = np.cumsum(change)
+    frame = np.unique(stamps[moving], return_inverse=True)[1].reshape(-1)
+    code[moving] = int(change.sum()) + 1 + frame
+    _, first, inverse = np.unique(code, return_index=True, return_inverse=True)
+    rank = np.empty(len(first), dtype=int)
+    rank[np.argsort(first)] = np.arange(len(first))
+    return rank[inverse.reshape(-1)]

@@ -128,6 +128,11 @@ def test_pieces_and_jitter_of_one_joint():
     t = np.arange(200) / 20.0
     v = TICK * (100 + (rng.uniform(size=200) < 0.3))
     assert quantisation_step(v) == pytest.approx(TICK) and _long_pieces(pieces(t, v, 0.0, TICK, 1e-3)) == 1
+    # a glitch of one sample (0.05 rad) inside a hold: moving, the hold one piece around it
+    t, v = _holds(rng, [0.2], 1e-4, 0.0)
+    v[10] += 0.05
+    piece = pieces(t, v, 1e-4, 0.0, 1e-3)
+    assert piece[10] == -1 and set(piece[:10]) == set(piece[11:]) == {0}
     # a step of 1.5× the floor between two holds splits with little jitter, one of half the floor does not
     for by, expected in [(1.5e-3, 2), (0.5e-3, 1)]:
         t, v = _holds(rng, [0.2, 0.2], 1e-4, 0.0)
@@ -140,6 +145,8 @@ def test_segments_from_pieces():
     stamps = np.array([0.0, 0.0, 0.1, 0.2, 0.3, 0.3])
     assert segments(keys, stamps).tolist() == [0, 0, 1, 2, 3, 3]  # moving frames: a segment each
     assert segments(np.zeros((3, 0), int), np.arange(3.0)).tolist() == [0, 0, 0]  # a camera without joints
+    # a glitch: the frame next to it is moving, the hold goes on after it
+    assert segments(np.array([[0], [0], [-1], [0], [1]]), np.arange(5.0)).tolist() == [0, 0, 1, 0, 2]
 
 
 def test_pooled_jitter():
