@@ -258,8 +258,12 @@ def step(done: int, total: int | None = None) -> None:
 
 def joint_jitter_line(jitter: dict[str, float], step: dict[str, float]) -> str:
     """The measured joint jitter (calibration.yaml data.joint_jitter / joint_step) as one line."""
-    parts = [f"{j} {s:.2e}" + (f" (step {step[j]:.3e})" if step.get(j) else "") for j, s in jitter.items()]
-    return "joint jitter while still (rad or m, white part): " + ", ".join(parts)
+    steps = {step.get(j, 0.0) for j in jitter}
+    shared = len(steps) == 1  # one encoder resolution for all (or none): said once
+    parts = [f"{j} {s:.2e}" + ("" if shared or not step.get(j) else f" (step {step[j]:.3e})")
+             for j, s in jitter.items()]
+    tail = f"; encoder step {next(iter(steps)):.3e}" if shared and next(iter(steps)) else ""
+    return "joint jitter while still (rad or m, white part): " + ", ".join(parts) + tail
 
 
 def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:

@@ -14,6 +14,7 @@ import pytest
 import yaml
 
 from fg_calib import config
+from fg_calib.console import joint_jitter_line
 from fg_calib.observations import Dataset, load_dataset
 from fg_calib.robot import KinematicTree
 from fg_calib.sim import simulate
@@ -154,3 +155,10 @@ def test_pooled_jitter():
     p = Jitter.pooled([a, b])
     assert p.noise == pytest.approx(math.sqrt((1e-6 * 100 + 4e-6 * 300) / 400)) and p.step == TICK
     assert p.samples == 400 and Jitter.pooled([]).noise == 0.0
+
+
+def test_terminal_line():
+    line = joint_jitter_line({"joint1": 5.1e-4, "joint2": 4.9e-4}, {"joint1": TICK, "joint2": TICK})
+    assert line.endswith("joint1 5.10e-04, joint2 4.90e-04; encoder step 1.534e-03")
+    assert "joint2 4.90e-04 (step 1.534e-03)" in joint_jitter_line({"joint1": 0.0, "joint2": 4.9e-4},
+                                                                    {"joint1": 0.0, "joint2": TICK})
