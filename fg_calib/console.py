@@ -383,6 +383,8 @@ def print_inspection(ins, con, topics: list[str]) -> None:
                   + f"; views {d['views']}; landmarks {d['landmarks']} ({d['observations']} observations)")
         for reason, n in d["dropped"].items():
             con.print(f"  dropped {n}: {reason}")
+        if d.get("joint_jitter"):
+            con.print(joint_jitter_line(d["joint_jitter"], d.get("joint_step", {})))
     if ins.observability:
         print_observability(ins.observability, con)
     for n in ins.notes:

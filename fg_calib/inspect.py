@@ -18,6 +18,7 @@ import numpy as np
 
 from fg_calib import analysis, pipeline, se3
 from fg_calib.bags import BagError, JointState, TfEdge, bag_info, read_bag
+from fg_calib.calibration_file import jitter_block
 from fg_calib.config import Config
 from fg_calib.errors import InspectError as InspectError  # re-exported: the inspect command's error
 from fg_calib.graph import build_problem
@@ -233,4 +234,5 @@ def _data_summary(prep: Prepared) -> dict[str, Any]:
         "dropped": dict(d.dropped + prep.assoc.dropped),
         "landmarks_per_scene": {str(s.index): sum(1 for lm in prep.assoc.landmarks if lm.scene == s.index)
                                 for s in d.scenes},
+        **jitter_block(d.joint_jitter),
     }
