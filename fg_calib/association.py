@@ -54,8 +54,14 @@ def cluster_views(points: np.ndarray, views: Sequence[View], gate: float, strict
     """Group one scene's views (their object centres ``points``) into objects, closest pairs first: all
     members within ``gate`` of each other, one view per camera still segment, and with ``strict`` one
     label. The association rule itself, apart from the robot model that places the points."""
-    n = len(points)
     d = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=2)
+    return cluster_by_distance(d, views, gate, strict)
+
+
+def cluster_by_distance(d: np.ndarray, views: Sequence[View], gate: float, strict: bool) -> list[list[int]]:
+    """:func:`cluster_views` on a symmetric matrix ``d`` of pairwise distances (m, or a Mahalanobis
+    distance with ``gate`` in the same unit)."""
+    n = len(views)
     cluster = list(range(n))
     members: dict[int, list[int]] = {i: [i] for i in range(n)}
     pairs = sorted((d[i, j], i, j) for i in range(n) for j in range(i + 1, n) if d[i, j] <= gate)
@@ -91,18 +97,25 @@ def associate(data: Dataset, tree: KinematicTree, surface_offset: float | str,
         vs = [data.views[i] for i in idx]
         pts = np.array([view_point_base(v, data.cameras[v.camera], tree, NO_OFFSETS,
                                         class_radius(v.label, surface_offset, classes)) for v in vs])
-        for group in cluster_views(pts, vs, gate, labels == "strict"):
-            cams = {vs[k].camera for k in group}
-            if len(cams) < 2:
-                dropped["objects seen by one camera only"] += 1
-                continue
-            weights: Counter[str] = Counter()
-            for k in group:
-                weights[vs[k].label] += vs[k].n
-            label = weights.most_common(1)[0][0]
-            landmarks.append(Landmark(len(landmarks), scene, label, tuple(idx[k] for k in sorted(group)),
-                                      pts[group].mean(axis=0)))
+        add_landmarks(cluster_views(pts, vs, gate, labels == "strict"), scene, idx, vs, pts, landmarks, dropped)
     return Association(landmarks, dropped)
+
+
+def add_landmarks(groups: Sequence[Sequence[int]], scene: int, idx: Sequence[int], vs: Sequence[View], pts: np.ndarray,
+                  landmarks: list[Landmark], dropped: Counter[str]) -> None:
+    """Append one scene's ``groups`` (indices into ``vs``, whose dataset indices are ``idx`` and object
+    centres ``pts``) to ``landmarks``; a group seen by one camera only is counted in ``dropped``."""
+    for group in groups:
+        cams = {vs[k].camera for k in group}
+        if len(cams) < 2:
+            dropped["objects seen by one camera only"] += 1
+            continue
+        weights: Counter[str] = Counter()
+        for k in group:
+            weights[vs[k].label] += vs[k].n
+        label = weights.most_common(1)[0][0]
+        landmarks.append(Landmark(len(landmarks), scene, label, tuple(idx[k] for k in sorted(group)),
+                                  pts[list(group)].mean(axis=0)))
 
 
 def cross_camera_distances(data: Dataset, assoc: Association, tree: KinematicTree, offsets,
@@ -171,8 +184,8 @@ def without_views(data: Dataset, assoc: Association, rejected: Mapping[int, floa
             if v in rejected:
                 view = data.views[v]
                 dropped[f"view rejected after the solve ({rejected[v]:.1f} σ > {threshold:.1f} σ): scene "
-                        f"{view.scene}, {data.cameras[view.camera].name} camera, {view.label} "
-                        f"(a wrong match or a biased camera)"] += 1
+                        f"{view.scene}, {data.cameras[view.camera].name} camera, {view.label}, stamp "
+                        f"{view.stamp:.3f} s (a wrong match or a biased camera)"] += 1
         if len({data.views[v].camera for v in views}) < 2:
             dropped[f"landmark left with one camera after a view rejection: scene {lm.scene}, {lm.label}"] += 1
             continue

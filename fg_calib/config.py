@@ -64,6 +64,10 @@ class AssociationConfig:
     # a per-camera track needs this many frames (drops flickering false positives)
     min_detections: int = field(default=3, metadata=check("> 0"))
     min_score: float = 0.0  # detections with a lower detector score are dropped (messages without scores: 1.0)
+    # fixed: one association under the nominal model within ``gate`` (then pipeline's second look);
+    # predicted: a Mahalanobis gate from the predicted uncertainty, re-associated after every solve
+    method: Literal["fixed", "predicted"] = "fixed"
+    max_rounds: int = field(default=6, metadata=check("> 0"))  # associate -> solve rounds (method: predicted)
 
 
 @dataclass(frozen=True)

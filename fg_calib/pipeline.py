@@ -13,7 +13,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from fg_calib import analysis
+from fg_calib import analysis, reassociate
 from fg_calib.association import (
     REJECT_MAX_FRACTION,
     REJECT_ROUNDS,
@@ -144,6 +144,17 @@ def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared],
     return prep, problem, result
 
 
+def associate_and_solve(prep: Prepared, build_and_solve: Callable[[Prepared], tuple[Problem, SolveResult]],
+                        status: Callable[[str], None] | None = None) -> tuple[Prepared, Problem, SolveResult]:
+    """The association's solve loop: association.method fixed is :func:`solve_with_second_look`;
+    predicted re-associates under every solution's uncertainty until stable, then a χ² pass
+    (reassociate.associate_and_solve)."""
+    if prep.cfg.association.method == "fixed":
+        return solve_with_second_look(prep, build_and_solve, status)
+    out = reassociate.associate_and_solve(prep, build_and_solve, status)
+    return out.prepared, out.problem, out.result
+
+
 def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = None,
               initial_locals: Mapping[str, np.ndarray] | None = None,
               progress: Callable[[int, float], None] | None = None,
@@ -175,7 +186,7 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
                          else solver(problem))
 
     recorded = prep.assoc
-    prep, problem, result = solve_with_second_look(prep, build_and_solve, status)
+    prep, problem, result = associate_and_solve(prep, build_and_solve, status)
     t2 = time.perf_counter()
     t1 = t0 + building[0]
     say("covariance")

@@ -1,0 +1,268 @@
+"""Association that survives large initial errors (``association.method: predicted``).
+
+Under the current estimate every view implies an object centre p_i in the base frame whose error is
+J_i·δ (the calibration axes' error δ, covariance P: the prior before any solve, the posterior after
+one) plus the view's noise C_i (rotated into the base frame). Two views of one object differ by
+(J_i − J_j)·δ + noise, so their Mahalanobis distance
+
+    d²_ij = Δ_ijᵀ ((J_i − J_j) P (J_i − J_j)ᵀ + C_i + C_j)⁻¹ Δ_ij
+
+is χ²(3) distributed: the gate is wide while the calibration is unknown and shrinks toward the noise
+as it converges. Views are merged closest first under that gate (association.cluster_by_distance).
+
+Under the prior nearly every pair of a scene passes the gate, so the first solve uses only the
+*confident* landmarks: every member's nearest outside candidate (a view of another camera in the scene)
+lies CONFIDENT_RATIO times further than the farthest member. Then associate -> solve -> associate
+under the solution, until the landmark set no longer changes (``association.max_rounds``), and a last
+χ² pass rejects the views whose whitened residual stays beyond CHI2_REJECT, each named in
+``Association.dropped`` (scene, camera, label, stamp).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from fg_calib import analysis, se3
+from fg_calib.association import (
+    REJECT_MAX_FRACTION,
+    REJECT_ROUNDS,
+    CHI3_MEDIAN,
+    Association,
+    Landmark,
+    add_landmarks,
+    class_radius,
+    cluster_by_distance,
+    outlying_views,
+    without_views,
+)
+from fg_calib.config import ClassConfig, Config
+from fg_calib.graph import ParamSpec, Problem
+from fg_calib.graph.build import UNCONFIGURED_RADIUS
+from fg_calib.graph.factors import view_covariance
+from fg_calib.observations import Dataset
+from fg_calib.results import Prepared
+from fg_calib.robot import KinematicTree, Offsets
+from fg_calib.solve import SolveResult
+
+CHI2_GATE = 16.266  # χ²(3) quantile 0.999: two views of one object pass with probability 0.999
+CHI2_REJECT = 25.90  # χ²(3) quantile 1 − 1e-5 (a whitened norm of 5.09): a correct view is not rejected
+CONFIDENT_RATIO = 2.0  # the first solve's landmarks: the nearest outside candidate this much further away
+STEP = 1e-6  # m or rad: central-difference step of the chain Jacobian
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One calibration unknown the predicted points depend on (the order of analysis.calibration_axes)."""
+
+    kind: str  # origin | angle | radius
+    name: str  # the joint, or the class label
+    index: int  # tangent index [ω, v] of an origin offset (0 otherwise)
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The current calibration and its covariance over ``axes`` (m², rad²)."""
+
+    offsets: Offsets
+    radius: dict[str, float]  # class label -> surface offset (m)
+    axes: tuple[Axis, ...]
+    covariance: np.ndarray
+
+
+@dataclass(frozen=True)
+class Round:
+    """One associate -> solve round: the landmarks solved and what the solution re-associated."""
+
+    landmarks: int
+    changed: int  # landmarks whose views differ after re-associating (0: stable)
+    variance_factor: float
+
+
+@dataclass(frozen=True)
+class Outcome:
+    prepared: Prepared
+    problem: Problem
+    result: SolveResult
+    rounds: tuple[Round, ...]
+    solves: int
+    rejected: int
+
+
+def spec_axes(specs: Sequence[ParamSpec], radius_labels: Sequence[str]) -> tuple[Axis, ...]:
+    axes = [Axis(s.kind, s.joint, int(i)) for s in specs for i in s.tangent]
+    return tuple(axes + [Axis("radius", lab, 0) for lab in radius_labels])
+
+
+def prior_estimate(cfg: Config, specs: Sequence[ParamSpec], labels: Sequence[str]) -> Estimate:
+    """Zero offsets with the priors' covariance (and the class radii's, when they are estimated)."""
+    estimate = cfg.objects.surface_offset == "estimate"
+    radius, sig = {}, [float(x) for s in specs for x in s.prior_sigma]
+    for lab in labels:
+        spec = cfg.objects.classes.get(lab, ClassConfig())
+        mean, sigma = (spec.radius, spec.sigma) if spec.radius is not None else UNCONFIGURED_RADIUS
+        radius[lab] = float(mean) if estimate else class_radius(lab, cfg.objects.surface_offset, cfg.objects.classes)
+        if estimate:
+            sig.append(float(sigma))
+    origin = {s.joint: np.eye(4) for s in specs if s.kind == "origin"}
+    angle = {s.joint: 0.0 for s in specs if s.kind == "angle"}
+    return Estimate(Offsets(origin, angle), radius, spec_axes(specs, labels if estimate else []),
+                    np.diag(np.square(sig)))
+
+
+def solved_estimate(problem: Problem, values, offsets: Offsets) -> Estimate:
+    """The solution ``values`` (``offsets``) with its posterior covariance (scaled by the variance factor)."""
+    post = analysis.posterior(problem, values)
+    return Estimate(offsets, problem.radii(values), spec_axes(problem.specs, list(problem.radius_keys)),
+                    post.covariance)
+
+
+def perturbed(offsets: Offsets, axis: Axis, h: float) -> Offsets:
+    """``offsets`` with ``axis`` moved by ``h`` (an origin offset on the right: Δ·Exp(h·e_index))."""
+    if axis.kind == "angle":
+        return Offsets(offsets.origin, {**offsets.angle, axis.name: offsets.angle.get(axis.name, 0.0) + h})
+    e = np.zeros(3)
+    e[axis.index % 3] = 1.0
+    step = se3.transform(rotation=se3.rot_axis(e, h)) if axis.index < 3 else se3.transform(translation=h * e)
+    return Offsets({**offsets.origin, axis.name: offsets.origin.get(axis.name, np.eye(4)) @ step}, offsets.angle)
+
+
+@dataclass(frozen=True)
+class Predicted:
+    points: np.ndarray  # (n, 3) m, base frame
+    jacobians: np.ndarray  # (n, 3, axes) ∂point/∂axis
+    noise: np.ndarray  # (n, 3, 3) m², base frame
+
+
+def predict(cfg: Config, data: Dataset, tree: KinematicTree, est: Estimate) -> Predicted:
+    """Every view's object centre under ``est``, its Jacobian in the calibration axes and its noise."""
+    n, m = len(data.views), len(est.axes)
+    points, jac, noise = np.zeros((n, 3)), np.zeros((n, 3, m)), np.zeros((n, 3, 3))
+    poses: dict[tuple[int, bytes], tuple[np.ndarray, list[np.ndarray]]] = {}
+    for i, v in enumerate(data.views):
+        cam = data.cameras[v.camera]
+        key = (v.camera, np.asarray(v.q, dtype=np.float64).tobytes())
+        if key not in poses:
+            q = dict(zip(cam.joints, v.q))
+            d_pose = [np.zeros((4, 4)) if a.kind == "radius" else
+                      (tree.fk(cam.frame, q, perturbed(est.offsets, a, STEP))
+                       - tree.fk(cam.frame, q, perturbed(est.offsets, a, -STEP))) / (2 * STEP) for a in est.axes]
+            poses[key] = (tree.fk(cam.frame, q, est.offsets), d_pose)
+        pose, d_pose = poses[key]
+        u = v.z / np.linalg.norm(v.z)
+        centre = v.z + est.radius.get(v.label, class_radius(v.label, cfg.objects.surface_offset,
+                                                             cfg.objects.classes)) * u
+        points[i] = se3.apply(pose, centre)
+        for k, a in enumerate(est.axes):
+            jac[i, :, k] = (pose[:3, :3] @ u if a.name == v.label else np.zeros(3)) if a.kind == "radius" \
+                else d_pose[k][:3, :3] @ centre + d_pose[k][:3, 3]
+        cov = view_covariance(cfg.cameras[v.camera].noise or cfg.noise, v.z, v.n)
+        noise[i] = pose[:3, :3] @ cov @ pose[:3, :3].T
+    return Predicted(points, jac, noise)
+
+
+def mahalanobis(pred: Predicted, covariance: np.ndarray, idx: Sequence[int]) -> np.ndarray:
+    """Pairwise Mahalanobis distances (whitened norm) between the views ``idx`` under ``covariance``."""
+    n = len(idx)
+    d = np.zeros((n, n))
+    for a in range(n):
+        for b in range(a + 1, n):
+            i, j = idx[a], idx[b]
+            jd = pred.jacobians[i] - pred.jacobians[j]
+            s = jd @ covariance @ jd.T + pred.noise[i] + pred.noise[j]
+            delta = pred.points[i] - pred.points[j]
+            d[a, b] = d[b, a] = float(np.sqrt(delta @ np.linalg.solve(s, delta)))
+    return d
+
+
+def confident(group: Sequence[int], d: np.ndarray, vs: Sequence, strict: bool) -> bool:
+    """Every member's nearest candidate outside ``group`` (another camera, a compatible label) lies
+    CONFIDENT_RATIO times further than the farthest pair inside it."""
+    inside = max(d[a, b] for a in group for b in group if a != b)
+    members = set(group)
+    for a in group:
+        for k in range(len(vs)):
+            if k in members or vs[k].camera == vs[a].camera or (strict and vs[k].label != vs[a].label):
+                continue
+            if d[a, k] < CONFIDENT_RATIO * inside:
+                return False
+    return True
+
+
+def gated_association(cfg: Config, data: Dataset, pred: Predicted, covariance: np.ndarray,
+                      only_confident: bool) -> Association:
+    """Landmarks under the predicted points and their Mahalanobis gate (``only_confident``: the
+    unambiguous ones only, for a first solve under the prior)."""
+    dropped: Counter[str] = Counter()
+    landmarks: list[Landmark] = []
+    strict = cfg.association.labels == "strict"
+    gate = float(np.sqrt(CHI2_GATE))
+    by_scene: dict[int, list[int]] = {}
+    for i, v in enumerate(data.views):
+        by_scene.setdefault(v.scene, []).append(i)
+    for scene in sorted(by_scene):
+        idx = by_scene[scene]
+        vs = [data.views[i] for i in idx]
+        d = mahalanobis(pred, covariance, idx)
+        groups = cluster_by_distance(d, vs, gate, strict)
+        if only_confident:
+            multi = [g for g in groups if len({vs[k].camera for k in g}) >= 2]
+            kept = [g for g in multi if confident(g, d, vs, strict)]
+            if len(kept) < len(multi):
+                dropped["ambiguous objects left out of the first solve"] += len(multi) - len(kept)
+            groups = kept
+        add_landmarks(groups, scene, idx, vs, pred.points[idx], landmarks, dropped)
+    return Association(landmarks, dropped)
+
+
+def offsets_of(values, specs: Sequence[ParamSpec]) -> Offsets:
+    origin = {s.joint: s.value(values) for s in specs if s.kind == "origin"}
+    angle = {s.joint: float(s.value(values)[0]) for s in specs if s.kind == "angle"}
+    return Offsets(origin, angle)
+
+
+def associate_and_solve(prep: Prepared, build_and_solve: Callable[[Prepared], tuple[Problem, SolveResult]],
+                        status: Callable[[str], None] | None = None) -> Outcome:
+    """Associate under the prior (confident landmarks only), then solve and associate again under the
+    solution until the landmarks no longer change (at most ``association.max_rounds`` solves), then
+    reject the views still beyond CHI2_REJECT (one per landmark a round) and solve again."""
+    cfg = prep.cfg
+    say = status or (lambda _text: None)
+    labels = sorted({v.label for v in prep.data.views})
+    est = prior_estimate(cfg, prep.specs, labels)
+    assoc = gated_association(cfg, prep.data, predict(cfg, prep.data, prep.tree, est), est.covariance, True)
+    if not assoc.landmarks:  # nothing unambiguous under the prior: start from the nominal association
+        assoc = prep.assoc
+    rounds: list[Round] = []
+    solves = 0
+    while True:
+        prep = replace(prep, assoc=assoc)
+        say(f"association round {len(rounds) + 1}: solving {len(assoc.landmarks)} landmarks")
+        problem, result = build_and_solve(prep)
+        solves += 1
+        est = solved_estimate(problem, result.values, offsets_of(result.values, prep.specs))
+        again = gated_association(cfg, prep.data, predict(cfg, prep.data, prep.tree, est), est.covariance, False)
+        changed = len({lm.views for lm in again.landmarks} ^ {lm.views for lm in assoc.landmarks})
+        rounds.append(Round(len(assoc.landmarks), changed, analysis.variance_factor(problem, result.values)[0]))
+        if not changed or len(rounds) >= cfg.association.max_rounds or not again.landmarks:
+            break
+        assoc = again
+    assoc.dropped[f"associated in {len(rounds)} round(s) under the predicted uncertainty "
+                  f"({solves} solves; the last changed {rounds[-1].changed} landmarks)"] += 1
+    first, rejected = len(problem.observations), 0
+    for _round in range(REJECT_ROUNDS):
+        white = np.linalg.norm(analysis.data_residuals(problem, result.values), axis=1)
+        scale = max(1.0, float(np.median(white)) / CHI3_MEDIAN) if len(white) else 1.0
+        threshold = float(np.sqrt(CHI2_REJECT)) * scale
+        bad = outlying_views(problem.observations, white, threshold)
+        if not bad or rejected + len(bad) > REJECT_MAX_FRACTION * first:
+            break
+        rejected += len(bad)
+        prep = replace(prep, assoc=without_views(prep.data, prep.assoc, bad, threshold))
+        say(f"χ² pass: solving without {rejected} views")
+        problem, result = build_and_solve(prep)
+        solves += 1
+    return Outcome(prep, problem, result, tuple(rounds), solves, rejected)
