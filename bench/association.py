@@ -31,7 +31,7 @@ from fg_calib.cli import main  # noqa: E402
 from fg_calib.observations import Dataset, view_point_base  # noqa: E402
 from fg_calib.robot import NO_OFFSETS, KinematicTree  # noqa: E402
 
-SCENES, TRAIN = 15, 11
+TRAIN, HELD = 11, 6  # scenes: the demo's 11 to calibrate; 6 held out, simulated with another seed, same truth
 # the issue's errors: chest mount 4.5 / -4 / 3.5 cm; joint offsets 0.04-0.06 rad; arm mount 3 cm, 0.07-0.09 rad
 ISSUE_TRUTH = [
     {"joint": "chest_camera_joint", "offset": "origin", "value": {"x": 0.045, "y": -0.04, "z": 0.035}},
@@ -56,22 +56,21 @@ def drawn_truth(rng: np.random.Generator) -> list[dict]:
     ]
 
 
-def simulate(tmp: Path, seed: int, truth: list[dict]) -> Path:
+def simulate(tmp: Path, seed: int, truth: list[dict], count: int, name: str) -> Path:
     sc = yaml.safe_load((ROOT / "data" / "demo" / "scenario.yaml").read_text())
     sc["robot"]["urdf"] = str(ROOT / "data" / "demo" / "robot.urdf")
     sc["truth"] = truth
     sc["seed"] = seed
-    sc["scenes"]["sample"]["count"] = SCENES
-    sc["output"]["dir"] = str(tmp / f"sim{seed}")
-    path = tmp / f"scenario{seed}.yaml"
+    sc["scenes"]["sample"]["count"] = count
+    sc["output"]["dir"] = str(tmp / name)
+    path = tmp / f"{name}.yaml"
     path.write_text(yaml.safe_dump(sc))
     assert main(["simulate", str(path), "--quiet"]) == 0
-    return tmp / f"sim{seed}"
+    return tmp / name
 
 
-def bag_config(sim: Path, bags: list[str], name: str, association: dict) -> config.Config:
+def bag_config(sim: Path, name: str, association: dict) -> config.Config:
     cfg = yaml.safe_load((sim / "config.yaml").read_text())
-    cfg["bags"] = [b for b in cfg["bags"] if Path(b["path"]).name in bags]
     cfg["association"] = {**cfg.get("association", {}), **association}
     path = sim / f"{name}.yaml"
     path.write_text(yaml.safe_dump(cfg))
@@ -130,9 +129,9 @@ def worst_sigma(doc: dict, truth: dict) -> tuple[float, str]:
 
 
 def run_case(tmp: Path, seed: int, truth: list[dict], association: dict) -> None:
-    sim = simulate(tmp, seed, truth)
-    bags = sorted(p.name for p in (sim / "scenes").glob("*.bag"))
-    cfg = bag_config(sim, bags[:TRAIN], "train", association)
+    sim = simulate(tmp, seed, truth, TRAIN, f"train{seed}")
+    held_sim = simulate(tmp, seed + 1000, truth, HELD, f"held{seed}")
+    cfg = bag_config(sim, "train", association)
     t0 = time.perf_counter()
     solves = [0]
     prep = pipeline.prepare(cfg)
@@ -144,7 +143,7 @@ def run_case(tmp: Path, seed: int, truth: list[dict], association: dict) -> None
     both, found, wrong = association_check(run.prepared.data, run.prepared.assoc, owner)
     nominal_both, nominal_found, nominal_wrong = association_check(prep.data, prep.assoc, owner)
     # held out: associated under the truth, measured under the calibrated and the true URDF
-    held_cfg = bag_config(sim, bags[TRAIN:], "held", {})
+    held_cfg = bag_config(held_sim, "held", {})
     true_tree = KinematicTree.load(sim / "truth.urdf", cfg.robot.base_frame)
     held = pipeline.prepare(held_cfg, model=true_tree)
     radius = {o["label"]: o["radius"] for s in yaml.safe_load((sim / "truth.yaml").read_text())["scenes"]
@@ -154,7 +153,7 @@ def run_case(tmp: Path, seed: int, truth: list[dict], association: dict) -> None
     ours = float(np.median(cross_camera_distances(held.data, held.assoc, KinematicTree.load(urdf), NO_OFFSETS, radius)))
     floor = float(np.median(cross_camera_distances(held.data, held.assoc, true_tree, NO_OFFSETS, radius)))
     z, zname = worst_sigma(doc, yaml.safe_load((sim / "truth.yaml").read_text()))
-    rejected = [k for k in doc["data"]["dropped"] if "rejected" in k or "unmatched" in k]
+    rejected = [k for k in doc["data"]["dropped"] if "rejected" in k or "unmatched" in k or "round" in k]
     print(f"seed {seed}: nominal association {n0} landmarks ({nominal_found}/{nominal_both} objects, "
           f"{nominal_wrong} wrong) -> final {len(run.prepared.assoc.landmarks)} landmarks: {found}/{both} objects "
           f"({100 * found / max(both, 1):.0f} %), {wrong} wrong; variance factor {run.posterior.variance_factor:.2f}; "

@@ -21,16 +21,16 @@ under the solution, until the landmark set no longer changes (``association.max_
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from fg_calib import analysis, se3
 from fg_calib.association import (
+    CHI3_MEDIAN,
     REJECT_MAX_FRACTION,
     REJECT_ROUNDS,
-    CHI3_MEDIAN,
     Association,
     Landmark,
     add_landmarks,
@@ -48,7 +48,7 @@ from fg_calib.results import Prepared
 from fg_calib.robot import KinematicTree, Offsets
 from fg_calib.solve import SolveResult
 
-CHI2_GATE = 16.266  # χ²(3) quantile 0.999: two views of one object pass with probability 0.999
+CHI2_GATE = 25.90  # χ²(3) quantile 1 − 1e-5 (5.09 σ): two views of one object pass unless one is an outlier
 CHI2_REJECT = 25.90  # χ²(3) quantile 1 − 1e-5 (a whitened norm of 5.09): a correct view is not rejected
 CONFIDENT_RATIO = 2.0  # the first solve's landmarks: the nearest outside candidate this much further away
 STEP = 1e-6  # m or rad: central-difference step of the chain Jacobian
@@ -193,9 +193,11 @@ def confident(group: Sequence[int], d: np.ndarray, vs: Sequence, strict: bool) -
 
 
 def gated_association(cfg: Config, data: Dataset, pred: Predicted, covariance: np.ndarray,
-                      only_confident: bool) -> Association:
+                      only_confident: bool, initial: np.ndarray) -> Association:
     """Landmarks under the predicted points and their Mahalanobis gate (``only_confident``: the
-    unambiguous ones only, for a first solve under the prior)."""
+    unambiguous ones only, for a first solve under the prior). A landmark starts at the mean of its
+    views' ``initial`` points (the nominal model's, as association.associate: the solve then does not
+    depend on the rounds that found the landmarks)."""
     dropped: Counter[str] = Counter()
     landmarks: list[Landmark] = []
     strict = cfg.association.labels == "strict"
@@ -214,8 +216,22 @@ def gated_association(cfg: Config, data: Dataset, pred: Predicted, covariance: n
             if len(kept) < len(multi):
                 dropped["ambiguous objects left out of the first solve"] += len(multi) - len(kept)
             groups = kept
-        add_landmarks(groups, scene, idx, vs, pred.points[idx], landmarks, dropped)
+        add_landmarks(groups, scene, idx, vs, initial[idx], landmarks, dropped)
     return Association(landmarks, dropped)
+
+
+def in_order_of(assoc: Association, reference: Association) -> Association:
+    """``assoc`` with its landmarks in ``reference``'s order where they are the same (by scene, then
+    the reference's order, then the first view): the same landmarks as association.associate give the
+    same problem, to the last bit."""
+    where = {lm.views: k for k, lm in enumerate(reference.landmarks)}
+    ordered = sorted(assoc.landmarks, key=lambda lm: (lm.scene, where.get(lm.views, len(where)), lm.views))
+    return Association([replace(lm, index=k) for k, lm in enumerate(ordered)], assoc.dropped)
+
+
+def view_name(data: Dataset, v: int) -> str:
+    view = data.views[v]
+    return f"scene {view.scene}, {data.cameras[view.camera].name} camera, {view.label}, stamp {view.stamp:.3f} s"
 
 
 def offsets_of(values, specs: Sequence[ParamSpec]) -> Offsets:
@@ -233,25 +249,32 @@ def associate_and_solve(prep: Prepared, build_and_solve: Callable[[Prepared], tu
     say = status or (lambda _text: None)
     labels = sorted({v.label for v in prep.data.views})
     est = prior_estimate(cfg, prep.specs, labels)
-    assoc = gated_association(cfg, prep.data, predict(cfg, prep.data, prep.tree, est), est.covariance, True)
+    start = predict(cfg, prep.data, prep.tree, est)
+    assoc = gated_association(cfg, prep.data, start, est.covariance, True, start.points)
     if not assoc.landmarks:  # nothing unambiguous under the prior: start from the nominal association
         assoc = prep.assoc
     rounds: list[Round] = []
-    solves = 0
+    solves, nominal = 0, prep.assoc
     while True:
+        assoc = in_order_of(assoc, nominal)
         prep = replace(prep, assoc=assoc)
         say(f"association round {len(rounds) + 1}: solving {len(assoc.landmarks)} landmarks")
         problem, result = build_and_solve(prep)
         solves += 1
         est = solved_estimate(problem, result.values, offsets_of(result.values, prep.specs))
-        again = gated_association(cfg, prep.data, predict(cfg, prep.data, prep.tree, est), est.covariance, False)
+        again = gated_association(cfg, prep.data, predict(cfg, prep.data, prep.tree, est), est.covariance, False,
+                                  start.points)
         changed = len({lm.views for lm in again.landmarks} ^ {lm.views for lm in assoc.landmarks})
         rounds.append(Round(len(assoc.landmarks), changed, analysis.variance_factor(problem, result.values)[0]))
         if not changed or len(rounds) >= cfg.association.max_rounds or not again.landmarks:
             break
         assoc = again
-    assoc.dropped[f"associated in {len(rounds)} round(s) under the predicted uncertainty "
-                  f"({solves} solves; the last changed {rounds[-1].changed} landmarks)"] += 1
+    assoc.dropped[f"associated in {len(rounds)} round(s) under the predicted uncertainty ({solves} solves, the "
+                  f"first on {rounds[0].landmarks} confident landmarks; the last changed {rounds[-1].changed})"] += 1
+    kept = {v for lm in assoc.landmarks for v in lm.views}
+    for v in sorted({v for lm in nominal.landmarks for v in lm.views} - kept):
+        assoc.dropped[f"view matched under the nominal model only (beyond the predicted gate after the solve): "
+                      f"{view_name(prep.data, v)}"] += 1
     first, rejected = len(problem.observations), 0
     for _round in range(REJECT_ROUNDS):
         white = np.linalg.norm(analysis.data_residuals(problem, result.values), axis=1)
