@@ -127,7 +127,8 @@ def test_demo_keeps_the_nominal_association():
     fixed = pipeline.calibrate(pipeline.prepare(cfg))
     predicted = pipeline.calibrate(pipeline.prepare(replace(cfg, association=replace(cfg.association,
                                                                                      method="predicted"))))
-    assert [lm.views for lm in predicted.prepared.assoc.landmarks] == [lm.views for lm in fixed.prepared.assoc.landmarks]
+    views = [lm.views for lm in fixed.prepared.assoc.landmarks]
+    assert [lm.views for lm in predicted.prepared.assoc.landmarks] == views
     assert np.allclose(predicted.posterior.covariance, fixed.posterior.covariance, rtol=1e-9, atol=1e-15)
     for joint, delta in fixed.offsets.origin.items():
         assert np.allclose(predicted.offsets.origin[joint], delta, rtol=0, atol=1e-9)
