@@ -43,7 +43,7 @@ from fg_calib.config import ClassConfig, Config
 from fg_calib.graph import ParamSpec, Problem
 from fg_calib.graph.build import UNCONFIGURED_RADIUS
 from fg_calib.graph.factors import view_covariance
-from fg_calib.observations import Dataset
+from fg_calib.observations import DataError, Dataset
 from fg_calib.results import Prepared
 from fg_calib.robot import KinematicTree, Offsets
 from fg_calib.solve import SolveResult
@@ -226,7 +226,7 @@ def in_order_of(assoc: Association, reference: Association) -> Association:
     same problem, to the last bit."""
     where = {lm.views: k for k, lm in enumerate(reference.landmarks)}
     ordered = sorted(assoc.landmarks, key=lambda lm: (lm.scene, where.get(lm.views, len(where)), lm.views))
-    return Association([replace(lm, index=k) for k, lm in enumerate(ordered)], assoc.dropped)
+    return Association([replace(lm, index=k) for k, lm in enumerate(ordered)], Counter(assoc.dropped))
 
 
 def view_name(data: Dataset, v: int) -> str:
@@ -254,12 +254,19 @@ def associate_and_solve(prep: Prepared, build_and_solve: Callable[[Prepared], tu
     if not assoc.landmarks:  # nothing unambiguous under the prior: start from the nominal association
         assoc = prep.assoc
     rounds: list[Round] = []
-    solves, nominal = 0, prep.assoc
+    solves, nominal, fallback = 0, prep.assoc, False
     while True:
         assoc = in_order_of(assoc, nominal)
         prep = replace(prep, assoc=assoc)
         say(f"association round {len(rounds) + 1}: solving {len(assoc.landmarks)} landmarks")
-        problem, result = build_and_solve(prep)
+        try:
+            problem, result = build_and_solve(prep)
+        except DataError:
+            if rounds or fallback:
+                raise
+            # too few confident landmarks to determine the calibration: start from the nominal association
+            assoc, fallback = nominal, True
+            continue
         solves += 1
         est = solved_estimate(problem, result.values, offsets_of(result.values, prep.specs))
         again = gated_association(cfg, prep.data, predict(cfg, prep.data, prep.tree, est), est.covariance, False,
@@ -270,7 +277,7 @@ def associate_and_solve(prep: Prepared, build_and_solve: Callable[[Prepared], tu
             break
         assoc = again
     assoc.dropped[f"associated in {len(rounds)} round(s) under the predicted uncertainty ({solves} solves, the "
-                  f"first on {rounds[0].landmarks} confident landmarks; the last changed {rounds[-1].changed})"] += 1
+                  f"first on {rounds[0].landmarks} landmarks; the last changed {rounds[-1].changed})"] += 1
     kept = {v for lm in assoc.landmarks for v in lm.views}
     for v in sorted({v for lm in nominal.landmarks for v in lm.views} - kept):
         assoc.dropped[f"view matched under the nominal model only (beyond the predicted gate after the solve): "
