@@ -8,7 +8,7 @@ true object (or to none: a false positive), the variance factor, the held-out me
 distance against the floor (the truth URDF on the same held-out views), the worst estimate in σ of
 its truth, the solves run and the views rejected. It asserts nothing.
 
-    python bench/association.py [--seeds 2025 7 11] [--gate fixed|predicted] [--keep DIR]
+    python bench/association.py [--seeds 2025 7 11] [--gate fixed|predicted] [--dense] [--keep DIR]
 """
 
 from __future__ import annotations
@@ -56,8 +56,13 @@ def drawn_truth(rng: np.random.Generator) -> list[dict]:
     ]
 
 
+DENSE: dict = {}  # --dense: more objects closer together (scenario objects: overrides)
+
+
 def simulate(tmp: Path, seed: int, truth: list[dict], count: int, name: str) -> Path:
     sc = yaml.safe_load((ROOT / "data" / "demo" / "scenario.yaml").read_text())
+    for key, value in DENSE.items():
+        sc["objects"][key] = value
     sc["robot"]["urdf"] = str(ROOT / "data" / "demo" / "robot.urdf")
     sc["truth"] = truth
     sc["seed"] = seed
@@ -168,7 +173,11 @@ def cli() -> None:
     ap.add_argument("--seeds", type=int, nargs="*", default=[2025, 7, 11])
     ap.add_argument("--gate", choices=["fixed", "predicted"], default="predicted")
     ap.add_argument("--keep", type=Path, default=None)
+    ap.add_argument("--dense", action="store_true", help="5-7 apples per scene at least 8 cm apart (demo: 3-5, 12 cm)")
     args = ap.parse_args()
+    if args.dense:
+        DENSE.update(min_separation=0.08, classes={"apple": {"radius": 0.035, "count": [5, 7]},
+                                                   "orange": {"radius": 0.04, "count": [0, 1]}})
     association = {} if args.gate == "fixed" else {"method": "predicted"}
     with tempfile.TemporaryDirectory() as t:
         tmp = args.keep or Path(t)

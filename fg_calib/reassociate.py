@@ -51,6 +51,7 @@ from fg_calib.solve import SolveResult
 CHI2_GATE = 25.90  # χ²(3) quantile 1 − 1e-5 (5.09 σ): two views of one object pass unless one is an outlier
 CHI2_REJECT = 25.90  # χ²(3) quantile 1 − 1e-5 (a whitened norm of 5.09): a correct view is not rejected
 CONFIDENT_RATIO = 2.0  # the first solve's landmarks: the nearest outside candidate this much further away
+FIT_FACTOR = 2.0  # a solve with a larger variance factor re-associates the confident landmarks only
 STEP = 1e-6  # m or rad: central-difference step of the chain Jacobian
 
 
@@ -269,10 +270,13 @@ def associate_and_solve(prep: Prepared, build_and_solve: Callable[[Prepared], tu
             continue
         solves += 1
         est = solved_estimate(problem, result.values, offsets_of(result.values, prep.specs))
-        again = gated_association(cfg, prep.data, predict(cfg, prep.data, prep.tree, est), est.covariance, False,
-                                  start.points)
+        factor = analysis.variance_factor(problem, result.values)[0]
+        # a solve that does not fit (a wrong landmark among the confident ones) widens the gate by its
+        # variance factor: keep to the unambiguous landmarks until a solve fits
+        again = gated_association(cfg, prep.data, predict(cfg, prep.data, prep.tree, est), est.covariance,
+                                  bool(factor > FIT_FACTOR), start.points)
         changed = len({lm.views for lm in again.landmarks} ^ {lm.views for lm in assoc.landmarks})
-        rounds.append(Round(len(assoc.landmarks), changed, analysis.variance_factor(problem, result.values)[0]))
+        rounds.append(Round(len(assoc.landmarks), changed, factor))
         if not changed or len(rounds) >= cfg.association.max_rounds or not again.landmarks:
             break
         assoc = again
