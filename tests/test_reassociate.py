@@ -137,3 +137,20 @@ def test_demo_keeps_the_nominal_association():
     rounds = [k for k in predicted.prepared.assoc.dropped if k.startswith("associated in")]
     assert len(rounds) == 1 and "2 solves" in rounds[0]
 
+
+
+def test_a_view_off_by_4_cm_is_left_out_by_name():
+    cfg = config.load(ROOT / "configs" / "demo.yaml")
+    prep = pipeline.prepare(replace(cfg, association=replace(cfg.association, method="predicted")))
+    lm = next(lm for lm in prep.assoc.landmarks if len(lm.views) >= 4)
+    k = next(v for v in lm.views if prep.data.cameras[prep.data.views[v].camera].name == "arm")
+    view = prep.data.views[k]
+    across = np.cross(view.z, [0.0, 0.0, 1.0])
+    prep.data.views[k] = replace(view, z=view.z + 0.04 * across / np.linalg.norm(across))
+    run = pipeline.calibrate(prep)
+    assert all(k not in m.views for m in run.prepared.assoc.landmarks)
+    assert len(run.prepared.assoc.landmarks) == len(prep.assoc.landmarks)  # its landmark keeps its other views
+    named = [r for r in run.prepared.assoc.dropped
+             if f"scene {view.scene}, arm camera, {view.label}, stamp {view.stamp:.3f} s" in r]
+    assert named, list(run.prepared.assoc.dropped)
+    assert run.posterior.variance_factor < 1.2
