@@ -10,12 +10,12 @@ one) plus the view's noise C_i (rotated into the base frame). Two views of one o
 is χ²(3) distributed: the gate is wide while the calibration is unknown and shrinks toward the noise
 as it converges. Views are merged closest first under that gate (association.cluster_by_distance).
 
-Under the prior nearly every pair of a scene passes the gate, so the first solve uses only the
-*confident* landmarks: every member's nearest outside candidate (a view of another camera in the scene)
-lies CONFIDENT_RATIO times further than the farthest member. Then associate -> solve -> associate
-under the solution, until the landmark set no longer changes (``association.max_rounds``), and a last
-χ² pass rejects the views whose whitened residual stays beyond CHI2_REJECT, each named in
-``Association.dropped`` (scene, camera, label, stamp).
+Associate under the prior, solve, associate again under the solution, until the landmark set no
+longer changes (``association.max_rounds``); then a last χ² pass rejects the views whose whitened
+residual stays beyond CHI2_REJECT, each named in ``Association.dropped`` (scene, camera, label,
+stamp). Starting on the unambiguous landmarks only (a Lowe-style ratio test under the prior's gate)
+was measured too (bench/association.py): also right, but slower (up to 4 solves in dense scenes
+where the full start needs 2), so the start takes every landmark the prior's gate gives.
 """
 
 from __future__ import annotations
@@ -50,8 +50,6 @@ from fg_calib.solve import SolveResult
 
 CHI2_GATE = 25.90  # χ²(3) quantile 1 − 1e-5 (5.09 σ): two views of one object pass unless one is an outlier
 CHI2_REJECT = 25.90  # χ²(3) quantile 1 − 1e-5 (a whitened norm of 5.09): a correct view is not rejected
-CONFIDENT_RATIO = 2.0  # the first solve's landmarks: the nearest outside candidate this much further away
-FIT_FACTOR = 2.0  # a solve with a larger variance factor re-associates the confident landmarks only
 STEP = 1e-6  # m or rad: central-difference step of the chain Jacobian
 
 
@@ -154,8 +152,8 @@ def predict(cfg: Config, data: Dataset, tree: KinematicTree, est: Estimate) -> P
             poses[key] = (tree.fk(cam.frame, q, est.offsets), d_pose)
         pose, d_pose = poses[key]
         u = v.z / np.linalg.norm(v.z)
-        centre = v.z + est.radius.get(v.label, class_radius(v.label, cfg.objects.surface_offset,
-                                                             cfg.objects.classes)) * u
+        radius = est.radius.get(v.label, class_radius(v.label, cfg.objects.surface_offset, cfg.objects.classes))
+        centre = v.z + radius * v.z / np.linalg.norm(v.z)  # as observations.view_point_base, to the bit
         points[i] = se3.apply(pose, centre)
         for k, a in enumerate(est.axes):
             jac[i, :, k] = (pose[:3, :3] @ u if a.name == v.label else np.zeros(3)) if a.kind == "radius" \
@@ -179,26 +177,11 @@ def mahalanobis(pred: Predicted, covariance: np.ndarray, idx: Sequence[int]) -> 
     return d
 
 
-def confident(group: Sequence[int], d: np.ndarray, vs: Sequence, strict: bool) -> bool:
-    """Every member's nearest candidate outside ``group`` (another camera, a compatible label) lies
-    CONFIDENT_RATIO times further than the farthest pair inside it."""
-    inside = max(d[a, b] for a in group for b in group if a != b)
-    members = set(group)
-    for a in group:
-        for k in range(len(vs)):
-            if k in members or vs[k].camera == vs[a].camera or (strict and vs[k].label != vs[a].label):
-                continue
-            if d[a, k] < CONFIDENT_RATIO * inside:
-                return False
-    return True
-
-
 def gated_association(cfg: Config, data: Dataset, pred: Predicted, covariance: np.ndarray,
-                      only_confident: bool, initial: np.ndarray) -> Association:
-    """Landmarks under the predicted points and their Mahalanobis gate (``only_confident``: the
-    unambiguous ones only, for a first solve under the prior). A landmark starts at the mean of its
-    views' ``initial`` points (the nominal model's, as association.associate: the solve then does not
-    depend on the rounds that found the landmarks)."""
+                      initial: np.ndarray) -> Association:
+    """Landmarks under the predicted points and their Mahalanobis gate. A landmark starts at the mean
+    of its views' ``initial`` points (the nominal model's, as association.associate: the solve then
+    does not depend on the rounds that found the landmarks)."""
     dropped: Counter[str] = Counter()
     landmarks: list[Landmark] = []
     strict = cfg.association.labels == "strict"
@@ -210,14 +193,7 @@ def gated_association(cfg: Config, data: Dataset, pred: Predicted, covariance: n
         idx = by_scene[scene]
         vs = [data.views[i] for i in idx]
         d = mahalanobis(pred, covariance, idx)
-        groups = cluster_by_distance(d, vs, gate, strict)
-        if only_confident:
-            multi = [g for g in groups if len({vs[k].camera for k in g}) >= 2]
-            kept = [g for g in multi if confident(g, d, vs, strict)]
-            if len(kept) < len(multi):
-                dropped["ambiguous objects left out of the first solve"] += len(multi) - len(kept)
-            groups = kept
-        add_landmarks(groups, scene, idx, vs, initial[idx], landmarks, dropped)
+        add_landmarks(cluster_by_distance(d, vs, gate, strict), scene, idx, vs, initial[idx], landmarks, dropped)
     return Association(landmarks, dropped)
 
 
@@ -226,7 +202,10 @@ def in_order_of(assoc: Association, reference: Association) -> Association:
     the reference's order, then the first view): the same landmarks as association.associate give the
     same problem, to the last bit."""
     where = {lm.views: k for k, lm in enumerate(reference.landmarks)}
-    ordered = sorted(assoc.landmarks, key=lambda lm: (lm.scene, where.get(lm.views, len(where)), lm.views))
+    # the reference's own landmark where the views agree: its initial point is the same mean summed in
+    # the same order (a different order changes the last bit, and the unobservable directions with it)
+    same = [reference.landmarks[where[lm.views]] if lm.views in where else lm for lm in assoc.landmarks]
+    ordered = sorted(same, key=lambda lm: (lm.scene, where.get(lm.views, len(where)), lm.views))
     return Association([replace(lm, index=k) for k, lm in enumerate(ordered)], Counter(assoc.dropped))
 
 
@@ -243,7 +222,7 @@ def offsets_of(values, specs: Sequence[ParamSpec]) -> Offsets:
 
 def associate_and_solve(prep: Prepared, build_and_solve: Callable[[Prepared], tuple[Problem, SolveResult]],
                         status: Callable[[str], None] | None = None) -> Outcome:
-    """Associate under the prior (confident landmarks only), then solve and associate again under the
+    """Associate under the prior, then solve and associate again under the
     solution until the landmarks no longer change (at most ``association.max_rounds`` solves), then
     reject the views still beyond CHI2_REJECT (one per landmark a round) and solve again."""
     cfg = prep.cfg
@@ -251,8 +230,8 @@ def associate_and_solve(prep: Prepared, build_and_solve: Callable[[Prepared], tu
     labels = sorted({v.label for v in prep.data.views})
     est = prior_estimate(cfg, prep.specs, labels)
     start = predict(cfg, prep.data, prep.tree, est)
-    assoc = gated_association(cfg, prep.data, start, est.covariance, True, start.points)
-    if not assoc.landmarks:  # nothing unambiguous under the prior: start from the nominal association
+    assoc = gated_association(cfg, prep.data, start, est.covariance, start.points)
+    if not assoc.landmarks:  # nothing within the prior's gate: start from the nominal association
         assoc = prep.assoc
     rounds: list[Round] = []
     solves, nominal, fallback = 0, prep.assoc, False
@@ -265,22 +244,19 @@ def associate_and_solve(prep: Prepared, build_and_solve: Callable[[Prepared], tu
         except DataError:
             if rounds or fallback:
                 raise
-            # too few confident landmarks to determine the calibration: start from the nominal association
+            # too few landmarks within the prior's gate to determine the calibration: start from the nominal ones
             assoc, fallback = nominal, True
             continue
         solves += 1
         est = solved_estimate(problem, result.values, offsets_of(result.values, prep.specs))
-        factor = analysis.variance_factor(problem, result.values)[0]
-        # a solve that does not fit (a wrong landmark among the confident ones) widens the gate by its
-        # variance factor: keep to the unambiguous landmarks until a solve fits
         again = gated_association(cfg, prep.data, predict(cfg, prep.data, prep.tree, est), est.covariance,
-                                  bool(factor > FIT_FACTOR), start.points)
+                                  start.points)
         changed = len({lm.views for lm in again.landmarks} ^ {lm.views for lm in assoc.landmarks})
-        rounds.append(Round(len(assoc.landmarks), changed, factor))
+        rounds.append(Round(len(assoc.landmarks), changed, analysis.variance_factor(problem, result.values)[0]))
         if not changed or len(rounds) >= cfg.association.max_rounds or not again.landmarks:
             break
         assoc = again
-    assoc.dropped[f"associated in {len(rounds)} round(s) under the predicted uncertainty ({solves} solves, the "
+    assoc.dropped[f"associated in {len(rounds)} round(s) under the predicted uncertainty ({solves} solve{'s' * (solves != 1)}, the "
                   f"first on {rounds[0].landmarks} landmarks; the last changed {rounds[-1].changed})"] += 1
     kept = {v for lm in assoc.landmarks for v in lm.views}
     for v in sorted({v for lm in nominal.landmarks for v in lm.views} - kept):

@@ -135,7 +135,7 @@ def test_demo_keeps_the_nominal_association():
     for joint, delta in fixed.offsets.angle.items():
         assert abs(predicted.offsets.angle[joint] - delta) <= 1e-9
     rounds = [k for k in predicted.prepared.assoc.dropped if k.startswith("associated in")]
-    assert len(rounds) == 1 and "2 solves" in rounds[0]
+    assert len(rounds) == 1 and "the last changed 0" in rounds[0]
 
 
 
