@@ -1,0 +1,279 @@
+"""Association that survives large initial errors (``association.method: predicted``).
+
+Under the current estimate every view implies an object centre p_i in the base frame whose error is
+J_i·δ (the calibration axes' error δ, covariance P: the prior before any solve, the posterior after
+one) plus the view's noise C_i (rotated into the base frame). Two views of one object differ by
+(J_i − J_j)·δ + noise, so their Mahalanobis distance
+
+    d²_ij = Δ_ijᵀ ((J_i − J_j) P (J_i − J_j)ᵀ + C_i + C_j)⁻¹ Δ_ij
+
+is χ²(3) distributed: the gate is wide while the calibration is unknown and shrinks toward the noise
+as it converges. Views are merged closest first under that gate (association.cluster_by_distance).
+
+Associate under the prior, solve, associate again under the solution, until the landmark set no
+longer changes (``association.max_rounds``); then a last χ² pass rejects the views whose whitened
+residual stays beyond CHI2_REJECT, each named in ``Association.dropped`` (scene, camera, label,
+stamp). Starting on the unambiguous landmarks only (a Lowe-style ratio test under the prior's gate)
+was measured too (bench/association.py): also right, but slower (up to 4 solves in dense scenes
+where the full start needs 2), so the start takes every landmark the prior's gate gives.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from fg_calib import analysis, se3
+from fg_calib.association import (
+    CHI3_MEDIAN,
+    REJECT_MAX_FRACTION,
+    REJECT_ROUNDS,
+    Association,
+    Landmark,
+    add_landmarks,
+    class_radius,
+    cluster_by_distance,
+    outlying_views,
+    without_views,
+)
+from fg_calib.config import ClassConfig, Config
+from fg_calib.graph import ParamSpec, Problem
+from fg_calib.graph.build import UNCONFIGURED_RADIUS
+from fg_calib.graph.factors import view_covariance
+from fg_calib.observations import DataError, Dataset
+from fg_calib.results import Prepared
+from fg_calib.robot import KinematicTree, Offsets
+from fg_calib.solve import SolveResult
+
+CHI2_GATE = 25.90  # χ²(3) quantile 1 − 1e-5 (5.09 σ): two views of one object pass unless one is an outlier
+CHI2_REJECT = 25.90  # χ²(3) quantile 1 − 1e-5 (a whitened norm of 5.09): a correct view is not rejected
+STEP = 1e-6  # m or rad: central-difference step of the chain Jacobian
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One calibration unknown the predicted points depend on (the order of analysis.calibration_axes)."""
+
+    kind: str  # origin | angle | radius
+    name: str  # the joint, or the class label
+    index: int  # tangent index [ω, v] of an origin offset (0 otherwise)
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The current calibration and its covariance over ``axes`` (m², rad²)."""
+
+    offsets: Offsets
+    radius: dict[str, float]  # class label -> surface offset (m)
+    axes: tuple[Axis, ...]
+    covariance: np.ndarray
+
+
+@dataclass(frozen=True)
+class Round:
+    """One associate -> solve round: the landmarks solved and what the solution re-associated."""
+
+    landmarks: int
+    changed: int  # landmarks whose views differ after re-associating (0: stable)
+    variance_factor: float
+
+
+@dataclass(frozen=True)
+class Outcome:
+    prepared: Prepared
+    problem: Problem
+    result: SolveResult
+    rounds: tuple[Round, ...]
+    solves: int
+    rejected: int
+
+
+def spec_axes(specs: Sequence[ParamSpec], radius_labels: Sequence[str]) -> tuple[Axis, ...]:
+    axes = [Axis(s.kind, s.joint, int(i)) for s in specs for i in s.tangent]
+    return tuple(axes + [Axis("radius", lab, 0) for lab in radius_labels])
+
+
+def prior_estimate(cfg: Config, specs: Sequence[ParamSpec], labels: Sequence[str]) -> Estimate:
+    """Zero offsets with the priors' covariance (and the class radii's, when they are estimated)."""
+    estimate = cfg.objects.surface_offset == "estimate"
+    radius, sig = {}, [float(x) for s in specs for x in s.prior_sigma]
+    for lab in labels:
+        spec = cfg.objects.classes.get(lab, ClassConfig())
+        mean, sigma = (spec.radius, spec.sigma) if spec.radius is not None else UNCONFIGURED_RADIUS
+        radius[lab] = float(mean) if estimate else class_radius(lab, cfg.objects.surface_offset, cfg.objects.classes)
+        if estimate:
+            sig.append(float(sigma))
+    origin = {s.joint: np.eye(4) for s in specs if s.kind == "origin"}
+    angle = {s.joint: 0.0 for s in specs if s.kind == "angle"}
+    return Estimate(Offsets(origin, angle), radius, spec_axes(specs, labels if estimate else []),
+                    np.diag(np.square(sig)))
+
+
+def solved_estimate(problem: Problem, values, offsets: Offsets) -> Estimate:
+    """The solution ``values`` (``offsets``) with its posterior covariance (scaled by the variance factor)."""
+    post = analysis.posterior(problem, values)
+    return Estimate(offsets, problem.radii(values), spec_axes(problem.specs, list(problem.radius_keys)),
+                    post.covariance)
+
+
+def perturbed(offsets: Offsets, axis: Axis, h: float) -> Offsets:
+    """``offsets`` with ``axis`` moved by ``h`` (an origin offset on the right: Δ·Exp(h·e_index))."""
+    if axis.kind == "angle":
+        return Offsets(offsets.origin, {**offsets.angle, axis.name: offsets.angle.get(axis.name, 0.0) + h})
+    e = np.zeros(3)
+    e[axis.index % 3] = 1.0
+    step = se3.transform(rotation=se3.rot_axis(e, h)) if axis.index < 3 else se3.transform(translation=h * e)
+    return Offsets({**offsets.origin, axis.name: offsets.origin.get(axis.name, np.eye(4)) @ step}, offsets.angle)
+
+
+@dataclass(frozen=True)
+class Predicted:
+    points: np.ndarray  # (n, 3) m, base frame
+    jacobians: np.ndarray  # (n, 3, axes) ∂point/∂axis
+    noise: np.ndarray  # (n, 3, 3) m², base frame
+
+
+def predict(cfg: Config, data: Dataset, tree: KinematicTree, est: Estimate) -> Predicted:
+    """Every view's object centre under ``est``, its Jacobian in the calibration axes and its noise."""
+    n, m = len(data.views), len(est.axes)
+    points, jac, noise = np.zeros((n, 3)), np.zeros((n, 3, m)), np.zeros((n, 3, 3))
+    poses: dict[tuple[int, bytes], tuple[np.ndarray, list[np.ndarray]]] = {}
+    for i, v in enumerate(data.views):
+        cam = data.cameras[v.camera]
+        key = (v.camera, np.asarray(v.q, dtype=np.float64).tobytes())
+        if key not in poses:
+            q = dict(zip(cam.joints, v.q))
+            d_pose = [np.zeros((4, 4)) if a.kind == "radius" else
+                      (tree.fk(cam.frame, q, perturbed(est.offsets, a, STEP))
+                       - tree.fk(cam.frame, q, perturbed(est.offsets, a, -STEP))) / (2 * STEP) for a in est.axes]
+            poses[key] = (tree.fk(cam.frame, q, est.offsets), d_pose)
+        pose, d_pose = poses[key]
+        u = v.z / np.linalg.norm(v.z)
+        radius = est.radius.get(v.label, class_radius(v.label, cfg.objects.surface_offset, cfg.objects.classes))
+        centre = v.z + radius * v.z / np.linalg.norm(v.z)  # as observations.view_point_base, to the bit
+        points[i] = se3.apply(pose, centre)
+        for k, a in enumerate(est.axes):
+            jac[i, :, k] = (pose[:3, :3] @ u if a.name == v.label else np.zeros(3)) if a.kind == "radius" \
+                else d_pose[k][:3, :3] @ centre + d_pose[k][:3, 3]
+        cov = view_covariance(cfg.cameras[v.camera].noise or cfg.noise, v.z, v.n)
+        noise[i] = pose[:3, :3] @ cov @ pose[:3, :3].T
+    return Predicted(points, jac, noise)
+
+
+def mahalanobis(pred: Predicted, covariance: np.ndarray, idx: Sequence[int]) -> np.ndarray:
+    """Pairwise Mahalanobis distances (whitened norm) between the views ``idx`` under ``covariance``."""
+    n = len(idx)
+    d = np.zeros((n, n))
+    for a in range(n):
+        for b in range(a + 1, n):
+            i, j = idx[a], idx[b]
+            jd = pred.jacobians[i] - pred.jacobians[j]
+            s = jd @ covariance @ jd.T + pred.noise[i] + pred.noise[j]
+            delta = pred.points[i] - pred.points[j]
+            d[a, b] = d[b, a] = float(np.sqrt(delta @ np.linalg.solve(s, delta)))
+    return d
+
+
+def gated_association(cfg: Config, data: Dataset, pred: Predicted, covariance: np.ndarray,
+                      initial: np.ndarray) -> Association:
+    """Landmarks under the predicted points and their Mahalanobis gate. A landmark starts at the mean
+    of its views' ``initial`` points (the nominal model's, as association.associate: the solve then
+    does not depend on the rounds that found the landmarks)."""
+    dropped: Counter[str] = Counter()
+    landmarks: list[Landmark] = []
+    strict = cfg.association.labels == "strict"
+    gate = float(np.sqrt(CHI2_GATE))
+    by_scene: dict[int, list[int]] = {}
+    for i, v in enumerate(data.views):
+        by_scene.setdefault(v.scene, []).append(i)
+    for scene in sorted(by_scene):
+        idx = by_scene[scene]
+        vs = [data.views[i] for i in idx]
+        d = mahalanobis(pred, covariance, idx)
+        add_landmarks(cluster_by_distance(d, vs, gate, strict), scene, idx, vs, initial[idx], landmarks, dropped)
+    return Association(landmarks, dropped)
+
+
+def in_order_of(assoc: Association, reference: Association) -> Association:
+    """``assoc`` with its landmarks in ``reference``'s order where they are the same (by scene, then
+    the reference's order, then the first view): the same landmarks as association.associate give the
+    same problem, to the last bit."""
+    where = {lm.views: k for k, lm in enumerate(reference.landmarks)}
+    # the reference's own landmark where the views agree: its initial point is the same mean summed in
+    # the same order (a different order changes the last bit, and the unobservable directions with it)
+    same = [reference.landmarks[where[lm.views]] if lm.views in where else lm for lm in assoc.landmarks]
+    ordered = sorted(same, key=lambda lm: (lm.scene, where.get(lm.views, len(where)), lm.views))
+    return Association([replace(lm, index=k) for k, lm in enumerate(ordered)], Counter(assoc.dropped))
+
+
+def view_name(data: Dataset, v: int) -> str:
+    view = data.views[v]
+    return f"scene {view.scene}, {data.cameras[view.camera].name} camera, {view.label}, stamp {view.stamp:.3f} s"
+
+
+def offsets_of(values, specs: Sequence[ParamSpec]) -> Offsets:
+    origin = {s.joint: s.value(values) for s in specs if s.kind == "origin"}
+    angle = {s.joint: float(s.value(values)[0]) for s in specs if s.kind == "angle"}
+    return Offsets(origin, angle)
+
+
+def associate_and_solve(prep: Prepared, build_and_solve: Callable[[Prepared], tuple[Problem, SolveResult]],
+                        status: Callable[[str], None] | None = None) -> Outcome:
+    """Associate under the prior, then solve and associate again under the
+    solution until the landmarks no longer change (at most ``association.max_rounds`` solves), then
+    reject the views still beyond CHI2_REJECT (one per landmark a round) and solve again."""
+    cfg = prep.cfg
+    say = status or (lambda _text: None)
+    labels = sorted({v.label for v in prep.data.views})
+    est = prior_estimate(cfg, prep.specs, labels)
+    start = predict(cfg, prep.data, prep.tree, est)
+    assoc = gated_association(cfg, prep.data, start, est.covariance, start.points)
+    if not assoc.landmarks:  # nothing within the prior's gate: start from the nominal association
+        assoc = prep.assoc
+    rounds: list[Round] = []
+    solves, nominal, fallback = 0, prep.assoc, False
+    while True:
+        assoc = in_order_of(assoc, nominal)
+        prep = replace(prep, assoc=assoc)
+        say(f"association round {len(rounds) + 1}: solving {len(assoc.landmarks)} landmarks")
+        try:
+            problem, result = build_and_solve(prep)
+        except DataError:
+            if rounds or fallback:
+                raise
+            # too few landmarks within the prior's gate to determine the calibration: start from the nominal ones
+            assoc, fallback = nominal, True
+            continue
+        solves += 1
+        est = solved_estimate(problem, result.values, offsets_of(result.values, prep.specs))
+        again = gated_association(cfg, prep.data, predict(cfg, prep.data, prep.tree, est), est.covariance,
+                                  start.points)
+        changed = len({lm.views for lm in again.landmarks} ^ {lm.views for lm in assoc.landmarks})
+        rounds.append(Round(len(assoc.landmarks), changed, analysis.variance_factor(problem, result.values)[0]))
+        if not changed or len(rounds) >= cfg.association.max_rounds or not again.landmarks:
+            break
+        assoc = again
+    assoc.dropped[f"associated in {len(rounds)} round(s) under the predicted uncertainty ({solves} "
+                  f"solve{'s' * (solves != 1)}, the first on {rounds[0].landmarks} landmarks; the last changed "
+                  f"{rounds[-1].changed})"] += 1
+    kept = {v for lm in assoc.landmarks for v in lm.views}
+    for v in sorted({v for lm in nominal.landmarks for v in lm.views} - kept):
+        assoc.dropped[f"view matched under the nominal model only (beyond the predicted gate after the solve): "
+                      f"{view_name(prep.data, v)}"] += 1
+    first, rejected = len(problem.observations), 0
+    for _round in range(REJECT_ROUNDS):
+        white = np.linalg.norm(analysis.data_residuals(problem, result.values), axis=1)
+        scale = max(1.0, float(np.median(white)) / CHI3_MEDIAN) if len(white) else 1.0
+        threshold = float(np.sqrt(CHI2_REJECT)) * scale
+        bad = outlying_views(problem.observations, white, threshold)
+        if not bad or rejected + len(bad) > REJECT_MAX_FRACTION * first:
+            break
+        rejected += len(bad)
+        prep = replace(prep, assoc=without_views(prep.data, prep.assoc, bad, threshold))
+        say(f"χ² pass: solving without {rejected} views")
+        problem, result = build_and_solve(prep)
+        solves += 1
+    return Outcome(prep, problem, result, tuple(rounds), solves, rejected)
