@@ -1,0 +1,468 @@
+"""Held-out accuracy on issue 8's scenario families: ratio to the truth model, per seed, per method.
+
+    python bench/accuracy.py [--seeds 1,2,3,4] [--families omp,ur5e,panda] [--quick] [--jobs 2]
+                             [--head bf3e79c | --no-head] [--panda-urdf PATH] [--keep DIR]
+
+Families (data/families/<name>/scenario.yaml): the demo OM-P, a UR5e written from UR's DH table, and the
+Panda (../shared/robots/panda.urdf, skipped with a message when absent), each with a stand camera and a
+wrist camera, mount errors of 2-3 cm / 1-2 deg (drawn anew per seed: a random direction, size uniform
+in that range), joint zero offsets of 0.01-0.02 rad, encoder jitter 5e-4 rad, half of the stereo
+variance static per view (simulator ``noise.static_share: 0.5``), 5 % label flips, 2 % false
+positives. Each seed simulates 18 scenes: the first 12 calibrate, the last 6 are held out.
+
+Held-out figure: on the held-out scenes, associated under the TRUE model (truth.urdf and the true
+radii, so every method is scored on the same landmarks), the median cross-camera distance
+(association.cross_camera_distances, the metric of the self-check) under a method's calibration,
+divided by the same median under the truth model (the floor: what the noise alone leaves). Methods:
+
+* nominal: the URDF as given, the classes' configured radii;
+* thesis: the in-product thesis method (baseline.calibrate, scipy trf, pairwise residuals) with the
+  thesis's one surface offset of 0.035 m for every class;
+* fixed: ours (``fgcalib run``) with that fixed surface offset;
+* radius: ours with the radii estimated (the generated config: ``surface_offset: estimate``);
+* share: radius + ``noise.static_share`` told the truth (0.5); n/a while the config has no such key;
+* noise: radius + ``noise: {estimate: true}``; n/a while the config has no such key;
+* HEAD fixed / HEAD radius: the same two configs run by the code at ``--head`` (a ``git worktree``
+  in a temporary folder, ``python -m fg_calib.cli run`` with PYTHONPATH to it); scored by this code.
+
+NEES: (estimate − truth) over the observable subspace of the calibrated axes (and radii), with the
+covariance calibration.yaml reports: the axes' functionals orthogonal to every reported unobservable
+direction; NEES/dof ≈ 1 for honest error bars (95 % band printed with the dof).
+
+Prints per seed the ratios and NEES, then per family and overall the mean and max ratio per method, and
+the timings. Asserts nothing. ``--quick``: one seed, 8 + 4 scenes, no HEAD.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.stats
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from fg_calib import baseline, config, pipeline, se3  # noqa: E402
+from fg_calib.association import cross_camera_distances  # noqa: E402
+from fg_calib.errors import InputError  # noqa: E402
+from fg_calib.experiment.common import absolute_scenario, load, prepared, simulate, with_offset  # noqa: E402
+from fg_calib.graph import parameter_specs  # noqa: E402
+from fg_calib.recalibrate.session import load_parent  # noqa: E402
+from fg_calib.robot import NO_OFFSETS, KinematicTree, Offsets  # noqa: E402
+
+FAMILIES = {name: ROOT / "data" / "families" / name / "scenario.yaml" for name in ("omp", "ur5e", "panda")}
+PANDA = ROOT.parent / "shared" / "robots" / "panda.urdf"
+HEAD = "bf3e79c"
+CALIBRATION, HELD_OUT = 12, 6  # scenes
+QUICK = (8, 4)
+FIXED_OFFSET = 0.035  # m, the thesis's one surface offset
+MOUNT_T = (0.02, 0.03)  # m, size of a mount's translation error
+MOUNT_R = (math.radians(1.0), math.radians(2.0))  # rad, size of its rotation error
+JOINT = (0.01, 0.02)  # rad, size of a joint's zero offset
+OURS = ("fixed", "radius", "share", "noise")
+HEADS = ("fixed", "radius")
+METHODS = ("nominal", "thesis", *OURS, *(f"HEAD {m}" for m in HEADS))
+RUN_TIMEOUT = 900.0  # s per fgcalib run
+
+
+# -- the scenario of one seed -----------------------------------------------------------------------
+
+def _unit(rng: np.random.Generator) -> np.ndarray:
+    v = rng.standard_normal(3)
+    return v / np.linalg.norm(v)
+
+
+def seed_scenario(path: Path, seed: int, scenes: int, urdf: Path | None) -> dict[str, Any]:
+    """The family's scenario with ``seed``, ``scenes`` scenes and its truth drawn from the seed: every
+    origin error a translation of MOUNT_T and a rotation of MOUNT_R in random directions, every angle
+    error JOINT in size with a random sign."""
+    raw = absolute_scenario(yaml.safe_load(path.read_text(encoding="utf-8")), path)
+    if urdf is not None:
+        raw["robot"]["urdf"] = str(urdf)
+    rng = np.random.default_rng([seed, 8])
+    truth = []
+    for entry in raw["truth"]:
+        entry = dict(entry)
+        if entry["offset"] == "origin":
+            rot = se3.rot_axis(_unit(rng), float(rng.uniform(*MOUNT_R)))
+            t = se3.transform(rot, _unit(rng) * float(rng.uniform(*MOUNT_T)))
+            entry["value"] = {k: float(v) for k, v in se3.xyz_rpy_dict(t).items()}
+        else:
+            n = len(entry.get("joints") or [entry["joint"]])
+            entry["value"] = [float(v) for v in rng.uniform(*JOINT, n) * rng.choice([-1.0, 1.0], n)]
+        entry.pop("random", None)
+        truth.append(entry)
+    raw["truth"] = truth
+    raw["seed"] = seed
+    raw["scenes"]["sample"]["count"] = scenes
+    return raw
+
+
+# -- configs -----------------------------------------------------------------------------------------
+
+def _without(noise: Mapping[str, Any] | None, *keys: str) -> dict[str, Any]:
+    return {k: v for k, v in (noise or {}).items() if k not in keys}
+
+
+def write_configs(sim: Path, n_cal: int, share: float) -> dict[str, Path | str]:
+    """Per variant the calibration config (or why it is n/a), and 'held' (the held-out scenes), in the
+    simulated folder (its paths are relative to it). The base is the generated config without the keys
+    a variant adds, so that the code at --head reads it too."""
+    gen = yaml.safe_load((sim / "config.yaml").read_text(encoding="utf-8"))
+    gen["noise"] = _without(gen["noise"], "static_share", "estimate")
+    for cam in gen["cameras"]:
+        if "noise" in cam:
+            cam["noise"] = _without(cam["noise"], "static_share", "estimate")
+    bags = gen["bags"]
+    out: dict[str, Path | str] = {}
+
+    def write(name: str, cfg: dict[str, Any], part: list[Any]) -> None:
+        cfg = {**copy.deepcopy(cfg), "bags": part}
+        path = sim / f"{name}.yaml"
+        path.write_text(yaml.safe_dump(cfg, sort_keys=False), encoding="utf-8")
+        try:
+            config.load(path)
+        except InputError as err:
+            out[name] = f"n/a ({' '.join(str(err).split())[:90]})"
+            return
+        out[name] = path
+
+    write("held", gen, bags[n_cal:])
+    write("fixed", {**gen, "objects": {"surface_offset": FIXED_OFFSET}}, bags[:n_cal])
+    write("radius", gen, bags[:n_cal])
+    write("share", {**gen, "noise": {**gen["noise"], "static_share": share}}, bags[:n_cal])
+    write("noise", {**gen, "noise": {**gen["noise"], "estimate": True}}, bags[:n_cal])
+    for key, name in (("share", "noise.static_share"), ("noise", "noise.estimate")):
+        if isinstance(out[key], str):
+            out[key] = f"n/a ({name} not available)"
+    return out
+
+
+# -- running fgcalib -----------------------------------------------------------------------------------
+
+@dataclass
+class Job:
+    family: str
+    seed: int
+    method: str  # OURS or "HEAD <m>"
+    config: Path
+    out: Path
+    pythonpath: Path
+    seconds: float = float("nan")
+    error: str | None = None
+
+    def run(self) -> Job:
+        env = dict(os.environ, PYTHONPATH=str(self.pythonpath))
+        start = time.perf_counter()
+        # cwd outside every checkout: `python -m` puts the cwd first on sys.path
+        done = subprocess.run([sys.executable, "-m", "fg_calib.cli", "run", str(self.config), "--out", str(self.out),
+                               "--no-report", "--no-check", "--quiet"], cwd=self.out.parent, env=env,
+                              capture_output=True, text=True, timeout=RUN_TIMEOUT)
+        self.seconds = time.perf_counter() - start
+        if done.returncode != 0:
+            lines = (done.stderr or done.stdout).strip().splitlines()
+            self.error = f"exit {done.returncode}: {lines[-1][:120] if lines else ''}"
+        return self
+
+
+# -- scoring -------------------------------------------------------------------------------------------
+
+@dataclass
+class Held:
+    """The held-out scenes associated under the truth model, and the floor."""
+
+    prep: pipeline.Prepared
+    truth_tree: KinematicTree
+    true_radii: dict[str, float]
+    floor: float  # m, median cross-camera distance under the truth model
+
+    def median(self, offsets: Offsets, radii: Mapping[str, float]) -> float:
+        p = self.prep
+        return float(np.median(cross_camera_distances(p.data, p.assoc, p.tree, offsets, radii)))
+
+
+def held_out(held_cfg: Path, sim: Path) -> Held:
+    cfg = config.load(held_cfg)
+    tree = KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)
+    truth_tree = KinematicTree.load(sim / "truth.urdf", cfg.robot.base_frame)
+    prep = pipeline.prepare(cfg, tree=tree, model=truth_tree)
+    truth = yaml.safe_load((sim / "truth.yaml").read_text(encoding="utf-8"))
+    radii = {o["label"]: float(o["radius"]) for s in truth["scenes"] for o in s["objects"]}
+    floor = float(np.median(cross_camera_distances(prep.data, prep.assoc, truth_tree, NO_OFFSETS, radii)))
+    return Held(prep, truth_tree, radii, floor)
+
+
+def thesis_offsets(cal_cfg: Path) -> Offsets:
+    """The thesis method on the calibration scenes, with FIXED_OFFSET for every class."""
+    base = load(cal_cfg)
+    prep = prepared(base, with_offset(base.cfg, FIXED_OFFSET))
+    res = baseline.calibrate(prep.cfg, prep.tree, prep.data, prep.assoc, "trf",
+                             {lm.label: FIXED_OFFSET for lm in prep.assoc.landmarks})
+    return res.offsets
+
+
+@dataclass
+class Scored:
+    ratio: float
+    nees: float = float("nan")
+    dof: int = 0
+    note: str = ""
+
+
+def _true_locals(cfg_path: Path, truth: Mapping[str, Any]) -> tuple[dict[str, float], dict[str, float]]:
+    """Per axis name the true value in the covariance's coordinates (free-axis Pose3 logmap components,
+    or δ), and per axis its prior sigma (the unobservable directions are unit vectors scaled by it)."""
+    cfg = config.load(cfg_path)
+    tree = KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)
+    values, prior = {}, {}
+    for s in parameter_specs(cfg, tree):
+        t = truth.get(s.name, {}).get("estimate")
+        if s.kind == "origin":
+            t = t or {}
+            m = se3.xyz_rpy_to_matrix(np.array([t.get(a, 0.0) for a in ("x", "y", "z")]),
+                                      np.array([t.get(a, 0.0) for a in ("roll", "pitch", "yaw")]))
+            local = s.local_of(m)
+        else:
+            local = np.array([float(t or 0.0)])
+        for name, v, sig in zip(s.axis_names, local, s.prior_sigma):
+            values[name], prior[name] = float(v), float(sig)
+    for label, cls in cfg.objects.classes.items():
+        prior[f"radius.{label}"] = cls.sigma
+    return values, prior
+
+
+def nees(result: Path, cfg_path: Path, sim: Path, true_radii: Mapping[str, float]) -> tuple[float, int]:
+    """NEES of the estimate over the observable subspace, and its dof (see the module docstring)."""
+    cfg = config.load(cfg_path)
+    tree = KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)
+    parent = load_parent(result, tree, parameter_specs(cfg, tree))
+    doc = parent.doc
+    truth = yaml.safe_load((sim / "truth.yaml").read_text(encoding="utf-8"))["parameters"]
+    true, prior = _true_locals(cfg_path, truth)
+    est: dict[str, float] = {}
+    for s in parameter_specs(cfg, tree):
+        est.update(zip(s.axis_names, map(float, parent.locals[s.name])))
+    for label, r in (doc.get("radii") or {}).items():
+        est[f"radius.{label}"] = float(r["estimate"])
+        true[f"radius.{label}"] = true_radii.get(label, float("nan"))
+    names = list(doc["covariance"]["names"])
+    if not all(n in est and n in true and n in prior for n in names):
+        return float("nan"), 0
+    e = np.array([est[n] - true[n] for n in names])
+    cov = np.array(doc["covariance"]["matrix"], dtype=np.float64)
+    d = np.array([prior[n] for n in names])
+    null = np.array([[float(u["components"].get(n, 0.0)) for n in names] for u in doc.get("unobservable") or []])
+    null = null.reshape(-1, len(names)) * d[None, :]  # unscaled directions the data leave free
+    if len(null):
+        q, _ = np.linalg.qr(null.T)
+        basis = np.linalg.svd(np.eye(len(names)) - q @ q.T)[0][:, :len(names) - len(null)]
+    else:
+        basis = np.eye(len(names))
+    v = basis.T @ e
+    return float(v @ np.linalg.solve(basis.T @ cov @ basis, v)), basis.shape[1]
+
+
+def score(method: str, result: Path | None, cfg_path: Path | None, held: Held, sim: Path,
+          error: str | None) -> Scored:
+    if error is not None or result is None or cfg_path is None:
+        return Scored(float("nan"), note=error or "not run")
+    cfg = config.load(cfg_path)
+    tree = KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)
+    parent = load_parent(result, tree, parameter_specs(cfg, tree))
+    fixed = method.endswith("fixed")
+    radii = ({label: FIXED_OFFSET for label in held.true_radii} if fixed else
+             {**held.true_radii, **{k: float(v["estimate"]) for k, v in (parent.doc.get("radii") or {}).items()}})
+    if not fixed and not parent.doc.get("radii"):
+        radii = {label: float(cfg.objects.classes[label].radius or 0.0) if label in cfg.objects.classes else r
+                 for label, r in held.true_radii.items()}
+    ratio = held.median(parent.offsets, radii) / held.floor
+    value, dof = nees(result, cfg_path, sim, held.true_radii)
+    return Scored(ratio, value, dof)
+
+
+# -- the table -------------------------------------------------------------------------------------------
+
+@dataclass
+class SeedResult:
+    family: str
+    seed: int
+    floor_mm: float
+    landmarks: int
+    scores: dict[str, Scored] = field(default_factory=dict)
+
+
+def _cell(s: Scored | None) -> str:
+    if s is None:
+        return "—"
+    if not math.isfinite(s.ratio):
+        return "n/a" if not s.note or s.note.startswith("n/a") else "failed"
+    return f"{s.ratio:.3f}"
+
+
+def print_tables(results: list[SeedResult], methods: list[str]) -> None:
+    width = 11
+    print("\nheld-out median cross-camera distance / the truth model's (1.000 = the noise floor)")
+    print(f"{'family':7s} {'seed':>4s} {'floor mm':>8s} {'lms':>4s} " + " ".join(f"{m:>{width}s}" for m in methods))
+    for r in results:
+        print(f"{r.family:7s} {r.seed:4d} {r.floor_mm:8.2f} {r.landmarks:4d} "
+              + " ".join(f"{_cell(r.scores.get(m)):>{width}s}" for m in methods))
+    with_nees = [m for m in methods if m not in ("nominal", "thesis")]
+    print("\nNEES over the observable subspace (dof; 95 % chi-square band of NEES/dof)")
+    print(f"{'family':7s} {'seed':>4s} " + " ".join(f"{m:>{width + 6}s}" for m in with_nees))
+    for r in results:
+        cells = []
+        for m in with_nees:
+            s = r.scores.get(m)
+            if s is None or not math.isfinite(s.nees):
+                cells.append(f"{'n/a':>{width + 6}s}")
+            else:
+                cells.append(f"{s.nees:>9.1f} ({s.dof:2d}) ".rjust(width + 6))
+        print(f"{r.family:7s} {r.seed:4d} " + " ".join(cells))
+    dofs = sorted({s.dof for r in results for s in r.scores.values() if s.dof})
+    for k in dofs:
+        lo, hi = scipy.stats.chi2.ppf([0.025, 0.975], k)
+        print(f"  dof {k}: 95 % band of NEES {lo:.1f} to {hi:.1f}")
+    print("\nsummary: mean / max held-out ratio per method (over the seeds with a number)")
+    groups = [(f, [r for r in results if r.family == f]) for f in dict.fromkeys(r.family for r in results)]
+    groups.append(("all", results))
+    print(f"{'':7s} " + " ".join(f"{m:>{width + 4}s}" for m in methods))
+    for name, rows in groups:
+        cells = []
+        for m in methods:
+            v = [r.scores[m].ratio for r in rows if m in r.scores and math.isfinite(r.scores[m].ratio)]
+            cells.append((f"{np.mean(v):.3f}/{np.max(v):.3f}" if v else "n/a").rjust(width + 4))
+        print(f"{name:7s} " + " ".join(cells))
+    worse = [(r.family, r.seed) for r in results
+             if all(m in r.scores for m in ("radius", "HEAD radius"))
+             and r.scores["radius"].ratio > r.scores["HEAD radius"].ratio]
+    if any("HEAD radius" in r.scores for r in results):
+        print(f"seeds where ours (radius) is worse than HEAD (radius): {worse or 'none'}")
+
+
+# -- main ------------------------------------------------------------------------------------------------
+
+def head_checkout(ref: str, work: Path) -> Path:
+    path = work / f"head-{ref}"
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(path), ref], check=True,
+                   capture_output=True)
+    return path
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="1,2,3,4", help="comma-separated seeds (default 1,2,3,4)")
+    ap.add_argument("--families", default=",".join(FAMILIES), help=f"comma-separated, of {', '.join(FAMILIES)}")
+    ap.add_argument("--quick", action="store_true", help="one seed, 8 + 4 scenes, no HEAD")
+    ap.add_argument("--jobs", type=int, default=2, help="fgcalib runs in parallel")
+    ap.add_argument("--head", default=HEAD, help=f"git ref of the code to compare with (default {HEAD})")
+    ap.add_argument("--no-head", action="store_true", help="skip the HEAD runs")
+    ap.add_argument("--panda-urdf", type=Path, default=PANDA, help=f"the Panda URDF (default {PANDA})")
+    ap.add_argument("--keep", type=Path, help="work folder to keep (default: a temporary one, deleted)")
+    args = ap.parse_args()
+    seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    families = [f.strip() for f in args.families.split(",") if f.strip()]
+    n_cal, n_held = (CALIBRATION, HELD_OUT) if not args.quick else QUICK
+    if args.quick:
+        seeds = seeds[:1]
+    use_head = not (args.no_head or args.quick)
+    unknown = [f for f in families if f not in FAMILIES]
+    if unknown:
+        sys.exit(f"unknown families {unknown}: choose from {', '.join(FAMILIES)}")
+    if "panda" in families and not args.panda_urdf.is_file():
+        print(f"panda: skipped ({args.panda_urdf} is absent; give --panda-urdf)")
+        families.remove("panda")
+    work = args.keep or Path(tempfile.mkdtemp(prefix="fgcalib-bench-accuracy-"))
+    work.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    head = head_checkout(args.head, work) if use_head else None
+    timings: dict[str, float] = {"simulate": 0.0, "score": 0.0}
+    try:
+        seeds_of: list[tuple[str, int, Path, dict[str, Path | str]]] = []
+        jobs: list[Job] = []
+        for fam in families:
+            for seed in seeds:
+                folder = work / fam / f"seed{seed}"
+                folder.mkdir(parents=True, exist_ok=True)
+                t = time.perf_counter()
+                raw = seed_scenario(FAMILIES[fam], seed, n_cal + n_held, args.panda_urdf if fam == "panda" else None)
+                share = float((raw.get("noise") or {}).get("static_share", 0.0))
+                simulate(raw, folder / "scenario.yaml", folder / "sim")
+                timings["simulate"] += time.perf_counter() - t
+                cfgs = write_configs(folder / "sim", n_cal, share)
+                seeds_of.append((fam, seed, folder, cfgs))
+                for m in OURS:
+                    if isinstance(cfgs[m], Path):
+                        jobs.append(Job(fam, seed, m, Path(cfgs[m]), folder / f"ours_{m}", ROOT))
+                for m in HEADS if head is not None else ():
+                    jobs.append(Job(fam, seed, f"HEAD {m}", Path(cfgs[m]), folder / f"head_{m}", head))
+        print(f"{len(seeds_of)} datasets simulated in {timings['simulate']:.0f} s; {len(jobs)} fgcalib runs "
+              f"on {args.jobs} jobs ...", flush=True)
+        t = time.perf_counter()
+        with ThreadPoolExecutor(args.jobs) as pool:
+            done = list(pool.map(Job.run, jobs))
+        timings["fgcalib runs"] = time.perf_counter() - t
+        by_key = {(j.family, j.seed, j.method): j for j in done}
+        results = []
+        t = time.perf_counter()
+        for fam, seed, folder, cfgs in seeds_of:
+            sim = folder / "sim"
+            held = held_out(Path(cfgs["held"]), sim)
+            res = SeedResult(fam, seed, held.floor * 1000, len(held.prep.assoc.landmarks))
+            res.scores["nominal"] = Scored(held.median(NO_OFFSETS, {
+                k: float(v.radius or 0.0) for k, v in config.load(Path(cfgs["radius"])).objects.classes.items()})
+                / held.floor)
+            res.scores["thesis"] = Scored(held.median(thesis_offsets(Path(cfgs["fixed"])),
+                                                      {k: FIXED_OFFSET for k in held.true_radii}) / held.floor)
+            for m in (*OURS, *(f"HEAD {h}" for h in HEADS)):
+                job = by_key.get((fam, seed, m))
+                if job is None:
+                    why = cfgs.get(m)
+                    if isinstance(why, str):
+                        res.scores[m] = Scored(float("nan"), note=why)
+                    continue
+                res.scores[m] = score(m, job.out if job.error is None else None, job.config, held, sim, job.error)
+            results.append(res)
+        timings["score"] = time.perf_counter() - t
+        for _fam, _seed, _f, cfgs in seeds_of[:1]:
+            for m in ("share", "noise"):
+                if isinstance(cfgs[m], str):
+                    print(f"{m}: {cfgs[m]}")
+        methods = [m for m in METHODS if any(m in r.scores for r in results)]
+        print_tables(results, methods)
+        runs = list(done)
+        for label, sel in (("ours", [j for j in runs if not j.method.startswith("HEAD")]),
+                           ("HEAD", [j for j in runs if j.method.startswith("HEAD")])):
+            if sel:
+                s = [j.seconds for j in sel]
+                print(f"fgcalib run ({label}): {len(s)} runs, {np.mean(s):.1f} s mean, {np.max(s):.1f} s max")
+        failed = [j for j in runs if j.error]
+        for j in failed:
+            print(f"failed: {j.family} seed {j.seed} {j.method}: {j.error}")
+        total = time.perf_counter() - t0
+        print("timings: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items())
+              + f"; total {total:.0f} s on {os.cpu_count()} cores, {args.jobs} jobs")
+    finally:
+        if head is not None:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(head)], check=False,
+                           capture_output=True)
+        if args.keep is None:
+            shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
