@@ -602,3 +602,28 @@ def test_joint_states_quantised_to_the_encoder_step(tmp_path):
     bags = [k for k in fp if k.startswith("scenes/")]
     assert bags and all(fp[k] == fz[k] for k in bags)
     assert fp["truth.yaml"].replace(b"p.yaml", b"z.yaml") == fz["truth.yaml"]
+
+
+# -- issue 8's scenario families (data/families, used by bench/accuracy.py) --------------------------
+
+FAMILIES = ROOT / "data" / "families"
+
+
+def test_family_scenarios_load_and_the_ur5e_urdf_is_the_tools_output(tmp_path):
+    """Each family's scenario passes the schema (the Panda's only with ../shared); the committed UR5e
+    URDF is what urdf-from-dh writes from the committed DH table (bar the hand-added attribution)."""
+    from fg_calib.cli import main
+
+    for name in ("omp", "ur5e") + (("panda",) if PANDA.is_file() else ()):
+        sc = load_scenario(FAMILIES / name / "scenario.yaml")
+        assert sc.noise.static_share == 0.5 and sc.noise.joint_sigma == 5e-4 and sc.robot.urdf.is_file()
+        assert (sc.detector.label_flip, sc.detector.false_positive) == (0.05, 0.02)
+    out = tmp_path / "ur5e.urdf"
+    assert main(["urdf-from-dh", str(FAMILIES / "ur5e" / "ur5e_dh.yaml"), "--out", str(out), "--quiet"]) == 0
+
+    def body(text: str) -> list[str]:
+        return [line for line in text.splitlines() if not line.lstrip().startswith("<!--")]
+
+    committed = (FAMILIES / "ur5e" / "ur5e.urdf").read_text()
+    assert "universal-robots.com" in committed
+    assert body(committed) == body(out.read_text())
