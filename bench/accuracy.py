@@ -2,6 +2,7 @@
 
     python bench/accuracy.py [--seeds 1,2,3,4] [--families omp,ur5e,panda] [--quick] [--jobs 2]
                              [--head bf3e79c | --no-head] [--panda-urdf PATH] [--keep DIR]
+                             [--methods nominal,thesis,fixed,radius,share,noise,head] [--static-share S]
 
 Families (data/families/<name>/scenario.yaml): the demo OM-P, a UR5e written from UR's DH table, and the
 Panda (../shared/robots/panda.urdf, skipped with a message when absent), each with a stand camera and a
@@ -30,7 +31,10 @@ covariance calibration.yaml reports: the axes' functionals orthogonal to every r
 direction; NEES/dof ≈ 1 for honest error bars (95 % band printed with the dof).
 
 Prints per seed the ratios and NEES, then per family and overall the mean and max ratio per method, and
-the timings. Asserts nothing. ``--quick``: one seed, 8 + 4 scenes, no HEAD.
+the timings. Asserts nothing. ``--quick``: one seed, 8 + 4 scenes, no HEAD. ``--static-share S``
+simulates another static share (a Monte-Carlo of the noise estimate: e.g. ``--static-share 0.3
+--methods noise --seeds 1,...,30``). The fgcalib runs start as soon as their data is simulated; the
+held-out sets, the nominal model and the thesis method are computed in this process meanwhile.
 """
 
 from __future__ import annotations
@@ -77,6 +81,7 @@ JOINT = (0.01, 0.02)  # rad, size of a joint's zero offset
 OURS = ("fixed", "radius", "share", "noise")
 HEADS = ("fixed", "radius")
 METHODS = ("nominal", "thesis", *OURS, *(f"HEAD {m}" for m in HEADS))
+CHOICES = ("nominal", "thesis", *OURS, "head")
 RUN_TIMEOUT = 900.0  # s per fgcalib run
 
 
@@ -87,13 +92,16 @@ def _unit(rng: np.random.Generator) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def seed_scenario(path: Path, seed: int, scenes: int, urdf: Path | None) -> dict[str, Any]:
+def seed_scenario(path: Path, seed: int, scenes: int, urdf: Path | None,
+                  static_share: float | None = None) -> dict[str, Any]:
     """The family's scenario with ``seed``, ``scenes`` scenes and its truth drawn from the seed: every
     origin error a translation of MOUNT_T and a rotation of MOUNT_R in random directions, every angle
-    error JOINT in size with a random sign."""
+    error JOINT in size with a random sign; ``static_share`` replaces the simulator's."""
     raw = absolute_scenario(yaml.safe_load(path.read_text(encoding="utf-8")), path)
     if urdf is not None:
         raw["robot"]["urdf"] = str(urdf)
+    if static_share is not None:
+        raw["noise"] = {**(raw.get("noise") or {}), "static_share": static_share}
     rng = np.random.default_rng([seed, 8])
     truth = []
     for entry in raw["truth"]:
@@ -373,13 +381,19 @@ def main() -> None:
     ap.add_argument("--no-head", action="store_true", help="skip the HEAD runs")
     ap.add_argument("--panda-urdf", type=Path, default=PANDA, help=f"the Panda URDF (default {PANDA})")
     ap.add_argument("--keep", type=Path, help="work folder to keep (default: a temporary one, deleted)")
+    ap.add_argument("--methods", default=",".join(CHOICES),
+                    help=f"comma-separated, of {', '.join(CHOICES)} (head: the HEAD runs; default all)")
+    ap.add_argument("--static-share", type=float, help="the simulator's noise.static_share (default the families' 0.5)")
     args = ap.parse_args()
+    wanted = {m.strip() for m in args.methods.split(",") if m.strip()}
+    if wanted - set(CHOICES):
+        sys.exit(f"unknown methods {sorted(wanted - set(CHOICES))}: choose from {', '.join(CHOICES)}")
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     families = [f.strip() for f in args.families.split(",") if f.strip()]
     n_cal, n_held = (CALIBRATION, HELD_OUT) if not args.quick else QUICK
     if args.quick:
         seeds = seeds[:1]
-    use_head = not (args.no_head or args.quick)
+    use_head = not (args.no_head or args.quick) and "head" in wanted
     unknown = [f for f in families if f not in FAMILIES]
     if unknown:
         sys.exit(f"unknown families {unknown}: choose from {', '.join(FAMILIES)}")
@@ -390,57 +404,69 @@ def main() -> None:
     work.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     head = head_checkout(args.head, work) if use_head else None
-    timings: dict[str, float] = {"simulate": 0.0, "score": 0.0}
+    timings: dict[str, float] = {"simulate": 0.0}
+    t_runs = time.perf_counter()
     try:
         seeds_of: list[tuple[str, int, Path, dict[str, Path | str]]] = []
         jobs: list[Job] = []
-        for fam in families:
-            for seed in seeds:
-                folder = work / fam / f"seed{seed}"
-                folder.mkdir(parents=True, exist_ok=True)
-                t = time.perf_counter()
-                raw = seed_scenario(FAMILIES[fam], seed, n_cal + n_held, args.panda_urdf if fam == "panda" else None)
-                share = float((raw.get("noise") or {}).get("static_share", 0.0))
-                simulate(raw, folder / "scenario.yaml", folder / "sim")
-                timings["simulate"] += time.perf_counter() - t
-                cfgs = write_configs(folder / "sim", n_cal, share)
-                seeds_of.append((fam, seed, folder, cfgs))
-                for m in OURS:
-                    if isinstance(cfgs[m], Path):
-                        jobs.append(Job(fam, seed, m, Path(cfgs[m]), folder / f"ours_{m}", ROOT))
-                for m in HEADS if head is not None else ():
-                    jobs.append(Job(fam, seed, f"HEAD {m}", Path(cfgs[m]), folder / f"head_{m}", head))
-        print(f"{len(seeds_of)} datasets simulated in {timings['simulate']:.0f} s; {len(jobs)} fgcalib runs "
-              f"on {args.jobs} jobs ...", flush=True)
-        t = time.perf_counter()
+        results: list[SeedResult] = []
+        helds: list[Held] = []
         with ThreadPoolExecutor(args.jobs) as pool:
-            done = list(pool.map(Job.run, jobs))
-        timings["fgcalib runs"] = time.perf_counter() - t
+            futures = []
+            for fam in families:
+                for seed in seeds:
+                    folder = work / fam / f"seed{seed}"
+                    folder.mkdir(parents=True, exist_ok=True)
+                    t = time.perf_counter()
+                    raw = seed_scenario(FAMILIES[fam], seed, n_cal + n_held,
+                                        args.panda_urdf if fam == "panda" else None, args.static_share)
+                    share = float((raw.get("noise") or {}).get("static_share", 0.0))
+                    simulate(raw, folder / "scenario.yaml", folder / "sim")
+                    timings["simulate"] += time.perf_counter() - t
+                    cfgs = write_configs(folder / "sim", n_cal, share)
+                    seeds_of.append((fam, seed, folder, cfgs))
+                    # the runs start as soon as their data is there
+                    mine = [Job(fam, seed, m, Path(cfgs[m]), folder / f"ours_{m}", ROOT)
+                            for m in OURS if m in wanted and isinstance(cfgs[m], Path)]
+                    mine += [Job(fam, seed, f"HEAD {m}", Path(cfgs[m]), folder / f"head_{m}", head)
+                             for m in HEADS if head is not None]
+                    jobs += mine
+                    futures += [pool.submit(j.run) for j in mine]
+            print(f"{len(seeds_of)} datasets simulated in {timings['simulate']:.0f} s; {len(jobs)} fgcalib runs "
+                  f"on {args.jobs} jobs ...", flush=True)
+            # meanwhile, in this process: the held-out sets, the nominal model and the thesis method
+            t = time.perf_counter()
+            for fam, seed, folder, cfgs in seeds_of:
+                held = held_out(Path(cfgs["held"]), folder / "sim")
+                res = SeedResult(fam, seed, held.floor * 1000, len(held.prep.assoc.landmarks))
+                if "nominal" in wanted:
+                    classes = config.load(Path(cfgs["radius"])).objects.classes
+                    res.scores["nominal"] = Scored(held.median(NO_OFFSETS, {
+                        k: float(v.radius or 0.0) for k, v in classes.items()}) / held.floor)
+                if "thesis" in wanted:
+                    res.scores["thesis"] = Scored(held.median(thesis_offsets(Path(cfgs["fixed"])),
+                                                              {k: FIXED_OFFSET for k in held.true_radii}) / held.floor)
+                results.append(res)
+                helds.append(held)
+            timings["held-out sets, nominal, thesis"] = time.perf_counter() - t
+            done = [f.result() for f in futures]
+        timings["fgcalib runs (until the last ended)"] = time.perf_counter() - t_runs
         by_key = {(j.family, j.seed, j.method): j for j in done}
-        results = []
         t = time.perf_counter()
-        for fam, seed, folder, cfgs in seeds_of:
-            sim = folder / "sim"
-            held = held_out(Path(cfgs["held"]), sim)
-            res = SeedResult(fam, seed, held.floor * 1000, len(held.prep.assoc.landmarks))
-            res.scores["nominal"] = Scored(held.median(NO_OFFSETS, {
-                k: float(v.radius or 0.0) for k, v in config.load(Path(cfgs["radius"])).objects.classes.items()})
-                / held.floor)
-            res.scores["thesis"] = Scored(held.median(thesis_offsets(Path(cfgs["fixed"])),
-                                                      {k: FIXED_OFFSET for k in held.true_radii}) / held.floor)
+        for (fam, seed, folder, cfgs), held, res in zip(seeds_of, helds, results):
             for m in (*OURS, *(f"HEAD {h}" for h in HEADS)):
                 job = by_key.get((fam, seed, m))
                 if job is None:
                     why = cfgs.get(m)
-                    if isinstance(why, str):
+                    if isinstance(why, str) and m in wanted:
                         res.scores[m] = Scored(float("nan"), note=why)
                     continue
-                res.scores[m] = score(m, job.out if job.error is None else None, job.config, held, sim, job.error)
-            results.append(res)
-        timings["score"] = time.perf_counter() - t
+                res.scores[m] = score(m, job.out if job.error is None else None, job.config, held, folder / "sim",
+                                      job.error)
+        timings["scoring the runs"] = time.perf_counter() - t
         for _fam, _seed, _f, cfgs in seeds_of[:1]:
             for m in ("share", "noise"):
-                if isinstance(cfgs[m], str):
+                if m in wanted and isinstance(cfgs[m], str):
                     print(f"{m}: {cfgs[m]}")
         methods = [m for m in METHODS if any(m in r.scores for r in results)]
         print_tables(results, methods)
