@@ -230,6 +230,21 @@ class Scored:
     nees: float = float("nan")
     dof: int = 0
     note: str = ""
+    shares: dict[str, tuple[float, ...]] = field(default_factory=dict)  # camera -> estimated static shares
+
+
+def estimated_shares(doc: Mapping[str, Any]) -> dict[str, tuple[float, ...]]:
+    """Per camera the static shares a noise estimate reports (along the ray, and across it when given),
+    read defensively from calibration.yaml's ``noise_estimate`` block; {} without one."""
+    out = {}
+    cams = ((doc.get("noise_estimate") or {}).get("per_camera") or {}) if isinstance(doc, Mapping) else {}
+    for cam, block in cams.items() if isinstance(cams, Mapping) else ():
+        noise = block.get("noise") if isinstance(block, Mapping) else None
+        if isinstance(noise, Mapping) and isinstance(noise.get("static_share"), (int, float)):
+            across = noise.get("static_share_across")
+            out[str(cam)] = (float(noise["static_share"]),) + (
+                (float(across),) if isinstance(across, (int, float)) else ())
+    return out
 
 
 def _true_locals(cfg_path: Path, truth: Mapping[str, Any]) -> tuple[dict[str, float], dict[str, float]]:
@@ -300,7 +315,7 @@ def score(method: str, result: Path | None, cfg_path: Path | None, held: Held, s
                  for label, r in held.true_radii.items()}
     ratio = held.median(parent.offsets, radii) / held.floor
     value, dof = nees(result, cfg_path, sim, held.true_radii)
-    return Scored(ratio, value, dof)
+    return Scored(ratio, value, dof, shares=estimated_shares(parent.doc))
 
 
 # -- the table -------------------------------------------------------------------------------------------
@@ -311,6 +326,7 @@ class SeedResult:
     seed: int
     floor_mm: float
     landmarks: int
+    true_share: float
     scores: dict[str, Scored] = field(default_factory=dict)
 
 
@@ -345,6 +361,13 @@ def print_tables(results: list[SeedResult], methods: list[str]) -> None:
     for k in dofs:
         lo, hi = scipy.stats.chi2.ppf([0.025, 0.975], k)
         print(f"  dof {k}: 95 % band of NEES {lo:.1f} to {hi:.1f}")
+    shares = [(r, m, s.shares) for r in results for m, s in r.scores.items() if s.shares]
+    if shares:
+        print(f"\nstatic share estimated by the noise runs (the simulator's: {results[0].true_share:g}); "
+              "along the ray / across it")
+        for r, m, sh in shares:
+            print(f"  {r.family:7s} seed {r.seed:3d} {m:8s} "
+                  + ", ".join(f"{cam} {'/'.join(f'{v:.2f}' for v in vals)}" for cam, vals in sh.items()))
     print("\nsummary: mean / max held-out ratio per method (over the seeds with a number)")
     groups = [(f, [r for r in results if r.family == f]) for f in dict.fromkeys(r.family for r in results)]
     groups.append(("all", results))
@@ -411,6 +434,7 @@ def main() -> None:
         jobs: list[Job] = []
         results: list[SeedResult] = []
         helds: list[Held] = []
+        shares_of: dict[tuple[str, int], float] = {}
         with ThreadPoolExecutor(args.jobs) as pool:
             futures = []
             for fam in families:
@@ -425,6 +449,7 @@ def main() -> None:
                     timings["simulate"] += time.perf_counter() - t
                     cfgs = write_configs(folder / "sim", n_cal, share)
                     seeds_of.append((fam, seed, folder, cfgs))
+                    shares_of[(fam, seed)] = share
                     # the runs start as soon as their data is there
                     mine = [Job(fam, seed, m, Path(cfgs[m]), folder / f"ours_{m}", ROOT)
                             for m in OURS if m in wanted and isinstance(cfgs[m], Path)]
@@ -438,7 +463,7 @@ def main() -> None:
             t = time.perf_counter()
             for fam, seed, folder, cfgs in seeds_of:
                 held = held_out(Path(cfgs["held"]), folder / "sim")
-                res = SeedResult(fam, seed, held.floor * 1000, len(held.prep.assoc.landmarks))
+                res = SeedResult(fam, seed, held.floor * 1000, len(held.prep.assoc.landmarks), shares_of[(fam, seed)])
                 if "nominal" in wanted:
                     classes = config.load(Path(cfgs["radius"])).objects.classes
                     res.scores["nominal"] = Scored(held.median(NO_OFFSETS, {
