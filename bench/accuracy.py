@@ -378,11 +378,14 @@ def print_tables(results: list[SeedResult], methods: list[str]) -> None:
             v = [r.scores[m].ratio for r in rows if m in r.scores and math.isfinite(r.scores[m].ratio)]
             cells.append((f"{np.mean(v):.3f}/{np.max(v):.3f}" if v else "n/a").rjust(width + 4))
         print(f"{name:7s} " + " ".join(cells))
-    worse = [(r.family, r.seed) for r in results
-             if all(m in r.scores for m in ("radius", "HEAD radius"))
-             and r.scores["radius"].ratio > r.scores["HEAD radius"].ratio]
-    if any("HEAD radius" in r.scores for r in results):
-        print(f"seeds where ours (radius) is worse than HEAD (radius): {worse or 'none'}")
+    # the product's best configuration (noise estimated once it exists) against HEAD's
+    for mine in ("noise", "radius"):
+        pairs = [(r, r.scores[mine].ratio, r.scores["HEAD radius"].ratio) for r in results
+                 if mine in r.scores and "HEAD radius" in r.scores and math.isfinite(r.scores[mine].ratio)]
+        if pairs:
+            worse = [f"{r.family} seed {r.seed} ({a:.3f} > {b:.3f})" for r, a, b in pairs if a > b]
+            print(f"seeds where ours ({mine}) is worse than HEAD (radius): {', '.join(worse) or 'none'}")
+            break
 
 
 # -- main ------------------------------------------------------------------------------------------------
