@@ -303,7 +303,7 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
     written = manifest.read(Path(out_dir))
     # what the folder's manifest lists (the figures are inside report.html too)
     first = ("calibration.yaml", "calibrated.urdf", "objects.csv", "report.html")
-    names = sorted((f for f in written.files if not f.endswith(".png")) if written is not None else (),
+    names = sorted((f for f in written.files if not f.endswith((".png", ".svg"))) if written is not None else (),
                    key=lambda f: (first.index(f) if f in first else len(first), f))
     con.print(f"wrote {out_dir}/" + (", ".join(names) if names else "calibration.yaml"))
 

@@ -1,14 +1,15 @@
-"""report.html and its PNG plots (matplotlib, headless): the thesis's figures and ours.
+"""report.html and its SVG figures (svgplot, no matplotlib): the thesis's figures and ours.
 
 Read at a glance (docs/outputs.md, "report.html"): the verdict first, then the figures with captions,
 then the tables. One palette for every figure (BEFORE, AFTER, HELD_OUT), so that a colour means the same
-thing everywhere. The page is one self-contained file (the PNGs embedded as data URIs) that can be
-mailed; the PNGs are written beside it too.
+thing everywhere. The page is one self-contained file (the figures inline as <svg>) that can be mailed;
+each figure is written beside it too, as a standalone .svg. Vector figures written as text take a few
+milliseconds where matplotlib took ≈ 1.3 s (its import and rasterising text), a third of a demo run;
+``pyplot``/``save`` remain the headless-matplotlib switch the experiments' plots use.
 """
 
 from __future__ import annotations
 
-import base64
 import html
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -17,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from fg_calib import calibration_file, verdict
+from fg_calib import calibration_file, svgplot, verdict
 
 if TYPE_CHECKING:
     from fg_calib.results import RunResult
@@ -33,7 +34,7 @@ class Series:
 BEFORE = Series("nominal URDF", "#E69F00")
 AFTER = Series("calibrated (in-sample)", "#0072B2")
 HELD_OUT = Series("calibrated, scene held out", "#009E73")
-UNOBSERVABLE = "0.6"  # grey: the prior, not the data, decides it
+UNOBSERVABLE = "#999999"  # grey: the prior, not the data, decides it
 
 
 def pyplot() -> Any:
@@ -94,15 +95,18 @@ def held_out_groups(run: RunResult, doc: dict[str, Any], groups: dict[str, list[
     return {n: per_scene[index[n]] for n in groups if index[n] in per_scene}
 
 
-def _legend(ax: Any, series: list[Series], **kw: Any) -> None:
-    from matplotlib.patches import Patch
+def _write(canvas: svgplot.Canvas, path: Path, label: str) -> None:
+    """Every figure of the report: one standalone SVG file (report.html holds the same text inline)."""
+    path.write_text(canvas.svg(label), encoding="utf-8")
 
-    ax.legend(handles=[Patch(facecolor=s.colour, label=s.label) for s in series], fontsize=8, **kw)
+
+def _box_tip(name: str, s: Series, b: svgplot.BoxStats, n: int) -> str:
+    return (f"{name}, {s.label}: median {b.median:.2f} mm, quartiles {b.q1:.2f}–{b.q3:.2f} mm, "
+            f"whiskers {b.low:.2f}–{b.high:.2f} mm, {n} landmarks")
 
 
 def boxplots(run: RunResult, doc: dict[str, Any], path: Path, by: str) -> None:
     """Per scene (or group): nominal / calibrated in-sample / held out (with a self-check)."""
-    plt = pyplot()
     prep = run.prepared
     groups: dict[str, list[int]] = {}
     index: dict[str, int] = {}
@@ -115,29 +119,43 @@ def boxplots(run: RunResult, doc: dict[str, Any], path: Path, by: str) -> None:
     held = held_out_groups(run, doc, groups, index, by)
     series = [BEFORE, AFTER] + ([HELD_OUT] if held else [])
     width = 0.8 / len(series)
-    fig, ax = plt.subplots(figsize=(max(5, 0.25 * len(series) * len(names) + 2.5), 3.5))
     pos = np.arange(len(names))
     at = [pos + (k - (len(series) - 1) / 2) * width for k in range(len(series))]
+    # (series, x, data in mm) per box; a held-out scene known only by its median (and p90): a marker
+    boxes: list[tuple[Series, float, str, np.ndarray]] = []
     for k, (s, data) in enumerate(((BEFORE, run.cross_before), (AFTER, run.cross_after))):
-        ax.boxplot([data[groups[n]] * 1000 for n in names], positions=at[k], widths=0.85 * width,
-                   patch_artist=True, boxprops={"facecolor": s.colour}, medianprops={"color": "black"})
+        boxes += [(s, float(x), n, np.asarray(data[groups[n]], dtype=np.float64) * 1000) for x, n in zip(at[k], names)]
+    marks: list[tuple[float, float, float | None]] = []
     if held:
-        boxes = [(p, v) for p, n in zip(at[2], names) if isinstance(v := held.get(n), np.ndarray)]
-        if boxes:
-            ax.boxplot([v * 1000 for _, v in boxes], positions=[p for p, _ in boxes], widths=0.85 * width,
-                       patch_artist=True, boxprops={"facecolor": HELD_OUT.colour}, medianprops={"color": "black"})
-        for p, n in zip(at[2], names):  # a scene summarised by its median (and p90): a marker, a line up
-            if isinstance(v := held.get(n), tuple):
-                median, p90 = v
-                if p90 is not None:
-                    ax.plot([p, p], [median * 1000, p90 * 1000], color=HELD_OUT.colour, lw=2)
-                ax.plot(p, median * 1000, "D", color=HELD_OUT.colour, markeredgecolor="black")
-    ax.set_xticks(pos, names)
-    ax.set_xlim(-0.6, len(names) - 0.4)
-    ax.set_ylabel("cross-camera distance (mm)")
-    ax.set_title(f"cross-camera distance per {by}")
-    _legend(ax, series, loc="upper right")
-    save(plt, fig, path)
+        for x, n in zip(at[2], names):
+            v = held.get(n)
+            if isinstance(v, np.ndarray):
+                boxes.append((HELD_OUT, float(x), n, v * 1000))
+            elif isinstance(v, tuple):
+                marks.append((float(x), v[0] * 1000, None if v[1] is None else v[1] * 1000))
+    stats = [(s, x, n, svgplot.BoxStats.of(d), int(np.isfinite(d).sum())) for s, x, n, d in boxes
+             if np.isfinite(d).any()]
+    top = max([b.high for *_, b, _ in stats] + [float(b.fliers.max()) for *_, b, _ in stats if len(b.fliers)]
+              + [m for _, med, p90 in marks for m in (med, p90) if m is not None] + [1e-3])
+    label_w = max(svgplot.text_width(n, 9) for n in names)
+    plot_w = max(450, 22.5 * len(series) * len(names) + 225) - 75  # the old figure's width at 90 dpi
+    rotate = label_w > 0.9 * plot_w / len(names)
+    canvas = svgplot.Canvas(plot_w + 75, 315 + (label_w if rotate else 0))
+    ax = svgplot.Axes(canvas, 60, 26, plot_w, 315 - 26 - 45, (-0.6, len(names) - 0.4), (0.0, 1.05 * top))
+    ax.yticks(svgplot.nice_ticks(0.0, 1.05 * top), grid=True)
+    for s, x, n, b, count in stats:
+        svgplot.boxplot(ax, b, x, 0.85 * width, s.colour, _box_tip(n, s, b, count))
+    for x, median, p90 in marks:
+        if p90 is not None:
+            canvas.line(float(ax.x(x)), float(ax.y(median)), float(ax.x(x)), float(ax.y(p90)), HELD_OUT.colour, 2)
+        canvas.markers("D", [float(ax.x(x))], [float(ax.y(median))], 4, fill=HELD_OUT.colour, stroke="black",
+                       tip=f"{HELD_OUT.label}: median {median:.2f} mm" + ("" if p90 is None else f", p90 {p90:.2f} mm"))
+    ax.frame()
+    ax.xticks(pos, names, rotate=rotate)
+    ax.ylabel("cross-camera distance (mm)")
+    ax.title(f"cross-camera distance per {by}")
+    svgplot.legend(canvas, [svgplot.LegendItem(s.label, s.colour) for s in series], ax.right - 6, ax.top + 6)
+    _write(canvas, path, f"cross-camera distance per {by}")
 
 
 WEAK_ROW = ' class="weak"'
@@ -146,12 +164,17 @@ WEAK_ROW = ' class="weak"'
 def _estimates(doc: dict[str, Any], path: Path) -> None:
     """Translations (mm) and angles (mrad) on their own axes. Axes on an unobservable direction are grey
     and starred; their ±2σ (nearly the prior's) is cut at the observable ones' range, the cut ends marked."""
-    plt = pyplot()
     rows = calibration_file.axis_rows(doc)
     panels = [(u, rs) for u in ("m", "rad") if (rs := [r for r in rows if r["unit"] == u])]
-    height = 0.32 * max(len(rs) for _, rs in panels) + 1.6
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.6 * len(panels), height), squeeze=False)
-    for ax, (unit, rs) in zip(axes[0], panels):
+    starred = any(r["unobservable"] for r in rows)
+    n_max = max(len(rs) for _, rs in panels)
+    labels = {id(r): r["name"] + (" *" if r["unobservable"] else "") for r in rows}
+    label_w = max(svgplot.text_width(s, 8) for s in labels.values()) + 12
+    panel_w = 504.0
+    top = 30.0 if starred else 12.0
+    height = top + 18 * n_max + 12 + 42
+    canvas = svgplot.Canvas(panel_w * len(panels), height)
+    for p, (unit, rs) in enumerate(panels):
         est = np.array([r["estimate"] for r in rs]) * 1000
         err = 2 * np.array([r["sigma"] for r in rs]) * 1000
         weak = np.array([r["unobservable"] for r in rs])
@@ -159,70 +182,102 @@ def _estimates(doc: dict[str, Any], path: Path) -> None:
         lim = 1.3 * float(max(np.max(span, initial=0.0), 1e-6))
         lo, hi = np.minimum(err, est + lim), np.minimum(err, lim - est)  # bars stop at the plot's edges
         y = np.arange(len(rs))
-        for mask, colour in ((~weak, AFTER.colour), (weak, UNOBSERVABLE)):
-            if mask.any():
-                ax.errorbar(est[mask], y[mask], xerr=[lo[mask], hi[mask]], fmt="o", capsize=3, color=colour)
+        ax = svgplot.Axes(canvas, p * panel_w + label_w, top, panel_w - label_w - 14, 18 * n_max + 12, (-lim, lim),
+                          (n_max - 0.5, -0.5))  # the first row on top, as in the table
+        ax.xticks(svgplot.nice_ticks(-lim, lim, 6), grid=True)
+        canvas.line(float(ax.x(0.0)), ax.top, float(ax.x(0.0)), ax.bottom, "grey", 0.5)
+        unit_name = "mm" if unit == "m" else "mrad"
+        for k, r in enumerate(rs):
+            colour = UNOBSERVABLE if weak[k] else AFTER.colour
+            py = float(ax.y(k))
+            x0, x1 = float(ax.x(est[k] - lo[k])), float(ax.x(est[k] + hi[k]))
+            canvas.line(x0, py, x1, py, colour, 1.3)
+            for xe in (x0, x1):
+                canvas.line(xe, py - 3, xe, py + 3, colour, 1.3)
+            canvas.markers("o", [float(ax.x(est[k]))], [py], 3.5, fill=colour,
+                           tip=f"{r['name']}: {est[k]:+.3f} {unit_name} ± {err[k]:.3f} (2σ)")
         cut = err > np.minimum(lo, hi) + 1e-12
-        ax.plot(np.full(int(cut.sum()), lim), y[cut], ">", color=UNOBSERVABLE, clip_on=False)
-        ax.plot(np.full(int(cut.sum()), -lim), y[cut], "<", color=UNOBSERVABLE, clip_on=False)
-        ax.axvline(0, color="grey", lw=0.5)
-        ax.set_xlim(-lim, lim)
-        ax.set_yticks(y, [r["name"] + (" *" if r["unobservable"] else "") for r in rs], fontsize=7)
-        for label, r in zip(ax.get_yticklabels(), rs):
-            label.set_color("0.5" if r["unobservable"] else "black")
-        ax.set_xlabel(f"estimate ± 2σ ({'mm' if unit == 'm' else 'mrad'})")
-    if any(r["unobservable"] for r in rows):
-        fig.suptitle("* on an unobservable direction (the prior decides it); ▸ ±2σ beyond the plot", fontsize=9)
-    save(plt, fig, path)
+        for side, shape in ((lim, ">"), (-lim, "<")):
+            canvas.markers(shape, np.full(int(cut.sum()), float(ax.x(side))), ax.y(y[cut]), 4, fill=UNOBSERVABLE)
+        ax.frame()
+        ax.yticks(y, [labels[id(r)] for r in rs], size=8,
+                  colours=["#808080" if r["unobservable"] else "black" for r in rs])
+        ax.xlabel(f"estimate ± 2σ ({unit_name})")
+    if starred:
+        canvas.text(canvas.width / 2, 16, "* on an unobservable direction (the prior decides it); ▸ ±2σ beyond the "
+                                         "plot", 9)
+    _write(canvas, path, "estimates ± 2σ")
 
 
 def correlation_matrix(doc: dict[str, Any]) -> tuple[list[str], np.ndarray]:
-    """What correlation.png draws: calibration.yaml's correlation (a hold-mode recalibration's includes
+    """What correlation.svg draws: calibration.yaml's correlation (a hold-mode recalibration's includes
     the held parameters, as its covariance does)."""
     corr = doc["correlation"]
     return list(corr["names"]), np.asarray(corr["matrix"], dtype=np.float64)
 
 
 def plot_correlation(names: list[str], c: np.ndarray, path: Path) -> None:
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(0.3 * len(names) + 2.5, 0.3 * len(names) + 2))
     # red / grey, not blue / orange: those are the palette's calibrated / nominal
-    im = ax.imshow(c, vmin=-1, vmax=1, cmap="RdGy_r")
-    ax.set_xticks(range(len(names)), names, rotation=90, fontsize=6)
-    ax.set_yticks(range(len(names)), names, fontsize=6)
-    fig.colorbar(im, ax=ax, shrink=0.8)
-    save(plt, fig, path)
+    cell, size = 16.0, 8
+    label_w = max([svgplot.text_width(n, size) for n in names] + [10]) + 8
+    n = len(names)
+    canvas = svgplot.Canvas(label_w + n * cell + 70, 10 + n * cell + label_w)
+    ax = svgplot.Axes(canvas, label_w, 10, n * cell, n * cell, (-0.5, n - 0.5), (n - 0.5, -0.5))
+    for i in range(n):
+        for j in range(n):
+            v = float(c[i, j])
+            fill = svgplot.rdgy_r(v) if np.isfinite(v) else "#f0f0f0"
+            canvas.rect(ax.left + j * cell, ax.top + i * cell, cell, cell, fill=fill,
+                        tip=f"{names[i]} / {names[j]}: {v:+.2f}")
+    ax.frame()
+    ax.xticks(np.arange(n), names, size=size, rotate=True)
+    ax.yticks(np.arange(n), names, size=size)
+    # the colour bar: the map's stops as a gradient, ticks at −1 … 1
+    bar = svgplot.Axes(canvas, ax.right + 14, ax.top, 12, ax.height, (0, 1), (-1.0, 1.0))
+    stops = "".join(f'<stop offset="{k / (len(svgplot.RDGY) - 1):.2f}" stop-color="{h}"/>'
+                    for k, h in enumerate(svgplot.RDGY))
+    canvas.add(f'<defs><linearGradient id="fg-rdgy" x1="0" y1="0" x2="0" y2="1">{stops}</linearGradient></defs>')
+    canvas.rect(bar.left, bar.top, bar.width, bar.height, fill="url(#fg-rdgy)", stroke="#444", width=0.8)
+    for t in (-1.0, -0.5, 0.0, 0.5, 1.0):
+        py = float(bar.y(t))
+        canvas.line(bar.right, py, bar.right + 3, py, "#444", 0.8)
+        canvas.text(bar.right + 5, py + 3, f"{t:g}", 8, anchor="start")
+    _write(canvas, path, "correlation of the estimates")
 
 
 def _residuals(run: RunResult, path: Path) -> None:
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(5, 3))
     hi = max(float(np.percentile(run.residual_before, 99)) * 1000, 1e-3)
     bins = np.linspace(0, hi, 40)
-    for s, r in ((BEFORE, run.residual_before), (AFTER, run.residual_after)):
+    counts = [(s, np.histogram(np.asarray(r) * 1000, bins=bins)[0]) for s, r in
+              ((BEFORE, run.residual_before), (AFTER, run.residual_after))]
+    top = 1.05 * max(max(int(h.max()) for _, h in counts), 1)
+    canvas = svgplot.Canvas(450, 270)
+    ax = svgplot.Axes(canvas, 62, 12, 450 - 62 - 14, 270 - 12 - 45, (0.0, hi), (0.0, top))
+    ax.xticks(svgplot.nice_ticks(0.0, hi), grid=True)
+    ax.yticks(svgplot.nice_ticks(0.0, top), grid=True)
+    xs = ax.x(np.repeat(bins, 2))
+    for s, h in counts:
+        ys = ax.y(np.concatenate([[0.0], np.repeat(h, 2), [0.0]]))
         # a light fill where they overlap, the outline in the palette's own colour
-        ax.hist(r * 1000, bins=bins, histtype="stepfilled", alpha=0.3, color=s.colour)
-        ax.hist(r * 1000, bins=bins, histtype="step", lw=1.6, color=s.colour, label=s.label)
-    ax.set_xlabel("observation residual (mm)")
-    ax.set_ylabel("observations")
-    ax.legend(fontsize=8)
-    save(plt, fig, path)
+        canvas.path(svgplot.points(xs, ys) + "Z", fill=s.colour, opacity=0.3)
+        canvas.polyline(xs, ys, s.colour, 1.6)
+    ax.frame()
+    ax.xlabel("observation residual (mm)")
+    ax.ylabel("observations", offset=48)
+    svgplot.legend(canvas, [svgplot.LegendItem(s.label, s.colour, "line") for s, _ in counts], ax.right - 6,
+                   ax.top + 6)
+    _write(canvas, path, "observation residuals")
 
 
 CAMERA_MARKERS = ("^", "s", "D", "v", "P", "X")
 
 
-
 def _scene3d(run: RunResult, path: Path) -> None:
-    plt = pyplot()
+    """An orthographic view from matplotlib's default angle (azimuth −60°, elevation 30°), equal scale on
+    every axis, the data's bounding box with ticks on three of its edges."""
     prep = run.prepared
-    fig = plt.figure(figsize=(5, 5))
-    ax = fig.add_subplot(projection="3d")
-    pts = run.problem.landmark_positions(run.solution.values)
-    # all of it the calibrated model (AFTER's colour); cameras told apart by their marker
-    ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=8, c="0.25", label="landmarks")
-    from mpl_toolkits.mplot3d.art3d import Line3DCollection
-
+    pts = np.asarray(run.problem.landmark_positions(run.solution.values), dtype=np.float64).reshape(-1, 3)
+    cams: list[tuple[int, str, np.ndarray, list[np.ndarray], np.ndarray]] = []
     for c, cam in enumerate(prep.data.cameras):
         seen = set()
         poses, chains, axes = [], [], []
@@ -238,25 +293,73 @@ def _scene3d(run: RunResult, path: Path) -> None:
             chains.append(np.array([[0.0, 0.0, 0.0]] + [prep.tree.fk(j.child, q, run.offsets)[:3, 3]
                                                         for j in prep.tree.chain(cam.frame)]))
             axes.append(np.stack([t[:3, 3], t[:3, 3] + 0.1 * t[:3, 0]]))
-        if not poses:
-            continue
-        # one artist per kind and camera, not per pose: drawing time grows with artists, not points
-        ax.add_collection3d(Line3DCollection(chains, colors="grey", linewidths=0.6, alpha=0.6))
-        ax.add_collection3d(Line3DCollection(axes, colors=AFTER.colour, linewidths=1))
-        p = np.array(poses)
-        ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=20, marker=CAMERA_MARKERS[c % len(CAMERA_MARKERS)],
-                   c=AFTER.colour, depthshade=False, label=f"{cam.name} camera")
-    ax.scatter(0, 0, 0, c="k", s=30, label=prep.tree.base_frame)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_zlabel("z (m)")
-    ax.legend(fontsize=7)
-    save(plt, fig, path)
+        if poses:
+            cams.append((c, cam.name, np.array(poses), chains, np.array(axes)))
+    every = np.vstack([pts, np.zeros((1, 3))] + [np.vstack([p, *ch, a.reshape(-1, 3)]) for _, _, p, ch, a in cams])
+    every = every[np.all(np.isfinite(every), axis=1)]
+    lo, hi = every.min(axis=0), every.max(axis=0)
+    pad = 0.05 * float(max(np.max(hi - lo), 1e-3))
+    lo, hi = lo - pad, hi + pad
+    right, up, towards = svgplot.view_basis()
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    sx, sy = corners @ right, corners @ up
+    size, margin = 450.0, 46.0
+    scale = (size - 2 * margin) / float(max(np.ptp(sx), np.ptp(sy), 1e-9))
+    cx, cy = (sx.max() + sx.min()) / 2, (sy.max() + sy.min()) / 2
+
+    def px(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
+        return size / 2 + (p @ right - cx) * scale, size / 2 - (p @ up - cy) * scale
+
+    canvas = svgplot.Canvas(size, size)
+    centre = (lo + hi) / 2
+    for a in range(3):  # the box's 12 edges, light
+        for b in ((0, 0), (0, 1), (1, 0), (1, 1)):
+            e0, e1 = np.empty(3), np.empty(3)
+            others = [k for k in range(3) if k != a]
+            for k, side in zip(others, b):
+                e0[k] = e1[k] = (lo, hi)[side][k]
+            e0[a], e1[a] = lo[a], hi[a]
+            xs, ys = px(np.stack([e0, e1]))
+            canvas.polyline(xs, ys, "#d0d0d0", 0.8)
+    # ticks on the edges nearest the viewer: x along y=min z=min, y along x=max z=min, z along x=min y=min
+    for a, fixed, name in ((0, {1: lo[1], 2: lo[2]}, "x (m)"), (1, {0: hi[0], 2: lo[2]}, "y (m)"),
+                           (2, {0: lo[0], 1: lo[1]}, "z (m)")):
+        ticks = svgplot.nice_ticks(float(lo[a]), float(hi[a]), 4)
+        mid = np.array([fixed.get(k, (lo[k] + hi[k]) / 2) for k in range(3)])
+        mx, my = px(mid)
+        ox, oy = px(centre)
+        d = np.array([mx[0] - ox[0], my[0] - oy[0]])
+        d = d / (float(np.linalg.norm(d)) or 1.0)  # outward, away from the box's centre
+        for t, s in zip(ticks, svgplot.tick_labels(ticks)):
+            p = mid.copy()
+            p[a] = t
+            tx, ty = px(p)
+            canvas.line(float(tx[0]), float(ty[0]), float(tx[0] + 4 * d[0]), float(ty[0] + 4 * d[1]), "#888", 0.8)
+            canvas.text(float(tx[0] + 14 * d[0]), float(ty[0] + 14 * d[1] + 3), s, 7, colour="#555")
+        canvas.text(float(mx[0] + 32 * d[0]), float(my[0] + 32 * d[1] + 3), name, 9)
+    order = np.argsort(pts @ towards)  # far landmarks first
+    lx, ly = px(pts[order])
+    canvas.markers("o", lx, ly, 1.8, fill="#404040")
+    items = [svgplot.LegendItem("landmarks", "#404040", "o")]
+    for c, cam_name, cam_poses, cam_chains, cam_axes in cams:
+        # one element per kind and camera, not per pose: the file grows with points, not elements
+        canvas.path("".join(svgplot.points(*px(ch)) for ch in cam_chains), stroke="grey", width=0.6,
+                    stroke_opacity=0.6)
+        canvas.path("".join(svgplot.points(*px(a)) for a in cam_axes), stroke=AFTER.colour, width=1)
+        shape = CAMERA_MARKERS[c % len(CAMERA_MARKERS)]
+        canvas.markers(shape, *px(cam_poses), 4, fill=AFTER.colour, tip=f"{cam_name} camera, {len(cam_poses)} poses")
+        items.append(svgplot.LegendItem(f"{cam_name} camera", AFTER.colour, shape))
+    bx, by = px(np.zeros(3))
+    canvas.markers("o", bx, by, 3.5, fill="black", tip=prep.tree.base_frame)
+    items.append(svgplot.LegendItem(prep.tree.base_frame, "black", "o"))
+    svgplot.legend(canvas, items, size - 4, 4, size=7)
+    _write(canvas, path, "the calibrated model in 3-D")
 
 
 @dataclass(frozen=True)
 class Figure:
-    name: str  # the PNG beside report.html
+    name: str  # the SVG beside report.html
     caption: str  # HTML
     draw: Callable[[Path], None]
 
@@ -270,24 +373,24 @@ def figures(run: RunResult, doc: dict[str, Any]) -> list[Figure]:
     held = ("; " + swatch(HELD_OUT) + ": calibrated on the other scenes, this one left out (the self-check)"
             if per_landmark or held_out_by_scene(doc) else " (no held-out self-check in this result)")
     return [
-        Figure("cross_camera_per_scene.png",
+        Figure("cross_camera_per_scene.svg",
                "Cross-camera distance per scene: how far apart the cameras place the same object (mm; boxes: "
                f"quartiles, whiskers 1.5 IQR). {swatch(BEFORE)}; {swatch(AFTER)}{held}.",
                lambda p: boxplots(run, doc, p, "scene")),
-        Figure("cross_camera_per_group.png", f"The same per bag group: {swatch(BEFORE)}; {swatch(AFTER)}"
+        Figure("cross_camera_per_group.svg", f"The same per bag group: {swatch(BEFORE)}; {swatch(AFTER)}"
                                              + (f"; {swatch(HELD_OUT)}." if per_landmark else "."),
                lambda p: boxplots(run, doc, p, "group")),
-        Figure("residuals.png", "Observation residuals (mm): where a camera saw a landmark against where the "
+        Figure("residuals.svg", "Observation residuals (mm): where a camera saw a landmark against where the "
                                 f"model puts it. {swatch(BEFORE)}; {swatch(AFTER)}.",
                lambda p: _residuals(run, p)),
-        Figure("estimates.png", f"Estimates ± 2σ ({swatch(AFTER)}), translations in mm, angles in mrad; grey "
+        Figure("estimates.svg", f"Estimates ± 2σ ({swatch(AFTER)}), translations in mm, angles in mrad; grey "
                                 "and starred: on an unobservable direction (the prior decides it), its bar cut "
                                 "at the plot's edge (▸).",
                lambda p: _estimates(doc, p)),
-        Figure("correlation.png", "Correlation of the estimates (−1 dark grey … +1 red): strongly correlated "
+        Figure("correlation.svg", "Correlation of the estimates (−1 dark grey … +1 red): strongly correlated "
                                   "axes trade off against each other.",
                lambda p: plot_correlation(*correlation_matrix(doc), p)),
-        Figure("scene3d.png", f"The calibrated model in 3-D ({swatch(AFTER)}): each camera per pose (one marker "
+        Figure("scene3d.svg", f"The calibrated model in 3-D ({swatch(AFTER)}): each camera per pose (one marker "
                               "per camera) with its x axis, the kinematic chain to it (grey), the landmarks (dark "
                               "grey), the base frame (black).",
                lambda p: _scene3d(run, p)),
@@ -295,10 +398,10 @@ def figures(run: RunResult, doc: dict[str, Any]) -> list[Figure]:
 
 
 def embedded(path: Path) -> str | None:
-    """The PNG as a data URI (the page travels alone); None when nothing was drawn there."""
+    """The figure's <svg> element, to hold inline (the page travels alone); None when nothing was drawn."""
     if not path.is_file():
         return None
-    return "data:image/png;base64," + base64.b64encode(path.read_bytes()).decode("ascii")
+    return path.read_text(encoding="utf-8")
 
 
 def verdict_html(doc: dict[str, Any]) -> str:
@@ -337,7 +440,7 @@ td:first-child,th:first-child{text-align:left}tr.weak{color:#888}
 .verdict.attention{border-left-color:#c00}
 .verdict .headline{font-size:17px;font-weight:bold;margin:6px 0}.verdict li{font-size:13px}
 .sw{display:inline-block;width:11px;height:11px;margin-right:4px;vertical-align:-1px;border:1px solid #333}
-figure{margin:18px 0}figure img{max-width:100%;height:auto;display:block}
+figure{margin:18px 0}figure svg{max-width:100%;height:auto;display:block}
 figcaption{font-size:13px;color:#333;margin-top:4px}.key{font-size:13px}"""
 
 
@@ -380,8 +483,8 @@ def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
                      f"<th>whitened RMS (σ)</th></tr>{cams}</table>{kernel}<h3>worst views</h3>"
                      f"<table><tr><th>scene</th><th>landmark</th><th>camera</th><th>label</th><th>whitened norm</th>"
                      f"<th>residual</th></tr>{worst}</table>")
-    imgs = "".join(f'<figure id="{f.name[:-4]}"><img src="{uri}" alt="{f.name}"><figcaption>{f.caption}'
-                   "</figcaption></figure>" for f in figs if (uri := embedded(out / f.name)) is not None)
+    imgs = "".join(f'<figure id="{f.name[:-4]}">{svg}<figcaption>{f.caption}</figcaption></figure>'
+                   for f in figs if (svg := embedded(out / f.name)) is not None)
     robot = html.escape(doc["robot"]["name"])
     page = f"""<!doctype html><html><head><meta charset="utf-8"><title>fg_calib report: {robot}</title>
 <style>{STYLE}</style>

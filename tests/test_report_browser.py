@@ -20,6 +20,7 @@ import shutil
 import struct
 import subprocess
 import types
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -95,13 +96,9 @@ def png_size(path: Path) -> tuple[int, int]:
     return w, h
 
 
-def has_colour(png: Path, colour: str, tol: int = 24) -> bool:
-    """Whether some pixel of ``png`` is within ``tol`` (0-255 per channel) of ``colour`` (#rrggbb)."""
-    import matplotlib.image
-
-    rgb = np.asarray(matplotlib.image.imread(png))[..., :3] * 255
-    want = np.array([int(colour[i:i + 2], 16) for i in (1, 3, 5)])
-    return bool(np.any(np.all(np.abs(rgb - want) <= tol, axis=-1)))
+def has_colour(svg: Path, colour: str) -> bool:
+    """Whether something in the figure ``svg`` is filled or stroked in ``colour`` (#rrggbb)."""
+    return re.search(f'(fill|stroke)="{colour}"', svg.read_text(encoding="utf-8"), re.I) is not None
 
 
 @pytest.fixture(scope="module")
@@ -117,17 +114,20 @@ def test_report_is_one_file_verdict_first_one_palette(demo):
     page = (out / "report.html").read_text(encoding="utf-8")
     # self-contained: every figure embedded, nothing fetched from beside the page or the network
     assert not re.search(r"""(src|href)=["'](?!data:)""", page)
-    assert page.count('src="data:image/png;base64,') == 6
+    assert page.count("<svg ") == 6
+    for f in out.glob("*.svg"):  # each figure beside the page is a standalone SVG document, inline in the page
+        svg = f.read_text(encoding="utf-8")
+        assert ET.fromstring(svg).tag == "{http://www.w3.org/2000/svg}svg" and svg in page, f.name
     # title, then the verdict, then the figures (with captions), then the tables
     assert page.index("<h1>") < page.index('id="verdict"') < page.index("<figure") < page.index("<h2>Parameters")
     assert html.escape(doc["verdict"]["headline"]) in page
     assert page.count("<figcaption>") == 6
     # one palette: nominal and calibrated in the same colours in the boxplots and the residual histogram
-    for name in ("cross_camera_per_scene.png", "cross_camera_per_group.png", "residuals.png"):
+    for name in ("cross_camera_per_scene.svg", "cross_camera_per_group.svg", "residuals.svg"):
         assert has_colour(out / name, report.BEFORE.colour) and has_colour(out / name, report.AFTER.colour), name
     # held out in its own colour, where (and only where) the run made a self-check
-    assert has_colour(out / "cross_camera_per_scene.png", report.HELD_OUT.colour) == ("self_check" in doc)
-    assert not has_colour(out / "residuals.png", report.HELD_OUT.colour)
+    assert has_colour(out / "cross_camera_per_scene.svg", report.HELD_OUT.colour) == ("self_check" in doc)
+    assert not has_colour(out / "residuals.svg", report.HELD_OUT.colour)
 
 
 def fake_run(self_check=None):
@@ -156,17 +156,17 @@ def test_held_out_beside_in_sample(tmp_path):
     assert report.held_out_by_scene({}) == {} and report.held_out_by_scene({"self_check": {"scenes": [1]}}) == {}
 
     run = fake_run()  # a result folder's document only: medians per scene
-    report.boxplots(run, {"self_check": sc}, tmp_path / "scene.png", "scene")
-    report.boxplots(run, {"self_check": sc}, tmp_path / "group.png", "group")
-    assert has_colour(tmp_path / "scene.png", report.HELD_OUT.colour)
-    assert not has_colour(tmp_path / "group.png", report.HELD_OUT.colour)
-    report.boxplots(run, {}, tmp_path / "none.png", "scene")
-    assert not has_colour(tmp_path / "none.png", report.HELD_OUT.colour)
+    report.boxplots(run, {"self_check": sc}, tmp_path / "scene.svg", "scene")
+    report.boxplots(run, {"self_check": sc}, tmp_path / "group.svg", "group")
+    assert has_colour(tmp_path / "scene.svg", report.HELD_OUT.colour)
+    assert not has_colour(tmp_path / "group.svg", report.HELD_OUT.colour)
+    report.boxplots(run, {}, tmp_path / "none.svg", "scene")
+    assert not has_colour(tmp_path / "none.svg", report.HELD_OUT.colour)
 
     run = fake_run(types.SimpleNamespace(held_out_distances=np.full(12, 0.006)))  # the run's own distances
     assert report.held_out_landmarks(run) is not None
-    report.boxplots(run, {"self_check": sc}, tmp_path / "group.png", "group")
-    assert has_colour(tmp_path / "group.png", report.HELD_OUT.colour)
+    report.boxplots(run, {"self_check": sc}, tmp_path / "group.svg", "group")
+    assert has_colour(tmp_path / "group.svg", report.HELD_OUT.colour)
     table = report.self_check_html({"self_check": sc})
     assert sc["reading"] in table and "3.60 mm" in table and report.HELD_OUT.colour in table
 
@@ -178,11 +178,11 @@ def test_report_renders_in_a_browser(demo, tmp_path, capsys):
     found, console = probe(page, tmp_path)
     assert found["errors"] == [] and console == []
     assert found["title"].startswith("fg_calib report")
-    names = {f.name[:-4] for f in out.glob("*.png")}
+    names = {f.name[:-4] for f in out.glob("*.svg")}
     assert {f["id"] for f in found["figures"]} == names and len(names) == 6
     for f in found["figures"]:
-        assert f["complete"] and f["natural"][0] > 0 and f["natural"][1] > 0, f
-        assert f["rendered"][0] > 0 and f["rendered"][1] > 0, f
+        assert f["tag"] == "svg", f  # inline vector figures, laid out within the page's width
+        assert 0 < f["rendered"][0] <= WIDTH and f["rendered"][1] > 0, f
         assert f["caption"].strip(), f
 
     # the whole page, as a person sees it (the original page, not the probed copy)
