@@ -36,6 +36,34 @@ def test_fk_matches_yourdfpy(path):
     assert worst < 1e-12
 
 
+@pytest.mark.parametrize("path", REAL + [DEMO], ids=lambda p: p.name)
+def test_urdf_read_as_yourdfpy_reads_it(path):
+    """Our reading of a URDF (the standard library's XML parser, no trimesh) gives yourdfpy's joints to
+    the last bit: origins, axes, mimics, links and the robot's name."""
+    tree, ref = KinematicTree.load(path), _yourdfpy(path)
+    assert tree.name == ref.robot.name and tree.links == {link.name for link in ref.robot.links}
+    assert list(tree.joints) == [j.name for j in ref.robot.joints]
+    for j in ref.robot.joints:
+        ours = tree.joints[j.name]
+        assert (ours.type, ours.parent, ours.child) == (j.type, j.parent, j.child)
+        np.testing.assert_array_equal(ours.origin, np.eye(4) if j.origin is None else j.origin)
+        np.testing.assert_array_equal(ours.axis, j.axis / (np.linalg.norm(j.axis) or 1.0))
+        assert ours.mimic == (None if j.mimic is None else (j.mimic.joint, j.mimic.multiplier, j.mimic.offset))
+
+
+@pytest.mark.parametrize(("old", "new", "needle"), [
+    ('<robot name="open_manipulator_p_fgcalib_demo">', "<robot>", "a <robot> has no name attribute"),
+    ('<link name="link5"/>', "<link/>", "a <link> has no name attribute"),
+    ('<joint name="joint3" type="revolute">', '<joint type="revolute">', "a <joint> has no name attribute"),
+    ('<parent link="link5"/>', "<parent/>", "joint 'joint5' has no <parent link="),
+])
+def test_urdf_without_a_name_or_a_link_is_refused(tmp_path, old, new, needle):
+    text = DEMO.read_text()
+    assert old in text
+    with pytest.raises(RobotError, match=needle):
+        KinematicTree.from_text(text.replace(old, new, 1).encode(), tmp_path / "r.urdf")
+
+
 def _mdh(a: float, d: float, alpha: float, theta: float) -> np.ndarray:
     """Craig's modified Denavit-Hartenberg link transform Rx(alpha) Tx(a) Rz(theta) Tz(d)."""
     ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
