@@ -1,0 +1,158 @@
+"""`fgcalib run` on the demo end to end, this tree against a baseline git ref, in the same run.
+
+    python bench/end_to_end.py [--ref bf3e79c] [--repeat 5] [--config configs/demo.yaml]
+
+The baseline is checked out with `git worktree add --detach` into a temporary folder (removed at the
+end). Each tree runs as `python -m fg_calib.cli run CONFIG --out DIR --quiet` subprocesses with
+PYTHONPATH set to that tree, alternating between the trees so that a load spike from elsewhere hits
+both; min of --repeat, wall clock and CPU (user + system). Printed: the seconds of each (with the report and the default self-check, and
+with --no-report --no-check), the ratios; then a per-stage breakdown (min of --repeat fresh processes
+per tree: imports, robot, read, associate, build, solve, covariance, self-check, writing the folder,
+report.html alone); `fgcalib --help`. Nothing is asserted: this prints figures for the closing note.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+STAGES = ("imports", "robot", "read", "associate", "build", "solve", "covariance", "self_check", "write",
+          "report")
+
+
+def _child(config: str) -> None:
+    """In a fresh process (PYTHONPATH = the tree under test): each stage of `run` timed, one JSON line."""
+    t0 = time.perf_counter()
+    from fg_calib import calibration_file, config as config_mod, pipeline, report, result_folder, selfcheck
+
+    t1 = time.perf_counter()
+    cfg = config_mod.load(Path(config))
+    prep = pipeline.prepare(cfg)
+    run = pipeline.calibrate(prep)
+    t2 = time.perf_counter()
+    run.self_check = selfcheck.check(run)
+    t3 = time.perf_counter()
+    work = Path(tempfile.mkdtemp(prefix="fgcalib-e2e-"))
+    result_folder.write_result(run, work / "out", report=False)
+    t4 = time.perf_counter()
+    doc = calibration_file.document(run)
+    (work / "report").mkdir()
+    t5 = time.perf_counter()
+    report.write_report(run, doc, work / "report")
+    t6 = time.perf_counter()
+    shutil.rmtree(work)
+    stages = {k: run.timings.get(k, 0.0) for k in ("robot", "read", "associate", "build", "solve", "covariance")}
+    rest = (t2 - t1) - sum(stages.values())  # config loading, scene assembly, second look: not in timings
+    print(json.dumps({"imports": t1 - t0, **stages, "other": rest, "self_check": t3 - t2, "write": t4 - t3,
+                      "report": t6 - t5, "total": t6 - t0}))
+
+
+def _env(tree: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(tree)
+    env.pop("FG_CALIB_ARTIFACTS", None)
+    return env
+
+
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _cli(tree: Path, config: Path, out: Path, *flags: str) -> tuple[float, float]:
+    """Wall-clock and CPU seconds (user + system) of one `fgcalib run`."""
+    if out.exists():
+        shutil.rmtree(out)
+    t, cpu = time.perf_counter(), _children_cpu()
+    subprocess.run([sys.executable, "-m", "fg_calib.cli", "run", str(config), "--out", str(out), "--quiet", *flags],
+                   env=_env(tree), cwd=tree, check=True, capture_output=True)
+    return time.perf_counter() - t, _children_cpu() - cpu
+
+
+def _help(tree: Path) -> float:
+    t = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "fg_calib.cli", "--help"], env=_env(tree), cwd=tree, check=True,
+                   capture_output=True)
+    return time.perf_counter() - t
+
+
+def _stages(tree: Path, config: Path) -> dict[str, float]:
+    res = subprocess.run([sys.executable, __file__, "--child", str(config)], env=_env(tree), cwd=tree, check=True,
+                         capture_output=True, text=True)
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    if len(sys.argv) == 3 and sys.argv[1] == "--child":
+        _child(sys.argv[2])
+        return
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ref", default="bf3e79c", help="the baseline git ref (default: bf3e79c, session 4's HEAD)")
+    ap.add_argument("--repeat", type=int, default=5, help="runs per tree and variant; the minimum is reported")
+    ap.add_argument("--config", type=Path, default=Path("configs/demo.yaml"), help="relative to each tree")
+    args = ap.parse_args()
+    base = Path(tempfile.mkdtemp(prefix="fgcalib-baseline-")) / "tree"
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "--quiet", str(base), args.ref], check=True)
+    outs = Path(tempfile.mkdtemp(prefix="fgcalib-e2e-out-"))
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                          check=True).stdout.strip()
+    dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
+                           capture_output=True, text=True, check=True).stdout.strip()
+    trees = {f"baseline {args.ref}": base, f"this tree {head}{' (modified)' if dirty else ''}": ROOT}
+    try:
+        print(f"fg_calib end to end on {args.config}, {os.cpu_count()} cores, python {sys.version.split()[0]}, "
+              f"min of {args.repeat}")
+        variants = {"run (report + self-check)": (), "run --no-report --no-check": ("--no-report", "--no-check")}
+        best: dict[tuple[str, str], float] = {}
+        best_cpu: dict[tuple[str, str], float] = {}
+        helps: dict[str, float] = {}
+        stages: dict[str, dict[str, float]] = {}
+        for _ in range(args.repeat):  # alternate the trees: a load spike from elsewhere hits both
+            for name, tree in trees.items():
+                for variant, flags in variants.items():
+                    t, cpu = _cli(tree, tree / args.config, outs / "out", *flags)
+                    best[name, variant] = min(best.get((name, variant), t), t)
+                    best_cpu[name, variant] = min(best_cpu.get((name, variant), cpu), cpu)
+                helps[name] = min(helps.get(name, 1e9), _help(tree))
+                s = _stages(tree, tree / args.config)
+                stages[name] = {k: min(v, stages.get(name, {}).get(k, v)) for k, v in s.items()}
+        names = list(trees)
+        width = max(map(len, names)) + 2
+        print(f"\n{'':{width}}" + "".join(f"{v:>30}" for v in variants) + f"{'fgcalib --help':>16}")
+        for n in names:
+            print(f"{n:{width}}" + "".join(f"{best[n, v]:>29.3f}s" for v in variants) + f"{helps[n]:>15.3f}s")
+        print(f"{'ratio (baseline / this)':{width}}"
+              + "".join(f"{best[names[0], v] / best[names[1], v]:>29.2f}x" for v in variants)
+              + f"{helps[names[0]] / helps[names[1]]:>15.2f}x")
+        print("CPU seconds (user + system; what a busy machine does not inflate as much as wall time):")
+        for n in names:
+            print(f"{n:{width}}" + "".join(f"{best_cpu[n, v]:>29.3f}s" for v in variants))
+        print(f"{'ratio (baseline / this)':{width}}"
+              + "".join(f"{best_cpu[names[0], v] / best_cpu[names[1], v]:>29.2f}x" for v in variants))
+        load = os.getloadavg()[0]
+        if load > 1.5:
+            print(f"(load average {load:.1f} on {os.cpu_count()} cores while measuring: wall times are inflated)")
+        keys = ["imports", "robot", "read", "associate", "build", "solve", "covariance", "other", "self_check",
+                "write", "report", "total"]
+        print("\nper stage, s (min over fresh processes; `write` = the result folder without the report, "
+              "`report` = report.html and its figures alone)")
+        print(f"{'':{width}}" + "".join(f"{k:>11}" for k in keys))
+        for n in names:
+            print(f"{n:{width}}" + "".join(f"{stages[n].get(k, 0.0):>11.3f}" for k in keys))
+    finally:
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base)], check=False)
+        shutil.rmtree(base.parent, ignore_errors=True)
+        shutil.rmtree(outs, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
