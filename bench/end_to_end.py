@@ -5,10 +5,11 @@
 The baseline is checked out with `git worktree add --detach` into a temporary folder (removed at the
 end). Each tree runs as `python -m fg_calib.cli run CONFIG --out DIR --quiet` subprocesses with
 PYTHONPATH set to that tree, alternating between the trees so that a load spike from elsewhere hits
-both; min of --repeat, wall clock and CPU (user + system). Printed: the seconds of each (with the report and the default self-check, and
-with --no-report --no-check), the ratios; then a per-stage breakdown (min of --repeat fresh processes
-per tree: imports, robot, read, associate, build, solve, covariance, self-check, writing the folder,
-report.html alone); `fgcalib --help`. Nothing is asserted: this prints figures for the closing note.
+both; min of --repeat, wall clock and CPU (user + system). Printed: the seconds of each (with the
+report and the default self-check, and with --no-report --no-check), the ratios; then a per-stage
+breakdown (min of --repeat fresh processes per tree: imports, robot, read, associate, build, solve,
+covariance, self-check, writing the folder, report.html alone); `fgcalib --help`. Nothing is asserted:
+this prints figures for the closing note.
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ STAGES = ("imports", "robot", "read", "associate", "build", "solve", "covariance
 def _child(config: str) -> None:
     """In a fresh process (PYTHONPATH = the tree under test): each stage of `run` timed, one JSON line."""
     t0 = time.perf_counter()
-    from fg_calib import calibration_file, config as config_mod, pipeline, report, result_folder, selfcheck
+    from fg_calib import calibration_file, pipeline, report, result_folder, selfcheck
+    from fg_calib import config as config_mod
 
     t1 = time.perf_counter()
     cfg = config_mod.load(Path(config))
