@@ -21,7 +21,8 @@ from fg_calib.bags import (
     quaternion_to_matrix,
     read_bag,
 )
-from fg_calib.bags.reader import header_stamp
+from fg_calib.bags.decoder import bag_typestore
+from fg_calib.bags.reader import OpenBag, header_stamp
 
 REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
 STORAGES = ("ros1", "sqlite3", "mcap")
@@ -230,6 +231,24 @@ def test_zero_header_stamp_falls_back_to_record_time() -> None:
     assert header_stamp(zero, 7_250_000_000) == 7.25
     assert header_stamp(None, 7_250_000_000) == 7.25
     assert header_stamp(set_, 7_250_000_000) == 12.5
+
+
+def test_bags_of_the_same_definitions_share_one_typestore() -> None:
+    """The definitions are parsed once per distinct set (not per bag, ~35 ms each); a definition that
+    does not match its digest is still refused, as rosbags' AnyReader refuses it."""
+    scenes = Path(__file__).resolve().parents[1] / "data" / "demo" / "sim" / "scenes"
+    bags = [OpenBag(scenes / f"scene_00{i}.bag") for i in range(2)]
+    for b in bags:
+        b.open()
+    try:
+        assert bags[0].typestore is bags[1].typestore
+        assert {c.msgtype for c in bags[0].connections} <= bags[0].typestore.fielddefs.keys()
+        wrong = [c._replace(digest="0" * 32) for c in bags[0].connections]  # a NamedTuple's own _replace
+        with pytest.raises(Exception, match="hash mismatch"):
+            bag_typestore(False, wrong, None)
+    finally:
+        for b in bags:
+            b.close()
 
 
 # --- real bags ------------------------------------------------------------------------------

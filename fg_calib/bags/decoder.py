@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Sequence
+from typing import Any, Protocol
 
-from rosbags.highlevel import AnyReader
-from rosbags.interfaces import Nodetype
+from rosbags.interfaces import Connection, MessageDefinitionFormat, Nodetype
+from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from fg_calib.bags.msgtypes import (
@@ -40,25 +41,75 @@ def _adopt(target: Typestore, source: Typestore, typename: str) -> None:
     target.register({name: source.fielddefs[name] for name in missing})
 
 
+class OpenReader(Protocol):
+    """What the decoder needs of an open bag (our OpenBag, or rosbags' AnyReader)."""
+
+    is2: bool
+    connections: list[Connection]
+    typestore: Typestore
+
+
 _STORES: dict[tuple[Any, ...], Typestore] = {}
 _STORES_KEPT = 8
 
 
-def _shared_store(reader: AnyReader) -> Typestore:
+def _definitions_key(is2: bool, connections: Sequence[Connection]) -> tuple[Any, ...]:
+    """Every connection's type, definition text and digest: any difference gives its own store."""
+    return (bool(is2), tuple(sorted({(c.msgtype, str(c.msgdef.format), c.msgdef.data, c.digest)
+                                     for c in connections})))
+
+
+def _keep(key: tuple[Any, ...], store: Typestore) -> Typestore:
+    if len(_STORES) >= _STORES_KEPT:
+        _STORES.pop(next(iter(_STORES)))
+    _STORES[key] = store
+    return store
+
+
+def _shared_store(reader: OpenReader) -> Typestore:
     """The reader's typestore, or an earlier bag's built from the very same definitions.
 
     A typestore generates and compiles each message type's deserialiser on first use (~40 ms a
-    bag for the types we read); a dataset of many bags recorded alike shares them. The key is
-    every connection's type, definition text and digest, so any difference gives its own store.
+    bag for the types we read); a dataset of many bags recorded alike shares them.
     """
-    key = (bool(reader.is2), tuple(sorted({(c.msgtype, str(c.msgdef.format), c.msgdef.data, c.digest)
-                                           for c in reader.connections})))
-    store = _STORES.get(key)
-    if store is None:
-        if len(_STORES) >= _STORES_KEPT:
-            _STORES.pop(next(iter(_STORES)))
-        store = _STORES[key] = reader.typestore
-    return store
+    key = _definitions_key(reader.is2, reader.connections)
+    return _STORES.get(key) or _keep(key, reader.typestore)
+
+
+def bag_typestore(is2: bool, connections: Sequence[Connection], default: Typestore | None) -> Typestore:
+    """The typestore of a bag's own message definitions, as rosbags' AnyReader builds it when it opens
+    a bag (each connection's .msg or .idl text parsed, the digests checked; ``default``'s types when the
+    bag stores no definitions), built once per distinct set of definitions and shared by the bags that
+    have the same (the key of ``_shared_store``): parsing the definitions took ≈ 35 ms a bag, most of
+    reading a small bag. Raises TypesysError for definitions that do not parse or do not match their
+    digest (rosbags' messages)."""
+    key = _definitions_key(is2, connections)
+    if (store := _STORES.get(key)) is not None:
+        return store
+    typs: dict[str, Any] = {}
+    digests: dict[str, str] = {}
+    defined = [c for c in connections if c.msgdef.format != MessageDefinitionFormat.NONE]
+    for c in defined:
+        if c.msgdef.format == MessageDefinitionFormat.MSG:
+            typs.update(get_types_from_msg(c.msgdef.data, c.msgtype))
+        else:  # IDL: one definition, or several, each after a separator line and an "IDL: name" line
+            sep = "=" * 80 + "\n"
+            parts = c.msgdef.data.split(sep)[1:] if c.msgdef.data.startswith(f"{sep}IDL: ") else None
+            for idl in ([p.split("\n", 1)[1] for p in parts] if parts is not None else [c.msgdef.data]):
+                typs.update(get_types_from_idl(idl))
+        if c.digest:
+            digests[c.msgtype] = c.digest
+    if connections and not defined:
+        if default is None:
+            raise TypesysError("Bag contains no type definitions.")
+        typs.update(default.fielddefs)
+    store = get_typestore(Stores.EMPTY)
+    store.register(typs)
+    for msgtype, digest in digests.items():
+        have = store.hash_rihs01(msgtype) if is2 else store.generate_msgdef(msgtype)[1]
+        if have != digest:
+            raise TypesysError(f"Message type {msgtype!r} hash mismatch {have} != {digest}")
+    return _keep(key, store)
 
 
 class Decoder:
@@ -70,7 +121,7 @@ class Decoder:
     variants are kept and the one that parses the bytes exactly wins.
     """
 
-    def __init__(self, reader: AnyReader, msgtypes: set[str]) -> None:
+    def __init__(self, reader: OpenReader, msgtypes: set[str]) -> None:
         self.is2 = bool(reader.is2)
         self.store: Typestore = _shared_store(reader)
         self.alternates: dict[str, list[Typestore]] = {}

@@ -13,10 +13,12 @@ from typing import Any, Literal
 
 import numpy as np
 import yaml
-from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Connection
+from rosbags.interfaces import TopicInfo as RosbagsTopicInfo
+from rosbags.rosbag1 import Reader as Reader1
+from rosbags.rosbag2 import Reader as Reader2
 
-from fg_calib.bags.decoder import Decoder
+from fg_calib.bags.decoder import Decoder, bag_typestore
 from fg_calib.bags.msgtypes import (
     TF_STATIC_TOPIC,
     TF_TOPIC,
@@ -149,14 +151,61 @@ def _storage_of(resolved: Path) -> str:
     return "mcap" if resolved.suffix == ".mcap" else "sqlite3"
 
 
+class OpenBag:
+    """One open bag: rosbags' reader of its storage (rosbag1, or rosbag2: sqlite3 / MCAP) and the
+    typestore of its definitions. What rosbags' AnyReader does for one bag, with the typestore shared
+    between bags of the same definitions (``bag_typestore``) instead of parsed again for every bag:
+    AnyReader spent ≈ 35 ms opening each demo bag, the storage reader ≈ 1 ms."""
+
+    def __init__(self, path: Path) -> None:
+        self.is2 = path.suffix != ".bag"
+        self.reader: Reader1 | Reader2 = Reader2(path) if self.is2 else Reader1(path)
+        self.connections: list[Connection] = []
+
+    def open(self) -> None:
+        self.reader.open()
+        try:
+            self.connections = list(self.reader.connections)
+            # the fallback typestore is used only when the bag stores no definitions at all
+            # (rosbag2 sqlite3 bags before Iron); otherwise the bag's own are parsed
+            self.typestore = bag_typestore(self.is2, self.connections, shared_base_store(not self.is2))
+        except BaseException:
+            with contextlib.suppress(Exception):
+                self.reader.close()
+            raise
+
+    def close(self) -> None:
+        self.reader.close()
+
+    @property
+    def message_count(self) -> int:
+        return int(self.reader.message_count)
+
+    @property
+    def start_time(self) -> int:
+        return int(self.reader.start_time)  # ns
+
+    @property
+    def end_time(self) -> int:
+        return int(self.reader.end_time)  # ns, one after the last message
+
+    @property
+    def topics(self) -> dict[str, RosbagsTopicInfo]:
+        return dict(self.reader.topics)
+
+    def messages(self, connections: Sequence[Connection]) -> Iterator[tuple[Connection, int, bytes]]:
+        """(connection, record time in ns, raw message) of ``connections``, in record-time order."""
+        return self.reader.messages(connections=list(connections))
+
+
 @contextmanager
-def _open(path: Path) -> Iterator[tuple[AnyReader, Path]]:
+def _open(path: Path) -> Iterator[tuple[OpenBag, Path]]:
     resolved = _resolve(path)
     ros1 = resolved.suffix == ".bag"
     try:
-        # The fallback typestore is used only when the bag stores no definitions at all
-        # (rosbag2 sqlite3 bags before Iron); otherwise AnyReader parses the bag's own.
-        reader = AnyReader([resolved], default_typestore=shared_base_store(ros1))
+        if not resolved.exists():
+            raise FileNotFoundError(f"The following paths are missing: {[resolved]!r}")
+        reader = OpenBag(resolved)
         reader.open()
     except Exception as err:  # rosbags raises many types for unreadable input
         raise BagError(
@@ -172,7 +221,7 @@ def _open(path: Path) -> Iterator[tuple[AnyReader, Path]]:
             reader.close()
 
 
-def _topic_table(reader: AnyReader) -> dict[str, TopicInfo]:
+def _topic_table(reader: OpenBag) -> dict[str, TopicInfo]:
     types: dict[str, set[str]] = {}
     counts: dict[str, int] = {}
     for conn in reader.connections:
@@ -185,7 +234,7 @@ def _topic_table(reader: AnyReader) -> dict[str, TopicInfo]:
     }
 
 
-def _start_end(reader: AnyReader, count: int) -> tuple[float, float]:
+def _start_end(reader: OpenBag, count: int) -> tuple[float, float]:
     if count == 0:
         return 0.0, 0.0
     # rosbags reports the end as one nanosecond after the last message (all storages).
@@ -338,7 +387,7 @@ def _check_type(
 
 def _plan(
     path: Path,
-    reader: AnyReader,
+    reader: OpenBag,
     decoder: Decoder,
     joint_topic: str | None,
     tf: bool,
@@ -436,8 +485,8 @@ def _record(msg: Any, kind: _Handler, topic: str, record_ns: int, where: str) ->
         yield _detection_array(msg, kind, topic, record_ns, where)
 
 
-def _raw_messages(path: Path, reader: AnyReader, plan: _Plan) -> Iterator[tuple[Connection, int, bytes]]:
-    """AnyReader.messages with rosbags' exceptions turned into BagError."""
+def _raw_messages(path: Path, reader: OpenBag, plan: _Plan) -> Iterator[tuple[Connection, int, bytes]]:
+    """The bag's messages with rosbags' exceptions turned into BagError."""
     stream = reader.messages(connections=list(plan.connections))
     while True:
         try:
