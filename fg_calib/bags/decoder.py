@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 from rosbags.interfaces import Connection, MessageDefinitionFormat, Nodetype
@@ -76,10 +76,12 @@ def _shared_store(reader: OpenReader) -> Typestore:
     return _STORES.get(key) or _keep(key, reader.typestore)
 
 
-def bag_typestore(is2: bool, connections: Sequence[Connection], default: Typestore | None) -> Typestore:
+def bag_typestore(is2: bool, connections: Sequence[Connection],
+                  default: Callable[[], Typestore] | None) -> Typestore:
     """The typestore of a bag's own message definitions, as rosbags' AnyReader builds it when it opens
-    a bag (each connection's .msg or .idl text parsed, the digests checked; ``default``'s types when the
-    bag stores no definitions), built once per distinct set of definitions and shared by the bags that
+    a bag (each connection's .msg or .idl text parsed, the digests checked; the types of ``default()``
+    when the bag stores no definitions: called only then, a builtin typestore takes ≈ 0.15 s to load),
+    built once per distinct set of definitions and shared by the bags that
     have the same (the key of ``_shared_store``): parsing the definitions took ≈ 35 ms a bag, most of
     reading a small bag. Raises TypesysError for definitions that do not parse or do not match their
     digest (rosbags' messages)."""
@@ -102,7 +104,7 @@ def bag_typestore(is2: bool, connections: Sequence[Connection], default: Typesto
     if connections and not defined:
         if default is None:
             raise TypesysError("Bag contains no type definitions.")
-        typs.update(default.fielddefs)
+        typs.update(default().fielddefs)
     store = get_typestore(Stores.EMPTY)
     store.register(typs)
     for msgtype, digest in digests.items():
@@ -125,8 +127,8 @@ class Decoder:
         self.is2 = bool(reader.is2)
         self.store: Typestore = _shared_store(reader)
         self.alternates: dict[str, list[Typestore]] = {}
-        base = shared_base_store(not self.is2)
-        for msgtype in sorted(msgtypes - self.store.fielddefs.keys()):
+        for msgtype in sorted(msgtypes - self.store.fielddefs.keys()):  # none when the bag defines them all
+            base = shared_base_store(not self.is2)
             if msgtype in base.fielddefs:
                 _adopt(self.store, base, msgtype)
             elif msgtype.endswith("/msg/DetectedObjectArray"):

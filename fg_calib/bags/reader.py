@@ -168,7 +168,7 @@ class OpenBag:
             self.connections = list(self.reader.connections)
             # the fallback typestore is used only when the bag stores no definitions at all
             # (rosbag2 sqlite3 bags before Iron); otherwise the bag's own are parsed
-            self.typestore = bag_typestore(self.is2, self.connections, shared_base_store(not self.is2))
+            self.typestore = bag_typestore(self.is2, self.connections, lambda: shared_base_store(not self.is2))
         except BaseException:
             with contextlib.suppress(Exception):
                 self.reader.close()
