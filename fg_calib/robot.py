@@ -19,12 +19,12 @@ from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
 from fg_calib import se3, urdf_text
 from fg_calib.errors import RobotError
+from fg_calib.urdf_text import quoteattr
 
 MOVABLE = ("revolute", "continuous", "prismatic")
 # |length| (m) or |angle| (rad) of a joint's origin, axis or mimic beyond this is a typo or a poisoned

@@ -15,7 +15,6 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
@@ -35,6 +34,7 @@ from fg_calib.bags import (
 from fg_calib.bags.merge import merge_bags
 from fg_calib.errors import BagError
 from fg_calib.robot import KinematicTree
+from fg_calib.urdf_text import quoteattr
 
 FILES = ("static_tf.launch", "static_tf.yaml", "static_tf.txt")
 OBJECTS_TOPIC = "/object_positions"  # the thesis's topic of corrected object positions

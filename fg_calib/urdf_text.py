@@ -23,6 +23,19 @@ _END = re.compile(r"</[^\s>]+\s*>")
 _SKIPPED = (("<!--", "-->"), ("<![CDATA[", "]]>"), ("<?", "?>"))
 
 
+def quoteattr(value: str) -> str:
+    """``value`` as a quoted XML attribute value, exactly as ``xml.sax.saxutils.quoteattr`` writes it
+    (``&<>`` and newline, return, tab escaped; single quotes when the value holds a double quote and no
+    single one): that module imports urllib.request, http.client and ssl (≈ 30 ms of every run)."""
+    data = value.replace("&", "&amp;").replace(">", "&gt;").replace("<", "&lt;")
+    data = data.replace("\n", "&#10;").replace("\r", "&#13;").replace("\t", "&#9;")
+    if '"' not in data:
+        return f'"{data}"'
+    if "'" not in data:
+        return f"'{data}'"
+    return '"' + data.replace('"', "&quot;") + '"'
+
+
 class ScanError(ValueError):
     """The text is not the well-formed XML the scanner expects (robot.py turns it into a RobotError)."""
 

@@ -175,3 +175,12 @@ def test_add_fixed_frames_keeps_the_urdf_and_escapes_names():
     np.testing.assert_allclose(again.fk("stand--cam-", q)[:3, 3], [1.01, 0.0, 0.5], atol=1e-12)
     with pytest.raises(RobotError, match="already has a link 'link6'"):
         add_fixed_frames(text, [FixedFrame("j", "link5", "link6")], src)
+
+
+@pytest.mark.parametrize("value", ["link1", 'a"b', "it's", "both \" and '", "<&>", "tab\there\nnew\rline", ""])
+def test_quoteattr_writes_what_saxutils_writes(value):
+    from xml.sax.saxutils import quoteattr as reference
+
+    from fg_calib.urdf_text import quoteattr
+
+    assert quoteattr(value) == reference(value)

@@ -13,13 +13,13 @@ import shutil
 import tempfile
 from collections.abc import Collection
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Connection, ConnectionExtRosbag1, ConnectionExtRosbag2
 from rosbags.rosbag1 import Writer as Writer1
-from rosbags.rosbag2 import StoragePlugin
-from rosbags.rosbag2 import Writer as Writer2
+
+if TYPE_CHECKING:  # rosbags.rosbag2 (MCAP, sqlite3) and highlevel are imported when merging: ≈ 50 ms
+    from rosbags.rosbag2 import Writer as Writer2
 
 from fg_calib.bags.msgtypes import shared_base_store
 from fg_calib.bags.records import BagError, describe_error
@@ -62,6 +62,10 @@ def merge_bags(base: Path, drop: Collection[str], extra: Path, out: Path, storag
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     inner = staging / out.name
     written = 0
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import StoragePlugin
+    from rosbags.rosbag2 import Writer as Writer2
+
     try:
         writer: Writer1 | Writer2
         if storage == "ros1":

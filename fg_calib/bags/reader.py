@@ -9,14 +9,13 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import yaml
 from rosbags.interfaces import Connection
 from rosbags.interfaces import TopicInfo as RosbagsTopicInfo
 from rosbags.rosbag1 import Reader as Reader1
-from rosbags.rosbag2 import Reader as Reader2
 
 from fg_calib.bags.decoder import Decoder, bag_typestore
 from fg_calib.bags.msgtypes import (
@@ -42,6 +41,9 @@ from fg_calib.bags.records import (
 )
 from fg_calib.config import special_file
 from fg_calib.schema import YamlLimitError, load_yaml
+
+if TYPE_CHECKING:  # rosbags.rosbag2 (MCAP, sqlite3) is imported when a ROS 2 bag is opened: ≈ 50 ms
+    from rosbags.rosbag2 import Reader as Reader2
 
 METADATA_MAX_BYTES = 10_000_000  # a rosbag2 metadata.yaml lists its files and topics: kilobytes, not megabytes
 
@@ -159,7 +161,13 @@ class OpenBag:
 
     def __init__(self, path: Path) -> None:
         self.is2 = path.suffix != ".bag"
-        self.reader: Reader1 | Reader2 = Reader2(path) if self.is2 else Reader1(path)
+        self.reader: Reader1 | Reader2
+        if self.is2:
+            from rosbags.rosbag2 import Reader
+
+            self.reader = Reader(path)
+        else:
+            self.reader = Reader1(path)
         self.connections: list[Connection] = []
 
     def open(self) -> None:

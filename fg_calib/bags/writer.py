@@ -8,7 +8,7 @@ import shutil
 import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from rosbags.interfaces import (
@@ -21,8 +21,9 @@ from rosbags.interfaces import (
     QosTime,
 )
 from rosbags.rosbag1 import Writer as Writer1
-from rosbags.rosbag2 import StoragePlugin
-from rosbags.rosbag2 import Writer as Writer2
+
+if TYPE_CHECKING:  # rosbags.rosbag2 (MCAP, sqlite3) is imported when a ROS 2 bag is written: ≈ 50 ms
+    from rosbags.rosbag2 import Writer as Writer2
 
 from fg_calib.bags.msgtypes import (
     TF_STATIC_TOPIC,
@@ -134,8 +135,10 @@ class BagWriter:
             if self._ros1:
                 self._writer = Writer1(inner)
             else:
+                from rosbags.rosbag2 import StoragePlugin, Writer
+
                 plugin = StoragePlugin.MCAP if self.storage == "mcap" else StoragePlugin.SQLITE3
-                self._writer = Writer2(inner, version=_ROS2_VERSION, storage_plugin=plugin)
+                self._writer = Writer(inner, version=_ROS2_VERSION, storage_plugin=plugin)
             self._writer.open()
         except Exception as err:
             self._discard()
