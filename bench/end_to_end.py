@@ -31,37 +31,54 @@ STAGES = ("imports", "robot", "read", "associate", "build", "solve", "covariance
 
 
 def _child(config: str) -> None:
-    """In a fresh process (PYTHONPATH = the tree under test): each stage of `run` timed, one JSON line."""
-    t0 = time.perf_counter()
+    """In a fresh process (PYTHONPATH = the tree under test): each stage of `run` timed (wall clock, and
+    process CPU for the coarse stages), one JSON line."""
+    wall, cpu = [time.perf_counter()], [time.process_time()]
+
+    def mark() -> None:
+        wall.append(time.perf_counter())
+        cpu.append(time.process_time())
+
     from fg_calib import calibration_file, pipeline, report, result_folder, selfcheck
     from fg_calib import config as config_mod
 
-    t1 = time.perf_counter()
+    mark()
     cfg = config_mod.load(Path(config))
     prep = pipeline.prepare(cfg)
+    mark()
     run = pipeline.calibrate(prep)
-    t2 = time.perf_counter()
+    mark()
     run.self_check = selfcheck.check(run)
-    t3 = time.perf_counter()
+    mark()
     work = Path(tempfile.mkdtemp(prefix="fgcalib-e2e-"))
     result_folder.write_result(run, work / "out", report=False)
-    t4 = time.perf_counter()
+    mark()
     doc = calibration_file.document(run)
     (work / "report").mkdir()
-    t5 = time.perf_counter()
+    mark()
     report.write_report(run, doc, work / "report")
-    t6 = time.perf_counter()
+    mark()
     shutil.rmtree(work)
     stages = {k: run.timings.get(k, 0.0) for k in ("robot", "read", "associate", "build", "solve", "covariance")}
-    rest = (t2 - t1) - sum(stages.values())  # config loading, scene assembly, second look: not in timings
-    print(json.dumps({"imports": t1 - t0, **stages, "other": rest, "self_check": t3 - t2, "write": t4 - t3,
-                      "report": t6 - t5, "total": t6 - t0}))
+    rest = (wall[3] - wall[1]) - sum(stages.values())  # config loading, scene assembly, second look
+    step = {k: (wall[i + 1] - wall[i], cpu[i + 1] - cpu[i]) for i, k in
+            enumerate(("imports", "prepare", "calibrate", "self_check", "write", "document", "report"))}
+    print(json.dumps({"imports": step["imports"][0], **stages, "other": rest, "self_check": step["self_check"][0],
+                      "write": step["write"][0], "report": step["report"][0], "total": wall[-1] - wall[0],
+                      "cpu": {**{k: c for k, (_, c) in step.items() if k != "document"},
+                              "total": cpu[-1] - cpu[0] - step["document"][1]}}))
+
+
+PYCACHE: Path | None = None  # where compiled bytecode goes (None: as the environment says)
 
 
 def _env(tree: Path) -> dict[str, str]:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(tree)
     env.pop("FG_CALIB_ARTIFACTS", None)
+    if PYCACHE is not None:  # as an installed package runs: its modules compiled once, not every run
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+        env["PYTHONPYCACHEPREFIX"] = str(PYCACHE / tree.name)
     return env
 
 
@@ -101,7 +118,13 @@ def main() -> None:
     ap.add_argument("--ref", default="bf3e79c", help="the baseline git ref (default: bf3e79c, session 4's HEAD)")
     ap.add_argument("--repeat", type=int, default=5, help="runs per tree and variant; the minimum is reported")
     ap.add_argument("--config", type=Path, default=Path("configs/demo.yaml"), help="relative to each tree")
+    ap.add_argument("--no-bytecode-cache", action="store_true",
+                    help="keep PYTHONDONTWRITEBYTECODE as set (every run compiles fg_calib's modules again, "
+                         "~0.06 s CPU); default: bytecode cached in a temporary folder, as an installed package")
     args = ap.parse_args()
+    global PYCACHE
+    if not args.no_bytecode_cache:
+        PYCACHE = Path(tempfile.mkdtemp(prefix="fgcalib-pycache-"))
     base = Path(tempfile.mkdtemp(prefix="fgcalib-baseline-")) / "tree"
     subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "--quiet", str(base), args.ref], check=True)
     outs = Path(tempfile.mkdtemp(prefix="fgcalib-e2e-out-"))
@@ -112,12 +135,15 @@ def main() -> None:
     trees = {f"baseline {args.ref}": base, f"this tree {head}{' (modified)' if dirty else ''}": ROOT}
     try:
         print(f"fg_calib end to end on {args.config}, {os.cpu_count()} cores, python {sys.version.split()[0]}, "
-              f"min of {args.repeat}")
+              f"min of {args.repeat}, bytecode {'not cached' if PYCACHE is None else 'cached'}")
         variants = {"run (report + self-check)": (), "run --no-report --no-check": ("--no-report", "--no-check")}
         best: dict[tuple[str, str], float] = {}
         best_cpu: dict[tuple[str, str], float] = {}
         helps: dict[str, float] = {}
         stages: dict[str, dict[str, float]] = {}
+        cpus: dict[str, dict[str, float]] = {}
+        for tree in trees.values():  # warm-up: bytecode compiled, files in the page cache
+            _cli(tree, tree / args.config, outs / "out")
         for _ in range(args.repeat):  # alternate the trees: a load spike from elsewhere hits both
             for name, tree in trees.items():
                 for variant, flags in variants.items():
@@ -126,7 +152,8 @@ def main() -> None:
                     best_cpu[name, variant] = min(best_cpu.get((name, variant), cpu), cpu)
                 helps[name] = min(helps.get(name, 1e9), _help(tree))
                 s = _stages(tree, tree / args.config)
-                stages[name] = {k: min(v, stages.get(name, {}).get(k, v)) for k, v in s.items()}
+                stages[name] = {k: min(v, stages.get(name, {}).get(k, v)) for k, v in s.items() if k != "cpu"}
+                cpus[name] = {k: min(v, cpus.get(name, {}).get(k, v)) for k, v in s["cpu"].items()}
         names = list(trees)
         width = max(map(len, names)) + 2
         print(f"\n{'':{width}}" + "".join(f"{v:>30}" for v in variants) + f"{'fgcalib --help':>16}")
@@ -150,10 +177,18 @@ def main() -> None:
         print(f"{'':{width}}" + "".join(f"{k:>11}" for k in keys))
         for n in names:
             print(f"{n:{width}}" + "".join(f"{stages[n].get(k, 0.0):>11.3f}" for k in keys))
+        keys = list(next(iter(cpus.values())))
+        print("\nCPU per stage, s (`prepare` = config, robot, read, associate; `calibrate` = build, solve, second "
+              "look, covariance)")
+        print(f"{'':{width}}" + "".join(f"{k:>11}" for k in keys))
+        for n in names:
+            print(f"{n:{width}}" + "".join(f"{cpus[n].get(k, 0.0):>11.3f}" for k in keys))
     finally:
         subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base)], check=False)
         shutil.rmtree(base.parent, ignore_errors=True)
         shutil.rmtree(outs, ignore_errors=True)
+        if PYCACHE is not None:
+            shutil.rmtree(PYCACHE, ignore_errors=True)
 
 
 if __name__ == "__main__":
