@@ -344,12 +344,16 @@ def _detection_array(
     labels, raw_positions, raw_scores = (
         _thesis_items(msg) if kind == "thesis" else _vision_items(msg)
     )
-    positions = np.zeros((len(labels), 3), dtype=np.float64)
-    for i, pos in enumerate(raw_positions):
-        vec = np.asarray(pos, dtype=np.float64).reshape(-1)
-        if vec.shape != (3,):
-            raise BagError(f"{where}: detection {labels[i]!r} has {vec.size} coordinates, not 3", topic=topic)
-        positions[i] = vec
+    try:  # one conversion for the whole message; the per-detection loop only to name a bad one
+        positions = np.array(raw_positions, dtype=np.float64).reshape(len(labels), 3)
+    except ValueError:
+        positions = np.zeros((len(labels), 3), dtype=np.float64)
+        for i, pos in enumerate(raw_positions):
+            vec = np.asarray(pos, dtype=np.float64).reshape(-1)
+            if vec.shape != (3,):
+                raise BagError(f"{where}: detection {labels[i]!r} has {vec.size} coordinates, not 3",
+                               topic=topic) from None
+            positions[i] = vec
     stamp = header_stamp(header, record_ns)
     bad = ~np.isfinite(positions).all(axis=1)
     if bad.any():
