@@ -1,7 +1,6 @@
 """Kinematic tree from a URDF: forward kinematics with calibration offsets, and URDF export.
 
-The URDF is read with the standard library's XML parser (the elements FK needs; yourdfpy would import
-trimesh and scipy for meshes we never load, ≈ 0.4 s of every run). FK is our own (a product of 4x4 transforms along the
+This is the only module that imports yourdfpy. FK is our own (a product of 4x4 transforms along the
 path) so that offsets can be applied anywhere and Jacobians can be built around them; it is tested
 against yourdfpy's ``get_transform`` to 1e-12.
 
@@ -12,6 +11,7 @@ an angle offset ``δ_j`` replaces ``q_j`` by ``q_j + δ_j``. Lengths in metres, 
 from __future__ import annotations
 
 import codecs
+import logging
 import math
 import re
 import xml.etree.ElementTree as ET
@@ -111,7 +111,7 @@ def _check_joint_numbers(root: ET.Element, path: Path) -> None:
 
 
 def _check_xml(text: bytes, path: Path) -> ET.Element:
-    """Fail with the parser's line and column on bad XML; the <robot> element."""
+    """Fail with the parser's line and column before yourdfpy turns bad XML into an opaque TypeError."""
     try:
         root = ET.fromstring(text)
     except ET.ParseError as err:
@@ -124,77 +124,20 @@ def _check_xml(text: bytes, path: Path) -> ET.Element:
     return root
 
 
-@dataclass(frozen=True)
-class ParsedJoint:
-    """One <joint> as the URDF writes it (origin as a 4x4 transform, the axis not yet normalised)."""
-
-    name: str
-    type: str | None
-    parent: str
-    child: str
-    origin: np.ndarray
-    axis: np.ndarray
-    mimic: tuple[str, float, float] | None
-
-
-@dataclass(frozen=True)
-class ParsedURDF:
-    """What the kinematics need of a URDF: its name, its links' names and its joints."""
-
-    name: str
-    links: list[str]
-    joints: list[ParsedJoint]
-
-
-def origin_matrix(xyz: str, rpy: str) -> np.ndarray:
-    """A URDF ``<origin>`` as a 4x4 transform: translation ``xyz`` (m) after the fixed-axis roll-pitch-yaw
-    ``rpy`` (rad). The same operations as yourdfpy's (trimesh's ``compose_matrix``/``euler_matrix``), so
-    that the transform is the same to the last bit whichever parsed it."""
-    t = np.array([float(v) for v in xyz.split()], dtype=np.float64)
-    ai, aj, ak = np.array([float(v) for v in rpy.split()], dtype=np.float64)
-    si, sj, sk = np.sin(ai), np.sin(aj), np.sin(ak)
-    ci, cj, ck = np.cos(ai), np.cos(aj), np.cos(ak)
-    cc, cs = ci * ck, ci * sk
-    sc, ss = si * ck, si * sk
-    m = np.eye(4)
-    m[0, 0], m[0, 1], m[0, 2] = cj * ck, sj * sc - cs, sj * cc + ss
-    m[1, 0], m[1, 1], m[1, 2] = cj * sk, sj * ss + cc, sj * cs - sc
-    m[2, 0], m[2, 1], m[2, 2] = -sj, cj * si, cj * ci
-    m[:3, 3] = t
-    return m
-
-
-def _parse_kinematics(robot: ET.Element, path: Path) -> ParsedURDF:
-    """The robot's name, links and joints from the checked XML (``_check_xml``, ``_check_joint_numbers``).
-
-    Our own reading of the few elements FK needs, with yourdfpy's defaults (no origin: identity; no axis:
-    x; mimic multiplier 1, offset 0): yourdfpy imports trimesh and with it scipy.spatial, ≈ 0.4 s of a
-    run's start for meshes fg_calib never loads. The tests compare the FK with yourdfpy's to 1e-12."""
-    def name_of(elem: ET.Element, what: str) -> str:
-        name = elem.get("name")
-        if not name:
-            raise RobotError(f"URDF {path}: a <{what}> has no name attribute: give every <{what}> a name", file=path)
-        return name
-
-    def link_of(joint: ET.Element, name: str, role: str) -> str:
-        elem = joint.find(role)
-        link = None if elem is None else elem.get("link")
-        if not link:
-            raise RobotError(f"URDF {path}: joint {name!r} has no <{role} link=\"...\"/>: name its {role} link",
-                             file=path, joint=name)
-        return link
-
-    joints = []
-    for j in robot.findall("joint"):
-        name = name_of(j, "joint")
-        origin, axis, mimic = j.find("origin"), j.find("axis"), j.find("mimic")
-        joints.append(ParsedJoint(
-            name, j.get("type"), link_of(j, name, "parent"), link_of(j, name, "child"),
-            np.eye(4) if origin is None else origin_matrix(origin.get("xyz", "0 0 0"), origin.get("rpy", "0 0 0")),
-            np.array([float(v) for v in ("1 0 0" if axis is None else axis.get("xyz", "1 0 0")).split()]),
-            None if mimic is None else (str(mimic.get("joint")), float(mimic.get("multiplier", 1.0)),
-                                        float(mimic.get("offset", 0.0)))))
-    return ParsedURDF(name_of(robot, "robot"), [name_of(x, "link") for x in robot.findall("link")], joints)
+def _check_names(robot: ET.Element, path: Path) -> None:
+    """The robot, every link and every joint has a name, and every joint a parent and a child link
+    (yourdfpy fails on a missing name with a bare ``KeyError: 'name'`` and reads a missing link as None)."""
+    for elem in [robot, *robot.findall("link"), *robot.findall("joint")]:
+        if not elem.get("name"):
+            raise RobotError(f"URDF {path}: a <{elem.tag}> has no name attribute: give every <{elem.tag}> a name",
+                             file=path)
+    for joint in robot.findall("joint"):
+        name = joint.get("name")
+        for role in ("parent", "child"):
+            elem = joint.find(role)
+            if elem is None or not elem.get("link"):
+                raise RobotError(f"URDF {path}: joint {name!r} has no <{role} link=\"...\"/>: name its {role} link",
+                                 file=path, joint=name)
 
 
 @dataclass(frozen=True)
@@ -329,30 +272,51 @@ class KinematicTree:
     @classmethod
     def from_text(cls, text: bytes, path: Path, base_frame: str | None = None) -> KinematicTree:
         """Parse URDF ``text``; ``path`` names it in messages (and is where it came from, or will go)."""
+        import io
+
+        import yourdfpy  # the project's only yourdfpy import
+
         text = urdf_utf8(text, path)
         robot = _check_xml(text, path)
+        _check_names(robot, path)
         _check_joint_numbers(robot, path)
-        urdf = _parse_kinematics(robot, path)
+        log = logging.getLogger("yourdfpy")
+        level = log.level
+        log.setLevel(logging.CRITICAL)  # it logs parse errors to stderr itself; ours is the one error: line
+        try:
+            urdf = yourdfpy.URDF.load(io.BytesIO(text), load_meshes=False, build_scene_graph=False,
+                                      build_collision_scene_graph=False,
+                                      filename_handler=yourdfpy.filename_handler_null)
+        except Exception as err:  # yourdfpy/lxml raise many types for bad XML
+            raise RobotError(f"URDF {path} cannot be parsed ({type(err).__name__}: {err}): "
+                             "check that it is a valid URDF (expand xacro first)", file=path) from err
+        finally:
+            log.setLevel(level)
         joints: dict[str, Joint] = {}
         parent_joint: dict[str, str] = {}  # child link -> the joint it hangs from
-        for u in urdf.joints:
-            if u.name in joints:
-                raise RobotError(f"URDF {path}: two joints are named {u.name!r}: give each joint its own name",
-                                 file=path, joint=u.name)
-            if u.child in parent_joint:
-                raise RobotError(f"URDF {path}: link {u.child!r} is the child of two joints, "
-                                 f"{parent_joint[u.child]!r} and {u.name!r}: a link hangs from one joint; "
-                                 "remove one of them or give it another child link", file=path, joint=u.name)
-            parent_joint[u.child] = u.name
-            if u.type not in MOVABLE + ("fixed",):
-                raise RobotError(f"URDF {path}: joint {u.name!r} has type {u.type!r}; "
+        for j in urdf.robot.joints:
+            if j.name in joints:
+                raise RobotError(f"URDF {path}: two joints are named {j.name!r}: give each joint its own name",
+                                 file=path, joint=j.name)
+            if j.child in parent_joint:
+                raise RobotError(f"URDF {path}: link {j.child!r} is the child of two joints, "
+                                 f"{parent_joint[j.child]!r} and {j.name!r}: a link hangs from one joint; "
+                                 "remove one of them or give it another child link", file=path, joint=j.name)
+            parent_joint[j.child] = j.name
+            if j.type not in MOVABLE + ("fixed",):
+                raise RobotError(f"URDF {path}: joint {j.name!r} has type {j.type!r}; "
                                  "only revolute, continuous, prismatic and fixed joints are supported",
-                                 file=path, joint=u.name)
-            norm = float(np.linalg.norm(u.axis))
-            if u.type in MOVABLE and norm == 0.0:
-                raise RobotError(f"URDF {path}: joint {u.name!r} has a zero axis", file=path, joint=u.name)
-            joints[u.name] = Joint(u.name, str(u.type), u.parent, u.child, u.origin, u.axis / (norm or 1.0), u.mimic)
-        links = set(urdf.links)
+                                 file=path, joint=j.name)
+            origin = np.eye(4) if j.origin is None else np.asarray(j.origin, dtype=np.float64)
+            axis = np.array([1.0, 0.0, 0.0]) if j.axis is None else np.asarray(j.axis, dtype=np.float64)
+            norm = float(np.linalg.norm(axis))
+            if j.type in MOVABLE and norm == 0.0:
+                raise RobotError(f"URDF {path}: joint {j.name!r} has a zero axis", file=path, joint=j.name)
+            mimic = None
+            if j.mimic is not None:
+                mimic = (j.mimic.joint, float(j.mimic.multiplier or 1.0), float(j.mimic.offset or 0.0))
+            joints[j.name] = Joint(j.name, j.type, j.parent, j.child, origin, axis / (norm or 1.0), mimic)
+        links = {link.name for link in urdf.robot.links}
         if not links:
             raise RobotError(f"URDF {path}: it has no links: check that it is the robot's URDF (expand xacro first)",
                              file=path)
@@ -362,11 +326,11 @@ class KinematicTree:
                     raise RobotError(f"URDF {path}: joint {j.name!r} names {role} link {link!r}, which is not a "
                                      "<link> of the URDF: fix the joint or add the link", file=path, joint=j.name)
         children = {j.child for j in joints.values()}
-        roots = [link for link in urdf.links if link not in children]
+        roots = [link.name for link in urdf.robot.links if link.name not in children]
         if len(roots) != 1:
             raise RobotError(f"URDF {path}: expected one root link, found {roots or 'none (a cycle)'}", file=path)
         root = roots[0]
-        return cls(joints, root, base_frame, path, urdf.name, text)
+        return cls(joints, root, base_frame, path, urdf.robot.name, text)
 
     # -- structure -----------------------------------------------------------------------------
     def _unknown(self, kind: Literal["frame", "joint"], name: str, where: str) -> RobotError:

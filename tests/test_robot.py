@@ -38,8 +38,8 @@ def test_fk_matches_yourdfpy(path):
 
 @pytest.mark.parametrize("path", REAL + [DEMO], ids=lambda p: p.name)
 def test_urdf_read_as_yourdfpy_reads_it(path):
-    """Our reading of a URDF (the standard library's XML parser, no trimesh) gives yourdfpy's joints to
-    the last bit: origins, axes, mimics, links and the robot's name."""
+    """The tree keeps yourdfpy's reading of the URDF to the last bit: origins, axes (normalised), mimics,
+    links and the robot's name."""
     tree, ref = KinematicTree.load(path), _yourdfpy(path)
     assert tree.name == ref.robot.name and tree.links == {link.name for link in ref.robot.links}
     assert list(tree.joints) == [j.name for j in ref.robot.joints]
@@ -56,6 +56,7 @@ def test_urdf_read_as_yourdfpy_reads_it(path):
     ('<link name="link5"/>', "<link/>", "a <link> has no name attribute"),
     ('<joint name="joint3" type="revolute">', '<joint type="revolute">', "a <joint> has no name attribute"),
     ('<parent link="link5"/>', "<parent/>", "joint 'joint5' has no <parent link="),
+    ('<child link="link6"/>', "<child/>", "joint 'joint5' has no <child link="),
 ])
 def test_urdf_without_a_name_or_a_link_is_refused(tmp_path, old, new, needle):
     text = DEMO.read_text()
