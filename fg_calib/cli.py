@@ -33,7 +33,7 @@ DOCS = Path(__file__).resolve().parent / "docs"
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from fg_calib import config, console, export, pipeline, report_png, result_folder
+    from fg_calib import config, console, export, pipeline, pngplot, report_png, result_folder
 
     cfg = config.load(Path(args.config))
     out_dir = Path(args.out) if args.out else cfg.output.dir
@@ -52,7 +52,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         with console.solving(not args.quiet, "isam2" if args.incremental else cfg.solver.method) as on_iteration:
             run = pipeline.calibrate(prep, progress=on_iteration, solver=solver, status=console.status)
         # the PNGs in a worker process from here on: on a second core while the self-check runs
-        with report_png.Renderer(processes=0 if args.no_report else 1) as pngs:
+        with pngplot.Renderer(processes=0 if args.no_report else 1) as pngs:
             if not args.no_report:
                 pngs.start(report_png.early(run))
             if not args.no_check:

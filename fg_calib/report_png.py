@@ -1,70 +1,24 @@
-"""The report's figures as PNG files beside report.html (matplotlib, headless Agg), drawn in a worker process.
+"""The report's PNG figures' numbers from a run (pngplot draws them, in a worker process).
 
-report.html holds the figures inline as SVG (report.py); the PNGs are the same six figures for whoever
-takes a figure out of the result folder (docs/outputs.md). matplotlib's import and rasterising cost about
-a second, so ``fgcalib run`` starts one worker process (``spawn``) as soon as the calibration exists:
-the figures that need only the calibration are drawn while the self-check runs (on a second core), the
-two that show the held-out distances when it is done. The worker gets plain numbers (``FigureData``),
-returns the PNG bytes, and result_folder writes them into the staging folder, so a result is committed
-with its PNGs or not at all. Without a worker (``Renderer(None)``) the same functions draw in-process.
-
-An interrupt (Ctrl-C, SIGTERM) terminates the worker: it ignores SIGINT itself (a terminal's Ctrl-C
-reaches the whole process group) and the ``Renderer`` context ends it when the command unwinds.
+``early(run)`` are the figures that need only the calibration, handed to the worker before the
+self-check runs (cli.cmd_run); ``late(run, doc)`` the rest once calibration.yaml's document exists (the
+two boxplots show the held-out distances). result_folder writes the PNGs into its staging folder, so a
+result is committed with its PNGs or not at all (docs/outputs.md).
 """
 
 from __future__ import annotations
 
-import io
-import signal
-from dataclasses import dataclass, field
-from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from fg_calib import calibration_file, report
-from fg_calib.errors import FgCalibError
+from fg_calib.pngplot import Boxes, FigureData, Palette, Scene3d, Series
 
 if TYPE_CHECKING:
-    from multiprocessing.pool import AsyncResult, Pool
-
     from fg_calib.results import RunResult
 
-DPI = 90
-CAMERA_MARKERS = ("^", "s", "D", "v", "P", "X")
-UNOBSERVABLE = "0.6"  # matplotlib grey of report.UNOBSERVABLE's meaning
-
-
-class FigureError(FgCalibError):
-    """Drawing the PNG figures failed (a bug, not bad input: the CLI's one internal-error line)."""
-
-
-@dataclass(frozen=True)
-class Boxes:
-    """A cross-camera boxplot's numbers: per group name the distances (mm) nominal / calibrated, and the
-    held-out ones (mm; an array of distances or a (median, p90 or None) summary)."""
-
-    by: str
-    names: list[str]
-    before: list[np.ndarray]
-    after: list[np.ndarray]
-    held: dict[str, np.ndarray | tuple[float, float | None]]
-
-
-@dataclass(frozen=True)
-class Scene3d:
-    """The calibrated model's points (m): landmarks, per camera its poses, chains and x axes."""
-
-    landmarks: np.ndarray
-    cameras: list[tuple[str, np.ndarray, list[np.ndarray], list[np.ndarray]]]
-    base_frame: str
-
-
-@dataclass(frozen=True)
-class FigureData:
-    """What some of the PNGs draw, as plain numbers (pickled to the worker): PNG name -> its data."""
-
-    figures: dict[str, Any] = field(default_factory=dict)
+PALETTE = Palette(*(Series(s.label, s.colour) for s in (report.BEFORE, report.AFTER, report.HELD_OUT)))
 
 
 def boxes(run: RunResult, doc: dict[str, Any], by: str) -> Boxes:
@@ -110,7 +64,7 @@ def early(run: RunResult) -> FigureData:
     doc = {"parameters": calibration_file.parameter_table(run),
            "unobservable": [d.as_dict() for d in run.observability.unobservable]}
     names, cov = [a.name for a in run.posterior.axes], run.posterior.covariance
-    return FigureData({"residuals.png": (run.residual_before * 1000, run.residual_after * 1000),
+    return FigureData(PALETTE, {"residuals.png": (run.residual_before * 1000, run.residual_after * 1000),
                        "estimates.png": calibration_file.axis_rows(doc),
                        "correlation.png": (names, calibration_file.correlation(cov)),
                        "scene3d.png": scene3d(run)})
@@ -125,203 +79,4 @@ def late(run: RunResult, doc: dict[str, Any], done: frozenset[str] = frozenset()
         "estimates.png": lambda: calibration_file.axis_rows(doc),
         "correlation.png": lambda: report.correlation_matrix(doc),
         "scene3d.png": lambda: scene3d(run)}
-    return FigureData({n: f() for n, f in every.items() if n not in done})
-
-
-# -- drawing (in the worker) -----------------------------------------------------------------------
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _png(plt: Any, fig: Any) -> bytes:
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI)
-    plt.close(fig)
-    return buf.getvalue()
-
-
-def _legend(ax: Any, series: list[report.Series], **kw: Any) -> None:
-    from matplotlib.patches import Patch
-
-    ax.legend(handles=[Patch(facecolor=s.colour, label=s.label) for s in series], fontsize=8, **kw)
-
-
-def _boxplots(b: Boxes) -> bytes:
-    plt = _pyplot()
-    series = [report.BEFORE, report.AFTER] + ([report.HELD_OUT] if b.held else [])
-    width = 0.8 / len(series)
-    fig, ax = plt.subplots(figsize=(max(5, 0.25 * len(series) * len(b.names) + 2.5), 3.5))
-    pos = np.arange(len(b.names))
-    at = [pos + (k - (len(series) - 1) / 2) * width for k in range(len(series))]
-    for k, (s, data) in enumerate(((report.BEFORE, b.before), (report.AFTER, b.after))):
-        ax.boxplot(data, positions=at[k], widths=0.85 * width,
-                   patch_artist=True, boxprops={"facecolor": s.colour}, medianprops={"color": "black"})
-    colour = report.HELD_OUT.colour
-    if b.held:
-        shown = [(p, v) for p, n in zip(at[2], b.names) if isinstance(v := b.held.get(n), np.ndarray)]
-        if shown:
-            ax.boxplot([v for _, v in shown], positions=[p for p, _ in shown], widths=0.85 * width,
-                       patch_artist=True, boxprops={"facecolor": colour}, medianprops={"color": "black"})
-        for p, n in zip(at[2], b.names):  # a scene summarised by its median (and p90): a marker, a line up
-            if isinstance(v := b.held.get(n), tuple):
-                median, p90 = v
-                if p90 is not None:
-                    ax.plot([p, p], [median, p90], color=colour, lw=2)
-                ax.plot(p, median, "D", color=colour, markeredgecolor="black")
-    ax.set_xticks(pos, b.names)
-    ax.set_xlim(-0.6, len(b.names) - 0.4)
-    ax.set_ylabel("cross-camera distance (mm)")
-    ax.set_title(f"cross-camera distance per {b.by}")
-    _legend(ax, series, loc="upper right")
-    return _png(plt, fig)
-
-
-def _estimates(rows: list[dict[str, Any]]) -> bytes:
-    plt = _pyplot()
-    panels = [(u, rs) for u in ("m", "rad") if (rs := [r for r in rows if r["unit"] == u])]
-    height = 0.32 * max(len(rs) for _, rs in panels) + 1.6
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.6 * len(panels), height), squeeze=False)
-    for ax, (unit, rs) in zip(axes[0], panels):
-        est = np.array([r["estimate"] for r in rs]) * 1000
-        err = 2 * np.array([r["sigma"] for r in rs]) * 1000
-        weak = np.array([r["unobservable"] for r in rs])
-        span = np.abs(est) + np.where(weak, 0.0, err)
-        lim = 1.3 * float(max(np.max(span, initial=0.0), 1e-6))
-        lo, hi = np.minimum(err, est + lim), np.minimum(err, lim - est)  # bars stop at the plot's edges
-        y = np.arange(len(rs))
-        for mask, colour in ((~weak, report.AFTER.colour), (weak, UNOBSERVABLE)):
-            if mask.any():
-                ax.errorbar(est[mask], y[mask], xerr=[lo[mask], hi[mask]], fmt="o", capsize=3, color=colour)
-        cut = err > np.minimum(lo, hi) + 1e-12
-        ax.plot(np.full(int(cut.sum()), lim), y[cut], ">", color=UNOBSERVABLE, clip_on=False)
-        ax.plot(np.full(int(cut.sum()), -lim), y[cut], "<", color=UNOBSERVABLE, clip_on=False)
-        ax.axvline(0, color="grey", lw=0.5)
-        ax.set_xlim(-lim, lim)
-        ax.set_yticks(y, [r["name"] + (" *" if r["unobservable"] else "") for r in rs], fontsize=7)
-        for label, r in zip(ax.get_yticklabels(), rs):
-            label.set_color("0.5" if r["unobservable"] else "black")
-        ax.set_xlabel(f"estimate ± 2σ ({'mm' if unit == 'm' else 'mrad'})")
-    if any(r["unobservable"] for r in rows):
-        fig.suptitle("* on an unobservable direction (the prior decides it); ▸ ±2σ beyond the plot", fontsize=9)
-    return _png(plt, fig)
-
-
-def _correlation(data: tuple[list[str], np.ndarray]) -> bytes:
-    names, c = data
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(0.3 * len(names) + 2.5, 0.3 * len(names) + 2))
-    im = ax.imshow(c, vmin=-1, vmax=1, cmap="RdGy_r")  # red / grey: blue / orange are the palette's
-    ax.set_xticks(range(len(names)), names, rotation=90, fontsize=6)
-    ax.set_yticks(range(len(names)), names, fontsize=6)
-    fig.colorbar(im, ax=ax, shrink=0.8)
-    return _png(plt, fig)
-
-
-def _residuals(data: tuple[np.ndarray, np.ndarray]) -> bytes:
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(5, 3))
-    hi = max(float(np.percentile(data[0], 99)), 1e-3)
-    bins = np.linspace(0, hi, 40)
-    for s, r in zip((report.BEFORE, report.AFTER), data):
-        # a light fill where they overlap, the outline in the palette's own colour
-        ax.hist(r, bins=bins, histtype="stepfilled", alpha=0.3, color=s.colour)
-        ax.hist(r, bins=bins, histtype="step", lw=1.6, color=s.colour, label=s.label)
-    ax.set_xlabel("observation residual (mm)")
-    ax.set_ylabel("observations")
-    ax.legend(fontsize=8)
-    return _png(plt, fig)
-
-
-def _scene3d(s: Scene3d) -> bytes:
-    plt = _pyplot()
-    from mpl_toolkits.mplot3d.art3d import Line3DCollection
-
-    fig = plt.figure(figsize=(5, 5))
-    ax = fig.add_subplot(projection="3d")
-    pts = s.landmarks
-    ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=8, c="0.25", label="landmarks")
-    for c, (name, p, chains, axes) in enumerate(s.cameras):
-        # one artist per kind and camera, not per pose: drawing time grows with artists, not points
-        ax.add_collection3d(Line3DCollection(chains, colors="grey", linewidths=0.6, alpha=0.6))
-        ax.add_collection3d(Line3DCollection(axes, colors=report.AFTER.colour, linewidths=1))
-        ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=20, marker=CAMERA_MARKERS[c % len(CAMERA_MARKERS)],
-                   c=report.AFTER.colour, depthshade=False, label=f"{name} camera")
-    ax.scatter(0, 0, 0, c="k", s=30, label=s.base_frame)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_zlabel("z (m)")
-    ax.legend(fontsize=7)
-    return _png(plt, fig)
-
-
-def draw(data: FigureData) -> dict[str, bytes]:
-    """PNG name -> the PNG file's bytes (run in the worker, or in-process)."""
-    out = {}
-    for name, d in data.figures.items():
-        if name.startswith("cross_camera"):
-            out[name] = _boxplots(d)
-        else:
-            out[name] = {"residuals.png": _residuals, "estimates.png": _estimates, "correlation.png": _correlation,
-                         "scene3d.png": _scene3d}[name](d)
-    return out
-
-
-def _worker_init() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides: it terminates us on an interrupt
-    _pyplot()  # import matplotlib while the parent still computes
-
-
-class Renderer:
-    """Draws the PNGs, in one worker process (``processes=1``) or in-process (``processes=0``).
-
-    ``start(early)`` hands the worker figures at once; ``finish(late)`` the rest and waits for all of
-    them; leaving the ``with`` block (normally, by an error or an interrupt) ends the worker."""
-
-    def __init__(self, processes: int = 1) -> None:
-        self.pool: Pool | None = None
-        self.pending: list[AsyncResult[dict[str, bytes]]] = []
-        self.done: frozenset[str] = frozenset()
-        if processes:
-            import multiprocessing
-
-            self.pool = multiprocessing.get_context("spawn").Pool(1, initializer=_worker_init)
-
-    def __enter__(self) -> Renderer:
-        return self
-
-    def __exit__(self, kind: type[BaseException] | None, err: BaseException | None, tb: TracebackType | None) -> None:
-        self.close()
-
-    def close(self) -> None:
-        if self.pool is not None:
-            self.pool.terminate()
-            self.pool.join()
-            self.pool = None
-
-    def start(self, data: FigureData) -> None:
-        if self.pool is not None:
-            self.pending.append(self.pool.apply_async(draw, (data,)))
-            self.done |= data.figures.keys()
-
-    def finish(self, data: FigureData) -> dict[str, bytes]:
-        """Every PNG: those started and ``data``'s. Raises FigureError when the worker failed."""
-        if self.pool is None:
-            return draw(data)
-        self.start(data)
-        out: dict[str, bytes] = {}
-        try:
-            for r in self.pending:
-                while not r.ready():  # wait in short steps: an interrupt is raised between them
-                    r.wait(0.05)
-                out.update(r.get())
-        except Exception as err:
-            raise FigureError(f"drawing the PNG figures failed ({type(err).__name__}: {err})") from err
-        finally:
-            self.pending = []
-        return out
+    return FigureData(PALETTE, {n: f() for n, f in every.items() if n not in done})

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from fg_calib import __version__, analysis, calibration_file, export, report_png, ros_outputs
+from fg_calib import __version__, analysis, calibration_file, export, pngplot, report_png, ros_outputs
 from fg_calib.report import write_report
 from fg_calib.results import RunResult
 from fg_calib.robot import KinematicTree
@@ -31,7 +31,7 @@ def object_rows(run: RunResult) -> list[list[Any]]:
 
 def write_result(run: RunResult, out_dir: Path, report: bool = True,
                  status: Callable[[str], None] | None = None,
-                 renderer: report_png.Renderer | None = None) -> dict[str, Any]:
+                 renderer: pngplot.Renderer | None = None) -> dict[str, Any]:
     """Write the result folder; returns the calibration.yaml document it wrote (for the terminal summary,
     so that the inputs are hashed once). ``status(text)`` names the file being written; ``renderer`` is
     the PNG worker the caller started early (report_png), else the PNGs are drawn here."""
@@ -63,7 +63,7 @@ def write_result(run: RunResult, out_dir: Path, report: bool = True,
             say("writing report.html")
             write_report(run, doc, tmp)
             say("writing the PNG figures")
-            pngs = renderer or report_png.Renderer(processes=0)
+            pngs = renderer or pngplot.Renderer(processes=0)
             for name, png in pngs.finish(report_png.late(run, doc, pngs.done)).items():
                 (tmp / name).write_bytes(png)
         say(f"moving the result into {out_dir}")

@@ -134,8 +134,8 @@ def _check_names(robot: ET.Element, path: Path) -> None:
     for joint in robot.findall("joint"):
         name = joint.get("name")
         for role in ("parent", "child"):
-            elem = joint.find(role)
-            if elem is None or not elem.get("link"):
+            link = joint.find(role)
+            if link is None or not link.get("link"):
                 raise RobotError(f"URDF {path}: joint {name!r} has no <{role} link=\"...\"/>: name its {role} link",
                                  file=path, joint=name)
 

@@ -25,7 +25,8 @@ PACKAGE = ROOT / "fg_calib"
 ORDER: list[tuple[str, ...]] = [
     ("errors",), ("interrupts",), ("se3",), ("schema",), ("config",), ("urdf_text",), ("robot",), ("dh",), ("bags",),
     ("observations",), ("association",), ("graph",), ("solve",), ("analysis",), ("results",), ("manifest",),
-    ("export",), ("verdict",), ("calibration_file",), ("svgplot",), ("report",), ("report_png",), ("ros_outputs",), ("result_folder",),
+    ("export",), ("verdict",), ("calibration_file",), ("svgplot",), ("pngplot",), ("report",), ("report_png",),
+    ("ros_outputs",), ("result_folder",),
     ("pipeline",), ("selfcheck",), ("inspect",), ("recalibrate",), ("incremental",), ("node",), ("baseline",), ("sim",),
     ("experiment",), ("console",), ("cli",),
 ]
