@@ -4,8 +4,9 @@ Read at a glance (docs/outputs.md, "report.html"): the verdict first, then the f
 then the tables. One palette for every figure (BEFORE, AFTER, HELD_OUT), so that a colour means the same
 thing everywhere. The page is one self-contained file (the figures inline as <svg>) that can be mailed;
 each figure is written beside it too, as a standalone .svg. Vector figures written as text take a few
-milliseconds where matplotlib took ≈ 1.3 s (its import and rasterising text), a third of a demo run;
-``pyplot``/``save`` remain the headless-matplotlib switch the experiments' plots use.
+milliseconds where matplotlib takes ≈ 1.3 s (its import and rasterising text): the PNGs of the same
+figures are drawn by pngplot in a worker process (report_png). ``pyplot``/``save`` are the
+headless-matplotlib switch the experiments' plots use.
 """
 
 from __future__ import annotations
