@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from fg_calib import interrupts
 from fg_calib.errors import FgCalibError
 
 if TYPE_CHECKING:
@@ -219,8 +220,17 @@ def draw(data: FigureData) -> dict[str, bytes]:
     return {name: DRAW[name](d, data.palette) for name, d in data.figures.items()}
 
 
+STOP = (signal.SIGINT, signal.SIGTERM)
+
+
 def _worker_init() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides: it terminates us on an interrupt
+    # the parent decides on an interrupt (it terminates us, with SIGTERM); a terminal's Ctrl-C, sent to
+    # the whole process group, is ignored. Both were blocked since the worker was spawned (Renderer): a
+    # Ctrl-C meanwhile is pending, and discarded by SIG_IGN before they are unblocked
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP)
     _pyplot()  # import matplotlib while the parent still computes
 
 
@@ -237,7 +247,23 @@ class Renderer:
         if processes:
             import multiprocessing
 
-            self.pool = multiprocessing.get_context("spawn").Pool(1, initializer=_worker_init)
+            context = multiprocessing.get_context("spawn")
+            try:
+                # an interrupt while the worker starts would cut its start-up data short (the worker then
+                # prints a traceback): it waits (shielded) and is raised after the block, the worker ended
+                with interrupts.shielded():
+                    # blocked, not ignored, while spawning: the worker inherits the mask, so that a Ctrl-C
+                    # during its start-up does not raise there (_worker_init); here it is only deferred
+                    blocked = hasattr(signal, "pthread_sigmask")
+                    before = signal.pthread_sigmask(signal.SIG_BLOCK, STOP) if blocked else set()
+                    try:
+                        self.pool = context.Pool(1, initializer=_worker_init)
+                    finally:
+                        if blocked:
+                            signal.pthread_sigmask(signal.SIG_SETMASK, before)
+            except BaseException:
+                self.close()
+                raise
 
     def __enter__(self) -> Renderer:
         return self

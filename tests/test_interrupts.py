@@ -121,3 +121,40 @@ def test_sigkill_leaves_a_staging_folder_the_next_run_removes(tmp_path):
         os.utime(p, (old, old))
     assert sorted(export.clean_stale(tmp_path / "out")) == sorted(left)
     assert not staging(tmp_path, "out")
+
+
+def children(pid: int) -> dict[int, str]:
+    """The processes whose parent is ``pid``: pid -> command line."""
+    out = {}
+    for p in Path("/proc").iterdir():
+        try:
+            status = (p / "status").read_text() if p.name.isdigit() else ""
+            if f"\nPPid:\t{pid}\n" in status:
+                out[int(p.name)] = (p / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:  # gone meanwhile
+            continue
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="needs /proc")
+@pytest.mark.parametrize("how", ["SIGINT to the process group", "SIGTERM"])
+def test_interrupt_while_the_png_worker_draws(tmp_path, how):
+    """Ctrl-C in a terminal reaches the PNG worker too (the whole process group): it ignores it and the
+    run ends it; SIGTERM reaches the run only, which ends it. One error line either way."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-m", "fg_calib.cli", "run", str(config(tmp_path)), "--quiet"],
+                            cwd=tmp_path, env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    deadline = time.monotonic() + 90
+    while not (worker := [k for k, cmd in children(proc.pid).items() if "spawn_main" in cmd]):
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.005)
+    if how == "SIGTERM":
+        proc.send_signal(signal.SIGTERM)
+    else:
+        os.killpg(proc.pid, signal.SIGINT)
+    assert_interrupted(proc, tmp_path, "out")
+    assert not (tmp_path / "out").exists()
+    status = Path(f"/proc/{worker[0]}/status")
+    assert not status.exists() or "\nState:\tZ" in status.read_text(), status.read_text()  # gone, or a zombie

@@ -96,6 +96,15 @@ def png_size(path: Path) -> tuple[int, int]:
     return w, h
 
 
+def png_has_colour(png: Path, colour: str, tol: int = 24) -> bool:
+    """Whether some pixel of ``png`` is within ``tol`` (0-255 per channel) of ``colour`` (#rrggbb)."""
+    import matplotlib.image
+
+    rgb = np.asarray(matplotlib.image.imread(png))[..., :3] * 255
+    want = np.array([int(colour[i:i + 2], 16) for i in (1, 3, 5)])
+    return bool(np.any(np.all(np.abs(rgb - want) <= tol, axis=-1)))
+
+
 def has_colour(svg: Path, colour: str) -> bool:
     """Whether something in the figure ``svg`` is filled or stroked in ``colour`` (#rrggbb)."""
     return re.search(f'(fill|stroke)="{colour}"', svg.read_text(encoding="utf-8"), re.I) is not None
@@ -128,6 +137,22 @@ def test_report_is_one_file_verdict_first_one_palette(demo):
     # held out in its own colour, where (and only where) the run made a self-check
     assert has_colour(out / "cross_camera_per_scene.svg", report.HELD_OUT.colour) == ("self_check" in doc)
     assert not has_colour(out / "residuals.svg", report.HELD_OUT.colour)
+
+
+def test_the_pngs_beside_the_report(demo):
+    """The six figures as PNGs too (matplotlib, 90 dpi, drawn in the run's worker process), in the palette."""
+    doc, out = demo
+    sizes = {f.name: png_size(f) for f in out.glob("*.png")}
+    assert set(sizes) == {f.name[:-4] + ".png" for f in out.glob("*.svg")} and len(sizes) == 6
+    # figure sizes in inches (as drawn) at 90 dpi; the boxplots' width grows with the scenes
+    assert sizes["residuals.png"] == (450, 270) and sizes["scene3d.png"] == (450, 450)
+    assert sizes["cross_camera_per_scene.png"][0] > sizes["cross_camera_per_group.png"][0] >= 450
+    assert all(w > 300 and h > 200 for w, h in sizes.values()), sizes
+    for name in ("cross_camera_per_scene.png", "cross_camera_per_group.png", "residuals.png"):
+        assert png_has_colour(out / name, report.BEFORE.colour) and png_has_colour(out / name, report.AFTER.colour)
+    assert png_has_colour(out / "cross_camera_per_scene.png", report.HELD_OUT.colour) == ("self_check" in doc)
+    assert not png_has_colour(out / "residuals.png", report.HELD_OUT.colour)
+    assert png_has_colour(out / "estimates.png", report.AFTER.colour)
 
 
 def fake_run(self_check=None):

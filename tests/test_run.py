@@ -183,7 +183,8 @@ def _axis(doc: dict, name: str) -> float:
 def test_outputs_are_complete(calibrated):
     cfg_path, doc, _ = calibrated
     out = config.load(cfg_path).output.dir
-    for f in ("calibration.yaml", "calibrated.urdf", "objects.csv", "report.html", "correlation.svg",
+    for f in ("calibration.yaml", "calibrated.urdf", "objects.csv", "report.html", "correlation.png",
+              "cross_camera_per_scene.png", "scene3d.png", "residuals.png", "estimates.png", "correlation.svg",
               "cross_camera_per_scene.svg", "scene3d.svg", "residuals.svg", "estimates.svg"):
         assert (out / f).is_file(), f
     assert doc["cross_camera"]["after"]["median"] < doc["cross_camera"]["before"]["median"] / 3
