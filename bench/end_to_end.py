@@ -56,17 +56,34 @@ def _child(config: str) -> None:
     doc = calibration_file.document(run)
     (work / "report").mkdir()
     mark()
-    report.write_report(run, doc, work / "report")
+    report.write_report(run, doc, work / "report")  # at bf3e79c with its PNGs, here report.html + SVGs
     mark()
+    try:  # this tree: the PNGs drawn by pngplot (a tree without it drew them in write_report)
+        from fg_calib import pngplot, report_png
+    except ImportError:
+        pngplot = None
+    if pngplot is not None:
+        pngplot.Renderer(processes=0).finish(report_png.late(run, doc))  # in-process, matplotlib's import included
+    mark()
+    overlap = overlap_cpu = 0.0
+    if pngplot is not None:  # as `fgcalib run` does it: the worker drawing while the self-check runs
+        t, c, kids = time.perf_counter(), time.process_time(), _children_cpu()
+        with pngplot.Renderer(processes=1) as pngs:
+            pngs.start(report_png.early(run))
+            selfcheck.check(run)
+            pngs.finish(report_png.late(run, doc, pngs.done))
+        overlap, overlap_cpu = time.perf_counter() - t, time.process_time() - c + _children_cpu() - kids
     shutil.rmtree(work)
     stages = {k: run.timings.get(k, 0.0) for k in ("robot", "read", "associate", "build", "solve", "covariance")}
     rest = (wall[3] - wall[1]) - sum(stages.values())  # config loading, scene assembly, second look
     step = {k: (wall[i + 1] - wall[i], cpu[i + 1] - cpu[i]) for i, k in
-            enumerate(("imports", "prepare", "calibrate", "self_check", "write", "document", "report"))}
+            enumerate(("imports", "prepare", "calibrate", "self_check", "write", "document", "report", "pngs"))}
     print(json.dumps({"imports": step["imports"][0], **stages, "other": rest, "self_check": step["self_check"][0],
-                      "write": step["write"][0], "report": step["report"][0], "total": wall[-1] - wall[0],
+                      "write": step["write"][0], "report": step["report"][0], "pngs": step["pngs"][0],
+                      "total": wall[-1] - wall[0], "check+pngs": step["self_check"][0] + step["pngs"][0],
+                      "overlapped": overlap,
                       "cpu": {**{k: c for k, (_, c) in step.items() if k != "document"},
-                              "total": cpu[-1] - cpu[0] - step["document"][1]}}))
+                              "total": cpu[-1] - cpu[0] - step["document"][1], "overlapped": overlap_cpu}}))
 
 
 PYCACHE: Path | None = None  # where compiled bytecode goes (None: as the environment says)
@@ -171,9 +188,11 @@ def main() -> None:
         if load > 1.5:
             print(f"(load average {load:.1f} on {os.cpu_count()} cores while measuring: wall times are inflated)")
         keys = ["imports", "robot", "read", "associate", "build", "solve", "covariance", "other", "self_check",
-                "write", "report", "total"]
+                "write", "report", "pngs", "total", "check+pngs", "overlapped"]
         print("\nper stage, s (min over fresh processes; `write` = the result folder without the report, "
-              "`report` = report.html and its figures alone)")
+              "`report` = report.html and its figures alone (the baseline's with its PNGs), `pngs` = this tree's "
+              "PNGs in-process; `check+pngs` = self_check + pngs one after the other, `overlapped` = the same as "
+              "`fgcalib run` does it, the PNGs in the worker process during the self-check)")
         print(f"{'':{width}}" + "".join(f"{k:>11}" for k in keys))
         for n in names:
             print(f"{n:{width}}" + "".join(f"{stages[n].get(k, 0.0):>11.3f}" for k in keys))
