@@ -26,7 +26,8 @@ ORDER: list[tuple[str, ...]] = [
     ("errors",), ("interrupts",), ("se3",), ("schema",), ("config",), ("urdf_text",), ("robot",), ("dh",), ("bags",),
     ("stillness",),
     ("observations",), ("association",), ("graph",), ("solve",), ("analysis",), ("results",), ("reassociate",),
-    ("manifest",), ("export",), ("verdict",), ("calibration_file",), ("report",), ("ros_outputs",), ("result_folder",),
+    ("manifest",), ("export",), ("verdict",), ("calibration_file",), ("svgplot",), ("pngplot",), ("report",),
+    ("report_png",), ("ros_outputs",), ("result_folder",),
     ("pipeline",), ("selfcheck",), ("inspect",), ("recalibrate",), ("incremental",), ("node",), ("baseline",), ("sim",),
     ("experiment",), ("console",), ("cli",),
 ]

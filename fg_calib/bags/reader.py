@@ -9,14 +9,15 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import yaml
-from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Connection
+from rosbags.interfaces import TopicInfo as RosbagsTopicInfo
+from rosbags.rosbag1 import Reader as Reader1
 
-from fg_calib.bags.decoder import Decoder
+from fg_calib.bags.decoder import Decoder, bag_typestore
 from fg_calib.bags.msgtypes import (
     TF_STATIC_TOPIC,
     TF_TOPIC,
@@ -40,6 +41,9 @@ from fg_calib.bags.records import (
 )
 from fg_calib.config import special_file
 from fg_calib.schema import YamlLimitError, load_yaml
+
+if TYPE_CHECKING:  # rosbags.rosbag2 (MCAP, sqlite3) is imported when a ROS 2 bag is opened: ≈ 50 ms
+    from rosbags.rosbag2 import Reader as Reader2
 
 METADATA_MAX_BYTES = 10_000_000  # a rosbag2 metadata.yaml lists its files and topics: kilobytes, not megabytes
 
@@ -149,14 +153,67 @@ def _storage_of(resolved: Path) -> str:
     return "mcap" if resolved.suffix == ".mcap" else "sqlite3"
 
 
+class OpenBag:
+    """One open bag: rosbags' reader of its storage (rosbag1, or rosbag2: sqlite3 / MCAP) and the
+    typestore of its definitions. What rosbags' AnyReader does for one bag, with the typestore shared
+    between bags of the same definitions (``bag_typestore``) instead of parsed again for every bag:
+    AnyReader spent ≈ 35 ms opening each demo bag, the storage reader ≈ 1 ms."""
+
+    def __init__(self, path: Path) -> None:
+        self.is2 = path.suffix != ".bag"
+        self.reader: Reader1 | Reader2
+        if self.is2:
+            from rosbags.rosbag2 import Reader
+
+            self.reader = Reader(path)
+        else:
+            self.reader = Reader1(path)
+        self.connections: list[Connection] = []
+
+    def open(self) -> None:
+        self.reader.open()
+        try:
+            self.connections = list(self.reader.connections)
+            # the fallback typestore is used only when the bag stores no definitions at all
+            # (rosbag2 sqlite3 bags before Iron); otherwise the bag's own are parsed
+            self.typestore = bag_typestore(self.is2, self.connections, lambda: shared_base_store(not self.is2))
+        except BaseException:
+            with contextlib.suppress(Exception):
+                self.reader.close()
+            raise
+
+    def close(self) -> None:
+        self.reader.close()
+
+    @property
+    def message_count(self) -> int:
+        return int(self.reader.message_count)
+
+    @property
+    def start_time(self) -> int:
+        return int(self.reader.start_time)  # ns
+
+    @property
+    def end_time(self) -> int:
+        return int(self.reader.end_time)  # ns, one after the last message
+
+    @property
+    def topics(self) -> dict[str, RosbagsTopicInfo]:
+        return dict(self.reader.topics)
+
+    def messages(self, connections: Sequence[Connection]) -> Iterator[tuple[Connection, int, bytes]]:
+        """(connection, record time in ns, raw message) of ``connections``, in record-time order."""
+        return self.reader.messages(connections=list(connections))
+
+
 @contextmanager
-def _open(path: Path) -> Iterator[tuple[AnyReader, Path]]:
+def _open(path: Path) -> Iterator[tuple[OpenBag, Path]]:
     resolved = _resolve(path)
     ros1 = resolved.suffix == ".bag"
     try:
-        # The fallback typestore is used only when the bag stores no definitions at all
-        # (rosbag2 sqlite3 bags before Iron); otherwise AnyReader parses the bag's own.
-        reader = AnyReader([resolved], default_typestore=shared_base_store(ros1))
+        if not resolved.exists():
+            raise FileNotFoundError(f"The following paths are missing: {[resolved]!r}")
+        reader = OpenBag(resolved)
         reader.open()
     except Exception as err:  # rosbags raises many types for unreadable input
         raise BagError(
@@ -172,7 +229,7 @@ def _open(path: Path) -> Iterator[tuple[AnyReader, Path]]:
             reader.close()
 
 
-def _topic_table(reader: AnyReader) -> dict[str, TopicInfo]:
+def _topic_table(reader: OpenBag) -> dict[str, TopicInfo]:
     types: dict[str, set[str]] = {}
     counts: dict[str, int] = {}
     for conn in reader.connections:
@@ -185,7 +242,7 @@ def _topic_table(reader: AnyReader) -> dict[str, TopicInfo]:
     }
 
 
-def _start_end(reader: AnyReader, count: int) -> tuple[float, float]:
+def _start_end(reader: OpenBag, count: int) -> tuple[float, float]:
     if count == 0:
         return 0.0, 0.0
     # rosbags reports the end as one nanosecond after the last message (all storages).
@@ -287,12 +344,16 @@ def _detection_array(
     labels, raw_positions, raw_scores = (
         _thesis_items(msg) if kind == "thesis" else _vision_items(msg)
     )
-    positions = np.zeros((len(labels), 3), dtype=np.float64)
-    for i, pos in enumerate(raw_positions):
-        vec = np.asarray(pos, dtype=np.float64).reshape(-1)
-        if vec.shape != (3,):
-            raise BagError(f"{where}: detection {labels[i]!r} has {vec.size} coordinates, not 3", topic=topic)
-        positions[i] = vec
+    try:  # one conversion for the whole message; the per-detection loop only to name a bad one
+        positions = np.array(raw_positions, dtype=np.float64).reshape(len(labels), 3)
+    except ValueError:
+        positions = np.zeros((len(labels), 3), dtype=np.float64)
+        for i, pos in enumerate(raw_positions):
+            vec = np.asarray(pos, dtype=np.float64).reshape(-1)
+            if vec.shape != (3,):
+                raise BagError(f"{where}: detection {labels[i]!r} has {vec.size} coordinates, not 3",
+                               topic=topic) from None
+            positions[i] = vec
     stamp = header_stamp(header, record_ns)
     bad = ~np.isfinite(positions).all(axis=1)
     if bad.any():
@@ -338,7 +399,7 @@ def _check_type(
 
 def _plan(
     path: Path,
-    reader: AnyReader,
+    reader: OpenBag,
     decoder: Decoder,
     joint_topic: str | None,
     tf: bool,
@@ -436,8 +497,8 @@ def _record(msg: Any, kind: _Handler, topic: str, record_ns: int, where: str) ->
         yield _detection_array(msg, kind, topic, record_ns, where)
 
 
-def _raw_messages(path: Path, reader: AnyReader, plan: _Plan) -> Iterator[tuple[Connection, int, bytes]]:
-    """AnyReader.messages with rosbags' exceptions turned into BagError."""
+def _raw_messages(path: Path, reader: OpenBag, plan: _Plan) -> Iterator[tuple[Connection, int, bytes]]:
+    """The bag's messages with rosbags' exceptions turned into BagError."""
     stream = reader.messages(connections=list(plan.connections))
     while True:
         try:
