@@ -20,7 +20,7 @@ import shlex  # noqa: E402
 import traceback  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from pathlib import Path  # noqa: E402
-from typing import NoReturn, cast  # noqa: E402
+from typing import Any, NoReturn, cast  # noqa: E402
 
 from fg_calib.errors import InputError  # noqa: E402
 
@@ -148,16 +148,37 @@ def cmd_recalibrate(args: argparse.Namespace) -> int:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
+    from fg_calib import console as terminal
     from fg_calib import experiment
 
-    opts = experiment.Options(experiment.parse_offsets(args.offsets), args.shift, args.link, args.axis)
+    opts = experiment.Options(experiment.parse_offsets(args.offsets), args.shift, args.link, args.axis,
+                              engine=_engine(args))
     console = None
     if not args.quiet:
         from rich.console import Console
 
         console = Console(highlight=False, width=None if sys.stdout.isatty() else 160)
-    experiment.run(args.name, Path(args.input), Path(args.out), opts, console)
+    with terminal.tasks(not args.quiet, f"{args.name}: independent solves") as progress:
+        experiment.run(args.name, Path(args.input), Path(args.out), opts, console, progress)
     return EXIT_OK
+
+
+def _engine(args: argparse.Namespace) -> Any:
+    """The sweep engine of --workers / --scheduler (fg_calib.sweep)."""
+    from fg_calib import sweep
+
+    return sweep.Engine(sweep.parse_workers(args.workers), args.scheduler)
+
+
+def _add_engine(p: argparse.ArgumentParser, default: str) -> None:
+    """--workers / --scheduler: where a command's independent tasks run (docs/architecture.md, "Sweeps and
+    fleets"); the results are the same wherever they run."""
+    p.add_argument("--workers", default=default, metavar="N|auto",
+                   help="independent tasks in N worker processes of a Dask LocalCluster on this machine; 1: serial "
+                        f"in this process; auto: one per core (default {default})")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the tasks on an existing Dask cluster (e.g. tcp://10.0.0.5:8786) instead; its workers "
+                        "must see the input and output paths as this machine does (a shared file system)")
 
 
 def cmd_export_bag(args: argparse.Namespace) -> int:
@@ -331,6 +352,7 @@ def _add_experiment(sub: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                                                                 "(default chest_camera_joint)")
     p.add_argument("--axis", default="y", choices=["x", "y", "z", "roll", "pitch", "yaw"],
                    help="perturbation: the axis that moves (default y)")
+    _add_engine(p, "1")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_experiment)
 

@@ -7,7 +7,7 @@ import math
 import sys
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -236,6 +236,32 @@ def solving(enabled: bool, method: str) -> Iterator[Callable[[int, float], None]
         display.stage(f"solving ({method})", unit="iteration")
         display.status("building the graph")
         yield display.iteration
+
+
+@contextmanager
+def tasks(enabled: bool, title: str) -> Iterator[Callable[[int, int], None] | None]:
+    """A sweep's ``progress(done, total)`` (fg_calib.sweep): each map's tasks as a stage ``title`` with its
+    bar, on the running display or on one of its own that is shown only while the map runs (the tables a
+    command prints between maps are not drawn over). The workers print nothing; this is the one bar."""
+    if not enabled:
+        yield None
+        return
+    with ExitStack() as stack:
+        shown: list[Display | None] = [None]
+
+        def on_tasks(done: int, total: int) -> None:
+            if done == 0:
+                stack.close()
+                display = shown[0] = stack.enter_context(progress(True))
+                if display is not None:
+                    display.stage(title, total, unit="tasks")
+            if shown[0] is not None:
+                shown[0].step(done, total)
+            if done >= total:
+                stack.close()
+                shown[0] = None
+
+        yield on_tasks
 
 
 def status(text: str) -> None:

@@ -140,6 +140,14 @@ class ExperimentError(InputError):
     """An experiment that cannot run on the given input (wrong file kind, bad option)."""
 
 
+class SweepError(InputError):
+    """A sweep engine that cannot be used as asked (--workers, an unreachable --scheduler)."""
+
+
+class FleetError(InputError):
+    """``fgcalib fleet`` inputs that do not fit together (names, output folders) or a robot that failed."""
+
+
 # -- internal ----------------------------------------------------------------------------------
 
 class PriorError(FgCalibError):

@@ -5,7 +5,8 @@ tree of every module (``ast``: imports inside functions and under TYPE_CHECKING 
   from the modules before it (PACKAGE_ORDER; the package's ``__init__`` comes last: it re-exports).
 * No private name (leading underscore) is used across modules, by the package or by the tests:
   ``from m import _x`` and ``m._x`` on an imported fg_calib module.
-* gtsam only where the graph is built, solved or analysed; rosbags only in bags/; yourdfpy only in robot.py.
+* gtsam only where the graph is built, solved or analysed; rosbags only in bags/; yourdfpy only in robot.py;
+  dask (dask.distributed) only in sweep.py.
 
 The checkers take ``{module name: source}`` so that the tests at the end can plant a violation.
 """
@@ -23,11 +24,11 @@ PACKAGE = ROOT / "fg_calib"
 # each entry a stage; alternatives name the same stage;
 # errors.py (the one error hierarchy, every layer's base) comes first
 ORDER: list[tuple[str, ...]] = [
-    ("errors",), ("interrupts",), ("se3",), ("schema",), ("config",), ("urdf_text",), ("robot",), ("dh",), ("bags",),
+    ("errors",), ("interrupts",), ("sweep",), ("se3",), ("schema",), ("config",), ("urdf_text",), ("robot",), ("dh",), ("bags",),
     ("observations",), ("association",), ("graph",), ("solve",), ("analysis",), ("results",), ("manifest",),
     ("export",), ("verdict",), ("calibration_file",), ("report",), ("ros_outputs",), ("result_folder",),
     ("pipeline",), ("selfcheck",), ("inspect",), ("recalibrate",), ("incremental",), ("node",), ("baseline",), ("sim",),
-    ("experiment",), ("console",), ("cli",),
+    ("experiment",), ("fleet",), ("console",), ("cli",),
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {
     "bags": ["records", "ros1defs", "msgtypes", "decoder", "reader", "writer", "merge"],
@@ -38,7 +39,7 @@ PACKAGE_ORDER: dict[str, list[str]] = {
 }
 # where the factor graph is built, solved or analysed
 GTSAM_STAGES = {"graph", "solve", "analysis", "incremental"}
-ONLY_IN = {"rosbags": {"bags"}, "yourdfpy": {"robot"}}
+ONLY_IN = {"rosbags": {"bags"}, "yourdfpy": {"robot"}, "dask": {"sweep"}, "distributed": {"sweep"}}
 
 
 def _module_name(path: Path) -> str:

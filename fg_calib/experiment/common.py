@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from fg_calib import baseline, config, pipeline, se3
+from fg_calib import baseline, config, pipeline, se3, sweep
 from fg_calib.association import Association, associate, camera_centres
 from fg_calib.config import Config, ObjectsConfig, read_yaml
 from fg_calib.errors import ExperimentError
@@ -34,6 +34,7 @@ class Options:
     shift: float = 0.03  # m or rad
     link: str = "chest_camera_joint"
     axis: str = "y"
+    engine: sweep.Engine = sweep.Engine()  # where the independent solves run (serial by default)
 
 
 def parse_offsets(text: str | None) -> tuple[float, ...]:

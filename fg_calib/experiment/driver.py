@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from fg_calib import config, export
+from fg_calib import config, export, sweep
 from fg_calib.experiment.common import ExperimentError, Loaded, Options, absolute_scenario, input_kind, load, simulate
 from fg_calib.experiment.groups import groups, groups_table, write_groups
 from fg_calib.experiment.output import Table, bullets, print_table
@@ -25,18 +25,18 @@ NAMES = EXPERIMENTS + ("all",)
 class _OnConfig:
     """An experiment on a config's data: compute, write into a folder, console title and table."""
 
-    compute: Callable[[Loaded, Options], Any]
+    compute: Callable[[Loaded, Options, sweep.Pool, sweep.Progress | None], Any]
     write: Callable[[Any, Path], None]
     title: Callable[[Any], str]
     table: Callable[[Any], Table]
 
 
 ON_CONFIG = {
-    "solvers": _OnConfig(lambda base, opts: solvers(base, opts.offsets), write_solvers,
+    "solvers": _OnConfig(lambda base, opts, pool, progress: solvers(base, opts.offsets), write_solvers,
                          lambda res: "Exp. 1: solvers × surface offsets (distances mm)", solver_table),
-    "spread": _OnConfig(lambda base, opts: spread(base), write_spread,
+    "spread": _OnConfig(lambda base, opts, pool, progress: spread(base, pool, progress), write_spread,
                         lambda res: f"Exp. 2: spread over {len(res.scenes)} scenes (mm | rad)", spread_table),
-    "groups": _OnConfig(lambda base, opts: groups(base), write_groups,
+    "groups": _OnConfig(lambda base, opts, pool, progress: groups(base), write_groups,
                         lambda res: "Exp. 3: cross-camera distance per pose group (mm)", groups_table),
 }
 
@@ -64,8 +64,11 @@ def _moved(res: Any, tmp: Path, out: Path) -> Any:
     return replace(res, **fix)
 
 
-def run(name: str, path: Path, out: Path, opts: Options = Options(), console: Any = None) -> Outcome:
-    """Run experiment ``name`` (or all) on a config or scenario; write into ``out`` atomically."""
+def run(name: str, path: Path, out: Path, opts: Options = Options(), console: Any = None,
+        progress: sweep.Progress | None = None) -> Outcome:
+    """Run experiment ``name`` (or all) on a config or scenario; write into ``out`` atomically. The
+    independent solves run on ``opts.engine`` (``progress(done, total)`` counts them); its cluster, if any,
+    is shut down before the staging folder is removed or committed."""
     if name not in NAMES:
         raise ExperimentError(f"unknown experiment {name!r}: expected one of {', '.join(NAMES)}")
     kind = input_kind(path)
@@ -77,7 +80,9 @@ def run(name: str, path: Path, out: Path, opts: Options = Options(), console: An
     names = EXPERIMENTS if name == "all" else (name,)
     skipped: dict[str, str] = {}
     ran: list[str] = []
-    with export.atomic_dir(out, "experiment") as tmp:
+    # spread maps its solves on the engine: a cluster starts at once and warms up while the data is read
+    warm = ("fg_calib.experiment.spread", "fg_calib.robot") if "spread" in names else ()
+    with export.atomic_dir(out, "experiment") as tmp, sweep.session(opts.engine, warm) as pool:
         base: Loaded | None = None
         for exp in names:
             folder = tmp / exp if name == "all" else tmp
@@ -91,7 +96,7 @@ def run(name: str, path: Path, out: Path, opts: Options = Options(), console: An
                 if base is None:
                     base = load(_config_of(path, kind, tmp))
                 how = ON_CONFIG[exp]
-                res = _moved(how.compute(base, opts), tmp, out)
+                res = _moved(how.compute(base, opts, pool, progress), tmp, out)
                 how.write(res, folder)
                 print_table(console, how.title(res), *how.table(res))
             ran.append(exp)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fg_calib import baseline, export, pipeline
+from fg_calib import baseline, export, pipeline, sweep
 from fg_calib.experiment.common import (
     Loaded,
     at_bound,
@@ -58,28 +58,68 @@ def _std(x: Sequence[float]) -> float:
     return float(np.std(x, ddof=1)) if len(x) > 1 else float("nan")
 
 
-def spread(base: Loaded) -> SpreadResult:
+@dataclass(frozen=True)
+class AllScenes:
+    """What spread needs of the solve on every scene at once (a sweep task's result)."""
+
+    estimates: dict[str, float]
+    sigma: dict[str, float]
+    prior: dict[str, float]
+    weight: dict[str, float]  # per axis its largest |weight| in a null direction
+    weak: frozenset[str]
+    unobservable: tuple[str, ...]  # direction texts
+
+
+@dataclass(frozen=True)
+class SceneEstimates:
+    """One scene calibrated alone from zero (a sweep task's result)."""
+
+    ours: dict[str, float]
+    sigma: dict[str, float]  # our posterior sigma per axis
+    thesis: dict[str, float]  # the thesis's trf
+
+
+def spread_task(prep: pipeline.Prepared, scene: int | None) -> AllScenes | SceneEstimates:
+    """One task of the spread sweep: ``scene`` calibrated alone from zero, or (None) every scene at once.
+    Deterministic (no randomness), so it gives the same bits in any process."""
+    if scene is None:
+        run = pipeline.calibrate(prep)
+        weight: dict[str, float] = {}
+        for d in run.observability.unobservable:
+            for n, c in d.components.items():
+                weight[n] = max(weight.get(n, 0.0), abs(c))
+        weak = frozenset(n for d in run.observability.weak for n, c in d.components.items()
+                         if abs(c) >= UNOBSERVABLE_COMPONENT)
+        return AllScenes(axis_estimates(prep.specs, run.offsets),
+                         {a.name: float(s) for a, s in zip(run.posterior.axes, run.posterior.sigma)},
+                         {a.name: a.prior_sigma for a in run.posterior.axes}, weight, weak,
+                         tuple(d.text for d in run.observability.unobservable))
+    sub = replace(prep, assoc=scene_subset(prep.assoc, scene), timings={})
+    one = pipeline.calibrate(sub, redundancy=False)  # one scene may have fewer residuals than unknowns
+    return SceneEstimates(axis_estimates(prep.specs, one.offsets),
+                          dict(zip([a.name for a in one.posterior.axes], map(float, one.posterior.sigma))),
+                          baseline.calibrate(prep.cfg, prep.tree, prep.data, sub.assoc, "trf").axis_values())
+
+
+def spread(base: Loaded, pool: sweep.Pool | None = None, progress: sweep.Progress | None = None) -> SpreadResult:
+    """Exp. 2 (module doc); the solves (all scenes, and each scene alone) are independent tasks on ``pool``
+    (default: this process), with identical results wherever they run."""
     prep = prepared(base, base.cfg)
-    run = pipeline.calibrate(prep)
-    names = [a.name for a in run.posterior.axes if not a.name.startswith("radius.")]
-    sigma = dict(zip([a.name for a in run.posterior.axes], run.posterior.sigma))
-    prior = {a.name: a.prior_sigma for a in run.posterior.axes}
-    weight: dict[str, float] = {}
-    for d in run.observability.unobservable:
-        for n, c in d.components.items():
-            weight[n] = max(weight.get(n, 0.0), abs(c))
-    weak = {n for d in run.observability.weak for n, c in d.components.items() if abs(c) >= UNOBSERVABLE_COMPONENT}
-    all_est = axis_estimates(prep.specs, run.offsets)
     scenes = sorted({lm.scene for lm in prep.assoc.landmarks})
-    ours: list[dict[str, float]] = []
-    scene_sigma: list[dict[str, float]] = []
-    thesis: list[dict[str, float]] = []
-    for s in scenes:
-        sub = replace(prep, assoc=scene_subset(prep.assoc, s), timings={})
-        one = pipeline.calibrate(sub, redundancy=False)  # one scene may have fewer residuals than unknowns
-        ours.append(axis_estimates(prep.specs, one.offsets))
-        scene_sigma.append(dict(zip([a.name for a in one.posterior.axes], map(float, one.posterior.sigma))))
-        thesis.append(baseline.calibrate(prep.cfg, prep.tree, prep.data, sub.assoc, "trf").axis_values())
+    tasks: list[int | None] = [None, *scenes]
+    if pool is None:
+        results = sweep.run(spread_task, tasks, prep, progress=progress, name="spread")
+    else:
+        results = pool.map(spread_task, tasks, prep, progress, name="spread")
+    everything, per_scene = results[0], results[1:]
+    assert isinstance(everything, AllScenes)
+    each = [r for r in per_scene if isinstance(r, SceneEstimates)]
+    names = [n for n in everything.sigma if not n.startswith("radius.")]
+    sigma, prior, weight, weak = everything.sigma, everything.prior, everything.weight, everything.weak
+    all_est = everything.estimates
+    ours = [e.ours for e in each]
+    scene_sigma = [e.sigma for e in each]
+    thesis = [e.thesis for e in each]
     truth = base.truth.axis_values(prep.specs) if base.truth else {}
     bounds = axis_bounds(prep.specs)
     rows = []
@@ -98,7 +138,7 @@ def spread(base: Loaded) -> SpreadResult:
              "unobservable: the axis has weight >= 0.3 in a null direction of the all-scenes data; there the "
              "prior decides the estimate, so a large per-scene spread is that gauge, not overfitting")
     return SpreadResult(str(base.cfg.source), tuple(prep.data.scenes[s].index for s in scenes), tuple(rows),
-                        tuple(d.text for d in run.observability.unobservable), notes)
+                        everything.unobservable, notes)
 
 
 def spread_table(res: SpreadResult) -> Table:
