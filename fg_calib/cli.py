@@ -163,6 +163,43 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_fleet(args: argparse.Namespace) -> int:
+    from fg_calib import console, fleet
+
+    engine = _engine(args)
+    configs = [Path(c) for c in args.configs]
+    with console.tasks(not args.quiet, f"calibrating {len(configs)} robots") as progress:
+        res = fleet.run_fleet(configs, Path(args.out), engine, report=not args.no_report, check=not args.no_check,
+                              progress=progress)
+    if not args.quiet:
+        console.print_fleet(res, console.terminal())
+    err = fleet.failure(res)
+    if err is not None:
+        raise err
+    return EXIT_OK
+
+
+def _add_fleet(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``fgcalib fleet CONFIG... --out DIR``: one calibration per robot, in parallel."""
+    p = sub.add_parser(
+        "fleet", help="calibrate a fleet: 'fgcalib run' for each robot's config, in parallel (Dask)",
+        description="Run 'fgcalib run' for each CONFIG into DIR/<name>/ (name: the config's file stem; the "
+                    "folder's name in front where stems are equal) and write DIR/fleet.yaml, a summary per robot "
+                    "(status, verdict, held-out error, iterations), also printed. Every config is checked before "
+                    "any robot is calibrated. The robots run as independent tasks: on a Dask LocalCluster on this "
+                    "machine (--workers), on an existing cluster (--scheduler) or serially (--workers 1), with the "
+                    "same results. DIR is written as a whole. A robot whose data cannot be calibrated is marked "
+                    f"failed (exit 2); the others are kept. Details: {DOCS / 'architecture.md'} (\"Sweeps and "
+                    "fleets\").")
+    p.add_argument("configs", nargs="+", metavar="CONFIG", help="a robot's config YAML (as for 'fgcalib run')")
+    p.add_argument("--out", required=True, metavar="DIR", help="the fleet's folder (replaced as a whole)")
+    p.add_argument("--no-report", action="store_true", help="skip report.html and the plots")
+    p.add_argument("--no-check", action="store_true", help="skip the held-out self-check")
+    _add_engine(p, "auto")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_fleet)
+
+
 def _engine(args: argparse.Namespace) -> Any:
     """The sweep engine of --workers / --scheduler (fg_calib.sweep)."""
     from fg_calib import sweep
@@ -406,6 +443,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_simulate(sub)
     _add_recalibrate(sub)
     _add_experiment(sub)
+    _add_fleet(sub)
     _add_export_bag(sub)
     _add_node(sub)
     _add_urdf_from_dh(sub)

@@ -340,6 +340,26 @@ def print_warnings(doc: dict[str, Any], con) -> None:
         con.print(f"warning: {w}", style="bold yellow")
 
 
+def print_fleet(res: Any, con) -> None:
+    """``fgcalib fleet``'s summary (fleet.FleetResult): one row per robot."""
+    from rich.table import Table
+
+    def mm(v: float | None) -> str:
+        return "—" if v is None else f"{v * 1000:.1f}"
+
+    t = Table(title=f"fleet: {len(res.robots)} robots on {res.engine}")
+    for col in ("robot", "status", "verdict", "held-out mm", "after mm", "iterations", "time s"):
+        t.add_column(col, justify="left" if col in ("robot", "status", "verdict") else "right")
+    for r in res.robots:
+        status = r.status if r.status == "ok" else f"failed: {r.message}"
+        # the headline's first finding (the accuracy); the whole headline is in fleet.yaml and the robot's folder
+        mark = "" if r.verdict_ok is None else ("ok: " if r.verdict_ok else "needs attention: ")
+        t.add_row(r.name, status, mark + r.verdict.split("; ")[0], mm(r.held_out_median), mm(r.cross_camera_after),
+                  "—" if r.iterations is None else str(r.iterations), f"{r.time_s:.1f}")
+    con.print(t)
+    con.print(f"wrote {res.out}")
+
+
 def print_verdict(doc: dict[str, Any], con) -> None:
     """The verdict, read first: built from the document itself, so that an older calibration.yaml (no
     ``verdict`` block) gets one too."""

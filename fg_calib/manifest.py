@@ -28,7 +28,7 @@ from fg_calib import __version__
 NAME = ".fg_calib-manifest.yaml"
 FORMAT = 1
 # the kinds of folder, by the command that wrote them; a dataset (simulate) is data, never replaced
-KINDS = ("run", "recalibrate", "experiment", "check", "simulate")
+KINDS = ("run", "recalibrate", "experiment", "check", "simulate", "fleet")
 REPLACEABLE = frozenset(KINDS) - {"simulate"}
 # the command line being run, recorded in the manifest (set by the CLI; None from the Python API)
 COMMAND: ContextVar[str | None] = ContextVar("fg_calib_command", default=None)
