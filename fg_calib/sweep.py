@@ -14,8 +14,8 @@ fleets").
 * A task that raises makes the map raise that error (an InputError stays one, so the CLI prints its
   one ``error:`` line); of several failures the first in input order wins, as it would serially.
 * Progress is the caller's ``progress(done, total)`` in this process; workers print nothing.
-* Ctrl-C / SIGTERM (interrupts.py): the worker processes ignore SIGINT (the terminal sends it to the
-  whole process group); the parent's interrupt cancels the tasks and shuts the cluster down before it
+* Ctrl-C / SIGTERM (interrupts.py): the worker processes never see SIGINT (the terminal sends it to the
+  whole process group; they start with it blocked, see _connect); the parent's interrupt cancels the tasks and shuts the cluster down before it
   propagates, so a caller's staging folder is removed only once no worker writes into it.
 
 dask is imported here only, and only when a cluster is asked for (``fgcalib --help`` stays fast).
@@ -201,9 +201,12 @@ def run(fn: Callable[[S, T], R], tasks: Sequence[T], shared: S, engine: Engine =
 
 
 def _connect(engine: Engine, tasks: int | None) -> tuple[Any, Any]:
+    # SIGINT blocked from the import on (the threads dask starts then inherit the mask; see below)
+    old = _block_sigint() if engine.scheduler is None else None
     try:
         from distributed import Client, LocalCluster
     except ImportError as err:
+        _restore_mask(old)
         raise SweepError(f"{engine.describe(tasks)} needs dask.distributed, which is not installed "
                          f"({err}): pip install 'dask[distributed]', or run serially with --workers 1") from err
     if engine.scheduler is not None:
@@ -214,16 +217,39 @@ def _connect(engine: Engine, tasks: int | None) -> tuple[Any, Any]:
                              f"({type(err).__name__}: {' '.join(str(err).split()) or 'no answer'}): start one "
                              "('dask scheduler' and 'dask worker ADDRESS'), or leave --scheduler out to use "
                              "this machine") from err
-    # one thread per worker process: the tasks are Python-bound (the GIL), the processes give the parallelism;
-    # the workers import this module first (preload), which makes them ignore Ctrl-C (see dask_setup)
-    cluster = LocalCluster(n_workers=engine.local_workers(tasks), threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.CRITICAL, preload=[__name__])
+    # one thread per worker process: the tasks are Python-bound (the GIL), the processes give the parallelism.
+    # SIGINT is blocked while the cluster starts: its event-loop thread, which spawns the workers (also any
+    # restarted later), inherits the mask, and so do the workers, whom a terminal's Ctrl-C (sent to the whole
+    # process group) then never reaches; an interrupt meanwhile stays pending and is raised once unblocked.
     try:
+        cluster = LocalCluster(n_workers=engine.local_workers(tasks), threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.CRITICAL, preload=[__name__])
+    except BaseException:
+        _restore_mask(old)
+        raise
+    try:
+        _restore_mask(old)  # a pending interrupt is raised here, with the cluster to close
         return cluster, Client(cluster)
     except BaseException:
         with interrupts.shielded():
             cluster.close(timeout=CLOSE_TIMEOUT_S)
         raise
+
+
+def _block_sigint() -> set[int | signal.Signals] | None:
+    if not hasattr(signal, "pthread_sigmask"):
+        return None
+    # multiprocessing's resource tracker, started on the first spawn, unblocks SIGINT in the thread that
+    # starts it (after starting itself with it blocked): started here first, so that it leaves ours alone
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()
+    return set(signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT}))
+
+
+def _restore_mask(old: set[int | signal.Signals] | None) -> None:
+    if old is not None:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def warm_up(*modules: str) -> None:
@@ -236,8 +262,9 @@ def warm_up(*modules: str) -> None:
 
 def dask_setup(worker: Any) -> None:
     """Dask's preload hook, run in each LocalCluster worker process as it starts (main thread): ignore
-    SIGINT, which the terminal sends to the whole process group on Ctrl-C; the parent stops the
-    workers. Also keeps the workers' own logs quiet (stderr is the parent's terminal)."""
+    SIGINT (also where the platform has no signal masks), which the terminal sends to the whole process
+    group on Ctrl-C; the parent stops the workers. Keeps the workers' own logs quiet (stderr is the
+    parent's terminal)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     logging.getLogger("distributed").setLevel(logging.CRITICAL)
 
