@@ -15,8 +15,9 @@ fleets").
   one ``error:`` line); of several failures the first in input order wins, as it would serially.
 * Progress is the caller's ``progress(done, total)`` in this process; workers print nothing.
 * Ctrl-C / SIGTERM (interrupts.py): the worker processes never see SIGINT (the terminal sends it to the
-  whole process group; they start with it blocked, see _connect); the parent's interrupt cancels the tasks and shuts the cluster down before it
-  propagates, so a caller's staging folder is removed only once no worker writes into it.
+  whole process group; they start with it blocked, see _connect); the parent's interrupt cancels the
+  tasks and shuts the cluster down before it propagates, so a caller's staging folder is removed only
+  once no worker writes into it.
 
 dask is imported here only, and only when a cluster is asked for (``fgcalib --help`` stays fast).
 """

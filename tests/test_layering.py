@@ -24,11 +24,11 @@ PACKAGE = ROOT / "fg_calib"
 # each entry a stage; alternatives name the same stage;
 # errors.py (the one error hierarchy, every layer's base) comes first
 ORDER: list[tuple[str, ...]] = [
-    ("errors",), ("interrupts",), ("sweep",), ("se3",), ("schema",), ("config",), ("urdf_text",), ("robot",), ("dh",), ("bags",),
+    ("errors",), ("interrupts",), ("se3",), ("schema",), ("config",), ("urdf_text",), ("robot",), ("dh",), ("bags",),
     ("observations",), ("association",), ("graph",), ("solve",), ("analysis",), ("results",), ("manifest",),
     ("export",), ("verdict",), ("calibration_file",), ("report",), ("ros_outputs",), ("result_folder",),
     ("pipeline",), ("selfcheck",), ("inspect",), ("recalibrate",), ("incremental",), ("node",), ("baseline",), ("sim",),
-    ("experiment",), ("fleet",), ("console",), ("cli",),
+    ("sweep",), ("experiment",), ("fleet",), ("console",), ("cli",),
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {
     "bags": ["records", "ros1defs", "msgtypes", "decoder", "reader", "writer", "merge"],
