@@ -1,0 +1,136 @@
+"""The same sweeps serially and on a Dask LocalCluster (fg_calib.sweep) on this machine: wall times, their
+ratio, and whether the numbers are identical (issue 12, item 5: >= 1.7x on 2 cores).
+
+* spread: ``fgcalib experiment spread`` (through fg_calib.experiment.run, end to end: reading the bags,
+  the all-scenes solve and every scene alone by us and by the thesis's trf, writing) on a simulated
+  scenario with --scenes scenes (the demo's robot and cameras); experiment.yaml compared byte for byte.
+* fleet: ``fgcalib fleet`` (fg_calib.fleet.run_fleet) over --robots robots, each the same simulated robot
+  on its own share of the scenes; every robot's calibration.yaml compared (its numbers; timings and
+  paths aside).
+
+The simulation is not timed (--keep DIR keeps it for the next run). Prints the load average before and
+after: other processes on the machine slow both runs, the parallel one more.
+
+usage: python bench/sweep.py [--scenes 60] [--robots 6] [--workers 2] [--only spread|fleet] [--keep DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from fg_calib import experiment, fleet, sim, sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / "data" / "demo" / "scenario.yaml"
+
+
+def simulated(folder: Path, scenes: int) -> Path:
+    """The demo scenario with ``scenes`` scenes, simulated into ``folder`` (reused when there); its config."""
+    cfg = folder / "data" / "config.yaml"
+    if cfg.is_file():
+        return cfg
+    raw = yaml.safe_load(SCENARIO.read_text())
+    raw["robot"]["urdf"] = str((SCENARIO.parent / raw["robot"]["urdf"]).resolve())
+    raw["scenes"]["sample"]["count"] = scenes
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "scenario.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
+    sim.simulate(folder / "scenario.yaml", folder / "data")
+    return cfg
+
+
+def robot_configs(cfg: Path, robots: int, folder: Path) -> list[Path]:
+    """``robots`` configs of the simulated robot, each on its own contiguous share of the bags."""
+    data = yaml.safe_load(cfg.read_text())
+    bags = sorted((cfg.parent / data["bags"][0]["path"]).parent.glob("*.bag"))
+    out = []
+    for i in range(robots):
+        mine = bags[i * len(bags) // robots:(i + 1) * len(bags) // robots]
+        one = dict(data, robot={**data["robot"], "urdf": str((cfg.parent / data["robot"]["urdf"]).resolve())},
+                   bags=[{**data["bags"][0], "path": str(b)} for b in mine], output={"dir": str(folder / "unused")})
+        path = folder / f"robot{i}.yaml"
+        path.write_text(yaml.safe_dump(one, sort_keys=False))
+        out.append(path)
+    return out
+
+
+def numbers(doc: Any) -> Any:
+    """calibration.yaml without what differs between two identical runs (timings, paths, hashes)."""
+    if isinstance(doc, dict):
+        return {k: numbers(v) for k, v in doc.items() if k not in ("timings_s", "time_s", "inputs")}
+    if isinstance(doc, list):
+        return [numbers(v) for v in doc]
+    return doc
+
+
+def timed_spread(cfg: Path, out: Path, engine: sweep.Engine) -> tuple[float, float]:
+    """(end-to-end s, s inside the map of solves)."""
+    marks: dict[str, float] = {}
+
+    def progress(done: int, total: int) -> None:
+        if done == 0:
+            marks["first"] = time.perf_counter()
+        if done == total:
+            marks["last"] = time.perf_counter()
+
+    start = time.perf_counter()
+    experiment.run("spread", cfg, out, experiment.Options(engine=engine), progress=progress)
+    return time.perf_counter() - start, marks["last"] - marks["first"]
+
+
+def load() -> str:
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenes", type=int, default=60)
+    ap.add_argument("--robots", type=int, default=6)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--only", choices=["spread", "fleet"])
+    ap.add_argument("--keep", type=Path, help="simulate into this folder (reused by the next run)")
+    args = ap.parse_args()
+    work = Path(tempfile.mkdtemp(prefix="fgcalib-sweep-"))
+    data = args.keep or work / "sim"
+    try:
+        cfg = simulated(data, args.scenes)
+        print(f"{args.scenes} simulated scenes in {data}; {sweep.cores()} cores; load average {load()}")
+        serial, parallel = sweep.Engine(1), sweep.Engine(args.workers)
+        if args.only in (None, "spread"):
+            t1, m1 = timed_spread(cfg, work / "spread-serial", serial)
+            t2, m2 = timed_spread(cfg, work / "spread-dask", parallel)
+            same = (work / "spread-serial" / "experiment.yaml").read_bytes() == \
+                (work / "spread-dask" / "experiment.yaml").read_bytes()
+            print(f"experiment spread ({args.scenes} scenes, {args.scenes + 1} solves + as many trf):")
+            print(f"  serial {t1:.2f} s (solves {m1:.2f} s); {parallel.describe()} {t2:.2f} s (solves {m2:.2f} s, "
+                  "cluster start-up included)")
+            print(f"  speed-up {t1 / t2:.2f}x end to end, {m1 / m2:.2f}x the solves; experiment.yaml "
+                  f"{'identical' if same else 'DIFFERENT'}; load average {load()}")
+        if args.only in (None, "fleet"):
+            configs = robot_configs(cfg, args.robots, work)
+            t0 = time.perf_counter()
+            fleet.run_fleet(configs, work / "fleet-serial", serial, report=False)
+            t1 = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            fleet.run_fleet(configs, work / "fleet-dask", parallel, report=False)
+            t2 = time.perf_counter() - t0
+            same = all(numbers(yaml.safe_load((work / "fleet-serial" / p.stem / "calibration.yaml").read_text()))
+                       == numbers(yaml.safe_load((work / "fleet-dask" / p.stem / "calibration.yaml").read_text()))
+                       for p in configs)
+            print(f"fleet ({args.robots} robots of {args.scenes // args.robots} scenes each, run + self-check, "
+                  "no report):")
+            print(f"  serial {t1:.2f} s; {parallel.describe(args.robots)} {t2:.2f} s; speed-up {t1 / t2:.2f}x; "
+                  f"calibration.yaml numbers {'identical' if same else 'DIFFERENT'}; load average {load()}")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
