@@ -43,6 +43,7 @@ Progress = Callable[[int, int], None]  # (tasks done, tasks in the map)
 
 CONNECT_TIMEOUT_S = 10.0  # to reach an existing scheduler
 CLOSE_TIMEOUT_S = 10.0  # for the LocalCluster to stop its workers
+BLAS_THREADS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")  # set to 1 in the workers
 
 
 def cores() -> int:
@@ -205,6 +206,7 @@ def _connect(engine: Engine, tasks: int | None) -> tuple[Any, Any]:
     # SIGINT blocked from the import on (the threads dask starts then inherit the mask; see below)
     old = _block_sigint() if engine.scheduler is None else None
     try:
+        import dask
         from distributed import Client, LocalCluster
     except ImportError as err:
         _restore_mask(old)
@@ -222,9 +224,19 @@ def _connect(engine: Engine, tasks: int | None) -> tuple[Any, Any]:
     # SIGINT is blocked while the cluster starts: its event-loop thread, which spawns the workers (also any
     # restarted later), inherits the mask, and so do the workers, whom a terminal's Ctrl-C (sent to the whole
     # process group) then never reaches; an interrupt meanwhile stays pending and is raised once unblocked.
+    # the workers inherit this process's dask config: no statistical profiler sampling the task thread every
+    # 10 ms and no GIL monitor (they cost the tasks CPU and nothing here reads them); no memory limit (the
+    # tasks are small; a limit would only add a monitor polling the process every 100 ms); one BLAS thread
+    # per worker (the processes are the parallelism) but malloc left as it is (dask's aggressive trimming,
+    # MALLOC_TRIM_THRESHOLD_, costs numpy-heavy tasks page faults)
+    dask.config.set({"distributed.worker.profile.enabled": False,
+                     "distributed.admin.system-monitor.gil.enabled": False,
+                     "distributed.admin.system-monitor.interval": "2s",
+                     "distributed.nanny.pre-spawn-environ": {k: 1 for k in BLAS_THREADS}})
     try:
         cluster = LocalCluster(n_workers=engine.local_workers(tasks), threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.CRITICAL, preload=[__name__])
+                               memory_limit=0, dashboard_address=None, silence_logs=logging.CRITICAL,
+                               preload=[__name__])
     except BaseException:
         _restore_mask(old)
         raise
