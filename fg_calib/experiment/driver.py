@@ -32,7 +32,8 @@ class _OnConfig:
 
 
 ON_CONFIG = {
-    "solvers": _OnConfig(lambda base, opts, pool, progress: solvers(base, opts.offsets), write_solvers,
+    "solvers": _OnConfig(lambda base, opts, pool, progress: solvers(base, opts.offsets, pool, progress),
+                         write_solvers,
                          lambda res: "Exp. 1: solvers × surface offsets (distances mm)", solver_table),
     "spread": _OnConfig(lambda base, opts, pool, progress: spread(base, pool, progress), write_spread,
                         lambda res: f"Exp. 2: spread over {len(res.scenes)} scenes (mm | rad)", spread_table),
@@ -80,8 +81,10 @@ def run(name: str, path: Path, out: Path, opts: Options = Options(), console: An
     names = EXPERIMENTS if name == "all" else (name,)
     skipped: dict[str, str] = {}
     ran: list[str] = []
-    # spread maps its solves on the engine: a cluster starts at once and warms up while the data is read
-    warm = ("fg_calib.experiment.spread", "fg_calib.robot") if "spread" in names else ()
+    # spread and solvers map their solves on the engine: a cluster starts at once and warms up while the
+    # data is read
+    warm = tuple(f"fg_calib.experiment.{e}" for e in names if e in ("spread", "solvers"))
+    warm += ("fg_calib.robot",) if warm else ()
     with export.atomic_dir(out, "experiment") as tmp, sweep.session(opts.engine, warm) as pool:
         base: Loaded | None = None
         for exp in names:

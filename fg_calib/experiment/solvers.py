@@ -10,7 +10,7 @@ from typing import Literal
 
 import numpy as np
 
-from fg_calib import baseline, export, pipeline
+from fg_calib import baseline, export, pipeline, sweep
 from fg_calib.association import cross_camera_distances
 from fg_calib.experiment.common import (
     NO_TRUTH_NOTE,
@@ -80,31 +80,43 @@ def _row(solver: str, formulation: str, offset: float, prep: pipeline.Prepared, 
                      status, state, axes, lt, lr, g0, g1, dict(values), tuple(map(float, after)))
 
 
-def solvers(base: Loaded, offsets: Sequence[float]) -> SolversResult:
+def offset_rows(base: Loaded, off: float) -> tuple[tuple[float, ...], list[SolverRow]]:
+    """One surface offset (a sweep task): the per-landmark distances before, and every solver's row."""
     rows: list[SolverRow] = []
-    before_all: dict[float, tuple[float, ...]] = {}
-    for off in offsets:
-        cfg0 = with_offset(base.cfg, off)
-        prep = prepared(base, cfg0)
-        radius = {lm.label: off for lm in prep.assoc.landmarks}
-        before = cross_camera_distances(prep.data, prep.assoc, prep.tree, NO_OFFSETS, radius)
-        before_all[off] = tuple(map(float, before))
-        for name, method in OUR_METHODS.items():
-            p = replace(prep, cfg=replace(cfg0, solver=replace(cfg0.solver, method=method)))
-            try:
-                run = pipeline.calibrate(p)
-            except SolveError as err:
-                rows.append(_row(name, "factor graph", off, p, base.truth, before, None, float("nan"), 0,
-                                 f"failed: {' '.join(str(err).split())[:80]}", {}))
-                continue
-            rows.append(_row(name, "factor graph", off, p, base.truth, before, run.offsets, run.solution.time_s,
-                             run.solution.iterations, run.solution.status, axis_estimates(p.specs, run.offsets)))
-        for scipy_method in baseline.METHODS:
-            res = baseline.calibrate(cfg0, prep.tree, prep.data, prep.assoc, scipy_method, radius)
-            status = "converged" if res.success else ("max_nfev" if res.status == 0 else res.message)
-            rows.append(_row(scipy_method, "thesis (scipy)", off, prep, base.truth, before,
-                             res.offsets if res.status != -2 else None, res.time_s, res.nfev, status,
-                             res.axis_values() if res.status != -2 else {}))
+    cfg0 = with_offset(base.cfg, off)
+    prep = prepared(base, cfg0)
+    radius = {lm.label: off for lm in prep.assoc.landmarks}
+    before = cross_camera_distances(prep.data, prep.assoc, prep.tree, NO_OFFSETS, radius)
+    for name, method in OUR_METHODS.items():
+        p = replace(prep, cfg=replace(cfg0, solver=replace(cfg0.solver, method=method)))
+        try:
+            run = pipeline.calibrate(p)
+        except SolveError as err:
+            rows.append(_row(name, "factor graph", off, p, base.truth, before, None, float("nan"), 0,
+                             f"failed: {' '.join(str(err).split())[:80]}", {}))
+            continue
+        rows.append(_row(name, "factor graph", off, p, base.truth, before, run.offsets, run.solution.time_s,
+                         run.solution.iterations, run.solution.status, axis_estimates(p.specs, run.offsets)))
+    for scipy_method in baseline.METHODS:
+        res = baseline.calibrate(cfg0, prep.tree, prep.data, prep.assoc, scipy_method, radius)
+        status = "converged" if res.success else ("max_nfev" if res.status == 0 else res.message)
+        rows.append(_row(scipy_method, "thesis (scipy)", off, prep, base.truth, before,
+                         res.offsets if res.status != -2 else None, res.time_s, res.nfev, status,
+                         res.axis_values() if res.status != -2 else {}))
+    return tuple(map(float, before)), rows
+
+
+def solvers(base: Loaded, offsets: Sequence[float], pool: sweep.Pool | None = None,
+            progress: sweep.Progress | None = None) -> SolversResult:
+    """Exp. 1 (module doc); each surface offset is a task on ``pool`` (default: this process). The numbers
+    are the same wherever they run; ``time_s`` is each solve's own time, measured where it ran."""
+    tasks = list(offsets)
+    if pool is None:
+        per_offset = sweep.run(offset_rows, tasks, base, progress=progress, name="solvers")
+    else:
+        per_offset = pool.map(offset_rows, tasks, base, progress, name="solvers")
+    rows = [r for _, mine in per_offset for r in mine]
+    before_all = {off: before for off, (before, _) in zip(tasks, per_offset)}
     notes = ["each row uses one surface offset for every class (the thesis's setup), also in its distances",
              "time_s is the solve alone: our GTSAM iterations (not the covariance), or scipy's least_squares",
              "evaluations: iterations for ours, residual evaluations (nfev, 2-point Jacobians) for scipy",
