@@ -158,7 +158,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         from rich.console import Console
 
         console = Console(highlight=False, width=None if sys.stdout.isatty() else 160)
-    with terminal.tasks(not args.quiet, f"{args.name}: independent solves") as progress:
+    with terminal.tasks(not args.quiet, f"{args.name}: independent solves", "tasks") as progress:
         experiment.run(args.name, Path(args.input), Path(args.out), opts, console, progress)
     return EXIT_OK
 
@@ -168,7 +168,7 @@ def cmd_fleet(args: argparse.Namespace) -> int:
 
     engine = _engine(args)
     configs = [Path(c) for c in args.configs]
-    with console.tasks(not args.quiet, f"calibrating {len(configs)} robots") as progress:
+    with console.tasks(not args.quiet, "calibrating the fleet", "robots") as progress:
         res = fleet.run_fleet(configs, Path(args.out), engine, report=not args.no_report, check=not args.no_check,
                               progress=progress)
     if not args.quiet:

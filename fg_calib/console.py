@@ -239,7 +239,7 @@ def solving(enabled: bool, method: str) -> Iterator[Callable[[int, float], None]
 
 
 @contextmanager
-def tasks(enabled: bool, title: str) -> Iterator[Callable[[int, int], None] | None]:
+def tasks(enabled: bool, title: str, unit: str = "tasks") -> Iterator[Callable[[int, int], None] | None]:
     """A sweep's ``progress(done, total)`` (fg_calib.sweep): each map's tasks as a stage ``title`` with its
     bar, on the running display or on one of its own that is shown only while the map runs (the tables a
     command prints between maps are not drawn over). The workers print nothing; this is the one bar."""
@@ -254,7 +254,7 @@ def tasks(enabled: bool, title: str) -> Iterator[Callable[[int, int], None] | No
                 stack.close()
                 display = shown[0] = stack.enter_context(progress(True))
                 if display is not None:
-                    display.stage(title, total, unit="tasks")
+                    display.stage(title, total, unit=unit)
             if shown[0] is not None:
                 shown[0].step(done, total)
             if done >= total:
