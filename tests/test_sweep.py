@@ -38,7 +38,9 @@ def fails_at(bad: frozenset[int], i: int) -> int:
 
 @pytest.fixture(scope="module")
 def pool():
-    with sweep.session(sweep.Engine(2)) as p:
+    # started at once, its workers importing the spread experiment meanwhile (what `experiment spread` does)
+    with sweep.session(sweep.Engine(2), warm=("fg_calib.experiment.spread",)) as p:
+        assert p.client is not None and len(p.warming) == 2
         yield p
 
 
