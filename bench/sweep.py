@@ -5,13 +5,14 @@ ratio, and whether the numbers are identical (issue 12, item 5: >= 1.7x on 2 cor
   the all-scenes solve and every scene alone by us and by the thesis's trf, writing) on a simulated
   scenario with --scenes scenes (the demo's robot and cameras); experiment.yaml compared byte for byte.
 * fleet: ``fgcalib fleet`` (fg_calib.fleet.run_fleet) over --robots robots, each the same simulated robot
-  on its own share of the scenes; every robot's calibration.yaml compared (its numbers; timings and
-  paths aside).
+  on its own share of the scenes, with report.html as the command's default (--no-report: without);
+  every robot's calibration.yaml compared (its numbers; timings and paths aside).
 
 The simulation is not timed (--keep DIR keeps it for the next run). Prints the load average before and
 after: other processes on the machine slow both runs, the parallel one more.
 
-usage: python bench/sweep.py [--scenes 60] [--robots 6] [--workers 2] [--only spread|fleet] [--keep DIR]
+usage: python bench/sweep.py [--scenes 60] [--robots 6] [--workers 2] [--only spread|fleet] [--no-report]
+                            [--keep DIR]
 """
 
 from __future__ import annotations
@@ -95,6 +96,7 @@ def main() -> None:
     ap.add_argument("--robots", type=int, default=6)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--only", choices=["spread", "fleet"])
+    ap.add_argument("--no-report", dest="report", action="store_false", help="fleet: without report.html")
     ap.add_argument("--keep", type=Path, help="simulate into this folder (reused by the next run)")
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="fgcalib-sweep-"))
@@ -116,16 +118,16 @@ def main() -> None:
         if args.only in (None, "fleet"):
             configs = robot_configs(cfg, args.robots, work)
             t0 = time.perf_counter()
-            fleet.run_fleet(configs, work / "fleet-serial", serial, report=False)
+            fleet.run_fleet(configs, work / "fleet-serial", serial, report=args.report)
             t1 = time.perf_counter() - t0
             t0 = time.perf_counter()
-            fleet.run_fleet(configs, work / "fleet-dask", parallel, report=False)
+            fleet.run_fleet(configs, work / "fleet-dask", parallel, report=args.report)
             t2 = time.perf_counter() - t0
             same = all(numbers(yaml.safe_load((work / "fleet-serial" / p.stem / "calibration.yaml").read_text()))
                        == numbers(yaml.safe_load((work / "fleet-dask" / p.stem / "calibration.yaml").read_text()))
                        for p in configs)
-            print(f"fleet ({args.robots} robots of {args.scenes // args.robots} scenes each, run + self-check, "
-                  "no report):")
+            print(f"fleet ({args.robots} robots of {args.scenes // args.robots} scenes each, run + self-check"
+                  f"{' + report' if args.report else ', no report'}):")
             print(f"  serial {t1:.2f} s; {parallel.describe(args.robots)} {t2:.2f} s; speed-up {t1 / t2:.2f}x; "
                   f"calibration.yaml numbers {'identical' if same else 'DIFFERENT'}; load average {load()}")
     finally:
