@@ -9,7 +9,9 @@ ratio, and whether the numbers are identical (issue 12, item 5: >= 1.7x on 2 cor
   every robot's calibration.yaml compared (its numbers; timings and paths aside).
 
 The simulation is not timed (--keep DIR keeps it for the next run). Prints the load average before and
-after: other processes on the machine slow both runs, the parallel one more.
+after and the CPU seconds of each run (workers included): other processes on the machine slow both runs,
+the parallel one more (on a busy machine its two workers share what one process would get, and pay
+their start-up, ~2 s of imports each, at that share).
 
 usage: python bench/sweep.py [--scenes 60] [--robots 6] [--workers 2] [--only spread|fleet] [--no-report]
                             [--keep DIR]
@@ -71,8 +73,8 @@ def numbers(doc: Any) -> Any:
     return doc
 
 
-def timed_spread(cfg: Path, out: Path, engine: sweep.Engine) -> tuple[float, float]:
-    """(end-to-end s, s inside the map of solves)."""
+def timed_spread(cfg: Path, out: Path, engine: sweep.Engine) -> tuple[float, float, float]:
+    """(end-to-end s, s inside the map of solves, CPU s)."""
     marks: dict[str, float] = {}
 
     def progress(done: int, total: int) -> None:
@@ -81,9 +83,15 @@ def timed_spread(cfg: Path, out: Path, engine: sweep.Engine) -> tuple[float, flo
         if done == total:
             marks["last"] = time.perf_counter()
 
-    start = time.perf_counter()
+    start, c0 = time.perf_counter(), cpu()
     experiment.run("spread", cfg, out, experiment.Options(engine=engine), progress=progress)
-    return time.perf_counter() - start, marks["last"] - marks["first"]
+    return time.perf_counter() - start, marks["last"] - marks["first"], cpu() - c0
+
+
+def cpu() -> float:
+    """CPU seconds of this process and its finished children (the LocalCluster's workers, once closed)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 def load() -> str:
@@ -106,30 +114,32 @@ def main() -> None:
         print(f"{args.scenes} simulated scenes in {data}; {sweep.cores()} cores; load average {load()}")
         serial, parallel = sweep.Engine(1), sweep.Engine(args.workers)
         if args.only in (None, "spread"):
-            t1, m1 = timed_spread(cfg, work / "spread-serial", serial)
-            t2, m2 = timed_spread(cfg, work / "spread-dask", parallel)
+            t1, m1, c1 = timed_spread(cfg, work / "spread-serial", serial)
+            t2, m2, c2 = timed_spread(cfg, work / "spread-dask", parallel)
             same = (work / "spread-serial" / "experiment.yaml").read_bytes() == \
                 (work / "spread-dask" / "experiment.yaml").read_bytes()
             print(f"experiment spread ({args.scenes} scenes, {args.scenes + 1} solves + as many trf):")
             print(f"  serial {t1:.2f} s (solves {m1:.2f} s); {parallel.describe()} {t2:.2f} s (solves {m2:.2f} s, "
                   "cluster start-up included)")
             print(f"  speed-up {t1 / t2:.2f}x end to end, {m1 / m2:.2f}x the solves; experiment.yaml "
-                  f"{'identical' if same else 'DIFFERENT'}; load average {load()}")
+                  f"{'identical' if same else 'DIFFERENT'}; CPU s serial {c1:.1f}, dask {c2:.1f} (workers "
+                  f"included); load average {load()}")
         if args.only in (None, "fleet"):
             configs = robot_configs(cfg, args.robots, work)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), cpu()
             fleet.run_fleet(configs, work / "fleet-serial", serial, report=args.report)
-            t1 = time.perf_counter() - t0
-            t0 = time.perf_counter()
+            t1, c1 = time.perf_counter() - t0, cpu() - c0
+            t0, c0 = time.perf_counter(), cpu()
             fleet.run_fleet(configs, work / "fleet-dask", parallel, report=args.report)
-            t2 = time.perf_counter() - t0
+            t2, c2 = time.perf_counter() - t0, cpu() - c0
             same = all(numbers(yaml.safe_load((work / "fleet-serial" / p.stem / "calibration.yaml").read_text()))
                        == numbers(yaml.safe_load((work / "fleet-dask" / p.stem / "calibration.yaml").read_text()))
                        for p in configs)
             print(f"fleet ({args.robots} robots of {args.scenes // args.robots} scenes each, run + self-check"
                   f"{' + report' if args.report else ', no report'}):")
             print(f"  serial {t1:.2f} s; {parallel.describe(args.robots)} {t2:.2f} s; speed-up {t1 / t2:.2f}x; "
-                  f"calibration.yaml numbers {'identical' if same else 'DIFFERENT'}; load average {load()}")
+                  f"calibration.yaml numbers {'identical' if same else 'DIFFERENT'}; CPU s serial {c1:.1f}, dask "
+                  f"{c2:.1f}; load average {load()}")
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
