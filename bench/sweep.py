@@ -10,8 +10,10 @@ ratio, and whether the numbers are identical (issue 12, item 5: >= 1.7x on 2 cor
 
 The simulation is not timed (--keep DIR keeps it for the next run). Prints the load average before and
 after and the CPU seconds of each run (workers included): other processes on the machine slow both runs,
-the parallel one more (on a busy machine its two workers share what one process would get, and pay
-their start-up, ~2 s of imports each, at that share).
+the parallel one more: with Linux's autogroup scheduling (/proc/sys/kernel/sched_autogroup_enabled)
+each session gets an equal share of a busy machine, so the two workers share what the one serial
+process would get, and pay their start-up (~2 s of imports each) at that share. The ratio is meant on
+an otherwise quiet machine.
 
 usage: python bench/sweep.py [--scenes 60] [--robots 6] [--workers 2] [--only spread|fleet] [--no-report]
                             [--keep DIR]
