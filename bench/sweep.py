@@ -15,8 +15,8 @@ each session gets an equal share of a busy machine, so the two workers share wha
 process would get, and pay their start-up (~2 s of imports each) at that share. The ratio is meant on
 an otherwise quiet machine.
 
-usage: python bench/sweep.py [--scenes 60] [--robots 6] [--workers 2] [--only spread|fleet] [--no-report]
-                            [--keep DIR]
+usage: python bench/sweep.py [--scenes 60] [--robots 6] [--scenes-per-robot K] [--workers 2]
+                            [--only spread|fleet] [--no-report] [--keep DIR]
 """
 
 from __future__ import annotations
@@ -51,13 +51,15 @@ def simulated(folder: Path, scenes: int) -> Path:
     return cfg
 
 
-def robot_configs(cfg: Path, robots: int, folder: Path) -> list[Path]:
-    """``robots`` configs of the simulated robot, each on its own contiguous share of the bags."""
+def robot_configs(cfg: Path, robots: int, folder: Path, each: int | None = None) -> list[Path]:
+    """``robots`` configs of the simulated robot, each on ``each`` consecutive bags (default: its own share;
+    more than that: the windows overlap, wrapping around)."""
     data = yaml.safe_load(cfg.read_text())
     bags = sorted((cfg.parent / data["bags"][0]["path"]).parent.glob("*.bag"))
+    each = each or len(bags) // robots
     out = []
     for i in range(robots):
-        mine = bags[i * len(bags) // robots:(i + 1) * len(bags) // robots]
+        mine = [bags[(i * len(bags) // robots + j) % len(bags)] for j in range(each)]
         one = dict(data, robot={**data["robot"], "urdf": str((cfg.parent / data["robot"]["urdf"]).resolve())},
                    bags=[{**data["bags"][0], "path": str(b)} for b in mine], output={"dir": str(folder / "unused")})
         path = folder / f"robot{i}.yaml"
@@ -104,6 +106,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenes", type=int, default=60)
     ap.add_argument("--robots", type=int, default=6)
+    ap.add_argument("--scenes-per-robot", type=int, help="fleet: default scenes / robots (larger: overlapping)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--only", choices=["spread", "fleet"])
     ap.add_argument("--no-report", dest="report", action="store_false", help="fleet: without report.html")
@@ -127,7 +130,8 @@ def main() -> None:
                   f"{'identical' if same else 'DIFFERENT'}; CPU s serial {c1:.1f}, dask {c2:.1f} (workers "
                   f"included); load average {load()}")
         if args.only in (None, "fleet"):
-            configs = robot_configs(cfg, args.robots, work)
+            configs = robot_configs(cfg, args.robots, work, args.scenes_per_robot)
+            each = args.scenes_per_robot or args.scenes // args.robots
             t0, c0 = time.perf_counter(), cpu()
             fleet.run_fleet(configs, work / "fleet-serial", serial, report=args.report)
             t1, c1 = time.perf_counter() - t0, cpu() - c0
@@ -137,7 +141,7 @@ def main() -> None:
             same = all(numbers(yaml.safe_load((work / "fleet-serial" / p.stem / "calibration.yaml").read_text()))
                        == numbers(yaml.safe_load((work / "fleet-dask" / p.stem / "calibration.yaml").read_text()))
                        for p in configs)
-            print(f"fleet ({args.robots} robots of {args.scenes // args.robots} scenes each, run + self-check"
+            print(f"fleet ({args.robots} robots of {each} scenes each, run + self-check"
                   f"{' + report' if args.report else ', no report'}):")
             print(f"  serial {t1:.2f} s; {parallel.describe(args.robots)} {t2:.2f} s; speed-up {t1 / t2:.2f}x; "
                   f"calibration.yaml numbers {'identical' if same else 'DIFFERENT'}; CPU s serial {c1:.1f}, dask "
