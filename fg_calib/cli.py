@@ -20,7 +20,7 @@ import shlex  # noqa: E402
 import traceback  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from pathlib import Path  # noqa: E402
-from typing import NoReturn, cast  # noqa: E402
+from typing import Any, NoReturn, cast  # noqa: E402
 
 from fg_calib.errors import InputError  # noqa: E402
 
@@ -153,16 +153,74 @@ def cmd_recalibrate(args: argparse.Namespace) -> int:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
+    from fg_calib import console as terminal
     from fg_calib import experiment
 
-    opts = experiment.Options(experiment.parse_offsets(args.offsets), args.shift, args.link, args.axis)
+    opts = experiment.Options(experiment.parse_offsets(args.offsets), args.shift, args.link, args.axis,
+                              engine=_engine(args))
     console = None
     if not args.quiet:
         from rich.console import Console
 
         console = Console(highlight=False, width=None if sys.stdout.isatty() else 160)
-    experiment.run(args.name, Path(args.input), Path(args.out), opts, console)
+    with terminal.tasks(not args.quiet, f"{args.name}: independent solves", "tasks") as progress:
+        experiment.run(args.name, Path(args.input), Path(args.out), opts, console, progress)
     return EXIT_OK
+
+
+def cmd_fleet(args: argparse.Namespace) -> int:
+    from fg_calib import console, fleet
+
+    engine = _engine(args)
+    configs = [Path(c) for c in args.configs]
+    with console.tasks(not args.quiet, "calibrating the fleet", "robots") as progress:
+        res = fleet.run_fleet(configs, Path(args.out), engine, report=not args.no_report, check=not args.no_check,
+                              progress=progress)
+    if not args.quiet:
+        console.print_fleet(res, console.terminal())
+    err = fleet.failure(res)
+    if err is not None:
+        raise err
+    return EXIT_OK
+
+
+def _add_fleet(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``fgcalib fleet CONFIG... --out DIR``: one calibration per robot, in parallel."""
+    p = sub.add_parser(
+        "fleet", help="calibrate a fleet: 'fgcalib run' for each robot's config, in parallel (Dask)",
+        description="Run 'fgcalib run' for each CONFIG into DIR/<name>/ (name: the config's file stem; the "
+                    "folder's name in front where stems are equal) and write DIR/fleet.yaml, a summary per robot "
+                    "(status, verdict, held-out error, iterations), also printed. Every config is checked before "
+                    "any robot is calibrated. The robots run as independent tasks: on a Dask LocalCluster on this "
+                    "machine (--workers), on an existing cluster (--scheduler) or serially (--workers 1), with the "
+                    "same results. DIR is written as a whole. A robot whose data cannot be calibrated is marked "
+                    f"failed (exit 2); the others are kept. Details: {DOCS / 'architecture.md'} (\"Sweeps and "
+                    "fleets\").")
+    p.add_argument("configs", nargs="+", metavar="CONFIG", help="a robot's config YAML (as for 'fgcalib run')")
+    p.add_argument("--out", required=True, metavar="DIR", help="the fleet's folder (replaced as a whole)")
+    p.add_argument("--no-report", action="store_true", help="skip report.html and the plots")
+    p.add_argument("--no-check", action="store_true", help="skip the held-out self-check")
+    _add_engine(p, "auto")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_fleet)
+
+
+def _engine(args: argparse.Namespace) -> Any:
+    """The sweep engine of --workers / --scheduler (fg_calib.sweep)."""
+    from fg_calib import sweep
+
+    return sweep.Engine(sweep.parse_workers(args.workers), args.scheduler)
+
+
+def _add_engine(p: argparse.ArgumentParser, default: str) -> None:
+    """--workers / --scheduler: where a command's independent tasks run (docs/architecture.md, "Sweeps and
+    fleets"); the results are the same wherever they run."""
+    p.add_argument("--workers", default=default, metavar="N|auto",
+                   help="independent tasks in N worker processes of a Dask LocalCluster on this machine; 1: serial "
+                        f"in this process; auto: one per core (default {default})")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the tasks on an existing Dask cluster (e.g. tcp://10.0.0.5:8786) instead; its workers "
+                        "must see the input and output paths as this machine does (a shared file system)")
 
 
 def cmd_export_bag(args: argparse.Namespace) -> int:
@@ -336,6 +394,7 @@ def _add_experiment(sub: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                                                                 "(default chest_camera_joint)")
     p.add_argument("--axis", default="y", choices=["x", "y", "z", "roll", "pitch", "yaw"],
                    help="perturbation: the axis that moves (default y)")
+    _add_engine(p, "1")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_experiment)
 
@@ -389,6 +448,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_simulate(sub)
     _add_recalibrate(sub)
     _add_experiment(sub)
+    _add_fleet(sub)
     _add_export_bag(sub)
     _add_node(sub)
     _add_urdf_from_dh(sub)

@@ -7,7 +7,7 @@ import math
 import sys
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -238,6 +238,32 @@ def solving(enabled: bool, method: str) -> Iterator[Callable[[int, float], None]
         yield display.iteration
 
 
+@contextmanager
+def tasks(enabled: bool, title: str, unit: str = "tasks") -> Iterator[Callable[[int, int], None] | None]:
+    """A sweep's ``progress(done, total)`` (fg_calib.sweep): each map's tasks as a stage ``title`` with its
+    bar, on the running display or on one of its own that is shown only while the map runs (the tables a
+    command prints between maps are not drawn over). The workers print nothing; this is the one bar."""
+    if not enabled:
+        yield None
+        return
+    with ExitStack() as stack:
+        shown: list[Display | None] = [None]
+
+        def on_tasks(done: int, total: int) -> None:
+            if done == 0:
+                stack.close()
+                display = shown[0] = stack.enter_context(progress(True))
+                if display is not None:
+                    display.stage(title, total, unit=unit)
+            if shown[0] is not None:
+                shown[0].step(done, total)
+            if done >= total:
+                stack.close()
+                shown[0] = None
+
+        yield on_tasks
+
+
 def status(text: str) -> None:
     """The running display's status line ("covariance", "self-check fold 2/5"); nothing without one."""
     if ACTIVE:
@@ -324,6 +350,26 @@ def print_warnings(doc: dict[str, Any], con) -> None:
     """calibration.yaml's ``warnings`` (bounds that pin the solution, a poor fit), one line each."""
     for w in doc.get("warnings") or []:
         con.print(f"warning: {w}", style="bold yellow")
+
+
+def print_fleet(res: Any, con) -> None:
+    """``fgcalib fleet``'s summary (fleet.FleetResult): one row per robot."""
+    from rich.table import Table
+
+    def mm(v: float | None) -> str:
+        return "—" if v is None else f"{v * 1000:.1f}"
+
+    t = Table(title=f"fleet: {len(res.robots)} robots on {res.engine}")
+    for col in ("robot", "status", "verdict", "held-out mm", "after mm", "iterations", "time s"):
+        t.add_column(col, justify="left" if col in ("robot", "status", "verdict") else "right")
+    for r in res.robots:
+        status = r.status if r.status == "ok" else f"failed: {r.message}"
+        # the headline's first finding (the accuracy); the whole headline is in fleet.yaml and the robot's folder
+        mark = "" if r.verdict_ok is None else ("ok: " if r.verdict_ok else "needs attention: ")
+        t.add_row(r.name, status, mark + r.verdict.split("; ")[0], mm(r.held_out_median), mm(r.cross_camera_after),
+                  "—" if r.iterations is None else str(r.iterations), f"{r.time_s:.1f}")
+    con.print(t)
+    con.print(f"wrote {res.out}")
 
 
 def print_verdict(doc: dict[str, Any], con) -> None:
