@@ -149,11 +149,10 @@ def calibration_axes(problem: Problem) -> list[Axis]:
 
 def data_residuals(problem: Problem, values: gtsam.Values) -> np.ndarray:
     """Whitened residual vectors (n_obs, 3) of the observation factors, without the robust weights."""
-    out = np.zeros((len(problem.observations), 3))
-    for i in range(problem.data_graph.size()):
-        f: Any = problem.data_graph.at(i)  # a CustomFactor (stubs type it as NonlinearFactor)
-        out[i] = problem.noise_sqrt_info[i] @ f.unwhitenedError(values)
-    return out
+    r = problem.observation_residuals(values)
+    if not len(r):
+        return r
+    return np.einsum("nab,nb->na", np.asarray(problem.noise_sqrt_info), r)
 
 
 def variance_factor(problem: Problem, values: gtsam.Values) -> tuple[float, int]:
@@ -245,21 +244,23 @@ def object_jacobians(problem: Problem, values: gtsam.Values, axes: Sequence[Axis
     (n_obs, 3, n_axes), the measurement held: h(θ, L) = z gives ∂L/∂θ = −(∂h/∂L)⁻¹ ∂h/∂θ. The
     factors' whitening (noise and robust weight) multiplies both blocks alike and cancels."""
     column = {(a.key, a.index): j for j, a in enumerate(axes)}
-    out = np.zeros((problem.data_graph.size(), 3, len(axes)))
-    for i in range(problem.data_graph.size()):
-        f = problem.data_graph.at(i)
-        keys = list(f.keys())  # the landmark first (graph.factors.observation_factor)
+    out = np.zeros((len(problem.observations), 3, len(axes)))
+    for f_index, rows in enumerate(problem.segment_rows):
+        f = problem.data_graph.at(f_index)  # one segment factor: a row block of 3 per view
+        keys = list(f.keys())
         a, _ = f.linearize(values).jacobian()
         dims = key_dims(values, keys)
-        d_theta = np.zeros((3, len(axes)))
-        pos = dims[keys[0]]
-        for k in keys[1:]:
-            for t in range(dims[k]):
-                j = column.get((k, t))
-                if j is not None:
-                    d_theta[:, j] = a[:, pos + t]
-            pos += dims[k]
-        out[i] = -np.linalg.solve(a[:, :3], d_theta)
+        start, pos = {}, 0
+        for k in keys:
+            start[k], pos = pos, pos + dims[k]
+        for j, i in enumerate(rows):
+            block = a[3 * j:3 * j + 3]
+            d_theta = np.zeros((3, len(axes)))
+            for (k, t), col in column.items():
+                if k in start:
+                    d_theta[:, col] = block[:, start[k] + t]
+            lm = start[problem.landmark_keys[problem.observations[i][0]]]
+            out[i] = -np.linalg.solve(block[:, lm:lm + 3], d_theta)
     return out
 
 
@@ -376,8 +377,7 @@ def landmark_sigmas(problem: Problem, values: gtsam.Values) -> np.ndarray:
 
 def residual_norms(problem: Problem, values: gtsam.Values) -> np.ndarray:
     """Per observation, the residual length in metres (unwhitened)."""
-    factors: list[Any] = [problem.data_graph.at(i) for i in range(problem.data_graph.size())]
-    return np.array([np.linalg.norm(f.unwhitenedError(values)) for f in factors])
+    return np.linalg.norm(problem.observation_residuals(values), axis=1)
 
 
 def bound_warnings(problem: Problem, values: gtsam.Values, post: Posterior) -> list[str]:

@@ -82,10 +82,9 @@ def _add_scenes(isam: gtsam.ISAM2, problem: Problem, data: Dataset,
     kinds.update({s.key: "pose" for s in problem.specs if s.kind == "origin"})
 
     initial = problem.initial
-    landmark_of_factor = [problem.landmark_keys[lm] for lm, _ in problem.observations]
-    by_scene: dict[int, list[int]] = {}
-    for i, s in enumerate(observation_scenes):
-        by_scene.setdefault(int(s), []).append(i)
+    by_scene: dict[int, list[int]] = {}  # scene -> its segment factors (a still segment lies in one scene)
+    for f, rows in enumerate(problem.segment_rows):
+        by_scene.setdefault(int(observation_scenes[rows[0]]), []).append(f)
 
     # first update: parameters, priors and barriers
     first = gtsam.NonlinearFactorGraph()
@@ -100,16 +99,18 @@ def _add_scenes(isam: gtsam.ISAM2, problem: Problem, data: Dataset,
         graph = gtsam.NonlinearFactorGraph()
         theta = gtsam.Values()
         seen: set[int] = set()
-        for i in by_scene[scene]:
-            graph.push_back(problem.data_graph.at(i))
-            key = landmark_of_factor[i]
-            if key not in seen:
-                seen.add(key)
-                _copy(theta, initial, kinds, key)
+        observations = 0
+        for f in by_scene[scene]:
+            graph.push_back(problem.data_graph.at(f))
+            observations += len(problem.segment_rows[f])
+            for i in problem.segment_rows[f]:
+                key = problem.landmark_keys[problem.observations[i][0]]
+                if key not in seen:
+                    seen.add(key)
+                    _copy(theta, initial, kinds, key)
         isam.update(graph, theta)
         total += 1
-        updates.append({"scene": scene, "updates": 1, "landmarks": len(seen),
-                        "observations": len(by_scene[scene])})
+        updates.append({"scene": scene, "updates": 1, "landmarks": len(seen), "observations": observations})
         if progress is not None:
             progress(total, float("nan"))
     return updates

@@ -155,3 +155,67 @@ def test_stereo_covariance_shape():
     assert cov[1, 1] == pytest.approx(0.003**2 / 4)
     with_view = view_covariance(NoiseConfig(view_sigma=0.002), z, 10**6)
     assert with_view[1, 1] == pytest.approx(0.002**2, rel=1e-3)  # the per-view part does not average down
+
+
+def _segment_setup(tree, rng, n_views=5):
+    """A chain with origin and angle terms, n_views views of 3 landmarks (one seen twice), a fixed
+    radius for some views and a radius variable for the others, random per-view whitening."""
+    from fg_calib.graph.segment import segment_views
+
+    _, _, model, values, _, _ = _setup(tree, rng)
+    t, _ = chain_pose(model, values)
+    for i in range(3):
+        values.insert(keys.L(i), t[:3, 3] + t[:3, :3] @ rng.normal([0.6, 0, 0], 0.1))
+    values.insert(keys.R(0), np.array([0.035]))
+    lm = [keys.L(i % 3) for i in range(n_views)]
+    radii = [keys.R(0) if i % 2 else 0.02 for i in range(n_views)]
+    z = rng.normal(0, 0.3, (n_views, 3))
+    covs = [np.diag(rng.uniform(1e-5, 4e-5, 3)) + 2e-6 * np.ones((3, 3)) for _ in range(n_views)]
+    white = [gtsam.noiseModel.Gaussian.Covariance(c).R() for c in covs]
+    return segment_views(model, lm, z, white, radii), values, covs
+
+
+def test_segment_factor_jacobians(tree):
+    """The grouped factor's analytic Jacobian (whitened, no robust kernel) against central differences."""
+    from fg_calib.graph.segment import Kernel, segment_factor
+
+    for seed in range(3):
+        views, values, _ = _segment_setup(tree, np.random.default_rng(seed))
+        f = segment_factor(views, Kernel("none"), ChainCache())
+        a, n = analytic_jacobian(f, values), numeric_jacobian(f, values)
+        assert a.shape == n.shape == (15, 3 * 3 + 2 * 6 + 6 + 1)
+        assert np.abs(a - n).max() < 1e-6 * max(1.0, np.abs(n).max())
+
+
+@pytest.mark.parametrize("kind", ["none", "huber", "cauchy"])
+def test_segment_factor_weighs_each_view_like_gtsam_robust(tree, kind):
+    """Against one observation factor per view with GTSAM's own Robust(kernel, Gaussian(Σ)) noise model,
+    at a point where some views lie beyond the kernel's threshold and others inside: the same graph error
+    and the same linearised system (Hessian and gradient) to 1e-9."""
+    from fg_calib.graph.build import robust
+    from fg_calib.graph.segment import Kernel, segment_factor
+
+    views, values, covs = _segment_setup(tree, np.random.default_rng(4))
+    white = [w @ r for w, r in zip(views.sqrt_info, _residuals(views, values))]
+    k = float(np.median(np.linalg.norm(white, axis=1)))  # half the views beyond k
+    grouped = gtsam.NonlinearFactorGraph()
+    grouped.add(segment_factor(views, Kernel(kind, k)))
+    per_view = gtsam.NonlinearFactorGraph()
+    for i, cov in enumerate(covs):
+        radius = views.radius_keys[i] if views.radius_keys[i] is not None else float(views.radius[i])
+        per_view.add(observation_factor(robust(gtsam.noiseModel.Gaussian.Covariance(cov), kind, k),
+                                        views.landmark_keys[i], views.model, views.z[i], radius))
+    assert abs(grouped.error(values) - per_view.error(values)) <= 1e-9 * per_view.error(values)
+    order = gtsam.Ordering()
+    for key in views.keys:
+        order.push_back(key)
+    h1, g1 = grouped.linearize(values).hessian(order)
+    h2, g2 = per_view.linearize(values).hessian(order)
+    assert np.abs(h1 - h2).max() <= 1e-9 * np.abs(h2).max()
+    assert np.abs(g1 - g2).max() <= 1e-9 * np.abs(g2).max()
+
+
+def _residuals(views, values):
+    from fg_calib.graph.segment import segment_evaluate
+
+    return segment_evaluate(views, values, False).residual

@@ -58,10 +58,8 @@ def test_noise_free_data_recovers_truth_exactly(setup, method, robust):
 def test_robust_kernel_rejects_a_gross_outlier(setup):
     """One view shifted by 10 cm (a mis-association the gate let through): Cauchy keeps the estimate
     near the clean solution, plain least squares does not."""
-    import gtsam
-
-    from fg_calib.graph.build import robust as wrap
-    from fg_calib.graph.factors import observation_factor
+    from fg_calib.graph import build_problem, parameter_specs
+    from tests.synth import synth_dataset
 
     tree, scenes = setup
     shift = {}
@@ -69,29 +67,17 @@ def test_robust_kernel_rejects_a_gross_outlier(setup):
         cfg = make_config(PARAMS, solver={"robust": robust})
         est = []
         for corrupt in (False, True):
-            problem, specs = synth_problem(tree, cfg, scenes, TRUTH, np.random.default_rng(5))
+            data, assoc = synth_dataset(tree, cfg, scenes, TRUTH, np.random.default_rng(5))
             if corrupt:
-                lm, _ = problem.observations[0]
-                z = _view_z(problem, 0) + np.array([0.1, 0.0, 0.0])
-                noise = wrap(gtsam.noiseModel.Gaussian.Covariance(view_covariance(cfg.noise, z, 10)), robust, 2.0)
-                problem.data_graph.replace(0, observation_factor(noise, problem.landmark_keys[lm],
-                                                                 problem.chains[0], z, 0.0))
+                v = assoc.landmarks[0].views[0]
+                data.views[v] = dataclasses.replace(data.views[v], z=data.views[v].z + np.array([0.1, 0.0, 0.0]))
+            specs = parameter_specs(cfg, tree)
+            problem = build_problem(cfg, tree, data, assoc, specs)
             res = solve(problem.graph, problem.initial, cfg.solver)
             est.append(np.concatenate([s.local(res.values) for s in specs]))
         shift[robust] = np.abs(est[1] - est[0]).max()
     assert shift["none"] > 1e-3
     assert shift["cauchy"] < 0.1 * shift["none"]
-
-
-def _view_z(problem, i):
-    """The noisy measurement of observation i, recovered from the factor (h(x0) − r(x0) = z)."""
-    from fg_calib.graph.factors import chain_pose
-
-    f = problem.data_graph.at(i)
-    t, _ = chain_pose(problem.chains[i], problem.initial)
-    lm = problem.initial.atPoint3(f.keys()[0])
-    h = t[:3, :3].T @ (lm - t[:3, 3])
-    return h - np.asarray(f.unwhitenedError(problem.initial))
 
 
 def test_isotropic_noise_model():

@@ -14,6 +14,7 @@ from fg_calib.config import ClassConfig, Config
 from fg_calib.graph import keys
 from fg_calib.graph.factors import ChainCache, ChainModel, build_chain_model, observation_factor, view_covariance
 from fg_calib.graph.params import ParamSpec, barrier_factor, prior_factor
+from fg_calib.graph.segment import Kernel, SegmentViews, segment_evaluate, segment_factor, segment_views
 from fg_calib.observations import Dataset
 from fg_calib.robot import KinematicTree
 
@@ -29,7 +30,7 @@ class Problem:
     """The built graph with everything needed to read results back by name."""
 
     specs: list[ParamSpec]
-    data_graph: gtsam.NonlinearFactorGraph  # observation factors only (the data)
+    data_graph: gtsam.NonlinearFactorGraph  # the data: one segment factor per still segment and camera
     prior_graph: gtsam.NonlinearFactorGraph  # priors and barriers
     initial: gtsam.Values
     landmark_keys: list[int]
@@ -39,6 +40,11 @@ class Problem:
     chains: list[ChainModel] = field(default_factory=list)  # per observation
     observations: list[tuple[int, int]] = field(default_factory=list)  # (landmark, view) per factor
     noise_sqrt_info: list[np.ndarray] = field(default_factory=list)  # per observation, 3x3 (1/m)
+    # per factor of data_graph (one per still segment and camera, graph/segment.py): its views, and
+    # their indices into observations (in the factor's row order)
+    segments: list[SegmentViews] = field(default_factory=list)
+    segment_rows: list[np.ndarray] = field(default_factory=list)
+    kernel: Kernel = field(default_factory=lambda: Kernel("none"))
 
     @property
     def graph(self) -> gtsam.NonlinearFactorGraph:
@@ -54,6 +60,32 @@ class Problem:
     def landmark_positions(self, values: gtsam.Values) -> np.ndarray:
         """(n, 3) landmark positions in the base frame (m), in ``landmark_keys`` order."""
         return np.array([values.atPoint3(k) for k in self.landmark_keys], dtype=np.float64).reshape(-1, 3)
+
+    def observation_residuals(self, values: gtsam.Values) -> np.ndarray:
+        """(n_obs, 3) residuals h − z (m, camera frame) in ``observations`` order, unwhitened."""
+        out = np.zeros((len(self.observations), 3))
+        for views, rows in zip(self.segments, self.segment_rows):
+            out[rows] = segment_evaluate(views, values, False).residual
+        return out
+
+    def observation_factor(self, i: int, noise: gtsam.noiseModel.Base | None = None) -> gtsam.CustomFactor:
+        """Observation ``i`` as a factor of its own (graph/factors.py), with ``noise`` (default: its
+        Gaussian noise with the problem's robust kernel, as one segment factor weighs it)."""
+        views, j = self.segment_of(i)
+        if noise is None:
+            cov = np.linalg.inv(views.sqrt_info[j].T @ views.sqrt_info[j])
+            noise = robust(gtsam.noiseModel.Gaussian.Covariance(cov), self.kernel.kind, self.kernel.k)
+        key = views.radius_keys[j]
+        return observation_factor(noise, views.landmark_keys[j], views.model, views.z[j],
+                                  key if key is not None else float(views.radius[j]))
+
+    def segment_of(self, i: int) -> tuple[SegmentViews, int]:
+        """The segment factor holding observation ``i`` and the view's position in it."""
+        for views, rows in zip(self.segments, self.segment_rows):
+            hit = np.flatnonzero(rows == i)
+            if len(hit):
+                return views, int(hit[0])
+        raise IndexError(f"no observation {i}")
 
     def radii(self, values: gtsam.Values) -> dict[str, float]:
         """Surface offset per class (m): the estimate when radii are estimated, else the fixed one."""
@@ -120,6 +152,8 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
     chains = {c: tree.chain(cam.frame) for c, cam in enumerate(data.cameras)}
     cache = ChainCache()
     models: dict[tuple[int, bytes], ChainModel] = {}  # the views of one still segment share their chain
+    # (scene, camera, q) -> per view (observation index, radius, the factor's whitening)
+    groups: dict[tuple[int, int, bytes], list[tuple[int, float | int, np.ndarray]]] = {}
     for lm in assoc.landmarks:
         lkey = keys.L(lm.index)
         initial.insert(lkey, np.asarray(lm.initial, dtype=np.float64))
@@ -134,10 +168,22 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
                                           angle_key)
                 models[(view.camera, q.tobytes())] = model
             cov = view_covariance(cfg.cameras[view.camera].noise or cfg.noise, view.z, view.n)
-            noise = robust(gtsam.noiseModel.Gaussian.Covariance(cov), cfg.solver.robust, cfg.solver.robust_k)
             radius: float | int = radius_keys[lm.label] if estimate else fixed_radius[lm.label]
-            data_graph.add(observation_factor(noise, lkey, model, view.z, radius, cache))
+            # GTSAM's whitening of Σ, which treats Σ as diagonal when no off-diagonal exceeds 1e-9 m²
+            # (Gaussian.Covariance's "smart" test): kept so the solution is the one per-view factors gave
+            white = gtsam.noiseModel.Gaussian.Covariance(cov).R()
+            groups.setdefault((view.scene, view.camera, q.tobytes()), []).append(
+                (len(problem.observations), radius, white))
             problem.chains.append(model)
             problem.observations.append((lm.index, v))
             problem.noise_sqrt_info.append(np.linalg.cholesky(np.linalg.inv(cov)).T)
+    problem.kernel = Kernel(cfg.solver.robust, cfg.solver.robust_k)
+    for members in groups.values():
+        rows = np.array([i for i, _, _ in members], dtype=int)
+        views = segment_views(problem.chains[rows[0]], [keys.L(problem.observations[i][0]) for i in rows],
+                              [data.views[problem.observations[i][1]].z for i in rows],
+                              [w for _, _, w in members], [r for _, r, _ in members])
+        data_graph.add(segment_factor(views, problem.kernel, cache))
+        problem.segments.append(views)
+        problem.segment_rows.append(rows)
     return problem
