@@ -334,8 +334,11 @@ def _classify(comps: dict[str, float], null: bool, ratio: float, no_effect: list
 
 
 def _indices(w: np.ndarray, rows: int) -> dict[str, float]:
-    """Observability indices of the prior-scaled information's eigenvalues ``w`` over ``rows`` residuals."""
-    s = np.sqrt(np.clip(w, 0.0, None))
+    """Observability indices of the prior-scaled information's eigenvalues ``w`` over ``rows`` residuals.
+    An eigenvalue at or below NULL_RELATIVE of the largest (a null direction) counts as zero: its
+    value is rounding, whose sign and size depend on the order of the elimination's sums."""
+    wmax = float(w.max()) if len(w) else 0.0
+    s = np.sqrt(np.where(w <= NULL_RELATIVE * wmax, 0.0, w))
     if not len(s):
         return {}
     smin, smax = float(s.min()), float(s.max())
