@@ -123,6 +123,9 @@ class SolverConfig:
     relative_tolerance: float = field(default=1e-10, metadata=check(">= 0"))
     # m or rad: converged when no variable moves more than this in an iteration
     step_tolerance: float = field(default=1e-9, metadata=check(">= 0"))
+    # once the fit has settled, linearise the robust kernel with its curvature (same minimum as IRLS,
+    # fewer iterations: docs/model.md, "Robust kernels"); false: IRLS throughout (GTSAM's Robust)
+    robust_curvature: bool = False
 
 
 @dataclass(frozen=True)

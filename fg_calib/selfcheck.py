@@ -91,7 +91,7 @@ class Folds:
         run, prep = self.run, self.run.prepared
         train = Association([lm for lm in self.landmarks if lm.scene not in left_out], Counter())
         problem = build_problem(prep.cfg, prep.tree, prep.data, train, prep.specs, initial_locals=self.warm_params)
-        result = solve(problem.graph, problem.initial, prep.cfg.solver)
+        result = solve(problem.graph, problem.initial, prep.cfg.solver, None, problem.settled)
         self.iterations.append(result.iterations)
         # a class seen only in the left-out scenes keeps the full solution's radius
         radii = {**recorded_radii(run), **radii_from(problem, result.values)}

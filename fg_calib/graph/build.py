@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TypeAlias
 
@@ -14,7 +14,14 @@ from fg_calib.config import ClassConfig, Config
 from fg_calib.graph import keys
 from fg_calib.graph.factors import ChainCache, ChainModel, build_chain_model, observation_factor, view_covariance
 from fg_calib.graph.params import ParamSpec, barrier_factor, prior_factor
-from fg_calib.graph.segment import Kernel, SegmentViews, segment_evaluate, segment_factor, segment_views
+from fg_calib.graph.segment import (
+    CurvatureSwitch,
+    Kernel,
+    SegmentViews,
+    segment_evaluate,
+    segment_factor,
+    segment_views,
+)
 from fg_calib.observations import Dataset
 from fg_calib.robot import KinematicTree
 
@@ -45,6 +52,8 @@ class Problem:
     segments: list[SegmentViews] = field(default_factory=list)
     segment_rows: list[np.ndarray] = field(default_factory=list)
     kernel: Kernel = field(default_factory=lambda: Kernel("none"))
+    # solver.robust_curvature: the segment factors' switch (hand its ``set`` to solve.solve as ``settled``)
+    curvature: CurvatureSwitch | None = None
 
     @property
     def graph(self) -> gtsam.NonlinearFactorGraph:
@@ -60,6 +69,11 @@ class Problem:
     def landmark_positions(self, values: gtsam.Values) -> np.ndarray:
         """(n, 3) landmark positions in the base frame (m), in ``landmark_keys`` order."""
         return np.array([values.atPoint3(k) for k in self.landmark_keys], dtype=np.float64).reshape(-1, 3)
+
+    @property
+    def settled(self) -> Callable[[bool], None] | None:
+        """solve.solve's ``settled``: the setter of the curvature switch, or None without one."""
+        return self.curvature.set if self.curvature is not None else None
 
     def observation_residuals(self, values: gtsam.Values) -> np.ndarray:
         """(n_obs, 3) residuals h − z (m, camera frame) in ``observations`` order, unwhitened."""
@@ -178,12 +192,14 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
             problem.observations.append((lm.index, v))
             problem.noise_sqrt_info.append(np.linalg.cholesky(np.linalg.inv(cov)).T)
     problem.kernel = Kernel(cfg.solver.robust, cfg.solver.robust_k)
+    if cfg.solver.robust_curvature and cfg.solver.robust != "none":
+        problem.curvature = CurvatureSwitch()
     for members in groups.values():
         rows = np.array([i for i, _, _ in members], dtype=int)
         views = segment_views(problem.chains[rows[0]], [keys.L(problem.observations[i][0]) for i in rows],
                               [data.views[problem.observations[i][1]].z for i in rows],
                               [w for _, _, w in members], [r for _, r, _ in members])
-        data_graph.add(segment_factor(views, problem.kernel, cache))
+        data_graph.add(segment_factor(views, problem.kernel, cache, problem.curvature))
         problem.segments.append(views)
         problem.segment_rows.append(rows)
     return problem

@@ -30,6 +30,10 @@ import numpy as np
 from fg_calib.graph.factors import POSE, ChainCache, ChainModel, chain_eval
 
 KERNELS = ("none", "huber", "cauchy")
+# floor of the curvature along a down-weighted view's residual, relative to its weight (curvature_rows):
+# 0 would be the loss's exact Hessian for Huber beyond k, singular along the residual; 1 is IRLS.
+# 1e-2 took the demo from 11 LM iterations to 6; 1e-4 stalled LM on the rounding of the large rows
+CURVATURE_FLOOR = 1e-2
 _EPS = np.zeros((3, 3, 3))  # the Levi-Civita symbol: (a × b)_i = ε_ijk a_j b_k
 _EPS[0, 1, 2] = _EPS[1, 2, 0] = _EPS[2, 0, 1] = 1.0
 _EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
@@ -52,6 +56,15 @@ class Kernel:
             return 0.5 * self.k * self.k * np.log1p((d / self.k) ** 2)
         return 0.5 * d * d
 
+    def curvature(self, d: np.ndarray) -> np.ndarray:
+        """ρ''(d): the loss's second derivative along the residual (w across it)."""
+        if self.kind == "huber":
+            return np.where(d <= self.k, 1.0, 0.0)
+        if self.kind == "cauchy":
+            k2 = self.k * self.k
+            return k2 * (k2 - d * d) / (k2 + d * d) ** 2
+        return np.ones_like(d)
+
     def weight(self, d: np.ndarray) -> np.ndarray:
         """w(d) = ρ'(d)/d: the weight of a whitened residual of norm d at a linearisation."""
         if self.kind == "huber":
@@ -59,6 +72,18 @@ class Kernel:
         if self.kind == "cauchy":
             return self.k * self.k / (self.k * self.k + d * d)
         return np.ones_like(d)
+
+
+class CurvatureSwitch:
+    """Whether the segment factors of a graph linearise the kernel with its curvature (on) or by IRLS
+    (off, GTSAM's Robust). Mutable on purpose: the solver turns it on once the fit has settled and
+    off when it returns, so the covariance is always taken from the IRLS system."""
+
+    def __init__(self) -> None:
+        self.on = False
+
+    def set(self, on: bool) -> None:
+        self.on = on
 
 
 @dataclass(frozen=True)
@@ -152,9 +177,34 @@ def model_starts(model: ChainModel) -> np.ndarray:
     return np.concatenate([[0], np.cumsum([6 if term.kind == POSE else 1 for term in model.terms])]).astype(int)
 
 
-def segment_factor(views: SegmentViews, kernel: Kernel, cache: ChainCache | None = None) -> gtsam.CustomFactor:
+def curvature_rows(kernel: Kernel, e: np.ndarray, d: np.ndarray, white: np.ndarray) -> np.ndarray:
+    """The curvature-corrected linearisation of the views whose weight is below 1, in place on the
+    IRLS Jacobian rows ``white`` (√w·W·J); returns the rows' right-hand side.
+
+    The loss ρ(‖e‖) has the Hessian w·(I − ûûᵀ) + ρ''·ûûᵀ in e (û = e/d) and the gradient w·e. IRLS
+    uses w·I; here the curvature along û is c = max(ρ'', CURVATURE_FLOOR·w) (a floor keeps the system
+    positive definite where ρ'' ≤ 0, beyond a Huber or Cauchy threshold): rows S·W·J with
+    S = √w·(I − ûûᵀ) + √c·ûûᵀ and right-hand side (w·d/√c)·û, so that the gradient is unchanged (the
+    same minimum) and only the Hessian is closer to the loss's."""
+    w = kernel.weight(d)
+    b = np.sqrt(w)[:, None] * e
+    out = w < 1.0
+    if out.any():
+        wo, do = w[out], d[out]
+        c = np.maximum(kernel.curvature(do), CURVATURE_FLOOR * wo)
+        u = e[out] / do[:, None]
+        uu = u[:, :, None] * u[:, None, :]
+        # white holds √w·W·J: scale the û part by √(c/w), leave the rest
+        white[out] = white[out] + (np.sqrt(c / wo)[:, None, None] - 1.0) * (uu @ white[out])
+        b[out] = (wo * do / np.sqrt(c))[:, None] * u
+    return b
+
+
+def segment_factor(views: SegmentViews, kernel: Kernel, cache: ChainCache | None = None,
+                   curvature: CurvatureSwitch | None = None) -> gtsam.CustomFactor:
     """One CustomFactor for all ``views`` (keys: ``views.keys``), unit noise model, per-view whitening
-    and robust weighting inside (the module docstring)."""
+    and robust weighting inside (the module docstring); with ``curvature`` on, the kernel's
+    linearisation of :func:`curvature_rows`."""
     keys = views.keys
     lms = list(dict.fromkeys(views.landmark_keys))
     radius_keys = list(dict.fromkeys(k for k in views.radius_keys if k is not None))
@@ -181,6 +231,7 @@ def segment_factor(views: SegmentViews, kernel: Kernel, cache: ChainCache | None
         s = np.sqrt(kernel.weight(d))
         jac = np.concatenate([ev.d_landmark, ev.d_terms, ev.d_radius[:, :, None]], axis=2)
         white = (s[:, None, None] * w_mat) @ jac  # (m, 3, 3 + Σ dims + 1)
+        b = curvature_rows(kernel, e, d, white) if curvature is not None and curvature.on else s[:, None] * e
         blocks = np.zeros((n_lm, m, 3, 3))  # a landmark's rows are zero outside its own views
         blocks[view_lm, every] = white[:, :, :3]
         for j in range(n_lm):
@@ -192,7 +243,7 @@ def segment_factor(views: SegmentViews, kernel: Kernel, cache: ChainCache | None
             radius[view_radius, every[has_radius]] = white[has_radius, :, -1]
             for j in range(len(radius_keys)):
                 H[n_lm + n_terms + j] = radius[j].reshape(3 * m, 1)
-        return (s[:, None] * e).reshape(-1)
+        return b.reshape(-1)
 
     return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(3 * m), keys, error)
 
