@@ -20,6 +20,7 @@ import numpy as np
 
 from fg_calib.graph.build import Problem
 from fg_calib.graph.marginals import key_dims, marginal_information, touched_keys
+from fg_calib.graph.segment import model_starts, segment_evaluate
 from fg_calib.robot import KinematicTree
 
 # eigenvalue / largest eigenvalue at or below this: numerically zero, a null direction of the data. The
@@ -242,25 +243,23 @@ def absorbing_mounts(problem: Problem, tree: KinematicTree) -> dict[str, str]:
 def object_jacobians(problem: Problem, values: gtsam.Values, axes: Sequence[Axis]) -> np.ndarray:
     """Per observation, how the camera's estimate of its object (base frame, m) moves with the axes
     (n_obs, 3, n_axes), the measurement held: h(θ, L) = z gives ∂L/∂θ = −(∂h/∂L)⁻¹ ∂h/∂θ. The
-    factors' whitening (noise and robust weight) multiplies both blocks alike and cancels."""
+    factors' whitening (noise and robust weight) would multiply both blocks alike and cancel, so the
+    unwhitened Jacobians of the segment factors' views are used."""
     column = {(a.key, a.index): j for j, a in enumerate(axes)}
     out = np.zeros((len(problem.observations), 3, len(axes)))
-    for f_index, rows in enumerate(problem.segment_rows):
-        f = problem.data_graph.at(f_index)  # one segment factor: a row block of 3 per view
-        keys = list(f.keys())
-        a, _ = f.linearize(values).jacobian()
-        dims = key_dims(values, keys)
-        start, pos = {}, 0
-        for k in keys:
-            start[k], pos = pos, pos + dims[k]
-        for j, i in enumerate(rows):
-            block = a[3 * j:3 * j + 3]
-            d_theta = np.zeros((3, len(axes)))
-            for (k, t), col in column.items():
-                if k in start:
-                    d_theta[:, col] = block[:, start[k] + t]
-            lm = start[problem.landmark_keys[problem.observations[i][0]]]
-            out[i] = -np.linalg.solve(block[:, lm:lm + 3], d_theta)
+    for views, rows in zip(problem.segments, problem.segment_rows):
+        ev = segment_evaluate(views, values, True)
+        d_theta = np.zeros((views.size, 3, len(axes)))
+        starts = model_starts(views.model)
+        for i, term in enumerate(views.model.terms):
+            for t in range(starts[i + 1] - starts[i]):
+                j = column.get((term.key, t))
+                if j is not None:
+                    d_theta[:, :, j] = ev.d_terms[:, :, starts[i] + t]
+        for i, key in enumerate(views.radius_keys):
+            if key is not None and (key, 0) in column:
+                d_theta[i, :, column[(key, 0)]] = ev.d_radius[i]
+        out[rows] = -np.linalg.solve(ev.d_landmark, d_theta)
     return out
 
 
