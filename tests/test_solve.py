@@ -111,3 +111,54 @@ def test_variance_factor_scales_sigmas_when_noise_is_underestimated(setup):
     assert np.all(np.abs(ratio[observable] - 1.0) < 0.2), dict(zip(names, np.round(ratio, 3)))
     # a joint on no camera chain keeps its prior sigma (0.05 m), not prior x sqrt(variance factor)
     assert posts["quiet"].sigma[names.index("chest_camera_left_joint.y")] == pytest.approx(0.05, rel=1e-3)
+
+
+def _outlier_problem(tree, scenes, cfg):
+    """Noisy data with two views shifted by 3 cm (beyond the kernel), built with ``cfg``."""
+    from fg_calib.graph import build_problem, parameter_specs
+    from tests.synth import synth_dataset
+
+    data, assoc = synth_dataset(tree, cfg, scenes, TRUTH, np.random.default_rng(8))
+    for lm in assoc.landmarks[:2]:
+        v = lm.views[0]
+        data.views[v] = dataclasses.replace(data.views[v], z=data.views[v].z + np.array([0.0, 0.03, 0.0]))
+    specs = parameter_specs(cfg, tree)
+    return build_problem(cfg, tree, data, assoc, specs), specs
+
+
+def test_levenberg_marquardt_takes_gtsams_steps(setup):
+    """solve's Python-stepped LM against GTSAM's LevenbergMarquardtOptimizer on the same graph: the
+    same error, damping and values after every iteration (robust kernel active)."""
+    import gtsam
+
+    from fg_calib.solve import LAMBDA_INITIAL, LevenbergMarquardt
+
+    tree, scenes = setup
+    problem, _ = _outlier_problem(tree, scenes, make_config(PARAMS, solver={"robust": "huber"}))
+    params = gtsam.LevenbergMarquardtParams()
+    params.setlambdaInitial(LAMBDA_INITIAL)
+    theirs = gtsam.LevenbergMarquardtOptimizer(problem.graph, problem.initial, params)
+    ours = LevenbergMarquardt(problem.graph, problem.initial, LAMBDA_INITIAL)
+    for _ in range(6):
+        theirs.iterate()
+        ours.iterate()
+        assert abs(ours.error() - theirs.error()) <= 1e-12 * theirs.error()
+        assert ours.lambda_() == pytest.approx(theirs.lambda_(), rel=1e-12)
+        assert np.abs(theirs.values().localCoordinates(ours.values()).vector()).max() < 1e-12
+
+
+def test_robust_curvature_reaches_the_irls_minimum_in_fewer_iterations(setup):
+    """solver.robust_curvature: the same estimate as IRLS (to 1e-6, IRLS's own distance from its limit),
+    a graph error no higher, fewer iterations; the switch is off again after the solve."""
+    tree, scenes = setup
+    out = {}
+    for curvature in (False, True):
+        cfg = make_config(PARAMS, solver={"robust": "huber", "robust_curvature": curvature})
+        problem, specs = _outlier_problem(tree, scenes, cfg)
+        res = solve(problem.graph, problem.initial, cfg.solver, None, problem.settled)
+        assert res.status == "converged"
+        assert (problem.curvature is not None) == curvature and not (problem.curvature and problem.curvature.on)
+        out[curvature] = (np.concatenate([s.local(res.values) for s in specs]), res.final_error, res.iterations)
+    assert np.abs(out[True][0] - out[False][0]).max() < 1e-6
+    assert out[True][1] <= out[False][1] * (1 + 1e-12)
+    assert out[True][2] < out[False][2]
