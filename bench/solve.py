@@ -5,6 +5,7 @@
 Per dataset, in one process and on the same prepared data: the minimum over ``--repeat`` runs of
 * ours: build the graph, solve (LM, the config's solver settings), posterior covariance
   (analysis.posterior), and the observability analysis (the covariance stage of ``fgcalib run``);
+  and the same with ``solver.robust_curvature: true`` (where the checkout has it);
 * thesis: ``baseline.calibrate(..., "trf")`` (scipy least_squares; it has no covariance);
 and their ratio (thesis / ours: above 1 means ours is faster). Held-out accuracy of both: the scenes
 dealt round-robin into 5 folds, each fold fitted on the other scenes and predicted (median cross-camera
@@ -22,6 +23,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -57,17 +59,21 @@ def measure(config: Path, repeat: int) -> None:
     from fg_calib.graph import build_problem
     from fg_calib.solve import solve
 
-    cfg = config_mod.load(config)
-    prep = pipeline.prepare(cfg)
+    base = config_mod.load(config)
+    prep = pipeline.prepare(base)
     lms = prep.assoc.landmarks
+    curved = (replace(base, solver=replace(base.solver, robust_curvature=True))
+              if hasattr(base.solver, "robust_curvature") else None)
 
-    def ours(assoc: Association, covariance: bool = True):
+    def ours(assoc: Association, covariance: bool = True, cfg=base):
         problem = build_problem(cfg, prep.tree, prep.data, assoc, prep.specs)
-        res = solve(problem.graph, problem.initial, cfg.solver)
+        res = solve(problem.graph, problem.initial, cfg.solver, None, getattr(problem, "settled", None))
         if covariance:
             post = analysis.posterior(problem, res.values)
             analysis.observability(problem, res.values, post, prep.tree)
         return problem, res
+
+    cfg = base
 
     def stages() -> dict[str, float]:
         t0 = time.perf_counter()
@@ -92,6 +98,10 @@ def measure(config: Path, repeat: int) -> None:
           f"{part['solve'] * 1e3:.1f}, posterior {part['posterior'] * 1e3:.1f}, observability "
           f"{part['observability'] * 1e3:.1f} ms, min of {repeat} each)")
     print(f"   thesis trf {t_trf * 1e3:.1f} ms ({trf.nfev} evaluations);  trf / ours = {t_trf / t_ours:.2f}x")
+    if curved is not None:
+        t_curved, (_, res_c) = best(lambda: ours(prep.assoc, cfg=curved), repeat)
+        print(f"   ours with solver.robust_curvature {t_curved * 1e3:.1f} ms (LM iterations {res_c.iterations}); "
+              f"trf / ours = {t_trf / t_curved:.2f}x")
 
     scenes = sorted({lm.scene for lm in lms})
     fold = {s: i % FOLDS for i, s in enumerate(scenes)}
@@ -99,15 +109,17 @@ def measure(config: Path, repeat: int) -> None:
     for k in range(min(FOLDS, len(scenes))):
         train = Association([lm for lm in lms if fold[lm.scene] != k], prep.assoc.dropped)
         test = Association([lm for lm in lms if fold[lm.scene] == k], prep.assoc.dropped)
-        problem, fit = ours(train, covariance=False)
-        held["ours"] += list(cross_camera_distances(prep.data, test, prep.tree,
-                                                    pipeline.offsets_from(fit.values, prep.specs),
-                                                    problem.radii(fit.values)))
-        base = baseline.calibrate(cfg, prep.tree, prep.data, train, "trf")
+        for name, c in (("ours", base), ("curvature", curved)):
+            if c is None:
+                continue
+            problem, fit = ours(train, covariance=False, cfg=c)
+            held.setdefault(name, []).extend(cross_camera_distances(
+                prep.data, test, prep.tree, pipeline.offsets_from(fit.values, prep.specs), problem.radii(fit.values)))
+        thesis = baseline.calibrate(cfg, prep.tree, prep.data, train, "trf")
         radius = {lm.label: class_radius(lm.label, cfg.objects.surface_offset, cfg.objects.classes) for lm in lms}
-        held["trf"] += list(cross_camera_distances(prep.data, test, prep.tree, base.offsets, radius))
-    print(f"   held-out median cross-camera distance ({FOLDS} folds of scenes): ours "
-          f"{1e3 * np.median(held['ours']):.2f} mm, trf {1e3 * np.median(held['trf']):.2f} mm")
+        held["trf"] += list(cross_camera_distances(prep.data, test, prep.tree, thesis.offsets, radius))
+    print(f"   held-out median cross-camera distance ({FOLDS} folds of scenes): "
+          + ", ".join(f"{name} {1e3 * np.median(d):.3f} mm" for name, d in held.items()))
 
 
 def main() -> None:

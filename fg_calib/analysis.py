@@ -20,7 +20,7 @@ import numpy as np
 
 from fg_calib.graph.build import Problem
 from fg_calib.graph.marginals import key_dims, marginal_information, touched_keys
-from fg_calib.graph.segment import model_starts, segment_evaluate
+from fg_calib.graph.segment import segment_evaluate
 from fg_calib.robot import KinematicTree
 
 # eigenvalue / largest eigenvalue at or below this: numerically zero, a null direction of the data. The
@@ -250,7 +250,7 @@ def object_jacobians(problem: Problem, values: gtsam.Values, axes: Sequence[Axis
     for views, rows in zip(problem.segments, problem.segment_rows):
         ev = segment_evaluate(views, values, True)
         d_theta = np.zeros((views.size, 3, len(axes)))
-        starts = model_starts(views.model)
+        starts = views.starts
         for i, term in enumerate(views.model.terms):
             for t in range(starts[i + 1] - starts[i]):
                 j = column.get((term.key, t))

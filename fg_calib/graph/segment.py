@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import gtsam
 import numpy as np
@@ -97,6 +98,15 @@ class SegmentViews:
     radius: np.ndarray  # (m,) fixed surface offset (m); ignored where radius_keys has a key
     radius_keys: tuple[int | None, ...]  # per view: the radius variable's key, or None (fixed)
 
+    @cached_property
+    def starts(self) -> np.ndarray:
+        """First column of each chain term in the terms' side-by-side Jacobian (the total last)."""
+        return model_starts(self.model)
+
+    @cached_property
+    def fixed_radii(self) -> bool:
+        return all(k is None for k in self.radius_keys)
+
     @property
     def size(self) -> int:
         return len(self.landmark_keys)
@@ -125,7 +135,7 @@ def _landmarks(views: SegmentViews, values: gtsam.Values) -> np.ndarray:
 
 
 def _radii(views: SegmentViews, values: gtsam.Values) -> np.ndarray:
-    if all(k is None for k in views.radius_keys):
+    if views.fixed_radii:
         return views.radius
     read = {k: float(values.atVector(k)[0]) for k in dict.fromkeys(views.radius_keys) if k is not None}
     return np.array([views.radius[i] if k is None else read[k] for i, k in enumerate(views.radius_keys)])
@@ -153,7 +163,7 @@ def segment_evaluate(views: SegmentViews, values: gtsam.Values, want_jacobians: 
     a = c[:, None, None] * (u[:, :, None] * u[:, None, :])
     a[:, _DIAG, _DIAG] += (1.0 - c)[:, None]
     dh_dl = a @ rot.T
-    starts = model_starts(model)
+    starts = views.starts
     cols = np.empty((m, 3, int(starts[-1])))
     rev, pri = model.revolute, model.prismatic
     if len(rev):
@@ -212,7 +222,7 @@ def segment_factor(views: SegmentViews, kernel: Kernel, cache: ChainCache | None
     view_lm = np.array([lms.index(k) for k in views.landmark_keys], dtype=int)
     has_radius = np.array([k is not None for k in views.radius_keys])
     view_radius = np.array([radius_keys.index(k) for k in views.radius_keys if k is not None], dtype=int)
-    starts = model_starts(views.model)
+    starts = views.starts
     dims = np.diff(starts)
     n_lm, n_terms = len(lms), len(dims)
     w_mat = views.sqrt_info
