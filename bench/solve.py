@@ -67,7 +67,9 @@ def measure(config: Path, repeat: int) -> None:
 
     def ours(assoc: Association, covariance: bool = True, cfg=base):
         problem = build_problem(cfg, prep.tree, prep.data, assoc, prep.specs)
-        res = solve(problem.graph, problem.initial, cfg.solver, None, getattr(problem, "settled", None))
+        settled = getattr(problem, "settled", None)  # absent before solver.robust_curvature
+        res = (solve(problem.graph, problem.initial, cfg.solver, None, settled) if settled is not None
+               else solve(problem.graph, problem.initial, cfg.solver))
         if covariance:
             post = analysis.posterior(problem, res.values)
             analysis.observability(problem, res.values, post, prep.tree)

@@ -73,9 +73,10 @@ class LevenbergMarquardt:
             damped = gtsam.GaussianFactorGraph()
             damped.push_back(linear)
             sigma = 1.0 / np.sqrt(self.damping)
+            prior = {dim: (np.eye(dim), np.zeros(dim), gtsam.noiseModel.Isotropic.Sigma(dim, sigma))
+                     for dim in {d for _, d in self.dims}}  # one noise model per dimension, as GTSAM's cache
             for key, dim in self.dims:
-                damped.add(gtsam.JacobianFactor(key, np.eye(dim), np.zeros(dim),
-                                                gtsam.noiseModel.Isotropic.Sigma(dim, sigma)))
+                damped.add(gtsam.JacobianFactor(key, *prior[dim]))
             success = stop = False
             try:
                 delta = damped.optimize(self.ordering)
