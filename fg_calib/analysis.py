@@ -20,6 +20,7 @@ import numpy as np
 
 from fg_calib.graph.build import Problem
 from fg_calib.graph.marginals import key_dims, marginal_information, touched_keys
+from fg_calib.graph.segment import segment_evaluate
 from fg_calib.robot import KinematicTree
 
 # eigenvalue / largest eigenvalue at or below this: numerically zero, a null direction of the data. The
@@ -149,11 +150,10 @@ def calibration_axes(problem: Problem) -> list[Axis]:
 
 def data_residuals(problem: Problem, values: gtsam.Values) -> np.ndarray:
     """Whitened residual vectors (n_obs, 3) of the observation factors, without the robust weights."""
-    out = np.zeros((len(problem.observations), 3))
-    for i in range(problem.data_graph.size()):
-        f: Any = problem.data_graph.at(i)  # a CustomFactor (stubs type it as NonlinearFactor)
-        out[i] = problem.noise_sqrt_info[i] @ f.unwhitenedError(values)
-    return out
+    r = problem.observation_residuals(values)
+    if not len(r):
+        return r
+    return np.einsum("nab,nb->na", np.asarray(problem.noise_sqrt_info), r)
 
 
 def variance_factor(problem: Problem, values: gtsam.Values) -> tuple[float, int]:
@@ -243,23 +243,23 @@ def absorbing_mounts(problem: Problem, tree: KinematicTree) -> dict[str, str]:
 def object_jacobians(problem: Problem, values: gtsam.Values, axes: Sequence[Axis]) -> np.ndarray:
     """Per observation, how the camera's estimate of its object (base frame, m) moves with the axes
     (n_obs, 3, n_axes), the measurement held: h(θ, L) = z gives ∂L/∂θ = −(∂h/∂L)⁻¹ ∂h/∂θ. The
-    factors' whitening (noise and robust weight) multiplies both blocks alike and cancels."""
+    factors' whitening (noise and robust weight) would multiply both blocks alike and cancel, so the
+    unwhitened Jacobians of the segment factors' views are used."""
     column = {(a.key, a.index): j for j, a in enumerate(axes)}
-    out = np.zeros((problem.data_graph.size(), 3, len(axes)))
-    for i in range(problem.data_graph.size()):
-        f = problem.data_graph.at(i)
-        keys = list(f.keys())  # the landmark first (graph.factors.observation_factor)
-        a, _ = f.linearize(values).jacobian()
-        dims = key_dims(values, keys)
-        d_theta = np.zeros((3, len(axes)))
-        pos = dims[keys[0]]
-        for k in keys[1:]:
-            for t in range(dims[k]):
-                j = column.get((k, t))
+    out = np.zeros((len(problem.observations), 3, len(axes)))
+    for views, rows in zip(problem.segments, problem.segment_rows):
+        ev = segment_evaluate(views, values, True)
+        d_theta = np.zeros((views.size, 3, len(axes)))
+        starts = views.starts
+        for i, term in enumerate(views.model.terms):
+            for t in range(starts[i + 1] - starts[i]):
+                j = column.get((term.key, t))
                 if j is not None:
-                    d_theta[:, j] = a[:, pos + t]
-            pos += dims[k]
-        out[i] = -np.linalg.solve(a[:, :3], d_theta)
+                    d_theta[:, :, j] = ev.d_terms[:, :, starts[i] + t]
+        for i, key in enumerate(views.radius_keys):
+            if key is not None and (key, 0) in column:
+                d_theta[i, :, column[(key, 0)]] = ev.d_radius[i]
+        out[rows] = -np.linalg.solve(ev.d_landmark, d_theta)
     return out
 
 
@@ -333,8 +333,11 @@ def _classify(comps: dict[str, float], null: bool, ratio: float, no_effect: list
 
 
 def _indices(w: np.ndarray, rows: int) -> dict[str, float]:
-    """Observability indices of the prior-scaled information's eigenvalues ``w`` over ``rows`` residuals."""
-    s = np.sqrt(np.clip(w, 0.0, None))
+    """Observability indices of the prior-scaled information's eigenvalues ``w`` over ``rows`` residuals.
+    An eigenvalue at or below NULL_RELATIVE of the largest (a null direction) counts as zero: its
+    value is rounding, whose sign and size depend on the order of the elimination's sums."""
+    wmax = float(w.max()) if len(w) else 0.0
+    s = np.sqrt(np.where(w <= NULL_RELATIVE * wmax, 0.0, w))
     if not len(s):
         return {}
     smin, smax = float(s.min()), float(s.max())
@@ -376,8 +379,7 @@ def landmark_sigmas(problem: Problem, values: gtsam.Values) -> np.ndarray:
 
 def residual_norms(problem: Problem, values: gtsam.Values) -> np.ndarray:
     """Per observation, the residual length in metres (unwhitened)."""
-    factors: list[Any] = [problem.data_graph.at(i) for i in range(problem.data_graph.size())]
-    return np.array([np.linalg.norm(f.unwhitenedError(values)) for f in factors])
+    return np.linalg.norm(problem.observation_residuals(values), axis=1)
 
 
 def bound_warnings(problem: Problem, values: gtsam.Values, post: Posterior) -> list[str]:
