@@ -185,13 +185,21 @@ def session(engine: Engine, warm: Sequence[str] = ()) -> Iterator[Pool]:
     without, it starts at the first map that needs it."""
     quiet = _quiet_logs() if not engine.serial else None
     pool = Pool(engine)
+    interrupted = False
     try:
         if warm:
             pool.start(warm)
         yield pool
+    except BaseException:
+        # The scheduler runs in this process: a request it was serving when the workers stopped (a
+        # scatter's replication, say) ends as an asyncio task whose error nobody retrieves, logged when
+        # the task is collected, which can be after this block. The process is leaving with our own
+        # error line, so its loggers stay quiet rather than print the engine's traceback after it.
+        interrupted = True
+        raise
     finally:
         pool.close()
-        if quiet is not None:
+        if quiet is not None and not interrupted:
             quiet.restore()
 
 
@@ -294,7 +302,7 @@ class _Quiet:
 def _quiet_logs() -> _Quiet:
     """Dask's warnings (a worker stopped while it computed, a slow close) are about the engine, not the
     user's input: kept off the terminal, where the command's own lines are."""
-    names = ("distributed", "dask", "tornado")
+    names = ("distributed", "dask", "tornado", "asyncio")
     out = _Quiet({n: logging.getLogger(n).level for n in names})
     for n in names:
         logging.getLogger(n).setLevel(logging.CRITICAL)
