@@ -42,7 +42,10 @@ noise:
   sigma_lateral: 0.003                    # m, across the viewing ray, per frame
   range_a: 0.002                          # m, sigma_range(r) = a + b r^2 along the ray, per frame
   range_b: 0.004                          # 1/m
-  view_sigma: 0.002                       # m, per-view systematic part that does not average down
+  view_sigma: 0.002                       # m, an extra isotropic per-view part that does not average down
+  static_share: 0.0                       # share of the per-frame noise that repeats in every frame of a view
+  static_share_across: null               # the same across the viewing ray (null: static_share)
+  estimate: false                         # true: the noise's scale and static shares from the data
 solver:
   method: levenberg_marquardt             # levenberg_marquardt | dogleg | gauss_newton
   robust: huber                           # none | huber | cauchy

@@ -107,8 +107,17 @@ class NoiseConfig:
     sigma_lateral: float = field(default=0.003, metadata=check("> 0"))  # m, stereo: across the viewing ray
     range_a: float = field(default=0.002, metadata=check("> 0"))  # m, stereo: sigma_range(r) = a + b r^2
     range_b: float = field(default=0.004, metadata=check(">= 0"))  # 1/m
-    # m, per-view systematic part that does not average down over frames
+    # m, an extra isotropic per-view part (on top of static_share's) that does not average down over frames
     view_sigma: float = field(default=0.002, metadata=check(">= 0"))
+    # share of the per-frame covariance that repeats in every frame of a view (does not average down):
+    # a view of n frames has Σ_frame·(s + (1 − s)/n); 0: every frame independent
+    static_share: float = field(default=0.0, metadata=check(">= 0", "<= 1"))
+    # the same across the viewing ray, when it differs from along it (what noise.estimate finds);
+    # None: static_share
+    static_share_across: float | None = field(default=None, metadata=check(">= 0", "<= 1"))
+    # estimate this camera's noise from the data (noise_model.py): the frames' scatter within views gives
+    # the i.i.d. part, the residuals the static part, along and across the ray
+    estimate: bool = False
 
 
 @dataclass(frozen=True)

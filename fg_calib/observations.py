@@ -3,8 +3,9 @@
 Merging (documented choice; docs/model.md, "From detections to views and landmarks"): while the joints
 on a camera's chain stay still, every frame in which that camera sees the same object is one *view*.
 A view becomes one averaged observation: mean point z̄ in the camera frame, frame count n, and the joint positions of
-the segment. Its covariance is Σ_frame(z̄)/n + view_sigma²·I (noise model in graph/), because the
-per-view systematic part of a detector's error does not average down.
+the segment. Its covariance is Σ_frame(z̄)·(s + (1 − s)/n) + view_sigma²·I (noise model in graph/), because the
+per-view systematic part of a detector's error does not average down. The frames' scatter about z̄,
+along the ray and across it, is kept: it measures the part that does average down (noise_model.py).
 """
 
 from __future__ import annotations
@@ -82,6 +83,10 @@ class View:
     q: np.ndarray  # chain joint positions (mean over the segment)
     scatter: float  # m, RMS deviation of the frames from z (diagnostic)
     stamp: float  # s, first frame
+    # m²: the frames' squared deviations from z summed, along the ray z/|z| and across it (n − 1 and
+    # 2·(n − 1) degrees of freedom: the i.i.d. part of the noise, noise_model.frame_scatter)
+    scatter_along: float = 0.0
+    scatter_across: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -443,8 +448,11 @@ def _segment_views(cfg: Config, c: int, cam: CameraChain, cols: BagColumns, idx:
         zt = cols.z[tr]
         mean = zt.mean(axis=0)
         label = Counter(cols.labels[i] for i in tr).most_common(1)[0][0]
-        scatter = float(math.sqrt(np.mean(np.sum((zt - mean) ** 2, axis=1))))
-        views.append(View(scene, c, segment, label, mean, len(tr), q, scatter, float(cols.stamps[tr[0]])))
+        dev = zt - mean
+        scatter = float(math.sqrt(np.mean(np.sum(dev**2, axis=1))))
+        along = float(np.sum((dev @ (mean / np.linalg.norm(mean))) ** 2))
+        views.append(View(scene, c, segment, label, mean, len(tr), q, scatter, float(cols.stamps[tr[0]]),
+                          along, max(float(np.sum(dev**2)) - along, 0.0)))
     return views
 
 

@@ -247,14 +247,25 @@ def build_chain_model(chain: Sequence, q: dict[str, float], tree, origin_key: di
 def view_covariance(noise: NoiseConfig, z: np.ndarray, n: int) -> np.ndarray:
     """Covariance (m², camera frame) of a view's mean point over ``n`` frames.
 
-    Per frame: isotropic σ², or stereo σ_lat² across the ray plus σ_range(r)² = (a + b·r²)² along it;
-    divided by n, plus the per-view part view_sigma²·I that does not average down.
+    Per frame Σ_frame: isotropic σ², or stereo σ_lat² across the ray plus σ_range(r)² = (a + b·r²)²
+    along it. Of that, the static share s repeats in every frame of the view and the rest averages
+    down: Σ_frame·(s + (1 − s)/n) (s along the ray, ``static_share_across`` across it when given),
+    plus an isotropic view_sigma²·I that does not average down either.
     """
     r = float(np.linalg.norm(z))
-    if noise.model == "isotropic":
-        frame = noise.sigma**2 * np.eye(3)
+    u = z / r
+    uu = np.outer(u, u)
+    s_along = noise.static_share
+    s_across = s_along if noise.static_share_across is None else noise.static_share_across
+    if s_along == s_across:  # one share for the whole per-frame covariance (s = 0: exactly Σ_frame/n)
+        if noise.model == "isotropic":
+            frame = noise.sigma**2 * np.eye(3)
+        else:
+            frame = noise.sigma_lateral**2 * (np.eye(3) - uu) + (noise.range_a + noise.range_b * r * r) ** 2 * uu
+        static, averaging = s_along * frame, (1.0 - s_along) * frame
     else:
-        u = z / r
-        uu = np.outer(u, u)
-        frame = noise.sigma_lateral**2 * (np.eye(3) - uu) + (noise.range_a + noise.range_b * r * r) ** 2 * uu
-    return frame / max(n, 1) + noise.view_sigma**2 * np.eye(3)
+        along = noise.sigma**2 if noise.model == "isotropic" else (noise.range_a + noise.range_b * r * r) ** 2
+        across = (noise.sigma if noise.model == "isotropic" else noise.sigma_lateral) ** 2
+        static = s_along * along * uu + s_across * across * (np.eye(3) - uu)
+        averaging = (1.0 - s_along) * along * uu + (1.0 - s_across) * across * (np.eye(3) - uu)
+    return static + averaging / max(n, 1) + noise.view_sigma**2 * np.eye(3)
