@@ -156,6 +156,84 @@ def data_residuals(problem: Problem, values: gtsam.Values) -> np.ndarray:
     return out
 
 
+def ray_residuals(problem: Problem, values: gtsam.Values, rays: np.ndarray) -> np.ndarray:
+    """Per observation, its squared whitened residual along the viewing ray and across it (n_obs, 2;
+    1 and 2 degrees of freedom), ``rays`` the unit rays (n_obs, 3, camera frame) its covariance was built
+    around (graph.factors.view_covariance: the ray is an eigenvector, so the two parts add up to the
+    whole squared whitened norm). Without the robust weights."""
+    out = np.zeros((len(problem.observations), 2))
+    for i in range(problem.data_graph.size()):
+        f: Any = problem.data_graph.at(i)
+        r, sqrt_info, u = f.unwhitenedError(values), problem.noise_sqrt_info[i], rays[i]
+        total = float(np.sum((sqrt_info @ r) ** 2))
+        along = float(u @ r) ** 2 / float(np.sum(np.linalg.solve(sqrt_info.T, u) ** 2))  # (uᵀr)² / uᵀΣu
+        out[i] = along, max(total - along, 0.0)
+    return out
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """The data factors linearised at a solution, without their noise weights (what noise_model's
+    variance-component estimate re-weights): per observation its residual, its Jacobians over its
+    landmark and over the calibration axes, the covariance it was built with; the priors as the
+    quadratic ½·δᵀHδ + gᵀδ they add over the axes (locked axes held)."""
+
+    residuals: np.ndarray  # (n, 3) h − z (m, camera frame)
+    landmark_jacobians: np.ndarray  # (n, 3, 3)
+    axis_jacobians: np.ndarray  # (n, 3, axes), physical units per axis
+    landmarks: np.ndarray  # (n,) index into problem.landmark_keys
+    covariances: np.ndarray  # (n, 3, 3) m²: each factor's noise covariance
+    prior_information: np.ndarray  # (axes, axes)
+    prior_gradient: np.ndarray  # (axes,)
+    axes: list[Axis]
+
+
+def linear_model(problem: Problem, values: gtsam.Values) -> LinearModel:
+    """:class:`LinearModel` of ``problem`` at ``values``. A factor's linearisation is whitened by its noise
+    and, under a robust kernel, scaled by √weight; both are divided out (the scale is the ratio of the
+    whitened error GTSAM returns to the one the noise alone gives)."""
+    axes = calibration_axes(problem)
+    column = {(a.key, a.index): j for j, a in enumerate(axes)}
+    position = {k: i for i, k in enumerate(problem.landmark_keys)}
+    n = problem.data_graph.size()
+    res, jl, jt = np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((n, 3, len(axes)))
+    landmarks, cov = np.zeros(n, dtype=int), np.zeros((n, 3, 3))
+    for i in range(n):
+        f: Any = problem.data_graph.at(i)
+        keys = list(f.keys())  # the landmark first (graph.factors.observation_factor)
+        a, b = f.linearize(values).jacobian()
+        r, sqrt_info = f.unwhitenedError(values), problem.noise_sqrt_info[i]
+        plain = float(np.linalg.norm(sqrt_info @ r))
+        scale = float(np.linalg.norm(b)) / plain if plain > 0 else 1.0
+        jac = np.linalg.solve(sqrt_info, a) / scale
+        dims = key_dims(values, keys)
+        res[i], jl[i], landmarks[i] = r, jac[:, :3], position[keys[0]]
+        pos = dims[keys[0]]
+        for k in keys[1:]:
+            for t in range(dims[k]):
+                j = column.get((k, t))
+                if j is not None:
+                    jt[i, :, j] = jac[:, pos + t]
+            pos += dims[k]
+        cov[i] = np.linalg.inv(sqrt_info.T @ sqrt_info)
+    keys = [k for k in dict.fromkeys(a.key for a in axes) if k in touched_keys(problem.prior_graph)]
+    dims = key_dims(values, keys)
+    offset, pos = {}, 0
+    for k in keys:
+        offset[k], pos = pos, pos + dims[k]
+    info, grad = np.zeros((len(axes), len(axes))), np.zeros(len(axes))
+    if keys:
+        ordering = gtsam.Ordering()
+        for k in keys:
+            ordering.push_back(k)
+        h, eta = problem.prior_graph.linearize(values).hessian(ordering)
+        idx = [j for j, a in enumerate(axes) if a.key in offset]
+        sel = [offset[axes[j].key] + axes[j].index for j in idx]
+        info[np.ix_(idx, idx)] = h[np.ix_(sel, sel)]
+        grad[idx] = -np.asarray(eta)[sel]  # hessian() gives ½xᵀΛx − ηᵀx
+    return LinearModel(res, jl, jt, landmarks, cov, info, grad, axes)
+
+
 def variance_factor(problem: Problem, values: gtsam.Values) -> tuple[float, int]:
     """chi²/dof of the data, dof = 3·observations − 3·landmarks − free axes."""
     r = data_residuals(problem, values)

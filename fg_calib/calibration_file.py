@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from fg_calib import __version__, analysis, export, schema, se3, verdict
+from fg_calib import __version__, analysis, export, noise_model, schema, se3, verdict
 from fg_calib.config import Config
 from fg_calib.results import HeldParameters, RunResult, SelfCheck
 
@@ -103,10 +103,14 @@ def residual_breakdown(run: RunResult) -> dict[str, Any]:
 
     The whitened RMS is scaled by √(3·observations / dof) as the variance factor is (landmarks and
     parameters absorb part of every residual), so that over all cameras it equals √variance factor.
+    The same per camera along the viewing ray (1 of the 3 degrees of freedom) and across it (2): a
+    noise model that fits has both near 1; their ratio shows a misfit that the 3-D figure averages away.
     """
     prep, cfg = run.prepared, run.prepared.cfg
     white = np.linalg.norm(analysis.data_residuals(run.problem, run.solution.values), axis=1)
     cams = np.array([prep.data.views[v].camera for _, v in run.problem.observations], dtype=int)
+    z = np.array([prep.data.views[v].z for _, v in run.problem.observations], dtype=float).reshape(-1, 3)
+    ray = analysis.ray_residuals(run.problem, run.solution.values, z / np.linalg.norm(z, axis=1, keepdims=True))
     dof = run.posterior.dof
     absorbed = float(np.sqrt(3 * len(white) / dof)) if dof > 0 else float("nan")
     per_camera = {}
@@ -115,7 +119,9 @@ def residual_breakdown(run: RunResult) -> dict[str, Any]:
         if m.any():
             per_camera[cam.name] = {"observations": int(m.sum()),
                                     "rms": float(np.sqrt(np.mean(run.residual_after[m] ** 2))),
-                                    "whitened_rms": absorbed * float(np.sqrt(np.mean(white[m] ** 2) / 3.0))}
+                                    "whitened_rms": absorbed * float(np.sqrt(np.mean(white[m] ** 2) / 3.0)),
+                                    "whitened_rms_along_ray": absorbed * float(np.sqrt(np.mean(ray[m, 0]))),
+                                    "whitened_rms_across_ray": absorbed * float(np.sqrt(np.mean(ray[m, 1]) / 2.0))}
     worst = []
     for i in np.argsort(-white, kind="stable")[:WORST_VIEWS]:
         lm, v = run.problem.observations[int(i)]
@@ -155,8 +161,9 @@ def document(run: RunResult) -> dict[str, Any]:
     rec = run.recalibration
     hold = rec.hold if rec is not None else None
     doc: dict[str, Any] = {"fg_calib_version": __version__}
-    warnings = analysis.run_warnings(run.problem, run.solution.values, run.posterior, cfg.solver.robust,
-                                     cfg.solver.robust_k)
+    breakdown = residual_breakdown(run)
+    warnings = (analysis.run_warnings(run.problem, run.solution.values, run.posterior, cfg.solver.robust,
+                                      cfg.solver.robust_k) + noise_model.ray_warnings(breakdown["per_camera"], cfg))
     if warnings:  # only then: a sound run's file keeps the layout it always had
         doc["warnings"] = warnings
     doc.update({
@@ -168,6 +175,7 @@ def document(run: RunResult) -> dict[str, Any]:
         doc["radii"] = {lab: {"estimate": run.radii[lab], "sigma": sig[f"radius.{lab}"]}
                         for lab in run.problem.radius_keys}
     covariance = _covariance(run)
+    noise: dict[str, Any] = {} if run.noise_estimate is None else {"noise_estimate": run.noise_estimate.as_dict()}
     doc.update({
         "covariance": covariance,
         "correlation": {"names": covariance["names"], "matrix": correlation(covariance["matrix"])},
@@ -180,8 +188,9 @@ def document(run: RunResult) -> dict[str, Any]:
                           "covariance_method": run.posterior.method},
         "residuals": {"before": _stats(run.residual_before), "after": _stats(run.residual_after),
                       "variance_factor": run.posterior.variance_factor, "dof": run.posterior.dof,
-                      **residual_breakdown(run),
+                      **breakdown,
                       "units": "m (per observation, camera frame); whitened: in noise sigmas"},
+        **noise,
         "cross_camera": {"before": _stats(run.cross_before), "after": _stats(run.cross_after),
                          "units": "m (per landmark, distance between the cameras' estimates)",
                          "per_scene": _cross_camera_per_scene(run)},

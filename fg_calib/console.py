@@ -289,6 +289,7 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
               f"{cc['after']['median'] * 1000:.1f} mm; variance factor {doc['residuals']['variance_factor']:.2f}")
     print_self_check(doc, con)
     print_residuals(doc, con)
+    print_noise_estimate(doc, con)
     if doc["unobservable"]:
         con.print("warning: the data cannot determine these directions (the prior decides them):", style="bold yellow")
         for u in doc["unobservable"]:
@@ -436,6 +437,7 @@ def print_result(doc, con) -> None:
                   f"{cc['after']['median'] * 1000:.1f} mm")
     print_self_check(doc, con)
     print_residuals(doc, con)
+    print_noise_estimate(doc, con)
     print_warnings(doc, con)
 
 
@@ -456,12 +458,39 @@ def print_self_check(doc, con) -> None:
                       f"nominal {s['nominal_median'] * 1000:.1f} mm")
 
 
+def print_noise_estimate(doc, con) -> None:
+    """calibration.yaml's ``noise_estimate`` (noise.estimate), one line per camera."""
+    est = doc.get("noise_estimate")
+    if not est:
+        return
+    con.print(f"noise estimated from the data ({est['rounds']} estimates, "
+              f"{'converged' if est['converged'] else 'NOT converged: last change ' + format(est['change'], '.1%')}):",
+              style=None if est["converged"] else "bold yellow")
+
+    def mm(x: dict[str, float]) -> str:
+        return f"{x['value'] * 1000:.2f} ± {x['se'] * 1000:.2f} mm"
+
+    def share(x: dict[str, float]) -> str:
+        return f"{x['value']:.2f} ± {x['se']:.2f}"
+
+    for name, c in est["per_camera"].items():
+        if not c["estimated"]:
+            con.print(f"  {name}: as configured (its noise.estimate is false)")
+            continue
+        con.print(f"  {name} ({c['views']} views, along the ray at {c['range_m']:.2f} m): i.i.d. σ per frame "
+                  f"{mm(c['iid_sigma_along'])} along, {mm(c['iid_sigma_across'])} across; static σ per view "
+                  f"{mm(c['static_sigma_along'])} along, {mm(c['static_sigma_across'])} across; static share "
+                  f"{share(c['static_share_along'])} along, {share(c['static_share_across'])} across", soft_wrap=True)
+
+
 def print_residuals(doc, con) -> None:
     """Per-camera residuals and the robust kernel's work (results written before they existed lack them)."""
     res = doc.get("residuals", {})
     if res.get("per_camera"):
         con.print("residual RMS per camera: " + ", ".join(
-            f"{name} {c['rms'] * 1000:.1f} mm ({c['whitened_rms']:.2f} σ, {c['observations']} views)"
+            f"{name} {c['rms'] * 1000:.1f} mm ({c['whitened_rms']:.2f} σ"
+            + (f": {c['whitened_rms_along_ray']:.2f} along the ray, {c['whitened_rms_across_ray']:.2f} across"
+               if "whitened_rms_along_ray" in c else "") + f"; {c['observations']} views)"
             for name, c in res["per_camera"].items()))
     if "downweighted" in res and res.get("worst_views"):
         d, w = res["downweighted"], res["worst_views"][0]

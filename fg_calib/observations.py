@@ -84,9 +84,9 @@ class View:
     scatter: float  # m, RMS deviation of the frames from z (diagnostic)
     stamp: float  # s, first frame
     # m²: the frames' squared deviations from z summed, along the ray z/|z| and across it (n − 1 and
-    # 2·(n − 1) degrees of freedom: the i.i.d. part of the noise, noise_model.frame_scatter)
-    scatter_along: float = 0.0
-    scatter_across: float = 0.0
+    # 2·(n − 1) degrees of freedom: the i.i.d. part of the noise, noise_model.scatter_scales); None: not kept
+    scatter_along: float | None = None
+    scatter_across: float | None = None
 
 
 @dataclass(frozen=True)

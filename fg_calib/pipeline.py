@@ -13,7 +13,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from fg_calib import analysis
+from fg_calib import analysis, noise_model
 from fg_calib.association import (
     REJECT_MAX_FRACTION,
     REJECT_ROUNDS,
@@ -25,6 +25,7 @@ from fg_calib.association import (
 )
 from fg_calib.config import Config
 from fg_calib.graph import ParamSpec, Problem, Values, build_problem, parameter_specs
+from fg_calib.noise_model import NoiseEstimate
 from fg_calib.observations import DataError, load_dataset
 from fg_calib.results import Prepared, RunResult
 from fg_calib.robot import KinematicTree, Offsets
@@ -144,6 +145,35 @@ def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared],
     return prep, problem, result
 
 
+def solve_estimating_noise(prep: Prepared, problem: Problem, result: SolveResult,
+                           build_and_solve: Callable[[Prepared], tuple[Problem, SolveResult]],
+                           status: Callable[[str], None] | None = None,
+                           ) -> tuple[Prepared, Problem, SolveResult, NoiseEstimate]:
+    """noise.estimate (docs/model.md, "Noise estimated from the data"): from the solution ``result`` of
+    ``problem``, alternate the noise estimate (noise_model.estimate, at the current solution) with a solve
+    under it, until no scale changes by more than noise_model.CONVERGED between two estimates (at most
+    noise_model.OUTER_ROUNDS estimates). Returns the last solve, with ``prep.cfg``'s estimated cameras
+    carrying the noise it used, and the last estimate."""
+    say = status or (lambda _text: None)
+    configured, names = prep.cfg, [c.name for c in prep.cfg.cameras]
+    shapes = noise_model.camera_noises(configured)
+    est: NoiseEstimate | None = None
+    for _round in range(noise_model.OUTER_ROUNDS):
+        say(f"noise estimate {1 + (est.rounds if est else 0)}")
+        views = [prep.data.views[v] for _, v in problem.observations]
+        obs = noise_model.Observations.of(np.array([v.z for v in views]), [v.camera for v in views],
+                                          [v.n for v in views], [v.scatter_along for v in views],
+                                          [v.scatter_across for v in views])
+        est = noise_model.estimate(analysis.linear_model(problem, result.values), obs, configured, names, shapes, est)
+        if est.converged:
+            break
+        prep = replace(prep, cfg=noise_model.with_estimated_noise(configured, est))
+        say(f"solving under noise estimate {est.rounds}")
+        problem, result = build_and_solve(prep)
+    assert est is not None
+    return prep, problem, result, est
+
+
 def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = None,
               initial_locals: Mapping[str, np.ndarray] | None = None,
               progress: Callable[[int, float], None] | None = None,
@@ -164,7 +194,7 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
     def build_and_solve(prep: Prepared) -> tuple[Problem, SolveResult]:
         start = time.perf_counter()
         say(f"building the graph ({len(prep.assoc.landmarks)} landmarks)")
-        problem = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs, prior_means, initial_locals)
+        problem = build_problem(prep.cfg, prep.tree, prep.data, prep.assoc, prep.specs, prior_means, initial_locals)
         if problem_hook is not None:
             problem = problem_hook(problem)
         if redundancy:
@@ -176,6 +206,9 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
 
     recorded = prep.assoc
     prep, problem, result = solve_with_second_look(prep, build_and_solve, status)
+    estimate = None
+    if noise_model.estimating(prep.cfg):
+        prep, problem, result, estimate = solve_estimating_noise(prep, problem, result, build_and_solve, status)
     t2 = time.perf_counter()
     t1 = t0 + building[0]
     say("covariance")
@@ -194,4 +227,4 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
         cross_camera_distances(prep.data, prep.assoc, prep.tree, before_offsets, before_radii),
         cross_camera_distances(prep.data, prep.assoc, prep.tree, offsets, radii),
         analysis.residual_norms(problem, problem.initial), analysis.residual_norms(problem, result.values),
-        timings, recorded=None if prep.assoc is recorded else recorded)
+        timings, recorded=None if prep.assoc is recorded else recorded, noise_estimate=estimate)

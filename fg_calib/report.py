@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from fg_calib import calibration_file, verdict
+from fg_calib import calibration_file, noise_model, verdict
 
 if TYPE_CHECKING:
     from fg_calib.results import RunResult
@@ -341,6 +341,40 @@ figure{margin:18px 0}figure img{max-width:100%;height:auto;display:block}
 figcaption{font-size:13px;color:#333;margin-top:4px}.key{font-size:13px}"""
 
 
+def ray(c: dict[str, Any], side: str) -> str:
+    """A camera's whitened RMS along or across the ray ("—" in a result written before it existed)."""
+    v = c.get(f"whitened_rms_{side}_ray")
+    return "—" if v is None else f"{v:.2f}"
+
+
+def noise_estimate_html(doc: dict[str, Any]) -> str:
+    """calibration.yaml's ``noise_estimate`` as a table (empty without noise.estimate)."""
+    est = doc.get("noise_estimate")
+    if not est:
+        return ""
+
+    def mm(x: dict[str, float]) -> str:
+        return f"{x['value'] * 1000:.2f} ± {x['se'] * 1000:.2f} mm"
+
+    def share(x: dict[str, float]) -> str:
+        return f"{x['value']:.2f} ± {x['se']:.2f}"
+
+    rows = "".join(
+        f"<tr><td>{html.escape(n)}</td><td>{c['views']}</td><td>{c['range_m']:.2f} m</td>"
+        + "".join(f"<td>{mm(c[k])}</td>" for k in ("iid_sigma_along", "iid_sigma_across", "static_sigma_along",
+                                                  "static_sigma_across"))
+        + f"<td>{share(c['static_share_along'])}</td><td>{share(c['static_share_across'])}</td></tr>"
+        if c["estimated"] else f"<tr><td>{html.escape(n)}</td><td colspan=\"9\">as configured</td></tr>"
+        for n, c in est["per_camera"].items())
+    state = "converged" if est["converged"] else f"not converged (last change {est['change']:.1%})"
+    return (f"<h3>Noise estimated from the data</h3><p>{est['rounds']} estimates, {state}. Per frame, the i.i.d. "
+            "part (from the frames' scatter within views); per view, the static part (from the residuals); "
+            "along the ray at the camera's median range. ± one standard error.</p>"
+            "<table><tr><th>camera</th><th>views</th><th>range</th><th>i.i.d. σ along</th><th>i.i.d. σ across</th>"
+            "<th>static σ along</th><th>static σ across</th><th>static share along</th><th>static share across</th>"
+            f"</tr>{rows}</table>")
+
+
 def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
     figs = figures(run, doc)
     for f in figs:
@@ -369,7 +403,8 @@ def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
     weak_html = f"<h2>Weakly observable directions</h2><ul>{weak}</ul>" if weak else ""
     res = doc["residuals"]
     cams = "".join(f"<tr><td>{html.escape(n)}</td><td>{c['observations']}</td><td>{c['rms'] * 1000:.2f} mm</td>"
-                   f"<td>{c['whitened_rms']:.2f}</td></tr>" for n, c in res.get("per_camera", {}).items())
+                   f"<td>{c['whitened_rms']:.2f}</td><td>{ray(c, 'along')}</td><td>{ray(c, 'across')}</td></tr>"
+                   for n, c in res.get("per_camera", {}).items())
     worst = "".join(f"<tr><td>{w['scene']}</td><td>{w['landmark']}</td><td>{html.escape(w['camera'])}</td>"
                     f"<td>{html.escape(w['label'])}</td><td>{w['whitened_norm']:.1f}</td>"
                     f"<td>{w['residual'] * 1000:.1f} mm</td></tr>" for w in res.get("worst_views", []))
@@ -377,7 +412,10 @@ def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
     kernel = (f"<p>The robust kernel down-weighted {down['count']} of {down['of']} views (whitened norm beyond "
               f"{down['threshold']:g}).</p>" if down else "")
     residual_html = (f"<h2>Residuals</h2><table><tr><th>camera</th><th>views</th><th>RMS</th>"
-                     f"<th>whitened RMS (σ)</th></tr>{cams}</table>{kernel}<h3>worst views</h3>"
+                     f"<th>whitened RMS (σ)</th><th>along the ray</th><th>across it</th></tr>{cams}</table>"
+                     "<p>Whitened RMS near 1 along the viewing ray and across it: the noise settings fit that camera; "
+                     f"a ratio beyond {noise_model.RAY_MISFIT_RATIO:g} is a warning.</p>"
+                     f"{kernel}{noise_estimate_html(doc)}<h3>worst views</h3>"
                      f"<table><tr><th>scene</th><th>landmark</th><th>camera</th><th>label</th><th>whitened norm</th>"
                      f"<th>residual</th></tr>{worst}</table>")
     imgs = "".join(f'<figure id="{f.name[:-4]}"><img src="{uri}" alt="{f.name}"><figcaption>{f.caption}'

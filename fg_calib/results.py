@@ -15,6 +15,7 @@ from fg_calib import analysis
 from fg_calib.association import Association
 from fg_calib.config import Config
 from fg_calib.graph import ParamSpec, Problem
+from fg_calib.noise_model import NoiseEstimate
 from fg_calib.observations import Dataset
 from fg_calib.robot import KinematicTree, Offsets
 from fg_calib.solve import SolveResult
@@ -120,3 +121,4 @@ class RunResult:
     # the association as first made, when the second look (pipeline.solve_with_second_look) changed it:
     # the self-check predicts the scenes as recorded, so a scene whose views were rejected still shows
     recorded: Association | None = None
+    noise_estimate: NoiseEstimate | None = None  # set when noise.estimate (pipeline.solve_estimating_noise)

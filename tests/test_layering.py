@@ -24,8 +24,8 @@ PACKAGE = ROOT / "fg_calib"
 # errors.py (the one error hierarchy, every layer's base) comes first
 ORDER: list[tuple[str, ...]] = [
     ("errors",), ("interrupts",), ("se3",), ("schema",), ("config",), ("urdf_text",), ("robot",), ("dh",), ("bags",),
-    ("observations",), ("association",), ("graph",), ("solve",), ("analysis",), ("results",), ("manifest",),
-    ("export",), ("verdict",), ("calibration_file",), ("report",), ("ros_outputs",), ("result_folder",),
+    ("observations",), ("association",), ("graph",), ("solve",), ("analysis",), ("noise_model",), ("results",),
+    ("manifest",), ("export",), ("verdict",), ("calibration_file",), ("report",), ("ros_outputs",), ("result_folder",),
     ("pipeline",), ("selfcheck",), ("inspect",), ("recalibrate",), ("incremental",), ("node",), ("baseline",), ("sim",),
     ("experiment",), ("console",), ("cli",),
 ]
