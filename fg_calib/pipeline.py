@@ -145,31 +145,44 @@ def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared],
     return prep, problem, result
 
 
-def solve_estimating_noise(prep: Prepared, problem: Problem, result: SolveResult,
-                           build_and_solve: Callable[[Prepared], tuple[Problem, SolveResult]],
+def solve_estimating_noise(prep: Prepared, build_and_solve: Callable[[Prepared], tuple[Problem, SolveResult]],
                            status: Callable[[str], None] | None = None,
                            ) -> tuple[Prepared, Problem, SolveResult, NoiseEstimate]:
-    """noise.estimate (docs/model.md, "Noise estimated from the data"): from the solution ``result`` of
-    ``problem``, alternate the noise estimate (noise_model.estimate, at the current solution) with a solve
-    under it, until no scale changes by more than noise_model.CONVERGED between two estimates (at most
-    noise_model.OUTER_ROUNDS estimates). Returns the last solve, with ``prep.cfg``'s estimated cameras
+    """noise.estimate (docs/model.md, "Noise estimated from the data"): solve, then alternate the noise
+    estimate (noise_model.estimate at the current solution) with a solve under it until no scale changes
+    by more than noise_model.CONVERGED between two estimates (at most noise_model.OUTER_ROUNDS
+    estimates); then the second look (:func:`solve_with_second_look`) judges outlying views under the
+    estimated noise, and if it took views out, the alternation runs again on the views kept. (Judged
+    under a noise setting that does not fit, good views with large static errors would be rejected and
+    the static part then underestimated.) Returns the last solve, with ``prep.cfg``'s estimated cameras
     carrying the noise it used, and the last estimate."""
     say = status or (lambda _text: None)
     configured, names = prep.cfg, [c.name for c in prep.cfg.cameras]
     shapes = noise_model.camera_noises(configured)
     est: NoiseEstimate | None = None
-    for _round in range(noise_model.OUTER_ROUNDS):
-        say(f"noise estimate {1 + (est.rounds if est else 0)}")
-        views = [prep.data.views[v] for _, v in problem.observations]
-        obs = noise_model.Observations.of(np.array([v.z for v in views]), [v.camera for v in views],
-                                          [v.n for v in views], [v.scatter_along for v in views],
-                                          [v.scatter_across for v in views])
-        est = noise_model.estimate(analysis.linear_model(problem, result.values), obs, configured, names, shapes, est)
-        if est.converged:
-            break
-        prep = replace(prep, cfg=noise_model.with_estimated_noise(configured, est))
-        say(f"solving under noise estimate {est.rounds}")
-        problem, result = build_and_solve(prep)
+
+    def alternate(prep: Prepared, problem: Problem, result: SolveResult) -> tuple[Prepared, Problem, SolveResult]:
+        nonlocal est
+        for _round in range(noise_model.OUTER_ROUNDS):
+            say(f"noise estimate {1 + (est.rounds if est else 0)}")
+            views = [prep.data.views[v] for _, v in problem.observations]
+            obs = noise_model.Observations.of(np.array([v.z for v in views]), [v.camera for v in views],
+                                              [v.n for v in views], [v.scatter_along for v in views],
+                                              [v.scatter_across for v in views])
+            est = noise_model.estimate(analysis.linear_model(problem, result.values), obs, configured, names,
+                                       shapes, est)
+            if est.converged:
+                break
+            prep = replace(prep, cfg=noise_model.with_estimated_noise(configured, est))
+            say(f"solving under noise estimate {est.rounds}")
+            problem, result = build_and_solve(prep)
+        return prep, problem, result
+
+    prep, problem, result = alternate(prep, *build_and_solve(prep))
+    kept = prep.assoc
+    prep, problem, result = solve_with_second_look(prep, build_and_solve, status)
+    if prep.assoc is not kept:
+        prep, problem, result = alternate(prep, problem, result)
     assert est is not None
     return prep, problem, result, est
 
@@ -205,10 +218,11 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
                          else solver(problem))
 
     recorded = prep.assoc
-    prep, problem, result = solve_with_second_look(prep, build_and_solve, status)
     estimate = None
     if noise_model.estimating(prep.cfg):
-        prep, problem, result, estimate = solve_estimating_noise(prep, problem, result, build_and_solve, status)
+        prep, problem, result, estimate = solve_estimating_noise(prep, build_and_solve, status)
+    else:
+        prep, problem, result = solve_with_second_look(prep, build_and_solve, status)
     t2 = time.perf_counter()
     t1 = t0 + building[0]
     say("covariance")
