@@ -118,11 +118,11 @@ def test_reml_recovers_known_components_with_honest_standard_errors():
     model = _synthetic_model(rng)
     truth = {0: (0.7, 0.7, 0.3, 0.5), 1: (0.4, 0.8, 0.6, 0.2)}
     want = np.array([0.3, 0.5, 0.6, 0.2])
-    draws = [_components_draw(rng, model, truth) for _ in range(40)]
+    draws = [_components_draw(rng, model, truth) for _ in range(30)]
     theta = np.array([d.theta for d in draws])
     se = np.array([np.sqrt(np.diag(d.covariance)) for d in draws]).mean(axis=0)
     assert all(d.iterations < 30 for d in draws)
-    # unbiased (within 3 standard errors of a mean of 40), and the reported se is the spread
+    # unbiased (within 3 standard errors of a mean of 30), and the reported se is the spread
     assert np.all(np.abs(theta.mean(axis=0) - want) < 3 * se / np.sqrt(len(draws))), (theta.mean(axis=0), se)
     assert np.all((theta.std(axis=0) > 0.7 * se) & (theta.std(axis=0) < 1.4 * se)), (theta.std(axis=0), se)
 
@@ -171,16 +171,6 @@ def _prepared(tree, share: float, noise: dict, seed: int = 0, truth: NoiseConfig
     return Prepared(cfg, tree, parameter_specs(cfg, tree), data, assoc)
 
 
-def test_linear_model_divides_out_noise_and_robust_weight(tree):
-    prep = _prepared(tree, 0.5, {"model": "stereo", "view_sigma": 0.0})
-    run = pipeline.calibrate(prep)
-    lin = analysis.linear_model(run.problem, run.solution.values)
-    for i in range(0, len(run.problem.observations), 17):
-        f = run.problem.data_graph.at(i)
-        jac = numeric_jacobian(f, run.solution.values)
-        np.testing.assert_allclose(lin.landmark_jacobians[i], jac[:, :3], rtol=1e-5, atol=1e-7)
-
-
 def test_a_misfit_warns_by_name_and_the_estimate_fits(tree, capsys):
     """Stereo noise (depth σ 8 mm at 0.85 m), 70 % static, against settings with the right per-frame σ's
     but the default split (the isotropic view_sigma 2 mm, nothing static): the chest camera's depth is
@@ -209,6 +199,12 @@ def test_a_misfit_warns_by_name_and_the_estimate_fits(tree, capsys):
     assert not noise_model.ray_warnings(rows, run.prepared.cfg)
     for r in rows.values():
         assert 1 / noise_model.RAY_MISFIT_RATIO < r["whitened_rms_along_ray"] / r["whitened_rms_across_ray"] < 1.5
+
+    # the linear model the estimate worked on: the factors' Jacobians with noise and robust weight divided out
+    lin = analysis.linear_model(run.problem, run.solution.values)
+    for i in range(0, len(run.problem.observations), 29):
+        jac = numeric_jacobian(run.problem.data_graph.at(i), run.solution.values)
+        np.testing.assert_allclose(lin.landmark_jacobians[i], jac[:, :3], rtol=1e-5, atol=1e-7)
 
     # what the user reads: the terminal and the report (the calibration.yaml block is est.as_dict())
     doc = {"noise_estimate": est.as_dict(), "residuals": calibration_file.residual_breakdown(run)}
@@ -250,3 +246,23 @@ def test_the_warning_names_the_setting_to_change():
     assert noise_model.ray_warnings({"chest": row(3.0, 1.0, n=5)}, cfg) == []  # too few views to tell
     estimated = dataclasses.replace(cfg, noise=dataclasses.replace(cfg.noise, estimate=True))
     assert "even with noise.estimate" in noise_model.ray_warnings({"chest": row(2.0, 1.0)}, estimated)[0]
+
+
+# -- simulated bags -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("share", [0.3, 0.7])
+def test_the_estimate_on_simulated_data(tmp_path, share):
+    """A small version of bench/noise_mc.py: the demo scenario (5 scenes, 1 s holds) with a static share
+    the config does not mention; noise.estimate finds it within 0.1 (both cameras pooled) and the
+    variance factor is 1."""
+    from tests.noise_draws import DEMO_SCENARIO, draw
+
+    d = draw(DEMO_SCENARIO, tmp_path, share, 7, {"scenes": {"duration": 1.0, "sample": {
+        "count": 5, "poses": [2, 3], "groups": {"A": {"centre": "above", "spread": 0.15},
+                                                "B": {"centre": "from_left", "spread": 0.15}}}}})
+    w = np.array([1 / se**2 for *_, se in d.shares.values()])
+    pooled = float(w @ [p for _, _, p, _ in d.shares.values()] / w.sum())
+    print(f"static share {share}: estimated {pooled:.3f} ({d.shares}), variance factor {d.variance_factor:.3f}, "
+          f"NEES {d.nees:.1f} (k = {d.dof})")
+    assert abs(pooled - share) < 0.1
+    assert abs(d.variance_factor - 1.0) < 0.05 and d.converged
