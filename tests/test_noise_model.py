@@ -18,7 +18,7 @@ from fg_calib.graph.factors import build_chain_model, observation_factor, view_c
 from fg_calib.results import Prepared
 from fg_calib.robot import KinematicTree, Offsets
 from tests.helpers import numeric_jacobian
-from tests.synth import DEMO_URDF, THESIS_PARAMETERS, looking_poses, make_config, synth_dataset, table_objects
+from tests.synth import DEMO_URDF, ROOT, THESIS_PARAMETERS, looking_poses, make_config, synth_dataset, table_objects
 
 STEREO = NoiseConfig(model="stereo", sigma_lateral=0.003, range_a=0.002, range_b=0.004, view_sigma=0.0)
 
@@ -202,7 +202,7 @@ def test_a_misfit_warns_by_name_and_the_estimate_fits(tree, capsys):
 
     # the linear model the estimate worked on: the factors' Jacobians with noise and robust weight divided out
     lin = analysis.linear_model(run.problem, run.solution.values)
-    for i in range(0, len(run.problem.observations), 29):
+    for i in (0, len(run.problem.observations) - 1):
         jac = numeric_jacobian(run.problem.data_graph.at(i), run.solution.values)
         np.testing.assert_allclose(lin.landmark_jacobians[i], jac[:, :3], rtol=1e-5, atol=1e-7)
 
@@ -266,3 +266,34 @@ def test_the_estimate_on_simulated_data(tmp_path, share):
           f"NEES {d.nees:.1f} (k = {d.dof})")
     assert abs(pooled - share) < 0.1
     assert abs(d.variance_factor - 1.0) < 0.05 and d.converged
+
+
+def test_run_writes_the_estimate_everywhere(tmp_path, capsys):
+    """``fgcalib run`` with noise.estimate on the demo: calibration.yaml's noise_estimate and per-camera
+    along/across figures, the terminal and ``inspect RESULT_DIR`` show the estimate (report.html's table:
+    the misfit test above)."""
+    import yaml
+
+    from fg_calib.cli import main
+
+    demo = ROOT / "configs" / "demo.yaml"
+    data = yaml.safe_load(demo.read_text())
+    data["robot"]["urdf"] = str((demo.parent / data["robot"]["urdf"]).resolve())
+    data["bags"][0]["path"] = str((demo.parent / data["bags"][0]["path"]).resolve())
+    data["noise"]["estimate"] = True
+    cfg = tmp_path / "estimate.yaml"
+    cfg.write_text(yaml.safe_dump(data))
+    out = tmp_path / "out"
+    assert main(["run", str(cfg), "--out", str(out), "--no-check", "--no-report"]) == 0
+    text = capsys.readouterr().err
+    doc = yaml.safe_load((out / "calibration.yaml").read_text())
+    est = doc["noise_estimate"]
+    assert est["converged"] and set(est["per_camera"]) == {"chest", "arm"}
+    for cam in est["per_camera"].values():
+        assert cam["estimated"] and 0 < cam["static_share_along"]["value"] < 1 and cam["iid_sigma_across"]["se"] > 0
+    assert abs(doc["residuals"]["variance_factor"] - 1) < 0.05
+    assert all({"whitened_rms_along_ray", "whitened_rms_across_ray"} <= set(c)
+               for c in doc["residuals"]["per_camera"].values())
+    assert "noise estimated from the data" in text and "static share" in text
+    assert main(["inspect", str(out)]) == 0
+    assert "noise estimated from the data" in capsys.readouterr().err

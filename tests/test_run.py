@@ -375,6 +375,7 @@ def test_inspect_result_dir(calibrated, capsys):
     assert "calibration of" in text and "chest_camera_joint" in text and "strongest correlations:" in text
     assert doc["unobservable"][0]["direction"] in text and doc["unobservable"][0]["suggestion"] in text
     assert "residual RMS per camera: chest" in text and "robust kernel down-weighted" in text
+    assert "along the ray" in text and "across" in text
     est = f"{doc['parameters']['joint4']['estimate']:+.5f}"
     assert est in text
     assert main(["inspect", str(out), "--json"]) == 0
