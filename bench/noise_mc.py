@@ -1,7 +1,7 @@
 """Honest error bars without being told the noise split: a Monte-Carlo of noise.estimate.
 
     python bench/noise_mc.py [--draws 30] [--shares 0.3 0.7] [--families demo data/families/*/scenario.yaml]
-                             [--seed 1000] [--keep DIR]
+                             [--seed 1000] [--keep DIR] [--no-estimate]
 
 Per family (a scenario: ``demo`` is data/demo/scenario.yaml, the OM-P) and per static share s, ``draws``
 datasets are simulated (seeds seed, seed+1, ...; the scenario's stereo noise with share s drawn once per
@@ -10,7 +10,8 @@ removed and ``noise.estimate: true`` (tests/noise_draws.py). Printed per draw: t
 observable subspace (posterior sigma below 0.2 x the prior's), the variance factor, the estimated static
 share per camera (along / across the ray, pooled ± se); per family and share: the mean NEES against the
 95 % band of the mean of ``draws`` χ²(k) draws, and the mean estimated share against the truth.
-Nothing is asserted.
+With --no-estimate the same draws are calibrated under the config as it is (the baseline: nothing
+static, the per-frame noise averaging down as 1/n). Nothing is asserted.
 """
 
 from __future__ import annotations
@@ -48,6 +49,8 @@ def main() -> None:
     ap.add_argument("--families", nargs="+", default=["demo", str(ROOT / "data" / "families" / "*" / "scenario.yaml")])
     ap.add_argument("--seed", type=int, default=1000)
     ap.add_argument("--keep", type=Path, help="keep the simulated datasets here")
+    ap.add_argument("--no-estimate", action="store_true",
+                    help="the baseline: calibrate under the config's noise as it is (nothing static), no estimate")
     args = ap.parse_args()
     for fam in families(args.families):
         name = fam.parent.name if fam != DEMO_SCENARIO else "demo (OM-P)"
@@ -58,7 +61,7 @@ def main() -> None:
                 tmp = Path(tempfile.mkdtemp(prefix="noise_mc_"))
                 start = time.perf_counter()
                 try:
-                    d = draw(fam, tmp, share, args.seed + k)
+                    d = draw(fam, tmp, share, args.seed + k, estimate=not args.no_estimate)
                 except Exception as err:  # a draw the pipeline refuses is reported, not fatal
                     print(f"  seed {args.seed + k}: failed: {type(err).__name__}: {err}", flush=True)
                     continue
@@ -89,7 +92,7 @@ def main() -> None:
                 s = float(np.sum(nees))
                 print(f"  summed NEES {s:.1f} over {len(rows)} draws (Σk = {total}): 95 % band [{lo:.1f}, {hi:.1f}] -> "
                       f"{'inside' if lo <= s <= hi else 'OUTSIDE'}")
-            for cam in rows[0].shares:
+            for cam in rows[0].shares:  # none without the estimate
                 got = np.array([d.shares[cam] for d in rows if cam in d.shares])
                 print(f"  {cam}: estimated static share (mean over draws) along {got[:, 0].mean():.3f}, across "
                       f"{got[:, 1].mean():.3f}, pooled {got[:, 2].mean():.3f} (truth {share}; mean |pooled - truth| "

@@ -127,22 +127,23 @@ def pooled(along: dict[str, float], across: dict[str, float]) -> tuple[float, fl
 
 
 def draw(scenario: Path, tmp: Path, share: float, seed: int, changes: dict[str, Any] | None = None,
-         self_check: bool = False) -> Draw:
-    """Simulate ``scenario`` with static share ``share`` and ``seed`` into ``tmp`` and calibrate it."""
+         estimate: bool = True) -> Draw:
+    """Simulate ``scenario`` with static share ``share`` and ``seed`` into ``tmp`` and calibrate it
+    (``estimate`` False: under the config's noise as it is, nothing static; no shares then)."""
     tmp.mkdir(parents=True, exist_ok=True)
     path = scenario_with_share(scenario, tmp, share, seed, changes)
     simulate(path, tmp / "sim")
-    cfg = config_saying_nothing(tmp / "sim")
+    cfg = config_saying_nothing(tmp / "sim", estimate)
     run = pipeline.calibrate(pipeline.prepare(cfg))
     truth = yaml.safe_load((tmp / "sim" / "truth.yaml").read_text())
     sc = yaml.safe_load(path.read_text())
     radii = {k: v["radius"] for k, v in sc["objects"]["classes"].items()}
     nees, k = nees_observable(run, truth_vector(run, truth["parameters"], radii))
     est = run.noise_estimate
-    assert est is not None
-    shares = {}
-    for cam in est.cameras:
+    shares: dict[str, tuple[float, float, float, float]] = {}
+    for cam in est.cameras if est is not None else ():
         a, c = cam.static_share_along, cam.static_share_across
         p, se = pooled(a.as_dict(), c.as_dict())
         shares[cam.name] = (a.value, c.value, p, se)
-    return Draw(seed, nees, k, shares, run.posterior.variance_factor, est.rounds, est.converged)
+    return Draw(seed, nees, k, shares, run.posterior.variance_factor, est.rounds if est else 0,
+                est.converged if est else True)
