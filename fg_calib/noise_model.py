@@ -349,10 +349,6 @@ class NoiseEstimate:
                 "units": "sigmas in m (along the ray at range_m, m), shares 0..1; each {value, se} with its standard "
                          "error; noise: the keys that reproduce the estimate under cameras[i].noise"}
 
-    def scales(self) -> np.ndarray:
-        return np.array([[c.iid_along.value, c.iid_across.value, c.static_along.value, c.static_across.value]
-                         for c in self.cameras])
-
 
 def camera_noises(cfg: Config) -> list[NoiseConfig]:
     return [cam.noise or cfg.noise for cam in cfg.cameras]
@@ -363,81 +359,80 @@ def estimating(cfg: Config) -> bool:
     return any(n.estimate for n in camera_noises(cfg))
 
 
+def shares(noise: NoiseConfig) -> tuple[float, float]:
+    """The configured static share along the ray and across it."""
+    return noise.static_share, noise.static_share if noise.static_share_across is None else noise.static_share_across
+
+
+def configured_noise(name: str, shape: NoiseConfig, r_med: float, views: int, dof: tuple[int, int]) -> CameraNoise:
+    """A camera whose noise is not estimated, in the same terms (view_sigma folded into the static part at
+    the median range ``r_med``; no standard errors)."""
+    a, c = (float(x[0]) for x in frame_variances(shape, np.array([r_med])))
+    sa, sc = shares(shape)
+    nan = float("nan")
+    return CameraNoise(name, False, shape, r_med, views, Scale(1.0 - sa, nan), Scale(1.0 - sc, nan),
+                       Scale(sa + shape.view_sigma**2 / a, nan), Scale(sc + shape.view_sigma**2 / c, nan), dof)
+
+
 def estimate(lin: LinearModel, obs: Observations, cfg: Config, names: Sequence[str],
              shapes: Sequence[NoiseConfig] | None = None, previous: NoiseEstimate | None = None) -> NoiseEstimate:
     """One estimate at the linearisation ``lin``: per camera with noise.estimate, the i.i.d. scales
-    from the scatter and the static ones by :func:`variance_components` (started from ``previous``, else
-    from the configured static share and view_sigma); the other cameras keep the covariances the problem
-    was built with. ``shapes``: the configured noise per camera (default the config's: the shape is the
-    user's, whatever the previous estimates replaced)."""
+    from the scatter (held as configured without one) and the static ones by :func:`variance_components`,
+    started from ``previous`` (else from the configured static share and view_sigma, at least
+    START_SHARE x the i.i.d. part); the other cameras keep the covariances the problem was built with.
+    ``shapes``: the configured noise per camera (default the config's: the shape stays the user's, whatever
+    the previous estimates replaced)."""
     shapes = list(shapes) if shapes is not None else camera_noises(cfg)
-    flags = [n.estimate for n in camera_noises(cfg)]
     scatter = scatter_scales(obs, shapes)
-    a_var, c_var = np.zeros(len(obs.camera)), np.zeros(len(obs.camera))
+    n = len(obs.camera)
+    a_var, c_var = np.zeros(n), np.zeros(n)
     for c, shape in enumerate(shapes):
         m = obs.camera == c
         a_var[m], c_var[m] = frame_variances(shape, obs.range[m])
-    # the built covariance's eigenvalues along and across the ray (the ray is an eigenvector)
+    # the built covariances' eigenvalues along and across the ray (the ray is an eigenvector): the known
+    # part; an estimated camera's is replaced by its i.i.d. part, its static part is the unknown
     lam_a = np.einsum("ni,nij,nj->n", obs.ray, lin.covariances, obs.ray)
     lam_c = 0.5 * (np.trace(lin.covariances, axis1=1, axis2=2) - lam_a)
-    est = [c for c, f in enumerate(flags) if f and np.any(obs.camera == c)]
-    k = 2 * len(est)
-    da, dc = np.zeros((len(obs.camera), k)), np.zeros((len(obs.camera), k))
-    theta0, iid = np.zeros(k), {}
+    est = [c for c, noise in enumerate(camera_noises(cfg)) if noise.estimate and np.any(obs.camera == c)]
+    da, dc = np.zeros((n, 2 * len(est))), np.zeros((n, 2 * len(est)))
+    theta0, iid = np.zeros(2 * len(est)), {}
+    old = {x.name: x for x in previous.cameras if x.estimated} if previous is not None else {}
     for j, c in enumerate(est):
         m = obs.camera == c
-        r_med = float(np.median(obs.range[m]))
-        a_med, c_med = (float(x[0]) for x in frame_variances(shapes[c], np.array([r_med])))
-        shape = shapes[c]
-        sa = shape.static_share
-        sc = sa if shape.static_share_across is None else shape.static_share_across
+        sa, sc = shares(shapes[c])
         sct = scatter[c]
-        ia, ic = (sct.along, sct.across) if sct is not None else (1.0 - sa, 1.0 - sc)
-        iid[c] = (ia, ic)
-        lam_a[m] = ia * a_var[m] / obs.frames[m]
-        lam_c[m] = ic * c_var[m] / obs.frames[m]
+        iid[c] = (sct.along, sct.across) if sct is not None else (1.0 - sa, 1.0 - sc)
+        lam_a[m], lam_c[m] = iid[c][0] * a_var[m] / obs.frames[m], iid[c][1] * c_var[m] / obs.frames[m]
         da[m, 2 * j], dc[m, 2 * j + 1] = a_var[m], c_var[m]
-        old = next((x for x in previous.cameras if x.name == names[c]), None) if previous is not None else None
-        if old is not None and old.estimated:
-            theta0[2 * j:2 * j + 2] = old.static_along.value, old.static_across.value
+        if names[c] in old:
+            theta0[2 * j:2 * j + 2] = old[names[c]].static_along.value, old[names[c]].static_across.value
         else:
-            theta0[2 * j] = sa + shape.view_sigma**2 / a_med
-            theta0[2 * j + 1] = sc + shape.view_sigma**2 / c_med
-            theta0[2 * j:2 * j + 2] = np.maximum(theta0[2 * j:2 * j + 2], START_SHARE * np.array([ia, ic]))
-    comps = variance_components(lin, obs.ray, (lam_a, lam_c), (da, dc), theta0) if k else None
+            a_med, c_med = (float(x[0]) for x in frame_variances(shapes[c], np.array([np.median(obs.range[m])])))
+            start = np.array([sa + shapes[c].view_sigma**2 / a_med, sc + shapes[c].view_sigma**2 / c_med])
+            theta0[2 * j:2 * j + 2] = np.maximum(start, START_SHARE * np.array(iid[c]))
+    comps = variance_components(lin, obs.ray, (lam_a, lam_c), (da, dc), theta0) if est else None
+    se = np.sqrt(np.clip(np.diag(comps.covariance), 0.0, None)) if comps is not None else np.zeros(0)
     cameras = []
     for c, shape in enumerate(shapes):
         m = obs.camera == c
         if not m.any():
             continue
-        r_med = float(np.median(obs.range[m]))
-        sct = scatter[c]
+        r_med, sct = float(np.median(obs.range[m])), scatter[c]
         dof = (sct.dof_along, sct.dof_across) if sct is not None else (0, 0)
-        if c in iid and comps is not None:
-            j = est.index(c)
-            se = np.sqrt(np.clip(np.diag(comps.covariance), 0.0, None))
-            ia, ic = iid[c]
-            cameras.append(CameraNoise(
-                names[c], True, shape, r_med, int(m.sum()),
-                Scale(ia, sct.se(ia, dof[0]) if sct is not None else float("nan")),
-                Scale(ic, sct.se(ic, dof[1]) if sct is not None else float("nan")),
-                Scale(float(comps.theta[2 * j]), float(se[2 * j])),
-                Scale(float(comps.theta[2 * j + 1]), float(se[2 * j + 1])), dof))
-        else:  # the configured noise, in the same terms (view_sigma folded into the static part at r_med)
-            a_med, c_med = (float(x[0]) for x in frame_variances(shape, np.array([r_med])))
-            sa = shape.static_share
-            sc = sa if shape.static_share_across is None else shape.static_share_across
-            nan = float("nan")
-            cameras.append(CameraNoise(
-                names[c], False, shape, r_med, int(m.sum()), Scale(1.0 - sa, nan), Scale(1.0 - sc, nan),
-                Scale(sa + shape.view_sigma**2 / a_med, nan), Scale(sc + shape.view_sigma**2 / c_med, nan), dof))
-    change = float("inf")
-    if previous is not None:
-        old_scales = {x.name: x for x in previous.cameras}
-        rel = [abs(getattr(x, f).value / getattr(old_scales[x.name], f).value - 1.0)
-               for x in cameras if x.estimated and x.name in old_scales
-               for f in ("static_along", "static_across", "iid_along", "iid_across")]
-        change = max(rel, default=0.0)
+        if c not in iid or comps is None:
+            cameras.append(configured_noise(names[c], shape, r_med, int(m.sum()), dof))
+            continue
+        j, (ia, ic) = est.index(c), iid[c]
+        cameras.append(CameraNoise(
+            names[c], True, shape, r_med, int(m.sum()),
+            Scale(ia, sct.se(ia, dof[0]) if sct is not None else float("nan")),
+            Scale(ic, sct.se(ic, dof[1]) if sct is not None else float("nan")),
+            Scale(float(comps.theta[2 * j]), float(se[2 * j])),
+            Scale(float(comps.theta[2 * j + 1]), float(se[2 * j + 1])), dof))
+    change = max((abs(getattr(x, f).value / getattr(old[x.name], f).value - 1.0)
+                  for x in cameras if x.name in old
+                  for f in ("static_along", "static_across", "iid_along", "iid_across")),
+                 default=float("inf") if previous is None else 0.0)
     return NoiseEstimate(tuple(cameras), (previous.rounds if previous is not None else 0) + 1,
                          change < CONVERGED, change, comps.iterations if comps is not None else 0)
 
