@@ -256,6 +256,16 @@ def step(done: int, total: int | None = None) -> None:
         ACTIVE[-1].step(done, total)
 
 
+def joint_jitter_line(jitter: dict[str, float], step: dict[str, float]) -> str:
+    """The measured joint jitter (calibration.yaml data.joint_jitter / joint_step) as one line."""
+    steps = {step.get(j, 0.0) for j in jitter}
+    shared = len(steps) == 1  # one encoder resolution for all (or none): said once
+    parts = [f"{j} {s:.2e}" + ("" if shared or not step.get(j) else f" (step {step[j]:.3e})")
+             for j, s in jitter.items()]
+    tail = f"; encoder step {next(iter(steps)):.3e}" if shared and next(iter(steps)) else ""
+    return "joint jitter while still (rad or m, white part): " + ", ".join(parts) + tail
+
+
 def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
     """The run's summary from the calibration.yaml document it wrote."""
     if quiet:
@@ -270,6 +280,8 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
               + f"; {d['views']} views -> {d['landmarks']} landmarks, {d['observations']} observations")
     for reason, n in d["dropped"].items():
         con.print(f"  dropped {n}: {reason}")
+    if d.get("joint_jitter"):
+        con.print(joint_jitter_line(d["joint_jitter"], d.get("joint_step", {})))
     s = doc["solver"]
     con.print(f"{s['method']}: {s['status']} in {s['iterations']} iterations, {s['time_s']:.2f} s "
               f"(error {s['initial_error']:.4g} -> {s['final_error']:.4g})")
@@ -372,6 +384,8 @@ def print_inspection(ins, con, topics: list[str]) -> None:
                   + f"; views {d['views']}; landmarks {d['landmarks']} ({d['observations']} observations)")
         for reason, n in d["dropped"].items():
             con.print(f"  dropped {n}: {reason}")
+        if d.get("joint_jitter"):
+            con.print(joint_jitter_line(d["joint_jitter"], d.get("joint_step", {})))
     if ins.observability:
         print_observability(ins.observability, con)
     for n in ins.notes:
