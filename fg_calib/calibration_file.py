@@ -172,7 +172,8 @@ def document(run: RunResult) -> dict[str, Any]:
     doc: dict[str, Any] = {"fg_calib_version": __version__}
     breakdown = residual_breakdown(run)
     warnings = (analysis.run_warnings(run.problem, run.solution.values, run.posterior, cfg.solver.robust,
-                                      cfg.solver.robust_k) + noise_model.ray_warnings(breakdown["per_camera"], cfg))
+                                      cfg.solver.robust_k)
+                + noise_model.ray_warnings(breakdown["per_camera"], cfg, run.posterior.variance_factor))
     if warnings:  # only then: a sound run's file keeps the layout it always had
         doc["warnings"] = warnings
     doc.update({

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from fg_calib.analysis import LinearModel
+from fg_calib.analysis import VARIANCE_FACTOR_RANGE, LinearModel
 from fg_calib.config import Config, NoiseConfig
 
 CONVERGED = 0.01  # the outer loop stops when no estimated scale changes by more than this (relative)
@@ -448,11 +448,15 @@ def with_estimated_noise(cfg: Config, est: NoiseEstimate) -> Config:
 
 # -- do the noise settings fit? -------------------------------------------------------------------
 
-def ray_warnings(per_camera: Mapping[str, Mapping[str, Any]], cfg: Config) -> list[str]:
+def ray_warnings(per_camera: Mapping[str, Mapping[str, Any]], cfg: Config, variance_factor: float = 1.0) -> list[str]:
     """One warning per camera whose whitened RMS along the viewing ray and across it (calibration_file.
     residual_breakdown) differ by more than RAY_MISFIT_RATIO: its noise settings do not fit, and the
-    warning names the setting to change."""
-    out = []
+    warning names the setting to change. None when the variance factor is above analysis's
+    VARIANCE_FACTOR_RANGE: the residuals are then not the noise (a pinning bound, a wrong URDF), which
+    that warning says, and no noise split would fit them."""
+    out: list[str] = []
+    if np.isfinite(variance_factor) and variance_factor > VARIANCE_FACTOR_RANGE[1]:
+        return out
     for i, cam in enumerate(cfg.cameras):
         row = per_camera.get(cam.name)
         if row is None or row.get("observations", 0) < RAY_MISFIT_MIN_VIEWS:

@@ -244,6 +244,7 @@ def test_the_warning_names_the_setting_to_change():
     iso = noise_model.ray_warnings({"arm": row(2.0, 1.0)}, cfg)
     assert "noise.model: stereo" in iso[0] and "camera arm" in iso[0]
     assert noise_model.ray_warnings({"chest": row(3.0, 1.0, n=5)}, cfg) == []  # too few views to tell
+    assert noise_model.ray_warnings({"chest": row(3.0, 1.0)}, cfg, variance_factor=20.0) == []  # not noise
     estimated = dataclasses.replace(cfg, noise=dataclasses.replace(cfg.noise, estimate=True))
     assert "even with noise.estimate" in noise_model.ray_warnings({"chest": row(2.0, 1.0)}, estimated)[0]
 
