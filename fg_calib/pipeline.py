@@ -13,7 +13,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from fg_calib import analysis, noise_model
+from fg_calib import analysis, noise_model, reassociate
 from fg_calib.association import (
     REJECT_MAX_FRACTION,
     REJECT_ROUNDS,
@@ -145,17 +145,29 @@ def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared],
     return prep, problem, result
 
 
+def associate_and_solve(prep: Prepared, build_and_solve: Callable[[Prepared], tuple[Problem, SolveResult]],
+                        status: Callable[[str], None] | None = None) -> tuple[Prepared, Problem, SolveResult]:
+    """The association's solve loop: association.method fixed is :func:`solve_with_second_look`;
+    predicted re-associates under every solution's uncertainty until stable, then a χ² pass
+    (reassociate.associate_and_solve)."""
+    if prep.cfg.association.method == "fixed":
+        return solve_with_second_look(prep, build_and_solve, status)
+    out = reassociate.associate_and_solve(prep, build_and_solve, status)
+    return out.prepared, out.problem, out.result
+
+
 def solve_estimating_noise(prep: Prepared, build_and_solve: Callable[[Prepared], tuple[Problem, SolveResult]],
                            status: Callable[[str], None] | None = None,
                            ) -> tuple[Prepared, Problem, SolveResult, NoiseEstimate]:
     """noise.estimate (docs/model.md, "Noise estimated from the data"): solve, then alternate the noise
     estimate (noise_model.estimate at the current solution) with a solve under it until no scale changes
     by more than noise_model.CONVERGED between two estimates (at most noise_model.OUTER_ROUNDS
-    estimates); then the second look (:func:`solve_with_second_look`) judges outlying views under the
-    estimated noise, and if it took views out, the alternation runs again on the views kept. (Judged
-    under a noise setting that does not fit, good views with large static errors would be rejected and
-    the static part then underestimated.) Returns the last solve, with ``prep.cfg``'s estimated cameras
-    carrying the noise it used, and the last estimate."""
+    estimates); then the association's solve loop (:func:`associate_and_solve`: the second look, or the
+    predicted re-association) judges the views under the estimated noise, and if it changed the
+    landmarks the alternation runs again on the views kept. (Judged under a noise setting that does not
+    fit, good views with large static errors would be rejected and the static part then underestimated.)
+    Returns the last solve, with ``prep.cfg``'s estimated cameras carrying the noise it used, and the
+    last estimate."""
     say = status or (lambda _text: None)
     configured, names = prep.cfg, [c.name for c in prep.cfg.cameras]
     shapes = noise_model.camera_noises(configured)
@@ -180,7 +192,7 @@ def solve_estimating_noise(prep: Prepared, build_and_solve: Callable[[Prepared],
 
     prep, problem, result = alternate(prep, *build_and_solve(prep))
     kept = prep.assoc
-    prep, problem, result = solve_with_second_look(prep, build_and_solve, status)
+    prep, problem, result = associate_and_solve(prep, build_and_solve, status)
     if prep.assoc is not kept:
         prep, problem, result = alternate(prep, problem, result)
     assert est is not None
@@ -222,7 +234,7 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
     if noise_model.estimating(prep.cfg):
         prep, problem, result, estimate = solve_estimating_noise(prep, build_and_solve, status)
     else:
-        prep, problem, result = solve_with_second_look(prep, build_and_solve, status)
+        prep, problem, result = associate_and_solve(prep, build_and_solve, status)
     t2 = time.perf_counter()
     t1 = t0 + building[0]
     say("covariance")

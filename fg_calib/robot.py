@@ -19,12 +19,12 @@ from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
 from fg_calib import se3, urdf_text
 from fg_calib.errors import RobotError
+from fg_calib.urdf_text import quoteattr
 
 MOVABLE = ("revolute", "continuous", "prismatic")
 # |length| (m) or |angle| (rad) of a joint's origin, axis or mimic beyond this is a typo or a poisoned
@@ -122,6 +122,22 @@ def _check_xml(text: bytes, path: Path) -> ET.Element:
         raise RobotError(f"URDF {path}: the top element is <{root.tag}>, not <robot>: "
                          "check that it is the robot's URDF (expand xacro first)", file=path)
     return root
+
+
+def _check_names(robot: ET.Element, path: Path) -> None:
+    """The robot, every link and every joint has a name, and every joint a parent and a child link
+    (yourdfpy fails on a missing name with a bare ``KeyError: 'name'`` and reads a missing link as None)."""
+    for elem in [robot, *robot.findall("link"), *robot.findall("joint")]:
+        if not elem.get("name"):
+            raise RobotError(f"URDF {path}: a <{elem.tag}> has no name attribute: give every <{elem.tag}> a name",
+                             file=path)
+    for joint in robot.findall("joint"):
+        name = joint.get("name")
+        for role in ("parent", "child"):
+            link = joint.find(role)
+            if link is None or not link.get("link"):
+                raise RobotError(f"URDF {path}: joint {name!r} has no <{role} link=\"...\"/>: name its {role} link",
+                                 file=path, joint=name)
 
 
 @dataclass(frozen=True)
@@ -261,7 +277,9 @@ class KinematicTree:
         import yourdfpy  # the project's only yourdfpy import
 
         text = urdf_utf8(text, path)
-        _check_joint_numbers(_check_xml(text, path), path)
+        robot = _check_xml(text, path)
+        _check_names(robot, path)
+        _check_joint_numbers(robot, path)
         log = logging.getLogger("yourdfpy")
         level = log.level
         log.setLevel(logging.CRITICAL)  # it logs parse errors to stderr itself; ours is the one error: line

@@ -36,6 +36,35 @@ def test_fk_matches_yourdfpy(path):
     assert worst < 1e-12
 
 
+@pytest.mark.parametrize("path", REAL + [DEMO], ids=lambda p: p.name)
+def test_urdf_read_as_yourdfpy_reads_it(path):
+    """The tree keeps yourdfpy's reading of the URDF to the last bit: origins, axes (normalised), mimics,
+    links and the robot's name."""
+    tree, ref = KinematicTree.load(path), _yourdfpy(path)
+    assert tree.name == ref.robot.name and tree.links == {link.name for link in ref.robot.links}
+    assert list(tree.joints) == [j.name for j in ref.robot.joints]
+    for j in ref.robot.joints:
+        ours = tree.joints[j.name]
+        assert (ours.type, ours.parent, ours.child) == (j.type, j.parent, j.child)
+        np.testing.assert_array_equal(ours.origin, np.eye(4) if j.origin is None else j.origin)
+        np.testing.assert_array_equal(ours.axis, j.axis / (np.linalg.norm(j.axis) or 1.0))
+        assert ours.mimic == (None if j.mimic is None else (j.mimic.joint, j.mimic.multiplier, j.mimic.offset))
+
+
+@pytest.mark.parametrize(("old", "new", "needle"), [
+    ('<robot name="open_manipulator_p_fgcalib_demo">', "<robot>", "a <robot> has no name attribute"),
+    ('<link name="link5"/>', "<link/>", "a <link> has no name attribute"),
+    ('<joint name="joint3" type="revolute">', '<joint type="revolute">', "a <joint> has no name attribute"),
+    ('<parent link="link5"/>', "<parent/>", "joint 'joint5' has no <parent link="),
+    ('<child link="link6"/>', "<child/>", "joint 'joint5' has no <child link="),
+])
+def test_urdf_without_a_name_or_a_link_is_refused(tmp_path, old, new, needle):
+    text = DEMO.read_text()
+    assert old in text
+    with pytest.raises(RobotError, match=needle):
+        KinematicTree.from_text(text.replace(old, new, 1).encode(), tmp_path / "r.urdf")
+
+
 def _mdh(a: float, d: float, alpha: float, theta: float) -> np.ndarray:
     """Craig's modified Denavit-Hartenberg link transform Rx(alpha) Tx(a) Rz(theta) Tz(d)."""
     ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
@@ -147,3 +176,12 @@ def test_add_fixed_frames_keeps_the_urdf_and_escapes_names():
     np.testing.assert_allclose(again.fk("stand--cam-", q)[:3, 3], [1.01, 0.0, 0.5], atol=1e-12)
     with pytest.raises(RobotError, match="already has a link 'link6'"):
         add_fixed_frames(text, [FixedFrame("j", "link5", "link6")], src)
+
+
+@pytest.mark.parametrize("value", ["link1", 'a"b', "it's", "both \" and '", "<&>", "tab\there\nnew\rline", ""])
+def test_quoteattr_writes_what_saxutils_writes(value):
+    from xml.sax.saxutils import quoteattr as reference
+
+    from fg_calib.urdf_text import quoteattr
+
+    assert quoteattr(value) == reference(value)

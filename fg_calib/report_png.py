@@ -1,0 +1,82 @@
+"""The report's PNG figures' numbers from a run (pngplot draws them, in a worker process).
+
+``early(run)`` are the figures that need only the calibration, handed to the worker before the
+self-check runs (cli.cmd_run); ``late(run, doc)`` the rest once calibration.yaml's document exists (the
+two boxplots show the held-out distances). result_folder writes the PNGs into its staging folder, so a
+result is committed with its PNGs or not at all (docs/outputs.md).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from fg_calib import calibration_file, report
+from fg_calib.pngplot import Boxes, FigureData, Palette, Scene3d, Series
+
+if TYPE_CHECKING:
+    from fg_calib.results import RunResult
+
+PALETTE = Palette(*(Series(s.label, s.colour) for s in (report.BEFORE, report.AFTER, report.HELD_OUT)))
+
+
+def boxes(run: RunResult, doc: dict[str, Any], by: str) -> Boxes:
+    prep = run.prepared
+    groups: dict[str, list[int]] = {}
+    index: dict[str, int] = {}
+    for i, lm in enumerate(prep.assoc.landmarks):
+        scene = prep.data.scenes[lm.scene]
+        key = f"s{scene.index}" if by == "scene" else (scene.group or "all")
+        groups.setdefault(key, []).append(i)
+        index[key] = scene.index
+    names = sorted(groups, key=lambda k: (len(k), k))
+    held = {n: v * 1000 if isinstance(v, np.ndarray) else (v[0] * 1000, None if v[1] is None else v[1] * 1000)
+            for n, v in report.held_out_groups(run, doc, groups, index, by).items()}
+    return Boxes(by, names, [run.cross_before[groups[n]] * 1000 for n in names],
+                 [run.cross_after[groups[n]] * 1000 for n in names], held)
+
+
+def scene3d(run: RunResult) -> Scene3d:
+    prep = run.prepared
+    cams = []
+    for c, cam in enumerate(prep.data.cameras):
+        seen = set()
+        poses, chains, axes = [], [], []
+        for v in (v for v in prep.data.views if v.camera == c):
+            key = tuple(np.round(v.q, 3))
+            if key in seen:
+                continue
+            seen.add(key)
+            q = dict(zip(cam.joints, v.q))
+            t = prep.tree.fk(cam.frame, q, run.offsets)
+            poses.append(t[:3, 3])
+            chains.append(np.array([[0.0, 0.0, 0.0]] + [prep.tree.fk(j.child, q, run.offsets)[:3, 3]
+                                                        for j in prep.tree.chain(cam.frame)]))
+            axes.append(np.stack([t[:3, 3], t[:3, 3] + 0.1 * t[:3, 0]]))
+        if poses:
+            cams.append((cam.name, np.array(poses), chains, axes))
+    return Scene3d(run.problem.landmark_positions(run.solution.values), cams, prep.tree.base_frame)
+
+
+def early(run: RunResult) -> FigureData:
+    """The figures that need the calibration only (not the self-check, nor calibration.yaml's hashes)."""
+    doc = {"parameters": calibration_file.parameter_table(run),
+           "unobservable": [d.as_dict() for d in run.observability.unobservable]}
+    names, cov = [a.name for a in run.posterior.axes], run.posterior.covariance
+    return FigureData(PALETTE, {"residuals.png": (run.residual_before * 1000, run.residual_after * 1000),
+                       "estimates.png": calibration_file.axis_rows(doc),
+                       "correlation.png": (names, calibration_file.correlation(cov)),
+                       "scene3d.png": scene3d(run)})
+
+
+def late(run: RunResult, doc: dict[str, Any], done: frozenset[str] = frozenset()) -> FigureData:
+    """The figures not drawn yet (``done``), from the finished run and its calibration.yaml document."""
+    every: dict[str, Any] = {
+        "cross_camera_per_scene.png": lambda: boxes(run, doc, "scene"),
+        "cross_camera_per_group.png": lambda: boxes(run, doc, "group"),
+        "residuals.png": lambda: (run.residual_before * 1000, run.residual_after * 1000),
+        "estimates.png": lambda: calibration_file.axis_rows(doc),
+        "correlation.png": lambda: report.correlation_matrix(doc),
+        "scene3d.png": lambda: scene3d(run)}
+    return FigureData(PALETTE, {n: f() for n, f in every.items() if n not in done})
