@@ -26,9 +26,9 @@ PACKAGE = ROOT / "fg_calib"
 ORDER: list[tuple[str, ...]] = [
     ("errors",), ("interrupts",), ("se3",), ("schema",), ("config",), ("urdf_text",), ("robot",), ("dh",), ("bags",),
     ("stillness",),
-    ("observations",), ("association",), ("graph",), ("solve",), ("analysis",), ("results",), ("reassociate",),
-    ("manifest",), ("export",), ("verdict",), ("calibration_file",), ("svgplot",), ("pngplot",), ("report",),
-    ("report_png",), ("ros_outputs",), ("result_folder",),
+    ("observations",), ("association",), ("graph",), ("solve",), ("analysis",), ("noise_model",), ("results",),
+    ("reassociate",), ("manifest",), ("export",), ("verdict",), ("calibration_file",), ("svgplot",), ("pngplot",),
+    ("report",), ("report_png",), ("ros_outputs",), ("result_folder",),
     ("pipeline",), ("selfcheck",), ("inspect",), ("recalibrate",), ("incremental",), ("node",), ("baseline",), ("sim",),
     ("sweep",), ("experiment",), ("fleet",), ("console",), ("cli",),
 ]
