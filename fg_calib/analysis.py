@@ -162,9 +162,8 @@ def ray_residuals(problem: Problem, values: gtsam.Values, rays: np.ndarray) -> n
     around (graph.factors.view_covariance: the ray is an eigenvector, so the two parts add up to the
     whole squared whitened norm). Without the robust weights."""
     out = np.zeros((len(problem.observations), 2))
-    for i in range(problem.data_graph.size()):
-        f: Any = problem.data_graph.at(i)
-        r, sqrt_info, u = f.unwhitenedError(values), problem.noise_sqrt_info[i], rays[i]
+    residuals = problem.observation_residuals(values)
+    for i, (r, sqrt_info, u) in enumerate(zip(residuals, problem.noise_sqrt_info, rays)):
         total = float(np.sum((sqrt_info @ r) ** 2))
         along = float(u @ r) ** 2 / float(np.sum(np.linalg.solve(sqrt_info.T, u) ** 2))  # (uᵀr)² / uᵀΣu
         out[i] = along, max(total - along, 0.0)
@@ -189,33 +188,29 @@ class LinearModel:
 
 
 def linear_model(problem: Problem, values: gtsam.Values) -> LinearModel:
-    """:class:`LinearModel` of ``problem`` at ``values``. A factor's linearisation is whitened by its noise
-    and, under a robust kernel, scaled by √weight; both are divided out (the scale is the ratio of the
-    whitened error GTSAM returns to the one the noise alone gives)."""
+    """:class:`LinearModel` of ``problem`` at ``values``: the segment factors' plain (unwhitened,
+    unweighted) residuals and Jacobians, per observation in ``problem.observations`` order."""
     axes = calibration_axes(problem)
     column = {(a.key, a.index): j for j, a in enumerate(axes)}
     position = {k: i for i, k in enumerate(problem.landmark_keys)}
-    n = problem.data_graph.size()
+    n = len(problem.observations)
     res, jl, jt = np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((n, 3, len(axes)))
-    landmarks, cov = np.zeros(n, dtype=int), np.zeros((n, 3, 3))
-    for i in range(n):
-        f: Any = problem.data_graph.at(i)
-        keys = list(f.keys())  # the landmark first (graph.factors.observation_factor)
-        a, b = f.linearize(values).jacobian()
-        r, sqrt_info = f.unwhitenedError(values), problem.noise_sqrt_info[i]
-        plain = float(np.linalg.norm(sqrt_info @ r))
-        scale = float(np.linalg.norm(b)) / plain if plain > 0 else 1.0
-        jac = np.linalg.solve(sqrt_info, a) / scale
-        dims = key_dims(values, keys)
-        res[i], jl[i], landmarks[i] = r, jac[:, :3], position[keys[0]]
-        pos = dims[keys[0]]
-        for k in keys[1:]:
-            for t in range(dims[k]):
-                j = column.get((k, t))
+    landmarks = np.zeros(n, dtype=int)
+    for views, rows in zip(problem.segments, problem.segment_rows):
+        jac = segment_evaluate(views, values, True)
+        res[rows], jl[rows] = jac.residual, jac.d_landmark
+        landmarks[rows] = [position[k] for k in views.landmark_keys]
+        for term, start in zip(views.model.terms, views.starts):
+            for t in range(int(key_dims(values, [term.key])[term.key])):
+                j = column.get((term.key, t))
                 if j is not None:
-                    jt[i, :, j] = jac[:, pos + t]
-            pos += dims[k]
-        cov[i] = np.linalg.inv(sqrt_info.T @ sqrt_info)
+                    jt[rows, :, j] = jac.d_terms[:, :, start + t]
+        for v, key in enumerate(views.radius_keys):
+            j = column.get((key, 0)) if key is not None else None
+            if j is not None:
+                jt[rows[v], :, j] = jac.d_radius[v]
+    w = np.asarray(problem.noise_sqrt_info).reshape(n, 3, 3)
+    cov = np.linalg.inv(np.einsum("nba,nbc->nac", w, w)) if n else np.zeros((0, 3, 3))
     keys = [k for k in dict.fromkeys(a.key for a in axes) if k in touched_keys(problem.prior_graph)]
     dims = key_dims(values, keys)
     offset, pos = {}, 0

@@ -203,7 +203,7 @@ def test_a_misfit_warns_by_name_and_the_estimate_fits(tree, capsys):
     # the linear model the estimate worked on: the factors' Jacobians with noise and robust weight divided out
     lin = analysis.linear_model(run.problem, run.solution.values)
     for i in (0, len(run.problem.observations) - 1):
-        jac = numeric_jacobian(run.problem.data_graph.at(i), run.solution.values)
+        jac = numeric_jacobian(run.problem.observation_factor(i), run.solution.values)
         np.testing.assert_allclose(lin.landmark_jacobians[i], jac[:, :3], rtol=1e-5, atol=1e-7)
 
     # what the user reads: the terminal and the report (the calibration.yaml block is est.as_dict())
