@@ -23,7 +23,7 @@ association:
   gate: 0.10                              # m: views of one object must agree this well under the nominal model
   min_detections: 3                       # frames a camera must see an object in (drops flickering false positives)
   min_score: 0.0                          # drop detections scored below this (the thesis's messages carry no score: 1.0)
-  method: fixed                           # fixed | predicted (re-associate under each solve's uncertainty: large initial errors)
+  method: predicted                       # predicted (re-associate under each solve's uncertainty) | fixed (the nominal model's gate)
   max_rounds: 6                           # method predicted: at most this many associate -> solve rounds
 objects:
   surface_offset: 0.035                   # m along the viewing ray (the thesis's best), or: estimate

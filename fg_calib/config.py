@@ -69,7 +69,7 @@ class AssociationConfig:
     min_score: float = 0.0  # detections with a lower detector score are dropped (messages without scores: 1.0)
     # fixed: one association under the nominal model within ``gate`` (then pipeline's second look);
     # predicted: a Mahalanobis gate from the predicted uncertainty, re-associated after every solve
-    method: Literal["fixed", "predicted"] = "fixed"
+    method: Literal["fixed", "predicted"] = "predicted"
     max_rounds: int = field(default=6, metadata=check("> 0"))  # associate -> solve rounds (method: predicted)
 
 

@@ -62,9 +62,11 @@ def simulate(tmp: Path, name: str, detector: dict, scenes: dict) -> Path:
     return tmp / name
 
 
-def bag_config(sim: Path, bags: list[str], name: str) -> config.Config:
+def bag_config(sim: Path, bags: list[str], name: str, method: str | None = None) -> config.Config:
     cfg = yaml.safe_load((sim / "config.yaml").read_text())
     cfg["bags"] = [b for b in cfg["bags"] if Path(b["path"]).name in bags]
+    if method is not None:
+        cfg.setdefault("association", {})["method"] = method
     cfg["output"] = {"dir": f"out_{name}"}
     path = sim / f"{name}.yaml"
     path.write_text(yaml.safe_dump(cfg))
@@ -97,8 +99,8 @@ class Bench:
         return float(np.median(cross_camera_distances(held.data, held.assoc, tree, NO_OFFSETS, radius)))
 
     @staticmethod
-    def calibrate(sim: Path):
-        run = pipeline.calibrate(pipeline.prepare(bag_config(sim, TRAIN, "train")))
+    def calibrate(sim: Path, method: str | None = None):
+        run = pipeline.calibrate(pipeline.prepare(bag_config(sim, TRAIN, "train", method)))
         return run, calibration_file.document(run)
 
 
@@ -111,36 +113,47 @@ def dropped(doc: dict) -> dict[str, int]:
     return doc["data"]["dropped"]
 
 
+@pytest.mark.parametrize("method", ["predicted", "fixed"])
 @pytest.mark.parametrize("case", list(CASES))
-def test_persistent_failure_costs_at_most_ten_percent(bench, case):
+def test_persistent_failure_costs_at_most_ten_percent(bench, case, method):
+    """Both association methods (docs/model.md): the default re-associates under the predicted
+    uncertainty, ``fixed`` gates under the nominal model and takes one second look."""
     detector, scenes = CASES[case]
     clean_sim, clean, held, radius = bench.held_out(scenes)
-    sim = simulate(bench.tmp, case.replace(" ", "_").replace(",", ""), detector, scenes)
-    run, doc = bench.calibrate(sim)
+    name = case.replace(" ", "_").replace(",", "")
+    sim = bench.tmp / name
+    if not sim.exists():  # one simulation for both methods
+        simulate(bench.tmp, name, detector, scenes)
+    run, doc = bench.calibrate(sim, method)
     acc = bench.median(run, held, radius)
-    print(f"\n{case}: held-out {clean * 1000:.2f} mm clean -> {acc * 1000:.2f} mm ({(acc / clean - 1) * 100:+.1f} %); "
-          f"dropped {dropped(doc)}")
+    print(f"\n{case} ({method}): held-out {clean * 1000:.2f} mm clean -> {acc * 1000:.2f} mm "
+          f"({(acc / clean - 1) * 100:+.1f} %); dropped {dropped(doc)}")
     assert acc <= (1 + MAX_COST) * clean
     names = " | ".join(dropped(doc))
     if case == "phantom, one camera":
-        _, clean_doc = bench.calibrate(clean_sim)
+        _, clean_doc = bench.calibrate(clean_sim, method)
         key = "objects seen by one camera only"
         assert dropped(doc)[key] == dropped(clean_doc)[key] + 2
     elif case == "phantom, two cameras":
-        assert "view rejected after the solve" in names and "scene 3, chest camera, apple" in names
+        assert "scene 3, chest camera, apple" in names
+        if method == "fixed":
+            assert "view rejected after the solve" in names
     elif case == "twins 3 cm apart":
         assert_no_swap(run)
-        assert "re-associated under the first solve's calibration" in names
-        _, clean_doc = bench.calibrate(clean_sim)
+        if method == "fixed":
+            assert "re-associated under the first solve's calibration" in names
+        _, clean_doc = bench.calibrate(clean_sim, method)
         assert doc["data"]["landmarks"] == clean_doc["data"]["landmarks"] + 8  # every twin a landmark
     elif case == "bumped object":
         assert "chest: scene 2, apple moved" in names and "during a still segment (track split at the jump)" in names
     elif case == "biased camera":
         rejected = [k for k in dropped(doc) if k.startswith("view rejected") and "scene 3, chest camera" in k]
-        assert len(rejected) >= 3  # most of the scene's chest views: down-weighted, then rejected by name
+        # fixed: most of the scene's chest views down-weighted, then rejected by name beyond 5 σ; predicted
+        # rejects beyond its χ² bound (5.09 σ), which keeps the views just inside it
+        assert len(rejected) >= (3 if method == "fixed" else 1)
         assert any(w["scene"] == 3 for w in doc["residuals"]["worst_views"])
     elif case == "joint states 100 ms late":
-        _, clean_doc = bench.calibrate(clean_sim)
+        _, clean_doc = bench.calibrate(clean_sim, method)
         late = [n for k, n in dropped(doc).items() if "detections while the joints moved" in k]
         assert late and late[0] > 10 * sum(n for k, n in dropped(clean_doc).items() if "while the joints moved" in k)
 

@@ -333,14 +333,16 @@ def test_three_cameras_calibrate_jointly(tmp_path):
         assert abs(est - tru) < 3 * sig, f"{name}: {est:.5f} vs truth {tru:.5f} (sigma {sig:.5f})"
 
 
-def test_residual_breakdown_names_a_corrupted_view():
-    """One view moved by 15 cm (a detector glitch): beyond the rejection threshold after the first solve,
-    it is left out (re-associated under the solved model, it matches nothing) and calibration.yaml's
-    data.dropped names it (scene, camera, label), the calibration stays good, and the per-camera
-    whitened RMS combine to the variance factor."""
+@pytest.mark.parametrize("method", ["predicted", "fixed"])
+def test_residual_breakdown_names_a_corrupted_view(method):
+    """One view moved by 15 cm (a detector glitch): it is left out (fixed: beyond the rejection threshold
+    after the first solve, re-associated under the solved model it matches nothing; predicted: beyond
+    the predicted gate after the solve) and calibration.yaml's data.dropped names it (scene, camera,
+    label), the calibration stays good, and the per-camera whitened RMS combine to the variance factor."""
     from dataclasses import replace
 
     cfg = config.load(ROOT / "configs" / "demo.yaml")
+    cfg = replace(cfg, association=replace(cfg.association, method=method))
     prep = pipeline.prepare(cfg)
     lm = prep.assoc.landmarks[7]
     bad = lm.views[0]
@@ -351,9 +353,10 @@ def test_residual_breakdown_names_a_corrupted_view():
     doc = calibration_file.document(run)
     res = doc["residuals"]
     view = views[bad]
-    rejected = [k for k in doc["data"]["dropped"] if k.startswith("view unmatched after the re-association")]
+    prefix = "view unmatched after the re-association" if method == "fixed" else "view matched under the nominal"
+    name = f"scene {view.scene}, {prep.data.cameras[view.camera].name} camera, {view.label}"
+    rejected = [k for k in doc["data"]["dropped"] if k.startswith(prefix) and name in k]
     assert len(rejected) == 1
-    assert f"scene {view.scene}, {prep.data.cameras[view.camera].name} camera, {view.label}" in rejected[0]
     assert res["worst_views"][0]["whitened_norm"] < 5
     assert res["downweighted"]["count"] <= 0.1 * res["downweighted"]["of"]
     assert np.median(run.cross_after) < 0.005  # the kernel kept the glitch from bending the solution

@@ -32,7 +32,8 @@ def _propagate_held(session: Session, run: pipeline.RunResult, held: Sequence[Pa
         return f_names, post.covariance
     # the same graph with the held parameters as variables at zero change
     model = session.tree.with_offsets(session.parent.offsets)
-    problem = build_problem(run.prepared.cfg, model, session.prep.data, session.prep.assoc,
+    # the run's own association: the solve loop may have re-associated (or rejected views) after the session's
+    problem = build_problem(run.prepared.cfg, model, run.prepared.data, run.prepared.assoc,
                             list(run.prepared.specs) + list(held))
     values = with_zero(run.solution.values, held)
     f_axes = [(a.key, a.index) for a in post.axes]
