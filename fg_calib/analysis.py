@@ -218,6 +218,34 @@ def schur_information(problem: Problem, values: gtsam.Values, axes: Sequence[Axi
     return 0.5 * (info + info.T), rows_m
 
 
+def group_information(problem: Problem, values: gtsam.Values, axes: Sequence[Axis],
+                      groups: Sequence[Sequence[int]]) -> list[np.ndarray]:
+    """Per group of data factors (indices into ``problem.data_graph``), the data-only information of the
+    calibration axes with that group's landmarks eliminated (symmetric, over ``axes``). Groups that share
+    no landmark add: this is what a planner sums over candidate poses."""
+    keys = [a.key for a in axes]
+    block = [(a.key, a.index) for a in axes]
+    poses = {s.key for s in problem.specs if s.kind == "origin"}
+    points = set(problem.landmark_keys)
+    out = []
+    for idx in groups:
+        g = gtsam.NonlinearFactorGraph()
+        for i in idx:
+            g.add(problem.data_graph.at(int(i)))
+        # the group's own values: the elimination's dimension look-ups then cost the group's size, not the graph's
+        local = gtsam.Values()
+        for k in set(keys) | touched_keys(g):
+            if k in poses:
+                local.insert(k, values.atPose3(k))
+            elif k in points:
+                local.insert(k, values.atPoint3(k))
+            else:
+                local.insert(k, values.atVector(k))
+        info = marginal_information(g, local, keys).block(block) if len(idx) else np.zeros((len(axes),) * 2)
+        out.append(0.5 * (info + info.T))
+    return out
+
+
 def absorbing_mounts(problem: Problem, tree: KinematicTree) -> dict[str, str]:
     """Angle offsets that a free-rotation mount always absorbs: angle joint -> mount joint.
 
@@ -246,11 +274,12 @@ def object_jacobians(problem: Problem, values: gtsam.Values, axes: Sequence[Axis
     factors' whitening (noise and robust weight) multiplies both blocks alike and cancels."""
     column = {(a.key, a.index): j for j, a in enumerate(axes)}
     out = np.zeros((problem.data_graph.size(), 3, len(axes)))
+    all_dims = key_dims(values, list(touched_keys(problem.data_graph)))  # once: each look-up costs all values
     for i in range(problem.data_graph.size()):
         f = problem.data_graph.at(i)
         keys = list(f.keys())  # the landmark first (graph.factors.observation_factor)
         a, _ = f.linearize(values).jacobian()
-        dims = key_dims(values, keys)
+        dims = {k: all_dims[k] for k in keys}
         d_theta = np.zeros((3, len(axes)))
         pos = dims[keys[0]]
         for k in keys[1:]:

@@ -140,6 +140,10 @@ class ExperimentError(InputError):
     """An experiment that cannot run on the given input (wrong file kind, bad option)."""
 
 
+class PlanError(InputError):
+    """A pose plan that cannot be made: bad candidates, too few feasible poses, a bad option."""
+
+
 # -- internal ----------------------------------------------------------------------------------
 
 class PriorError(FgCalibError):

@@ -67,7 +67,7 @@ def _resolve_pose(sc: Scenario, model: Model, pose: Pose, where: str) -> dict[st
     return q
 
 
-def _limit_violation(model: Model, q: Mapping[str, float]) -> str | None:
+def limit_violation(model: Model, q: Mapping[str, float]) -> str | None:
     for j in model.actuated:
         lo, hi = model.limits.get(j, (-math.inf, math.inf))
         if not lo <= q[j] <= hi:
@@ -75,7 +75,7 @@ def _limit_violation(model: Model, q: Mapping[str, float]) -> str | None:
     return None
 
 
-def _clearance_violation(sc: Scenario, model: Model, poses: Mapping[str, np.ndarray]) -> str | None:
+def clearance_violation(sc: Scenario, model: Model, poses: Mapping[str, np.ndarray]) -> str | None:
     floor = sc.objects.region.table_height + sc.scenes.clearance
     for f in model.moving_frames:
         z = float(poses[f][2, 3])
@@ -142,9 +142,9 @@ class _Failure:
 
 def _check_pose(sc: Scenario, model: Model, q: dict[str, float], objects: list[Object],
                 fail: _Failure) -> bool:
-    bad = _limit_violation(model, q)
+    bad = limit_violation(model, q)
     poses = model.true_poses(q)
-    bad = bad or _clearance_violation(sc, model, poses)
+    bad = bad or clearance_violation(sc, model, poses)
     if bad:
         fail.note(0, bad)
         return False
@@ -228,7 +228,7 @@ def _explicit_scenes(sc: Scenario, model: Model, rng: np.random.Generator,
         where = f"scenes.explicit[{i}]"
         poses = [_resolve_pose(sc, model, p, f"{where}.poses[{k}]") for k, p in enumerate(spec.poses)]
         for k, q in enumerate(poses):
-            bad = _limit_violation(model, q) or _clearance_violation(sc, model, model.true_poses(q))
+            bad = limit_violation(model, q) or clearance_violation(sc, model, model.true_poses(q))
             if bad:
                 _fail(f"{where}.poses[{k}]", f"{bad}: change the pose")
         fail = _Failure()
