@@ -98,12 +98,47 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from fg_calib import console, sim
 
+    poses = None
+    if args.poses:
+        from fg_calib import plan
+
+        poses = plan.read_plan_poses(Path(args.poses))
     with console.progress(not args.quiet, kind="simulate") as progress:
         result = sim.simulate(Path(args.scenario), Path(args.out) if args.out else None, progress,
-                              status=console.status)
+                              status=console.status, poses=poses)
     if not args.quiet:
         console.terminal().print(f"wrote {result.out}: {result.summary}" if hasattr(result, "summary")
                          else f"wrote {result.out}")
+    return EXIT_OK
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    from fg_calib import config, console, plan
+    from fg_calib.errors import PlanError
+    from fg_calib.sim import load_scenario
+
+    cfg = config.load(Path(args.config))
+    sc = load_scenario(Path(args.scenario))
+    model = plan.scenario_model(sc)
+    if args.sample is not None and args.sample < 1:
+        raise PlanError(f"--sample {args.sample}: expected a positive number of candidates")
+    if args.candidates is not None:
+        raw = plan.read_candidates(Path(args.candidates), sc, model)
+    elif args.around:
+        raw = plan.sample_around(sc, model, args.sample, args.seed, args.spread)
+    else:
+        raw = plan.sample_candidates(model, args.sample, args.seed)
+    result = plan.make_plan(cfg, sc, raw, args.add, args.criterion, args.parameters or (),
+                            Path(args.from_dir) if args.from_dir else None, args.reset or ())
+    drawn = f"--sample {args.sample}" + (f" --around --spread {args.spread:g}" if args.around else "")
+    source = {"config": str(args.config), "scenario": str(args.scenario),
+              "candidates": str(args.candidates) if args.candidates else drawn,
+              "seed": args.seed, "from": str(args.from_dir) if args.from_dir else None}
+    doc = plan.document(result, source)
+    out = Path(args.out)
+    plan.write(out, doc)
+    if not args.quiet:
+        console.print_plan(doc, out, console.terminal())
     return EXIT_OK
 
 
@@ -279,8 +314,45 @@ def _add_simulate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     p = sub.add_parser("simulate", help="write bags + ground truth for a scenario")
     p.add_argument("scenario", help="scenario YAML")
     p.add_argument("--out", help="output folder (must not exist or be empty)")
+    p.add_argument("--poses", metavar="PLAN.yaml",
+                   help="record these arm poses instead of the scenario's scenes (one scene each): a plan.yaml "
+                        "of 'fgcalib plan', to check a plan in simulation")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_simulate)
+
+
+def _add_plan(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``fgcalib plan CONFIG --scenario SCENARIO``: which arm poses to record next."""
+    p = sub.add_parser(
+        "plan", help="choose the arm poses to record next (most information for the calibration)",
+        description=("Choose K arm configurations out of candidates (given, or sampled within the joint limits) "
+                     "that most reduce the calibration's uncertainty: each checked for joint limits, clearance "
+                     "above the table and both cameras seeing the table region (the scenario's camera model); "
+                     "writes plan.yaml (ranked joint positions, predicted sigma before/after, predicted "
+                     "cross-camera error, what stays unobservable). 'fgcalib simulate SCENARIO --poses plan.yaml' "
+                     f"checks it in simulation. Docs: {DOCS / 'outputs.md'} ('Planning what to record')."))
+    p.add_argument("config", help="config YAML (parameters, priors, noise)")
+    p.add_argument("--scenario", required=True,
+                   help="scenario YAML: the cameras' field of view and range, objects.region, scenes.duration")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--candidates", help="YAML list of {joint: angle} maps or names of the scenario's poses")
+    src.add_argument("--sample", type=int, help="draw N candidates uniformly within the joint limits")
+    p.add_argument("--around", action="store_true",
+                   help="with --sample: draw within ±--spread of the scenario's named poses instead")
+    p.add_argument("--spread", type=float, default=0.3, help="rad (or m), for --around (default 0.3)")
+    p.add_argument("--seed", type=int, default=0, help="seed of --sample (default 0)")
+    p.add_argument("--add", type=int, required=True, metavar="K", help="number of poses to choose")
+    p.add_argument("--criterion", choices=("D", "A", "error"), default="D",
+                   help="D: log det of the information on the observable subspace (default); A: sum of the "
+                        "variances of --parameters; error: predicted cross-camera error over the workspace")
+    p.add_argument("--parameters", nargs="+", metavar="NAME", help="axes (joint.x) or parameters for --criterion A")
+    p.add_argument("--from", dest="from_dir", metavar="RESULT_DIR",
+                   help="start from an earlier result's posterior (calibration.yaml) instead of the priors")
+    p.add_argument("--reset", nargs="+", metavar="JOINT",
+                   help="with --from: these parameters start from their priors again (e.g. a bumped camera mount)")
+    p.add_argument("--out", default="plan.yaml", help="plan file to write (default ./plan.yaml)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_plan)
 
 
 def _add_recalibrate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -382,6 +454,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run(sub)
     _add_inspect(sub)
     _add_simulate(sub)
+    _add_plan(sub)
     _add_recalibrate(sub)
     _add_experiment(sub)
     _add_export_bag(sub)

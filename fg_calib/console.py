@@ -320,6 +320,34 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
     con.print(f"wrote {out_dir}/" + (", ".join(names) if names else "calibration.yaml"))
 
 
+def print_plan(doc: dict[str, Any], out: Path, con: Any) -> None:
+    """fgcalib plan: the chosen poses, the σ per axis before/after, the predicted error, what stays unobservable."""
+    from rich.table import Table
+
+    p = doc["plan"]
+    con.print(f"plan ({p['criterion']}-optimal): {p['added']} poses of {p['feasible']} feasible "
+              f"({p['candidates']} candidates); {p['self_collision']}")
+    t = Table(title="poses to record, best first")
+    for col in ("#", "name", *doc["joints"], "gain"):
+        t.add_column(col, justify="left" if col == "name" else "right")
+    for pose in doc["poses"]:
+        t.add_row(str(pose["rank"]), pose["name"], *(f"{pose['joints'][j]:+.3f}" for j in doc["joints"]),
+                  f"{pose['gain']:.3g}")
+    con.print(t)
+    s = Table(title="predicted sigma (mm or mrad)")
+    for col in ("axis", "before", "after", "after/before"):
+        s.add_column(col, justify="left" if col == "axis" else "right")
+    for name, row in doc["sigma"].items():
+        b, a = 1000.0 * row["before"], 1000.0 * row["after"]
+        s.add_row(name, f"{b:.3g}", f"{a:.3g}", f"{a / b:.2f}" if b > 0 else "-")
+    con.print(s)
+    e = doc["predicted_error_mm"]
+    con.print(f"predicted cross-camera error from the calibration: {e['before']:.2f} mm -> {e['after']:.2f} mm")
+    for u in doc["unobservable"]:
+        con.print(f"still unobservable: {u['direction']} ({u['note']}); {u['fix']}")
+    con.print(f"wrote {out}")
+
+
 def print_warnings(doc: dict[str, Any], con) -> None:
     """calibration.yaml's ``warnings`` (bounds that pin the solution, a poor fit), one line each."""
     for w in doc.get("warnings") or []:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
+import os
 import xml.etree.ElementTree as ET
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
@@ -28,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 from fg_calib import analysis, calibration_file, se3
 from fg_calib.association import Association, Landmark, class_radius
@@ -337,9 +339,33 @@ def parameter_axes(names: Sequence[str], axes: Sequence[analysis.Axis]) -> list[
     return out
 
 
-def make_plan(cfg: Config, sc: Scenario, raw: Sequence[tuple[str, dict[str, float]]], k: int,
-              criterion: str = "D", parameters: Sequence[str] = (), result: Path | None = None,
-              reset: Sequence[str] = ()) -> Plan:
+@dataclass
+class Setup:
+    """Everything the selection needs: the candidates, the feasible ones' informations, the current
+    information, the score and the error metric (over the calibration axes, in ``axes`` order)."""
+
+    candidates: list[Candidate]
+    feasible: list[int]  # indices into candidates
+    infos: list[np.ndarray]  # per feasible candidate
+    h0: np.ndarray
+    metric: np.ndarray
+    score: Score
+    axes: list[analysis.Axis]
+    joints: list[str]
+    views: Views
+    tree: KinematicTree
+    grid: np.ndarray
+    label: str
+
+    def error_mm(self, chosen: Sequence[int]) -> float:
+        """Predicted cross-camera error (mm) after adding the feasible candidates ``chosen``."""
+        h = self.h0 + sum((self.infos[i] for i in chosen), np.zeros_like(self.h0))
+        return 1000.0 * math.sqrt(max(float(np.trace(np.linalg.inv(h) @ self.metric)), 0.0))
+
+
+def prepare(cfg: Config, sc: Scenario, raw: Sequence[tuple[str, dict[str, float]]], k: int,
+            criterion: str = "D", parameters: Sequence[str] = (), result: Path | None = None,
+            reset: Sequence[str] = ()) -> Setup:
     if criterion not in CRITERIA:
         raise PlanError(f"--criterion {criterion}: expected one of {', '.join(CRITERIA)}")
     if criterion == "A" and not parameters:
@@ -350,13 +376,13 @@ def make_plan(cfg: Config, sc: Scenario, raw: Sequence[tuple[str, dict[str, floa
     tree = KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)
     grid, _radius, label = region_grid(sc)
     cands = [check(sc, model, name, q, grid) for name, q in raw]
-    feasible = [c for c in cands if c.problem is None]
+    feasible = [i for i, c in enumerate(cands) if c.problem is None]
     if len(feasible) < k:
         why = Counter((c.problem or "").split(" (")[0].split(" = ")[0] for c in cands if c.problem)
         top = "; ".join(f"{n}× {r}" for r, n in why.most_common(3))
         raise PlanError(f"--add {k}: only {len(feasible)} of {len(cands)} candidates are feasible ({top}): give "
-                        "more candidates (--sample N) or fewer poses")
-    views = build_views(cfg, tree, sc, feasible, grid, label)
+                        "more candidates (--sample N, --around) or fewer poses")
+    views = build_views(cfg, tree, sc, [cands[i] for i in feasible], grid, label)
     problem, values = views.problem, views.problem.initial
     axes = analysis.calibration_axes(problem)
     infos = [views.weight * h for h in analysis.group_information(problem, values, axes, views.groups)]
@@ -365,17 +391,23 @@ def make_plan(cfg: Config, sc: Scenario, raw: Sequence[tuple[str, dict[str, floa
     basis = observable_basis(sum(infos, np.zeros_like(h0)), scale)
     metric = error_metric(problem, values, axes)
     score = make_score(criterion, scale, basis, parameter_axes(parameters, axes) if parameters else [], metric)
-    chosen, gains = greedy(infos, h0, k, score)
-    h1 = h0 + sum((infos[i] for i in chosen), np.zeros_like(h0))
-    cov0, cov1 = np.linalg.inv(h0), np.linalg.inv(h1)
-    remaining = remaining_directions(cfg, tree, sc, [feasible[i] for i in chosen], grid, label)
-    index = {id(c): i for i, c in enumerate(cands)}
-    return Plan(criterion, [a.name for a in axes], [unit(a.name) for a in axes],
-                [index[id(feasible[i])] for i in chosen], gains, cands,
-                np.sqrt(np.diag(cov0)), np.sqrt(np.diag(cov1)),
-                1000.0 * math.sqrt(max(float(np.trace(cov0 @ metric)), 0.0)),
-                1000.0 * math.sqrt(max(float(np.trace(cov1 @ metric)), 0.0)),
-                remaining, self_collision_note(sc.robot.urdf), list(model.actuated))
+    return Setup(cands, feasible, infos, h0, metric, score, axes, list(model.actuated), views, tree, grid, label)
+
+
+def make_plan(cfg: Config, sc: Scenario, raw: Sequence[tuple[str, dict[str, float]]], k: int,
+              criterion: str = "D", parameters: Sequence[str] = (), result: Path | None = None,
+              reset: Sequence[str] = ()) -> Plan:
+    """Choose ``k`` of the candidates ``raw`` (name, joint positions) by ``criterion``."""
+    st = prepare(cfg, sc, raw, k, criterion, parameters, result, reset)
+    chosen, gains = greedy(st.infos, st.h0, k, st.score)
+    h1 = st.h0 + sum((st.infos[i] for i in chosen), np.zeros_like(st.h0))
+    cov0, cov1 = np.linalg.inv(st.h0), np.linalg.inv(h1)
+    picked = [st.candidates[st.feasible[i]] for i in chosen]
+    remaining = remaining_directions(cfg, st.tree, sc, picked, st.grid, st.label)
+    return Plan(criterion, [a.name for a in st.axes], [unit(a.name) for a in st.axes],
+                [st.feasible[i] for i in chosen], gains, st.candidates,
+                np.sqrt(np.diag(cov0)), np.sqrt(np.diag(cov1)), st.error_mm([]), st.error_mm(chosen),
+                remaining, self_collision_note(sc.robot.urdf), st.joints)
 
 
 def unit(axis: str) -> str:
@@ -417,6 +449,26 @@ def document(plan: Plan, source: Mapping[str, Any]) -> dict[str, Any]:
                                        "that the calibration's uncertainty alone makes (no detection noise)"},
         "unobservable": plan.unobservable,
     }
+
+
+def write(path: Path, doc: Mapping[str, Any]) -> None:
+    """plan.yaml, atomically: written beside it and renamed over it, so a capture script never reads half
+    a plan; a folder in its place is refused."""
+    path = Path(path)
+    if path.is_dir():
+        raise PlanError(f"--out {path} is a folder: give the path of the plan file (e.g. {path / 'plan.yaml'})")
+    if not path.parent.is_dir():
+        raise PlanError(f"--out {path}: the folder {path.parent} does not exist")
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write("# fgcalib plan: arm poses to record next, best first (docs/outputs.md, 'plan.yaml')\n")
+            yaml.safe_dump(dict(doc), fh, sort_keys=False, allow_unicode=True)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def read_plan_poses(path: Path) -> list[dict[str, float]]:

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +18,7 @@ from fg_calib.errors import OutputError, SchemaError
 from fg_calib.sim.model import Model, build_model
 from fg_calib.sim.plan import Progress, Scene, plan_scenes, schedule
 from fg_calib.sim.render import Counts, render_scenes
-from fg_calib.sim.scenario import Scenario, SimError, StereoSpec, load_scenario
+from fg_calib.sim.scenario import Scenario, SceneSpec, SimError, StereoSpec, load_scenario
 
 
 @dataclass(frozen=True)
@@ -231,15 +231,23 @@ def _write_truth_and_config(sc: Scenario, model: Model, scenes: list[Scene], bag
 
 
 def simulate(scenario_path: Path, out: Path | None = None, progress: Progress | None = None,
-             status: Callable[[str], None] | None = None) -> SimResult:
+             status: Callable[[str], None] | None = None,
+             poses: Sequence[Mapping[str, float]] | None = None) -> SimResult:
     """Write bags, ground truth and a calibration config for a scenario into a new folder (atomically).
 
     ``out`` defaults to the scenario's ``output.dir``. ``progress(stage, done, total)`` is called with
     stage 'plan' and then 'write', once per scene. Raises SimError for a bad scenario or an existing
     non-empty output folder; on any failure nothing is left behind. ``status(text)`` names the other steps.
+    ``poses`` (e.g. a plan.yaml's, ``fgcalib simulate --poses``) replace the scenario's scenes: one scene
+    per pose, in order, each with its own object layout (group 'plan').
     """
     scenario_path = Path(scenario_path)
     sc = load_scenario(scenario_path)
+    if poses is not None:
+        if not poses:
+            raise SimError.in_file(scenario_path, "--poses: the pose list is empty")
+        plan_scenes_spec = tuple(SceneSpec((dict(q),), "plan") for q in poses)
+        sc = replace(sc, scenes=replace(sc.scenes, explicit=plan_scenes_spec, sample=None))
     out = Path(out) if out is not None else sc.output.dir
     _check_out(out, scenario_path)
     say = status or (lambda _text: None)
