@@ -12,7 +12,8 @@ scenario's objects placed uniformly on the region.
 Selection is greedy with lazy evaluation (Minoux): D-optimal (log det of the information on the
 observable subspace, prior-scaled; submodular, so the lazy greedy is the plain greedy) by default;
 A-optimal on named axes, or the predicted cross-camera error over the candidates' workspace, as
-options (not submodular: the lazy step is then a heuristic). Lengths m, angles rad, errors mm.
+options (not submodular: those re-evaluate every candidate each round, still cheap: 15×15 inverses).
+Lengths m, angles rad, errors mm.
 """
 
 from __future__ import annotations
@@ -277,9 +278,11 @@ def make_score(criterion: str, scale: np.ndarray, basis: np.ndarray, chosen_axes
     return {"D": d_opt, "A": a_opt, "error": err}[criterion]
 
 
-def greedy(infos: Sequence[np.ndarray], h0: np.ndarray, k: int, score: Score) -> tuple[list[int], list[float]]:
-    """K candidates, each the best addition to those before it, by lazy evaluation: a candidate's last
-    gain bounds its next (exactly so for a submodular score), so only the top of the heap is re-evaluated."""
+def greedy(infos: Sequence[np.ndarray], h0: np.ndarray, k: int, score: Score,
+           lazy: bool = True) -> tuple[list[int], list[float]]:
+    """K candidates, each the best addition to those before it. ``lazy``: a candidate's last gain bounds
+    its next (exactly so for a submodular score such as D's log det), so only the top of the heap is
+    re-evaluated; otherwise every candidate is re-evaluated each round (for A and error, not submodular)."""
     h = h0.copy()
     base = score(h)
     heap = [(-math.inf, i, -1) for i in range(len(infos))]  # (−gain bound, candidate, round evaluated)
@@ -287,6 +290,9 @@ def greedy(infos: Sequence[np.ndarray], h0: np.ndarray, k: int, score: Score) ->
     chosen: list[int] = []
     gains: list[float] = []
     for rnd in range(k):
+        if not lazy:
+            heap = [(-(score(h + infos[i]) - base), i, rnd) for _n, i, _s in heap]
+            heapq.heapify(heap)
         while True:
             _neg, i, seen = heapq.heappop(heap)
             if seen == rnd:
@@ -399,7 +405,7 @@ def make_plan(cfg: Config, sc: Scenario, raw: Sequence[tuple[str, dict[str, floa
               reset: Sequence[str] = ()) -> Plan:
     """Choose ``k`` of the candidates ``raw`` (name, joint positions) by ``criterion``."""
     st = prepare(cfg, sc, raw, k, criterion, parameters, result, reset)
-    chosen, gains = greedy(st.infos, st.h0, k, st.score)
+    chosen, gains = greedy(st.infos, st.h0, k, st.score, lazy=criterion == "D")
     h1 = st.h0 + sum((st.infos[i] for i in chosen), np.zeros_like(st.h0))
     cov0, cov1 = np.linalg.inv(st.h0), np.linalg.inv(h1)
     picked = [st.candidates[st.feasible[i]] for i in chosen]

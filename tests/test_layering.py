@@ -28,7 +28,7 @@ ORDER: list[tuple[str, ...]] = [
     ("observations",), ("association",), ("graph",), ("solve",), ("analysis",), ("results",), ("manifest",),
     ("export",), ("verdict",), ("calibration_file",), ("report",), ("ros_outputs",), ("result_folder",),
     ("pipeline",), ("selfcheck",), ("inspect",), ("recalibrate",), ("incremental",), ("node",), ("baseline",), ("sim",),
-    ("experiment",), ("console",), ("cli",),
+    ("experiment",), ("plan",), ("console",), ("cli",),
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {
     "bags": ["records", "ros1defs", "msgtypes", "decoder", "reader", "writer", "merge"],
