@@ -169,7 +169,7 @@ def test_cli_plans_the_demo_and_simulate_takes_the_plan_back(tmp_path, capsys):
     assert len(list((sim / "scenes").glob("*.bag"))) == 3, truth.keys()
 
 
-@pytest.mark.parametrize("case", ["unknown_joint", "too_many", "missing", "not_a_list"])
+@pytest.mark.parametrize("case", ["unknown_joint", "too_many", "missing", "not_a_list", "bad_parameter"])
 def test_bad_input_exits_2_with_one_error_line(case, tmp_path, capsys):
     cands = tmp_path / "c.yaml"
     args = ["plan", str(CONFIG), "--scenario", str(SCENARIO), "--candidates", str(cands), "--add", "2",
@@ -181,15 +181,18 @@ def test_bad_input_exits_2_with_one_error_line(case, tmp_path, capsys):
         args[-3] = "5"
     elif case == "not_a_list":
         cands.write_text("just text\n")
+    elif case == "bad_parameter":
+        cands.write_text(yaml.safe_dump(["above", "low", "from_left"]))
+        args += ["--criterion", "A", "--parameters", "chest_camera_jiont"]
     code = main(args)
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and err[0].startswith("error:"), err
     assert {"unknown_joint": "'jiont2'", "too_many": "only 2 of 2", "missing": "does not exist",
-            "not_a_list": "expected a non-empty list"}[case] in err[0]
+            "not_a_list": "expected a non-empty list", "bad_parameter": "did you mean"}[case] in err[0]
     assert not (tmp_path / "p.yaml").exists()
 
 
-def test_criterion_a_on_named_parameters_lowers_their_variance_most(setup):
+def test_criteria_a_and_error_pick_what_they_minimise(setup):
     chest = [i for i, a in enumerate(setup.axes) if a.name.startswith("chest_camera_joint.")]
     score_a = plan.make_score("A", np.array([a.prior_sigma for a in setup.axes]), np.eye(len(setup.axes)),
                               chest, setup.metric)
@@ -203,3 +206,7 @@ def test_criterion_a_on_named_parameters_lowers_their_variance_most(setup):
     assert chest_var(a_pick) <= chest_var(d_pick) + 1e-15
     assert chest_var(a_pick) == pytest.approx(min(chest_var([i]) for i in range(len(setup.infos))))
     assert math.isfinite(chest_var(a_pick))
+    # the error criterion: its first pick has the smallest predicted error of all single poses
+    score_e = plan.make_score("error", np.ones(len(setup.axes)), np.eye(len(setup.axes)), [], setup.metric)
+    e_pick, _ = plan.greedy(setup.infos, setup.h0, 1, score_e, lazy=False)
+    assert setup.error_mm(e_pick) == pytest.approx(min(setup.error_mm([i]) for i in range(len(setup.infos))))
