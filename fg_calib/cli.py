@@ -132,7 +132,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
                             Path(args.from_dir) if args.from_dir else None, args.reset or ())
     drawn = f"--sample {args.sample}" + (f" --around --spread {args.spread:g}" if args.around else "")
     source = {"config": str(args.config), "scenario": str(args.scenario),
-              "candidates": str(args.candidates) if args.candidates else drawn,
+              "candidate_source": str(args.candidates) if args.candidates else drawn,
               "seed": args.seed, "from": str(args.from_dir) if args.from_dir else None}
     doc = plan.document(result, source)
     out = Path(args.out)

@@ -232,6 +232,8 @@ def prior_information(axes: Sequence[analysis.Axis], result: Path | None, reset:
     covariance inverted; axes it lacks, and the joints in ``reset``, at their priors)."""
     h = np.diag([1.0 / a.prior_sigma**2 for a in axes])
     if result is None:
+        if reset:
+            raise PlanError("--reset needs --from RESULT_DIR (without it every parameter starts at its prior)")
         return h
     try:
         doc = calibration_file.load(result)
