@@ -25,8 +25,9 @@ PACKAGE = ROOT / "fg_calib"
 ORDER: list[tuple[str, ...]] = [
     ("errors",), ("interrupts",), ("se3",), ("schema",), ("config",), ("urdf_text",), ("robot",), ("dh",), ("bags",),
     ("stillness",),
-    ("observations",), ("association",), ("graph",), ("solve",), ("analysis",), ("results",), ("manifest",),
-    ("export",), ("verdict",), ("calibration_file",), ("report",), ("ros_outputs",), ("result_folder",),
+    ("observations",), ("association",), ("graph",), ("solve",), ("analysis",), ("results",), ("reassociate",),
+    ("manifest",), ("export",), ("verdict",), ("calibration_file",), ("svgplot",), ("pngplot",), ("report",),
+    ("report_png",), ("ros_outputs",), ("result_folder",),
     ("pipeline",), ("selfcheck",), ("inspect",), ("recalibrate",), ("incremental",), ("node",), ("baseline",), ("sim",),
     ("experiment",), ("plan",), ("console",), ("cli",),
 ]
