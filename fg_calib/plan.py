@@ -148,8 +148,8 @@ def sample_around(sc: Scenario, model: Model, n: int, seed: int, spread: float) 
 
 
 def region_grid(sc: Scenario) -> tuple[np.ndarray, float, str]:
-    """Grid points (n, 3) on objects.region at the first class's centre height, that class's radius and
-    label, and (returned via the weight) how many objects a layout has on average."""
+    """Grid points (n, 3) on objects.region at the first class's centre height (m), that class's radius
+    (m) and its label."""
     r = sc.objects.region
     label, cls = next(iter(sc.objects.classes.items()))
     xs = np.linspace(r.x[0], r.x[1], GRID[0])
@@ -159,6 +159,7 @@ def region_grid(sc: Scenario) -> tuple[np.ndarray, float, str]:
 
 
 def objects_per_layout(sc: Scenario) -> float:
+    """Objects a scene of the scenario holds on average (the classes' counts, a range's midpoint)."""
     return float(sum((c.count if isinstance(c.count, int) else sum(c.count) / 2.0)
                      for c in sc.objects.classes.values()))
 
