@@ -5,6 +5,9 @@ cross-camera error and, simulated (``simulate --poses`` + ``run``, per seed), by
 estimate makes against the truth over the same workspace. It asserts nothing (tests/test_plan.py does).
 
     python bench/plan.py [--seeds 2025 7] [--random 3] [--no-sim]
+    python bench/plan.py --scenario data/families/ur5e/scenario.yaml   # its config from a simulate run
+
+The "thesis groups" are the scenario's ``scenes.sample.groups`` (centre pose and spread).
 """
 
 from __future__ import annotations
@@ -30,22 +33,24 @@ SCENARIO = ROOT / "data" / "demo" / "scenario.yaml"
 K = 6
 
 
-def _scenario(folder: Path, seed: int) -> Path:
-    data = yaml.safe_load(SCENARIO.read_text())
-    data["robot"]["urdf"] = str(SCENARIO.parent / data["robot"]["urdf"])
+def _scenario(folder: Path, seed: int, source: Path) -> Path:
+    data = yaml.safe_load(source.read_text())
+    data["robot"]["urdf"] = str(source.parent / data["robot"]["urdf"])
     data["seed"] = seed
     path = folder / f"scenario_{seed}.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
 
 
-def _group_poses(sc, model, grid, centre: str | list[str], rng: np.random.Generator) -> list[dict[str, float]]:
-    """K feasible poses within ±0.15 of a group's centre (or of several centres in turn)."""
-    centres = [centre] if isinstance(centre, str) else centre
+def _group_poses(sc, model, grid, groups: list[str], rng: np.random.Generator) -> list[dict[str, float]]:
+    """K feasible poses within a group's spread of its centre (several groups: taken in turn)."""
+    spec = sc.scenes.sample.groups
     out: list[dict[str, float]] = []
     while len(out) < K:
-        c = sc.poses[centres[len(out) % len(centres)]]
-        q = {j: float(c.get(j, 0.0) + rng.uniform(-0.15, 0.15)) for j in model.actuated}
+        g = spec[groups[len(out) % len(groups)]]
+        c = sc.poses[g.centre] if isinstance(g.centre, str) else g.centre
+        spread = {j: g.spread.get(j, 0.0) if isinstance(g.spread, dict) else g.spread for j in model.actuated}
+        q = {j: float(c.get(j, 0.0) + rng.uniform(-spread[j], spread[j])) for j in model.actuated}
         if plan.check(sc, model, "g", q, grid).problem is None:
             out.append(q)
     return out
@@ -73,9 +78,14 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[2025, 7])
     ap.add_argument("--random", type=int, default=3, help="random pose sets simulated per seed")
     ap.add_argument("--no-sim", action="store_true", help="predicted errors only")
+    ap.add_argument("--scenario", type=Path, default=SCENARIO)
+    ap.add_argument("--config", type=Path, help="default: configs/demo.yaml for the demo, else a simulate run's")
     args = ap.parse_args()
-    cfg = config.load(CONFIG)
-    sc = load_scenario(SCENARIO)
+    keep = tempfile.TemporaryDirectory()
+    if args.config is None and args.scenario.resolve() != SCENARIO.resolve():
+        args.config = simulate(_scenario(Path(keep.name), 0, args.scenario), Path(keep.name) / "cfg").config
+    cfg = config.load(args.config or CONFIG)
+    sc = load_scenario(args.scenario)
     model = plan.scenario_model(sc)
     grid = plan.region_grid(sc)[0]
 
@@ -89,9 +99,10 @@ def main() -> None:
           f"({sum(c.problem is None for c in big_u.candidates)} feasible) in {time.perf_counter() - t:.1f} s")
 
     rng = np.random.default_rng(1)
-    groups = {f"thesis {g}": _group_poses(sc, model, grid, c, rng)
-              for g, c in (("A", "above"), ("B", "from_left"), ("C", "from_right"), ("D", "low"))}
-    groups["thesis A-D mixed"] = _group_poses(sc, model, grid, ["above", "from_left", "from_right", "low"], rng)
+    names = list(sc.scenes.sample.groups) if sc.scenes.sample is not None else []
+    groups = {f"thesis {g}": _group_poses(sc, model, grid, [g], rng) for g in names}
+    if names:
+        groups["thesis groups mixed"] = _group_poses(sc, model, grid, names, rng)
     raw = plan.sample_around(sc, model, 300, 0, 0.3)
     n_cand = len(raw)
     named = {}
@@ -121,7 +132,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         for seed in args.seeds:
-            scen = _scenario(folder, seed)
+            scen = _scenario(folder, seed, args.scenario)
             for name, idx in sets.items():
                 tag = f"{seed}_{name.replace(' ', '_')}"
                 poses = [st.candidates[st.feasible[i]].q for i in idx]
