@@ -147,15 +147,21 @@ def sample_around(sc: Scenario, model: Model, n: int, seed: int, spread: float) 
     return out
 
 
-def region_grid(sc: Scenario) -> tuple[np.ndarray, float, str]:
-    """Grid points (n, 3) on objects.region at the first class's centre height (m), that class's radius
-    (m) and its label."""
+def region_grid(sc: Scenario) -> tuple[np.ndarray, list[str]]:
+    """Grid points (n, 3) on objects.region, each at the centre height (m) of its class, and the class
+    labels, the scenario's classes (those a scene can hold) taken in turn, so that every class's
+    radius appears in the information when radii are estimated."""
     r = sc.objects.region
-    label, cls = next(iter(sc.objects.classes.items()))
+    classes = [(lab, c) for lab, c in sc.objects.classes.items()
+               if (c.count if isinstance(c.count, int) else max(c.count)) > 0] or list(sc.objects.classes.items())
     xs = np.linspace(r.x[0], r.x[1], GRID[0])
     ys = np.linspace(r.y[0], r.y[1], GRID[1])
-    pts = np.array([[x, y, r.table_height + cls.radius] for x in xs for y in ys])
-    return pts, cls.radius, label
+    pts, labels = [], []
+    for i, (x, y) in enumerate((x, y) for x in xs for y in ys):
+        lab, cls = classes[i % len(classes)]
+        pts.append([x, y, r.table_height + cls.radius])
+        labels.append(lab)
+    return np.array(pts), labels
 
 
 def objects_per_layout(sc: Scenario) -> float:
@@ -190,13 +196,14 @@ class Views:
     problem: Problem
     groups: list[list[int]]  # per candidate (feasible order): its data factors
     weight: float
+    labels: list[str]  # per landmark (problem.landmark_keys order): its class
 
 
 def build_views(cfg: Config, tree: KinematicTree, sc: Scenario, cands: Sequence[Candidate],
-                grid: np.ndarray, label: str) -> Views:
+                grid: np.ndarray, labels: Sequence[str]) -> Views:
     cams = camera_chains(cfg, tree)
     by_name = {c.name: c for c in sc.cameras}
-    radius = class_radius(label, cfg.objects.surface_offset, cfg.objects.classes)
+    radius = {lab: class_radius(lab, cfg.objects.surface_offset, cfg.objects.classes) for lab in set(labels)}
     views: list[View] = []
     landmarks: list[Landmark] = []
     for k, cand in enumerate(cands):
@@ -208,24 +215,24 @@ def build_views(cfg: Config, tree: KinematicTree, sc: Scenario, cands: Sequence[
             raise PlanError(f"the scenario has no camera named {missing[0]!r} (the config's cameras must be "
                             "the scenario's, by name)")
         vis = [in_view(s, local[c.name]) for c, s in zip(cams, spec) if s is not None]
-        for g in np.flatnonzero(np.logical_and.reduce(vis)):
+        for g in np.flatnonzero(np.logical_and.reduce(vis)).tolist():
             idx = []
             for c, (cam, s) in enumerate(zip(cams, spec)):
                 assert s is not None
                 p = local[cam.name][g]
-                z = p - radius * p / np.linalg.norm(p)
+                z = p - radius[labels[g]] * p / np.linalg.norm(p)
                 n = max(1, int(round(s.rate * sc.scenes.duration)))
-                views.append(View(k, c, 0, label, z, n, np.array([cand.q.get(j, 0.0) for j in cam.joints]),
+                views.append(View(k, c, 0, labels[g], z, n, np.array([cand.q.get(j, 0.0) for j in cam.joints]),
                                   0.0, 0.0))
                 idx.append(len(views) - 1)
-            landmarks.append(Landmark(len(landmarks), k, label, tuple(idx), grid[g].copy()))
+            landmarks.append(Landmark(len(landmarks), k, labels[g], tuple(idx), grid[g].copy()))
     data = Dataset(cams, [], views, Counter(), Counter(), [])
     problem = build_problem(cfg, tree, data, Association(landmarks, Counter()), parameter_specs(cfg, tree))
     scene_of = {lm.index: lm.scene for lm in landmarks}
     groups: list[list[int]] = [[] for _ in cands]
     for i, (lm, _v) in enumerate(problem.observations):
         groups[scene_of[lm]].append(i)
-    return Views(problem, groups, objects_per_layout(sc) / len(grid))
+    return Views(problem, groups, objects_per_layout(sc) / len(grid), [lm.label for lm in landmarks])
 
 
 def prior_information(axes: Sequence[analysis.Axis], result: Path | None, reset: Sequence[str]) -> np.ndarray:
@@ -364,7 +371,7 @@ class Setup:
     views: Views
     tree: KinematicTree
     grid: np.ndarray
-    label: str
+    labels: list[str]  # per grid point
 
     def error_mm(self, chosen: Sequence[int]) -> float:
         """Predicted cross-camera error (mm) after adding the feasible candidates ``chosen``."""
@@ -383,7 +390,7 @@ def prepare(cfg: Config, sc: Scenario, raw: Sequence[tuple[str, dict[str, float]
         raise PlanError(f"--add {k}: expected a positive number of poses")
     model = scenario_model(sc)
     tree = KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)
-    grid, _radius, label = region_grid(sc)
+    grid, labels = region_grid(sc)
     cands = [check(sc, model, name, q, grid) for name, q in raw]
     feasible = [i for i, c in enumerate(cands) if c.problem is None]
     if len(feasible) < k:
@@ -391,7 +398,7 @@ def prepare(cfg: Config, sc: Scenario, raw: Sequence[tuple[str, dict[str, float]
         top = "; ".join(f"{n}× {r}" for r, n in why.most_common(3))
         raise PlanError(f"--add {k}: only {len(feasible)} of {len(cands)} candidates are feasible ({top}): give "
                         "more candidates (--sample N, --around) or fewer poses")
-    views = build_views(cfg, tree, sc, [cands[i] for i in feasible], grid, label)
+    views = build_views(cfg, tree, sc, [cands[i] for i in feasible], grid, labels)
     problem, values = views.problem, views.problem.initial
     axes = analysis.calibration_axes(problem)
     infos = [views.weight * h for h in analysis.group_information(problem, values, axes, views.groups)]
@@ -400,7 +407,7 @@ def prepare(cfg: Config, sc: Scenario, raw: Sequence[tuple[str, dict[str, float]
     basis = observable_basis(sum(infos, np.zeros_like(h0)), scale)
     metric = error_metric(problem, values, axes)
     score = make_score(criterion, scale, basis, parameter_axes(parameters, axes) if parameters else [], metric)
-    return Setup(cands, feasible, infos, h0, metric, score, axes, list(model.actuated), views, tree, grid, label)
+    return Setup(cands, feasible, infos, h0, metric, score, axes, list(model.actuated), views, tree, grid, labels)
 
 
 def make_plan(cfg: Config, sc: Scenario, raw: Sequence[tuple[str, dict[str, float]]], k: int,
@@ -412,7 +419,7 @@ def make_plan(cfg: Config, sc: Scenario, raw: Sequence[tuple[str, dict[str, floa
     h1 = st.h0 + sum((st.infos[i] for i in chosen), np.zeros_like(st.h0))
     cov0, cov1 = np.linalg.inv(st.h0), np.linalg.inv(h1)
     picked = [st.candidates[st.feasible[i]] for i in chosen]
-    remaining = remaining_directions(cfg, st.tree, sc, picked, st.grid, st.label)
+    remaining = remaining_directions(cfg, st.tree, sc, picked, st.grid, st.labels)
     return Plan(criterion, [a.name for a in st.axes], [unit(a.name) for a in st.axes],
                 [st.feasible[i] for i in chosen], gains, st.candidates,
                 np.sqrt(np.diag(cov0)), np.sqrt(np.diag(cov1)), st.error_mm([]), st.error_mm(chosen),
@@ -424,9 +431,9 @@ def unit(axis: str) -> str:
 
 
 def remaining_directions(cfg: Config, tree: KinematicTree, sc: Scenario, chosen: Sequence[Candidate],
-                         grid: np.ndarray, label: str) -> list[dict[str, Any]]:
+                         grid: np.ndarray, labels: Sequence[str]) -> list[dict[str, Any]]:
     """The unobservable directions of the chosen poses' data alone (analysis.observability)."""
-    views = build_views(cfg, tree, sc, chosen, grid, label)
+    views = build_views(cfg, tree, sc, chosen, grid, labels)
     obs = analysis.observability(views.problem, views.problem.initial, tree=tree)
     out = []
     for d in obs.unobservable:

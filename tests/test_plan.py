@@ -42,13 +42,12 @@ def test_information_per_pose_matches_central_differences(demo, setup):
     cand = setup.candidates[setup.feasible[k]]
     tree = setup.tree
     problem = setup.views.problem
-    radius = problem.fixed_radius[setup.label]
     lms = [lm for lm in range(len(problem.landmark_keys))
            if any(o[0] == lm for i, o in enumerate(problem.observations) if i in setup.views.groups[k])]
     assert lms
     n = max(1, round(sc.cameras[0].rate * sc.scenes.duration))
 
-    def predict(theta: np.ndarray, point: np.ndarray, frame: str) -> np.ndarray:
+    def predict(theta: np.ndarray, point: np.ndarray, frame: str, radius: float) -> np.ndarray:
         origin, angle, col = {}, {}, 0
         for a in setup.axes:
             joint, ax = a.name.rsplit(".", 1)
@@ -68,15 +67,16 @@ def test_information_per_pose_matches_central_differences(demo, setup):
     h = 1e-6
     for lm in lms:
         point = problem.landmark_positions(problem.initial)[lm]
+        rho = problem.fixed_radius[setup.views.labels[lm]]
+        zero = np.zeros(len(setup.axes))
         rows = []
         for cam in cfg.cameras:
-            z0 = predict(np.zeros(len(setup.axes)), point, cam.frame)
+            z0 = predict(zero, point, cam.frame, rho)
             w = np.linalg.cholesky(np.linalg.inv(view_covariance(cfg.noise, z0, n))).T
-            jt = np.column_stack([(predict(h * e, point, cam.frame) - predict(-h * e, point, cam.frame)) / (2 * h)
-                                  for e in np.eye(len(setup.axes))])
-            jl = np.column_stack([(predict(np.zeros(len(setup.axes)), point + h * e, cam.frame)
-                                   - predict(np.zeros(len(setup.axes)), point - h * e, cam.frame)) / (2 * h)
-                                  for e in np.eye(3)])
+            jt = np.column_stack([(predict(h * e, point, cam.frame, rho) - predict(-h * e, point, cam.frame, rho))
+                                  / (2 * h) for e in np.eye(len(setup.axes))])
+            jl = np.column_stack([(predict(zero, point + h * e, cam.frame, rho)
+                                   - predict(zero, point - h * e, cam.frame, rho)) / (2 * h) for e in np.eye(3)])
             rows.append(w @ np.hstack([jt, jl]))
         j = np.vstack(rows)
         full = j.T @ j
