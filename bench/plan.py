@@ -35,7 +35,7 @@ K = 6
 
 def _scenario(folder: Path, seed: int, source: Path) -> Path:
     data = yaml.safe_load(source.read_text())
-    data["robot"]["urdf"] = str(source.parent / data["robot"]["urdf"])
+    data["robot"]["urdf"] = str(source.resolve().parent / data["robot"]["urdf"])
     data["seed"] = seed
     path = folder / f"scenario_{seed}.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
@@ -56,21 +56,28 @@ def _group_poses(sc, model, grid, groups: list[str], rng: np.random.Generator) -
     return out
 
 
-def _estimate_error(out: Path, truth: Path, st: plan.Setup) -> tuple[float, float]:
+def _estimate_error(out: Path, truth: Path, st: plan.Setup, sc) -> tuple[float, float]:
     """(the run's estimate − truth) through the error metric (mm), and the run's own predicted error (mm)."""
     doc = yaml.safe_load((out / "calibration.yaml").read_text())
     tru = yaml.safe_load(truth.read_text())["parameters"]
-    e = []
-    for a in st.axes:
+    names = doc["covariance"]["names"]
+    e, keep = [], []
+    for k, a in enumerate(st.axes):
+        if a.name not in names:  # e.g. a class the run never saw
+            continue
+        keep.append(k)
         joint, ax = a.name.rsplit(".", 1)
+        if joint == "radius":  # the scenario's class radius is the truth
+            e.append(doc["radii"][ax]["estimate"] - sc.objects.classes[ax].radius)
+            continue
         p, t = doc["parameters"][joint], tru[joint]
         e.append(p["estimate"] - t["estimate"] if ax == "angle" else p["estimate"][ax] - t["estimate"][ax])
     err = np.array(e)
-    names = doc["covariance"]["names"]
-    idx = [names.index(a.name) for a in st.axes]
+    metric = st.metric[np.ix_(keep, keep)]
+    idx = [names.index(st.axes[k].name) for k in keep]
     cov = np.asarray(doc["covariance"]["matrix"])[np.ix_(idx, idx)]
-    return (1000.0 * float(np.sqrt(err @ st.metric @ err)),
-            1000.0 * float(np.sqrt(max(np.trace(cov @ st.metric), 0.0))))
+    return (1000.0 * float(np.sqrt(err @ metric @ err)),
+            1000.0 * float(np.sqrt(max(np.trace(cov @ metric), 0.0))))
 
 
 def main() -> None:
@@ -143,7 +150,7 @@ def main() -> None:
                 if run.returncode:
                     print(f"  seed {seed} {name:18s} run failed: {run.stderr.strip()[:200]}")
                     continue
-                err, own = _estimate_error(out, res.truth, st)
+                err, own = _estimate_error(out, res.truth, st, sc)
                 print(f"  seed {seed} {name:18s} actual {err:6.2f}  run-predicted {own:6.2f}  "
                       f"plan-predicted {st.error_mm(idx):6.2f}")
 
