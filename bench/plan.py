@@ -122,6 +122,16 @@ def main() -> None:
     planned, _ = plan.greedy([st.infos[i] for i in pool], st.h0, K, st.score)
     sets = {"planned (D)": [pool[i] for i in planned]}
     sets.update({name: [pos[i] for i in idx] for name, idx in named.items()})
+    base = st.score(st.h0)
+    for n, k in ((14, 3), (18, 4), (20, 6)):
+        ratios = []
+        for _rep in range(5):
+            sub = [st.infos[pool[i]] for i in rng.choice(len(pool), n, replace=False)]
+            g, _ = plan.greedy(sub, st.h0, k, st.score)
+            _best, best = plan.exhaustive(sub, st.h0, k, st.score)
+            ratios.append((st.score(st.h0 + sum(sub[i] for i in g)) - base) / (best - base))
+        print(f"greedy D gain / exhaustive optimum's, {k} of {n} candidates, 5 draws: "
+              f"min {min(ratios):.4f}, mean {np.mean(ratios):.4f}")
     draws = [[pool[i] for i in rng.choice(len(pool), K, replace=False)] for _ in range(30)]
     rand = [st.error_mm(d) for d in draws]
     print(f"\npredicted cross-camera error from the calibration, K = {K} poses (mm; priors only: "
