@@ -123,10 +123,11 @@ def main() -> None:
     sets = {"planned (D)": [pool[i] for i in planned]}
     sets.update({name: [pos[i] for i in idx] for name, idx in named.items()})
     base = st.score(st.h0)
+    sub_rng = np.random.default_rng(2)  # its own stream: the random pose sets below stay the same
     for n, k in ((14, 3), (18, 4), (20, 6)):
         ratios = []
         for _rep in range(5):
-            sub = [st.infos[pool[i]] for i in rng.choice(len(pool), n, replace=False)]
+            sub = [st.infos[pool[i]] for i in sub_rng.choice(len(pool), n, replace=False)]
             g, _ = plan.greedy(sub, st.h0, k, st.score)
             _best, best = plan.exhaustive(sub, st.h0, k, st.score)
             ratios.append((st.score(st.h0 + sum(sub[i] for i in g)) - base) / (best - base))
