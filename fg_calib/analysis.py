@@ -20,6 +20,7 @@ import numpy as np
 
 from fg_calib.graph.build import Problem
 from fg_calib.graph.marginals import key_dims, marginal_information, touched_keys
+from fg_calib.graph.segment import segment_evaluate
 from fg_calib.robot import KinematicTree
 
 # eigenvalue / largest eigenvalue at or below this: numerically zero, a null direction of the data. The
@@ -149,11 +150,83 @@ def calibration_axes(problem: Problem) -> list[Axis]:
 
 def data_residuals(problem: Problem, values: gtsam.Values) -> np.ndarray:
     """Whitened residual vectors (n_obs, 3) of the observation factors, without the robust weights."""
-    out = np.zeros((len(problem.observations), 3))
-    for i in range(problem.data_graph.size()):
-        f: Any = problem.data_graph.at(i)  # a CustomFactor (stubs type it as NonlinearFactor)
-        out[i] = problem.noise_sqrt_info[i] @ f.unwhitenedError(values)
+    r = problem.observation_residuals(values)
+    if not len(r):
+        return r
+    return np.einsum("nab,nb->na", np.asarray(problem.noise_sqrt_info), r)
+
+
+def ray_residuals(problem: Problem, values: gtsam.Values, rays: np.ndarray) -> np.ndarray:
+    """Per observation, its squared whitened residual along the viewing ray and across it (n_obs, 2;
+    1 and 2 degrees of freedom), ``rays`` the unit rays (n_obs, 3, camera frame) its covariance was built
+    around (graph.factors.view_covariance: the ray is an eigenvector, so the two parts add up to the
+    whole squared whitened norm). Without the robust weights."""
+    out = np.zeros((len(problem.observations), 2))
+    residuals = problem.observation_residuals(values)
+    for i, (r, sqrt_info, u) in enumerate(zip(residuals, problem.noise_sqrt_info, rays)):
+        total = float(np.sum((sqrt_info @ r) ** 2))
+        along = float(u @ r) ** 2 / float(np.sum(np.linalg.solve(sqrt_info.T, u) ** 2))  # (uᵀr)² / uᵀΣu
+        out[i] = along, max(total - along, 0.0)
     return out
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """The data factors linearised at a solution, without their noise weights (what noise_model's
+    variance-component estimate re-weights): per observation its residual, its Jacobians over its
+    landmark and over the calibration axes, the covariance it was built with; the priors as the
+    quadratic ½·δᵀHδ + gᵀδ they add over the axes (locked axes held)."""
+
+    residuals: np.ndarray  # (n, 3) h − z (m, camera frame)
+    landmark_jacobians: np.ndarray  # (n, 3, 3)
+    axis_jacobians: np.ndarray  # (n, 3, axes), physical units per axis
+    landmarks: np.ndarray  # (n,) index into problem.landmark_keys
+    covariances: np.ndarray  # (n, 3, 3) m²: each factor's noise covariance
+    prior_information: np.ndarray  # (axes, axes)
+    prior_gradient: np.ndarray  # (axes,)
+    axes: list[Axis]
+
+
+def linear_model(problem: Problem, values: gtsam.Values) -> LinearModel:
+    """:class:`LinearModel` of ``problem`` at ``values``: the segment factors' plain (unwhitened,
+    unweighted) residuals and Jacobians, per observation in ``problem.observations`` order."""
+    axes = calibration_axes(problem)
+    column = {(a.key, a.index): j for j, a in enumerate(axes)}
+    position = {k: i for i, k in enumerate(problem.landmark_keys)}
+    n = len(problem.observations)
+    res, jl, jt = np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((n, 3, len(axes)))
+    landmarks = np.zeros(n, dtype=int)
+    for views, rows in zip(problem.segments, problem.segment_rows):
+        jac = segment_evaluate(views, values, True)
+        res[rows], jl[rows] = jac.residual, jac.d_landmark
+        landmarks[rows] = [position[k] for k in views.landmark_keys]
+        for term, start in zip(views.model.terms, views.starts):
+            for t in range(int(key_dims(values, [term.key])[term.key])):
+                j = column.get((term.key, t))
+                if j is not None:
+                    jt[rows, :, j] = jac.d_terms[:, :, start + t]
+        for v, key in enumerate(views.radius_keys):
+            j = column.get((key, 0)) if key is not None else None
+            if j is not None:
+                jt[rows[v], :, j] = jac.d_radius[v]
+    w = np.asarray(problem.noise_sqrt_info).reshape(n, 3, 3)
+    cov = np.linalg.inv(np.einsum("nba,nbc->nac", w, w)) if n else np.zeros((0, 3, 3))
+    keys = [k for k in dict.fromkeys(a.key for a in axes) if k in touched_keys(problem.prior_graph)]
+    dims = key_dims(values, keys)
+    offset, pos = {}, 0
+    for k in keys:
+        offset[k], pos = pos, pos + dims[k]
+    info, grad = np.zeros((len(axes), len(axes))), np.zeros(len(axes))
+    if keys:
+        ordering = gtsam.Ordering()
+        for k in keys:
+            ordering.push_back(k)
+        h, eta = problem.prior_graph.linearize(values).hessian(ordering)
+        idx = [j for j, a in enumerate(axes) if a.key in offset]
+        sel = [offset[axes[j].key] + axes[j].index for j in idx]
+        info[np.ix_(idx, idx)] = h[np.ix_(sel, sel)]
+        grad[idx] = -np.asarray(eta)[sel]  # hessian() gives ½xᵀΛx − ηᵀx
+    return LinearModel(res, jl, jt, landmarks, cov, info, grad, axes)
 
 
 def variance_factor(problem: Problem, values: gtsam.Values) -> tuple[float, int]:
@@ -271,24 +344,23 @@ def absorbing_mounts(problem: Problem, tree: KinematicTree) -> dict[str, str]:
 def object_jacobians(problem: Problem, values: gtsam.Values, axes: Sequence[Axis]) -> np.ndarray:
     """Per observation, how the camera's estimate of its object (base frame, m) moves with the axes
     (n_obs, 3, n_axes), the measurement held: h(θ, L) = z gives ∂L/∂θ = −(∂h/∂L)⁻¹ ∂h/∂θ. The
-    factors' whitening (noise and robust weight) multiplies both blocks alike and cancels."""
+    factors' whitening (noise and robust weight) would multiply both blocks alike and cancel, so the
+    unwhitened Jacobians of the segment factors' views are used."""
     column = {(a.key, a.index): j for j, a in enumerate(axes)}
-    out = np.zeros((problem.data_graph.size(), 3, len(axes)))
-    all_dims = key_dims(values, list(touched_keys(problem.data_graph)))  # once: each look-up costs all values
-    for i in range(problem.data_graph.size()):
-        f = problem.data_graph.at(i)
-        keys = list(f.keys())  # the landmark first (graph.factors.observation_factor)
-        a, _ = f.linearize(values).jacobian()
-        dims = {k: all_dims[k] for k in keys}
-        d_theta = np.zeros((3, len(axes)))
-        pos = dims[keys[0]]
-        for k in keys[1:]:
-            for t in range(dims[k]):
-                j = column.get((k, t))
+    out = np.zeros((len(problem.observations), 3, len(axes)))
+    for views, rows in zip(problem.segments, problem.segment_rows):
+        ev = segment_evaluate(views, values, True)
+        d_theta = np.zeros((views.size, 3, len(axes)))
+        starts = views.starts
+        for i, term in enumerate(views.model.terms):
+            for t in range(starts[i + 1] - starts[i]):
+                j = column.get((term.key, t))
                 if j is not None:
-                    d_theta[:, j] = a[:, pos + t]
-            pos += dims[k]
-        out[i] = -np.linalg.solve(a[:, :3], d_theta)
+                    d_theta[:, :, j] = ev.d_terms[:, :, starts[i] + t]
+        for i, key in enumerate(views.radius_keys):
+            if key is not None and (key, 0) in column:
+                d_theta[i, :, column[(key, 0)]] = ev.d_radius[i]
+        out[rows] = -np.linalg.solve(ev.d_landmark, d_theta)
     return out
 
 
@@ -362,8 +434,11 @@ def _classify(comps: dict[str, float], null: bool, ratio: float, no_effect: list
 
 
 def _indices(w: np.ndarray, rows: int) -> dict[str, float]:
-    """Observability indices of the prior-scaled information's eigenvalues ``w`` over ``rows`` residuals."""
-    s = np.sqrt(np.clip(w, 0.0, None))
+    """Observability indices of the prior-scaled information's eigenvalues ``w`` over ``rows`` residuals.
+    An eigenvalue at or below NULL_RELATIVE of the largest (a null direction) counts as zero: its
+    value is rounding, whose sign and size depend on the order of the elimination's sums."""
+    wmax = float(w.max()) if len(w) else 0.0
+    s = np.sqrt(np.where(w <= NULL_RELATIVE * wmax, 0.0, w))
     if not len(s):
         return {}
     smin, smax = float(s.min()), float(s.max())
@@ -405,8 +480,7 @@ def landmark_sigmas(problem: Problem, values: gtsam.Values) -> np.ndarray:
 
 def residual_norms(problem: Problem, values: gtsam.Values) -> np.ndarray:
     """Per observation, the residual length in metres (unwhitened)."""
-    factors: list[Any] = [problem.data_graph.at(i) for i in range(problem.data_graph.size())]
-    return np.array([np.linalg.norm(f.unwhitenedError(values)) for f in factors])
+    return np.linalg.norm(problem.observation_residuals(values), axis=1)
 
 
 def bound_warnings(problem: Problem, values: gtsam.Values, post: Posterior) -> list[str]:

@@ -7,7 +7,7 @@ import math
 import sys
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -238,6 +238,32 @@ def solving(enabled: bool, method: str) -> Iterator[Callable[[int, float], None]
         yield display.iteration
 
 
+@contextmanager
+def tasks(enabled: bool, title: str, unit: str = "tasks") -> Iterator[Callable[[int, int], None] | None]:
+    """A sweep's ``progress(done, total)`` (fg_calib.sweep): each map's tasks as a stage ``title`` with its
+    bar, on the running display or on one of its own that is shown only while the map runs (the tables a
+    command prints between maps are not drawn over). The workers print nothing; this is the one bar."""
+    if not enabled:
+        yield None
+        return
+    with ExitStack() as stack:
+        shown: list[Display | None] = [None]
+
+        def on_tasks(done: int, total: int) -> None:
+            if done == 0:
+                stack.close()
+                display = shown[0] = stack.enter_context(progress(True))
+                if display is not None:
+                    display.stage(title, total, unit=unit)
+            if shown[0] is not None:
+                shown[0].step(done, total)
+            if done >= total:
+                stack.close()
+                shown[0] = None
+
+        yield on_tasks
+
+
 def status(text: str) -> None:
     """The running display's status line ("covariance", "self-check fold 2/5"); nothing without one."""
     if ACTIVE:
@@ -301,6 +327,7 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
               f"{cc['after']['median'] * 1000:.1f} mm; variance factor {doc['residuals']['variance_factor']:.2f}")
     print_self_check(doc, con)
     print_residuals(doc, con)
+    print_noise_estimate(doc, con)
     if doc["unobservable"]:
         con.print("warning: the data cannot determine these directions (the prior decides them):", style="bold yellow")
         for u in doc["unobservable"]:
@@ -352,6 +379,26 @@ def print_warnings(doc: dict[str, Any], con) -> None:
     """calibration.yaml's ``warnings`` (bounds that pin the solution, a poor fit), one line each."""
     for w in doc.get("warnings") or []:
         con.print(f"warning: {w}", style="bold yellow")
+
+
+def print_fleet(res: Any, con) -> None:
+    """``fgcalib fleet``'s summary (fleet.FleetResult): one row per robot."""
+    from rich.table import Table
+
+    def mm(v: float | None) -> str:
+        return "—" if v is None else f"{v * 1000:.1f}"
+
+    t = Table(title=f"fleet: {len(res.robots)} robots on {res.engine}")
+    for col in ("robot", "status", "verdict", "held-out mm", "after mm", "iterations", "time s"):
+        t.add_column(col, justify="left" if col in ("robot", "status", "verdict") else "right")
+    for r in res.robots:
+        status = r.status if r.status == "ok" else f"failed: {r.message}"
+        # the headline's first finding (the accuracy); the whole headline is in fleet.yaml and the robot's folder
+        mark = "" if r.verdict_ok is None else ("ok: " if r.verdict_ok else "needs attention: ")
+        t.add_row(r.name, status, mark + r.verdict.split("; ")[0], mm(r.held_out_median), mm(r.cross_camera_after),
+                  "—" if r.iterations is None else str(r.iterations), f"{r.time_s:.1f}")
+    con.print(t)
+    con.print(f"wrote {res.out}")
 
 
 def print_verdict(doc: dict[str, Any], con) -> None:
@@ -478,6 +525,7 @@ def print_result(doc, con) -> None:
                   f"{cc['after']['median'] * 1000:.1f} mm")
     print_self_check(doc, con)
     print_residuals(doc, con)
+    print_noise_estimate(doc, con)
     print_warnings(doc, con)
 
 
@@ -498,12 +546,39 @@ def print_self_check(doc, con) -> None:
                       f"nominal {s['nominal_median'] * 1000:.1f} mm")
 
 
+def print_noise_estimate(doc, con) -> None:
+    """calibration.yaml's ``noise_estimate`` (noise.estimate), one line per camera."""
+    est = doc.get("noise_estimate")
+    if not est:
+        return
+    con.print(f"noise estimated from the data ({est['rounds']} estimates, "
+              f"{'converged' if est['converged'] else 'NOT converged: last change ' + format(est['change'], '.1%')}):",
+              style=None if est["converged"] else "bold yellow")
+
+    def mm(x: dict[str, float]) -> str:
+        return f"{x['value'] * 1000:.2f} ± {x['se'] * 1000:.2f} mm"
+
+    def share(x: dict[str, float]) -> str:
+        return f"{x['value']:.2f} ± {x['se']:.2f}"
+
+    for name, c in est["per_camera"].items():
+        if not c["estimated"]:
+            con.print(f"  {name}: as configured (its noise.estimate is false)")
+            continue
+        con.print(f"  {name} ({c['views']} views, along the ray at {c['range_m']:.2f} m): i.i.d. σ per frame "
+                  f"{mm(c['iid_sigma_along'])} along, {mm(c['iid_sigma_across'])} across; static σ per view "
+                  f"{mm(c['static_sigma_along'])} along, {mm(c['static_sigma_across'])} across; static share "
+                  f"{share(c['static_share_along'])} along, {share(c['static_share_across'])} across", soft_wrap=True)
+
+
 def print_residuals(doc, con) -> None:
     """Per-camera residuals and the robust kernel's work (results written before they existed lack them)."""
     res = doc.get("residuals", {})
     if res.get("per_camera"):
         con.print("residual RMS per camera: " + ", ".join(
-            f"{name} {c['rms'] * 1000:.1f} mm ({c['whitened_rms']:.2f} σ, {c['observations']} views)"
+            f"{name} {c['rms'] * 1000:.1f} mm ({c['whitened_rms']:.2f} σ"
+            + (f": {c['whitened_rms_along_ray']:.2f} along the ray, {c['whitened_rms_across_ray']:.2f} across"
+               if "whitened_rms_along_ray" in c else "") + f"; {c['observations']} views)"
             for name, c in res["per_camera"].items()))
     if "downweighted" in res and res.get("worst_views"):
         d, w = res["downweighted"], res["worst_views"][0]

@@ -13,7 +13,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from fg_calib import analysis, reassociate
+from fg_calib import analysis, noise_model, reassociate
 from fg_calib.association import (
     REJECT_MAX_FRACTION,
     REJECT_ROUNDS,
@@ -25,6 +25,7 @@ from fg_calib.association import (
 )
 from fg_calib.config import Config
 from fg_calib.graph import ParamSpec, Problem, Values, build_problem, parameter_specs
+from fg_calib.noise_model import NoiseEstimate
 from fg_calib.observations import DataError, load_dataset
 from fg_calib.results import Prepared, RunResult
 from fg_calib.robot import KinematicTree, Offsets
@@ -155,6 +156,49 @@ def associate_and_solve(prep: Prepared, build_and_solve: Callable[[Prepared], tu
     return out.prepared, out.problem, out.result
 
 
+def solve_estimating_noise(prep: Prepared, build_and_solve: Callable[[Prepared], tuple[Problem, SolveResult]],
+                           status: Callable[[str], None] | None = None,
+                           ) -> tuple[Prepared, Problem, SolveResult, NoiseEstimate]:
+    """noise.estimate (docs/model.md, "Noise estimated from the data"): solve, then alternate the noise
+    estimate (noise_model.estimate at the current solution) with a solve under it until no scale changes
+    by more than noise_model.CONVERGED between two estimates (at most noise_model.OUTER_ROUNDS
+    estimates); then the association's solve loop (:func:`associate_and_solve`: the second look, or the
+    predicted re-association) judges the views under the estimated noise, and if it changed the
+    landmarks the alternation runs again on the views kept. (Judged under a noise setting that does not
+    fit, good views with large static errors would be rejected and the static part then underestimated.)
+    Returns the last solve, with ``prep.cfg``'s estimated cameras carrying the noise it used, and the
+    last estimate."""
+    say = status or (lambda _text: None)
+    configured, names = prep.cfg, [c.name for c in prep.cfg.cameras]
+    shapes = noise_model.camera_noises(configured)
+    est: NoiseEstimate | None = None
+
+    def alternate(prep: Prepared, problem: Problem, result: SolveResult) -> tuple[Prepared, Problem, SolveResult]:
+        nonlocal est
+        for _round in range(noise_model.OUTER_ROUNDS):
+            say(f"noise estimate {1 + (est.rounds if est else 0)}")
+            views = [prep.data.views[v] for _, v in problem.observations]
+            obs = noise_model.Observations.of(np.array([v.z for v in views]), [v.camera for v in views],
+                                              [v.n for v in views], [v.scatter_along for v in views],
+                                              [v.scatter_across for v in views])
+            est = noise_model.estimate(analysis.linear_model(problem, result.values), obs, configured, names,
+                                       shapes, est)
+            if est.converged:
+                break
+            prep = replace(prep, cfg=noise_model.with_estimated_noise(configured, est))
+            say(f"solving under noise estimate {est.rounds}")
+            problem, result = build_and_solve(prep)
+        return prep, problem, result
+
+    prep, problem, result = alternate(prep, *build_and_solve(prep))
+    kept = prep.assoc
+    prep, problem, result = associate_and_solve(prep, build_and_solve, status)
+    if prep.assoc is not kept:
+        prep, problem, result = alternate(prep, problem, result)
+    assert est is not None
+    return prep, problem, result, est
+
+
 def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = None,
               initial_locals: Mapping[str, np.ndarray] | None = None,
               progress: Callable[[int, float], None] | None = None,
@@ -175,18 +219,22 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
     def build_and_solve(prep: Prepared) -> tuple[Problem, SolveResult]:
         start = time.perf_counter()
         say(f"building the graph ({len(prep.assoc.landmarks)} landmarks)")
-        problem = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs, prior_means, initial_locals)
+        problem = build_problem(prep.cfg, prep.tree, prep.data, prep.assoc, prep.specs, prior_means, initial_locals)
         if problem_hook is not None:
             problem = problem_hook(problem)
         if redundancy:
             check_redundancy(problem)
         building[0] += time.perf_counter() - start
         say(f"solving ({len(problem.observations)} observations)")
-        return problem, (solve(problem.graph, problem.initial, cfg.solver, progress) if solver is None
+        return problem, (solve(problem.graph, problem.initial, cfg.solver, progress, problem.settled) if solver is None
                          else solver(problem))
 
     recorded = prep.assoc
-    prep, problem, result = associate_and_solve(prep, build_and_solve, status)
+    estimate = None
+    if noise_model.estimating(prep.cfg):
+        prep, problem, result, estimate = solve_estimating_noise(prep, build_and_solve, status)
+    else:
+        prep, problem, result = associate_and_solve(prep, build_and_solve, status)
     t2 = time.perf_counter()
     t1 = t0 + building[0]
     say("covariance")
@@ -205,4 +253,4 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
         cross_camera_distances(prep.data, prep.assoc, prep.tree, before_offsets, before_radii),
         cross_camera_distances(prep.data, prep.assoc, prep.tree, offsets, radii),
         analysis.residual_norms(problem, problem.initial), analysis.residual_norms(problem, result.values),
-        timings, recorded=None if prep.assoc is recorded else recorded)
+        timings, recorded=None if prep.assoc is recorded else recorded, noise_estimate=estimate)

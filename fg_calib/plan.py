@@ -194,7 +194,7 @@ class Views:
     """The synthetic views of the feasible candidates, built into one Problem."""
 
     problem: Problem
-    groups: list[list[int]]  # per candidate (feasible order): its data factors
+    groups: list[list[int]]  # per candidate (feasible order): its data factors (indices into data_graph)
     weight: float
     labels: list[str]  # per landmark (problem.landmark_keys order): its class
 
@@ -228,10 +228,13 @@ def build_views(cfg: Config, tree: KinematicTree, sc: Scenario, cands: Sequence[
             landmarks.append(Landmark(len(landmarks), k, labels[g], tuple(idx), grid[g].copy()))
     data = Dataset(cams, [], views, Counter(), Counter(), [])
     problem = build_problem(cfg, tree, data, Association(landmarks, Counter()), parameter_specs(cfg, tree))
+    # a data factor holds one still segment of one camera (graph.build): here one candidate's views
     scene_of = {lm.index: lm.scene for lm in landmarks}
     groups: list[list[int]] = [[] for _ in cands]
-    for i, (lm, _v) in enumerate(problem.observations):
-        groups[scene_of[lm]].append(i)
+    for i, rows in enumerate(problem.segment_rows):
+        owners = {scene_of[problem.observations[r][0]] for r in rows.tolist()}
+        assert len(owners) == 1, "a data factor spans two candidates"
+        groups[owners.pop()].append(i)
     return Views(problem, groups, objects_per_layout(sc) / len(grid), [lm.label for lm in landmarks])
 
 

@@ -42,8 +42,7 @@ def test_information_per_pose_matches_central_differences(demo, setup):
     cand = setup.candidates[setup.feasible[k]]
     tree = setup.tree
     problem = setup.views.problem
-    lms = [lm for lm in range(len(problem.landmark_keys))
-           if any(o[0] == lm for i, o in enumerate(problem.observations) if i in setup.views.groups[k])]
+    lms = sorted({problem.observations[r][0] for f in setup.views.groups[k] for r in problem.segment_rows[f]})
     assert lms
     n = max(1, round(sc.cameras[0].rate * sc.scenes.duration))
 

@@ -58,10 +58,8 @@ def test_noise_free_data_recovers_truth_exactly(setup, method, robust):
 def test_robust_kernel_rejects_a_gross_outlier(setup):
     """One view shifted by 10 cm (a mis-association the gate let through): Cauchy keeps the estimate
     near the clean solution, plain least squares does not."""
-    import gtsam
-
-    from fg_calib.graph.build import robust as wrap
-    from fg_calib.graph.factors import observation_factor
+    from fg_calib.graph import build_problem, parameter_specs
+    from tests.synth import synth_dataset
 
     tree, scenes = setup
     shift = {}
@@ -69,29 +67,17 @@ def test_robust_kernel_rejects_a_gross_outlier(setup):
         cfg = make_config(PARAMS, solver={"robust": robust})
         est = []
         for corrupt in (False, True):
-            problem, specs = synth_problem(tree, cfg, scenes, TRUTH, np.random.default_rng(5))
+            data, assoc = synth_dataset(tree, cfg, scenes, TRUTH, np.random.default_rng(5))
             if corrupt:
-                lm, _ = problem.observations[0]
-                z = _view_z(problem, 0) + np.array([0.1, 0.0, 0.0])
-                noise = wrap(gtsam.noiseModel.Gaussian.Covariance(view_covariance(cfg.noise, z, 10)), robust, 2.0)
-                problem.data_graph.replace(0, observation_factor(noise, problem.landmark_keys[lm],
-                                                                 problem.chains[0], z, 0.0))
+                v = assoc.landmarks[0].views[0]
+                data.views[v] = dataclasses.replace(data.views[v], z=data.views[v].z + np.array([0.1, 0.0, 0.0]))
+            specs = parameter_specs(cfg, tree)
+            problem = build_problem(cfg, tree, data, assoc, specs)
             res = solve(problem.graph, problem.initial, cfg.solver)
             est.append(np.concatenate([s.local(res.values) for s in specs]))
         shift[robust] = np.abs(est[1] - est[0]).max()
     assert shift["none"] > 1e-3
     assert shift["cauchy"] < 0.1 * shift["none"]
-
-
-def _view_z(problem, i):
-    """The noisy measurement of observation i, recovered from the factor (h(x0) − r(x0) = z)."""
-    from fg_calib.graph.factors import chain_pose
-
-    f = problem.data_graph.at(i)
-    t, _ = chain_pose(problem.chains[i], problem.initial)
-    lm = problem.initial.atPoint3(f.keys()[0])
-    h = t[:3, :3].T @ (lm - t[:3, 3])
-    return h - np.asarray(f.unwhitenedError(problem.initial))
 
 
 def test_isotropic_noise_model():
@@ -125,3 +111,54 @@ def test_variance_factor_scales_sigmas_when_noise_is_underestimated(setup):
     assert np.all(np.abs(ratio[observable] - 1.0) < 0.2), dict(zip(names, np.round(ratio, 3)))
     # a joint on no camera chain keeps its prior sigma (0.05 m), not prior x sqrt(variance factor)
     assert posts["quiet"].sigma[names.index("chest_camera_left_joint.y")] == pytest.approx(0.05, rel=1e-3)
+
+
+def _outlier_problem(tree, scenes, cfg):
+    """Noisy data with two views shifted by 3 cm (beyond the kernel), built with ``cfg``."""
+    from fg_calib.graph import build_problem, parameter_specs
+    from tests.synth import synth_dataset
+
+    data, assoc = synth_dataset(tree, cfg, scenes, TRUTH, np.random.default_rng(8))
+    for lm in assoc.landmarks[:2]:
+        v = lm.views[0]
+        data.views[v] = dataclasses.replace(data.views[v], z=data.views[v].z + np.array([0.0, 0.03, 0.0]))
+    specs = parameter_specs(cfg, tree)
+    return build_problem(cfg, tree, data, assoc, specs), specs
+
+
+def test_levenberg_marquardt_takes_gtsams_steps(setup):
+    """solve's Python-stepped LM against GTSAM's LevenbergMarquardtOptimizer on the same graph: the
+    same error, damping and values after every iteration (robust kernel active)."""
+    import gtsam
+
+    from fg_calib.solve import LAMBDA_INITIAL, LevenbergMarquardt
+
+    tree, scenes = setup
+    problem, _ = _outlier_problem(tree, scenes, make_config(PARAMS, solver={"robust": "huber"}))
+    params = gtsam.LevenbergMarquardtParams()
+    params.setlambdaInitial(LAMBDA_INITIAL)
+    theirs = gtsam.LevenbergMarquardtOptimizer(problem.graph, problem.initial, params)
+    ours = LevenbergMarquardt(problem.graph, problem.initial, LAMBDA_INITIAL)
+    for _ in range(6):
+        theirs.iterate()
+        ours.iterate()
+        assert abs(ours.error() - theirs.error()) <= 1e-12 * theirs.error()
+        assert ours.lambda_() == pytest.approx(theirs.lambda_(), rel=1e-12)
+        assert np.abs(theirs.values().localCoordinates(ours.values()).vector()).max() < 1e-12
+
+
+def test_robust_curvature_reaches_the_irls_minimum_in_fewer_iterations(setup):
+    """solver.robust_curvature: the same estimate as IRLS (to 1e-6, IRLS's own distance from its limit),
+    a graph error no higher, fewer iterations; the switch is off again after the solve."""
+    tree, scenes = setup
+    out = {}
+    for curvature in (False, True):
+        cfg = make_config(PARAMS, solver={"robust": "huber", "robust_curvature": curvature})
+        problem, specs = _outlier_problem(tree, scenes, cfg)
+        res = solve(problem.graph, problem.initial, cfg.solver, None, problem.settled)
+        assert res.status == "converged"
+        assert (problem.curvature is not None) == curvature and not (problem.curvature and problem.curvature.on)
+        out[curvature] = (np.concatenate([s.local(res.values) for s in specs]), res.final_error, res.iterations)
+    assert np.abs(out[True][0] - out[False][0]).max() < 1e-6
+    assert out[True][1] <= out[False][1] * (1 + 1e-12)
+    assert out[True][2] < out[False][2]
