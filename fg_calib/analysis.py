@@ -291,6 +291,34 @@ def schur_information(problem: Problem, values: gtsam.Values, axes: Sequence[Axi
     return 0.5 * (info + info.T), rows_m
 
 
+def group_information(problem: Problem, values: gtsam.Values, axes: Sequence[Axis],
+                      groups: Sequence[Sequence[int]]) -> list[np.ndarray]:
+    """Per group of data factors (indices into ``problem.data_graph``), the data-only information of the
+    calibration axes with that group's landmarks eliminated (symmetric, over ``axes``). Groups that share
+    no landmark add: this is what a planner sums over candidate poses."""
+    keys = [a.key for a in axes]
+    block = [(a.key, a.index) for a in axes]
+    poses = {s.key for s in problem.specs if s.kind == "origin"}
+    points = set(problem.landmark_keys)
+    out = []
+    for idx in groups:
+        g = gtsam.NonlinearFactorGraph()
+        for i in idx:
+            g.add(problem.data_graph.at(int(i)))
+        # the group's own values: the elimination's dimension look-ups then cost the group's size, not the graph's
+        local = gtsam.Values()
+        for k in set(keys) | touched_keys(g):
+            if k in poses:
+                local.insert(k, values.atPose3(k))
+            elif k in points:
+                local.insert(k, values.atPoint3(k))
+            else:
+                local.insert(k, values.atVector(k))
+        info = marginal_information(g, local, keys).block(block) if len(idx) else np.zeros((len(axes),) * 2)
+        out.append(0.5 * (info + info.T))
+    return out
+
+
 def absorbing_mounts(problem: Problem, tree: KinematicTree) -> dict[str, str]:
     """Angle offsets that a free-rotation mount always absorbs: angle joint -> mount joint.
 

@@ -148,6 +148,10 @@ class FleetError(InputError):
     """``fgcalib fleet`` inputs that do not fit together (names, output folders) or a robot that failed."""
 
 
+class PlanError(InputError):
+    """A pose plan that cannot be made: bad candidates, too few feasible poses, a bad option."""
+
+
 # -- internal ----------------------------------------------------------------------------------
 
 class PriorError(FgCalibError):
