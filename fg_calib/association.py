@@ -84,16 +84,20 @@ def cluster_by_distance(d: np.ndarray, views: Sequence[View], gate: float, stric
     return list(members.values())
 
 
+def views_by_scene(data: Dataset) -> list[tuple[int, list[int]]]:
+    """(scene, indices of its views in ``data.views``) in scene order: landmarks never span scenes."""
+    by_scene: dict[int, list[int]] = {}
+    for i, v in enumerate(data.views):
+        by_scene.setdefault(v.scene, []).append(i)
+    return sorted(by_scene.items())
+
+
 def associate(data: Dataset, tree: KinematicTree, surface_offset: float | str,
               classes: Mapping[str, object], gate: float, labels: str) -> Association:
     """Landmarks from views (nominal model), with counts of what was dropped and why."""
     dropped: Counter[str] = Counter()
     landmarks: list[Landmark] = []
-    by_scene: dict[int, list[int]] = {}
-    for i, v in enumerate(data.views):
-        by_scene.setdefault(v.scene, []).append(i)
-    for scene in sorted(by_scene):
-        idx = by_scene[scene]
+    for scene, idx in views_by_scene(data):
         vs = [data.views[i] for i in idx]
         pts = np.array([view_point_base(v, data.cameras[v.camera], tree, NO_OFFSETS,
                                         class_radius(v.label, surface_offset, classes)) for v in vs])

@@ -37,6 +37,7 @@ from fg_calib.association import (
     class_radius,
     cluster_by_distance,
     outlying_views,
+    views_by_scene,
     without_views,
 )
 from fg_calib.config import ClassConfig, Config
@@ -186,11 +187,7 @@ def gated_association(cfg: Config, data: Dataset, pred: Predicted, covariance: n
     landmarks: list[Landmark] = []
     strict = cfg.association.labels == "strict"
     gate = float(np.sqrt(CHI2_GATE))
-    by_scene: dict[int, list[int]] = {}
-    for i, v in enumerate(data.views):
-        by_scene.setdefault(v.scene, []).append(i)
-    for scene in sorted(by_scene):
-        idx = by_scene[scene]
+    for scene, idx in views_by_scene(data):
         vs = [data.views[i] for i in idx]
         d = mahalanobis(pred, covariance, idx)
         add_landmarks(cluster_by_distance(d, vs, gate, strict), scene, idx, vs, initial[idx], landmarks, dropped)

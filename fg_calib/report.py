@@ -273,11 +273,11 @@ def _residuals(run: RunResult, path: Path) -> None:
 CAMERA_MARKERS = ("^", "s", "D", "v", "P", "X")
 
 
-def _scene3d(run: RunResult, path: Path) -> None:
-    """An orthographic view from matplotlib's default angle (azimuth −60°, elevation 30°), equal scale on
-    every axis, the data's bounding box with ticks on three of its edges."""
+def camera_paths(run: RunResult) -> list[tuple[int, str, np.ndarray, list[np.ndarray], np.ndarray]]:
+    """Per camera seen in the data: (index, name, its distinct positions (n, 3), the kinematic chain to it at
+    each as a polyline through every joint frame, its optical x axis at each as 10 cm segments (n, 2, 3)),
+    base frame, m, under the calibration. Both renderings of the 3-D view draw these."""
     prep = run.prepared
-    pts = np.asarray(run.problem.landmark_positions(run.solution.values), dtype=np.float64).reshape(-1, 3)
     cams: list[tuple[int, str, np.ndarray, list[np.ndarray], np.ndarray]] = []
     for c, cam in enumerate(prep.data.cameras):
         seen = set()
@@ -296,6 +296,15 @@ def _scene3d(run: RunResult, path: Path) -> None:
             axes.append(np.stack([t[:3, 3], t[:3, 3] + 0.1 * t[:3, 0]]))
         if poses:
             cams.append((c, cam.name, np.array(poses), chains, np.array(axes)))
+    return cams
+
+
+def _scene3d(run: RunResult, path: Path) -> None:
+    """An orthographic view from matplotlib's default angle (azimuth −60°, elevation 30°), equal scale on
+    every axis, the data's bounding box with ticks on three of its edges."""
+    prep = run.prepared
+    pts = np.asarray(run.problem.landmark_positions(run.solution.values), dtype=np.float64).reshape(-1, 3)
+    cams = camera_paths(run)
     every = np.vstack([pts, np.zeros((1, 3))] + [np.vstack([p, *ch, a.reshape(-1, 3)]) for _, _, p, ch, a in cams])
     every = every[np.all(np.isfinite(every), axis=1)]
     lo, hi = every.min(axis=0), every.max(axis=0)

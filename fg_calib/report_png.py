@@ -38,25 +38,8 @@ def boxes(run: RunResult, doc: dict[str, Any], by: str) -> Boxes:
 
 
 def scene3d(run: RunResult) -> Scene3d:
-    prep = run.prepared
-    cams = []
-    for c, cam in enumerate(prep.data.cameras):
-        seen = set()
-        poses, chains, axes = [], [], []
-        for v in (v for v in prep.data.views if v.camera == c):
-            key = tuple(np.round(v.q, 3))
-            if key in seen:
-                continue
-            seen.add(key)
-            q = dict(zip(cam.joints, v.q))
-            t = prep.tree.fk(cam.frame, q, run.offsets)
-            poses.append(t[:3, 3])
-            chains.append(np.array([[0.0, 0.0, 0.0]] + [prep.tree.fk(j.child, q, run.offsets)[:3, 3]
-                                                        for j in prep.tree.chain(cam.frame)]))
-            axes.append(np.stack([t[:3, 3], t[:3, 3] + 0.1 * t[:3, 0]]))
-        if poses:
-            cams.append((cam.name, np.array(poses), chains, axes))
-    return Scene3d(run.problem.landmark_positions(run.solution.values), cams, prep.tree.base_frame)
+    cams = [(name, poses, chains, list(axes)) for _, name, poses, chains, axes in report.camera_paths(run)]
+    return Scene3d(run.problem.landmark_positions(run.solution.values), cams, run.prepared.tree.base_frame)
 
 
 def early(run: RunResult) -> FigureData:
