@@ -43,7 +43,15 @@ from fg_calib.association import (
 from fg_calib.config import ClassConfig, Config
 from fg_calib.graph import ParamSpec, Problem
 from fg_calib.graph.build import UNCONFIGURED_RADIUS
-from fg_calib.graph.factors import view_covariance
+from fg_calib.graph.factors import (
+    POSE,
+    REVOLUTE,
+    ChainModel,
+    ChainTerm,
+    build_chain_model,
+    evaluate_chain,
+    view_covariance,
+)
 from fg_calib.observations import DataError, Dataset
 from fg_calib.results import Prepared
 from fg_calib.robot import KinematicTree, Offsets
@@ -51,7 +59,7 @@ from fg_calib.solve import SolveResult
 
 CHI2_GATE = 25.90  # χ²(3) quantile 1 − 1e-5 (5.09 σ): two views of one object pass unless one is an outlier
 CHI2_REJECT = 25.90  # χ²(3) quantile 1 − 1e-5 (a whitened norm of 5.09): a correct view is not rejected
-STEP = 1e-6  # m or rad: central-difference step of the chain Jacobian
+STEP = 1e-6  # m or rad: central-difference step of finite_difference_jacobian (the tests' reference)
 
 
 @dataclass(frozen=True)
@@ -137,44 +145,117 @@ class Predicted:
     noise: np.ndarray  # (n, 3, 3) m², base frame
 
 
+def chain_keys(est: Estimate) -> tuple[dict[str, int], dict[str, int]]:
+    """A key per offset joint of ``est`` for graph.factors.build_chain_model (origins first, then angles)."""
+    origin = sorted({a.name for a in est.axes if a.kind == "origin"})
+    angle = sorted({a.name for a in est.axes if a.kind == "angle"})
+    return {j: k for k, j in enumerate(origin)}, {j: len(origin) + k for k, j in enumerate(angle)}
+
+
+def angle_motion(term: ChainTerm, d: float, k: np.ndarray, k2: np.ndarray) -> np.ndarray:
+    """The motion of an angle offset ``d`` (rad or m) along ``term``'s axis (evaluate_chain's ``angle``)."""
+    out = np.eye(4)
+    if term.kind == REVOLUTE:
+        out[:3, :3] = np.eye(3) + np.sin(d) * k + (1.0 - np.cos(d)) * k2
+    else:
+        out[:3, 3] = term.axis * d
+    return out
+
+
+def chain_jacobian(model: ChainModel, est: Estimate, keys: tuple[dict[str, int], dict[str, int]],
+                   points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``base_T_camera`` of ``model`` under ``est`` and ∂point/∂axis (n, 3, axes) of base-frame points
+    carried by the camera frame (the radius columns zero).
+
+    With P_i the chain's prefix through term i (rotation R_i, origin o_i) and d = point − o_i: a right
+    perturbation Exp([ω, v]) of an origin offset moves the point by R_i·ω × d + R_i·v; an angle offset
+    along the base-frame axis w = R_i·a by w × d (revolute) or w (prismatic), as in graph.factors.
+    """
+    origin_key, angle_key = keys
+    parts: list[np.ndarray | float] = []
+    by_key: dict[int, int] = {}
+    names = {k: j for j, k in (*origin_key.items(), *angle_key.items())}
+    for i, term in enumerate(model.terms):
+        by_key[term.key] = i
+        name = names[term.key]
+        parts.append(est.offsets.origin.get(name, np.eye(4)) if term.kind == POSE
+                     else float(est.offsets.angle.get(name, 0.0)))
+    ev = evaluate_chain(model, parts, angle_motion)
+    jac = np.zeros((len(points), 3, len(est.axes)))
+    for k, a in enumerate(est.axes):
+        key = origin_key.get(a.name) if a.kind == "origin" else angle_key.get(a.name) if a.kind == "angle" else None
+        if key is None or key not in by_key:
+            continue  # a radius, or an offset off this camera's chain
+        i = by_key[key]
+        d = points - ev.origins[i]
+        if a.kind == "angle":
+            w = ev.axes[i]
+            jac[:, :, k] = np.cross(w, d) if model.terms[i].kind == REVOLUTE else w
+        else:
+            column = ev.prefixes[i][:3, a.index % 3]
+            jac[:, :, k] = np.cross(column, d) if a.index < 3 else column
+    return ev.base_T_camera, jac
+
+
 def predict(cfg: Config, data: Dataset, tree: KinematicTree, est: Estimate) -> Predicted:
-    """Every view's object centre under ``est``, its Jacobian in the calibration axes and its noise."""
+    """Every view's object centre under ``est``, its Jacobian in the calibration axes and its noise.
+
+    The views of one still segment (camera, joint vector) share one FK and one chain evaluation
+    (graph.factors.build_chain_model, analytic Jacobians)."""
     n, m = len(data.views), len(est.axes)
     points, jac, noise = np.zeros((n, 3)), np.zeros((n, 3, m)), np.zeros((n, 3, 3))
-    poses: dict[tuple[int, bytes], tuple[np.ndarray, list[np.ndarray]]] = {}
+    keys = chain_keys(est)
+    segments: dict[tuple[int, bytes], list[int]] = {}
     for i, v in enumerate(data.views):
-        cam = data.cameras[v.camera]
-        key = (v.camera, np.asarray(v.q, dtype=np.float64).tobytes())
-        if key not in poses:
-            q = dict(zip(cam.joints, v.q))
-            d_pose = [np.zeros((4, 4)) if a.kind == "radius" else
-                      (tree.fk(cam.frame, q, perturbed(est.offsets, a, STEP))
-                       - tree.fk(cam.frame, q, perturbed(est.offsets, a, -STEP))) / (2 * STEP) for a in est.axes]
-            poses[key] = (tree.fk(cam.frame, q, est.offsets), d_pose)
-        pose, d_pose = poses[key]
-        u = v.z / np.linalg.norm(v.z)
-        radius = est.radius.get(v.label, class_radius(v.label, cfg.objects.surface_offset, cfg.objects.classes))
-        centre = v.z + radius * v.z / np.linalg.norm(v.z)  # as observations.view_point_base, to the bit
-        points[i] = se3.apply(pose, centre)
+        segments.setdefault((v.camera, np.asarray(v.q, dtype=np.float64).tobytes()), []).append(i)
+    for (c, _q), idx in segments.items():
+        cam = data.cameras[c]
+        q = dict(zip(cam.joints, data.views[idx[0]].q))
+        pose = tree.fk(cam.frame, q, est.offsets)
+        for i in idx:
+            v = data.views[i]
+            radius = est.radius.get(v.label, class_radius(v.label, cfg.objects.surface_offset, cfg.objects.classes))
+            centre = v.z + radius * v.z / np.linalg.norm(v.z)  # as observations.view_point_base, to the bit
+            points[i] = se3.apply(pose, centre)
+            cov = view_covariance(cfg.cameras[v.camera].noise or cfg.noise, v.z, v.n)
+            noise[i] = pose[:3, :3] @ cov @ pose[:3, :3].T
+        model = build_chain_model(tree.chain(cam.frame), q, tree, *keys)
+        jac[idx] = chain_jacobian(model, est, keys, points[idx])[1]
         for k, a in enumerate(est.axes):
-            jac[i, :, k] = (pose[:3, :3] @ u if a.name == v.label else np.zeros(3)) if a.kind == "radius" \
-                else d_pose[k][:3, :3] @ centre + d_pose[k][:3, 3]
-        cov = view_covariance(cfg.cameras[v.camera].noise or cfg.noise, v.z, v.n)
-        noise[i] = pose[:3, :3] @ cov @ pose[:3, :3].T
+            if a.kind == "radius":
+                for i in idx:
+                    v = data.views[i]
+                    if a.name == v.label:
+                        jac[i, :, k] = pose[:3, :3] @ (v.z / np.linalg.norm(v.z))
     return Predicted(points, jac, noise)
+
+
+def finite_difference_jacobian(tree: KinematicTree, frame: str, q: dict[str, float], est: Estimate,
+                               point: np.ndarray) -> np.ndarray:
+    """∂(base_T_frame · point)/∂axis (3, axes) by central differences through tree.fk (step STEP; the
+    radius columns zero): the reference chain_jacobian is tested against. ``point`` in the frame, m."""
+    out = np.zeros((3, len(est.axes)))
+    for k, a in enumerate(est.axes):
+        if a.kind != "radius":
+            hi = tree.fk(frame, q, perturbed(est.offsets, a, STEP))
+            lo = tree.fk(frame, q, perturbed(est.offsets, a, -STEP))
+            out[:, k] = (se3.apply(hi, point) - se3.apply(lo, point)) / (2 * STEP)
+    return out
 
 
 def mahalanobis(pred: Predicted, covariance: np.ndarray, idx: Sequence[int]) -> np.ndarray:
     """Pairwise Mahalanobis distances (whitened norm) between the views ``idx`` under ``covariance``."""
     n = len(idx)
     d = np.zeros((n, n))
-    for a in range(n):
-        for b in range(a + 1, n):
-            i, j = idx[a], idx[b]
-            jd = pred.jacobians[i] - pred.jacobians[j]
-            s = jd @ covariance @ jd.T + pred.noise[i] + pred.noise[j]
-            delta = pred.points[i] - pred.points[j]
-            d[a, b] = d[b, a] = float(np.sqrt(delta @ np.linalg.solve(s, delta)))
+    a, b = np.triu_indices(n, 1)
+    if not len(a):
+        return d
+    i, j = np.asarray(idx)[a], np.asarray(idx)[b]
+    jd = pred.jacobians[i] - pred.jacobians[j]
+    s = jd @ covariance @ jd.transpose(0, 2, 1) + pred.noise[i] + pred.noise[j]
+    delta = pred.points[i] - pred.points[j]
+    dist = np.sqrt(np.einsum("pa,pa->p", delta, np.linalg.solve(s, delta[:, :, None])[:, :, 0]))
+    d[a, b] = d[b, a] = dist
     return d
 
 

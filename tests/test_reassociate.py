@@ -154,3 +154,38 @@ def test_a_view_off_by_4_cm_is_left_out_by_name():
              if f"scene {view.scene}, arm camera, {view.label}, stamp {view.stamp:.3f} s" in r]
     assert named, list(run.prepared.assoc.dropped)
     assert run.posterior.variance_factor < 1.2
+
+
+def test_predicted_jacobian_is_the_finite_difference_through_fk():
+    """reassociate.predict's analytic chain Jacobian (one chain evaluation per still segment) equals
+    central differences through tree.fk at an estimate away from zero, view by view."""
+    from fg_calib import reassociate, se3
+    from fg_calib.graph.factors import build_chain_model
+    from fg_calib.robot import Offsets
+
+    cfg = config.load(ROOT / "configs" / "demo.yaml")
+    prep = pipeline.prepare(cfg)
+    labels = sorted({v.label for v in prep.data.views})
+    prior = reassociate.prior_estimate(cfg, prep.specs, labels)
+    rng = np.random.default_rng(7)
+    origin = {j: se3.transform(rotation=se3.rot_axis(np.array([0.6, -0.48, 0.64]), rng.uniform(0.02, 0.09)),
+                               translation=rng.uniform(-0.04, 0.04, 3)) for j in prior.offsets.origin}
+    angle = {j: float(rng.uniform(-0.06, 0.06)) for j in prior.offsets.angle}
+    est = replace(prior, offsets=Offsets(origin, angle))
+    pred = reassociate.predict(cfg, prep.data, prep.tree, est)
+    assert any(a.kind == "origin" for a in est.axes) and any(a.kind == "angle" for a in est.axes)
+    for i in range(0, len(prep.data.views), 7):
+        v = prep.data.views[i]
+        cam = prep.data.cameras[v.camera]
+        q = dict(zip(cam.joints, v.q))
+        pose = prep.tree.fk(cam.frame, q, est.offsets)
+        local = se3.apply(se3.inverse(pose), pred.points[i])
+        ref = reassociate.finite_difference_jacobian(prep.tree, cam.frame, q, est, local)
+        got = pred.jacobians[i][:, [a.kind != "radius" for a in est.axes]]
+        ref = ref[:, [a.kind != "radius" for a in est.axes]]
+        assert np.abs(ref).max() > 0.1
+        assert np.abs(got - ref).max() < 1e-6 * np.abs(ref).max(), (i, np.abs(got - ref).max())
+        # the chain's own base_T_camera is tree.fk's
+        model = build_chain_model(prep.tree.chain(cam.frame), q, prep.tree, *reassociate.chain_keys(est))
+        chain_pose, _ = reassociate.chain_jacobian(model, est, reassociate.chain_keys(est), pred.points[i:i + 1])
+        assert np.allclose(chain_pose, pose, rtol=0, atol=1e-12)
