@@ -20,7 +20,7 @@ import yaml
 
 from fg_calib import __version__, analysis, export, noise_model, schema, se3, verdict
 from fg_calib.config import Config
-from fg_calib.results import HeldParameters, RunResult, SelfCheck
+from fg_calib.results import AssociationHistory, HeldParameters, RunResult, SelfCheck
 from fg_calib.stillness import Jitter
 
 NAME = "calibration.yaml"
@@ -138,6 +138,19 @@ def residual_breakdown(run: RunResult) -> dict[str, Any]:
     return out
 
 
+def association_block(history: AssociationHistory | None) -> dict[str, Any]:
+    """``data.association``: how the solve loop reached the association (docs/outputs.md)."""
+    if history is None:
+        return {}
+    out: dict[str, Any] = {"method": history.method, "solves": history.solves, "rejected": history.rejected}
+    if history.method == "fixed":
+        out["second_look"] = history.second_look
+    else:
+        out.update(rounds=history.rounds, landmarks_per_round=list(history.landmarks_per_round),
+                   changed_per_round=list(history.changed_per_round))
+    return {"association": out}
+
+
 def jitter_block(jitter: Mapping[str, Jitter]) -> dict[str, Any]:
     """``data.joint_jitter`` (white jitter per chain joint, rad or m) and ``data.joint_step`` (the
     quantisation step found, 0: none), as measured while the joints were still (stillness.py)."""
@@ -212,7 +225,7 @@ def document(run: RunResult) -> dict[str, Any]:
                  "detections": dict(prep.data.detections_per_camera), "views": len(prep.data.views),
                  "landmarks": len(prep.assoc.landmarks), "observations": len(run.problem.observations),
                  "dropped": dict(prep.data.dropped + prep.assoc.dropped),
-                 **jitter_block(prep.data.joint_jitter)},
+                 **association_block(run.association), **jitter_block(prep.data.joint_jitter)},
         "timings_s": run.timings,
         "inputs": input_hashes(cfg),
     })

@@ -292,6 +292,16 @@ def joint_jitter_line(jitter: dict[str, float], step: dict[str, float]) -> str:
     return "joint jitter while still (rad or m, white part): " + ", ".join(parts) + tail
 
 
+def association_line(a: dict[str, Any]) -> str:
+    """calibration.yaml ``data.association`` as one line."""
+    solves = f"{a['solves']} solve{'s' * (a['solves'] != 1)}, {a['rejected']} view(s) rejected"
+    if a["method"] == "fixed":
+        look = "re-associated under the first solve" if a.get("second_look") else "no re-association"
+        return f"association fixed: {look} ({solves})"
+    return (f"association predicted: {a['rounds']} round(s), landmarks {a['landmarks_per_round']}, changed "
+            f"{a['changed_per_round']} ({solves})")
+
+
 def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
     """The run's summary from the calibration.yaml document it wrote."""
     if quiet:
@@ -306,6 +316,8 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
               + f"; {d['views']} views -> {d['landmarks']} landmarks, {d['observations']} observations")
     for reason, n in d["dropped"].items():
         con.print(f"  dropped {n}: {reason}")
+    if d.get("association"):
+        con.print(association_line(d["association"]))
     if d.get("joint_jitter"):
         con.print(joint_jitter_line(d["joint_jitter"], d.get("joint_step", {})))
     s = doc["solver"]
@@ -509,6 +521,8 @@ def print_result(doc, con) -> None:
     # after the table is built: a damaged file is one error line, not a verdict and then the error
     print_verdict(doc, con)
     con.print(t)
+    if doc.get("data", {}).get("association"):
+        con.print(association_line(doc["data"]["association"]))
     print_observability(doc, con)
     corr = doc.get("correlation", {})
     names, m = corr.get("names", []), corr.get("matrix", [])

@@ -27,7 +27,7 @@ from fg_calib.config import Config
 from fg_calib.graph import ParamSpec, Problem, Values, build_problem, parameter_specs
 from fg_calib.noise_model import NoiseEstimate
 from fg_calib.observations import DataError, load_dataset
-from fg_calib.results import Prepared, RunResult
+from fg_calib.results import AssociationHistory, Prepared, RunResult
 from fg_calib.robot import KinematicTree, Offsets
 from fg_calib.solve import SolveResult, solve
 
@@ -97,7 +97,8 @@ def check_redundancy(problem: Problem) -> None:
 
 
 def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared], tuple[Problem, SolveResult]],
-                           status: Callable[[str], None] | None = None) -> tuple[Prepared, Problem, SolveResult]:
+                           status: Callable[[str], None] | None = None,
+                           ) -> tuple[Prepared, Problem, SolveResult, AssociationHistory]:
     """Solve; if some views lie beyond association.REJECT_SIGMA (what the robust kernel only bounds: a
     swapped or wrong match, a biased camera in one scene), associate once more under the solved model
     (which recovers swaps of close objects) and solve again, then reject the remaining outlying views by
@@ -106,7 +107,7 @@ def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared],
     cfg = prep.cfg
     say = status or (lambda _text: None)
     problem, result = build_and_solve(prep)
-    first, rejected, reassociated = len(problem.observations), 0, False
+    first, rejected, reassociated, solves, second_look = len(problem.observations), 0, False, 1, False
     for _round in range(REJECT_ROUNDS):
         white = np.linalg.norm(analysis.data_residuals(problem, result.values), axis=1)
         threshold = reject_threshold(white)
@@ -132,6 +133,7 @@ def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared],
                 prep = replace(prep, assoc=again)
                 say("second look: solving the re-associated data")
                 problem, result = build_and_solve(prep)
+                solves, second_look = solves + 1, True
                 continue
         rejected += len(bad)
         if rejected > REJECT_MAX_FRACTION * first:
@@ -142,23 +144,27 @@ def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared],
         prep = replace(prep, assoc=assoc)
         say(f"second look: solving without {rejected} outlying views")
         problem, result = build_and_solve(prep)
-    return prep, problem, result
+        solves += 1
+    return prep, problem, result, AssociationHistory("fixed", solves, rejected, second_look=second_look)
 
 
 def associate_and_solve(prep: Prepared, build_and_solve: Callable[[Prepared], tuple[Problem, SolveResult]],
-                        status: Callable[[str], None] | None = None) -> tuple[Prepared, Problem, SolveResult]:
+                        status: Callable[[str], None] | None = None,
+                        ) -> tuple[Prepared, Problem, SolveResult, AssociationHistory]:
     """The association's solve loop: association.method fixed is :func:`solve_with_second_look`;
     predicted re-associates under every solution's uncertainty until stable, then a χ² pass
     (reassociate.associate_and_solve)."""
     if prep.cfg.association.method == "fixed":
         return solve_with_second_look(prep, build_and_solve, status)
     out = reassociate.associate_and_solve(prep, build_and_solve, status)
-    return out.prepared, out.problem, out.result
+    return out.prepared, out.problem, out.result, AssociationHistory(
+        "predicted", out.solves, out.rejected, len(out.rounds), tuple(r.landmarks for r in out.rounds),
+        tuple(r.changed for r in out.rounds))
 
 
 def solve_estimating_noise(prep: Prepared, build_and_solve: Callable[[Prepared], tuple[Problem, SolveResult]],
                            status: Callable[[str], None] | None = None,
-                           ) -> tuple[Prepared, Problem, SolveResult, NoiseEstimate]:
+                           ) -> tuple[Prepared, Problem, SolveResult, NoiseEstimate, AssociationHistory]:
     """noise.estimate (docs/model.md, "Noise estimated from the data"): solve, then alternate the noise
     estimate (noise_model.estimate at the current solution) with a solve under it until no scale changes
     by more than noise_model.CONVERGED between two estimates (at most noise_model.OUTER_ROUNDS
@@ -192,11 +198,11 @@ def solve_estimating_noise(prep: Prepared, build_and_solve: Callable[[Prepared],
 
     prep, problem, result = alternate(prep, *build_and_solve(prep))
     kept = prep.assoc
-    prep, problem, result = associate_and_solve(prep, build_and_solve, status)
+    prep, problem, result, history = associate_and_solve(prep, build_and_solve, status)
     if prep.assoc is not kept:
         prep, problem, result = alternate(prep, problem, result)
     assert est is not None
-    return prep, problem, result, est
+    return prep, problem, result, est, history
 
 
 def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = None,
@@ -232,9 +238,9 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
     recorded = prep.assoc
     estimate = None
     if noise_model.estimating(prep.cfg):
-        prep, problem, result, estimate = solve_estimating_noise(prep, build_and_solve, status)
+        prep, problem, result, estimate, history = solve_estimating_noise(prep, build_and_solve, status)
     else:
-        prep, problem, result = associate_and_solve(prep, build_and_solve, status)
+        prep, problem, result, history = associate_and_solve(prep, build_and_solve, status)
     t2 = time.perf_counter()
     t1 = t0 + building[0]
     say("covariance")
@@ -253,4 +259,5 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
         cross_camera_distances(prep.data, prep.assoc, prep.tree, before_offsets, before_radii),
         cross_camera_distances(prep.data, prep.assoc, prep.tree, offsets, radii),
         analysis.residual_norms(problem, problem.initial), analysis.residual_norms(problem, result.values),
-        timings, recorded=None if prep.assoc is recorded else recorded, noise_estimate=estimate)
+        timings, recorded=None if prep.assoc is recorded else recorded, noise_estimate=estimate,
+        association=history)

@@ -334,9 +334,6 @@ def associate_and_solve(prep: Prepared, build_and_solve: Callable[[Prepared], tu
         if not changed or len(rounds) >= cfg.association.max_rounds or not again.landmarks:
             break
         assoc = again
-    assoc.dropped[f"associated in {len(rounds)} round(s) under the predicted uncertainty ({solves} "
-                  f"solve{'s' * (solves != 1)}, the first on {rounds[0].landmarks} landmarks; the last changed "
-                  f"{rounds[-1].changed})"] += 1
     kept = {v for lm in assoc.landmarks for v in lm.views}
     for v in sorted({v for lm in nominal.landmarks for v in lm.views} - kept):
         assoc.dropped[f"view matched under the nominal model only (beyond the predicted gate after the solve): "

@@ -102,6 +102,19 @@ class SelfCheck:
     time_s: float
 
 
+@dataclass(frozen=True)
+class AssociationHistory:
+    """How the solve loop reached the run's association (calibration.yaml ``data.association``)."""
+
+    method: str  # association.method: fixed | predicted
+    solves: int  # solves of the loop (the χ² or second-look passes included)
+    rejected: int  # views rejected by name after the association (beyond the χ² / second-look threshold)
+    rounds: int = 0  # predicted: associate -> solve rounds
+    landmarks_per_round: tuple[int, ...] = ()  # predicted: landmarks solved in each round
+    changed_per_round: tuple[int, ...] = ()  # predicted: landmarks the round's solution re-associated
+    second_look: bool = False  # fixed: the second look re-associated under the first solve's calibration
+
+
 @dataclass
 class RunResult:
     prepared: Prepared
@@ -122,3 +135,4 @@ class RunResult:
     # the self-check predicts the scenes as recorded, so a scene whose views were rejected still shows
     recorded: Association | None = None
     noise_estimate: NoiseEstimate | None = None  # set when noise.estimate (pipeline.solve_estimating_noise)
+    association: AssociationHistory | None = None  # set by pipeline.calibrate

@@ -124,7 +124,7 @@ def test_large_initial_errors(tmp_path, seed):
 
 def test_demo_keeps_the_nominal_association():
     cfg = config.load(ROOT / "configs" / "demo.yaml")
-    fixed = pipeline.calibrate(pipeline.prepare(cfg))
+    fixed = pipeline.calibrate(pipeline.prepare(replace(cfg, association=replace(cfg.association, method="fixed"))))
     predicted = pipeline.calibrate(pipeline.prepare(replace(cfg, association=replace(cfg.association,
                                                                                      method="predicted"))))
     views = [lm.views for lm in fixed.prepared.assoc.landmarks]
@@ -134,8 +134,12 @@ def test_demo_keeps_the_nominal_association():
         assert np.allclose(predicted.offsets.origin[joint], delta, rtol=0, atol=1e-9)
     for joint, delta in fixed.offsets.angle.items():
         assert abs(predicted.offsets.angle[joint] - delta) <= 1e-9
-    rounds = [k for k in predicted.prepared.assoc.dropped if k.startswith("associated in")]
-    assert len(rounds) == 1 and "the last changed 0" in rounds[0]
+    history = predicted.association
+    assert history is not None and history.method == "predicted" and history.rounds == len(history.changed_per_round)
+    assert history.changed_per_round[-1] == 0 and history.landmarks_per_round[-1] == len(views)
+    assert not any("round" in k for k in predicted.prepared.assoc.dropped)  # a round is not a drop
+    assert fixed.association is not None and fixed.association.method == "fixed" and not fixed.association.second_look
+    assert calibration_file.association_block(history)["association"]["changed_per_round"][-1] == 0
 
 
 
