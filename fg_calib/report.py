@@ -106,8 +106,9 @@ def _box_tip(name: str, s: Series, b: svgplot.BoxStats, n: int) -> str:
             f"whiskers {b.low:.2f}–{b.high:.2f} mm, {n} landmarks")
 
 
-def boxplots(run: RunResult, doc: dict[str, Any], path: Path, by: str) -> None:
-    """Per scene (or group): nominal / calibrated in-sample / held out (with a self-check)."""
+def landmark_groups(run: RunResult, by: str) -> tuple[dict[str, list[int]], dict[str, int], list[str]]:
+    """The boxplots' boxes: landmark indices per scene (``s3``) or per bag group (``by``), a scene index per
+    box, and the boxes in display order (shorter names first, so ``s2`` comes before ``s10``)."""
     prep = run.prepared
     groups: dict[str, list[int]] = {}
     index: dict[str, int] = {}
@@ -116,7 +117,12 @@ def boxplots(run: RunResult, doc: dict[str, Any], path: Path, by: str) -> None:
         key = f"s{scene.index}" if by == "scene" else (scene.group or "all")
         groups.setdefault(key, []).append(i)
         index[key] = scene.index
-    names = sorted(groups, key=lambda k: (len(k), k))
+    return groups, index, sorted(groups, key=lambda k: (len(k), k))
+
+
+def boxplots(run: RunResult, doc: dict[str, Any], path: Path, by: str) -> None:
+    """Per scene (or group): nominal / calibrated in-sample / held out (with a self-check)."""
+    groups, index, names = landmark_groups(run, by)
     held = held_out_groups(run, doc, groups, index, by)
     series = [BEFORE, AFTER] + ([HELD_OUT] if held else [])
     width = 0.8 / len(series)

@@ -22,15 +22,7 @@ PALETTE = Palette(*(Series(s.label, s.colour) for s in (report.BEFORE, report.AF
 
 
 def boxes(run: RunResult, doc: dict[str, Any], by: str) -> Boxes:
-    prep = run.prepared
-    groups: dict[str, list[int]] = {}
-    index: dict[str, int] = {}
-    for i, lm in enumerate(prep.assoc.landmarks):
-        scene = prep.data.scenes[lm.scene]
-        key = f"s{scene.index}" if by == "scene" else (scene.group or "all")
-        groups.setdefault(key, []).append(i)
-        index[key] = scene.index
-    names = sorted(groups, key=lambda k: (len(k), k))
+    groups, index, names = report.landmark_groups(run, by)
     held = {n: v * 1000 if isinstance(v, np.ndarray) else (v[0] * 1000, None if v[1] is None else v[1] * 1000)
             for n, v in report.held_out_groups(run, doc, groups, index, by).items()}
     return Boxes(by, names, [run.cross_before[groups[n]] * 1000 for n in names],
