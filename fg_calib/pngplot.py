@@ -246,8 +246,12 @@ class Renderer:
         self.done: frozenset[str] = frozenset()
         if processes:
             import multiprocessing
+            from multiprocessing import resource_tracker
 
             context = multiprocessing.get_context("spawn")
+            # the resource tracker, started by the first spawn, *unblocks* SIGINT and SIGTERM in the thread
+            # that starts it once it runs: started before the mask below, it cannot undo it for the worker
+            resource_tracker.ensure_running()
             try:
                 # an interrupt while the worker starts would cut its start-up data short (the worker then
                 # prints a traceback): it waits (shielded) and is raised after the block, the worker ended
