@@ -21,6 +21,7 @@ import numpy as np
 
 from fg_calib import interrupts
 from fg_calib.errors import FgCalibError
+from fg_calib.svgplot import estimate_bars
 
 if TYPE_CHECKING:
     from multiprocessing.pool import AsyncResult, Pool
@@ -138,12 +139,7 @@ def _estimates(rows: list[dict[str, Any]], pal: Palette) -> bytes:
     height = 0.32 * max(len(rs) for _, rs in panels) + 1.6
     fig, axes = plt.subplots(1, len(panels), figsize=(5.6 * len(panels), height), squeeze=False)
     for ax, (unit, rs) in zip(axes[0], panels):
-        est = np.array([r["estimate"] for r in rs]) * 1000
-        err = 2 * np.array([r["sigma"] for r in rs]) * 1000
-        weak = np.array([r["unobservable"] for r in rs])
-        span = np.abs(est) + np.where(weak, 0.0, err)
-        lim = 1.3 * float(max(np.max(span, initial=0.0), 1e-6))
-        lo, hi = np.minimum(err, est + lim), np.minimum(err, lim - est)  # bars stop at the plot's edges
+        est, err, weak, lim, lo, hi = estimate_bars(rs)
         y = np.arange(len(rs))
         for mask, colour in ((~weak, pal.after.colour), (weak, UNOBSERVABLE)):
             if mask.any():

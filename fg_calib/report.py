@@ -182,12 +182,7 @@ def _estimates(doc: dict[str, Any], path: Path) -> None:
     height = top + 18 * n_max + 12 + 42
     canvas = svgplot.Canvas(panel_w * len(panels), height)
     for p, (unit, rs) in enumerate(panels):
-        est = np.array([r["estimate"] for r in rs]) * 1000
-        err = 2 * np.array([r["sigma"] for r in rs]) * 1000
-        weak = np.array([r["unobservable"] for r in rs])
-        span = np.abs(est) + np.where(weak, 0.0, err)
-        lim = 1.3 * float(max(np.max(span, initial=0.0), 1e-6))
-        lo, hi = np.minimum(err, est + lim), np.minimum(err, lim - est)  # bars stop at the plot's edges
+        est, err, weak, lim, lo, hi = svgplot.estimate_bars(rs)
         y = np.arange(len(rs))
         ax = svgplot.Axes(canvas, p * panel_w + label_w, top, panel_w - label_w - 14, 18 * n_max + 12, (-lim, lim),
                           (n_max - 0.5, -0.5))  # the first row on top, as in the table

@@ -312,3 +312,15 @@ def view_basis(azim_deg: float = -60.0, elev_deg: float = 30.0) -> tuple[np.ndar
     up = np.array([-math.sin(e) * math.cos(a), -math.sin(e) * math.sin(a), math.cos(e)])
     towards = np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
     return right, up, towards
+
+
+def estimate_bars(rows: Sequence[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, np.ndarray]:
+    """The estimates panel of one unit, the same in report.html and estimates.png: estimates and 2σ
+    (×1000: mm or mrad), which rows are unobservable (no bar drawn into the axis limit), the symmetric
+    axis limit, and the left/right bar lengths cut at the plot's edges."""
+    est = np.array([r["estimate"] for r in rows]) * 1000
+    err = 2 * np.array([r["sigma"] for r in rows]) * 1000
+    weak = np.array([r["unobservable"] for r in rows])
+    span = np.abs(est) + np.where(weak, 0.0, err)
+    lim = 1.3 * float(max(np.max(span, initial=0.0), 1e-6))
+    return est, err, weak, lim, np.minimum(err, est + lim), np.minimum(err, lim - est)

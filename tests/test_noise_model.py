@@ -198,7 +198,8 @@ def test_a_misfit_warns_by_name_and_the_estimate_fits(tree, capsys):
     rows = calibration_file.residual_breakdown(run)["per_camera"]
     assert not noise_model.ray_warnings(rows, run.prepared.cfg)
     for r in rows.values():
-        assert 1 / noise_model.RAY_MISFIT_RATIO < r["whitened_rms_along_ray"] / r["whitened_rms_across_ray"] < 1.5
+        ratio = r["whitened_rms_along_ray"] / r["whitened_rms_across_ray"]
+        assert noise_model.RAY_MISFIT_RATIO > ratio > 1.0 / noise_model.RAY_MISFIT_RATIO, r
 
     # the linear model the estimate worked on: the factors' Jacobians with noise and robust weight divided out
     lin = analysis.linear_model(run.problem, run.solution.values)
