@@ -24,7 +24,8 @@ PACKAGE = ROOT / "fg_calib"
 # each entry a stage; alternatives name the same stage;
 # errors.py (the one error hierarchy, every layer's base) comes first
 ORDER: list[tuple[str, ...]] = [
-    ("errors",), ("interrupts",), ("se3",), ("camera_model",), ("schema",), ("config",), ("urdf_text",), ("robot",), ("dh",), ("bags",),
+    ("errors",), ("interrupts",), ("se3",), ("camera_model",), ("schema",), ("config",), ("urdf_text",), ("robot",),
+    ("dh",), ("bags",),
     ("stillness",),
     ("observations",), ("association",), ("graph",), ("solve",), ("analysis",), ("noise_model",), ("results",),
     ("reassociate",), ("manifest",), ("export",), ("verdict",), ("calibration_file",), ("svgplot",), ("pngplot",),

@@ -16,7 +16,7 @@ from rosbags.typesys.store import Typestore
 
 from fg_calib.bags.ros1defs import packaged_text
 
-DetectionKind = Literal["thesis", "vision_msgs"]
+DetectionKind = Literal["thesis", "vision_msgs", "vision_msgs_2d"]
 
 TF_TOPIC = "/tf"
 TF_STATIC_TOPIC = "/tf_static"
@@ -38,11 +38,24 @@ _VISION_MSGS = {
     "vision_msgs/msg/BoundingBox3D": "geometry_msgs/Pose center\ngeometry_msgs/Vector3 size",
 }
 VISION_ARRAY = "vision_msgs/msg/Detection3DArray"
+# ROS2 vision_msgs 4.x's 2-D detections (a bbox centre in pixels, vision_msgs' own Pose2D)
+_VISION_MSGS_2D = {
+    "vision_msgs/msg/Detection2DArray": "std_msgs/Header header\nDetection2D[] detections",
+    "vision_msgs/msg/Detection2D": (
+        "std_msgs/Header header\nObjectHypothesisWithPose[] results\nBoundingBox2D bbox\nstring id"
+    ),
+    "vision_msgs/msg/BoundingBox2D": "vision_msgs/Pose2D center\nfloat64 size_x\nfloat64 size_y",
+    "vision_msgs/msg/Pose2D": "vision_msgs/Point2D position\nfloat64 theta",
+    "vision_msgs/msg/Point2D": "float64 x\nfloat64 y",
+}
+VISION_ARRAY_2D = "vision_msgs/msg/Detection2DArray"
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 # ROS1 noetic's vision_msgs (int64 id and score on the hypothesis, a source_cloud per detection): what a
 # noetic subscriber expects (md5 05c51d9a...); the texts are the noetic package's, comments included.
 _VISION_MSGS_NOETIC = {
     f"vision_msgs/msg/{name}": packaged_text(f"vision_msgs/{name}")
-    for name in ("Detection3DArray", "Detection3D", "ObjectHypothesisWithPose", "BoundingBox3D")
+    for name in ("Detection3DArray", "Detection3D", "ObjectHypothesisWithPose", "BoundingBox3D",
+                 "Detection2DArray", "Detection2D", "BoundingBox2D")
 }
 
 
@@ -74,7 +87,7 @@ def base_store(ros1: bool) -> Typestore:
     store = get_typestore(_ROS1_STORE if ros1 else _ROS2_STORE)
     if ros1:
         register_msgs(store, _TF2_MSGS)
-    register_msgs(store, _VISION_MSGS_NOETIC if ros1 else _VISION_MSGS)
+    register_msgs(store, _VISION_MSGS_NOETIC if ros1 else {**_VISION_MSGS, **_VISION_MSGS_2D})
     return store
 
 
@@ -157,13 +170,39 @@ def _is_vision(store: Typestore, msgtype: str) -> bool:
     )
 
 
+def _is_vision_2d(store: Typestore, msgtype: str) -> bool:
+    """vision_msgs/Detection2DArray: the bbox centre a Pose2D with x/y (ROS 1, geometry_msgs) or with a
+    position of x/y (ROS 2 4.x, vision_msgs' own)."""
+    top = fields_of(store, msgtype)
+    det = fields_of(store, _seq_of(top.get("detections")) or "")
+    bbox = fields_of(store, sub_type(det.get("bbox")) or "")
+    center = fields_of(store, sub_type(bbox.get("center")) or "")
+    position = fields_of(store, sub_type(center.get("position")) or "")
+    result_type = _seq_of(det.get("results"))
+    return (
+        _has_header(store, top.get("header"))
+        and "size_x" in bbox
+        and ({"x", "y"} <= center.keys() or {"x", "y"} <= position.keys())
+        and result_type is not None
+        and _hypothesis_style(store, result_type) is not None
+    )
+
+
 def is_detection_type(store: Typestore, msgtype: str) -> DetectionKind | None:
-    """Which detection shape `msgtype` has in `store` ('thesis', 'vision_msgs'), or None."""
+    """Which detection shape `msgtype` has in `store` ('thesis', 'vision_msgs', 'vision_msgs_2d'), or None."""
     if _is_thesis(store, msgtype):
         return "thesis"
+    if _is_vision_2d(store, msgtype):  # first: ROS 2's 2-D centre has a `position` too (a Point2D)
+        return "vision_msgs_2d"
     if _is_vision(store, msgtype):
         return "vision_msgs"
     return None
+
+
+def is_camera_info_type(store: Typestore, msgtype: str) -> bool:
+    """Whether ``msgtype`` is shaped like sensor_msgs/CameraInfo (ROS 1's D/K/P or ROS 2's d/k/p)."""
+    fields = fields_of(store, msgtype)
+    return "distortion_model" in fields and ({"D", "K", "P"} <= fields.keys() or {"d", "k", "p"} <= fields.keys())
 
 
 def is_tf_type(store: Typestore, msgtype: str) -> bool:

@@ -23,6 +23,7 @@ from fg_calib.bags.msgtypes import (
     TF_TOPIC,
     DetectionKind,
     fields_of,
+    is_camera_info_type,
     is_detection_type,
     is_tf_type,
     shared_base_store,
@@ -31,8 +32,10 @@ from fg_calib.bags.records import (
     NS_PER_S,
     BagError,
     BagInfo,
+    CameraInfo,
     DetectionArray,
     JointState,
+    PixelDetectionArray,
     Record,
     TfEdge,
     TopicInfo,
@@ -47,7 +50,7 @@ if TYPE_CHECKING:  # rosbags.rosbag2 (MCAP, sqlite3) is imported when a ROS 2 ba
 
 METADATA_MAX_BYTES = 10_000_000  # a rosbag2 metadata.yaml lists its files and topics: kilobytes, not megabytes
 
-_Handler = Literal["joint", "tf", "thesis", "vision_msgs"]
+_Handler = Literal["joint", "tf", "thesis", "vision_msgs", "vision_msgs_2d", "camera_info"]
 _PROGRESS_EVERY = 1000
 
 
@@ -369,6 +372,57 @@ def _detection_array(
     )
 
 
+def _score(result: Any) -> float:
+    return float(getattr(result, "hypothesis", result).score)  # 4.x nests it in `hypothesis`
+
+
+def _pixel_items(msg: Any) -> tuple[list[str], list[tuple[float, float]], list[tuple[float, float]], list[float]]:
+    """Labels, bbox centres, the best result's pose position (NaN without one) and scores of a Detection2DArray
+    (ROS 1: the centre a geometry_msgs/Pose2D x, y; ROS 2 4.x: vision_msgs/Pose2D's position x, y)."""
+    labels, centres, points, scores = [], [], [], []
+    for det in msg.detections:
+        results = list(det.results)
+        label, score = _best_result(results)
+        c = det.bbox.center
+        c = getattr(c, "position", c)
+        labels.append(label)
+        centres.append((float(c.x), float(c.y)))
+        if results:
+            p = max(results, key=_score).pose.pose.position
+            points.append((float(p.x), float(p.y)))
+        else:
+            points.append((math.nan, math.nan))
+        scores.append(score)
+    return labels, centres, points, scores
+
+
+def _pixel_detection_array(msg: Any, topic: str, record_ns: int, where: str) -> PixelDetectionArray:
+    header = getattr(msg, "header", None)
+    labels, centres, points, scores = _pixel_items(msg)
+    pixels = np.array(centres, dtype=np.float64).reshape(len(labels), 2)
+    stamp = header_stamp(header, record_ns)
+    bad = ~np.isfinite(pixels).all(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise BagError(f"{where}: 2-D detection {labels[i]!r} at t={stamp:.6f} s has a non-finite bbox centre "
+                       f"{pixels[i].tolist()} px; fix the detector output or filter such detections out before "
+                       "recording", topic=topic)
+    return PixelDetectionArray(stamp, topic, _frame(header), tuple(labels), pixels,
+                               np.array(points, dtype=np.float64).reshape(len(labels), 2),
+                               np.asarray(scores, dtype=np.float64).reshape(-1))
+
+
+def _camera_info(msg: Any, topic: str, record_ns: int) -> CameraInfo:
+    d = getattr(msg, "D", None)
+    k = getattr(msg, "K", None)
+    p = getattr(msg, "P", None)
+    return CameraInfo(header_stamp(msg.header, record_ns), topic, _frame(msg.header), int(msg.width),
+                      int(msg.height), str(msg.distortion_model),
+                      np.array(msg.d if d is None else d, dtype=np.float64).reshape(-1),
+                      np.array(msg.k if k is None else k, dtype=np.float64).reshape(3, 3),
+                      np.array(msg.p if p is None else p, dtype=np.float64).reshape(3, 4))
+
+
 @dataclass(frozen=True)
 class _Plan:
     """What to do with each selected connection."""
@@ -405,6 +459,7 @@ def _plan(
     tf: bool,
     detection_topics: Sequence[str],
     on_absent: Callable[[BagError], None] | None = None,
+    camera_info_topics: Sequence[str] = (),
 ) -> _Plan:
     topics = _topic_table(reader)
     by_topic: dict[str, set[str]] = {}
@@ -428,6 +483,15 @@ def _plan(
         if topic in handler:
             raise BagError(f"bag {path}: topic {topic!r} is configured twice; fix the config", file=path, topic=topic)
         handler[topic] = kind
+    for topic in dict.fromkeys(camera_info_topics):
+        # a bag without the topic is fine (the intrinsics are read once, from any bag): the caller
+        # names a topic that no bag has
+        if topic not in by_topic:
+            continue
+        _check_type(path, topic, by_topic[topic], lambda t: is_camera_info_type(store, t), "sensor_msgs/CameraInfo")
+        if topic in handler:
+            raise BagError(f"bag {path}: topic {topic!r} is configured twice; fix the config", file=path, topic=topic)
+        handler[topic] = "camera_info"
 
     conns = tuple(c for c in reader.connections if c.topic in handler)
     total = sum(topics[t].count for t in handler)
@@ -473,7 +537,8 @@ def _detection_handlers(path: Path, store: Any, by_topic: dict[str, set[str]], t
 
 _SHAPES = ("the thesis's DetectedObjectArray {[Header header] DetectedObject[] objects {string label, "
            "float64[3] pos, ...}} or vision_msgs/Detection3DArray (ROS 2 4.x: results[].hypothesis.class_id/score; "
-           "ROS 1 noetic / ROS 2 foxy: results[].id/score; the position in detections[].bbox.center)")
+           "ROS 1 noetic / ROS 2 foxy: results[].id/score; the position in detections[].bbox.center) or "
+           "vision_msgs/Detection2DArray (the pixel in detections[].bbox.center)")
 
 
 def _unrecognised_detections(path: Path, store: Any, topic: str, msgtypes: list[str]) -> BagError:
@@ -493,6 +558,10 @@ def _record(msg: Any, kind: _Handler, topic: str, record_ns: int, where: str) ->
         yield _joint_state(msg, record_ns, where)
     elif kind == "tf":
         yield from _tf_edges(msg, record_ns, topic == TF_STATIC_TOPIC, where)
+    elif kind == "camera_info":
+        yield _camera_info(msg, topic, record_ns)
+    elif kind == "vision_msgs_2d":
+        yield _pixel_detection_array(msg, topic, record_ns, where)
     else:
         yield _detection_array(msg, kind, topic, record_ns, where)
 
@@ -522,6 +591,7 @@ def read_bag(
     detection_topics: Sequence[str],
     progress: Callable[[int, int], None] | None = None,
     on_absent_detections: Callable[[BagError], None] | None = None,
+    camera_info_topics: Sequence[str] = (),
 ) -> Iterator[Record]:
     """Stream joint states, tf edges and detections of a bag in record-time order.
 
@@ -531,7 +601,8 @@ def read_bag(
     a generator, it raises them when iteration starts, not at the call. With `on_absent_detections`, a
     detection topic the bag lacks is handed to it (as the BagError it would raise) and skipped instead:
     `rosbag record --split` writes a topic's connection only into the splits its messages fall in (an empty
-    bag goes the same way).
+    bag goes the same way). ``camera_info_topics``: sensor_msgs/CameraInfo topics to read where the bag has
+    them (a bag without one is not an error: the caller checks that some bag had it).
     """
     path = Path(path)
     with _open(path) as (reader, _resolved):
@@ -542,14 +613,15 @@ def read_bag(
                 raise empty
             on_absent_detections(empty)  # an empty split of a split recording: nothing to read
             return
-        wanted = {joint_topic, *detection_topics, *((TF_TOPIC, TF_STATIC_TOPIC) if tf else ())}
+        wanted = {joint_topic, *detection_topics, *camera_info_topics, *((TF_TOPIC, TF_STATIC_TOPIC) if tf else ())}
         msgtypes = {c.msgtype for c in reader.connections if c.topic in wanted}
         try:
             decoder = Decoder(reader, msgtypes)
         except Exception as err:
             raise BagError(f"bag {path}: its message definitions are unusable "
                            f"({describe_error(err)})", file=path) from err
-        plan = _plan(path, reader, decoder, joint_topic, tf, detection_topics, on_absent_detections)
+        plan = _plan(path, reader, decoder, joint_topic, tf, detection_topics, on_absent_detections,
+                     camera_info_topics)
         done = 0
         for conn, record_ns, raw in _raw_messages(path, reader, plan):
             where = f"bag {path}, topic {conn.topic!r}, t={record_ns / NS_PER_S:.6f} s"

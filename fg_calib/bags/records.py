@@ -68,7 +68,37 @@ class BagInfo:
     message_count: int
 
 
-Record = JointState | TfEdge | DetectionArray
+@dataclass(frozen=True)
+class PixelDetectionArray:
+    """A 2-D detector's output (vision_msgs/Detection2DArray): image points of the detected objects."""
+
+    stamp: float  # s; header stamp, or the record time with a zero stamp
+    topic: str
+    frame: str | None  # header.frame_id without leading '/'; None when empty
+    labels: tuple[str, ...]
+    pixels: np.ndarray  # (n, 2) float64, px (u right, v down): each detection's bbox centre
+    # (n, 2) float64, px: the best hypothesis' pose position (x, y), where a detector puts an image point
+    # there (keypoint detectors); NaN where the message has no result
+    result_pixels: np.ndarray
+    scores: np.ndarray  # (n,) float64; the best hypothesis' score, 1.0 without results
+
+
+@dataclass(frozen=True)
+class CameraInfo:
+    """sensor_msgs/CameraInfo: a camera's image size, distortion and matrices (ROS 1 D/K/R/P, ROS 2 d/k/r/p)."""
+
+    stamp: float  # s
+    topic: str
+    frame: str | None
+    width: int  # px
+    height: int  # px
+    distortion_model: str
+    d: np.ndarray  # (n,) the distortion coefficients as recorded
+    k: np.ndarray  # (3, 3) the raw image's camera matrix, px
+    p: np.ndarray  # (3, 4) the rectified image's projection matrix, px
+
+
+Record = JointState | TfEdge | DetectionArray | PixelDetectionArray | CameraInfo
 
 
 # --------------------------------------------------------------------------------------------

@@ -26,9 +26,11 @@ if TYPE_CHECKING:  # rosbags.rosbag2 (MCAP, sqlite3) is imported when a ROS 2 ba
     from rosbags.rosbag2 import Writer as Writer2
 
 from fg_calib.bags.msgtypes import (
+    CAMERA_INFO,
     TF_STATIC_TOPIC,
     TF_TOPIC,
     VISION_ARRAY,
+    VISION_ARRAY_2D,
     DetectionKind,
     base_store,
     register_msgs,
@@ -94,7 +96,7 @@ class BagWriter:
         self.thesis_header = thesis_header
         if storage not in ("ros1", "sqlite3", "mcap"):
             raise ValueError(f"storage {storage!r} must be 'ros1', 'sqlite3' or 'mcap'")
-        if detection_msg not in ("thesis", "vision_msgs"):
+        if detection_msg not in ("thesis", "vision_msgs"):  # 2-D detections have their own write
             raise ValueError(f"detection_msg {detection_msg!r} must be 'thesis' or 'vision_msgs'")
         if (storage == "ros1") != (self.path.suffix == ".bag"):
             raise ValueError(f"{self.path}: a ROS1 bag path must end in .bag, a ROS2 bag "
@@ -340,3 +342,59 @@ class BagWriter:
         return self._msg("sensor_msgs/msg/PointCloud2", header=header, height=0, width=0, fields=[],
                          is_bigendian=False, point_step=0, row_step=0, data=np.zeros(0, dtype=np.uint8),
                          is_dense=False)
+
+    def write_pixel_detections(
+        self, topic: str, stamp: float, frame: str, labels: Sequence[str], pixels: np.ndarray,
+        scores: np.ndarray | None = None, size: float = 20.0,
+    ) -> None:
+        """vision_msgs/Detection2DArray: each detection a ``size`` px square bbox centred on its pixel (u, v),
+        one hypothesis (ROS 1 noetic: the numeric class id of ``class_ids``; ROS 2 4.x: the label) with an
+        identity pose."""
+        sec, nsec, ns = _split_ns(stamp)
+        uv = np.array(pixels, dtype=np.float64).reshape(-1, 2)
+        sc = np.ones(len(labels)) if scores is None else np.array(scores, dtype=np.float64).reshape(-1)
+        if uv.shape[0] != len(labels) or sc.shape[0] != len(labels):
+            raise ValueError(f"{len(labels)} labels, {uv.shape[0]} pixels and {sc.shape[0]} scores must have the "
+                             "same length")
+        header = self._header(topic, sec, nsec, frame)
+        detections = []
+        for i, label in enumerate(labels):
+            pose_cov = self._msg("geometry_msgs/msg/PoseWithCovariance", pose=self._pose(np.zeros(3)),
+                                 covariance=np.zeros(36, dtype=np.float64))
+            u, v = float(uv[i, 0]), float(uv[i, 1])
+            if self._ros1:  # noetic: geometry_msgs/Pose2D centre, class id and score on the hypothesis
+                center = self._msg("geometry_msgs/msg/Pose2D", x=u, y=v, theta=0.0)
+                bbox = self._msg("vision_msgs/msg/BoundingBox2D", center=center, size_x=size, size_y=size)
+                result = self._msg("vision_msgs/msg/ObjectHypothesisWithPose", id=self._class_id(label),
+                                   score=float(sc[i]), pose=pose_cov)
+                image = self._msg("sensor_msgs/msg/Image", header=header, height=0, width=0, encoding="",
+                                  is_bigendian=0, step=0, data=np.zeros(0, dtype=np.uint8))
+                detections.append(self._msg("vision_msgs/msg/Detection2D", header=header, results=[result],
+                                            bbox=bbox, source_img=image))
+                continue
+            point = self._msg("vision_msgs/msg/Point2D", x=u, y=v)
+            center = self._msg("vision_msgs/msg/Pose2D", position=point, theta=0.0)
+            bbox = self._msg("vision_msgs/msg/BoundingBox2D", center=center, size_x=size, size_y=size)
+            hypothesis = self._msg("vision_msgs/msg/ObjectHypothesis", class_id=str(label), score=float(sc[i]))
+            result = self._msg("vision_msgs/msg/ObjectHypothesisWithPose", hypothesis=hypothesis, pose=pose_cov)
+            detections.append(self._msg("vision_msgs/msg/Detection2D", header=header, results=[result], bbox=bbox,
+                                        id=""))
+        self._write(topic, VISION_ARRAY_2D, self._msg(VISION_ARRAY_2D, header=header, detections=detections), ns)
+
+    def write_camera_info(
+        self, topic: str, stamp: float, frame: str, width: int, height: int, distortion_model: str,
+        d: Sequence[float], k: np.ndarray,
+    ) -> None:
+        """sensor_msgs/CameraInfo of a monocular camera: R the identity, P = [K | 0], no binning, no ROI."""
+        sec, nsec, ns = _split_ns(stamp)
+        km = np.array(k, dtype=np.float64).reshape(3, 3)
+        p = np.concatenate([km, np.zeros((3, 1))], axis=1).reshape(-1)
+        roi = self._msg("sensor_msgs/msg/RegionOfInterest", x_offset=0, y_offset=0, height=0, width=0,
+                        do_rectify=False)
+        matrices = {"d": np.array(d, dtype=np.float64), "k": km.reshape(-1), "r": np.eye(3).reshape(-1), "p": p}
+        if self._ros1:
+            matrices = {name.upper(): value for name, value in matrices.items()}
+        msg = self._msg(CAMERA_INFO, header=self._header(topic, sec, nsec, frame), height=int(height),
+                        width=int(width), distortion_model=str(distortion_model), binning_x=0, binning_y=0, roi=roi,
+                        **matrices)
+        self._write(topic, CAMERA_INFO, msg, ns)
