@@ -49,6 +49,8 @@ noise:
   static_share: 0.0                       # share of the per-frame noise that repeats in every frame of a view
   static_share_across: null               # the same across the viewing ray (null: static_share)
   estimate: false                         # true: the noise's scale and static shares from the data
+  pixel_sigma: 1.0                        # px, a 2-D detection's per-frame sigma (cameras with intrinsics)
+  pixel_view_sigma: 0.0                   # px, its per-view part that does not average down
 solver:
   method: levenberg_marquardt             # levenberg_marquardt | dogleg | gauss_newton
   robust: huber                           # none | huber | cauchy

@@ -15,6 +15,7 @@ from typing import Any, Literal
 
 import yaml
 
+from fg_calib.camera_model import PINHOLE, coefficient_names, full_distortion
 from fg_calib.errors import ConfigError, InputError, SchemaError
 from fg_calib.schema import YamlLimitError, build, check, fail, load_yaml, suggest
 from fg_calib.se3 import AXES
@@ -48,6 +49,32 @@ class KinematicsConfig:
 
 
 @dataclass(frozen=True)
+class IntrinsicsConfig:
+    """A pixel camera's pinhole and distortion (docs/config.md, "cameras[i].intrinsics"): read from a
+    sensor_msgs/CameraInfo topic, or given here; optionally refined (``free``) under their priors."""
+
+    camera_info: str | None = None  # a sensor_msgs/CameraInfo topic; else fx, fy, cx, cy below
+    fx: float | None = field(default=None, metadata=check("> 0"))  # px
+    fy: float | None = field(default=None, metadata=check("> 0"))  # px
+    cx: float | None = None  # px
+    cy: float | None = None  # px
+    distortion_model: str = "plumb_bob"  # plumb_bob | rational_polynomial (CameraInfo's names)
+    distortion: tuple[float, ...] = ()  # CameraInfo's D order; empty: none
+    # the camera frame's axes: true: optical (z forward, x right, y down); false: a REP 103 body frame
+    # (x forward, y left, z up), rotated to the optical one; None: optical when the name ends in _optical_frame
+    optical: bool | None = None
+    free: tuple[str, ...] = ()  # refined intrinsics: fx, fy, cx, cy and the model's coefficients (k1, p1, ...)
+    sigma_focal: float = field(default=10.0, metadata=check("> 0"))  # px, prior sigma of a free fx, fy
+    sigma_center: float = field(default=10.0, metadata=check("> 0"))  # px, prior sigma of a free cx, cy
+    sigma_distortion: float = field(default=0.05, metadata=check("> 0"))  # prior sigma of a free coefficient
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """fx, fy, cx, cy and the distortion model's coefficients: what ``free`` may name."""
+        return PINHOLE + coefficient_names(self.distortion_model)
+
+
+@dataclass(frozen=True)
 class CameraConfig:
     name: str
     frame: str
@@ -58,6 +85,10 @@ class CameraConfig:
     # the detector's class id (as the message gives it, e.g. ROS 1 vision_msgs' int64 id) -> object label;
     # ids not listed are used as the label text
     labels: dict[str, str] = field(default_factory=dict)
+    # a camera of 2-D detections (vision_msgs/Detection2DArray): its pinhole and distortion
+    intrinsics: IntrinsicsConfig | None = None
+    # a 2-D detection's image point: its bbox centre, or its best hypothesis' pose position (x, y) in px
+    pixel: Literal["bbox_center", "result_pose"] = "bbox_center"
 
 
 @dataclass(frozen=True)
@@ -125,6 +156,10 @@ class NoiseConfig:
     # estimate this camera's noise from the data (noise_model.py): the frames' scatter within views gives
     # the i.i.d. part, the residuals the static part, along and across the ray
     estimate: bool = False
+    # px, a 2-D detection's per-frame sigma in u and v (cameras with intrinsics); a view of n frames has
+    # pixel_sigma²·(s + (1 − s)/n) + pixel_view_sigma² per axis (s = static_share)
+    pixel_sigma: float = field(default=1.0, metadata=check("> 0"))
+    pixel_view_sigma: float = field(default=0.0, metadata=check(">= 0"))  # px, per view, does not average down
 
 
 @dataclass(frozen=True)
@@ -269,6 +304,7 @@ def parse(data: Any, source: Path | None = None) -> Config:
         cfg = build(data, Config, "", skip=("source", "base_dir"))
         cfg = replace(cfg, cameras=_with_camera_noise(cfg, overrides))
         _check_unique(cfg, params)
+        _check_intrinsics(cfg)
     except SchemaError as err:
         raise ConfigError.in_file(source, err, name=str(source) if source else "config") from None
     return Config(
@@ -312,6 +348,39 @@ def _with_camera_noise(cfg: Config, overrides: dict[int, Any]) -> tuple[CameraCo
         cameras[i] = replace(cameras[i], noise=build({**asdict(cfg.noise), **raw}, NoiseConfig,
                                                      f"cameras[{i}].noise"))
     return tuple(cameras)
+
+
+def _check_intrinsics(cfg: Config) -> None:
+    """Each camera's intrinsics: a CameraInfo topic or all of fx, fy, cx, cy; a known distortion model with a D
+    of its length; free names that the model has."""
+    for i, cam in enumerate(cfg.cameras):
+        intr = cam.intrinsics
+        if intr is None:
+            continue
+        here = f"cameras[{i}].intrinsics"
+        given = [k for k in PINHOLE if getattr(intr, k) is not None]
+        if intr.camera_info is not None and given:
+            fail(here, f"give either camera_info (a sensor_msgs/CameraInfo topic) or fx, fy, cx, cy, not both "
+                       f"(got camera_info and {', '.join(given)})")
+        if intr.camera_info is None and len(given) != len(PINHOLE):
+            missing = [k for k in PINHOLE if k not in given]
+            fail(here, f"missing {', '.join(missing)}: give camera_info: TOPIC (a sensor_msgs/CameraInfo topic) "
+                       "or all of fx, fy, cx, cy (px)")
+        try:
+            names = intr.names
+        except ValueError as err:
+            fail(f"{here}.distortion_model", str(err))
+        if intr.camera_info is None:
+            try:
+                full_distortion(intr.distortion_model, intr.distortion)
+            except ValueError as err:
+                fail(f"{here}.distortion", str(err))
+        for k, name in enumerate(intr.free):
+            if name not in names:
+                fail(f"{here}.free[{k}]", f"unknown intrinsic {name!r} for distortion_model {intr.distortion_model}"
+                     + suggest(name, list(names)))
+        if len(set(intr.free)) != len(intr.free):
+            fail(f"{here}.free", "list each intrinsic once")
 
 
 def _check_unique(cfg: Config, params: tuple[ParameterConfig, ...]) -> None:
