@@ -4,6 +4,8 @@
 * ``O(j)``: origin offset of parameter j, a Pose3 Δ (origin ← origin · Δ).
 * ``A(j)``: angle offset of parameter j, a 1-vector δ (rad, or m for prismatic joints).
 * ``R(k)``: surface radius of object class k, a 1-vector (m), when surface_offset is 'estimate'.
+* ``K(c)``: the refined intrinsics of camera c (its config index), a vector of the free entries of
+  (fx, fy, cx, cy, D...) (px, or unitless coefficients; graph/pixels.py).
 """
 
 import gtsam
@@ -23,3 +25,7 @@ def A(j: int) -> int:
 
 def R(k: int) -> int:
     return int(gtsam.symbol("r", k))
+
+
+def K(c: int) -> int:
+    return int(gtsam.symbol("k", c))
