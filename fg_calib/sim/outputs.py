@@ -18,7 +18,7 @@ from fg_calib.errors import OutputError, SchemaError
 from fg_calib.sim.model import Model, build_model
 from fg_calib.sim.plan import Progress, Scene, plan_scenes, schedule
 from fg_calib.sim.render import Counts, render_scenes
-from fg_calib.sim.scenario import Scenario, SceneSpec, SimError, StereoSpec, load_scenario
+from fg_calib.sim.scenario import CameraSpec, Scenario, SceneSpec, SimError, StereoSpec, load_scenario
 
 
 @dataclass(frozen=True)
@@ -150,8 +150,9 @@ def _config_yaml(sc: Scenario, model: Model, scenes: list[Scene]) -> dict[str, A
         "kinematics": {"source": "joint_states", "topic": sc.joint_topic},
         "cameras": [{"name": c.name, "frame": c.frame, "topic": c.topic,
                      **({"noise": _config_noise(*sc.camera_noise(i), sc.camera_static_share(i))}
-                        if c.noise is not None else {}),
-                     **({"labels": {i: label for label, i in ids.items()}} if ids else {})}
+                        if c.noise is not None and c.monocular is None else {}),
+                     **({"labels": {i: label for label, i in ids.items()}} if ids else {}),
+                     **_monocular_config(c)}
                     for i, c in enumerate(sc.cameras)],
         "association": {"labels": "strict"},
         "objects": {"surface_offset": surface, "classes": {k: {"radius": v.radius} for k, v in classes.items()}},
@@ -160,6 +161,17 @@ def _config_yaml(sc: Scenario, model: Model, scenes: list[Scene]) -> dict[str, A
         "solver": {"method": "levenberg_marquardt", "robust": "huber", "max_iterations": 100},
         "output": {"dir": "out"},
     }
+
+
+def _monocular_config(cam: CameraSpec) -> dict[str, Any]:
+    """A monocular camera's config keys: a pixel observation, its CameraInfo topic and frame convention (the
+    scenario's ``forward``: z an optical frame, x a REP 103 body frame), its pixel noise (a noise-free
+    simulation gets a tiny sigma, which keeps the solver's weights finite)."""
+    m = cam.monocular
+    if m is None:
+        return {}
+    return {"observation": "pixel", "intrinsics": {"camera_info": cam.camera_info_topic, "optical": cam.forward == "z"},
+            "noise": {"pixel_sigma": m.pixel_sigma or 0.01, "pixel_view_sigma": m.pixel_view_sigma}}
 
 
 def _dump(path: Path, data: Any, comment: str) -> None:

@@ -11,12 +11,13 @@ import numpy as np
 
 from fg_calib import se3
 from fg_calib.bags import BagWriter
+from fg_calib.camera_model import full_distortion, optical_rotation, project
 from fg_calib.sim.model import Model
 from fg_calib.sim.plan import Object, Scene, hard_rng, in_view, point_in_view, table_direction
 from fg_calib.sim.scenario import CameraSpec, Scenario, StereoSpec
 
 # (stamp, order, index, payload): sorted into record-time order before writing; order 0 /tf_static,
-# 1 /joint_states, 2 /tf, 3 + c camera c's detections
+# 1 /joint_states, 2 /tf, 3 + c camera c's detections, 3 + (cameras) + c a monocular camera c's CameraInfo
 _Event = tuple[float, int, int, Any]
 # per camera: the objects' centres in the camera frame per view, the visible ones, the per-view biases,
 # the per-view static stereo normals (None without noise.static_share)
@@ -121,13 +122,38 @@ def _scene_views(sc: Scenario, model: Model, scene: Scene, rng: np.random.Genera
     n_views = [len(scene.poses) if model.chains[c] else 1 for c in range(len(sc.cameras))]  # still: 1 a scene
     for c, cam in enumerate(sc.cameras):
         local = [se3.apply(se3.inverse(link_poses[v][cam.frame]), centres) for v in range(n_views[c])]
-        visible = [np.flatnonzero(in_view(cam, p)) for p in local]
+        visible = [np.flatnonzero(in_view(cam, p) & in_image(cam, p)) for p in local]
         bias = rng.standard_normal((n_views[c], len(objects), 3)) * view_sigma[c]
         # drawn only with a static share, so that scenarios without one keep their random stream
         static = rng.standard_normal((n_views[c], len(objects), 3)) if share[c] > 0 else None
         views[c] = (local, visible, bias, static)
     hard = _hard_effects(sc, model, scene, link_poses, n_views) if sc.detector.persistent else None
     return views, hard
+
+
+def theta(cam: CameraSpec) -> np.ndarray:
+    """A monocular camera's intrinsics θ = (fx, fy, cx, cy, D...) (camera_model's order)."""
+    m = cam.monocular
+    assert m is not None
+    return np.array([*cam.pinhole, *full_distortion(m.distortion_model, m.distortion)])
+
+
+def pixels(cam: CameraSpec, p: np.ndarray) -> np.ndarray:
+    """A monocular camera's pixels (n, 2) of camera-frame points (n, 3): its frame is optical for forward z, a
+    REP 103 body frame for forward x."""
+    assert cam.monocular is not None
+    rot = optical_rotation("", cam.forward == "z")
+    return project(np.atleast_2d(p) @ rot.T, theta(cam), cam.monocular.distortion_model)[0]
+
+
+def in_image(cam: CameraSpec, p: np.ndarray) -> np.ndarray:
+    """Which camera-frame points (n, 3) a monocular camera images inside its width x height (all for a 3-D one)."""
+    p = np.atleast_2d(p)
+    if cam.monocular is None or not len(p):
+        return np.ones(len(p), dtype=bool)
+    uv = pixels(cam, p)
+    m = cam.monocular
+    return (uv[:, 0] >= 0) & (uv[:, 0] <= m.width - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= m.height - 1)
 
 
 @dataclass
@@ -283,6 +309,47 @@ def _camera_frames(sc: Scenario, model: Model, scene: Scene, c: int, cam: Camera
         events.append((t, 3 + c, f, (lab, arr, sarr)))
 
 
+def _pixel_frames(sc: Scenario, model: Model, scene: Scene, c: int, cam: CameraSpec, views: _Views,
+                  labels_all: list[str], rng: np.random.Generator, counts: Counts, events: list[_Event]) -> None:
+    """A monocular camera's Detection2DArray messages during ``scene``: per frame each visible object's
+    projected centre plus the view's pixel bias and per-frame pixel noise (drop, label flip and false
+    positives as for a 3-D camera; the persistent failures are not simulated for 2-D cameras)."""
+    det, mono = sc.detector, cam.monocular
+    assert mono is not None
+    phase = (c + 1) / (cam.rate * (len(sc.cameras) + 1))
+    frames = int(math.floor((scene.end - scene.start - phase) * cam.rate + 1e-9)) + 1
+    local, visible, bias, _static = views
+    uv_true = [pixels(cam, p) for p in local]
+    for f in range(frames):
+        t = scene.start + phase + f / cam.rate
+        view = _camera_view(scene, t, model.chains[c], sc.scenes.settle) if model.chains[c] else 0
+        lab: list[str] = []
+        pos: list[np.ndarray] = []
+        score: list[float] = []
+        if view is not None:
+            for o in visible[view]:
+                u_drop, u_flip, u_pick, u_score = rng.random(4)
+                g = rng.standard_normal(2)
+                if u_drop < det.drop:
+                    continue
+                label = scene.objects[o].label
+                others = [x for x in labels_all if x != label]
+                if u_flip < det.label_flip and others:
+                    label = others[min(int(u_pick * len(others)), len(others) - 1)]
+                lab.append(label)
+                pos.append(uv_true[view][o] + bias[view, o, :2] + mono.pixel_sigma * g)
+                score.append(0.6 + 0.39 * float(u_score))
+            u_fp, h, v, rr, pick, s_fp = rng.random(6)
+            if u_fp < det.false_positive:
+                pos.append(pixels(cam, point_in_view(cam, h, v, rr))[0])
+                lab.append(labels_all[min(int(pick * len(labels_all)), len(labels_all) - 1)])
+                score.append(0.3 + 0.3 * float(s_fp))
+                counts.false_positives[cam.name] += 1
+        counts.detections[cam.name] += len(lab)
+        events.append((t, 3 + c, f, (lab, np.array(pos, dtype=np.float64).reshape(-1, 2),
+                                     np.array(score, dtype=np.float64))))
+
+
 def _write_events(sc: Scenario, model: Model, events: list[_Event], writer: BagWriter) -> None:
     """Write the messages in record-time order."""
     events.sort(key=lambda e: (e[0], e[1], e[2]))
@@ -293,9 +360,24 @@ def _write_events(sc: Scenario, model: Model, events: list[_Event], writer: BagW
             writer.write_joint_state(t, model.actuated, payload, topic=sc.joint_topic)
         elif kind == 2:
             writer.write_tf(t, payload, static=False)
+        elif kind >= 3 + len(sc.cameras):
+            cam = sc.cameras[kind - 3 - len(sc.cameras)]
+            _write_camera_info(writer, cam, t)
         else:
             cam = sc.cameras[kind - 3]
-            writer.write_detections(cam.topic, t, cam.frame, *payload)
+            if cam.monocular is not None:
+                writer.write_pixel_detections(cam.topic, t, cam.frame, *payload)
+            else:
+                writer.write_detections(cam.topic, t, cam.frame, *payload)
+
+
+def _write_camera_info(writer: BagWriter, cam: CameraSpec, t: float) -> None:
+    m = cam.monocular
+    assert m is not None and cam.camera_info_topic is not None
+    fx, fy, cx, cy = cam.pinhole
+    writer.write_camera_info(cam.camera_info_topic, t, cam.frame, m.width, m.height, m.distortion_model,
+                             full_distortion(m.distortion_model, m.distortion),
+                             np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]))
 
 
 def render_scenes(sc: Scenario, model: Model, scenes: list[Scene], writer: BagWriter, counts: Counts,
@@ -311,15 +393,22 @@ def render_scenes(sc: Scenario, model: Model, scenes: list[Scene], writer: BagWr
     """
     tree = model.tree
     noise = [sc.camera_noise(c) for c in range(len(sc.cameras))]  # (stereo, view sigma) per camera
+    # a monocular camera's view bias is in px (its own pixel_view_sigma)
+    view_sigma = [n[1] if cam.monocular is None else cam.monocular.pixel_view_sigma
+                  for n, cam in zip(noise, sc.cameras)]
     fixed = [(j.parent, j.child, j.origin) for j in tree.joints.values() if not j.movable]
     labels_all = list(sc.objects.classes) + [d for d in sc.detector.distractors if d not in sc.objects.classes]
     events: list[_Event] = [(scenes[0].start, 0, 0, fixed)]  # /tf_static, latched, once
     for k, scene in enumerate(scenes):
         rng = _scene_rng(sc, scene, 0)
         _joint_samples(sc, model, scenes, scene.start, scene.end, rng, True, events)
-        views, hard = _scene_views(sc, model, scene, rng, [n[1] for n in noise],
+        views, hard = _scene_views(sc, model, scene, rng, view_sigma,
                                    [sc.camera_static_share(c) for c in range(len(sc.cameras))])
         for c, cam in enumerate(sc.cameras):
+            if cam.monocular is not None:
+                events.append((scene.start, 3 + len(sc.cameras) + c, 0, None))
+                _pixel_frames(sc, model, scene, c, cam, views[c], labels_all, rng, counts, events)
+                continue
             _camera_frames(sc, model, scene, c, cam, views[c], noise[c][0], labels_all, rng, counts, events, hard)
         if k + 1 < len(scenes):  # the gap to the next scene of this bag: joint states only
             _joint_samples(sc, model, scenes, scene.end + 1.0 / sc.joint_rate, scenes[k + 1].start,

@@ -50,6 +50,25 @@ class MountSpec:
 
 
 @dataclass(frozen=True)
+class MonocularSpec:
+    """A 2-D camera: it publishes sensor_msgs/CameraInfo (once per scene) and vision_msgs/Detection2DArray
+    (each visible object's projected centre, with pixel noise) instead of 3-D points. Its frame's axes follow
+    the camera's ``forward``: z an optical frame, x a REP 103 body frame (the config says which)."""
+
+    width: int = field(default=640, metadata=check("> 0"))  # px
+    height: int = field(default=480, metadata=check("> 0"))  # px
+    fx: float | None = field(default=None, metadata=check("> 0"))  # px; default: the fov fills the width
+    fy: float | None = field(default=None, metadata=check("> 0"))  # px; default fx
+    cx: float | None = None  # px; default (width − 1)/2
+    cy: float | None = None  # px; default (height − 1)/2
+    distortion_model: Literal["plumb_bob", "rational_polynomial"] = "plumb_bob"
+    distortion: tuple[float, ...] = ()  # CameraInfo's D order; empty: none
+    pixel_sigma: float = field(default=0.0, metadata=_SIGMA)  # px, per frame, on u and v
+    pixel_view_sigma: float = field(default=0.0, metadata=_SIGMA)  # px, a bias per (object, view)
+    camera_info: str | None = None  # topic; default <topic>/camera_info
+
+
+@dataclass(frozen=True)
 class CameraSpec:
     name: str
     frame: str  # a URDF link (or, with ``mount``, the link to add); detections are expressed in it
@@ -60,10 +79,27 @@ class CameraSpec:
     forward: Literal["x", "z"] = "x"  # optical axis: x (ROS body, ZED camera_link) or z (optical frame)
     mount: MountSpec | None = None  # add the camera to the URDF (nominal.urdf then holds it)
     noise: CameraNoiseSpec | None = None  # this camera's own stereo / view noise (else noise:'s)
+    monocular: MonocularSpec | None = None  # a 2-D camera (pixels) instead of a 3-D (stereo) one
 
     @property
     def mount_joint(self) -> str | None:
         return None if self.mount is None else self.mount.joint or f"{self.frame}_joint"
+
+    @property
+    def camera_info_topic(self) -> str | None:
+        """A monocular camera's CameraInfo topic; None for a 3-D camera."""
+        if self.monocular is None:
+            return None
+        return self.monocular.camera_info or f"{self.topic.rstrip('/')}/camera_info"
+
+    @property
+    def pinhole(self) -> tuple[float, float, float, float]:
+        """A monocular camera's (fx, fy, cx, cy), px, its defaults filled in."""
+        m = self.monocular
+        assert m is not None
+        fx = m.fx if m.fx is not None else (m.width / 2.0) / math.tan(self.fov[0] / 2.0)
+        return (fx, m.fy if m.fy is not None else fx, m.cx if m.cx is not None else (m.width - 1) / 2.0,
+                m.cy if m.cy is not None else (m.height - 1) / 2.0)
 
 
 @dataclass(frozen=True)
@@ -369,6 +405,12 @@ def _check(sc: Scenario) -> None:
                 v = getattr(cam.mount, key)
                 if len(v) != 3 or not all(math.isfinite(x) for x in v):
                     fail(f"cameras[{i}].mount.{key}", f"expected 3 finite numbers (m or rad), got {list(v)}")
+        if cam.monocular is not None:
+            n = len(cam.monocular.distortion)
+            want = {"plumb_bob": (0, 4, 5), "rational_polynomial": (0, 8)}[cam.monocular.distortion_model]
+            if n not in want:
+                fail(f"cameras[{i}].monocular.distortion", f"{cam.monocular.distortion_model} takes "
+                                                           f"{' or '.join(map(str, want[1:]))} coefficients, got {n}")
     names = [c.name for c in sc.cameras]
     if len(sc.cameras) < 2:
         fail("cameras", "name at least two cameras (the calibration signal is their disagreement)")
