@@ -85,6 +85,9 @@ class CameraConfig:
     # the detector's class id (as the message gives it, e.g. ROS 1 vision_msgs' int64 id) -> object label;
     # ids not listed are used as the label text
     labels: dict[str, str] = field(default_factory=dict)
+    # what the camera measures: point (a 3-D point in its frame, m), pixel (an image point, px) or pose
+    # (a target's 6-DOF pose); the graph's measurement function of the camera-frame point (graph/targets.py)
+    observation: Literal["point", "pixel", "pose"] = "point"
     # a camera of 2-D detections (vision_msgs/Detection2DArray): its pinhole and distortion
     intrinsics: IntrinsicsConfig | None = None
     # a 2-D detection's image point: its bbox centre, or its best hypothesis' pose position (x, y) in px
@@ -355,9 +358,15 @@ def _check_intrinsics(cfg: Config) -> None:
     of its length; free names that the model has."""
     for i, cam in enumerate(cfg.cameras):
         intr = cam.intrinsics
+        if cam.observation == "pixel" and intr is None:
+            fail(f"cameras[{i}].intrinsics", "required for observation: pixel: give camera_info: TOPIC (a "
+                                             "sensor_msgs/CameraInfo topic) or fx, fy, cx, cy (px)")
         if intr is None:
             continue
         here = f"cameras[{i}].intrinsics"
+        if cam.observation != "pixel":
+            fail(here, f"a camera of observation {cam.observation!r} has no intrinsics: set observation: pixel "
+                       "for a camera of 2-D detections, or remove intrinsics")
         given = [k for k in PINHOLE if getattr(intr, k) is not None]
         if intr.camera_info is not None and given:
             fail(here, f"give either camera_info (a sensor_msgs/CameraInfo topic) or fx, fy, cx, cy, not both "

@@ -73,8 +73,9 @@ def resolve(cfg: Config, infos: Mapping[str, tuple[CameraInfo, str]], bags: Sequ
             info, bag = infos[intr.camera_info]
             out[c] = from_camera_info(info, bag, cam.name, key)
         else:
+            listed = ", ".join(bags[:3]) + (", ..." if len(bags) > 3 else "")
             raise DataError(f"camera {cam.name!r}: {key}: no sensor_msgs/CameraInfo on topic {intr.camera_info!r} "
-                            f"in any of the {len(bags)} bag(s) ({', '.join(bags[:3])}{', ...' if len(bags) > 3 else ''}):"
-                            " record the camera's camera_info topic, fix the topic, or give fx, fy, cx, cy in the "
+                            f"in any of the {len(bags)} bag(s) ({listed}): record the camera's camera_info topic, "
+                            "fix the topic, or give fx, fy, cx, cy in the "
                             "config", topic=intr.camera_info, key=key)
     return out

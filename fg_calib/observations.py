@@ -22,8 +22,11 @@ import numpy as np
 
 from fg_calib import se3
 from fg_calib.bags import BagError, DetectionArray, JointState, Record, TfEdge, read_bag
+from fg_calib.bags.records import CameraInfo, PixelDetectionArray
+from fg_calib.camera_model import Intrinsics
 from fg_calib.config import Config
 from fg_calib.errors import DataError
+from fg_calib.intrinsics import changed, resolve
 from fg_calib.robot import KinematicTree
 from fg_calib.stillness import Jitter, analyse, pieces_at, segments
 
@@ -34,6 +37,11 @@ JOINT_LIMIT = 1e3
 # m and per-frame sigmas: a track's level shift beyond both is an object that moved (see split_at_jump)
 TRACK_JUMP = 0.015
 TRACK_JUMP_SIGMA = 6.0
+# px, the same for a 2-D camera's tracks: frames of one still object lie within PIXEL_TRACK_RADIUS (at least
+# PIXEL_TRACK_SIGMAS per-frame sigmas) of their mean; a level shift beyond TRACK_JUMP_PX is a moved object
+PIXEL_TRACK_RADIUS = 15.0
+PIXEL_TRACK_SIGMAS = 6.0
+TRACK_JUMP_PX = 8.0
 
 
 @dataclass
@@ -89,6 +97,8 @@ class View:
     # 2·(n − 1) degrees of freedom: the i.i.d. part of the noise, noise_model.scatter_scales); None: not kept
     scatter_along: float | None = None
     scatter_across: float | None = None
+    # what z is (config cameras[].observation): point (3,) m, pixel (2,) px, pose (4, 4) camera_T_target
+    kind: str = "point"
 
 
 @dataclass(frozen=True)
@@ -119,6 +129,8 @@ class Dataset:
     dropped: Counter[str]  # reason -> count
     bag_paths: list[Path]
     joint_jitter: dict[str, Jitter] = field(default_factory=dict)  # per chain joint, pooled over the bags
+    # camera index -> its pinhole and distortion (cameras with intrinsics: observation pixel; intrinsics.py)
+    intrinsics: dict[int, Intrinsics] = field(default_factory=dict)
 
 
 def camera_chains(cfg: Config, tree: KinematicTree) -> list[CameraChain]:
@@ -219,9 +231,12 @@ def read_bag_detections(path: Path, cfg: Config, tree: KinematicTree,
                         cams: Sequence[CameraChain], dropped: Counter[str],
                         progress: Callable[[int, int], None] | None = None,
                         on_absent: Callable[[BagError], None] | None = None,
+                        infos: dict[str, tuple[CameraInfo, str]] | None = None,
                         ) -> tuple[DetectionBuffer, JointTracks]:
     """Stream one bag: its detected objects (camera, stamp, label, z) and the joint tracks; a camera topic
-    the bag lacks goes to `on_absent` (when given) instead of raising."""
+    the bag lacks goes to `on_absent` (when given) instead of raising. A 2-D camera's detections are its
+    image points (u, v, 0) (px). ``infos`` collects the first sensor_msgs/CameraInfo of each camera's
+    ``intrinsics.camera_info`` topic (topic -> (message, bag name)); a later one that differs is an error."""
     source = cfg.kinematics.source
     needed = sorted({j for c in cams for j in c.joints})
     samples = _joint_samples(needed)
@@ -230,11 +245,33 @@ def read_bag_detections(path: Path, cfg: Config, tree: KinematicTree,
     labels_of = {c.topic: c.labels for c in cfg.cameras}  # class id -> label (cameras[].labels)
     dets = DetectionBuffer()
     rejected: Counter[tuple[str, str]] = Counter()
+    info_topics = [c.intrinsics.camera_info for c in cfg.cameras
+                   if c.intrinsics is not None and c.intrinsics.camera_info is not None]
     records = read_bag(path, joint_topic=cfg.kinematics.topic if source == "joint_states" else None,
                        tf=source == "tf", detection_topics=list(topic_cam), progress=progress,
-                       on_absent_detections=on_absent)
+                       on_absent_detections=on_absent, camera_info_topics=info_topics)
     for rec in records:
-        if isinstance(rec, DetectionArray):
+        if isinstance(rec, (DetectionArray, PixelDetectionArray)):
+            _check_kind(path, rec, cfg, topic_cam[rec.topic])
+        if isinstance(rec, CameraInfo):
+            _keep_camera_info(rec, path, infos)
+        elif isinstance(rec, PixelDetectionArray):
+            cam = topic_cam[rec.topic]
+            if rec.frame is not None and rec.frame != cams[cam].frame:
+                raise DataError(f"{path}: topic {rec.topic} reports frame {rec.frame!r} but cameras[{cam}].frame "
+                                f"is {cams[cam].frame!r}: set the camera's frame to the detector's frame")
+            names = labels_of.get(rec.topic, {})
+            use = rec.result_pixels if cfg.cameras[cam].pixel == "result_pose" else rec.pixels
+            for label, uv, score in zip(rec.labels, use, rec.scores):
+                if score < cfg.association.min_score:
+                    dropped[f"{cams[cam].name}: detections with score below {cfg.association.min_score}"] += 1
+                    continue
+                if not np.isfinite(uv).all():  # result_pose: a detection without a hypothesis has no point
+                    dropped[f"{cams[cam].name}: 2-D detections without a result pose (cameras[{cam}].pixel: "
+                            "result_pose)"] += 1
+                    continue
+                dets.add(cam, rec.stamp, names.get(label, label), (float(uv[0]), float(uv[1]), 0.0))
+        elif isinstance(rec, DetectionArray):
             cam = topic_cam[rec.topic]
             if rec.frame is not None and rec.frame != cams[cam].frame:
                 raise DataError(f"{path}: topic {rec.topic} reports frame {rec.frame!r} but cameras[{cam}].frame "
@@ -265,6 +302,36 @@ def read_bag_detections(path: Path, cfg: Config, tree: KinematicTree,
             raise DataError(f"{path}: joint {j!r} (on a camera chain) never appears in {what}: "
                             "check kinematics.source/topic and that the URDF matches the robot")
     return dets, JointTracks.build(samples)
+
+
+def _check_kind(path: Path, rec: DetectionArray | PixelDetectionArray, cfg: Config, c: int) -> None:
+    """A 2-D detection topic on a camera of 3-D points, or the reverse, is a config error (named)."""
+    pixel = isinstance(rec, PixelDetectionArray)
+    want = cfg.cameras[c].observation
+    if pixel and want != "pixel":
+        raise DataError(f"{path}: topic {rec.topic} carries 2-D detections (vision_msgs/Detection2DArray) but "
+                        f"cameras[{c}].observation is {want!r}: set observation: pixel and give the camera's "
+                        "intrinsics (docs/config.md, cameras)", file=path, topic=rec.topic,
+                        key=f"cameras[{c}].observation")
+    if not pixel and want == "pixel":
+        raise DataError(f"{path}: topic {rec.topic} carries 3-D detections but cameras[{c}].observation is 'pixel': "
+                        "set observation: point, or name the camera's 2-D detection topic", file=path, topic=rec.topic,
+                        key=f"cameras[{c}].observation")
+
+
+def _keep_camera_info(rec: CameraInfo, path: Path, infos: dict[str, tuple[CameraInfo, str]] | None) -> None:
+    """The first CameraInfo of each topic is the camera's; a later one must describe the same calibration."""
+    if infos is None:
+        return
+    first = infos.get(rec.topic)
+    if first is None:
+        infos[rec.topic] = (rec, path.name)
+    elif changed(first[0], rec):
+        raise DataError(f"{path}: topic {rec.topic}: sensor_msgs/CameraInfo at t={rec.stamp:.6f} s differs from the "
+                        f"first one ({first[1]}): K {rec.k.reshape(-1).tolist()} D {rec.d.tolist()} vs K "
+                        f"{first[0].k.reshape(-1).tolist()} D {first[0].d.tolist()}; the camera was recalibrated "
+                        "during the recording: split the dataset, or give the intrinsics in the config",
+                        file=path, topic=rec.topic)
 
 
 def split_scenes(stamps: np.ndarray, gap: float | None) -> np.ndarray:
@@ -322,10 +389,12 @@ def tracks_in_segment(idx: Sequence[int], stamps: np.ndarray, z: np.ndarray, rad
     return tracks
 
 
-def split_at_jump(tr: list[int], z: np.ndarray, min_side: int) -> tuple[list[int], list[int], float] | None:
+def split_at_jump(tr: list[int], z: np.ndarray, min_side: int,
+                  floor: float = TRACK_JUMP) -> tuple[list[int], list[int], float] | None:
     """A track whose points jump inside one still segment (the object was bumped): the split (before,
     after, jump in m) where the two sides' means are farthest apart in units of their noise, if the jump
-    exceeds TRACK_JUMP and TRACK_JUMP_SIGMA times the sides' scatter and each side has ``min_side``
+    exceeds ``floor`` (TRACK_JUMP m; TRACK_JUMP_PX for image points) and TRACK_JUMP_SIGMA times the sides'
+    scatter and each side has ``min_side``
     frames; else None (noise, or a single stray frame, which the mean absorbs)."""
     n = len(tr)
     if n < 2 * min_side:
@@ -339,22 +408,23 @@ def split_at_jump(tr: list[int], z: np.ndarray, min_side: int) -> tuple[list[int
     best = int(np.argmax(gap * np.sqrt(k * (n - k) / n)))
     cut, jump = int(k[best]), float(gap[best])
     scatter = float(np.sqrt((np.sum((zt[:cut] - before[best]) ** 2) + np.sum((zt[cut:] - after[best]) ** 2)) / n))
-    if jump <= max(TRACK_JUMP, TRACK_JUMP_SIGMA * scatter):
+    if jump <= max(floor, TRACK_JUMP_SIGMA * scatter):
         return None
     return tr[:cut], tr[cut:], jump
 
 
 def _split_moved(tracks: list[list[int]], z: np.ndarray, labels: Sequence[str], min_side: int, camera: str,
-                 scene: int, dropped: Counter[str]) -> list[list[int]]:
+                 scene: int, dropped: Counter[str], pixel: bool = False) -> list[list[int]]:
     """Tracks split where their object moved (split_at_jump), each split named in ``dropped``."""
     out = []
     for tr in tracks:
-        split = split_at_jump(tr, z, min_side)
+        split = split_at_jump(tr, z, min_side, TRACK_JUMP_PX if pixel else TRACK_JUMP)
         if split is None:
             out.append(tr)
             continue
         label = Counter(labels[i] for i in tr).most_common(1)[0][0]
-        dropped[f"{camera}: scene {scene}, {label} moved {split[2] * 100:.1f} cm during a still segment "
+        moved = f"{split[2]:.0f} px" if pixel else f"{split[2] * 100:.1f} cm"
+        dropped[f"{camera}: scene {scene}, {label} moved {moved} during a still segment "
                 "(track split at the jump)"] += 1
         out.extend(split[:2])
     return out
@@ -376,9 +446,10 @@ def load_dataset(cfg: Config, tree: KinematicTree,
     # detection topics: such a bag is counted and skipped; only a dataset without any detection aborts.
     absent: list[BagError] = []
     on_absent = absent.append if len(bag_list) > 1 else None
+    infos: dict[str, tuple[CameraInfo, str]] = {}
     for path, bag_cfg in bag_list:
         cb = None if progress is None else (lambda d, t, p=path: progress(str(p.name), d, t))
-        dets, tracks = read_bag_detections(path, cfg, tree, cams, dropped, cb, on_absent)
+        dets, tracks = read_bag_detections(path, cfg, tree, cams, dropped, cb, on_absent, infos)
         if not len(dets):
             dropped[f"bag {path.name}: no detections on the camera topics"] += 1
             continue
@@ -399,13 +470,20 @@ def load_dataset(cfg: Config, tree: KinematicTree,
             scenes.append(Scene(first_scene + s, path, bag_cfg.group, float(stamps[m].min()), float(stamps[m].max())))
         for c, cam in enumerate(cams):
             views += _camera_views(cfg, c, cam, BagColumns(cam_of, stamps, labels, z), q_all, piece_all, scene_of,
-                                   first_scene, track_radius, dropped)
+                                   first_scene, pixel_track_radius(cfg, c) if cfg.cameras[c].observation == "pixel"
+                                   else track_radius, dropped)
     for cam in cams:  # a topic no bag has (an empty bag has none): most likely a wrong topic in the config
         missing = [e for e in absent if e.topic in (cam.topic, None)]
         if len(missing) == len(bag_list):
             raise next((e for e in missing if e.topic is not None), missing[0])
     return Dataset(cams, scenes, views, per_camera, dropped, [p for p, _ in bag_list],
-                   {j: Jitter.pooled(parts) for j, parts in sorted(jitter.items())})
+                   {j: Jitter.pooled(parts) for j, parts in sorted(jitter.items())},
+                   resolve(cfg, infos, [p.name for p, _ in bag_list]))
+
+
+def pixel_track_radius(cfg: Config, c: int) -> float:
+    """px: camera ``c``'s 2-D track radius (PIXEL_TRACK_RADIUS, at least PIXEL_TRACK_SIGMAS per-frame sigmas)."""
+    return max(PIXEL_TRACK_RADIUS, PIXEL_TRACK_SIGMAS * (cfg.cameras[c].noise or cfg.noise).pixel_sigma)
 
 
 @dataclass(frozen=True)
@@ -452,8 +530,9 @@ def _segment_views(cfg: Config, c: int, cam: CameraChain, cols: BagColumns, idx:
     # the detector did not blank out, or joint states late on the camera)
     moving = bool(cam.joints) and len(np.unique(cols.stamps[idx])) < need
     views: list[View] = []
+    pixel = cfg.cameras[c].observation == "pixel"
     for tr in _split_moved(tracks_in_segment(list(idx), cols.stamps, cols.z, track_radius), cols.z, cols.labels,
-                           need, cam.name, scene, dropped):
+                           need, cam.name, scene, dropped, pixel):
         if len(tr) < need:
             dropped[f"{cam.name}: detections while the joints moved (still segments shorter than {need} frames; "
                     "joint states late on the camera?)" if moving else
@@ -462,12 +541,23 @@ def _segment_views(cfg: Config, c: int, cam: CameraChain, cols: BagColumns, idx:
         zt = cols.z[tr]
         mean = zt.mean(axis=0)
         label = Counter(cols.labels[i] for i in tr).most_common(1)[0][0]
+        if pixel:  # an image point (px): no ray to split the scatter along
+            views.append(pixel_view(scene, c, segment, label, zt[:, :2], q, float(cols.stamps[tr[0]])))
+            continue
         dev = zt - mean
         scatter = float(math.sqrt(np.mean(np.sum(dev**2, axis=1))))
         along = float(np.sum((dev @ (mean / np.linalg.norm(mean))) ** 2))
         views.append(View(scene, c, segment, label, mean, len(tr), q, scatter, float(cols.stamps[tr[0]]),
                           along, max(float(np.sum(dev**2)) - along, 0.0)))
     return views
+
+
+def pixel_view(scene: int, camera: int, segment: int, label: str, uv: np.ndarray, q: np.ndarray,
+               stamp: float) -> View:
+    """A 2-D camera's view: the mean image point (2,) px of its frames ``uv`` (n, 2), their RMS scatter (px)."""
+    mean = uv.mean(axis=0)
+    scatter = float(math.sqrt(np.mean(np.sum((uv - mean) ** 2, axis=1))))
+    return View(scene, camera, segment, label, mean, len(uv), q, scatter, stamp, kind="pixel")
 
 
 def view_point_base(view: View, cam: CameraChain, tree: KinematicTree, offsets, radius: float) -> np.ndarray:

@@ -25,9 +25,9 @@ PACKAGE = ROOT / "fg_calib"
 # errors.py (the one error hierarchy, every layer's base) comes first
 ORDER: list[tuple[str, ...]] = [
     ("errors",), ("interrupts",), ("se3",), ("camera_model",), ("schema",), ("config",), ("urdf_text",), ("robot",),
-    ("dh",), ("bags",),
-    ("stillness",),
-    ("observations",), ("association",), ("graph",), ("solve",), ("analysis",), ("noise_model",), ("results",),
+    ("dh",), ("bags",), ("intrinsics",),
+    ("stillness",), ("observations",), ("rays",), ("association",), ("graph",), ("solve",), ("analysis",),
+    ("noise_model",), ("results",),
     ("reassociate",), ("manifest",), ("export",), ("verdict",), ("calibration_file",), ("svgplot",), ("pngplot",),
     ("report",), ("report_png",), ("ros_outputs",), ("result_folder",),
     ("pipeline",), ("selfcheck",), ("inspect",), ("recalibrate",), ("incremental",), ("node",), ("baseline",), ("sim",),
@@ -35,7 +35,7 @@ ORDER: list[tuple[str, ...]] = [
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {
     "bags": ["records", "ros1defs", "msgtypes", "decoder", "reader", "writer", "merge"],
-    "graph": ["keys", "marginals", "params", "priors", "factors", "segment", "build"],
+    "graph": ["keys", "marginals", "params", "priors", "factors", "segment", "targets", "pixels", "build"],
     "recalibrate": ["session", "held", "keep_covariance", "detector", "output"],
     "sim": ["scenario", "model", "plan", "render", "outputs"],
     "experiment": ["common", "output", "groups", "solvers", "spread", "perturbation", "driver"],
