@@ -19,6 +19,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from fg_calib.observations import CameraChain, Dataset, View, view_point_base
+from fg_calib.rays import MIN_PARALLAX, Ray, pair_distances, scene_rays, triangulate_views
 from fg_calib.robot import NO_OFFSETS, KinematicTree
 
 
@@ -99,6 +100,10 @@ def associate(data: Dataset, tree: KinematicTree, surface_offset: float | str,
     landmarks: list[Landmark] = []
     for scene, idx in views_by_scene(data):
         vs = [data.views[i] for i in idx]
+        if any(v.kind == "pixel" for v in vs):
+            add_ray_landmarks(data, tree, scene, idx, surface_offset, classes, gate, labels == "strict", landmarks,
+                              dropped)
+            continue
         pts = np.array([view_point_base(v, data.cameras[v.camera], tree, NO_OFFSETS,
                                         class_radius(v.label, surface_offset, classes)) for v in vs])
         add_landmarks(cluster_views(pts, vs, gate, labels == "strict"), scene, idx, vs, pts, landmarks, dropped)
@@ -122,6 +127,56 @@ def add_landmarks(groups: Sequence[Sequence[int]], scene: int, idx: Sequence[int
                                   pts[list(group)].mean(axis=0)))
 
 
+def view_geometry(data: Dataset, vs: Sequence[View], tree: KinematicTree, offsets, surface_offset: float | str,
+                  classes: Mapping[str, object]) -> tuple[list[np.ndarray | None], list[Ray | None]]:
+    """Per view its object centre (3-D views, as :func:`view_point_base` places it) or its viewing ray (pixel
+    views; rays.py), base frame, under ``tree`` with ``offsets``."""
+    rays = scene_rays(vs, data.cameras, tree, offsets, data.intrinsics, data.optical)
+    points = [None if r is not None else view_point_base(v, data.cameras[v.camera], tree, offsets,
+                                                          class_radius(v.label, surface_offset, classes))
+              for v, r in zip(vs, rays)]
+    return points, rays
+
+
+def add_ray_landmarks(data: Dataset, tree: KinematicTree, scene: int, idx: Sequence[int], surface_offset: float | str,
+                      classes: Mapping[str, object], gate: float, strict: bool, landmarks: list[Landmark],
+                      dropped: Counter[str]) -> None:
+    """One scene with 2-D views (docs/model.md, "Associating 2-D views"): the views' closest distances
+    (point-point, point-ray, ray-ray: rays.pair_distances) under the nominal model clustered by the rule of
+    :func:`cluster_by_distance`. A group with a 3-D view is kept as today (two cameras, initial = its 3-D
+    points' mean); a group of 2-D views only needs two camera poses whose rays span MIN_PARALLAX and meet in
+    front of every camera (initial = their least-squares intersection), else it is dropped and counted."""
+    vs = [data.views[i] for i in idx]
+    points, rays = view_geometry(data, vs, tree, NO_OFFSETS, surface_offset, classes)
+    groups = cluster_by_distance(pair_distances(points, rays), vs, gate, strict)
+    solid = [g for g in groups if any(points[k] is not None for k in g)]
+    pts = np.array([p if p is not None else np.full(3, np.nan) for p in points]).reshape(-1, 3)
+    for group in solid:
+        cams = {vs[k].camera for k in group}
+        if len(cams) < 2:
+            dropped["objects seen by one camera only"] += 1
+            continue
+        members = [k for k in group if points[k] is not None]
+        add_landmarks([members], scene, idx, vs, pts, landmarks, dropped)
+        landmarks[-1] = replace(landmarks[-1], views=tuple(idx[k] for k in sorted(group)))
+    for group in (g for g in groups if all(points[k] is None for k in g)):
+        if len(group) < 2:
+            dropped["2-D objects seen from one camera pose only (no depth)"] += 1
+            continue
+        tri = triangulate_views([r for k in group if (r := rays[k]) is not None])
+        if tri.parallax < MIN_PARALLAX:
+            dropped[f"2-D objects whose rays span less than {np.degrees(MIN_PARALLAX):.0f}° (no depth)"] += 1
+            continue
+        if not tri.in_front:
+            dropped["2-D objects whose rays meet behind a camera"] += 1
+            continue
+        weights: Counter[str] = Counter()
+        for k in group:
+            weights[vs[k].label] += vs[k].n
+        landmarks.append(Landmark(len(landmarks), scene, weights.most_common(1)[0][0],
+                                  tuple(idx[k] for k in sorted(group)), tri.point))
+
+
 def cross_camera_distances(data: Dataset, assoc: Association, tree: KinematicTree, offsets,
                            radius: Mapping[str, float]) -> np.ndarray:
     """Per landmark, the mean pairwise distance (m) between the cameras' estimates of its centre.
@@ -131,10 +186,30 @@ def cross_camera_distances(data: Dataset, assoc: Association, tree: KinematicTre
     """
     out = []
     for lm in assoc.landmarks:
+        if any(data.views[v].kind == "pixel" for v in lm.views):
+            out.append(ray_landmark_distance(data, lm, tree, offsets, radius))
+            continue
         centres = camera_centres(data, lm, tree, offsets, radius)
         dists = [np.linalg.norm(a - b) for i, a in enumerate(centres) for b in centres[i + 1:]]
         out.append(float(np.mean(dists)))
     return np.array(out)
+
+
+def ray_landmark_distance(data: Dataset, lm: Landmark, tree: KinematicTree, offsets,
+                          radius: Mapping[str, float]) -> float:
+    """A landmark with 2-D views: the mean closest distance (m) between its views' rays and points
+    (rays.pair_distances) over the pairs of different cameras, or of different poses when one camera saw it
+    (the 2-D counterpart of the cameras' disagreement)."""
+    vs = [data.views[v] for v in lm.views]
+    points, rays = view_geometry(data, vs, tree, offsets, 0.0, {})
+    r = radius.get(lm.label, 0.0)
+    points = [None if p is None else view_point_base(v, data.cameras[v.camera], tree, offsets, r)
+              for v, p in zip(vs, points)]
+    d = pair_distances(points, rays)
+    multi = len({v.camera for v in vs}) > 1
+    pairs = [d[i, j] for i in range(len(vs)) for j in range(i + 1, len(vs))
+             if (vs[i].camera != vs[j].camera if multi else vs[i].segment != vs[j].segment)]
+    return float(np.mean(pairs)) if pairs else float("nan")
 
 
 def camera_centres(data: Dataset, lm: Landmark, tree: KinematicTree, offsets,
@@ -190,7 +265,8 @@ def without_views(data: Dataset, assoc: Association, rejected: Mapping[int, floa
                 dropped[f"view rejected after the solve ({rejected[v]:.1f} σ > {threshold:.1f} σ): scene "
                         f"{view.scene}, {data.cameras[view.camera].name} camera, {view.label}, stamp "
                         f"{view.stamp:.3f} s (a wrong match or a biased camera)"] += 1
-        if len({data.views[v].camera for v in views}) < 2:
+        pixel = any(data.views[v].kind == "pixel" for v in views)
+        if (len(views) < 2) if pixel else len({data.views[v].camera for v in views}) < 2:
             dropped[f"landmark left with one camera after a view rejection: scene {lm.scene}, {lm.label}"] += 1
             continue
         landmarks.append(replace(lm, index=len(landmarks), views=views))

@@ -23,7 +23,7 @@ import numpy as np
 from fg_calib import se3
 from fg_calib.bags import BagError, DetectionArray, JointState, Record, TfEdge, read_bag
 from fg_calib.bags.records import CameraInfo, PixelDetectionArray
-from fg_calib.camera_model import Intrinsics
+from fg_calib.camera_model import Intrinsics, optical_rotation
 from fg_calib.config import Config
 from fg_calib.errors import DataError
 from fg_calib.intrinsics import changed, resolve
@@ -131,6 +131,8 @@ class Dataset:
     joint_jitter: dict[str, Jitter] = field(default_factory=dict)  # per chain joint, pooled over the bags
     # camera index -> its pinhole and distortion (cameras with intrinsics: observation pixel; intrinsics.py)
     intrinsics: dict[int, Intrinsics] = field(default_factory=dict)
+    # camera index -> optical_R_frame, the rotation of its frame to the optical one (camera_model.optical_rotation)
+    optical: dict[int, np.ndarray] = field(default_factory=dict)
 
 
 def camera_chains(cfg: Config, tree: KinematicTree) -> list[CameraChain]:
@@ -478,7 +480,9 @@ def load_dataset(cfg: Config, tree: KinematicTree,
             raise next((e for e in missing if e.topic is not None), missing[0])
     return Dataset(cams, scenes, views, per_camera, dropped, [p for p, _ in bag_list],
                    {j: Jitter.pooled(parts) for j, parts in sorted(jitter.items())},
-                   resolve(cfg, infos, [p.name for p, _ in bag_list]))
+                   resolve(cfg, infos, [p.name for p, _ in bag_list]),
+                   {c: optical_rotation(cam.frame, cam.intrinsics.optical) for c, cam in enumerate(cfg.cameras)
+                    if cam.intrinsics is not None})
 
 
 def pixel_track_radius(cfg: Config, c: int) -> float:

@@ -18,8 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fg_calib import se3
-from fg_calib.camera_model import Intrinsics, optical_rotation, ray_distance, triangulate, unproject
-from fg_calib.config import Config
+from fg_calib.camera_model import Intrinsics, ray_distance, triangulate, unproject
 from fg_calib.observations import CameraChain, View
 from fg_calib.robot import KinematicTree, Offsets
 
@@ -34,12 +33,6 @@ class Ray:
 
     origin: np.ndarray
     direction: np.ndarray
-
-
-def optical_rotations(cfg: Config) -> dict[int, np.ndarray]:
-    """Camera index -> optical_R_frame for every camera with intrinsics (camera_model.optical_rotation)."""
-    return {c: optical_rotation(cam.frame, cam.intrinsics.optical) for c, cam in enumerate(cfg.cameras)
-            if cam.intrinsics is not None}
 
 
 def view_ray(view: View, cam: CameraChain, tree: KinematicTree, offsets: Offsets, intr: Intrinsics,
