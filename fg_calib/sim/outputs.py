@@ -129,7 +129,7 @@ def _config_yaml(sc: Scenario, model: Model, scenes: list[Scene]) -> dict[str, A
         bags = [{"path": "scenes/scene_*" + (".bag" if sc.output.storage == "ros1" else ""), "scene_gap": gap}]
     classes = sc.objects.classes
     surface: float | str
-    if not sc.detector.surface:
+    if not sc.detector.surface or all(c.monocular is not None for c in sc.cameras):  # 2-D: the projected centre
         surface = 0.0
     elif len(classes) == 1:
         surface = next(iter(classes.values())).radius
