@@ -230,10 +230,16 @@ def linear_model(problem: Problem, values: gtsam.Values) -> LinearModel:
 
 
 def variance_factor(problem: Problem, values: gtsam.Values) -> tuple[float, int]:
-    """chi²/dof of the data, dof = 3·observations − 3·landmarks − free axes."""
+    """chi²/dof of the data, dof = 3·observations − 3·landmarks − free axes (with fixed and attached
+    landmarks: + their observations' rows − the fixed landmarks' estimated axes)."""
     r = data_residuals(problem, values)
+    chi2 = float(np.sum(r**2))
     dof = r.size - 3 * len(problem.landmark_keys) - len(calibration_axes(problem))
-    return (float(np.sum(r**2)) / dof if dof > 0 else float("nan")), dof
+    if problem.targets:
+        t = problem.target_whitened(values)
+        chi2 += float(np.sum(t**2))
+        dof += t.size - problem.target_unknowns
+    return (chi2 / dof if dof > 0 else float("nan")), dof
 
 
 def posterior(problem: Problem, values: gtsam.Values) -> Posterior:
@@ -287,7 +293,7 @@ def schur_information(problem: Problem, values: gtsam.Values, axes: Sequence[Axi
     """Data-only information of the calibration axes with landmarks marginalised (unscaled)."""
     info = marginal_information(problem.data_graph, values, [a.key for a in axes]).block(
         [(a.key, a.index) for a in axes])
-    rows_m = 3 * len(problem.observations)
+    rows_m = 3 * len(problem.observations) + problem.target_rows
     return 0.5 * (info + info.T), rows_m
 
 

@@ -14,10 +14,11 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from fg_calib.config import LandmarkConfig
 from fg_calib.observations import CameraChain, Dataset, View, view_point_base
 from fg_calib.robot import NO_OFFSETS, KinematicTree
 
@@ -29,12 +30,20 @@ class Landmark:
     label: str  # majority label of its views (weighted by frames)
     views: tuple[int, ...]  # indices into Dataset.views
     initial: np.ndarray  # (3,) m, base frame, under the nominal model
+    # free: a point of one scene (its own variable); fixed / attached: one point of the config landmark
+    # ``target`` (landmarks[].name) in one scene, ``point`` its position in the target's frame (m)
+    kind: str = "free"
+    target: str | None = None
+    point: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
 class Association:
-    landmarks: list[Landmark]
+    landmarks: list[Landmark]  # the free objects (association by the gate)
     dropped: Counter[str]
+    # the points of fixed and attached landmarks, one per (landmark, point label, scene), associated by
+    # label (index: position in this list); one camera suffices
+    targets: list[Landmark] = field(default_factory=list)
 
     def observations(self) -> list[tuple[int, int]]:
         """(landmark index, view index) pairs: one factor each."""
@@ -85,24 +94,56 @@ def cluster_by_distance(d: np.ndarray, views: Sequence[View], gate: float, stric
 
 
 def views_by_scene(data: Dataset) -> list[tuple[int, list[int]]]:
-    """(scene, indices of its views in ``data.views``) in scene order: landmarks never span scenes."""
+    """(scene, indices of its free views in ``data.views``) in scene order: landmarks never span scenes.
+    Views of a fixed or attached landmark (``View.landmark``) are associated by label (:func:`targets`)."""
     by_scene: dict[int, list[int]] = {}
     for i, v in enumerate(data.views):
-        by_scene.setdefault(v.scene, []).append(i)
+        if v.landmark is None:
+            by_scene.setdefault(v.scene, []).append(i)
     return sorted(by_scene.items())
 
 
+def target_radius(label: str, classes: Mapping[str, object]) -> float:
+    """A target point's surface offset (m): the class radius ``objects.classes`` gives its label, else 0
+    (a marker corner or an LED is measured where it is; the global surface_offset is for objects)."""
+    radius = getattr(classes.get(label), "radius", None)
+    return float(radius) if radius is not None else 0.0
+
+
+def targets(data: Dataset, tree: KinematicTree, landmarks: Sequence[LandmarkConfig],
+            classes: Mapping[str, object]) -> list[Landmark]:
+    """The views of fixed and attached landmarks grouped by (landmark, point label, scene), in config
+    order, then label, then scene; ``initial`` the views' mean point under ``tree`` (base frame, m).
+    ``landmarks``: the config's ``landmarks`` (LandmarkConfig)."""
+    groups: dict[tuple[str, str, int], list[int]] = {}
+    for i, v in enumerate(data.views):
+        if v.landmark is not None:
+            groups.setdefault((v.landmark, v.label, v.scene), []).append(i)
+    order = {lm.name: k for k, lm in enumerate(landmarks)}
+    configs = {lm.name: lm for lm in landmarks}
+    out: list[Landmark] = []
+    for (name, label, scene), idx in sorted(groups.items(), key=lambda g: (order[g[0][0]], g[0][1], g[0][2])):
+        lm = configs[name]
+        pts = np.array([view_point_base(data.views[i], data.cameras[data.views[i].camera], tree, NO_OFFSETS,
+                                        target_radius(label, classes)) for i in idx])
+        out.append(Landmark(len(out), scene, label, tuple(idx), pts.mean(axis=0), lm.kind, name,
+                            np.array(lm.point_labels[label], dtype=np.float64)))
+    return out
+
+
 def associate(data: Dataset, tree: KinematicTree, surface_offset: float | str,
-              classes: Mapping[str, object], gate: float, labels: str) -> Association:
-    """Landmarks from views (nominal model), with counts of what was dropped and why."""
+              classes: Mapping[str, object], gate: float, labels: str,
+              landmarks: Sequence[LandmarkConfig] = ()) -> Association:
+    """Landmarks from views (nominal model), with counts of what was dropped and why; ``landmarks`` (the
+    config's fixed and attached ones) are associated by label into ``targets``."""
     dropped: Counter[str] = Counter()
-    landmarks: list[Landmark] = []
+    free: list[Landmark] = []
     for scene, idx in views_by_scene(data):
         vs = [data.views[i] for i in idx]
         pts = np.array([view_point_base(v, data.cameras[v.camera], tree, NO_OFFSETS,
                                         class_radius(v.label, surface_offset, classes)) for v in vs])
-        add_landmarks(cluster_views(pts, vs, gate, labels == "strict"), scene, idx, vs, pts, landmarks, dropped)
-    return Association(landmarks, dropped)
+        add_landmarks(cluster_views(pts, vs, gate, labels == "strict"), scene, idx, vs, pts, free, dropped)
+    return Association(free, dropped, targets(data, tree, landmarks, classes) if landmarks else [])
 
 
 def add_landmarks(groups: Sequence[Sequence[int]], scene: int, idx: Sequence[int], vs: Sequence[View], pts: np.ndarray,
@@ -194,4 +235,4 @@ def without_views(data: Dataset, assoc: Association, rejected: Mapping[int, floa
             dropped[f"landmark left with one camera after a view rejection: scene {lm.scene}, {lm.label}"] += 1
             continue
         landmarks.append(replace(lm, index=len(landmarks), views=views))
-    return Association(landmarks, dropped)
+    return Association(landmarks, dropped, assoc.targets)

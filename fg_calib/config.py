@@ -58,6 +58,9 @@ class CameraConfig:
     # the detector's class id (as the message gives it, e.g. ROS 1 vision_msgs' int64 id) -> object label;
     # ids not listed are used as the label text
     labels: dict[str, str] = field(default_factory=dict)
+    # what the camera measures: point (a 3-D point in its frame, m), pixel (an image point, px) or pose
+    # (a target's 6-DOF pose); the graph's measurement function of the camera-frame point (graph/targets.py)
+    observation: Literal["point", "pixel", "pose"] = "point"
 
 
 @dataclass(frozen=True)
@@ -144,6 +147,63 @@ class SolverConfig:
     robust_curvature: bool = False
 
 
+LANDMARK_KINDS = ("free", "fixed", "attached")
+TRANSLATION_AXES = ("x", "y", "z")
+
+
+@dataclass(frozen=True)
+class TargetPointConfig:
+    """One point of a rigid target (a marker corner, an LED): its detection label and its position in
+    the target's frame (m)."""
+
+    label: str
+    xyz: tuple[float, ...] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class LandmarkConfig:
+    """One entry of ``landmarks:`` (docs/config.md, "landmarks"): what a detection label is.
+
+    ``free``: a point per scene, associated by the gate (today's objects). ``fixed``: one variable for all
+    scenes (a marker or board on the table): ``xyz``/``rpy`` its base-frame pose (optional: default from
+    the data, then every axis is estimated). ``attached``: fixed in ``link``'s frame (an LED, a marker on
+    the flange): ``xyz``/``rpy`` is link_T_target, a fixed frame ``<name>`` on joint ``<name>_joint``.
+    ``free`` lists the pose's estimated axes (default none: known); ``prior_*`` their prior sigmas."""
+
+    name: str
+    kind: Literal["free", "fixed", "attached"]
+    link: str | None = None
+    labels: tuple[str, ...] = ()
+    xyz: tuple[float, ...] | None = None  # m
+    rpy: tuple[float, ...] | None = None  # rad, URDF's fixed-axis roll-pitch-yaw
+    points: tuple[TargetPointConfig, ...] = ()  # default: one point at the target's origin
+    free: tuple[str, ...] = ()
+    prior_translation: float | None = field(default=None, metadata=check("> 0"))  # m; None: priors.translation
+    prior_rotation: float | None = field(default=None, metadata=check("> 0"))  # rad; None: priors.rotation
+
+    @property
+    def joint(self) -> str:
+        """The fixed joint an attached target hangs from (its frame is ``name``)."""
+        return f"{self.name}_joint"
+
+    @property
+    def rigid(self) -> bool:
+        """A target with several points: its variable (fixed) is a Pose3, else a Point3."""
+        return len(self.points) >= 2
+
+    @property
+    def point_labels(self) -> dict[str, tuple[float, float, float]]:
+        """Detection label -> the point it is, in the target's frame (m)."""
+        if self.points:
+            return {p.label: (float(p.xyz[0]), float(p.xyz[1]), float(p.xyz[2])) for p in self.points}
+        return {label: (0.0, 0.0, 0.0) for label in self.labels}
+
+    @property
+    def pose(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The nominal (xyz, rpy), zeros where not given (m, rad)."""
+        return self.xyz or (0.0, 0.0, 0.0), self.rpy or (0.0, 0.0, 0.0)
+
+
 @dataclass(frozen=True)
 class OutputConfig:
     dir: Path
@@ -165,6 +225,12 @@ class Config:
     solver: SolverConfig = SolverConfig()
     source: Path | None = None  # the file this was loaded from
     base_dir: Path = Path(".")
+    # what detection labels are (docs/config.md, "landmarks"); empty: every object is free (today)
+    landmarks: tuple[LandmarkConfig, ...] = ()
+
+    def landmark_of_label(self) -> dict[str, LandmarkConfig]:
+        """Detection label -> the fixed or attached landmark it belongs to (free ones are not listed)."""
+        return {label: lm for lm in self.landmarks if lm.kind != "free" for label in lm.point_labels}
 
     def bag_paths(self) -> list[tuple[Path, BagConfig]]:
         """Every bag the config names, globs expanded (sorted, so runs are deterministic)."""
@@ -269,6 +335,7 @@ def parse(data: Any, source: Path | None = None) -> Config:
         cfg = build(data, Config, "", skip=("source", "base_dir"))
         cfg = replace(cfg, cameras=_with_camera_noise(cfg, overrides))
         _check_unique(cfg, params)
+        _check_landmarks(cfg)
     except SchemaError as err:
         raise ConfigError.in_file(source, err, name=str(source) if source else "config") from None
     return Config(
@@ -277,7 +344,7 @@ def parse(data: Any, source: Path | None = None) -> Config:
         output=OutputConfig(out_dir.resolve() if source else out_dir),
         kinematics=cfg.kinematics, association=cfg.association, objects=cfg.objects,
         priors=cfg.priors, noise=cfg.noise, solver=cfg.solver,
-        source=source, base_dir=base,
+        source=source, base_dir=base, landmarks=cfg.landmarks,
     )
 
 
@@ -329,6 +396,83 @@ def _check_unique(cfg: Config, params: tuple[ParameterConfig, ...]) -> None:
                 raise SchemaError(f"parameters[{i}]", f"joint {j!r} already has an {p.offset} offset "
                                                       f"in parameters[{seen[(j, p.offset)]}]", joint=j)
             seen[(j, p.offset)] = i
+
+
+# the pieces of the pipeline that handle each camera observation kind; until one is plugged in, a config
+# asking for it is refused (ConfigError) with this part named
+OBSERVATION_HANDLERS: dict[str, str | None] = {"point": None, "pixel": "2-D pixel observations (part 'pixels')",
+                                               "pose": "6-DOF pose observations (part 'poses')"}
+
+
+def _check_landmarks(cfg: Config) -> None:
+    """Names unique, a label claimed by one landmark, and each kind's keys consistent (SchemaError at
+    the key). Whether ``link`` is a link of the URDF is the robot's check (robot.py, with_landmarks)."""
+    for i, cam in enumerate(cfg.cameras):
+        missing = OBSERVATION_HANDLERS[cam.observation]
+        if missing is not None:
+            fail(f"cameras[{i}].observation", f"{cam.observation!r} is not handled yet: {missing} is missing "
+                                              "from this build; use 'point'")
+    names: dict[str, int] = {}
+    claimed: dict[str, str] = {}
+    for i, lm in enumerate(cfg.landmarks):
+        here = f"landmarks[{i}]"
+        if lm.name in names:
+            fail(f"{here}.name", f"landmark {lm.name!r} is already landmarks[{names[lm.name]}]: give each its own name")
+        names[lm.name] = i
+        _check_landmark(lm, here)
+        for k, label in enumerate(lm.point_labels):
+            if label in claimed:
+                key = f"{here}.points[{k}].label" if lm.points else f"{here}.labels[{k}]"
+                fail(key, f"label {label!r} is already landmark {claimed[label]!r}'s: a detection label is one "
+                          "landmark (or one point of a target)")
+            claimed[label] = lm.name
+
+
+def _check_landmark(lm: LandmarkConfig, here: str) -> None:
+    for key in ("xyz", "rpy"):
+        v = getattr(lm, key)
+        if v is not None and len(v) != 3:
+            fail(f"{here}.{key}", f"expected 3 numbers, got {len(v)}")
+    for k, p in enumerate(lm.points):
+        if len(p.xyz) != 3:
+            fail(f"{here}.points[{k}].xyz", f"expected 3 numbers, got {len(p.xyz)}")
+    if lm.points and lm.labels:
+        fail(f"{here}.labels", "give either labels (a one-point landmark) or points (each with its label), not both")
+    if len({p.label for p in lm.points}) != len(lm.points):
+        fail(f"{here}.points", "each point needs its own label")
+    if not lm.point_labels:
+        fail(f"{here}.labels", "required: the detection labels of this landmark (or points with labels)")
+    for k, axis in enumerate(lm.free):
+        if axis not in AXES:
+            fail(f"{here}.free[{k}]", f"unknown axis {axis!r}" + suggest(axis, list(AXES)))
+    if len(set(lm.free)) != len(lm.free):
+        fail(f"{here}.free", "list each axis once")
+    if lm.kind == "free":
+        for key in ("link", "xyz", "rpy"):
+            if getattr(lm, key) is not None:
+                fail(f"{here}.{key}", "a free landmark is a new point in every scene: it has no "
+                                      f"{key}; use kind fixed or attached")
+        if lm.free:
+            fail(f"{here}.free", "a free landmark has no pose axes to estimate (it is estimated anyway): "
+                                 "remove 'free', or use kind fixed or attached")
+        if lm.points:
+            fail(f"{here}.points", "a free landmark is one point: use kind fixed or attached for a rigid target")
+        return
+    if lm.kind == "attached" and not lm.link:
+        fail(f"{here}.link", "required for an attached landmark: the URDF link it is fixed to")
+    if lm.kind == "fixed" and lm.link is not None:
+        fail(f"{here}.link", "a fixed landmark is in the base frame: remove 'link', or use kind attached")
+    rotations = [a for a in lm.free if a not in TRANSLATION_AXES]
+    if rotations and len(lm.points) < 3:
+        fail(f"{here}.free", f"{', '.join(rotations)}: a target of {len(lm.points) or 1} point(s) has no orientation "
+                             "the data can fix: free only x, y, z, or give 3 or more points")
+    if lm.kind == "fixed" and lm.xyz is None:
+        need = list(TRANSLATION_AXES) + (["roll", "pitch", "yaw"] if lm.rigid and lm.rpy is None else [])
+        lacking = [a for a in need if a not in lm.free]
+        if lacking:
+            fail(f"{here}.free", f"{', '.join(lacking)} not free, but no xyz"
+                                 f"{'/rpy' if len(lacking) > 3 else ''} gives it: give the known pose, "
+                                 "or free every axis (then the data place it)")
 
 
 def read_yaml(path: Path, error: type[InputError] = ConfigError, what: str = "config file") -> Any:

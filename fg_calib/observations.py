@@ -89,6 +89,10 @@ class View:
     # 2·(n − 1) degrees of freedom: the i.i.d. part of the noise, noise_model.scatter_scales); None: not kept
     scatter_along: float | None = None
     scatter_across: float | None = None
+    # what z is (config cameras[].observation): point (3,) m, pixel (2,) px, pose (4, 4) camera_T_target
+    kind: str = "point"
+    # the fixed or attached landmark (config landmarks[].name) its label belongs to; None: a free object
+    landmark: str | None = None
 
 
 @dataclass(frozen=True)
@@ -122,12 +126,21 @@ class Dataset:
 
 
 def camera_chains(cfg: Config, tree: KinematicTree) -> list[CameraChain]:
+    """Each camera's chain joints; with attached landmarks (``tree.with_landmarks``) also the joints that
+    move them, after the camera's own: a still camera seeing a moving target needs the target's joint
+    positions in each view, and its still segments end when the target moves."""
+    tree = tree.with_landmarks(cfg.landmarks)
+    targets: list[str] = []
+    for lm in cfg.landmarks:
+        if lm.kind == "attached":
+            targets += [tree.position_source(j) for j in tree.chain(lm.name) if j.movable]
     out = []
     for i, cam in enumerate(cfg.cameras):
         tree.check_frame(cam.frame, f"cameras[{i}].frame")
         chain = tree.chain(cam.frame)
+        own = tuple(tree.position_source(j) for j in chain if j.movable)
         out.append(CameraChain(cam.name, cam.frame, cam.topic,
-                               tuple(tree.position_source(j) for j in chain if j.movable)))
+                               tuple(dict.fromkeys(own + tuple(targets)))))
     return out
 
 
@@ -465,8 +478,10 @@ def _segment_views(cfg: Config, c: int, cam: CameraChain, cols: BagColumns, idx:
         dev = zt - mean
         scatter = float(math.sqrt(np.mean(np.sum(dev**2, axis=1))))
         along = float(np.sum((dev @ (mean / np.linalg.norm(mean))) ** 2))
+        target = cfg.landmark_of_label().get(label) if cfg.landmarks else None
         views.append(View(scene, c, segment, label, mean, len(tr), q, scatter, float(cols.stamps[tr[0]]),
-                          along, max(float(np.sum(dev**2)) - along, 0.0)))
+                          along, max(float(np.sum(dev**2)) - along, 0.0), cfg.cameras[c].observation,
+                          target.name if target is not None else None))
     return views
 
 

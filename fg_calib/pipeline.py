@@ -42,7 +42,8 @@ def prepare(cfg: Config, progress: Callable[[str, int, int], None] | None = None
     ``model`` (default: ``tree``) is the robot association projects the views with: recalibrate passes
     ``tree.with_offsets(earlier offsets)``, so that the earlier calibration matches the new views."""
     t_robot = time.perf_counter()
-    tree = tree or KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)
+    tree = (tree or KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)).with_landmarks(cfg.landmarks)
+    model = model.with_landmarks(cfg.landmarks) if model is not None else None
     specs = parameter_specs(cfg, tree)
     t0 = time.perf_counter()
     data = load_dataset(cfg, tree, progress)
@@ -50,9 +51,9 @@ def prepare(cfg: Config, progress: Callable[[str, int, int], None] | None = None
     if status is not None:
         status(f"associating {len(data.views)} views")
     assoc = associate(data, model or tree, cfg.objects.surface_offset, cfg.objects.classes, cfg.association.gate,
-                      cfg.association.labels)
+                      cfg.association.labels, cfg.landmarks)
     t2 = time.perf_counter()
-    if not assoc.landmarks:
+    if not assoc.landmarks and not assoc.targets:
         seen = ", ".join(f"{c}: {n} detections" for c, n in sorted(data.detections_per_camera.items())) \
             or "no detections"
         lost = data.dropped + assoc.dropped
@@ -85,13 +86,17 @@ def check_redundancy(problem: Problem) -> None:
     n, landmarks = len(problem.observations), len(problem.landmark_keys)
     radii = len(problem.radius_keys)
     axes = len(analysis.calibration_axes(problem)) - radii
-    unknowns = 3 * landmarks + axes + radii
-    if 3 * n > unknowns:
+    fixed = problem.target_unknowns
+    unknowns = 3 * landmarks + axes + radii + fixed
+    rows = 3 * n + problem.target_rows
+    n += len(problem.targets)
+    if rows > unknowns:
         return
     parts = (f"{landmarks} landmark{'s' * (landmarks != 1)} x 3 + {axes} calibration ax{'i' if axes == 1 else 'e'}s"
-             + (f" + {radii} radi{'us' if radii == 1 else 'i'}" if radii else ""))
-    raise DataError(f"{n} observations ({3 * n} residuals) for {unknowns} unknowns ({parts}): "
-                    f"{'fewer residuals than' if 3 * n < unknowns else 'no more residuals than'} unknowns, so the "
+             + (f" + {radii} radi{'us' if radii == 1 else 'i'}" if radii else "")
+             + (f" + {fixed} fixed-landmark ax{'i' if fixed == 1 else 'e'}s" if fixed else ""))
+    raise DataError(f"{n} observations ({rows} residuals) for {unknowns} unknowns ({parts}): "
+                    f"{'fewer residuals than' if rows < unknowns else 'no more residuals than'} unknowns, so the "
                     "data cannot determine the calibration nor check its fit: record more scenes, or more objects "
                     "seen by both cameras")
 
@@ -119,7 +124,7 @@ def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared],
             say(f"second look: {len(bad)} outlying views, associating again under the solved calibration")
             solved = prep.tree.with_offsets(offsets_from(result.values, prep.specs))
             again = associate(prep.data, solved, cfg.objects.surface_offset, cfg.objects.classes,
-                              cfg.association.gate, cfg.association.labels)
+                              cfg.association.gate, cfg.association.labels, cfg.landmarks)
             changed = {lm.views for lm in again.landmarks} ^ {lm.views for lm in prep.assoc.landmarks}
             if again.landmarks and changed:
                 again.dropped[f"re-associated under the first solve's calibration ({len(changed)} landmark "

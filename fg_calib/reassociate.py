@@ -284,7 +284,8 @@ def in_order_of(assoc: Association, reference: Association) -> Association:
     # the same order (a different order changes the last bit, and the unobservable directions with it)
     same = [reference.landmarks[where[lm.views]] if lm.views in where else lm for lm in assoc.landmarks]
     ordered = sorted(same, key=lambda lm: (lm.scene, where.get(lm.views, len(where)), lm.views))
-    return Association([replace(lm, index=k) for k, lm in enumerate(ordered)], Counter(assoc.dropped))
+    return Association([replace(lm, index=k) for k, lm in enumerate(ordered)], Counter(assoc.dropped),
+                       reference.targets)
 
 
 def view_name(data: Dataset, v: int) -> str:

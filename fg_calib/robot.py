@@ -15,16 +15,19 @@ import logging
 import math
 import re
 import xml.etree.ElementTree as ET
-from collections.abc import Collection, Mapping
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from fg_calib import se3, urdf_text
 from fg_calib.errors import RobotError
 from fg_calib.urdf_text import quoteattr
+
+if TYPE_CHECKING:
+    from fg_calib.config import LandmarkConfig
 
 MOVABLE = ("revolute", "continuous", "prismatic")
 # |length| (m) or |angle| (rad) of a joint's origin, axis or mimic beyond this is a typo or a poisoned
@@ -242,8 +245,11 @@ class KinematicTree:
     """
 
     def __init__(self, joints: Mapping[str, Joint], root: str, base_frame: str | None, path: Path | None,
-                 name: str = "robot", source: bytes | None = None) -> None:
+                 name: str = "robot", source: bytes | None = None, added: Collection[str] = ()) -> None:
         self.joints = dict(joints)
+        # joints that are not in the URDF text (attached landmarks' frames, with_landmarks): FK sees them,
+        # calibrated_urdf leaves them out
+        self.added = frozenset(added)
         self.root = root
         self.path = path  # names the URDF in messages
         self.source = source  # the URDF text, for export
@@ -442,7 +448,34 @@ class KinematicTree:
         """
         joints = {name: Joint(j.name, j.type, j.parent, j.child, self.corrected_origin(j, offsets), j.axis, j.mimic)
                   for name, j in self.joints.items()}
-        return KinematicTree(joints, self.root, self.base_frame, self.path, self.name, self.source)
+        return KinematicTree(joints, self.root, self.base_frame, self.path, self.name, self.source, self.added)
+
+    def with_landmarks(self, landmarks: Sequence[LandmarkConfig]) -> KinematicTree:
+        """A copy with each attached landmark's frame ``<name>`` on a fixed joint ``<name>_joint`` under its
+        ``link`` (origin link_T_target = its xyz/rpy), so that FK, chains and origin offsets reach it. The
+        joints are not in the URDF text: calibrated_urdf leaves them out. Idempotent (a joint already
+        added is kept). RobotError (naming ``landmarks[i].link``) for a link the URDF lacks, or a
+        name the URDF already uses."""
+        joints = dict(self.joints)
+        added = set(self.added)
+        for i, lm in enumerate(landmarks):
+            if lm.kind != "attached" or lm.joint in added:
+                continue
+            assert lm.link is not None  # config checks it
+            self.check_frame(lm.link, f"landmarks[{i}].link")
+            if lm.name in self.links or lm.joint in joints:
+                taken = "link" if lm.name in self.links else "joint"
+                raise RobotError(f"landmarks[{i}].name: the URDF {self.path} already has a {taken} "
+                                 f"{lm.name if taken == 'link' else lm.joint!r}: name the landmark differently "
+                                 f"(its frame is '<name>', its joint '<name>_joint')", file=self.path,
+                                 key=f"landmarks[{i}].name")
+            xyz, rpy = (np.array(v, dtype=np.float64) for v in lm.pose)
+            joints[lm.joint] = Joint(lm.joint, "fixed", lm.link, lm.name, se3.xyz_rpy_to_matrix(xyz, rpy),
+                                     np.array([1.0, 0.0, 0.0]))
+            added.add(lm.joint)
+        if added == set(self.added):
+            return self
+        return KinematicTree(joints, self.root, self.base_frame, self.path, self.name, self.source, added)
 
     def calibrated_urdf(self, offsets: Offsets, comment: str | None = None,
                         free: Mapping[str, Collection[str]] | None = None) -> bytes:
@@ -468,7 +501,7 @@ class KinematicTree:
             raise RobotError(f"URDF {self.path}: cannot locate its joints in the text ({err})", file=self.path) from err
         nl = urdf_text.newline(text)
         edits: list[tuple[int, int, str]] = []
-        for name in sorted(set(offsets.origin) | set(offsets.angle)):
+        for name in sorted((set(offsets.origin) | set(offsets.angle)) - self.added):
             joint, where = self.joints[name], found.get(name)
             if where is None:
                 raise RobotError(f"URDF {self.path}: joint {name!r} is not a top-level <joint> of the text",

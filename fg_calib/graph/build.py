@@ -9,11 +9,12 @@ from typing import TypeAlias
 import gtsam
 import numpy as np
 
-from fg_calib.association import Association, class_radius
-from fg_calib.config import ClassConfig, Config
+from fg_calib import se3
+from fg_calib.association import Association, Landmark, class_radius, target_radius
+from fg_calib.config import TRANSLATION_AXES, ClassConfig, Config, LandmarkConfig
 from fg_calib.graph import keys
 from fg_calib.graph.factors import ChainCache, ChainModel, build_chain_model, observation_factor, view_covariance
-from fg_calib.graph.params import ParamSpec, barrier_factor, prior_factor
+from fg_calib.graph.params import LOCKED_SIGMA, TANGENT, ParamSpec, barrier_factor, prior_factor
 from fg_calib.graph.segment import (
     CurvatureSwitch,
     Kernel,
@@ -21,6 +22,16 @@ from fg_calib.graph.segment import (
     segment_evaluate,
     segment_factor,
     segment_views,
+)
+from fg_calib.graph.targets import (
+    PointMeasurement,
+    Target,
+    TargetObservation,
+    chain_target,
+    point_target,
+    pose_target,
+    target_factor,
+    whitened,
 )
 from fg_calib.observations import Dataset
 from fg_calib.robot import KinematicTree
@@ -54,6 +65,12 @@ class Problem:
     kernel: Kernel = field(default_factory=lambda: Kernel("none"))
     # solver.robust_curvature: the segment factors' switch (hand its ``set`` to solve.solve as ``settled``)
     curvature: CurvatureSwitch | None = None
+    # fixed and attached landmarks (graph/targets.py), apart from the free observations above: one factor
+    # per view in data_graph after the segment factors, with the fixed landmarks' priors after them
+    target_observations: list[tuple[int, int]] = field(default_factory=list)  # (Association.targets index, view)
+    targets: list[TargetObservation] = field(default_factory=list)  # per target observation
+    target_keys: dict[str, int] = field(default_factory=dict)  # fixed landmark name -> its variable's key
+    target_unknowns: int = 0  # estimated axes of those variables (for the degrees of freedom)
 
     @property
     def graph(self) -> gtsam.NonlinearFactorGraph:
@@ -81,6 +98,19 @@ class Problem:
         for views, rows in zip(self.segments, self.segment_rows):
             out[rows] = segment_evaluate(views, values, False).residual
         return out
+
+    def target_residuals(self, values: gtsam.Values) -> list[np.ndarray]:
+        """Per target observation its unwhitened residual (the measurement's units: m for a point)."""
+        return [o.evaluate(values, False)[0] for o in self.targets]
+
+    def target_whitened(self, values: gtsam.Values) -> np.ndarray:
+        """The target observations' whitened residuals, concatenated (no robust weights)."""
+        return whitened(self.targets, values)
+
+    @property
+    def target_rows(self) -> int:
+        """Residual rows of the target observations."""
+        return sum(o.measurement.dim for o in self.targets)
 
     def observation_factor(self, i: int, noise: gtsam.noiseModel.Base | None = None) -> gtsam.CustomFactor:
         """Observation ``i`` as a factor of its own (graph/factors.py), with ``noise`` (default: its
@@ -202,4 +232,121 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
         data_graph.add(segment_factor(views, problem.kernel, cache, problem.curvature))
         problem.segments.append(views)
         problem.segment_rows.append(rows)
+    if assoc.targets:
+        add_targets(problem, cfg, tree.with_landmarks(cfg.landmarks), data, assoc.targets, origin_key, angle_key,
+                    cache)
     return problem
+
+
+def add_targets(problem: Problem, cfg: Config, tree: KinematicTree, data: Dataset, targets: Sequence[Landmark],
+                origin_key: dict[str, int], angle_key: dict[str, int], cache: ChainCache) -> None:
+    """The fixed and attached landmarks' views as generic observation factors (graph/targets.py) and the
+    fixed landmarks' variables (``keys.T``, at their config index) with their priors, into ``problem``."""
+    configs = {lm.name: (i, lm) for i, lm in enumerate(cfg.landmarks)}
+    chains = {c: tree.chain(cam.frame) for c, cam in enumerate(data.cameras)}
+    goals: dict[str, Target] = {}
+    for name in dict.fromkeys(t.target for t in targets if t.target is not None):
+        i, lm = configs[name]
+        if lm.kind == "fixed":
+            key = keys.T(i)
+            mine = [t for t in targets if t.target == name]
+            problem.target_unknowns += add_fixed_variable(problem, cfg, lm, key, mine)
+            problem.target_keys[name] = key
+            goals[name] = pose_target(key) if lm.rigid else point_target(key)
+    models: dict[tuple[str, bytes], ChainModel] = {}
+    for t in targets:
+        assert t.target is not None and t.point is not None
+        for v in t.views:
+            view = data.views[v]
+            cam = data.cameras[view.camera]
+            q = np.asarray(view.q, dtype=np.float64)
+            qd = dict(zip(cam.joints, q))
+            model = models.get((cam.frame, q.tobytes()))
+            if model is None:
+                model = models[(cam.frame, q.tobytes())] = build_chain_model(chains[view.camera], qd, tree, origin_key,
+                                                                            angle_key)
+            goal = goals.get(t.target)
+            if goal is None:  # attached: the chain to its frame at this view's joints
+                goal = chain_target(build_chain_model(tree.chain(t.target), qd, tree, origin_key, angle_key))
+            cov = view_covariance(cfg.cameras[view.camera].noise or cfg.noise, view.z, view.n)
+            white = gtsam.noiseModel.Gaussian.Covariance(cov).R()
+            obs = TargetObservation(model, goal, PointMeasurement(np.asarray(view.z, dtype=np.float64), t.point,
+                                                                  target_radius(t.label, cfg.objects.classes)),
+                                    white)
+            noise = robust(gtsam.noiseModel.Gaussian.SqrtInformation(white), cfg.solver.robust, cfg.solver.robust_k)
+            problem.data_graph.add(target_factor(obs, noise, cache))
+            problem.targets.append(obs)
+            problem.target_observations.append((t.index, v))
+
+
+def add_fixed_variable(problem: Problem, cfg: Config, lm: LandmarkConfig, key: int,
+                       points: Sequence[Landmark]) -> int:
+    """Insert fixed landmark ``lm``'s variable (a Point3, or a Pose3 base_T_target when rigid) at its
+    config pose, or where its points' nominal positions put it, and its prior (into the data graph: a
+    known pose is information about the scene, eliminated with the variable like a landmark); returns
+    the number of estimated axes."""
+    nominal = fixed_initial(lm, points)
+    free = set(lm.free)
+    sig_t = lm.prior_translation or cfg.priors.translation
+    sig_r = lm.prior_rotation or cfg.priors.rotation
+    axes = TRANSLATION_AXES if not lm.rigid else tuple(TANGENT)
+    rows: list[str] = []
+    sigmas: list[float] = []
+    for a in axes:
+        given = lm.xyz is not None if a in TRANSLATION_AXES else lm.rpy is not None
+        if a not in free or given:  # known: held by the locked prior; estimated: the prior about its nominal
+            rows.append(a)
+            sigmas.append(LOCKED_SIGMA if a not in free else sig_t if a in TRANSLATION_AXES else sig_r)
+    if lm.rigid:
+        problem.initial.insert(key, gtsam.Pose3(nominal))
+        idx = np.array([TANGENT[a] for a in rows], dtype=int)
+    else:
+        problem.initial.insert(key, nominal[:3, 3].copy())
+        idx = np.array(["xyz".index(a) for a in rows], dtype=int)
+    if len(rows):
+        problem.data_graph.add(fixed_prior(key, nominal, idx, np.array(sigmas), lm.rigid))
+    return len([a for a in axes if a in free])
+
+
+def fixed_initial(lm: LandmarkConfig, points: Sequence[Landmark]) -> np.ndarray:
+    """base_T_target of a fixed landmark: its xyz/rpy where given, else fitted to its points' nominal
+    positions (their mean for a point, a rigid fit for a target)."""
+    seen: dict[str, list[np.ndarray]] = {}
+    for t in points:
+        seen.setdefault(t.label, []).append(np.asarray(t.initial, dtype=np.float64))
+    labels = sorted(seen)
+    base = np.array([np.mean(seen[lab], axis=0) for lab in labels])
+    local = np.array([lm.point_labels[lab] for lab in labels], dtype=np.float64)
+    rot = se3.rpy_to_matrix(*lm.rpy) if lm.rpy is not None else (
+        rigid_rotation(local, base) if lm.rigid else np.eye(3))
+    xyz = np.asarray(lm.xyz, dtype=np.float64) if lm.xyz is not None else base.mean(axis=0) - rot @ local.mean(axis=0)
+    return se3.transform(rot, xyz)
+
+
+def rigid_rotation(local: np.ndarray, base: np.ndarray) -> np.ndarray:
+    """The rotation R of the least-squares fit base ≈ R·local + t (Kabsch); identity below 2 points."""
+    if len(local) < 2:
+        return np.eye(3)
+    a, b = local - local.mean(axis=0), base - base.mean(axis=0)
+    u, _, vt = np.linalg.svd(b.T @ a)
+    d = np.sign(np.linalg.det(u @ vt))
+    return u @ np.diag([1.0, 1.0, d]) @ vt
+
+
+def fixed_prior(key: int, nominal: np.ndarray, idx: np.ndarray, sigmas: np.ndarray, rigid: bool) -> gtsam.CustomFactor:
+    """N(nominal, sigma) on the tangent components ``idx`` of a fixed landmark's variable: of X − X₀
+    (Point3), or of Log(T₀⁻¹·T) (Pose3, [ω, v])."""
+    inv = np.linalg.inv(nominal)
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
+        if rigid:
+            xi = np.asarray(gtsam.Pose3.Logmap(gtsam.Pose3(inv @ values.atPose3(key).matrix())), dtype=np.float64)
+            if H is not None:
+                H[0] = np.ascontiguousarray(np.asarray(gtsam.Pose3.LogmapDerivative(xi))[idx])
+            return xi[idx]
+        d = np.asarray(values.atPoint3(key), dtype=np.float64) - nominal[:3, 3]
+        if H is not None:
+            H[0] = np.ascontiguousarray(np.eye(3)[idx])
+        return d[idx]
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Diagonal.Sigmas(sigmas), [key], error)

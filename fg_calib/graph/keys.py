@@ -4,6 +4,8 @@
 * ``O(j)``: origin offset of parameter j, a Pose3 Δ (origin ← origin · Δ).
 * ``A(j)``: angle offset of parameter j, a 1-vector δ (rad, or m for prismatic joints).
 * ``R(k)``: surface radius of object class k, a 1-vector (m), when surface_offset is 'estimate'.
+* ``T(k)``: fixed landmark k (k counts the config's ``landmarks:`` entries), one variable for all scenes in
+  the base frame: a Point3 (m), or a Pose3 base_T_target for a rigid target (graph/targets.py).
 """
 
 import gtsam
@@ -23,3 +25,7 @@ def A(j: int) -> int:
 
 def R(k: int) -> int:
     return int(gtsam.symbol("r", k))
+
+
+def T(k: int) -> int:
+    return int(gtsam.symbol("t", k))

@@ -142,7 +142,31 @@ def parameter_specs(cfg: Config, tree: KinematicTree) -> list[ParamSpec]:
                 bound = np.where(rot, bound_r, bound_t)
                 specs.append(ParamSpec(k, joint_name, "origin", free, keys.O(k), joint_name, sigma, bound,
                                        joint.type))
-    return specs
+    return specs + landmark_specs(cfg, tree, len(specs), {s.joint for s in specs if s.kind == "origin"})
+
+
+def landmark_specs(cfg: Config, tree: KinematicTree, first: int, origins: set[str]) -> list[ParamSpec]:
+    """The estimated axes of each attached landmark (``landmarks[].free``) as an origin offset of its
+    joint ``<name>_joint`` (robot.with_landmarks), indices from ``first``; prior sigma and bound the
+    landmark's ``prior_*`` where given, else the ``priors:`` ones."""
+    bound_t, bound_r = cfg.priors.bounds
+    tree = tree.with_landmarks(cfg.landmarks)
+    out: list[ParamSpec] = []
+    for i, lm in enumerate(cfg.landmarks):
+        if lm.kind != "attached" or not lm.free:
+            continue
+        if lm.joint in origins:
+            raise ParameterError(f"landmarks[{i}].free: joint {lm.joint!r} also has an origin offset in parameters: "
+                                 "give its free axes in one place (the landmark's 'free')", key=f"landmarks[{i}].free",
+                                 joint=lm.joint)
+        k = first + len(out)
+        free = tuple(a for a in AXES if a in lm.free)
+        rot = np.array([a in ("roll", "pitch", "yaw") for a in free])
+        sig_t, sig_r = lm.prior_translation or cfg.priors.translation, lm.prior_rotation or cfg.priors.rotation
+        sigma = np.where(rot, sig_r, sig_t)
+        bound = np.where(rot, lm.prior_rotation or bound_r, lm.prior_translation or bound_t)
+        out.append(ParamSpec(k, lm.joint, "origin", free, keys.O(k), lm.joint, sigma, bound, "fixed"))
+    return out
 
 
 def axis_names(specs: Sequence[ParamSpec]) -> list[str]:
