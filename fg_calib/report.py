@@ -379,7 +379,34 @@ def swatch(s: Series) -> str:
     return f'<span class="sw" style="background:{s.colour}"></span>{html.escape(s.label)}'
 
 
+# the figures drawn from the free objects only (their cross-camera distances, residuals and positions):
+# left out when a run has none (a rig whose cameras see only fixed or attached landmarks)
+FREE_ONLY = ("cross_camera_per_scene", "cross_camera_per_group", "residuals", "scene3d")
+
+
+def drawn(run: RunResult, name: str) -> bool:
+    """Whether the figure ``name`` (file name, any extension) is drawn for ``run``."""
+    return bool(run.prepared.assoc.landmarks) or name.rsplit(".", 1)[0] not in FREE_ONLY
+
+
+def targets_note(run: RunResult) -> str:
+    """What the figures leave out: the observations of fixed and attached landmarks (empty without them)."""
+    problem = run.problem
+    if not problem.targets:
+        return ""
+    names = sorted({lm.target or "" for lm in run.prepared.assoc.targets})
+    rms = float(np.sqrt(np.mean(np.concatenate(problem.target_residuals(run.solution.values)) ** 2)))
+    return (f"{len(problem.targets)} observations of fixed or attached landmarks ({', '.join(names)}; residual RMS "
+            f"{rms * 1000:.2f} mm after) are in the calibration but not in the figures, which show the free "
+            "objects only" + ("" if run.prepared.assoc.landmarks else
+                              " (this run has none, so those figures are left out)") + ".")
+
+
 def figures(run: RunResult, doc: dict[str, Any]) -> list[Figure]:
+    return [f for f in all_figures(run, doc) if drawn(run, f.name)]
+
+
+def all_figures(run: RunResult, doc: dict[str, Any]) -> list[Figure]:
     per_landmark = held_out_landmarks(run) is not None
     held = ("; " + swatch(HELD_OUT) + ": calibrated on the other scenes, this one left out (the self-check)"
             if per_landmark or held_out_by_scene(doc) else " (no held-out self-check in this result)")
@@ -544,6 +571,7 @@ def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
 Solver {doc['solver']['method']}: {doc['solver']['status']} after {doc['solver']['iterations']} iterations
 ({doc['solver']['time_s']:.2f} s). Median cross-camera distance: {cc['before']['median'] * 1000:.1f} mm before,
 {cc['after']['median'] * 1000:.1f} mm after (in-sample). Variance factor {doc['residuals']['variance_factor']:.2f}.</p>
+{f"<p>{html.escape(note)}</p>" if (note := targets_note(run)) else ""}
 {imgs}
 {self_check_html(doc)}
 <h2>Unobservable directions</h2><ul>{unobs}</ul>

@@ -39,10 +39,11 @@ def early(run: RunResult) -> FigureData:
     doc = {"parameters": calibration_file.parameter_table(run),
            "unobservable": [d.as_dict() for d in run.observability.unobservable]}
     names, cov = [a.name for a in run.posterior.axes], run.posterior.covariance
-    return FigureData(PALETTE, {"residuals.png": (run.residual_before * 1000, run.residual_after * 1000),
-                       "estimates.png": calibration_file.axis_rows(doc),
-                       "correlation.png": (names, calibration_file.correlation(cov)),
-                       "scene3d.png": scene3d(run)})
+    every: dict[str, Any] = {"residuals.png": lambda: (run.residual_before * 1000, run.residual_after * 1000),
+                             "estimates.png": lambda: calibration_file.axis_rows(doc),
+                             "correlation.png": lambda: (names, calibration_file.correlation(cov)),
+                             "scene3d.png": lambda: scene3d(run)}
+    return FigureData(PALETTE, {n: f() for n, f in every.items() if report.drawn(run, n)})
 
 
 def late(run: RunResult, doc: dict[str, Any], done: frozenset[str] = frozenset()) -> FigureData:
@@ -54,4 +55,4 @@ def late(run: RunResult, doc: dict[str, Any], done: frozenset[str] = frozenset()
         "estimates.png": lambda: calibration_file.axis_rows(doc),
         "correlation.png": lambda: report.correlation_matrix(doc),
         "scene3d.png": lambda: scene3d(run)}
-    return FigureData(PALETTE, {n: f() for n, f in every.items() if n not in done})
+    return FigureData(PALETTE, {n: f() for n, f in every.items() if n not in done and report.drawn(run, n)})

@@ -119,7 +119,7 @@ def test_lift_reading_error_recovered(tmp_path, capsys):
     doc = yaml.safe_load((tmp_path / "out" / "calibration.yaml").read_text())
     offset = doc["parameters"]["arm_lift_joint"]["estimate"]
     assert abs(offset - 0.05) < 0.001
-    assert doc["solve"]["converged"]
+    assert doc["solver"]["status"] == "converged"
     # the calibrated URDF has the offset baked in and no landmark joint
     urdf = (tmp_path / "out" / "calibrated.urdf").read_text()
     assert "led_joint" not in urdf
