@@ -64,7 +64,9 @@ def test_free_point_every_key_and_every_intrinsic(tree, model, optical, seed):
     values = _values(rng, [cam])
     rot = optical_rotation("arm_camera_link", optical)
     t, _ = chain_pose(cam, values)
-    ahead = rot.T @ np.array([0.08, -0.05, 0.7])  # 0.7 m in front of the camera, off the axis
+    # 0.7 m in front, well off the axis (r² ≈ 0.2), so that every distortion column is large against the
+    # central differences' rounding (≈ 1e-8 px)
+    ahead = rot.T @ np.array([0.25, -0.2, 0.7])
     values.insert(keys.L(0), se3.apply(t, ahead) + rng.normal(0, 0.01, 3))
     intr = Intrinsics(600.0, 610.0, 320.5, 241.0, model, MODELS[model])
     names = intr.names

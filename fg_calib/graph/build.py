@@ -9,11 +9,13 @@ from typing import TypeAlias
 import gtsam
 import numpy as np
 
-from fg_calib.association import Association, class_radius
-from fg_calib.config import ClassConfig, Config
+from fg_calib import se3
+from fg_calib.association import Association, Landmark, class_radius, target_radius
+from fg_calib.config import TRANSLATION_AXES, ClassConfig, Config, LandmarkConfig
 from fg_calib.graph import keys
 from fg_calib.graph.factors import ChainCache, ChainModel, build_chain_model, observation_factor, view_covariance
-from fg_calib.graph.params import ParamSpec, barrier_factor, prior_factor
+from fg_calib.graph.params import LOCKED_SIGMA, TANGENT, ParamSpec, barrier_factor, prior_factor
+from fg_calib.graph.pixels import IntrinsicsVariable, PixelMeasurement, intrinsics_variable, pixel_covariance
 from fg_calib.graph.segment import (
     CurvatureSwitch,
     Kernel,
@@ -22,7 +24,17 @@ from fg_calib.graph.segment import (
     segment_factor,
     segment_views,
 )
-from fg_calib.observations import Dataset
+from fg_calib.graph.targets import (
+    PointMeasurement,
+    Target,
+    TargetObservation,
+    chain_target,
+    point_target,
+    pose_target,
+    target_factor,
+    whitened,
+)
+from fg_calib.observations import Dataset, View
 from fg_calib.robot import KinematicTree
 
 UNCONFIGURED_RADIUS = (0.03, 0.02)  # m: prior (mean, sigma) of a class with no radius in objects.classes
@@ -54,6 +66,17 @@ class Problem:
     kernel: Kernel = field(default_factory=lambda: Kernel("none"))
     # solver.robust_curvature: the segment factors' switch (hand its ``set`` to solve.solve as ``settled``)
     curvature: CurvatureSwitch | None = None
+    # fixed and attached landmarks (graph/targets.py), apart from the free observations above: one factor
+    # per view in data_graph after the segment factors, with the fixed landmarks' priors after them
+    target_observations: list[tuple[int, int]] = field(default_factory=list)  # (Association.targets index, view)
+    targets: list[TargetObservation] = field(default_factory=list)  # per target observation
+    target_keys: dict[str, int] = field(default_factory=dict)  # fixed landmark name -> its variable's key
+    target_unknowns: int = 0  # estimated axes of those variables (for the degrees of freedom)
+    # the free landmarks' 2-D (pixel) views (graph/pixels.py), apart from the 3-D ones above: one generic
+    # observation factor each in data_graph, after the targets'
+    pixel_observations: list[tuple[int, int]] = field(default_factory=list)  # (landmark index, view)
+    pixels: list[TargetObservation] = field(default_factory=list)  # per pixel observation
+    intrinsics: dict[int, IntrinsicsVariable] = field(default_factory=dict)  # camera index -> refined intrinsics
 
     @property
     def graph(self) -> gtsam.NonlinearFactorGraph:
@@ -81,6 +104,36 @@ class Problem:
         for views, rows in zip(self.segments, self.segment_rows):
             out[rows] = segment_evaluate(views, values, False).residual
         return out
+
+    def target_residuals(self, values: gtsam.Values) -> list[np.ndarray]:
+        """Per target observation its unwhitened residual (the measurement's units: m for a point)."""
+        return [o.evaluate(values, False)[0] for o in self.targets]
+
+    def target_whitened(self, values: gtsam.Values) -> np.ndarray:
+        """The target observations' whitened residuals, concatenated (no robust weights)."""
+        return whitened(self.targets, values)
+
+    @property
+    def target_rows(self) -> int:
+        """Residual rows of the target observations."""
+        return sum(o.measurement.dim for o in self.targets)
+
+    def pixel_residuals(self, values: gtsam.Values) -> np.ndarray:
+        """(n, 2) residuals uv − z (px) of the pixel observations, unwhitened, in ``pixel_observations`` order."""
+        return np.array([o.evaluate(values, False)[0] for o in self.pixels], dtype=np.float64).reshape(-1, 2)
+
+    def pixel_whitened(self, values: gtsam.Values) -> np.ndarray:
+        """(n, 2) whitened residuals of the pixel observations (no robust weights)."""
+        return whitened(self.pixels, values).reshape(-1, 2)
+
+    @property
+    def data_rows(self) -> int:
+        """Residual rows of the target and pixel observations (besides 3 per 3-D observation)."""
+        return self.target_rows + 2 * len(self.pixels)
+
+    def intrinsics_values(self, values: gtsam.Values) -> dict[int, np.ndarray]:
+        """Camera index -> its refined θ = (fx, fy, cx, cy, D...) at ``values``."""
+        return {c: v.theta(values) for c, v in self.intrinsics.items()}
 
     def observation_factor(self, i: int, noise: gtsam.noiseModel.Base | None = None) -> gtsam.CustomFactor:
         """Observation ``i`` as a factor of its own (graph/factors.py), with ``noise`` (default: its
@@ -168,12 +221,17 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
     models: dict[tuple[int, bytes], ChainModel] = {}  # the views of one still segment share their chain
     # (scene, camera, q) -> per view (observation index, radius, the factor's whitening)
     groups: dict[tuple[int, int, bytes], list[tuple[int, float | int, np.ndarray]]] = {}
+    pixel_views: list[tuple[int, int]] = []
+    add_intrinsics(problem, cfg, data)
     for lm in assoc.landmarks:
         lkey = keys.L(lm.index)
         initial.insert(lkey, np.asarray(lm.initial, dtype=np.float64))
         problem.landmark_keys.append(lkey)
         for v in lm.views:
             view = data.views[v]
+            if view.kind == "pixel":  # a 2-D view: a reprojection factor of its own (add_pixels)
+                pixel_views.append((lm.index, v))
+                continue
             cam = data.cameras[view.camera]
             q = np.asarray(view.q, dtype=np.float64)
             model = models.get((view.camera, q.tobytes()))
@@ -202,4 +260,177 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
         data_graph.add(segment_factor(views, problem.kernel, cache, problem.curvature))
         problem.segments.append(views)
         problem.segment_rows.append(rows)
+    if pixel_views:
+        add_pixels(problem, cfg, tree, data, pixel_views, origin_key, angle_key, cache)
+    if assoc.targets:
+        add_targets(problem, cfg, tree.with_landmarks(cfg.landmarks), data, assoc.targets, origin_key, angle_key,
+                    cache)
     return problem
+
+
+def add_targets(problem: Problem, cfg: Config, tree: KinematicTree, data: Dataset, targets: Sequence[Landmark],
+                origin_key: dict[str, int], angle_key: dict[str, int], cache: ChainCache) -> None:
+    """The fixed and attached landmarks' views as generic observation factors (graph/targets.py) and the
+    fixed landmarks' variables (``keys.T``, at their config index) with their priors, into ``problem``."""
+    configs = {lm.name: (i, lm) for i, lm in enumerate(cfg.landmarks)}
+    chains = {c: tree.chain(cam.frame) for c, cam in enumerate(data.cameras)}
+    goals: dict[str, Target] = {}
+    for name in dict.fromkeys(t.target for t in targets if t.target is not None):
+        i, lm = configs[name]
+        if lm.kind == "fixed":
+            key = keys.T(i)
+            mine = [t for t in targets if t.target == name]
+            problem.target_unknowns += add_fixed_variable(problem, cfg, lm, key, mine)
+            problem.target_keys[name] = key
+            goals[name] = pose_target(key) if lm.rigid else point_target(key)
+    models: dict[tuple[str, bytes], ChainModel] = {}
+    for t in targets:
+        assert t.target is not None and t.point is not None
+        for v in t.views:
+            view = data.views[v]
+            cam = data.cameras[view.camera]
+            q = np.asarray(view.q, dtype=np.float64)
+            qd = dict(zip(cam.joints, q))
+            model = models.get((cam.frame, q.tobytes()))
+            if model is None:
+                model = models[(cam.frame, q.tobytes())] = build_chain_model(chains[view.camera], qd, tree, origin_key,
+                                                                            angle_key)
+            goal = goals.get(t.target)
+            if goal is None:  # attached: the chain to its frame at this view's joints
+                goal = chain_target(build_chain_model(tree.chain(t.target), qd, tree, origin_key, angle_key))
+            if view.kind == "pixel":
+                obs = pixel_observation(cfg, data, view, model, goal, t.point, problem.intrinsics)
+                white = obs.sqrt_info
+            else:
+                cov = view_covariance(cfg.cameras[view.camera].noise or cfg.noise, view.z, view.n)
+                white = gtsam.noiseModel.Gaussian.Covariance(cov).R()
+                obs = TargetObservation(model, goal, PointMeasurement(np.asarray(view.z, dtype=np.float64), t.point,
+                                                                      target_radius(t.label, cfg.objects.classes)),
+                                        white)
+            noise = robust(gtsam.noiseModel.Gaussian.SqrtInformation(white), cfg.solver.robust, cfg.solver.robust_k)
+            problem.data_graph.add(target_factor(obs, noise, cache))
+            problem.targets.append(obs)
+            problem.target_observations.append((t.index, v))
+
+
+def add_intrinsics(problem: Problem, cfg: Config, data: Dataset) -> None:
+    """The refined intrinsics (``cameras[c].intrinsics.free``) of the cameras with 2-D views: a vector
+    variable ``keys.K(c)`` each at the given values, with its prior (graph/pixels.py)."""
+    seen = {v.camera for v in data.views if v.kind == "pixel"}
+    for c in sorted(seen):
+        intr = cfg.cameras[c].intrinsics
+        if intr is None or c not in data.intrinsics:
+            continue
+        var = intrinsics_variable(c, cfg.cameras[c].name, data.intrinsics[c], intr)
+        if var is None:
+            continue
+        problem.intrinsics[c] = var
+        problem.initial.insert(var.key, var.mean)
+        problem.prior_graph.add(var.prior())
+
+
+def pixel_observation(cfg: Config, data: Dataset, view: View, model: ChainModel, goal: Target, point: np.ndarray,
+                      intrinsics: Mapping[int, IntrinsicsVariable]) -> TargetObservation:
+    """A 2-D view of ``goal``'s point ``point`` (target frame, m) through the camera chain ``model``: the
+    reprojection measurement with the camera's intrinsics (refined ones when it has them) and whitening."""
+    c = view.camera
+    meas = PixelMeasurement(np.asarray(view.z, dtype=np.float64), np.asarray(point, dtype=np.float64),
+                            data.intrinsics[c], data.optical[c], intrinsics.get(c))
+    cov = pixel_covariance(cfg.cameras[c].noise or cfg.noise, view.n)
+    return TargetObservation(model, goal, meas, np.linalg.cholesky(np.linalg.inv(cov)).T)
+
+
+def add_pixels(problem: Problem, cfg: Config, tree: KinematicTree, data: Dataset,
+               pixel_views: Sequence[tuple[int, int]], origin_key: Mapping[str, int], angle_key: Mapping[str, int],
+               cache: ChainCache) -> None:
+    """The free landmarks' 2-D views (landmark index, view) as reprojection factors (graph/pixels.py) on the
+    generic observation factor, robust-weighted per view like the 3-D ones."""
+    chains = {c: tree.chain(cam.frame) for c, cam in enumerate(data.cameras)}
+    models: dict[tuple[int, bytes], ChainModel] = {}
+    for lm, v in pixel_views:
+        view = data.views[v]
+        cam = data.cameras[view.camera]
+        q = np.asarray(view.q, dtype=np.float64)
+        model = models.get((view.camera, q.tobytes()))
+        if model is None:
+            model = models[(view.camera, q.tobytes())] = build_chain_model(
+                chains[view.camera], dict(zip(cam.joints, q)), tree, dict(origin_key), dict(angle_key))
+        obs = pixel_observation(cfg, data, view, model, point_target(keys.L(lm)), np.zeros(3), problem.intrinsics)
+        noise = robust(gtsam.noiseModel.Gaussian.SqrtInformation(obs.sqrt_info), cfg.solver.robust,
+                       cfg.solver.robust_k)
+        problem.data_graph.add(target_factor(obs, noise, cache))
+        problem.pixels.append(obs)
+        problem.pixel_observations.append((lm, v))
+
+
+def add_fixed_variable(problem: Problem, cfg: Config, lm: LandmarkConfig, key: int,
+                       points: Sequence[Landmark]) -> int:
+    """Insert fixed landmark ``lm``'s variable (a Point3, or a Pose3 base_T_target when rigid) at its
+    config pose, or where its points' nominal positions put it, and its prior (into the data graph: a
+    known pose is information about the scene, eliminated with the variable like a landmark); returns
+    the number of estimated axes."""
+    nominal = fixed_initial(lm, points)
+    free = set(lm.free)
+    sig_t = lm.prior_translation or cfg.priors.translation
+    sig_r = lm.prior_rotation or cfg.priors.rotation
+    axes = TRANSLATION_AXES if not lm.rigid else tuple(TANGENT)
+    rows: list[str] = []
+    sigmas: list[float] = []
+    for a in axes:
+        given = lm.xyz is not None if a in TRANSLATION_AXES else lm.rpy is not None
+        if a not in free or given:  # known: held by the locked prior; estimated: the prior about its nominal
+            rows.append(a)
+            sigmas.append(LOCKED_SIGMA if a not in free else sig_t if a in TRANSLATION_AXES else sig_r)
+    if lm.rigid:
+        problem.initial.insert(key, gtsam.Pose3(nominal))
+        idx = np.array([TANGENT[a] for a in rows], dtype=int)
+    else:
+        problem.initial.insert(key, nominal[:3, 3].copy())
+        idx = np.array(["xyz".index(a) for a in rows], dtype=int)
+    if len(rows):
+        problem.data_graph.add(fixed_prior(key, nominal, idx, np.array(sigmas), lm.rigid))
+    return len([a for a in axes if a in free])
+
+
+def fixed_initial(lm: LandmarkConfig, points: Sequence[Landmark]) -> np.ndarray:
+    """base_T_target of a fixed landmark: its xyz/rpy where given, else fitted to its points' nominal
+    positions (their mean for a point, a rigid fit for a target)."""
+    seen: dict[str, list[np.ndarray]] = {}
+    for t in points:
+        seen.setdefault(t.label, []).append(np.asarray(t.initial, dtype=np.float64))
+    labels = sorted(seen)
+    base = np.array([np.mean(seen[lab], axis=0) for lab in labels])
+    local = np.array([lm.point_labels[lab] for lab in labels], dtype=np.float64)
+    rot = se3.rpy_to_matrix(*lm.rpy) if lm.rpy is not None else (
+        rigid_rotation(local, base) if lm.rigid else np.eye(3))
+    xyz = np.asarray(lm.xyz, dtype=np.float64) if lm.xyz is not None else base.mean(axis=0) - rot @ local.mean(axis=0)
+    return se3.transform(rot, xyz)
+
+
+def rigid_rotation(local: np.ndarray, base: np.ndarray) -> np.ndarray:
+    """The rotation R of the least-squares fit base ≈ R·local + t (Kabsch); identity below 2 points."""
+    if len(local) < 2:
+        return np.eye(3)
+    a, b = local - local.mean(axis=0), base - base.mean(axis=0)
+    u, _, vt = np.linalg.svd(b.T @ a)
+    d = np.sign(np.linalg.det(u @ vt))
+    return u @ np.diag([1.0, 1.0, d]) @ vt
+
+
+def fixed_prior(key: int, nominal: np.ndarray, idx: np.ndarray, sigmas: np.ndarray, rigid: bool) -> gtsam.CustomFactor:
+    """N(nominal, sigma) on the tangent components ``idx`` of a fixed landmark's variable: of X − X₀
+    (Point3), or of Log(T₀⁻¹·T) (Pose3, [ω, v])."""
+    inv = np.linalg.inv(nominal)
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
+        if rigid:
+            xi = np.asarray(gtsam.Pose3.Logmap(gtsam.Pose3(inv @ values.atPose3(key).matrix())), dtype=np.float64)
+            if H is not None:
+                H[0] = np.ascontiguousarray(np.asarray(gtsam.Pose3.LogmapDerivative(xi))[idx])
+            return xi[idx]
+        d = np.asarray(values.atPoint3(key), dtype=np.float64) - nominal[:3, 3]
+        if H is not None:
+            H[0] = np.ascontiguousarray(np.eye(3)[idx])
+        return d[idx]
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Diagonal.Sigmas(sigmas), [key], error)
