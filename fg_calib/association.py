@@ -277,9 +277,14 @@ REJECT_ROUNDS = 4
 REJECT_MAX_FRACTION = 0.1  # never reject more than this share of the observations (then it is the model)
 
 
-def reject_threshold(white: np.ndarray) -> float:
-    """The whitened norm beyond which a view is rejected, for the observations' norms ``white``."""
-    scale = float(np.median(white)) / CHI3_MEDIAN if len(white) else 1.0
+CHI2_MEDIAN = 1.1774  # median norm of a 2-D standard normal (a pixel view's whitened residual)
+
+
+def reject_threshold(white: np.ndarray, median: float = CHI3_MEDIAN) -> float:
+    """The whitened norm beyond which a view is rejected, for the observations' norms ``white`` (``median``:
+    the norm's median for a standard normal of their dimension: CHI3_MEDIAN, CHI2_MEDIAN for pixel views;
+    P(norm > 5) ≈ 1e-5 and 4e-6)."""
+    scale = float(np.median(white)) / median if len(white) else 1.0
     return REJECT_SIGMA * max(1.0, scale)
 
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from fg_calib import analysis, noise_model, reassociate
 from fg_calib.association import (
+    CHI2_MEDIAN,
     REJECT_MAX_FRACTION,
     REJECT_ROUNDS,
     associate,
@@ -112,11 +113,17 @@ def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared],
     cfg = prep.cfg
     say = status or (lambda _text: None)
     problem, result = build_and_solve(prep)
-    first, rejected, reassociated, solves, second_look = len(problem.observations), 0, False, 1, False
+    first, rejected, reassociated, solves, second_look = (len(problem.observations) + len(problem.pixels), 0, False,
+                                                          1, False)
     for _round in range(REJECT_ROUNDS):
         white = np.linalg.norm(analysis.data_residuals(problem, result.values), axis=1)
         threshold = reject_threshold(white)
         bad = outlying_views(problem.observations, white, threshold)
+        if problem.pixels:  # 2-D views: their own threshold (2 degrees of freedom), the same rule
+            white_px = np.linalg.norm(problem.pixel_whitened(result.values), axis=1)
+            threshold_px = reject_threshold(white_px, CHI2_MEDIAN)
+            bad.update(outlying_views(problem.pixel_observations, white_px, threshold_px))
+            threshold = max(threshold, threshold_px) if len(white) else threshold_px
         if not bad:
             break
         if not reassociated:

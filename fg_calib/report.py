@@ -386,6 +386,8 @@ FREE_ONLY = ("cross_camera_per_scene", "cross_camera_per_group", "residuals", "s
 
 def drawn(run: RunResult, name: str) -> bool:
     """Whether the figure ``name`` (file name, any extension) is drawn for ``run``."""
+    if name.rsplit(".", 1)[0] == "residuals" and not len(run.residual_before):  # only 2-D views: px, not mm
+        return False
     return bool(run.prepared.assoc.landmarks) or name.rsplit(".", 1)[0] not in FREE_ONLY
 
 
