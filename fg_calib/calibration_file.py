@@ -19,6 +19,7 @@ import numpy as np
 import yaml
 
 from fg_calib import __version__, analysis, export, noise_model, schema, se3, verdict
+from fg_calib.camera_model import convention
 from fg_calib.config import Config
 from fg_calib.results import AssociationHistory, HeldParameters, RunResult, SelfCheck
 from fg_calib.stillness import Jitter
@@ -114,7 +115,7 @@ def residual_breakdown(run: RunResult) -> dict[str, Any]:
     z = np.array([prep.data.views[v].z for _, v in run.problem.observations], dtype=float).reshape(-1, 3)
     ray = analysis.ray_residuals(run.problem, run.solution.values, z / np.linalg.norm(z, axis=1, keepdims=True))
     dof = run.posterior.dof
-    absorbed = float(np.sqrt(3 * len(white) / dof)) if dof > 0 else float("nan")
+    absorbed = float(np.sqrt((3 * len(white) + run.problem.data_rows) / dof)) if dof > 0 else float("nan")
     per_camera = {}
     for c, cam in enumerate(prep.data.cameras):
         m = cams == c
@@ -132,9 +133,49 @@ def residual_breakdown(run: RunResult) -> dict[str, Any]:
                       "label": view.label, "frames": view.n, "whitened_norm": float(white[i]),
                       "residual": float(run.residual_after[i])})
     out: dict[str, Any] = {"per_camera": per_camera, "worst_views": worst}
+    if run.problem.pixels:
+        out["pixels"] = pixel_residuals(run, absorbed)
     if cfg.solver.robust != "none":
         out["downweighted"] = {"count": int(np.sum(white > cfg.solver.robust_k)), "of": int(len(white)),
                                "threshold": cfg.solver.robust_k}
+    return out
+
+
+def pixel_residuals(run: RunResult, absorbed: float) -> dict[str, Any]:
+    """``residuals.pixels``: per camera of 2-D views its pixel observations, the residual RMS per axis before and
+    after (px) and the whitened RMS per axis (scaled like per_camera's: ≈ 1 when its pixel noise fits)."""
+    problem, values, prep = run.problem, run.solution.values, run.prepared
+    after, before = problem.pixel_residuals(values), problem.pixel_residuals(problem.initial)
+    white = problem.pixel_whitened(values)
+    cams = np.array([prep.data.views[v].camera for _, v in problem.pixel_observations], dtype=int)
+    out: dict[str, Any] = {}
+    for c, cam in enumerate(prep.data.cameras):
+        m = cams == c
+        if m.any():
+            out[cam.name] = {"observations": int(m.sum()), "rms_before_px": float(np.sqrt(np.mean(before[m] ** 2))),
+                             "rms_px": float(np.sqrt(np.mean(after[m] ** 2))),
+                             "whitened_rms": absorbed * float(np.sqrt(np.mean(white[m] ** 2)))}
+    return out
+
+
+def intrinsics_block(run: RunResult) -> dict[str, Any]:
+    """``intrinsics``: per camera of 2-D views where its intrinsics came from, the frame convention, the values
+    used (px; distortion unitless) and, when refined, each free entry's estimate, posterior sigma and prior."""
+    prep, problem = run.prepared, run.problem
+    sig = dict(zip([a.name for a in run.posterior.axes], run.posterior.sigma))
+    out: dict[str, Any] = {}
+    for c, intr in sorted(prep.data.intrinsics.items()):
+        cam = prep.cfg.cameras[c]
+        var = problem.intrinsics.get(c)
+        theta = var.theta(run.solution.values) if var is not None else intr.vector()
+        entry: dict[str, Any] = {"source": intr.source, "distortion_model": intr.model,
+                                 "frame": convention(cam.frame, cam.intrinsics.optical if cam.intrinsics else None),
+                                 "values": {n: float(x) for n, x in zip(intr.names, theta)}}
+        if var is not None:
+            entry["refined"] = {n: {"estimate": float(theta[i]), "sigma": float(sig[f"intrinsics.{cam.name}.{n}"]),
+                                    "prior": float(intr.vector()[i]), "prior_sigma": float(sd)}
+                                for n, i, sd in zip(var.names, var.free, var.sigma)}
+        out[cam.name] = entry
     return out
 
 
@@ -197,6 +238,8 @@ def document(run: RunResult) -> dict[str, Any]:
         sig = dict(zip([a.name for a in run.posterior.axes], run.posterior.sigma))
         doc["radii"] = {lab: {"estimate": run.radii[lab], "sigma": sig[f"radius.{lab}"]}
                         for lab in run.problem.radius_keys}
+    if prep.data.intrinsics:
+        doc["intrinsics"] = intrinsics_block(run)
     covariance = _covariance(run)
     noise: dict[str, Any] = {} if run.noise_estimate is None else {"noise_estimate": run.noise_estimate.as_dict()}
     doc.update({
@@ -312,4 +355,10 @@ def axis_rows(doc: dict[str, Any], radii: bool = False) -> list[dict[str, Any]]:
         rows.append({"name": f"radius.{label}", "unit": "m", "estimate": r["estimate"], "sigma": r["sigma"],
                      "prior_sigma": None, "shrinkage": None, "unobservable": f"radius.{label}" in involved,
                      "held": False})
+    for cam, block in (doc.get("intrinsics") or {}).items() if radii else ():
+        for n, r in (block.get("refined") or {}).items():
+            name = f"intrinsics.{cam}.{n}"
+            rows.append({"name": name, "unit": "px" if n in ("fx", "fy", "cx", "cy") else "", "estimate": r["estimate"],
+                         "sigma": r["sigma"], "prior_sigma": r["prior_sigma"], "shrinkage": None,
+                         "unobservable": name in involved, "held": False})
     return rows

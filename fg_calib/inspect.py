@@ -19,6 +19,7 @@ import numpy as np
 from fg_calib import analysis, pipeline, se3
 from fg_calib.bags import BagError, JointState, TfEdge, bag_info, read_bag
 from fg_calib.calibration_file import jitter_block
+from fg_calib.camera_model import convention
 from fg_calib.config import Config
 from fg_calib.errors import InspectError as InspectError  # re-exported: the inspect command's error
 from fg_calib.graph import build_problem
@@ -166,6 +167,14 @@ def inspect_config(cfg: Config, progress: Callable[[str, int, int], None] | None
         out.problems.append(f"calibration data: {err}")
         return out
     out.data = _data_summary(prep)
+    for c, intr in sorted(prep.data.intrinsics.items()):  # what a pixel camera's model is built on
+        cam = cfg.cameras[c]
+        values = ", ".join(f"{n} {x:.6g}" for n, x in zip(intr.names, intr.vector()))
+        axes = convention(cam.frame, cam.intrinsics.optical if cam.intrinsics else None)
+        out.notes.append(f"camera {cam.name!r} (2-D views): intrinsics from {intr.source}: {intr.model} {values}; "
+                         f"frame {cam.frame}: {axes}"
+                         + (f"; refined: {', '.join(cam.intrinsics.free)}" if cam.intrinsics and cam.intrinsics.free
+                            else ""))
     say("building the graph")
     problem = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs)
     try:
