@@ -20,7 +20,7 @@ import numpy as np
 
 from fg_calib.config import LandmarkConfig
 from fg_calib.observations import CameraChain, Dataset, View, view_point_base
-from fg_calib.rays import MIN_PARALLAX, Ray, pair_distances, scene_rays, triangulate_views
+from fg_calib.rays import MIN_PARALLAX, MIN_RANGE, Ray, pair_distances, scene_rays, triangulate_views
 from fg_calib.robot import NO_OFFSETS, KinematicTree
 
 
@@ -209,7 +209,10 @@ def add_ray_landmarks(data: Dataset, tree: KinematicTree, scene: int, idx: Seque
             dropped[f"2-D objects whose rays span less than {np.degrees(MIN_PARALLAX):.0f}° (no depth)"] += 1
             continue
         if not tri.in_front:
-            dropped["2-D objects whose rays meet behind a camera"] += 1
+            dropped[f"2-D objects whose rays meet behind or within {MIN_RANGE:g} m of a camera"] += 1
+            continue
+        if tri.spread > gate:  # pairwise close, but not at one point
+            dropped["2-D objects whose rays do not meet at one point (within the gate)"] += 1
             continue
         weights: Counter[str] = Counter()
         for k in group:
@@ -246,7 +249,7 @@ def ray_landmark_distance(data: Dataset, lm: Landmark, tree: KinematicTree, offs
     r = radius.get(lm.label, 0.0)
     points = [None if p is None else view_point_base(v, data.cameras[v.camera], tree, offsets, r)
               for v, p in zip(vs, points)]
-    d = pair_distances(points, rays)
+    d = pair_distances(points, rays, 0.0)  # the distances themselves, also where the rays cross near a camera
     multi = len({v.camera for v in vs}) > 1
     pairs = [d[i, j] for i in range(len(vs)) for j in range(i + 1, len(vs))
              if (vs[i].camera != vs[j].camera if multi else vs[i].segment != vs[j].segment)]

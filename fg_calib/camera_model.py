@@ -213,6 +213,11 @@ def convention(frame: str, optical: bool | None) -> str:
 def ray_distance(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndarray) -> float:
     """Closest distance (m) between the rays o + t d (t ≥ 0, d unit) of two cameras: the segment between their
     closest points; for (near) parallel rays the distance of o2 from the first ray's line."""
+    return ray_closest(o1, d1, o2, d2)[0]
+
+
+def ray_closest(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndarray) -> tuple[float, float, float]:
+    """:func:`ray_distance` and the rays' parameters t1, t2 (m along each) of the closest points."""
     w = o1 - o2
     b = float(d1 @ d2)
     denom = 1.0 - b * b
@@ -225,7 +230,7 @@ def ray_distance(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndarray)
         t1, t2 = 0.0, max(float(d2 @ w), 0.0)
     if t2 < 0.0:
         t2, t1 = 0.0, max(-float(d1 @ w), 0.0)
-    return float(np.linalg.norm(o1 + t1 * d1 - (o2 + t2 * d2)))
+    return float(np.linalg.norm(o1 + t1 * d1 - (o2 + t2 * d2))), t1, t2
 
 
 def triangulate(origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, float]:

@@ -18,13 +18,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from fg_calib import se3
-from fg_calib.camera_model import Intrinsics, ray_distance, triangulate, unproject
+from fg_calib.camera_model import Intrinsics, ray_closest, triangulate, unproject
 from fg_calib.observations import CameraChain, View
 from fg_calib.robot import KinematicTree, Offsets
 
 # rad: the rays of a 2-D landmark must span at least this angle, else its depth is noise: at 1° and 1 m a
 # 1 px error (600 px focal length, 1.7 mrad) moves the point along the rays by ≈ 10 cm
 MIN_PARALLAX = math.radians(2.0)
+# m: an object closer than this to a camera is not one a detector reports. Two rays from nearby camera poses
+# (a wrist camera moved a few cm) always pass close to each other near the cameras: such a crossing is no
+# match, and a 2-D landmark whose rays meet this close to a camera is dropped
+MIN_RANGE = 0.1
 
 
 @dataclass(frozen=True)
@@ -50,9 +54,11 @@ def point_to_ray(x: np.ndarray, ray: Ray) -> float:
     return float(np.linalg.norm(w - t * ray.direction))
 
 
-def pair_distances(points: Sequence[np.ndarray | None], rays: Sequence[Ray | None]) -> np.ndarray:
+def pair_distances(points: Sequence[np.ndarray | None], rays: Sequence[Ray | None],
+                   min_range: float = MIN_RANGE) -> np.ndarray:
     """Symmetric (n, n) closest distances (m) between views given as a base-frame point (3-D views) or a ray
-    (pixel views; exactly one of ``points[i]``, ``rays[i]`` is set): point-point, point-ray, ray-ray."""
+    (pixel views; exactly one of ``points[i]``, ``rays[i]`` is set): point-point, point-ray, ray-ray; two rays
+    whose closest points lie nearer than ``min_range`` to a camera are no match (inf)."""
     n = len(points)
     d = np.zeros((n, n))
     for i in range(n):
@@ -66,7 +72,9 @@ def pair_distances(points: Sequence[np.ndarray | None], rays: Sequence[Ray | Non
                 dist = point_to_ray(pj, ri)
             else:
                 assert ri is not None and rj is not None
-                dist = ray_distance(ri.origin, ri.direction, rj.origin, rj.direction)
+                dist, ti, tj = ray_closest(ri.origin, ri.direction, rj.origin, rj.direction)
+                if min(ti, tj) < min_range:
+                    dist = math.inf
             d[i, j] = d[j, i] = dist
     return d
 
@@ -74,11 +82,13 @@ def pair_distances(points: Sequence[np.ndarray | None], rays: Sequence[Ray | Non
 @dataclass(frozen=True)
 class Triangulated:
     """A landmark's position from its rays (m, base frame; NaN when it has none), the rays' largest angle
-    (rad) and whether the point lies in front of every camera."""
+    (rad), whether the point lies at least MIN_RANGE in front of every camera, and its largest distance from
+    one of the rays (m)."""
 
     point: np.ndarray
     parallax: float
     in_front: bool
+    spread: float = 0.0
 
 
 def triangulate_views(rays: Sequence[Ray]) -> Triangulated:
@@ -86,8 +96,10 @@ def triangulate_views(rays: Sequence[Ray]) -> Triangulated:
     origins = np.array([r.origin for r in rays]).reshape(-1, 3)
     dirs = np.array([r.direction for r in rays]).reshape(-1, 3)
     point, parallax = triangulate(origins, dirs)
-    front = bool(np.all(np.isfinite(point))) and all(float((point - r.origin) @ r.direction) > 0.0 for r in rays)
-    return Triangulated(point, parallax, front)
+    finite = bool(np.all(np.isfinite(point)))
+    front = finite and all(float((point - r.origin) @ r.direction) >= MIN_RANGE for r in rays)
+    spread = max((point_to_ray(point, r) for r in rays), default=0.0) if finite else math.inf
+    return Triangulated(point, parallax, front, spread)
 
 
 def scene_rays(views: Sequence[View], cams: Sequence[CameraChain], tree: KinematicTree, offsets: Offsets,

@@ -7,6 +7,8 @@ import pytest
 
 from fg_calib.bags import BagError, BagWriter, read_bag
 from fg_calib.bags.records import CameraInfo, PixelDetectionArray
+from fg_calib.errors import DataError
+from fg_calib.intrinsics import changed, from_camera_info
 
 K = np.array([[600.0, 0.0, 320.5], [0.0, 610.0, 241.0], [0.0, 0.0, 1.0]])
 D = [-0.28, 0.09, 0.0012, -0.0007, -0.015]
@@ -50,3 +52,17 @@ def test_camera_info_topic_of_another_type(tmp_path):
     with pytest.raises(BagError, match=r"topic '/cam/detections' has type vision_msgs/msg/Detection2DArray, "
                                        r"expected sensor_msgs/CameraInfo"):
         list(read_bag(path, joint_topic=None, tf=False, detection_topics=[], camera_info_topics=["/cam/detections"]))
+
+
+def test_uncalibrated_camera_info_names_camera_topic_and_key():
+    info = CameraInfo(1.0, "/cam/camera_info", "cam_optical_frame", 640, 480, "plumb_bob", np.zeros(5),
+                      np.zeros((3, 3)), np.zeros((3, 4)))
+    with pytest.raises(DataError, match=r"camera 'wrist' \(cameras\[1\]\.intrinsics\.camera_info: /cam/camera_info\)"
+                                        r".*focal length fx = 0, fy = 0 px"):
+        from_camera_info(info, "a.bag", "wrist", "cameras[1].intrinsics.camera_info")
+    odd = CameraInfo(1.0, "/cam/camera_info", None, 640, 480, "fisheye", np.zeros(4), K, np.zeros((3, 4)))
+    with pytest.raises(DataError, match="unknown distortion_model 'fisheye'"):
+        from_camera_info(odd, "a.bag", "wrist", "cameras[1].intrinsics.camera_info")
+    later = CameraInfo(2.0, "/cam/camera_info", None, 640, 480, "plumb_bob", np.array(D), K * 1.01, np.zeros((3, 4)))
+    first = CameraInfo(1.0, "/cam/camera_info", None, 640, 480, "plumb_bob", np.array(D), K, np.zeros((3, 4)))
+    assert changed(first, later) and not changed(first, first)

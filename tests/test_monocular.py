@@ -1,0 +1,130 @@
+"""Monocular cameras end to end (issue 10, 2-D pixel observations): the demo's robot with a monocular stand
+camera and a monocular wrist camera, 2-D detections only (vision_msgs/Detection2DArray + sensor_msgs/CameraInfo,
+free objects), simulated, calibrated through the CLI, checked against the simulator's truth: every observable
+estimate within 3 σ, the noise model fits, and on held-out scenes of the same truth the calibration places the
+views' rays as close as the true URDF does (held-out metric: the median over landmarks of the mean closest
+distance between their views' rays, association.cross_camera_distances; floor: the true URDF on the same
+detections). Also the bad-input errors of the 2-D path, through the CLI."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from fg_calib import config, pipeline
+from fg_calib.association import cross_camera_distances
+from fg_calib.cli import main
+from fg_calib.robot import NO_OFFSETS, KinematicTree
+from tests.helpers import observable_vs_truth
+
+ROOT = Path(__file__).resolve().parents[1]
+MONO = {"width": 640, "height": 480, "distortion_model": "plumb_bob", "distortion": [-0.1, 0.02, 0.0005, -0.0003],
+        "pixel_sigma": 0.5, "pixel_view_sigma": 0.3}
+
+
+def scenario(tmp: Path, name: str, seed: int, count: int, **mono) -> Path:
+    sc = yaml.safe_load((ROOT / "data" / "demo" / "scenario.yaml").read_text())
+    sc["robot"]["urdf"] = str(ROOT / "data" / "demo" / "robot.urdf")
+    for cam in sc["cameras"]:
+        cam.update(fov=[1.2, 0.9], rate=10, monocular={**MONO, **mono})
+    sc["scenes"]["sample"].update(count=count, poses=[3, 4])
+    sc["scenes"].update(duration=0.8, move_time=0.5, settle=0.1)
+    sc["detector"] = {"surface": True, "drop": 0.05, "label_flip": 0.0, "false_positive": 0.02}
+    sc.update(seed=seed, output={**sc["output"], "dir": str(tmp / name), "storage": "mcap"})
+    (tmp / f"{name}.yaml").write_text(yaml.safe_dump(sc))
+    assert main(["simulate", str(tmp / f"{name}.yaml"), "--quiet"]) == 0
+    return tmp / name
+
+
+@pytest.fixture(scope="module")
+def train(tmp_path_factory):
+    return scenario(tmp_path_factory.mktemp("mono"), "train", 2025, 12)
+
+
+def test_monocular_stand_and_wrist_cameras(train, tmp_path):
+    cfg = yaml.safe_load((train / "config.yaml").read_text())
+    assert [c["observation"] for c in cfg["cameras"]] == ["pixel", "pixel"]
+    assert main(["run", str(train / "config.yaml"), "--out", str(tmp_path / "out"), "--quiet", "--no-report"]) == 0
+    doc = yaml.safe_load((tmp_path / "out" / "calibration.yaml").read_text())
+    truth = yaml.safe_load((train / "truth.yaml").read_text())["parameters"]
+    rows = observable_vs_truth(doc, truth)
+    assert len(rows) >= 12
+    for name, est, true, sigma in rows:
+        assert abs(est - true) <= 3 * sigma, f"{name}: {est} vs truth {true} (σ {sigma})"
+    assert 0.5 <= doc["residuals"]["variance_factor"] <= 1.5
+    pixels = doc["residuals"]["pixels"]
+    assert set(pixels) == {"chest", "arm"} and all(p["rms_px"] < 1.0 < p["rms_before_px"] for p in pixels.values())
+    assert doc["intrinsics"]["arm"]["source"].startswith("camera_info /yolo_arm_detection/camera_info")
+    assert doc["data"]["observations"] == 0  # no 3-D views: every observation is a pixel one
+
+    held_sim = scenario(tmp_path, "held", 3025, 6)
+    held_cfg = config.load(held_sim / "config.yaml")
+    true_tree = KinematicTree.load(held_sim / "truth.urdf", held_cfg.robot.base_frame)
+    held = pipeline.prepare(held_cfg, model=true_tree)  # associated under the truth: the same landmarks for both
+    ours = np.median(cross_camera_distances(held.data, held.assoc, KinematicTree.load(tmp_path / "out" /
+                                                                                      "calibrated.urdf"),
+                                            NO_OFFSETS, {}))
+    floor = np.median(cross_camera_distances(held.data, held.assoc, true_tree, NO_OFFSETS, {}))
+    nominal = np.median(cross_camera_distances(held.data, held.assoc, held.tree, NO_OFFSETS, {}))
+    assert ours <= 1.2 * floor < nominal
+
+
+def _config(sim: Path, tmp: Path, name: str, **camera) -> Path:
+    """The simulated config with every camera's keys updated by ``camera`` (intrinsics merged)."""
+    cfg = yaml.safe_load((sim / "config.yaml").read_text())
+    for c in cfg["cameras"]:
+        c.update({k: v for k, v in camera.items() if k != "intrinsics"})
+        c["intrinsics"] = {**c["intrinsics"], **camera.get("intrinsics", {})}
+    cfg["robot"]["urdf"] = str(sim / "nominal.urdf")
+    cfg["bags"] = [{**b, "path": str(sim / b["path"])} for b in cfg["bags"]]
+    path = tmp / name
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+def test_refined_focal_lengths(train, tmp_path):
+    """The focal lengths given 1.5 % off (475 px for the true 467.7): both cameras' fx, fy refined, the
+    offsets still within 3 σ of the truth, the focal lengths within 3 σ of the true ones."""
+    path = _config(train, tmp_path, "focal.yaml", intrinsics={
+        "camera_info": None, "fx": 475.0, "fy": 475.0, "cx": 319.5, "cy": 239.5, "distortion": MONO["distortion"],
+        "free": ["fx", "fy"]})
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet", "--no-report", "--no-check"]) == 0
+    doc = yaml.safe_load((tmp_path / "out" / "calibration.yaml").read_text())
+    truth = yaml.safe_load((train / "truth.yaml").read_text())["parameters"]
+    for name, est, true, sigma in observable_vs_truth(doc, truth):
+        assert abs(est - true) <= 3 * sigma, f"{name}: {est} vs truth {true} (σ {sigma})"
+    true_f = 320.0 / np.tan(0.6)  # the scenario's default: the 1.2 rad fov fills the 640 px width
+    for cam in ("chest", "arm"):
+        refined = doc["intrinsics"][cam]["refined"]
+        assert set(refined) == {"fx", "fy"}
+        for r in refined.values():
+            assert abs(r["estimate"] - true_f) <= 3 * r["sigma"]
+            assert r["sigma"] < abs(475.0 - true_f)  # the data pin it tighter than the error it had
+    assert doc["intrinsics"]["arm"]["source"] == "config"
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    ({"intrinsics": {"camera_info": "/nowhere/camera_info"}},
+     r"camera 'chest': cameras\[0\]\.intrinsics\.camera_info: no sensor_msgs/CameraInfo on topic "
+     r"'/nowhere/camera_info'"),
+    ({"intrinsics": {"camera_info": None, "fx": 500.0, "fy": 500.0, "cx": 320.0, "cy": 240.0,
+                     "distortion_model": "equidistant"}},
+     r"cameras\[0\]\.intrinsics\.distortion_model: unknown distortion_model 'equidistant'"),
+    ({"observation": "point", "intrinsics": None},
+     r"topic /yolo_chest_detection carries 2-D detections .* cameras\[0\]\.observation is 'point'"),
+])
+def test_bad_input_is_one_line(train, tmp_path, capsys, change, message):
+    path = _config(train, tmp_path, "bad.yaml", **{k: v for k, v in change.items() if k != "intrinsics"},
+                   intrinsics=change.get("intrinsics") or {})
+    if change.get("intrinsics", {}) is None:  # no intrinsics at all
+        cfg = yaml.safe_load(path.read_text())
+        for c in cfg["cameras"]:
+            c.pop("intrinsics")
+        path.write_text(yaml.safe_dump(cfg))
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and err.startswith("error: ") and re.search(message, err), err
