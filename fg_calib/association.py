@@ -190,16 +190,16 @@ def add_ray_landmarks(data: Dataset, tree: KinematicTree, scene: int, idx: Seque
     vs = [data.views[i] for i in idx]
     points, rays = view_geometry(data, vs, tree, NO_OFFSETS, surface_offset, classes)
     groups = cluster_by_distance(pair_distances(points, rays), vs, gate, strict)
-    solid = [g for g in groups if any(points[k] is not None for k in g)]
-    pts = np.array([p if p is not None else np.full(3, np.nan) for p in points]).reshape(-1, 3)
-    for group in solid:
-        cams = {vs[k].camera for k in group}
-        if len(cams) < 2:
+    for group in (g for g in groups if any(points[k] is not None for k in g)):
+        if len({vs[k].camera for k in group}) < 2:
             dropped["objects seen by one camera only"] += 1
             continue
-        members = [k for k in group if points[k] is not None]
-        add_landmarks([members], scene, idx, vs, pts, landmarks, dropped)
-        landmarks[-1] = replace(landmarks[-1], views=tuple(idx[k] for k in sorted(group)))
+        weights: Counter[str] = Counter()
+        for k in group:
+            weights[vs[k].label] += vs[k].n
+        solid = np.array([p for k in group if (p := points[k]) is not None])
+        landmarks.append(Landmark(len(landmarks), scene, weights.most_common(1)[0][0],
+                                  tuple(idx[k] for k in sorted(group)), solid.mean(axis=0)))
     for group in (g for g in groups if all(points[k] is None for k in g)):
         if len(group) < 2:
             dropped["2-D objects seen from one camera pose only (no depth)"] += 1
@@ -214,10 +214,10 @@ def add_ray_landmarks(data: Dataset, tree: KinematicTree, scene: int, idx: Seque
         if tri.spread > gate:  # pairwise close, but not at one point
             dropped["2-D objects whose rays do not meet at one point (within the gate)"] += 1
             continue
-        weights: Counter[str] = Counter()
+        labels: Counter[str] = Counter()
         for k in group:
-            weights[vs[k].label] += vs[k].n
-        landmarks.append(Landmark(len(landmarks), scene, weights.most_common(1)[0][0],
+            labels[vs[k].label] += vs[k].n
+        landmarks.append(Landmark(len(landmarks), scene, labels.most_common(1)[0][0],
                                   tuple(idx[k] for k in sorted(group)), tri.point))
 
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import yaml
 
-from fg_calib import config, pipeline
+from fg_calib import calibration_file, config, pipeline
 from fg_calib.association import cross_camera_distances
 from fg_calib.cli import main
 from fg_calib.robot import NO_OFFSETS, KinematicTree
@@ -26,11 +26,15 @@ MONO = {"width": 640, "height": 480, "distortion_model": "plumb_bob", "distortio
         "pixel_sigma": 0.5, "pixel_view_sigma": 0.3}
 
 
-def scenario(tmp: Path, name: str, seed: int, count: int, **mono) -> Path:
+def scenario(tmp: Path, name: str, seed: int, count: int, monocular: tuple[str, ...] = ("chest", "arm"),
+             **mono) -> Path:
+    """The demo's scenario with the cameras named in ``monocular`` 2-D (the others stay stereo)."""
     sc = yaml.safe_load((ROOT / "data" / "demo" / "scenario.yaml").read_text())
     sc["robot"]["urdf"] = str(ROOT / "data" / "demo" / "robot.urdf")
     for cam in sc["cameras"]:
-        cam.update(fov=[1.2, 0.9], rate=10, monocular={**MONO, **mono})
+        cam.update(fov=[1.2, 0.9], rate=10)
+        if cam["name"] in monocular:
+            cam["monocular"] = {**MONO, **mono}
     sc["scenes"]["sample"].update(count=count, poses=[3, 4])
     sc["scenes"].update(duration=0.8, move_time=0.5, settle=0.1)
     sc["detector"] = {"surface": True, "drop": 0.05, "label_flip": 0.0, "false_positive": 0.02}
@@ -128,3 +132,21 @@ def test_bad_input_is_one_line(train, tmp_path, capsys, change, message):
     assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and err.startswith("error: ") and re.search(message, err), err
+
+
+def test_mixed_rig_stereo_stand_and_monocular_wrist(tmp_path):
+    """One stereo camera (3-D points) and one monocular camera (pixels) in one graph: each object's 3-D and
+    2-D views associated together (point-to-ray distances), every observable estimate within 3 σ."""
+    sim = scenario(tmp_path, "mixed", 2025, 10, monocular=("arm",))
+    cfg = config.load(sim / "config.yaml")
+    assert [c.observation for c in cfg.cameras] == ["point", "pixel"]
+    run = pipeline.calibrate(pipeline.prepare(cfg))
+    p = run.problem
+    assert len(p.observations) >= 30 and len(p.pixels) >= 60
+    # most landmarks hold the stereo camera's view and the wrist camera's (the others: wrist-only 2-D ones)
+    kinds = [{run.prepared.data.views[v].kind for v in lm.views} for lm in run.prepared.assoc.landmarks]
+    assert sum(k == {"point", "pixel"} for k in kinds) >= 0.8 * len(kinds)
+    assert 0.5 <= run.posterior.variance_factor <= 1.5
+    truth = yaml.safe_load((sim / "truth.yaml").read_text())["parameters"]
+    for name, est, true, sigma in observable_vs_truth(calibration_file.document(run), truth):
+        assert abs(est - true) <= 3 * sigma, f"{name}: {est} vs truth {true} (σ {sigma})"
