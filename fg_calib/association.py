@@ -18,7 +18,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from fg_calib import se3
 from fg_calib.config import LandmarkConfig
+from fg_calib.errors import DataError
 from fg_calib.observations import CameraChain, Dataset, View, view_point_base
 from fg_calib.rays import MIN_PARALLAX, MIN_RANGE, Ray, pair_distances, scene_rays, triangulate_views
 from fg_calib.robot import NO_OFFSETS, KinematicTree
@@ -126,10 +128,35 @@ def targets(data: Dataset, tree: KinematicTree, landmarks: Sequence[LandmarkConf
     for (name, label, scene), idx in sorted(groups.items(), key=lambda g: (order[g[0][0]], g[0][1], g[0][2])):
         lm = configs[name]
         pts = np.array([view_point_base(data.views[i], data.cameras[data.views[i].camera], tree, NO_OFFSETS,
-                                        target_radius(label, classes)) for i in idx])
+                                        target_radius(label, classes)) for i in idx if data.views[i].kind != "pixel"])
+        if not len(pts):  # only 2-D views: the nominal point, or where their rays meet
+            pts = target_point_2d(data, idx, tree, lm, label)[None, :]
         out.append(Landmark(len(out), scene, label, tuple(idx), pts.mean(axis=0), lm.kind, name,
                             np.array(lm.point_labels[label], dtype=np.float64)))
     return out
+
+
+def target_point_2d(data: Dataset, idx: Sequence[int], tree: KinematicTree, lm: LandmarkConfig,
+                    label: str) -> np.ndarray:
+    """A target point seen in 2-D only (base frame, m): an attached one where the nominal robot puts it (its
+    frame at the first view's joints), a fixed one where its given pose does, else where the views' rays meet;
+    DataError when they cannot (one pose, no parallax)."""
+    m = np.array(lm.point_labels[label], dtype=np.float64)
+    first = data.views[idx[0]]
+    if lm.kind == "attached":
+        cam = data.cameras[first.camera]
+        return se3.apply(tree.fk(lm.name, dict(zip(cam.joints, first.q))), m)
+    if lm.xyz is not None:
+        xyz, rpy = lm.pose
+        return se3.apply(se3.transform(se3.rpy_to_matrix(*rpy), np.asarray(xyz, dtype=np.float64)), m)
+    vs = [data.views[i] for i in idx]
+    rays = [r for r in scene_rays(vs, data.cameras, tree, NO_OFFSETS, data.intrinsics, data.optical) if r is not None]
+    tri = triangulate_views(rays)
+    if len(rays) < 2 or tri.parallax < MIN_PARALLAX or not tri.in_front:
+        raise DataError(f"fixed landmark {lm.name!r}, point {label!r}: seen in 2-D only, from {len(rays)} view(s) "
+                        f"of scene {first.scene} whose rays give no depth: give the landmark's xyz (an initial guess, "
+                        "with free axes to estimate it) in its landmarks: entry", key=f"landmarks[{lm.name}].xyz")
+    return tri.point
 
 
 def associate(data: Dataset, tree: KinematicTree, surface_offset: float | str,
