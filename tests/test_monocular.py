@@ -150,3 +150,12 @@ def test_mixed_rig_stereo_stand_and_monocular_wrist(tmp_path):
     truth = yaml.safe_load((sim / "truth.yaml").read_text())["parameters"]
     for name, est, true, sigma in observable_vs_truth(calibration_file.document(run), truth):
         assert abs(est - true) <= 3 * sigma, f"{name}: {est} vs truth {true} (σ {sigma})"
+
+
+def test_inspect_names_the_intrinsics_source_and_frame_convention(train, capsys):
+    assert main(["inspect", str(train / "config.yaml")]) == 0
+    printed = capsys.readouterr()
+    out = " ".join((printed.out + printed.err).split())
+    assert ("camera 'arm' (2-D views): intrinsics from camera_info /yolo_arm_detection/camera_info (scene_000): "
+            "plumb_bob fx 467.743") in out
+    assert "frame arm_camera_link: REP 103 body (x forward, y left, z up: intrinsics.optical: false)" in out
