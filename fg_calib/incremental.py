@@ -22,6 +22,7 @@ from collections.abc import Callable
 import gtsam
 import numpy as np
 
+from fg_calib.graph import keys
 from fg_calib.graph.build import Problem
 from fg_calib.observations import Dataset
 from fg_calib.solve import SolveResult
@@ -85,6 +86,10 @@ def _add_scenes(isam: gtsam.ISAM2, problem: Problem, data: Dataset,
     by_scene: dict[int, list[int]] = {}  # scene -> its segment factors (a still segment lies in one scene)
     for f, rows in enumerate(problem.segment_rows):
         by_scene.setdefault(int(observation_scenes[rows[0]]), []).append(f)
+    # the 2-D views' factors follow the segment factors in data_graph (build.add_pixels), one per view
+    pixels: dict[int, list[int]] = {}
+    for i, (_lm, v) in enumerate(problem.pixel_observations):
+        pixels.setdefault(data.views[v].scene, []).append(i)
 
     # first update: parameters, priors and barriers
     first = gtsam.NonlinearFactorGraph()
@@ -95,12 +100,19 @@ def _add_scenes(isam: gtsam.ISAM2, problem: Problem, data: Dataset,
     isam.update(first, theta)
     updates: list[dict[str, int]] = []
     total = 1
-    for scene in sorted(by_scene):
+    for scene in sorted(set(by_scene) | set(pixels)):
         graph = gtsam.NonlinearFactorGraph()
         theta = gtsam.Values()
         seen: set[int] = set()
         observations = 0
-        for f in by_scene[scene]:
+        for i in pixels.get(scene, []):
+            graph.push_back(problem.data_graph.at(len(problem.segments) + i))
+            observations += 1
+            key = keys.L(problem.pixel_observations[i][0])
+            if key not in seen:
+                seen.add(key)
+                _copy(theta, initial, kinds, key)
+        for f in by_scene.get(scene, []):
             graph.push_back(problem.data_graph.at(f))
             observations += len(problem.segment_rows[f])
             for i in problem.segment_rows[f]:

@@ -87,7 +87,7 @@ class Problem:
 
     @property
     def parameter_keys(self) -> list[int]:
-        return [s.key for s in self.specs] + list(self.radius_keys.values())
+        return [s.key for s in self.specs] + list(self.radius_keys.values()) + [v.key for v in self.intrinsics.values()]
 
     def landmark_positions(self, values: gtsam.Values) -> np.ndarray:
         """(n, 3) landmark positions in the base frame (m), in ``landmark_keys`` order."""
@@ -173,9 +173,11 @@ class Problem:
         return out
 
     def replace_parameter_priors(self, factors: Sequence[gtsam.NonlinearFactor]) -> None:
-        """Swap the calibration parameters' priors and barriers for ``factors``; the class radii keep
-        theirs (e.g. recalibrate's joint prior from an earlier posterior)."""
+        """Swap the calibration parameters' priors and barriers for ``factors``; the class radii and the refined
+        intrinsics keep theirs (e.g. recalibrate's joint prior from an earlier posterior)."""
         priors = self.radius_priors
+        for var in self.intrinsics.values():
+            priors.add(var.prior())
         for f in factors:
             priors.add(f)
         self.prior_graph = priors
