@@ -404,6 +404,21 @@ def targets_note(run: RunResult) -> str:
                               " (this run has none, so those figures are left out)") + ".")
 
 
+def pixels_note(run: RunResult) -> str:
+    """The 2-D (pixel) observations: their residual RMS per camera (px), which the residuals figure (mm) leaves
+    out (empty without them)."""
+    problem = run.problem
+    if not problem.pixels:
+        return ""
+    after = problem.pixel_residuals(run.solution.values)
+    cams = np.array([run.prepared.data.views[v].camera for _, v in problem.pixel_observations], dtype=int)
+    parts = [f"{cam.name} {int((cams == c).sum())} (RMS {float(np.sqrt(np.mean(after[cams == c] ** 2))):.2f} px)"
+             for c, cam in enumerate(run.prepared.data.cameras) if (cams == c).any()]
+    return (f"{len(problem.pixels)} 2-D (pixel) observations: {', '.join(parts)} after calibrating; the residuals "
+            "figure shows the 3-D observations only" + ("" if len(problem.observations) else
+                                                         " (this run has none, so it is left out)") + ".")
+
+
 def figures(run: RunResult, doc: dict[str, Any]) -> list[Figure]:
     return [f for f in all_figures(run, doc) if drawn(run, f.name)]
 
@@ -574,6 +589,7 @@ Solver {doc['solver']['method']}: {doc['solver']['status']} after {doc['solver']
 ({doc['solver']['time_s']:.2f} s). Median cross-camera distance: {cc['before']['median'] * 1000:.1f} mm before,
 {cc['after']['median'] * 1000:.1f} mm after (in-sample). Variance factor {doc['residuals']['variance_factor']:.2f}.</p>
 {f"<p>{html.escape(note)}</p>" if (note := targets_note(run)) else ""}
+{f"<p>{html.escape(note)}</p>" if (note := pixels_note(run)) else ""}
 {imgs}
 {self_check_html(doc)}
 <h2>Unobservable directions</h2><ul>{unobs}</ul>

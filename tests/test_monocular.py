@@ -52,8 +52,10 @@ def train(tmp_path_factory):
 def test_monocular_stand_and_wrist_cameras(train, tmp_path):
     cfg = yaml.safe_load((train / "config.yaml").read_text())
     assert [c["observation"] for c in cfg["cameras"]] == ["pixel", "pixel"]
-    assert main(["run", str(train / "config.yaml"), "--out", str(tmp_path / "out"), "--quiet", "--no-report"]) == 0
+    assert main(["run", str(train / "config.yaml"), "--out", str(tmp_path / "out"), "--quiet"]) == 0
     doc = yaml.safe_load((tmp_path / "out" / "calibration.yaml").read_text())
+    page = (tmp_path / "out" / "report.html").read_text()
+    assert "2-D (pixel) observations: chest" in page and not (tmp_path / "out" / "residuals.svg").exists()
     truth = yaml.safe_load((train / "truth.yaml").read_text())["parameters"]
     rows = observable_vs_truth(doc, truth)
     assert len(rows) >= 12
