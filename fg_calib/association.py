@@ -143,6 +143,12 @@ def associate(data: Dataset, tree: KinematicTree, surface_offset: float | str,
         pts = np.array([view_point_base(v, data.cameras[v.camera], tree, NO_OFFSETS,
                                         class_radius(v.label, surface_offset, classes)) for v in vs])
         add_landmarks(cluster_views(pts, vs, gate, labels == "strict"), scene, idx, vs, pts, free, dropped)
+    seen = {(v.landmark, v.label) for v in data.views if v.landmark is not None}
+    for lm in landmarks:
+        for label in lm.point_labels if lm.kind != "free" else ():
+            if (lm.name, label) not in seen:
+                dropped[f"landmark {lm.name} ({lm.kind}): no view of label {label!r} (never detected, or too few "
+                        "frames: check the label and cameras[].labels)"] += 1
     return Association(free, dropped, targets(data, tree, landmarks, classes) if landmarks else [])
 
 

@@ -114,7 +114,7 @@ def residual_breakdown(run: RunResult) -> dict[str, Any]:
     z = np.array([prep.data.views[v].z for _, v in run.problem.observations], dtype=float).reshape(-1, 3)
     ray = analysis.ray_residuals(run.problem, run.solution.values, z / np.linalg.norm(z, axis=1, keepdims=True))
     dof = run.posterior.dof
-    absorbed = float(np.sqrt(3 * len(white) / dof)) if dof > 0 else float("nan")
+    absorbed = float(np.sqrt((3 * len(white) + run.problem.target_rows) / dof)) if dof > 0 else float("nan")
     per_camera = {}
     for c, cam in enumerate(prep.data.cameras):
         m = cams == c
@@ -132,9 +132,42 @@ def residual_breakdown(run: RunResult) -> dict[str, Any]:
                       "label": view.label, "frames": view.n, "whitened_norm": float(white[i]),
                       "residual": float(run.residual_after[i])})
     out: dict[str, Any] = {"per_camera": per_camera, "worst_views": worst}
+    if run.problem.targets:
+        out["targets"] = target_residuals(run, absorbed)
     if cfg.solver.robust != "none":
         out["downweighted"] = {"count": int(np.sum(white > cfg.solver.robust_k)), "of": int(len(white)),
                                "threshold": cfg.solver.robust_k}
+    return out
+
+
+def target_residuals(run: RunResult, absorbed: float) -> dict[str, Any]:
+    """``residuals.targets``: per fixed or attached landmark its observations, residual RMS (m) and
+    whitened RMS (scaled like per_camera's), before and after."""
+    problem, values = run.problem, run.solution.values
+    after = problem.target_residuals(values)
+    before = problem.target_residuals(problem.initial)
+    kinds = {lm.name: lm.kind for lm in run.prepared.cfg.landmarks}
+    names = [run.prepared.assoc.targets[t].target or "" for t, _ in problem.target_observations]
+    out: dict[str, Any] = {}
+    for name in dict.fromkeys(names):
+        rows = [i for i, n in enumerate(names) if n == name]
+        white = np.concatenate([problem.targets[i].sqrt_info @ after[i] for i in rows])
+        out[name] = {"kind": kinds.get(name, "?"), "observations": len(rows),
+                     "rms_before": float(np.sqrt(np.mean(np.concatenate([before[i] for i in rows]) ** 2))),
+                     "rms": float(np.sqrt(np.mean(np.concatenate([after[i] for i in rows]) ** 2))),
+                     "whitened_rms": absorbed * float(np.sqrt(np.mean(white**2)))}
+    return out
+
+
+def fixed_landmarks(run: RunResult) -> dict[str, Any]:
+    """``fixed_landmarks``: each fixed landmark's estimated pose in the base frame (xyz m, rpy rad)."""
+    out: dict[str, Any] = {}
+    rigid = {lm.name: lm.rigid for lm in run.prepared.cfg.landmarks}
+    for name, t in run.problem.target_poses(run.solution.values).items():
+        entry: dict[str, Any] = {"xyz": [float(v) for v in t[:3, 3]]}
+        if rigid.get(name):
+            entry["rpy"] = [float(v) for v in se3.matrix_to_rpy(t[:3, :3])]
+        out[name] = entry
     return out
 
 
@@ -214,6 +247,7 @@ def document(run: RunResult) -> dict[str, Any]:
                       **breakdown,
                       "units": "m (per observation, camera frame); whitened: in noise sigmas"},
         **noise,
+        **({"fixed_landmarks": fixed_landmarks(run)} if run.problem.target_keys else {}),
         "cross_camera": {"before": _stats(run.cross_before), "after": _stats(run.cross_after),
                          "units": "m (per landmark, distance between the cameras' estimates)",
                          "per_scene": _cross_camera_per_scene(run)},
@@ -224,6 +258,7 @@ def document(run: RunResult) -> dict[str, Any]:
         "data": {"bags": len(prep.data.bag_paths), "scenes": len(prep.data.scenes),
                  "detections": dict(prep.data.detections_per_camera), "views": len(prep.data.views),
                  "landmarks": len(prep.assoc.landmarks), "observations": len(run.problem.observations),
+                 **({"target_observations": len(run.problem.targets)} if run.problem.targets else {}),
                  "dropped": dict(prep.data.dropped + prep.assoc.dropped),
                  **association_block(run.association), **jitter_block(prep.data.joint_jitter)},
         "timings_s": run.timings,

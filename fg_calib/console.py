@@ -313,7 +313,9 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
     d = doc["data"]
     con.print(f"read {d['bags']} bag(s): {d['scenes']} scenes, detections "
               + ", ".join(f"{k} {v}" for k, v in d["detections"].items())
-              + f"; {d['views']} views -> {d['landmarks']} landmarks, {d['observations']} observations")
+              + f"; {d['views']} views -> {d['landmarks']} landmarks, {d['observations']} observations"
+              + (f" (+ {d['target_observations']} of fixed or attached landmarks)" if d.get("target_observations")
+                 else ""))
     for reason, n in d["dropped"].items():
         con.print(f"  dropped {n}: {reason}")
     if d.get("association"):
@@ -468,6 +470,9 @@ def print_inspection(ins, con, topics: list[str]) -> None:
         d = ins.data
         con.print(f"scenes {d['scenes']}; detections " + ", ".join(f"{k} {v}" for k, v in d["detections"].items())
                   + f"; views {d['views']}; landmarks {d['landmarks']} ({d['observations']} observations)")
+        if d.get("landmark_kinds"):
+            con.print("landmark kinds: " + ", ".join(f"{k} {v['landmarks']} ({v['observations']} observations)"
+                                                     for k, v in d["landmark_kinds"].items()))
         for reason, n in d["dropped"].items():
             con.print(f"  dropped {n}: {reason}")
         if d.get("joint_jitter"):

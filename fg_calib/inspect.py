@@ -235,4 +235,16 @@ def _data_summary(prep: Prepared) -> dict[str, Any]:
         "landmarks_per_scene": {str(s.index): sum(1 for lm in prep.assoc.landmarks if lm.scene == s.index)
                                 for s in d.scenes},
         **jitter_block(d.joint_jitter),
+        **({"landmark_kinds": landmark_kinds(prep)} if prep.cfg.landmarks else {}),
     }
+
+
+def landmark_kinds(prep: Prepared) -> dict[str, dict[str, int]]:
+    """Per landmark kind: the landmarks (free: associated objects; fixed/attached: the configured landmarks
+    seen) and their observations (views)."""
+    out = {"free": {"landmarks": len(prep.assoc.landmarks),
+                    "observations": sum(len(lm.views) for lm in prep.assoc.landmarks)}}
+    for kind in ("fixed", "attached"):
+        mine = [t for t in prep.assoc.targets if t.kind == kind]
+        out[kind] = {"landmarks": len({t.target for t in mine}), "observations": sum(len(t.views) for t in mine)}
+    return out

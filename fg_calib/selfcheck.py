@@ -89,7 +89,8 @@ class Folds:
         """Calibrate without the scenes ``left_out``; the cross-camera distances of the landmarks
         ``test`` (of those scenes, as recorded) under that calibration (m)."""
         run, prep = self.run, self.run.prepared
-        train = Association([lm for lm in self.landmarks if lm.scene not in left_out], Counter())
+        train = Association([lm for lm in self.landmarks if lm.scene not in left_out], Counter(),
+                            [t for t in prep.assoc.targets if t.scene not in left_out])
         problem = build_problem(prep.cfg, prep.tree, prep.data, train, prep.specs, initial_locals=self.warm_params)
         result = solve(problem.graph, problem.initial, prep.cfg.solver, None, problem.settled)
         self.iterations.append(result.iterations)

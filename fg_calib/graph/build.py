@@ -107,6 +107,16 @@ class Problem:
         """The target observations' whitened residuals, concatenated (no robust weights)."""
         return whitened(self.targets, values)
 
+    def target_poses(self, values: gtsam.Values) -> dict[str, np.ndarray]:
+        """Per fixed landmark its base_T_target (4x4; a point landmark's rotation is the identity)."""
+        out = {}
+        for name, key in self.target_keys.items():
+            if any(o.target.key == key and o.target.kind == "pose" for o in self.targets):
+                out[name] = np.asarray(values.atPose3(key).matrix(), dtype=np.float64)
+            else:
+                out[name] = se3.transform(translation=np.asarray(values.atPoint3(key), dtype=np.float64))
+        return out
+
     @property
     def target_rows(self) -> int:
         """Residual rows of the target observations."""
