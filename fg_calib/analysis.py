@@ -52,7 +52,17 @@ class Axis:
 
 # why a direction is poorly determined: its joints are on no camera's chain; a free-rotation mount
 # absorbs an angle offset; another null direction of the data; weak (posterior sigma > WEAK_RATIO prior sigma)
-DirectionKind = Literal["no_effect", "structural", "null", "weak"]
+DirectionKind = Literal["no_effect", "structural", "null", "weak", "landmark"]
+
+
+@dataclass(frozen=True)
+class Gauge:
+    """A null direction a rig with fixed or attached landmarks brings by construction: the axes it may
+    involve (names as in Axis.name), what it is and what to do about it."""
+
+    axes: frozenset[str]
+    note: str
+    advice: str
 
 
 @dataclass(frozen=True)
@@ -66,6 +76,7 @@ class Direction:
     # distance between two views' estimates of one object, and the largest shift of an object's estimate
     effect_mm: float = float("nan")
     shift_mm: float = float("nan")
+    advice: str = ""  # the suggestion, when the kind's own does not fit (a landmark gauge's)
 
     @property
     def effect(self) -> str:
@@ -83,6 +94,8 @@ class Direction:
     def suggestion(self) -> str:
         """What the user can do about it, in their parameter names."""
         main = [n for n, c in self.components.items() if abs(c) >= 0.3] or list(self.components)[:1]
+        if self.advice:
+            return self.advice
         if self.kind == "structural":
             angle = next((n for n in self.components if n.endswith(".angle")), "the angle offset")
             return f"lock {angle} (remove it from parameters): the camera mount then carries it exactly"
@@ -397,6 +410,7 @@ def observability(problem: Problem, values: gtsam.Values, post: Posterior | None
         if s.key not in present:
             no_effect.append(s.name)
     cov_s = None if post is None else post.covariance / np.outer(d, d)
+    gauges = landmark_gauges(problem, tree) if tree is not None and problem.targets else []
     jac: np.ndarray | None = None  # object_jacobians, computed once there is a direction to report
     landmarks = np.array([lm for lm, _ in problem.observations], dtype=int)
     unobs: list[Direction] = []
@@ -412,12 +426,87 @@ def observability(problem: Problem, values: gtsam.Values, post: Posterior | None
         null = w[i] <= NULL_RELATIVE * wmax
         if null or ratio > WEAK_RATIO:
             kind, note = _classify(comps, null, ratio, no_effect, structural)
+            gauge = landmark_gauge(comps, gauges) if null and kind == "null" else None
+            if gauge is not None:
+                kind, note = "landmark", gauge.note
             if jac is None:
                 jac = object_jacobians(problem, values, axes)
-            effect, shift = object_effect(jac, landmarks, d * vec * (ratio if np.isfinite(ratio) else 1.0))
+            effect, shift = (object_effect(jac, landmarks, d * vec * (ratio if np.isfinite(ratio) else 1.0))
+                             if problem.observations else (float("nan"), float("nan")))  # no free objects
             (unobs if null else weak).append(Direction(comps, float(max(w[i], 0.0)), ratio, note, kind,
-                                                       effect, shift))
+                                                       effect, shift, gauge.advice if gauge is not None else ""))
     return Observability(axes, w, unobs, weak, no_effect, _indices(w, m))
+
+
+def landmark_gauge(comps: dict[str, float], gauges: Sequence[Gauge]) -> Gauge | None:
+    """The first of ``gauges`` that holds every main component (>= 0.3) of a null direction."""
+    main = {n for n in comps if abs(comps[n]) >= 0.3}
+    return next((g for g in gauges if main and main <= g.axes), None)
+
+
+def landmark_gauges(problem: Problem, tree: KinematicTree) -> list[Gauge]:
+    """The null directions fixed and attached landmarks bring by construction (docs/model.md,
+    "Observability"), for the cameras that see only such landmarks (free objects, seen by two cameras,
+    tie the cameras together):
+
+    * a fixed landmark with an estimated position seen by one camera only: the camera's mounts before
+      its first movable joint move with it (a stand camera's whole pose), and that joint's angle offset
+      turns both about its axis;
+    * a camera that sees only attached landmarks (a stand camera watching the gripper) whose chains share
+      a first movable joint it is not on: a free 6-DoF mount turns with that joint's angle offset.
+    """
+    specs = {s.joint: s for s in problem.specs}
+    names = {(s.joint, s.kind): s.axis_names for s in problem.specs}
+    out: list[Gauge] = []
+
+    def chain_specs(frame: str) -> list[str]:
+        return [n for j in tree.chain(frame) for kind in ("origin", "angle") for n in names.get((j.name, kind), [])]
+
+    def first_movable(frame: str) -> str | None:
+        return next((j.name for j in tree.chain(frame) if j.movable), None)
+
+    for camera, seen in sorted(problem.observers.items()):
+        if "free" in seen:
+            continue
+        configs = [problem.landmark_configs[n] for n in sorted(seen)]
+        fixed = [c for c in configs if c.kind == "fixed" and {"x", "y", "z"} <= set(c.free)]
+        alone = [c for c in fixed if [cam for cam, s in problem.observers.items() if c.name in s] == [camera]]
+        if alone and len(alone) == len(configs):
+            what = ", ".join(c.name for c in alone)
+            chain = tree.chain(camera)
+            still = chain[:next((k for k, j in enumerate(chain) if j.movable), len(chain))]  # before any joint
+            mounts = [n for j in still for n in names.get((j.name, "origin"), [])]
+            if mounts:
+                out.append(Gauge(frozenset(mounts), f"structural: the free position of fixed landmark(s) {what} "
+                                                    f"absorbs the pose of the camera {camera}, the only one that "
+                                                    "sees them: only their relative pose is seen",
+                                 f"give {what} a known pose (xyz/rpy, drop its free axes), or lock the camera "
+                                 "mount's axes, or let a second camera (or free objects) see it"))
+            first = first_movable(camera)
+            if first is not None and (first, "angle") in names:
+                out.append(Gauge(frozenset(chain_specs(camera)),
+                                 f"structural: the free pose of fixed landmark(s) {what} absorbs {first}'s angle "
+                                 f"offset: everything that sees {what} turns with {first} about its axis",
+                                 f"lock {names[(first, 'angle')][0]} (remove it from parameters), or give {what} a "
+                                 "known pose"))
+            continue
+        attached = [c for c in configs if c.kind == "attached"]
+        if len(attached) != len(configs):
+            continue
+        firsts = {first_movable(c.name) for c in attached}
+        first = next(iter(firsts)) if len(firsts) == 1 else None
+        on_camera = {j.name for j in tree.chain(camera)}
+        mount = next((specs[j.name] for j in tree.chain(camera) if j.name in specs and specs[j.name].kind == "origin"
+                      and {"roll", "pitch", "yaw"} <= set(specs[j.name].free)), None)
+        if first is None or first in on_camera or (first, "angle") not in names or mount is None:
+            continue
+        seen_names = ", ".join(c.name for c in attached)
+        out.append(Gauge(frozenset(names[(first, "angle")]) | frozenset(mount.axis_names),
+                         f"structural: the free mount of {camera} ({mount.joint}) absorbs {first}'s angle offset: "
+                         f"the camera sees only landmarks on the robot ({seen_names}), which all turn with {first}",
+                         f"lock {names[(first, 'angle')][0]} (remove it from parameters), or lock the mount's "
+                         f"rotation, or let {camera} see something that does not turn with {first}"))
+    return out
 
 
 def _classify(comps: dict[str, float], null: bool, ratio: float, no_effect: list[str],

@@ -71,6 +71,10 @@ class Problem:
     targets: list[TargetObservation] = field(default_factory=list)  # per target observation
     target_keys: dict[str, int] = field(default_factory=dict)  # fixed landmark name -> its variable's key
     target_unknowns: int = 0  # estimated axes of those variables (for the degrees of freedom)
+    # camera frame -> what it sees: "free" (free objects) and the fixed / attached landmarks' configs by name
+    # (analysis names the gauges these rigs bring from it)
+    observers: dict[str, set[str]] = field(default_factory=dict)
+    landmark_configs: dict[str, LandmarkConfig] = field(default_factory=dict)
 
     @property
     def graph(self) -> gtsam.NonlinearFactorGraph:
@@ -229,6 +233,7 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
             groups.setdefault((view.scene, view.camera, q.tobytes()), []).append(
                 (len(problem.observations), radius, white))
             problem.chains.append(model)
+            problem.observers.setdefault(cam.frame, set()).add("free")
             problem.observations.append((lm.index, v))
             problem.noise_sqrt_info.append(np.linalg.cholesky(np.linalg.inv(cov)).T)
     problem.kernel = Kernel(cfg.solver.robust, cfg.solver.robust_k)
@@ -285,6 +290,8 @@ def add_targets(problem: Problem, cfg: Config, tree: KinematicTree, data: Datase
                                     white)
             noise = robust(gtsam.noiseModel.Gaussian.SqrtInformation(white), cfg.solver.robust, cfg.solver.robust_k)
             problem.data_graph.add(target_factor(obs, noise, cache))
+            problem.observers.setdefault(cam.frame, set()).add(t.target)
+            problem.landmark_configs[t.target] = configs[t.target][1]
             problem.targets.append(obs)
             problem.target_observations.append((t.index, v))
 

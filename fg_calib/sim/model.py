@@ -15,7 +15,7 @@ from fg_calib import se3
 from fg_calib.config import AXES
 from fg_calib.errors import SchemaError
 from fg_calib.robot import FixedFrame, KinematicTree, Offsets, RobotError, add_fixed_frames
-from fg_calib.sim.scenario import OriginValue, RandomOrigin, Scenario, TruthEntry
+from fg_calib.sim.scenario import MarkerSpec, OriginValue, RandomOrigin, Scenario, TruthEntry
 
 
 def _joint_limits(urdf: Path) -> dict[str, tuple[float, float]]:
@@ -110,6 +110,7 @@ def build_model(sc: Scenario, rng: np.random.Generator) -> Model:
             raise SchemaError(f"cameras[{i}].frame", f"frame {cam.frame!r} is not below robot.base_frame "
                                                      f"{tree.base_frame!r}: set robot.base_frame to a common ancestor",
                               frame=cam.frame)
+    _check_marker_links(sc, tree)
     chains = [sorted({tree.position_source(j) for j in tree.chain(c.frame) if j.movable}) for c in sc.cameras]
     moving = sorted(link for link in tree.links if _below(tree, link) and any(j.movable for j in tree.chain(link)))
     order = _parent_first(tree)
@@ -149,6 +150,40 @@ def build_model(sc: Scenario, rng: np.random.Generator) -> Model:
                 values[(j, "angle")] = d
     return Model(tree, Offsets(origin, angle), values, tree.actuated, _joint_limits(sc.robot.urdf), chains,
                   moving, order)
+
+
+def marker_pose(m: MarkerSpec, true: bool = True) -> np.ndarray:
+    """A marker's pose (link_T_target, or base_T_target when fixed): nominal, or the true one
+    (nominal · Pose3(truth))."""
+    t = se3.xyz_rpy_to_matrix(np.array(m.xyz, dtype=np.float64), np.array(m.rpy, dtype=np.float64))
+    if true and m.truth is not None:
+        v = [getattr(m.truth, a) for a in AXES]
+        t = t @ se3.xyz_rpy_to_matrix(np.array(v[:3]), np.array(v[3:]))
+    return t
+
+
+def marker_points(m: MarkerSpec, link_poses: Mapping[str, np.ndarray]) -> np.ndarray:
+    """The marker's true points in the base frame (n, 3), ``link_poses`` the true base_T_link of a pose."""
+    local = np.array([pt.xyz for pt in m.labelled_points], dtype=np.float64).reshape(-1, 3)
+    base_T = marker_pose(m) if m.kind == "fixed" else link_poses[str(m.link)] @ marker_pose(m)
+    return se3.apply(base_T, local)
+
+
+def marker_chain(model: Model, m: MarkerSpec) -> list[str]:
+    """The /joint_states names that move an attached marker (none for a fixed one)."""
+    if m.kind == "fixed":
+        return []
+    return sorted({model.tree.position_source(j) for j in model.tree.chain(str(m.link)) if j.movable})
+
+
+def _check_marker_links(sc: Scenario, tree: KinematicTree) -> None:
+    for i, m in enumerate(sc.markers):
+        if m.link is not None and m.link not in tree.links:
+            raise SchemaError(f"markers[{i}].link", f"the URDF {sc.robot.urdf} has no link {m.link!r}"
+                              f"{did_you_mean(m.link, sorted(tree.links))}: use a link name of the URDF", frame=m.link)
+        if m.link is not None and not _below(tree, m.link):
+            raise SchemaError(f"markers[{i}].link", f"link {m.link!r} is not below robot.base_frame "
+                                                    f"{tree.base_frame!r}", frame=m.link)
 
 
 def _parent_first(tree: KinematicTree) -> list[Any]:

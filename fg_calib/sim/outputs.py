@@ -10,15 +10,15 @@ from typing import Any
 import numpy as np
 import yaml
 
-from fg_calib import export
+from fg_calib import export, se3
 from fg_calib.bags import BagError, BagWriter
 from fg_calib.config import AXES, ConfigError, NoiseConfig
 from fg_calib.config import load as load_config
 from fg_calib.errors import OutputError, SchemaError
-from fg_calib.sim.model import Model, build_model
+from fg_calib.sim.model import Model, build_model, marker_pose
 from fg_calib.sim.plan import Progress, Scene, plan_scenes, schedule
 from fg_calib.sim.render import Counts, render_scenes
-from fg_calib.sim.scenario import Scenario, SceneSpec, SimError, StereoSpec, load_scenario
+from fg_calib.sim.scenario import MarkerSpec, Scenario, SceneSpec, SimError, StereoSpec, load_scenario
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,10 @@ def _truth_yaml(sc: Scenario, model: Model, scenes: list[Scene], bag_of: list[st
         params[key] = {"kind": kind, "estimate": model.truth_values.get((j, kind), default)}
     uncalibrated = [f"{j}.angle" if k == "angle" and len(kinds[j]) == 2 else j
                     for j, k in pairs if (j, k) not in calibrated]
+    for m in sc.markers:  # an attached marker's estimated axes: an origin offset of its joint <name>_joint
+        if m.kind == "attached" and m.free:
+            params[f"{m.name}_joint"] = {"kind": "origin", "estimate": {a: float(getattr(m.truth, a, 0.0))
+                                                                        for a in AXES}}
     st = sc.noise.stereo
     return {
         "scenario": sc.source.name if sc.source else None,
@@ -75,6 +79,7 @@ def _truth_yaml(sc: Scenario, model: Model, scenes: list[Scene], bag_of: list[st
                      "label_flip": sc.detector.label_flip, "false_positive": sc.detector.false_positive},
         "parameters": params,
         "uncalibrated": uncalibrated,  # true errors the calibration's parameters cannot represent
+        **({"markers": [_marker_truth(m) for m in sc.markers]} if sc.markers else {}),
         "scenes": [
             {
                 "index": s.index,
@@ -90,6 +95,35 @@ def _truth_yaml(sc: Scenario, model: Model, scenes: list[Scene], bag_of: list[st
             for i, s in enumerate(scenes)
         ],
     }
+
+
+def _pose_block(t: np.ndarray) -> dict[str, list[float]]:
+    xyz, rpy = se3.matrix_to_xyz_rpy(t)
+    return {"xyz": [float(v) for v in xyz], "rpy": [float(v) for v in rpy]}
+
+
+def _marker_truth(m: MarkerSpec) -> dict[str, Any]:
+    """truth.yaml's record of a marker: its true and nominal pose (link_T_target, or base_T_target when
+    fixed) and its points (target frame, m)."""
+    return {"name": m.name, "kind": m.kind, **({"link": m.link} if m.link else {}),
+            "pose": _pose_block(marker_pose(m)), "nominal": _pose_block(marker_pose(m, true=False)),
+            "points": [{"label": pt.label, "xyz": [float(v) for v in pt.xyz]} for pt in m.labelled_points]}
+
+
+def _landmark(m: MarkerSpec) -> dict[str, Any]:
+    """The generated config's ``landmarks:`` entry of a marker."""
+    entry: dict[str, Any] = {"name": m.name, "kind": m.kind, **({"link": m.link} if m.link else {})}
+    if m.points:
+        entry["points"] = [{"label": pt.label, "xyz": [float(v) for v in pt.xyz]} for pt in m.points]
+    else:
+        entry["labels"] = [m.name]
+    if m.kind == "fixed" and not m.known:  # the data place it: no pose, every axis free
+        entry["free"] = list(AXES) if len(m.points) >= 3 else ["x", "y", "z"]
+        return entry
+    entry["xyz"], entry["rpy"] = [float(v) for v in m.xyz], [float(v) for v in m.rpy]
+    if m.free:
+        entry["free"] = [a for a in AXES if a in m.free]
+    return entry
 
 
 def _noise_block(st: StereoSpec, view_sigma: float, share: float) -> dict[str, Any]:
@@ -114,7 +148,8 @@ def _class_ids(sc: Scenario) -> dict[str, int]:
     report, numbered; {} where the messages carry the label itself."""
     if sc.output.storage != "ros1" or sc.output.detection_msg != "vision_msgs":
         return {}
-    labels = [*sc.objects.classes, *sc.detector.distractors, *(p.label for p in sc.detector.phantoms if p.label)]
+    labels = [*sc.objects.classes, *sc.detector.distractors, *(p.label for p in sc.detector.phantoms if p.label),
+              *(pt.label for m in sc.markers for pt in m.labelled_points)]
     return {label: i for i, label in enumerate(dict.fromkeys(labels))}
 
 
@@ -156,6 +191,7 @@ def _config_yaml(sc: Scenario, model: Model, scenes: list[Scene]) -> dict[str, A
         "association": {"labels": "strict"},
         "objects": {"surface_offset": surface, "classes": {k: {"radius": v.radius} for k, v in classes.items()}},
         "parameters": params,
+        **({"landmarks": [_landmark(m) for m in sc.markers]} if sc.markers else {}),
         "noise": {"model": "stereo", **_config_noise(st, sc.noise.view_sigma, sc.noise.static_share)},
         "solver": {"method": "levenberg_marquardt", "robust": "huber", "max_iterations": 100},
         "output": {"dir": "out"},

@@ -11,7 +11,7 @@ import numpy as np
 from fg_calib import se3
 from fg_calib.errors import SchemaError
 from fg_calib.schema import fail as _fail  # a local name `fail` is the visibility record
-from fg_calib.sim.model import Model, did_you_mean
+from fg_calib.sim.model import Model, did_you_mean, marker_points
 from fg_calib.sim.scenario import CameraSpec, GroupSpec, Pose, Scenario
 
 Progress = Callable[[str, int, int], None]
@@ -156,10 +156,17 @@ def _check_pose(sc: Scenario, model: Model, q: dict[str, float], objects: list[O
         cams = ", ".join(f"{c.name} sees {n}" for c, n in zip(sc.cameras, counts))
         fail.note(1, f"at best {cams} of {len(objects)} objects", min(counts))
         return False
-    if not set.intersection(*seen):
+    if objects and not set.intersection(*seen):
         cams = ", ".join(f"{c.name} sees objects {sorted(x)}" for c, x in zip(sc.cameras, seen))
         fail.note(2, f"at best {cams}")
         return False
+    for m in sc.markers:  # every point of a marker in view of each camera that must see it
+        points = marker_points(m, poses)
+        for c in sc.cameras:
+            if (not m.cameras or c.name in m.cameras) and not in_view(c, se3.apply(se3.inverse(poses[c.frame]),
+                                                                                    points)).all():
+                fail.note(1, f"camera {c.name} does not see every point of marker {m.name}")
+                return False
     return True
 
 

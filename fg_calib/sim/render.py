@@ -11,9 +11,9 @@ import numpy as np
 
 from fg_calib import se3
 from fg_calib.bags import BagWriter
-from fg_calib.sim.model import Model
+from fg_calib.sim.model import Model, marker_chain, marker_points
 from fg_calib.sim.plan import Object, Scene, hard_rng, in_view, point_in_view, table_direction
-from fg_calib.sim.scenario import CameraSpec, Scenario, StereoSpec
+from fg_calib.sim.scenario import CameraSpec, MarkerSpec, Scenario, StereoSpec
 
 # (stamp, order, index, payload): sorted into record-time order before writing; order 0 /tf_static,
 # 1 /joint_states, 2 /tf, 3 + c camera c's detections
@@ -237,7 +237,7 @@ def _detection(sc: Scenario, obj: Object, p: np.ndarray, bias: np.ndarray, st: S
 
 def _camera_frames(sc: Scenario, model: Model, scene: Scene, c: int, cam: CameraSpec, views: _Views,
                    st: StereoSpec, labels_all: list[str], rng: np.random.Generator, counts: Counts,
-                   events: list[_Event], hard: _Hard | None = None) -> None:
+                   events: list[_Event], hard: _Hard | None = None, markers: list[_MarkerView] | None = None) -> None:
     """Camera ``c``'s detection messages during ``scene``: the visible objects' detections per frame,
     then one false-positive draw, then (from their own stream) the persistent failures' detections."""
     det = sc.detector
@@ -276,11 +276,60 @@ def _camera_frames(sc: Scenario, model: Model, scene: Scene, c: int, cam: Camera
                         lab.append(found[0])
                         pos.append(found[1] + hard.bias.get(c, 0.0))
                         score.append(found[2])
+        for label, z, sc_ in _marker_detections(sc, scene, cam, t, markers, st) if markers else ():
+            lab.append(label)
+            pos.append(z)
+            score.append(sc_)
         counts.detections[cam.name] += len(lab)
         arr = np.array(pos, dtype=np.float64).reshape(-1, 3)
         sarr = np.array(score, dtype=np.float64)
         # the detector publishes every frame, an empty array when it sees nothing
         events.append((t, 3 + c, f, (lab, arr, sarr)))
+
+
+@dataclass
+class _MarkerView:
+    """One marker as one camera sees it in a scene: the joints whose motion blurs it (the camera's and
+    the marker's), its points in the camera frame per pose, the per-view biases, its own random stream
+    (so that adding markers leaves the objects' detections as they were)."""
+
+    marker: MarkerSpec
+    chain: list[str]
+    local: list[np.ndarray]  # per pose (points, 3), camera frame, true kinematics
+    bias: np.ndarray  # (poses, points, 3) m
+    rng: np.random.Generator
+
+
+def _marker_views(sc: Scenario, model: Model, scene: Scene, c: int, view_sigma: float) -> list[_MarkerView]:
+    cam = sc.cameras[c]
+    rng = np.random.default_rng([sc.seed, 7, scene.index, c])
+    out = []
+    link_poses = [model.true_poses(q) for q in scene.poses]
+    for m in sc.markers:
+        if m.cameras and cam.name not in m.cameras:
+            continue
+        local = [se3.apply(se3.inverse(lp[cam.frame]), marker_points(m, lp)) for lp in link_poses]
+        bias = rng.standard_normal((len(scene.poses), len(m.labelled_points), 3)) * view_sigma
+        chain = sorted(set(model.chains[c]) | set(marker_chain(model, m)))
+        out.append(_MarkerView(m, chain, local, bias, rng))
+    return out
+
+
+def _marker_detections(sc: Scenario, scene: Scene, cam: CameraSpec, t: float, markers: list[_MarkerView],
+                       st: StereoSpec) -> list[tuple[str, np.ndarray, float]]:
+    """The markers' detections in one frame at ``t``: every point in view while neither the camera nor
+    the marker moves (the view is the current hold's, as for the objects)."""
+    out = []
+    for mv in markers:
+        k = _camera_view(scene, t, mv.chain, sc.scenes.settle) if mv.chain else 0
+        if k is None:
+            continue
+        for i, pt in enumerate(mv.marker.labelled_points):
+            p = mv.local[k][i]
+            found = _detection(sc, Object(pt.label, 0.0, np.zeros(3)), p, mv.bias[k, i], st, [pt.label], mv.rng)
+            if found is not None and in_view(cam, p)[0]:
+                out.append(found)
+    return out
 
 
 def _write_events(sc: Scenario, model: Model, events: list[_Event], writer: BagWriter) -> None:
@@ -320,7 +369,9 @@ def render_scenes(sc: Scenario, model: Model, scenes: list[Scene], writer: BagWr
         views, hard = _scene_views(sc, model, scene, rng, [n[1] for n in noise],
                                    [sc.camera_static_share(c) for c in range(len(sc.cameras))])
         for c, cam in enumerate(sc.cameras):
-            _camera_frames(sc, model, scene, c, cam, views[c], noise[c][0], labels_all, rng, counts, events, hard)
+            markers = _marker_views(sc, model, scene, c, noise[c][1]) if sc.markers else None
+            _camera_frames(sc, model, scene, c, cam, views[c], noise[c][0], labels_all, rng, counts, events, hard,
+                           markers)
         if k + 1 < len(scenes):  # the gap to the next scene of this bag: joint states only
             _joint_samples(sc, model, scenes, scene.end + 1.0 / sc.joint_rate, scenes[k + 1].start,
                            _scene_rng(sc, scene, 1), False, events)

@@ -274,6 +274,40 @@ class OutputSpec:
 
 
 @dataclass(frozen=True)
+class MarkerPointSpec:
+    """One point of a marker target (a marker corner, an LED): its detection label and its position in
+    the target's frame (m)."""
+
+    label: str
+    xyz: tuple[float, ...] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class MarkerSpec:
+    """A marker target (docs/config.md, the scenario's ``markers``): ``attached`` to a URDF ``link`` (it moves
+    with the arm; a stand camera watching a gripper marker) or ``fixed`` on the table (a board the wrist
+    camera sees). ``xyz``/``rpy`` is its nominal pose (link_T_target, or base_T_target), ``truth`` the
+    true one's error (true = nominal · Pose3(truth)); the generated config gets a ``landmarks:`` entry
+    estimating ``free`` (a fixed marker with ``known: false`` is placed by the data: every axis free, no
+    pose given)."""
+
+    name: str
+    kind: Literal["attached", "fixed"]
+    link: str | None = None
+    xyz: tuple[float, ...] = (0.0, 0.0, 0.0)
+    rpy: tuple[float, ...] = (0.0, 0.0, 0.0)
+    points: tuple[MarkerPointSpec, ...] = ()  # default: one point at the origin, labelled with the name
+    truth: OriginValue | None = None
+    cameras: tuple[str, ...] = ()  # cameras that must see every point in every pose (default: all)
+    free: tuple[str, ...] = ()
+    known: bool = True
+
+    @property
+    def labelled_points(self) -> tuple[MarkerPointSpec, ...]:
+        return self.points or (MarkerPointSpec(self.name),)
+
+
+@dataclass(frozen=True)
 class Scenario:
     robot: RobotSpec
     cameras: tuple[CameraSpec, ...]
@@ -293,6 +327,7 @@ class Scenario:
     output: OutputSpec = OutputSpec()
     source: Path | None = None
     base_dir: Path = Path(".")
+    markers: tuple[MarkerSpec, ...] = ()
 
     def camera_noise(self, camera: int) -> tuple[StereoSpec, float]:
         """Camera ``camera``'s stereo noise and view sigma: its own ``noise:`` blocks, else the scenario's."""
@@ -370,8 +405,9 @@ def _check(sc: Scenario) -> None:
                 if len(v) != 3 or not all(math.isfinite(x) for x in v):
                     fail(f"cameras[{i}].mount.{key}", f"expected 3 finite numbers (m or rad), got {list(v)}")
     names = [c.name for c in sc.cameras]
-    if len(sc.cameras) < 2:
-        fail("cameras", "name at least two cameras (the calibration signal is their disagreement)")
+    if len(sc.cameras) < 2 and not sc.markers:
+        fail("cameras", "name at least two cameras (the calibration signal is their disagreement), or one "
+                        "camera and markers: (targets of known shape)")
     if len(set(names)) != len(names):
         fail("cameras", f"camera names must be unique, got {names}")
     if len({c.topic for c in sc.cameras}) != len(names):
@@ -401,6 +437,35 @@ def _check(sc: Scenario) -> None:
             fail(f"truth[{i}].random", "expected a scale >= 0")
     _check_demand(sc)
     _check_detector(sc)
+    _check_markers(sc)
+
+
+def _check_markers(sc: Scenario) -> None:
+    """Marker names and point labels unique (and apart from the object classes), keys that fit the kind."""
+    names = [c.name for c in sc.cameras]
+    seen: set[str] = set(sc.objects.classes)
+    for i, m in enumerate(sc.markers):
+        here = f"markers[{i}]"
+        if (m.kind == "attached") != (m.link is not None):
+            fail(f"{here}.link", "an attached marker needs its link; a fixed one has none")
+        for key in ("xyz", "rpy"):
+            if len(getattr(m, key)) != 3:
+                fail(f"{here}.{key}", "expected 3 numbers (m or rad)")
+        for k, pt in enumerate(m.labelled_points):
+            if len(pt.xyz) != 3:
+                fail(f"{here}.points[{k}].xyz", "expected 3 numbers (m)")
+            if pt.label in seen:
+                fail(f"{here}.points[{k}].label" if m.points else f"{here}.name",
+                     f"label {pt.label!r} is already used (an object class or another marker's point)")
+            seen.add(pt.label)
+        for k, cam in enumerate(m.cameras):
+            if cam not in names:
+                fail(f"{here}.cameras[{k}]", f"no camera {cam!r}{suggest(cam, names)}")
+        for k, axis in enumerate(m.free):
+            if axis not in AXES:
+                fail(f"{here}.free[{k}]", f"unknown axis {axis!r}" + suggest(axis, list(AXES)))
+        if m.name in {x.name for x in sc.markers[:i]}:
+            fail(f"{here}.name", f"marker {m.name!r} is named twice")
 
 
 @dataclass(frozen=True)
