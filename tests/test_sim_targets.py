@@ -126,3 +126,22 @@ def test_bad_markers(tmp_path):
         simulate(write(tmp_path, {**STAND, "markers": [{**STAND["markers"][0], "link": "end_lnk"}]}), tmp_path / "o")
     with pytest.raises(SimError, match=r"cameras: name at least two cameras"):
         load_scenario(write(tmp_path, {**STAND, "markers": []}, name="two.yaml"))
+
+
+def test_recalibrate_with_an_attached_landmark(tmp_path):
+    """recalibrate --free on a rig whose camera sees only an attached marker (its position estimated too):
+    the freed mount is solved again, the marker's row is held like any parameter."""
+    rig = {**STAND, "markers": [{**STAND["markers"][0], "free": ["x", "y", "z"], "truth": {"x": 0.004, "z": -0.003}}]}
+    res = simulate(write(tmp_path, rig), tmp_path / "sim")
+    first, again = tmp_path / "out", tmp_path / "again"
+    assert cli.main(["run", str(res.config), "--out", str(first), "--no-check", "--no-report", "--quiet"]) == 0
+    doc = yaml.safe_load((first / "calibration.yaml").read_text())
+    led = doc["parameters"]["led_joint"]
+    assert led["kind"] == "origin" and led["free"] == ["x", "y", "z"]
+    assert abs(led["estimate"]["x"] - 0.004) < 3 * led["sigma"]["x"] + 1e-9
+    assert cli.main(["recalibrate", str(res.config), "--from", str(first), "--free", "chest_camera_joint",
+                     "--out", str(again), "--no-report", "--quiet"]) == 0
+    doc2 = yaml.safe_load((again / "calibration.yaml").read_text())
+    assert doc2["mode"] == "hold" and doc2["parameters"]["led_joint"]["held"] is True
+    assert doc2["parameters"]["chest_camera_joint"]["held"] is False
+    assert "led_joint" not in (again / "calibrated.urdf").read_text()

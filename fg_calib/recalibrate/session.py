@@ -215,7 +215,7 @@ def open_session(cfg: Config, result_dir: Path, free: Sequence[str] = (),
     """Check the parent and --free before reading any bag, then read and associate the new data
     (pipeline.prepare; /tf angles are read with the URDF as written, association uses the earlier
     calibration)."""
-    tree = KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)
+    tree = KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame).with_landmarks(cfg.landmarks)
     specs = parameter_specs(cfg, tree)
     parent = load_parent(result_dir, tree, specs)
     freed = resolve_free(free, specs, tree)
