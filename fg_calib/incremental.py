@@ -23,7 +23,7 @@ import gtsam
 import numpy as np
 
 from fg_calib.graph.build import Problem
-from fg_calib.observations import Dataset
+from fg_calib.observations import DataError, Dataset
 from fg_calib.solve import SolveResult
 
 RELINEARIZE = 1e-9  # m or rad: a variable whose step exceeds this is relinearised
@@ -46,6 +46,10 @@ def isam2_solver(data: Dataset,
     """A ``pipeline.calibrate`` solver hook (``solver=``) adding the scenes of ``data`` in order."""
 
     def run(problem: Problem) -> SolveResult:
+        if problem.targets:  # its updates add the free objects' segment factors scene by scene, nothing else
+            names = ", ".join(sorted(problem.landmark_configs))
+            raise DataError(f"--incremental handles free objects only, and this data has fixed or attached "
+                            f"landmarks ({names}): run without --incremental")
         start = time.perf_counter()
         isam = _isam2()
         updates = _add_scenes(isam, problem, data, progress)

@@ -123,3 +123,9 @@ def test_a_label_never_detected_is_a_warning(stand_sim, tmp_path, capsys):
     assert cli.main(["inspect", str(path)]) in (0, 2)  # inspect does not crash on the new kinds
     seen = capsys.readouterr()
     assert "landmark kinds: free 0 (0 observations), fixed 0 (0 observations), attached 1" in seen.out + seen.err
+
+
+def test_incremental_refuses_landmark_rigs(stand_sim, tmp_path, capsys):
+    path = _config_with(stand_sim, tmp_path, [LED])
+    line = _one_line_error(capsys, ["run", str(path), "--incremental", "--out", str(tmp_path / "out")])
+    assert "--incremental handles free objects only" in line and "(led)" in line

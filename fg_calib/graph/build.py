@@ -24,6 +24,7 @@ from fg_calib.graph.segment import (
     segment_views,
 )
 from fg_calib.graph.targets import (
+    Measurement,
     PointMeasurement,
     Target,
     TargetObservation,
@@ -33,7 +34,7 @@ from fg_calib.graph.targets import (
     target_factor,
     whitened,
 )
-from fg_calib.observations import Dataset
+from fg_calib.observations import Dataset, View
 from fg_calib.robot import KinematicTree
 
 UNCONFIGURED_RADIUS = (0.03, 0.02)  # m: prior (mean, sigma) of a class with no radius in objects.classes
@@ -253,6 +254,23 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
     return problem
 
 
+def point_measurement(problem: Problem, cfg: Config, view: View, target: Landmark) -> tuple[Measurement, np.ndarray]:
+    """A 3-D point view (View.kind "point") of a target point: its PointMeasurement (the point's surface
+    offset: association.target_radius) and whitening W (Wᵀ W = Σ⁻¹, graph.factors.view_covariance)."""
+    assert target.point is not None
+    cov = view_covariance(cfg.cameras[view.camera].noise or cfg.noise, view.z, view.n)
+    white = gtsam.noiseModel.Gaussian.Covariance(cov).R()
+    return (PointMeasurement(np.asarray(view.z, dtype=np.float64), target.point,
+                             target_radius(target.label, cfg.objects.classes)), white)
+
+
+# View.kind -> how a fixed or attached landmark's view is measured: (problem, cfg, view, target point) ->
+# (Measurement, whitening). A measurement with variables of its own (intrinsics) inserts them into
+# problem.initial (and their priors) the first time it meets them.
+MEASUREMENTS: dict[str, Callable[[Problem, Config, View, Landmark], tuple[Measurement, np.ndarray]]] = {
+    "point": point_measurement}
+
+
 def add_targets(problem: Problem, cfg: Config, tree: KinematicTree, data: Dataset, targets: Sequence[Landmark],
                 origin_key: dict[str, int], angle_key: dict[str, int], cache: ChainCache) -> None:
     """The fixed and attached landmarks' views as generic observation factors (graph/targets.py) and the
@@ -283,11 +301,8 @@ def add_targets(problem: Problem, cfg: Config, tree: KinematicTree, data: Datase
             goal = goals.get(t.target)
             if goal is None:  # attached: the chain to its frame at this view's joints
                 goal = chain_target(build_chain_model(tree.chain(t.target), qd, tree, origin_key, angle_key))
-            cov = view_covariance(cfg.cameras[view.camera].noise or cfg.noise, view.z, view.n)
-            white = gtsam.noiseModel.Gaussian.Covariance(cov).R()
-            obs = TargetObservation(model, goal, PointMeasurement(np.asarray(view.z, dtype=np.float64), t.point,
-                                                                  target_radius(t.label, cfg.objects.classes)),
-                                    white)
+            measurement, white = MEASUREMENTS[view.kind](problem, cfg, view, t)
+            obs = TargetObservation(model, goal, measurement, white)
             noise = robust(gtsam.noiseModel.Gaussian.SqrtInformation(white), cfg.solver.robust, cfg.solver.robust_k)
             problem.data_graph.add(target_factor(obs, noise, cache))
             problem.observers.setdefault(cam.frame, set()).add(t.target)
