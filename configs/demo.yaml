@@ -34,6 +34,7 @@ parameters:                               # the thesis's 15: chest translation, 
   - {joint: chest_camera_joint, offset: origin, free: [x, y, z]}
   - {joints: [joint1, joint2, joint3, joint4, joint5, joint6], offset: angle}
   - {joint: arm_camera_joint, offset: origin, free: [x, y, z, roll, pitch, yaw]}
+landmarks: []                             # fixed / attached targets (markers, LEDs, boards); none: every object is free
 priors:
   translation: 0.05                       # m, prior sigma of free translations
   rotation: 0.3927                        # rad (pi/8), prior sigma of free rotations and angle offsets
