@@ -419,7 +419,7 @@ def _check_landmarks(cfg: Config) -> None:
         if lm.name in names:
             fail(f"{here}.name", f"landmark {lm.name!r} is already landmarks[{names[lm.name]}]: give each its own name")
         names[lm.name] = i
-        _check_landmark(lm, here)
+        _check_landmark(lm, here, any(c.observation == "pose" for c in cfg.cameras))
         for k, label in enumerate(lm.point_labels):
             if label in claimed:
                 key = f"{here}.points[{k}].label" if lm.points else f"{here}.labels[{k}]"
@@ -428,7 +428,9 @@ def _check_landmarks(cfg: Config) -> None:
             claimed[label] = lm.name
 
 
-def _check_landmark(lm: LandmarkConfig, here: str) -> None:
+def _check_landmark(lm: LandmarkConfig, here: str, poses: bool = False) -> None:
+    """One entry's keys against its kind; ``poses``: a camera measures 6-DOF poses (then a target of
+    fewer than 3 points still has an orientation to estimate)."""
     for key in ("xyz", "rpy"):
         v = getattr(lm, key)
         if v is not None and len(v) != 3:
@@ -463,7 +465,7 @@ def _check_landmark(lm: LandmarkConfig, here: str) -> None:
     if lm.kind == "fixed" and lm.link is not None:
         fail(f"{here}.link", "a fixed landmark is in the base frame: remove 'link', or use kind attached")
     rotations = [a for a in lm.free if a not in TRANSLATION_AXES]
-    if rotations and len(lm.points) < 3:
+    if rotations and len(lm.points) < 3 and not poses:
         fail(f"{here}.free", f"{', '.join(rotations)}: a target of {len(lm.points) or 1} point(s) has no orientation "
                              "the data can fix: free only x, y, z, or give 3 or more points")
     if lm.kind == "fixed" and lm.xyz is None:
