@@ -15,7 +15,7 @@ import math
 from array import array
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -110,6 +110,9 @@ class CameraChain:
     frame: str
     topic: str
     joints: tuple[str, ...]  # movable joints on the base->camera path (their positions are in q)
+    # with attached landmarks: joints[:own] are the camera's own, the rest move the targets (camera_chains);
+    # None: all its own
+    own: int | None = None
 
 
 @dataclass
@@ -139,8 +142,8 @@ def camera_chains(cfg: Config, tree: KinematicTree) -> list[CameraChain]:
         tree.check_frame(cam.frame, f"cameras[{i}].frame")
         chain = tree.chain(cam.frame)
         own = tuple(tree.position_source(j) for j in chain if j.movable)
-        out.append(CameraChain(cam.name, cam.frame, cam.topic,
-                               tuple(dict.fromkeys(own + tuple(targets)))))
+        out.append(CameraChain(cam.name, cam.frame, cam.topic, tuple(dict.fromkeys(own + tuple(targets))),
+                               len(own) if targets else None))
     return out
 
 
@@ -433,24 +436,38 @@ class BagColumns:
 
 def _camera_views(cfg: Config, c: int, cam: CameraChain, cols: BagColumns, q_all: dict[str, np.ndarray],
                   piece_all: dict[str, np.ndarray], scene_of: np.ndarray, first_scene: int, track_radius: float,
-                  dropped: Counter[str]) -> list[View]:
+                  dropped: Counter[str], segment_by: int | None = None) -> list[View]:
     """Camera ``c``'s views in one bag: its detections synced to the joints, per scene and still segment
-    (``piece_all``: each joint's still piece at every detection, stillness.pieces_at)."""
+    (``piece_all``: each joint's still piece at every detection, stillness.pieces_at); ``segment_by``: the
+    still segments follow only the first that many of ``cam.joints``."""
     mine = np.flatnonzero(cols.camera == c)
     if len(mine) == 0:
         return []
+    if segment_by is None and cam.own is not None and cam.own < len(cam.joints):
+        # a free object's or a fixed landmark's views follow the camera's own joints, an attached landmark's
+        # also the joints that move it: the arm moving a gripper LED does not cut a still stand camera's
+        # views of the table
+        moved = {label for label, lm in cfg.landmark_of_label().items() if lm.kind == "attached"}
+        is_target = np.isin(np.arange(len(cols.camera)), [i for i in mine.tolist() if cols.labels[i] in moved])
+        free = _camera_views(cfg, c, cam, replace(cols, camera=np.where(is_target, -1, cols.camera)), q_all,
+                             piece_all, scene_of, first_scene, track_radius, dropped, cam.own)
+        rest = _camera_views(cfg, c, cam, replace(cols, camera=np.where(is_target, cols.camera, -1)), q_all,
+                             piece_all, scene_of, first_scene, track_radius, dropped, len(cam.joints))
+        offset = 1 + max((v.segment for v in free), default=-1)  # the targets' segments apart from the free ones
+        return free + [replace(v, segment=v.segment + offset) for v in rest]
     q = np.stack([q_all[j][mine] for j in cam.joints], axis=1) if cam.joints else np.zeros((len(mine), 0))
     synced = ~np.isnan(q).any(axis=1)
     if (~synced).any():
         dropped[f"{cam.name}: no joint state within {cfg.kinematics.sync_tolerance} s"] += int((~synced).sum())
     mine, q = mine[synced], q[synced]
     keys = np.stack([piece_all[j][mine] for j in cam.joints], axis=1) if cam.joints else np.zeros((len(mine), 0), int)
+    n = len(cam.joints) if segment_by is None else segment_by
     views: list[View] = []
     for s in np.unique(scene_of[mine]):
         in_scene = scene_of[mine] == s
         idx_s, q_s = mine[in_scene], q[in_scene]
-        seg = (still_segments(q_s, cfg.kinematics.static_tolerance) if cfg.kinematics.stillness == "fixed"
-               else segments(keys[in_scene], cols.stamps[idx_s]))
+        seg = (still_segments(q_s[:, :n], cfg.kinematics.static_tolerance) if cfg.kinematics.stillness == "fixed"
+               else segments(keys[in_scene][:, :n], cols.stamps[idx_s]))
         for g in np.unique(seg):
             views += _segment_views(cfg, c, cam, cols, idx_s[seg == g], q_s[seg == g].mean(axis=0), int(g),
                                     first_scene + int(s), track_radius, dropped)

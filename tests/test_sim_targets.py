@@ -10,9 +10,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from fg_calib import cli, config
+from fg_calib import cli, config, pipeline
 from fg_calib.sim import SimError, load_scenario, simulate
 from tests.helpers import observable_vs_truth
+from tests.test_sim import BASE
 
 ROOT = Path(__file__).resolve().parents[1]
 ARM = [f"joint{i}" for i in range(1, 7)]
@@ -145,3 +146,25 @@ def test_recalibrate_with_an_attached_landmark(tmp_path):
     assert doc2["mode"] == "hold" and doc2["parameters"]["led_joint"]["held"] is True
     assert doc2["parameters"]["chest_camera_joint"]["held"] is False
     assert "led_joint" not in (again / "calibrated.urdf").read_text()
+
+
+def test_still_camera_views_follow_what_they_see(tmp_path):
+    """A still stand camera seeing free objects and a gripper LED: its views of the objects span the scene
+    (the arm moving does not cut them), its views of the LED one per arm pose."""
+    data = copy.deepcopy(BASE)
+    data["markers"] = [{"name": "led", "kind": "attached", "link": "end_link", "xyz": [0.05, 0.03, 0.02],
+                        "cameras": ["chest"]}]
+    data["scenes"] = {**data["scenes"], "explicit": [{"poses": ["above", "left"]}, {"poses": ["left", "above"]}]}
+    data["detector"] = {"drop": 0.0, "label_flip": 0.0, "false_positive": 0.0}
+    path = tmp_path / "mixed.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    res = simulate(path, tmp_path / "sim")
+    prep = pipeline.prepare(config.load(res.config))
+    chest = [v for v in prep.data.views if prep.data.cameras[v.camera].name == "chest"]
+    for scene in (0, 1):
+        objects = [v for v in chest if v.scene == scene and v.landmark is None]
+        led = [v for v in chest if v.scene == scene and v.landmark == "led"]
+        assert objects and len({v.segment for v in objects}) == 1
+        assert len(led) == 2 and len({v.segment for v in led}) == 2
+        assert not {v.segment for v in led} & {v.segment for v in objects}
+    assert len(prep.assoc.targets) == 2 and prep.assoc.landmarks
