@@ -157,7 +157,7 @@ def load(cfg_path: Path) -> Loaded:
 def prepared(base: Loaded, cfg: Config) -> pipeline.Prepared:
     """``pipeline.prepare`` on already-read data (the variant may change objects/solver/parameters)."""
     assoc = associate(base.data, base.tree, cfg.objects.surface_offset, cfg.objects.classes, cfg.association.gate,
-                      cfg.association.labels)
+                      cfg.association.labels, cfg.landmarks)
     if not assoc.landmarks:
         raise DataError(f"{cfg.source}: no object was seen by two cameras: run 'fgcalib inspect' on it")
     return pipeline.Prepared(cfg, base.tree, parameter_specs(cfg, base.tree), base.data, assoc)
@@ -170,7 +170,7 @@ def with_offset(cfg: Config, offset: float) -> Config:
 
 def scene_subset(assoc: Association, scene: int) -> Association:
     lms = [replace(lm, index=i) for i, lm in enumerate(lm for lm in assoc.landmarks if lm.scene == scene)]
-    return Association(lms, assoc.dropped)
+    return Association(lms, assoc.dropped, [t for t in assoc.targets if t.scene == scene])
 
 
 # -- free axes ------------------------------------------------------------------------------------
