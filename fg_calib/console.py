@@ -302,6 +302,22 @@ def association_line(a: dict[str, Any]) -> str:
             f"{a['changed_per_round']} ({solves})")
 
 
+def cross_camera_line(cc: dict[str, Any]) -> str:
+    """"cross-camera distance median B mm -> A mm", or "" when there were no free objects to measure it on."""
+    before, after = cc.get("before") or {}, cc.get("after") or {}
+    if not before.get("count", 1):
+        return ""
+    return f"cross-camera distance median {before['median'] * 1000:.1f} mm -> {after['median'] * 1000:.1f} mm"
+
+
+def target_lines(doc: dict[str, Any]) -> list[str]:
+    """One line per fixed or attached landmark: its observations and residual RMS before -> after."""
+    targets = (doc.get("residuals") or {}).get("targets") or {}
+    return [f"landmark {name} ({t['kind']}): {t['observations']} observations, residual RMS "
+            f"{t['rms_before'] * 1000:.2f} mm -> {t['rms'] * 1000:.2f} mm (whitened {t['whitened_rms']:.2f})"
+            for name, t in targets.items()]
+
+
 def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
     """The run's summary from the calibration.yaml document it wrote."""
     if quiet:
@@ -337,8 +353,10 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
         table.add_row(*r["name"].rsplit(".", 1), f"{r['estimate']:+.5f}", f"{r['sigma']:.5f}")
     con.print(table)
     cc = doc["cross_camera"]
-    con.print(f"cross-camera distance median {cc['before']['median'] * 1000:.1f} mm -> "
-              f"{cc['after']['median'] * 1000:.1f} mm; variance factor {doc['residuals']['variance_factor']:.2f}")
+    con.print((cross_camera_line(cc) or "no free objects: no cross-camera distance")
+              + f"; variance factor {doc['residuals']['variance_factor']:.2f}")
+    for line in target_lines(doc):
+        con.print(line)
     print_self_check(doc, con)
     print_residuals(doc, con)
     print_noise_estimate(doc, con)
@@ -539,9 +557,10 @@ def print_result(doc, con) -> None:
         for _, a, b, c in strong:
             con.print(f"  {c:+.3f}  {a} ~ {b}")
     cc = doc.get("cross_camera", {})
-    if cc:
-        con.print(f"cross-camera distance median {cc['before']['median'] * 1000:.1f} mm -> "
-                  f"{cc['after']['median'] * 1000:.1f} mm")
+    if cc and cross_camera_line(cc):
+        con.print(cross_camera_line(cc))
+    for line in target_lines(doc):
+        con.print(line)
     print_self_check(doc, con)
     print_residuals(doc, con)
     print_noise_estimate(doc, con)
