@@ -27,11 +27,39 @@ class RobotConfig:
 
 
 @dataclass(frozen=True)
+class MeasurementField:
+    """One observation each entry of a measurement file holds (docs/config.md, "Plain-file datasets")."""
+
+    key: str  # the entry's key that holds it
+    topic: str  # the camera (cameras[].topic) that measured it
+    label: str  # its detection label (a landmark's label)
+    kind: Literal["pose", "point"] = "pose"  # {x, y, z, qw, qx, qy, qz} (m, unit quaternion) | {x, y, z} (m)
+    frame: str | None = None  # the frame it is given in (default: the camera's frame)
+
+
+@dataclass(frozen=True)
+class MeasurementMapping:
+    """How a foreign measurement file (a mapping of entries, e.g. industrial_calibration's
+    measurements.yaml) reads as a plain-file dataset."""
+
+    observations: tuple[MeasurementField, ...] = field(
+        metadata=check("non-empty", message="the list is empty: name the key of at least one observation"))
+    # entry key -> the joints its list of positions is for, in order (rad or m)
+    joints: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    # stamp: the entry keys are times in s (e.g. Unix time); id: sample ids, stamped 0, 1, 2, ... s in file order
+    keys: Literal["stamp", "id"] = "stamp"
+
+
+@dataclass(frozen=True)
 class BagConfig:
     path: str  # a file/dir or a glob, relative to the config file
     group: str | None = None
     # s without any detection that starts a new scene; None: one scene per bag
     scene_gap: float | None = field(default=1.0, metadata=check("> 0"))
+    # auto: a .yaml/.yml/.csv file is a plain-file dataset (format samples), anything else a ROS bag;
+    # measurements: a foreign measurement file read through `mapping`
+    format: Literal["auto", "ros", "samples", "measurements"] = "auto"
+    mapping: MeasurementMapping | None = None
 
 
 @dataclass(frozen=True)
@@ -125,6 +153,10 @@ class NoiseConfig:
     # estimate this camera's noise from the data (noise_model.py): the frames' scatter within views gives
     # the i.i.d. part, the residuals the static part, along and across the ray
     estimate: bool = False
+    # 6-DOF pose observations (cameras[].observation: pose): sigma of each position axis (m) and of each
+    # rotation axis (rad) of the measured camera_T_target, in the target frame
+    pose_position: float = field(default=0.001, metadata=check("> 0"))
+    pose_rotation: float = field(default=0.001, metadata=check("> 0"))
 
 
 @dataclass(frozen=True)
@@ -269,6 +301,7 @@ def parse(data: Any, source: Path | None = None) -> Config:
         cfg = build(data, Config, "", skip=("source", "base_dir"))
         cfg = replace(cfg, cameras=_with_camera_noise(cfg, overrides))
         _check_unique(cfg, params)
+        _check_bag_formats(cfg)
     except SchemaError as err:
         raise ConfigError.in_file(source, err, name=str(source) if source else "config") from None
     return Config(
@@ -312,6 +345,17 @@ def _with_camera_noise(cfg: Config, overrides: dict[int, Any]) -> tuple[CameraCo
         cameras[i] = replace(cameras[i], noise=build({**asdict(cfg.noise), **raw}, NoiseConfig,
                                                      f"cameras[{i}].noise"))
     return tuple(cameras)
+
+
+def _check_bag_formats(cfg: Config) -> None:
+    """A measurement file needs its mapping, and only it has one."""
+    for i, b in enumerate(cfg.bags):
+        if b.format == "measurements" and b.mapping is None:
+            fail(f"bags[{i}].mapping", "format measurements needs a mapping: which keys hold the joint positions "
+                                       "and the observations (docs/config.md, \"Plain-file datasets\")")
+        if b.format != "measurements" and b.mapping is not None:
+            fail(f"bags[{i}].mapping", f"a mapping applies to format: measurements only (this entry's format is "
+                                       f"{b.format})")
 
 
 def _check_unique(cfg: Config, params: tuple[ParameterConfig, ...]) -> None:

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from fg_calib import se3
-from fg_calib.bags import BagError, DetectionArray, JointState, TfEdge, read_bag
+from fg_calib.bags import BagError, DetectionArray, JointState, Record, TfEdge, read_bag
 from fg_calib.config import Config
 from fg_calib.errors import DataError
 from fg_calib.robot import KinematicTree
@@ -188,7 +188,7 @@ def _add_sample(samples: JointSamples, rejected: Counter[tuple[str, str]] | None
         rejected[joint, joint_value_problem(value) or "nan"] += 1
 
 
-def _joint_samples_from_record(rec: JointState | TfEdge | DetectionArray, tree: KinematicTree, source: str,
+def _joint_samples_from_record(rec: Record, tree: KinematicTree, source: str,
                                edge_joint: Mapping[tuple[str, str], str], samples: JointSamples,
                                rejected: Counter[tuple[str, str]] | None = None) -> None:
     """Add ``rec``'s samples of the joints in ``samples``; unusable positions are left out and counted

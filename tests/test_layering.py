@@ -33,7 +33,7 @@ ORDER: list[tuple[str, ...]] = [
     ("sweep",), ("experiment",), ("fleet",), ("plan",), ("console",), ("cli",),
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {
-    "bags": ["records", "ros1defs", "msgtypes", "decoder", "reader", "writer", "merge"],
+    "bags": ["records", "plainfile", "ros1defs", "msgtypes", "decoder", "reader", "writer", "merge"],
     "graph": ["keys", "marginals", "params", "priors", "factors", "segment", "build"],
     "recalibrate": ["session", "held", "keep_covariance", "detector", "output"],
     "sim": ["scenario", "model", "plan", "render", "outputs"],

@@ -11,7 +11,8 @@ no rosbags exception escapes this package.
 
 Modules: ``records`` (the records, BagError, rotations), ``ros1defs`` (ROS 1 definition texts and md5s
 as a noetic system has them, from ``msg/``), ``msgtypes`` (typestores and message
-recognition), ``decoder`` (deserialising with missing definitions filled in), ``reader``
+recognition), ``plainfile`` (plain-file datasets: YAML/CSV samples and foreign measurement files, the
+reader's second back end), ``decoder`` (deserialising with missing definitions filled in), ``reader``
 (bag_info, read_bag) and ``writer`` (BagWriter).
 """
 
@@ -20,12 +21,14 @@ from fg_calib.bags.msgtypes import TF_STATIC_TOPIC as TF_STATIC_TOPIC
 from fg_calib.bags.msgtypes import TF_TOPIC as TF_TOPIC
 from fg_calib.bags.msgtypes import DetectionKind as DetectionKind
 from fg_calib.bags.msgtypes import is_detection_type
+from fg_calib.bags.plainfile import PlainLayout, layout_of
 from fg_calib.bags.reader import bag_info, read_bag
 from fg_calib.bags.records import (
     BagError,
     BagInfo,
     DetectionArray,
     JointState,
+    PoseDetectionArray,
     TfEdge,
     TopicInfo,
     matrix_to_quaternion,
@@ -41,10 +44,13 @@ __all__ = [
     "BagWriter",
     "DetectionArray",
     "JointState",
+    "PlainLayout",
+    "PoseDetectionArray",
     "TfEdge",
     "TopicInfo",
     "bag_info",
     "is_detection_type",
+    "layout_of",
     "matrix_to_quaternion",
     "quaternion_to_matrix",
     "read_bag",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +27,7 @@ from fg_calib.bags.msgtypes import (
     is_tf_type,
     shared_base_store,
 )
+from fg_calib.bags.plainfile import PlainLayout, layout_of, plain_info, read_plain
 from fg_calib.bags.records import (
     NS_PER_S,
     BagError,
@@ -249,8 +250,12 @@ def _start_end(reader: OpenBag, count: int) -> tuple[float, float]:
     return int(reader.start_time) / NS_PER_S, (int(reader.end_time) - 1) / NS_PER_S
 
 
-def bag_info(path: Path) -> BagInfo:
-    """Topics, types, counts and time span of a bag, without reading messages."""
+def bag_info(path: Path, plain: PlainLayout | None = None) -> BagInfo:
+    """Topics, types, counts and time span of a bag, without reading messages; of a plain-file dataset
+    (``plain``, or a .yaml/.yml/.csv path: bags/plainfile.py) the same from its samples."""
+    plain = plain or layout_of(path)
+    if plain is not None:
+        return plain_info(path, plain)
     with _open(path) as (reader, resolved):
         try:
             count = int(reader.message_count)
@@ -522,6 +527,8 @@ def read_bag(
     detection_topics: Sequence[str],
     progress: Callable[[int, int], None] | None = None,
     on_absent_detections: Callable[[BagError], None] | None = None,
+    plain: PlainLayout | None = None,
+    known_joints: Collection[str] | None = None,
 ) -> Iterator[Record]:
     """Stream joint states, tf edges and detections of a bag in record-time order.
 
@@ -532,8 +539,17 @@ def read_bag(
     detection topic the bag lacks is handed to it (as the BagError it would raise) and skipped instead:
     `rosbag record --split` writes a topic's connection only into the splits its messages fall in (an empty
     bag goes the same way).
+
+    A plain-file dataset (``plain``, or a .yaml/.yml/.csv path) is read by bags/plainfile.py into the same
+    records; ``known_joints`` (the robot's joints) then makes a joint name it lacks an error, as a plain file
+    names its joints by hand (a bag's joint_states may carry other devices' joints).
     """
     path = Path(path)
+    plain = plain or layout_of(path)
+    if plain is not None:
+        yield from read_plain(path, plain, tf=tf, detection_topics=detection_topics, progress=progress,
+                              on_absent_detections=on_absent_detections, known_joints=known_joints)
+        return
     with _open(path) as (reader, _resolved):
         if int(reader.message_count) == 0:
             empty = BagError(f"bag {path}: contains no messages; re-record it or remove it from "

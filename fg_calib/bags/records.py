@@ -68,7 +68,19 @@ class BagInfo:
     message_count: int
 
 
-Record = JointState | TfEdge | DetectionArray
+@dataclass(frozen=True)
+class PoseDetectionArray:
+    """6-DOF target poses one sensor measured at one time (a board, a tag, a metrology sensor)."""
+
+    stamp: float  # s; header stamp, or the record time without a header (or with a zero stamp)
+    topic: str
+    frame: str | None  # header.frame_id without leading '/'; None without header or frame_id
+    labels: tuple[str, ...]
+    poses: np.ndarray  # (n, 4, 4) float64: camera_T_target (translation m, rotation orthonormal), in `frame`
+    scores: np.ndarray  # (n,) float64; 1.0 where the message type has no score
+
+
+Record = JointState | TfEdge | DetectionArray | PoseDetectionArray
 
 
 # --------------------------------------------------------------------------------------------
@@ -116,6 +128,39 @@ def matrix_to_quaternion(rot: np.ndarray) -> tuple[float, float, float, float]:
     if qa[3] < 0.0:
         qa = -qa  # one canonical sign, so equal inputs give equal bytes
     return float(qa[0]), float(qa[1]), float(qa[2]), float(qa[3])
+
+
+# |q| may differ from 1 by this much (relative) before a pose is refused: a float32 round trip or a
+# quaternion printed to 6 digits stays far below it; a hand-typed or corrupt one does not
+QUATERNION_NORM_TOLERANCE = 1e-3
+
+
+def unit_quaternion_problem(w: float, x: float, y: float, z: float) -> str | None:
+    """Why (w, x, y, z) is not a unit quaternion within QUATERNION_NORM_TOLERANCE, or None."""
+    values = (w, x, y, z)
+    if not all(math.isfinite(v) for v in values):
+        return f"the quaternion (qw, qx, qy, qz) = {values} is not finite"
+    norm = math.sqrt(sum(v * v for v in values))
+    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+        return (f"the quaternion (qw, qx, qy, qz) = {values} has norm {norm:.6g}, off unit by {abs(norm - 1.0):.3g} "
+                f"(tolerance {QUATERNION_NORM_TOLERANCE:g})")
+    return None
+
+
+def pose_matrix(xyz: Any, wxyz: Any) -> np.ndarray:
+    """4x4 transform of a translation (m) and a unit quaternion (qw, qx, qy, qz); ValueError saying why for
+    non-finite numbers or a quaternion off unit norm by more than QUATERNION_NORM_TOLERANCE."""
+    t = [float(v) for v in xyz]
+    w, x, y, z = (float(v) for v in wxyz)
+    if not all(math.isfinite(v) for v in t):
+        raise ValueError(f"the position (x, y, z) = {tuple(t)} is not finite")
+    problem = unit_quaternion_problem(w, x, y, z)
+    if problem is not None:
+        raise ValueError(problem)
+    out = np.eye(4, dtype=np.float64)
+    out[:3, :3] = quaternion_to_matrix(x, y, z, w)
+    out[:3, 3] = t
+    return out
 
 
 def transform_matrix(translation: Any, rotation: Any) -> np.ndarray:
