@@ -120,6 +120,10 @@ class ParameterConfig:
     joints: tuple[str, ...]
     offset: Literal["origin", "angle"]
     free: tuple[str, ...] = AXES
+    # this entry's prior sigmas (and bounds) instead of priors.translation / priors.rotation: a camera
+    # stand's pose known to decimetres next to DH offsets known to millimetres; None: the priors: ones
+    prior_translation: float | None = field(default=None, metadata=check("> 0"))  # m
+    prior_rotation: float | None = field(default=None, metadata=check("> 0"))  # rad
 
 
 @dataclass(frozen=True)
@@ -277,7 +281,7 @@ def parse_parameters(raw: Any, where: str) -> tuple[ParameterConfig, ...]:
         if len(set(p.free)) != len(p.free) or not p.free:
             fail(f"{here}.free", "list each axis once, at least one")
         free = tuple(a for a in AXES if a in p.free)
-        out.append(ParameterConfig(tuple(names), p.offset, free))
+        out.append(replace(p, joints=tuple(names), free=free))
     return tuple(out)
 
 

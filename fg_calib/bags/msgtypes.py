@@ -17,6 +17,10 @@ from rosbags.typesys.store import Typestore
 from fg_calib.bags.ros1defs import packaged_text
 
 DetectionKind = Literal["thesis", "vision_msgs"]
+# how a pose camera's topic holds 6-DOF poses (cameras[].observation: pose)
+PoseKind = Literal["vision_poses", "pose_stamped", "pose_array"]
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+POSE_ARRAY = "geometry_msgs/msg/PoseArray"
 
 TF_TOPIC = "/tf"
 TF_STATIC_TOPIC = "/tf_static"
@@ -163,6 +167,34 @@ def is_detection_type(store: Typestore, msgtype: str) -> DetectionKind | None:
         return "thesis"
     if _is_vision(store, msgtype):
         return "vision_msgs"
+    return None
+
+
+def _is_pose(store: Typestore, desc: FieldDesc | None) -> bool:
+    """A geometry_msgs/Pose shape: position {x, y, z} and orientation {x, y, z, w}."""
+    pose = fields_of(store, sub_type(desc) or "")
+    position = fields_of(store, sub_type(pose.get("position")) or "")
+    orientation = fields_of(store, sub_type(pose.get("orientation")) or "")
+    return {"x", "y", "z"} <= position.keys() and {"x", "y", "z", "w"} <= orientation.keys()
+
+
+def is_pose_type(store: Typestore, msgtype: str) -> PoseKind | None:
+    """Which 6-DOF pose shape ``msgtype`` has in ``store``: vision_msgs/Detection3DArray (each detection's best
+    ``results[].pose.pose``, position and orientation), geometry_msgs/PoseStamped, geometry_msgs/PoseArray;
+    or None."""
+    top = fields_of(store, msgtype)
+    if not _has_header(store, top.get("header")):
+        return None
+    if _is_vision(store, msgtype):
+        det = fields_of(store, _seq_of(top.get("detections")) or "")
+        result = fields_of(store, _seq_of(det.get("results")) or "")
+        with_cov = fields_of(store, sub_type(result.get("pose")) or "")
+        return "vision_poses" if _is_pose(store, with_cov.get("pose")) else None
+    if _is_pose(store, top.get("pose")):
+        return "pose_stamped"
+    poses = top.get("poses")
+    if poses is not None and poses[0] == Nodetype.SEQUENCE and _is_pose(store, poses[1][0]):
+        return "pose_array"
     return None
 
 

@@ -342,12 +342,17 @@ def load_samples(path: Path, layout: PlainLayout, known_joints: Collection[str] 
     return sorted(samples, key=lambda s: s.stamp)
 
 
-def _records(sample: Sample, topics: Collection[str]) -> Iterator[Record]:
+def _records(sample: Sample, topics: Collection[str], pose_topics: Collection[str], where: _Where) -> Iterator[Record]:
     if sample.joints:
         names = tuple(sample.joints)
         yield JointState(sample.stamp, names, np.array([sample.joints[n] for n in names], dtype=np.float64))
     groups: dict[tuple[str, str, str | None], list[Observation]] = {}
     for obs in sample.observations:
+        if obs.topic in topics and (obs.kind == "pose") != (obs.topic in pose_topics):
+            want = "pose" if obs.topic in pose_topics else "point"
+            raise where.error(sample.entry, f"the observation on topic {obs.topic!r} is a {obs.kind}, but the camera "
+                                            f"of that topic reads {want}s (cameras[].observation)",
+                              "fix the camera's observation or the file")
         if obs.topic in topics:
             groups.setdefault((obs.topic, obs.kind, obs.frame), []).append(obs)
     for (topic, kind, frame), items in groups.items():
@@ -381,7 +386,7 @@ def plain_info(path: Path, layout: PlainLayout) -> BagInfo:
 def read_plain(path: Path, layout: PlainLayout, *, tf: bool, detection_topics: Sequence[str],
                progress: Callable[[int, int], None] | None = None,
                on_absent_detections: Callable[[BagError], None] | None = None,
-               known_joints: Collection[str] | None = None) -> Iterator[Record]:
+               known_joints: Collection[str] | None = None, pose_topics: Sequence[str] = ()) -> Iterator[Record]:
     """read_bag for a plain file: per sample its JointState, then its observations of ``detection_topics``
     (one DetectionArray / PoseDetectionArray per topic and kind), in stamp order."""
     path = Path(path)
@@ -396,7 +401,8 @@ def read_plain(path: Path, layout: PlainLayout, *, tf: bool, detection_topics: S
         on_absent_detections(empty)
         return
     topics = plain_topics(samples)
-    for topic in dict.fromkeys(detection_topics):
+    detection_topics = list(dict.fromkeys([*detection_topics, *pose_topics]))
+    for topic in detection_topics:
         if topic not in topics:
             listing = ", ".join(topics) or "none"
             error = BagError(f"dataset {path}: no observation is on topic {topic!r}; fix the camera's topic in the "
@@ -406,7 +412,7 @@ def read_plain(path: Path, layout: PlainLayout, *, tf: bool, detection_topics: S
             on_absent_detections(error)
     wanted = set(detection_topics)
     for done, sample in enumerate(samples, start=1):
-        yield from _records(sample, wanted)
+        yield from _records(sample, wanted, set(pose_topics), _Where(path))
         if progress is not None and done % _PROGRESS_EVERY == 0:
             progress(done, len(samples))
     if progress is not None:

@@ -23,7 +23,9 @@ from fg_calib.bags.msgtypes import (
     TF_TOPIC,
     DetectionKind,
     fields_of,
+    PoseKind,
     is_detection_type,
+    is_pose_type,
     is_tf_type,
     shared_base_store,
 )
@@ -34,11 +36,13 @@ from fg_calib.bags.records import (
     BagInfo,
     DetectionArray,
     JointState,
+    PoseDetectionArray,
     Record,
     TfEdge,
     TopicInfo,
     describe_error,
     transform_matrix,
+    unit_quaternion_problem,
 )
 from fg_calib.config import special_file
 from fg_calib.schema import YamlLimitError, load_yaml
@@ -48,7 +52,8 @@ if TYPE_CHECKING:  # rosbags.rosbag2 (MCAP, sqlite3) is imported when a ROS 2 ba
 
 METADATA_MAX_BYTES = 10_000_000  # a rosbag2 metadata.yaml lists its files and topics: kilobytes, not megabytes
 
-_Handler = Literal["joint", "tf", "thesis", "vision_msgs"]
+_Handler = Literal["joint", "tf", "thesis", "vision_msgs", "vision_poses", "pose_stamped", "pose_array"]
+_POSE_HANDLERS = ("vision_poses", "pose_stamped", "pose_array")
 _PROGRESS_EVERY = 1000
 
 
@@ -374,6 +379,47 @@ def _detection_array(
     )
 
 
+def _result_score(result: Any) -> float:
+    return float(getattr(result, "hypothesis", result).score)  # 4.x nests the score in `hypothesis`
+
+
+def _pose_items(msg: Any, kind: PoseKind) -> tuple[list[str], list[Any], list[float]]:
+    """(labels, geometry_msgs/Pose objects, scores) of a pose message. PoseStamped's one pose is labelled "0",
+    PoseArray's poses by their index: cameras[].labels names them."""
+    if kind == "pose_stamped":
+        return ["0"], [msg.pose], [1.0]
+    if kind == "pose_array":
+        return [str(i) for i in range(len(msg.poses))], list(msg.poses), [1.0] * len(msg.poses)
+    labels, poses, scores = [], [], []
+    for det in msg.detections:
+        results = list(det.results)
+        label, score = _best_result(results)
+        best = max(results, key=_result_score) if results else None
+        labels.append(label)
+        poses.append(best.pose.pose if best is not None else det.bbox.center)
+        scores.append(score)
+    return labels, poses, scores
+
+
+def _pose_array(msg: Any, kind: PoseKind, topic: str, record_ns: int, where: str) -> PoseDetectionArray:
+    header = getattr(msg, "header", None)
+    labels, raw, scores = _pose_items(msg, kind)
+    stamp = header_stamp(header, record_ns)
+    poses = np.zeros((len(raw), 4, 4), dtype=np.float64)
+    for i, (label, pose) in enumerate(zip(labels, raw)):
+        p, o = pose.position, pose.orientation
+        position = np.array([p.x, p.y, p.z], dtype=np.float64)
+        problem = ("its position (x, y, z) = " f"{tuple(position.tolist())} is not finite"
+                   if not np.isfinite(position).all() else unit_quaternion_problem(o.w, o.x, o.y, o.z))
+        if problem is not None:
+            raise BagError(f"{where}: pose {label!r} at t={stamp:.6f} s: {problem}; fix the publisher (a pose needs "
+                           "a finite position and a unit quaternion) or filter such poses out before recording",
+                           topic=topic)
+        poses[i] = transform_matrix(p, o)
+    return PoseDetectionArray(stamp, topic, _frame(header), tuple(labels), poses,
+                              np.asarray(scores, dtype=np.float64).reshape(-1))
+
+
 @dataclass(frozen=True)
 class _Plan:
     """What to do with each selected connection."""
@@ -410,6 +456,7 @@ def _plan(
     tf: bool,
     detection_topics: Sequence[str],
     on_absent: Callable[[BagError], None] | None = None,
+    pose_topics: Sequence[str] = (),
 ) -> _Plan:
     topics = _topic_table(reader)
     by_topic: dict[str, set[str]] = {}
@@ -429,7 +476,10 @@ def _plan(
 
     if tf:
         handler.update(_tf_handlers(path, store, by_topic, topics))
-    for topic, kind in _detection_handlers(path, store, by_topic, topics, detection_topics, on_absent).items():
+    points = [t for t in detection_topics if t not in set(pose_topics)]
+    found = _detection_handlers(path, store, by_topic, topics, points, on_absent)
+    found.update(_pose_handlers(path, store, by_topic, topics, pose_topics, on_absent))
+    for topic, kind in found.items():
         if topic in handler:
             raise BagError(f"bag {path}: topic {topic!r} is configured twice; fix the config", file=path, topic=topic)
         handler[topic] = kind
@@ -476,6 +526,33 @@ def _detection_handlers(path: Path, store: Any, by_topic: dict[str, set[str]], t
     return out
 
 
+def _pose_handlers(path: Path, store: Any, by_topic: dict[str, set[str]], topics: dict[str, TopicInfo],
+                   pose_topics: Sequence[str], on_absent: Callable[[BagError], None] | None = None,
+                   ) -> dict[str, _Handler]:
+    """Each configured pose topic and the one pose shape its message type has."""
+    out: dict[str, _Handler] = {}
+    for topic in dict.fromkeys(pose_topics):
+        if topic not in by_topic:
+            error = _missing_topic(path, topic, "pose", topics)
+            if on_absent is None:
+                raise error
+            on_absent(error)
+            continue
+        kinds = {is_pose_type(store, t) for t in by_topic[topic]}
+        if None in kinds or len(kinds) != 1:
+            types = sorted(by_topic[topic])
+            raise BagError(
+                f"bag {path}: pose topic {topic!r} has type {', '.join(types)} (fields: "
+                f"{', '.join(fields_of(store, types[0])) or 'none the bag defines'}), expected one of "
+                "vision_msgs/Detection3DArray (results[].pose with orientation), geometry_msgs/PoseStamped, "
+                "geometry_msgs/PoseArray; fix the camera's topic or observation in the config", file=path,
+                topic=topic)
+        kind = kinds.pop()
+        assert kind is not None
+        out[topic] = kind
+    return out
+
+
 _SHAPES = ("the thesis's DetectedObjectArray {[Header header] DetectedObject[] objects {string label, "
            "float64[3] pos, ...}} or vision_msgs/Detection3DArray (ROS 2 4.x: results[].hypothesis.class_id/score; "
            "ROS 1 noetic / ROS 2 foxy: results[].id/score; the position in detections[].bbox.center)")
@@ -498,6 +575,8 @@ def _record(msg: Any, kind: _Handler, topic: str, record_ns: int, where: str) ->
         yield _joint_state(msg, record_ns, where)
     elif kind == "tf":
         yield from _tf_edges(msg, record_ns, topic == TF_STATIC_TOPIC, where)
+    elif kind == "vision_poses" or kind == "pose_stamped" or kind == "pose_array":
+        yield _pose_array(msg, kind, topic, record_ns, where)
     else:
         yield _detection_array(msg, kind, topic, record_ns, where)
 
@@ -529,6 +608,7 @@ def read_bag(
     on_absent_detections: Callable[[BagError], None] | None = None,
     plain: PlainLayout | None = None,
     known_joints: Collection[str] | None = None,
+    pose_topics: Sequence[str] = (),
 ) -> Iterator[Record]:
     """Stream joint states, tf edges and detections of a bag in record-time order.
 
@@ -541,14 +621,17 @@ def read_bag(
     bag goes the same way).
 
     A plain-file dataset (``plain``, or a .yaml/.yml/.csv path) is read by bags/plainfile.py into the same
-    records; ``known_joints`` (the robot's joints) then makes a joint name it lacks an error, as a plain file
+    records; ``pose_topics`` (the topics of detection_topics that cameras[].observation: pose reads) give
+    PoseDetectionArray records (bags: vision_msgs/Detection3DArray results[].pose, geometry_msgs/PoseStamped or
+    PoseArray). ``known_joints`` (the robot's joints) then makes a joint name it lacks an error, as a plain file
     names its joints by hand (a bag's joint_states may carry other devices' joints).
     """
     path = Path(path)
     plain = plain or layout_of(path)
     if plain is not None:
         yield from read_plain(path, plain, tf=tf, detection_topics=detection_topics, progress=progress,
-                              on_absent_detections=on_absent_detections, known_joints=known_joints)
+                              on_absent_detections=on_absent_detections, known_joints=known_joints,
+                              pose_topics=pose_topics)
         return
     with _open(path) as (reader, _resolved):
         if int(reader.message_count) == 0:
@@ -558,6 +641,7 @@ def read_bag(
                 raise empty
             on_absent_detections(empty)  # an empty split of a split recording: nothing to read
             return
+        detection_topics = list(dict.fromkeys([*detection_topics, *pose_topics]))
         wanted = {joint_topic, *detection_topics, *((TF_TOPIC, TF_STATIC_TOPIC) if tf else ())}
         msgtypes = {c.msgtype for c in reader.connections if c.topic in wanted}
         try:
@@ -565,7 +649,7 @@ def read_bag(
         except Exception as err:
             raise BagError(f"bag {path}: its message definitions are unusable "
                            f"({describe_error(err)})", file=path) from err
-        plan = _plan(path, reader, decoder, joint_topic, tf, detection_topics, on_absent_detections)
+        plan = _plan(path, reader, decoder, joint_topic, tf, detection_topics, on_absent_detections, pose_topics)
         done = 0
         for conn, record_ns, raw in _raw_messages(path, reader, plan):
             where = f"bag {path}, topic {conn.topic!r}, t={record_ns / NS_PER_S:.6f} s"

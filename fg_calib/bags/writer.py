@@ -26,10 +26,13 @@ if TYPE_CHECKING:  # rosbags.rosbag2 (MCAP, sqlite3) is imported when a ROS 2 ba
     from rosbags.rosbag2 import Writer as Writer2
 
 from fg_calib.bags.msgtypes import (
+    POSE_ARRAY,
+    POSE_STAMPED,
     TF_STATIC_TOPIC,
     TF_TOPIC,
     VISION_ARRAY,
     DetectionKind,
+    PoseKind,
     base_store,
     register_msgs,
     thesis_msgs,
@@ -327,6 +330,52 @@ class BagWriter:
             detections.append(self._msg("vision_msgs/msg/Detection3D", header=header,
                                         results=[result], bbox=bbox, id=""))
         return self._msg(VISION_ARRAY, header=header, detections=detections)
+
+    def _full_pose(self, m: np.ndarray) -> Any:
+        qx, qy, qz, qw = matrix_to_quaternion(m[:3, :3])
+        return self._msg("geometry_msgs/msg/Pose", position=self._point(m[:3, 3]),
+                         orientation=self._msg("geometry_msgs/msg/Quaternion", x=qx, y=qy, z=qz, w=qw))
+
+    def write_poses(
+        self, topic: str, stamp: float, frame: str, labels: Sequence[str], poses: np.ndarray,
+        scores: np.ndarray | None = None, kind: PoseKind = "vision_poses",
+    ) -> None:
+        """6-DOF target poses (n, 4, 4) camera_T_target: as vision_msgs/Detection3DArray (each pose in
+        ``results[0].pose`` and ``bbox.center``), geometry_msgs/PoseStamped (one pose; its label is "0") or
+        geometry_msgs/PoseArray (labels "0", "1", ... by index: the reader's, mapped by cameras[].labels)."""
+        sec, nsec, ns = _split_ns(stamp)
+        mats = np.array(poses, dtype=np.float64).reshape(-1, 4, 4)
+        sc = np.ones(len(labels)) if scores is None else np.array(scores, dtype=np.float64).reshape(-1)
+        if mats.shape[0] != len(labels) or sc.shape[0] != len(labels):
+            raise ValueError(f"{len(labels)} labels, {mats.shape[0]} poses and {sc.shape[0]} scores must have the "
+                             "same length")
+        header = self._header(topic, sec, nsec, frame)
+        if kind == "pose_stamped":
+            if len(labels) != 1:
+                raise ValueError(f"a PoseStamped holds one pose, got {len(labels)}")
+            self._write(topic, POSE_STAMPED, self._msg(POSE_STAMPED, header=header, pose=self._full_pose(mats[0])), ns)
+            return
+        if kind == "pose_array":
+            msg = self._msg(POSE_ARRAY, header=header, poses=[self._full_pose(m) for m in mats])
+            self._write(topic, POSE_ARRAY, msg, ns)
+            return
+        detections = []
+        for i, label in enumerate(labels):
+            pose_cov = self._msg("geometry_msgs/msg/PoseWithCovariance", pose=self._full_pose(mats[i]),
+                                 covariance=np.zeros(36, dtype=np.float64))
+            bbox = self._msg("vision_msgs/msg/BoundingBox3D", center=self._full_pose(mats[i]),
+                             size=self._msg("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.0))
+            if self._ros1:
+                result = self._msg("vision_msgs/msg/ObjectHypothesisWithPose", id=self._class_id(label),
+                                   score=float(sc[i]), pose=pose_cov)
+                detections.append(self._msg("vision_msgs/msg/Detection3D", header=header, results=[result],
+                                            bbox=bbox, source_cloud=self._empty_cloud(header)))
+                continue
+            hypothesis = self._msg("vision_msgs/msg/ObjectHypothesis", class_id=str(label), score=float(sc[i]))
+            result = self._msg("vision_msgs/msg/ObjectHypothesisWithPose", hypothesis=hypothesis, pose=pose_cov)
+            detections.append(self._msg("vision_msgs/msg/Detection3D", header=header, results=[result], bbox=bbox,
+                                        id=""))
+        self._write(topic, VISION_ARRAY, self._msg(VISION_ARRAY, header=header, detections=detections), ns)
 
     def _class_id(self, label: str) -> int:
         if label in self.class_ids:

@@ -130,16 +130,18 @@ def parameter_specs(cfg: Config, tree: KinematicTree) -> list[ParamSpec]:
                                          "calibrate the source joint's angle instead", key=f"parameters[{i}]",
                                          joint=joint_name)
                 prismatic = joint.type == "prismatic"
-                sigma = np.array([cfg.priors.translation if prismatic else cfg.priors.rotation])
-                bound = np.array([bound_t if prismatic else bound_r])
+                sig_t, sig_r = p.prior_translation or cfg.priors.translation, p.prior_rotation or cfg.priors.rotation
+                sigma = np.array([sig_t if prismatic else sig_r])
+                bound = np.array([(p.prior_translation or bound_t) if prismatic else (p.prior_rotation or bound_r)])
                 name = f"{joint_name}.angle" if joint_name in both else joint_name
                 specs.append(ParamSpec(k, joint_name, "angle", ("angle",), keys.A(k), name, sigma, bound,
                                        joint.type))
             else:
                 free = tuple(a for a in AXES if a in p.free)
                 rot = np.array([a in ("roll", "pitch", "yaw") for a in free])
-                sigma = np.where(rot, cfg.priors.rotation, cfg.priors.translation)
-                bound = np.where(rot, bound_r, bound_t)
+                sigma = np.where(rot, p.prior_rotation or cfg.priors.rotation,
+                                 p.prior_translation or cfg.priors.translation)
+                bound = np.where(rot, p.prior_rotation or bound_r, p.prior_translation or bound_t)
                 specs.append(ParamSpec(k, joint_name, "origin", free, keys.O(k), joint_name, sigma, bound,
                                        joint.type))
     return specs
