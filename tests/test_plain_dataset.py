@@ -85,7 +85,7 @@ GOOD = {"camera_joints": [], "target_joints": [0.1, 0.2], "pose": POSE}
 
 
 @pytest.mark.parametrize("change, expected", [
-    ({"pose": {**POSE, "qw": 0.5}}, "has norm 1.07313, off unit by 0.0731 (tolerance 0.001)"),  # names how far the quaternion is off unit
+    ({"pose": {**POSE, "qw": 0.5}}, "has norm 1.07313, off unit by 0.0731 (tolerance 0.001)"),
     ({"pose": {**POSE, "x": float("nan")}}, "x is nan, not a finite number"),
     ({"pose": {k: v for k, v in POSE.items() if k != "qz"}}, "pose lacks qz"),
     ({"target_joints": [0.1]}, "target_joints has 1 positions, the mapping names 2 joints (j1, j2)"),
