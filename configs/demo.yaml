@@ -49,6 +49,8 @@ noise:
   static_share: 0.0                       # share of the per-frame noise that repeats in every frame of a view
   static_share_across: null               # the same across the viewing ray (null: static_share)
   estimate: false                         # true: the noise's scale and static shares from the data
+  pose_position: 0.001                    # m, per axis of a measured target pose (cameras with observation: pose)
+  pose_rotation: 0.001                    # rad, per axis of the same
 solver:
   method: levenberg_marquardt             # levenberg_marquardt | dogleg | gauss_newton
   robust: huber                           # none | huber | cauchy
