@@ -20,6 +20,7 @@ import numpy as np
 
 from fg_calib.graph.build import Problem
 from fg_calib.graph.marginals import key_dims, marginal_information, touched_keys
+from fg_calib.graph.poses import observed_pose_differences
 from fg_calib.graph.segment import segment_evaluate
 from fg_calib.robot import KinematicTree
 
@@ -482,6 +483,13 @@ def landmark_sigmas(problem: Problem, values: gtsam.Values) -> np.ndarray:
     except RuntimeError:
         return np.full(len(problem.landmark_keys), np.nan)
     return np.array([float(np.sqrt(np.trace(marg.marginalCovariance(k)) / 3)) for k in problem.landmark_keys])
+
+
+def pose_residuals(problem: Problem, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The 6-DOF pose observations (cameras[].observation: pose): their indices into
+    ``problem.target_observations``, and per observation the position difference (m) and orientation
+    difference (rad) between measured and predicted camera_T_target (docs/model.md, "Pose observations")."""
+    return observed_pose_differences(problem.targets, values)
 
 
 def residual_norms(problem: Problem, values: gtsam.Values) -> np.ndarray:

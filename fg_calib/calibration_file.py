@@ -98,6 +98,27 @@ def _stats(x: np.ndarray) -> dict[str, float]:
     return vars(analysis.Stats.of(x))
 
 
+def pose_residual_block(run: RunResult) -> dict[str, Any]:
+    """Per pose camera (cameras[].observation: pose), the position and orientation differences between the
+    measured and the predicted target poses, before and after calibration (mm, deg: industrial_calibration's
+    metrics, docs/model.md "Pose observations"); {} without pose observations."""
+    out: dict[str, Any] = {}
+    index, pos, ang = analysis.pose_residuals(run.problem, run.solution.values)
+    if not len(index):
+        return out
+    _, pos0, ang0 = analysis.pose_residuals(run.problem, run.problem.initial)
+    views = run.prepared.data.views
+    cams = np.array([views[run.problem.target_observations[i][1]].camera for i in index], dtype=int)
+    for c, cam in enumerate(run.prepared.data.cameras):
+        m = cams == c
+        if m.any():
+            out[cam.name] = {"observations": int(m.sum()),
+                             "position_mm": {"before": _stats(pos0[m] * 1000.0), "after": _stats(pos[m] * 1000.0)},
+                             "orientation_deg": {"before": _stats(np.degrees(ang0[m])),
+                                                 "after": _stats(np.degrees(ang[m]))}}
+    return out
+
+
 def residual_breakdown(run: RunResult) -> dict[str, Any]:
     """After solving: per camera, the residual RMS (m) and whitened RMS per axis (≈ 1 when that
     camera's noise settings fit); the views the robust kernel down-weighted (whitened norm above
@@ -198,6 +219,7 @@ def document(run: RunResult) -> dict[str, Any]:
         doc["radii"] = {lab: {"estimate": run.radii[lab], "sigma": sig[f"radius.{lab}"]}
                         for lab in run.problem.radius_keys}
     covariance = _covariance(run)
+    poses = pose_residual_block(run)
     noise: dict[str, Any] = {} if run.noise_estimate is None else {"noise_estimate": run.noise_estimate.as_dict()}
     doc.update({
         "covariance": covariance,
@@ -211,8 +233,9 @@ def document(run: RunResult) -> dict[str, Any]:
                           "covariance_method": run.posterior.method},
         "residuals": {"before": _stats(run.residual_before), "after": _stats(run.residual_after),
                       "variance_factor": run.posterior.variance_factor, "dof": run.posterior.dof,
-                      **breakdown,
-                      "units": "m (per observation, camera frame); whitened: in noise sigmas"},
+                      **breakdown, **({"pose": poses} if poses else {}),
+                      "units": "m (per observation, camera frame); whitened: in noise sigmas"
+                               + ("; pose: mm and deg (measured vs predicted camera_T_target)" if poses else "")},
         **noise,
         "cross_camera": {"before": _stats(run.cross_before), "after": _stats(run.cross_after),
                          "units": "m (per landmark, distance between the cameras' estimates)",

@@ -449,7 +449,7 @@ def _check_unique(cfg: Config, params: tuple[ParameterConfig, ...]) -> None:
 # the pieces of the pipeline that handle each camera observation kind; until one is plugged in, a config
 # asking for it is refused (ConfigError) with this part named
 OBSERVATION_HANDLERS: dict[str, str | None] = {"point": None, "pixel": "2-D pixel observations (part 'pixels')",
-                                               "pose": "6-DOF pose observations (part 'poses')"}
+                                               "pose": None}
 
 
 def _check_landmarks(cfg: Config) -> None:
@@ -467,7 +467,7 @@ def _check_landmarks(cfg: Config) -> None:
         if lm.name in names:
             fail(f"{here}.name", f"landmark {lm.name!r} is already landmarks[{names[lm.name]}]: give each its own name")
         names[lm.name] = i
-        _check_landmark(lm, here)
+        _check_landmark(lm, here, any(c.observation == "pose" for c in cfg.cameras))
         for k, label in enumerate(lm.point_labels):
             if label in claimed:
                 key = f"{here}.points[{k}].label" if lm.points else f"{here}.labels[{k}]"
@@ -476,7 +476,9 @@ def _check_landmarks(cfg: Config) -> None:
             claimed[label] = lm.name
 
 
-def _check_landmark(lm: LandmarkConfig, here: str) -> None:
+def _check_landmark(lm: LandmarkConfig, here: str, posed: bool = False) -> None:
+    """``posed``: a camera measures 6-DOF poses (cameras[].observation: pose), which fix a one-point
+    target's orientation too."""
     for key in ("xyz", "rpy"):
         v = getattr(lm, key)
         if v is not None and len(v) != 3:
@@ -511,7 +513,7 @@ def _check_landmark(lm: LandmarkConfig, here: str) -> None:
     if lm.kind == "fixed" and lm.link is not None:
         fail(f"{here}.link", "a fixed landmark is in the base frame: remove 'link', or use kind attached")
     rotations = [a for a in lm.free if a not in TRANSLATION_AXES]
-    if rotations and len(lm.points) < 3:
+    if rotations and len(lm.points) < 3 and not posed:
         fail(f"{here}.free", f"{', '.join(rotations)}: a target of {len(lm.points) or 1} point(s) has no orientation "
                              "the data can fix: free only x, y, z, or give 3 or more points")
     if lm.kind == "fixed" and lm.xyz is None:

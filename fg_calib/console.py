@@ -594,6 +594,12 @@ def print_residuals(doc, con) -> None:
             + (f": {c['whitened_rms_along_ray']:.2f} along the ray, {c['whitened_rms_across_ray']:.2f} across"
                if "whitened_rms_along_ray" in c else "") + f"; {c['observations']} views)"
             for name, c in res["per_camera"].items()))
+    for name, c in res.get("pose", {}).items():
+        pos, ang = c["position_mm"], c["orientation_deg"]
+        con.print(f"pose residuals, {name} ({c['observations']} poses): position mean {pos['after']['mean']:.3f} mm "
+                  f"(median {pos['after']['median']:.3f}, 95% {pos['after']['p95']:.3f}; before "
+                  f"{pos['before']['mean']:.1f}), orientation mean {ang['after']['mean']:.4f}° (median "
+                  f"{ang['after']['median']:.4f}, 95% {ang['after']['p95']:.4f}; before {ang['before']['mean']:.2f})")
     if "downweighted" in res and res.get("worst_views"):
         d, w = res["downweighted"], res["worst_views"][0]
         con.print(f"robust kernel down-weighted {d['count']} of {d['of']} views (beyond {d['threshold']:g} σ); "

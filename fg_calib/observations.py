@@ -21,7 +21,17 @@ from pathlib import Path
 import numpy as np
 
 from fg_calib import se3
-from fg_calib.bags import BagError, DetectionArray, JointState, Record, TfEdge, read_bag
+from fg_calib.bags import (
+    BagError,
+    DetectionArray,
+    JointState,
+    PlainLayout,
+    PoseDetectionArray,
+    Record,
+    TfEdge,
+    layout_of,
+    read_bag,
+)
 from fg_calib.config import Config
 from fg_calib.errors import DataError
 from fg_calib.robot import KinematicTree
@@ -154,6 +164,19 @@ def _joint_samples(joints: Sequence[str]) -> JointSamples:
     return {j: array("d") for j in joints}
 
 
+@dataclass(frozen=True)
+class PoseColumns:
+    """One bag's 6-DOF pose observations as columns: camera index, stamp (s), label, camera_T_target (n, 4, 4)."""
+
+    camera: np.ndarray
+    stamps: np.ndarray
+    labels: Sequence[str]
+    poses: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.stamps)
+
+
 class DetectionBuffer:
     """Detected objects of one bag as flat columns; ``columns()`` sorts them by (stamp, camera)."""
 
@@ -164,8 +187,27 @@ class DetectionBuffer:
         self.label: list[str] = []
         self._labels: dict[str, str] = {}  # one string object per distinct label
 
+        # 6-DOF poses (cameras[].observation: pose), apart: camera, stamp, label, camera_T_target (16 floats)
+        self.pose_camera = array("i")
+        self.pose_stamp = array("d")
+        self.pose_z = array("d")
+        self.pose_label: list[str] = []
+
     def __len__(self) -> int:
-        return len(self.stamp)
+        return len(self.stamp) + len(self.pose_stamp)
+
+    def add_pose(self, camera: int, stamp: float, label: str, pose: np.ndarray) -> None:
+        self.pose_camera.append(camera)
+        self.pose_stamp.append(stamp)
+        self.pose_z.extend(np.asarray(pose, dtype=np.float64).reshape(16).tolist())
+        self.pose_label.append(self._labels.setdefault(label, label))
+
+    def pose_columns(self) -> PoseColumns:
+        """The poses as columns, ordered by stamp then camera (stable)."""
+        cam, stamps = np.asarray(self.pose_camera, dtype=int), np.asarray(self.pose_stamp, dtype=np.float64)
+        order = np.lexsort((cam, stamps))
+        z = np.asarray(self.pose_z, dtype=np.float64).reshape(-1, 4, 4)
+        return PoseColumns(cam[order], stamps[order], [self.pose_label[i] for i in order], z[order])
 
     def add(self, camera: int, stamp: float, label: str, z: Sequence[float]) -> None:
         self.camera.append(camera)
@@ -232,9 +274,11 @@ def read_bag_detections(path: Path, cfg: Config, tree: KinematicTree,
                         cams: Sequence[CameraChain], dropped: Counter[str],
                         progress: Callable[[int, int], None] | None = None,
                         on_absent: Callable[[BagError], None] | None = None,
+                        layout: PlainLayout | None = None,
                         ) -> tuple[DetectionBuffer, JointTracks]:
-    """Stream one bag: its detected objects (camera, stamp, label, z) and the joint tracks; a camera topic
-    the bag lacks goes to `on_absent` (when given) instead of raising."""
+    """Stream one bag: its detected objects (camera, stamp, label, z), the poses of pose cameras, and the
+    joint tracks; a camera topic the bag lacks goes to `on_absent` (when given) instead of raising.
+    ``layout``: a plain-file dataset's (bags/plainfile.py; default by the path's suffix)."""
     source = cfg.kinematics.source
     needed = sorted({j for c in cams for j in c.joints})
     samples = _joint_samples(needed)
@@ -243,11 +287,24 @@ def read_bag_detections(path: Path, cfg: Config, tree: KinematicTree,
     labels_of = {c.topic: c.labels for c in cfg.cameras}  # class id -> label (cameras[].labels)
     dets = DetectionBuffer()
     rejected: Counter[tuple[str, str]] = Counter()
+    pose_topics = [c.topic for c in cfg.cameras if c.observation == "pose"]
     records = read_bag(path, joint_topic=cfg.kinematics.topic if source == "joint_states" else None,
                        tf=source == "tf", detection_topics=list(topic_cam), progress=progress,
-                       on_absent_detections=on_absent)
+                       on_absent_detections=on_absent, plain=layout, known_joints=tree.joints.keys(),
+                       pose_topics=pose_topics)
     for rec in records:
-        if isinstance(rec, DetectionArray):
+        if isinstance(rec, PoseDetectionArray):
+            cam = topic_cam[rec.topic]
+            if rec.frame is not None and rec.frame != cams[cam].frame:
+                raise DataError(f"{path}: topic {rec.topic} reports frame {rec.frame!r} but cameras[{cam}].frame "
+                                f"is {cams[cam].frame!r}: set the camera's frame to the sensor's frame")
+            names = labels_of.get(rec.topic, {})
+            for label, pose, score in zip(rec.labels, rec.poses, rec.scores):
+                if score < cfg.association.min_score:
+                    dropped[f"{cams[cam].name}: detections with score below {cfg.association.min_score}"] += 1
+                    continue
+                dets.add_pose(cam, rec.stamp, names.get(label, label), pose)
+        elif isinstance(rec, DetectionArray):
             cam = topic_cam[rec.topic]
             if rec.frame is not None and rec.frame != cams[cam].frame:
                 raise DataError(f"{path}: topic {rec.topic} reports frame {rec.frame!r} but cameras[{cam}].frame "
@@ -391,28 +448,41 @@ def load_dataset(cfg: Config, tree: KinematicTree,
     on_absent = absent.append if len(bag_list) > 1 else None
     for path, bag_cfg in bag_list:
         cb = None if progress is None else (lambda d, t, p=path: progress(str(p.name), d, t))
-        dets, tracks = read_bag_detections(path, cfg, tree, cams, dropped, cb, on_absent)
+        layout = layout_of(path, bag_cfg.format, bag_cfg.mapping)
+        dets, tracks = read_bag_detections(path, cfg, tree, cams, dropped, cb, on_absent, layout)
         if not len(dets):
             dropped[f"bag {path.name}: no detections on the camera topics"] += 1
             continue
         cam_of, stamps, labels, z = dets.columns()
+        posed = dets.pose_columns()
         del dets
         for cam in cams:
-            per_camera[cam.name] += int(np.sum(cam_of == cams.index(cam)))
+            per_camera[cam.name] += int(np.sum(cam_of == cams.index(cam))) + int(np.sum(posed.camera == cams.index(cam)))
         q_all = {j: tracks.at(j, stamps, cfg.kinematics.sync_tolerance) for j in tracks.stamps}
         piece_all = {}
-        for j in tracks.stamps:
+        analysed = {}
+        for j in tracks.stamps if layout is None else ():  # a plain file's samples are still by definition
             piece, jit = analyse(tracks.stamps[j], tracks.values[j], cfg.kinematics.static_tolerance)
             jitter.setdefault(j, []).append(jit)
+            analysed[j] = piece
             piece_all[j] = pieces_at(tracks.stamps[j], piece, stamps, cfg.kinematics.sync_tolerance)
-        scene_of = split_scenes(stamps, bag_cfg.scene_gap)
+        # scenes split on every detection's stamp, points and poses alike (without poses: the points')
+        every = stamps if not len(posed) else np.sort(np.concatenate([stamps, posed.stamps]))
+        scene_every = split_scenes(every, bag_cfg.scene_gap)
+        scene_of = scene_every if not len(posed) else scene_every[np.searchsorted(every, stamps)]
         first_scene = len(scenes)
-        for s in range(int(scene_of.max()) + 1):
-            m = scene_of == s
-            scenes.append(Scene(first_scene + s, path, bag_cfg.group, float(stamps[m].min()), float(stamps[m].max())))
+        for s in range(int(scene_every.max()) + 1):
+            m = scene_every == s
+            scenes.append(Scene(first_scene + s, path, bag_cfg.group, float(every[m].min()), float(every[m].max())))
         for c, cam in enumerate(cams):
             views += _camera_views(cfg, c, cam, BagColumns(cam_of, stamps, labels, z), q_all, piece_all, scene_of,
-                                   first_scene, track_radius, dropped)
+                                   first_scene, track_radius, dropped, layout is not None)
+        if len(posed):
+            pose_scene = scene_every[np.searchsorted(every, posed.stamps)]
+            keys = {j: pieces_at(tracks.stamps[j], analysed[j], posed.stamps, cfg.kinematics.sync_tolerance)
+                    for j in analysed}
+            views += pose_views(cfg, cams, posed, tracks, keys, pose_scene, first_scene, layout is not None,
+                                path, dropped)
     for cam in cams:  # a topic no bag has (an empty bag has none): most likely a wrong topic in the config
         missing = [e for e in absent if e.topic in (cam.topic, None)]
         if len(missing) == len(bag_list):
@@ -433,9 +503,10 @@ class BagColumns:
 
 def _camera_views(cfg: Config, c: int, cam: CameraChain, cols: BagColumns, q_all: dict[str, np.ndarray],
                   piece_all: dict[str, np.ndarray], scene_of: np.ndarray, first_scene: int, track_radius: float,
-                  dropped: Counter[str]) -> list[View]:
+                  dropped: Counter[str], plain: bool = False) -> list[View]:
     """Camera ``c``'s views in one bag: its detections synced to the joints, per scene and still segment
-    (``piece_all``: each joint's still piece at every detection, stillness.pieces_at)."""
+    (``piece_all``: each joint's still piece at every detection, stillness.pieces_at). ``plain``: a plain-file
+    dataset, whose every sample (stamp) is a still segment of its own and one frame a view."""
     mine = np.flatnonzero(cols.camera == c)
     if len(mine) == 0:
         return []
@@ -449,18 +520,23 @@ def _camera_views(cfg: Config, c: int, cam: CameraChain, cols: BagColumns, q_all
     for s in np.unique(scene_of[mine]):
         in_scene = scene_of[mine] == s
         idx_s, q_s = mine[in_scene], q[in_scene]
-        seg = (still_segments(q_s, cfg.kinematics.static_tolerance) if cfg.kinematics.stillness == "fixed"
-               else segments(keys[in_scene], cols.stamps[idx_s]))
+        if plain:
+            seg = np.unique(cols.stamps[idx_s], return_inverse=True)[1].reshape(-1)
+        else:
+            seg = (still_segments(q_s, cfg.kinematics.static_tolerance) if cfg.kinematics.stillness == "fixed"
+                   else segments(keys[in_scene], cols.stamps[idx_s]))
         for g in np.unique(seg):
             views += _segment_views(cfg, c, cam, cols, idx_s[seg == g], q_s[seg == g].mean(axis=0), int(g),
-                                    first_scene + int(s), track_radius, dropped)
+                                    first_scene + int(s), track_radius, dropped, 1 if plain else None)
     return views
 
 
 def _segment_views(cfg: Config, c: int, cam: CameraChain, cols: BagColumns, idx: np.ndarray, q: np.ndarray,
-                   segment: int, scene: int, track_radius: float, dropped: Counter[str]) -> list[View]:
-    """The views of one still segment (detections ``idx``, mean joint positions ``q``): one per track."""
-    need = cfg.association.min_detections
+                   segment: int, scene: int, track_radius: float, dropped: Counter[str],
+                   need: int | None = None) -> list[View]:
+    """The views of one still segment (detections ``idx``, mean joint positions ``q``): one per track of at
+    least ``need`` frames (default association.min_detections)."""
+    need = cfg.association.min_detections if need is None else need
     # a segment of fewer frames than a track needs: the joints were moving (frames at a hold's edges
     # the detector did not blank out, or joint states late on the camera)
     moving = bool(cam.joints) and len(np.unique(cols.stamps[idx])) < need
@@ -487,7 +563,74 @@ def _segment_views(cfg: Config, c: int, cam: CameraChain, cols: BagColumns, idx:
 
 def view_point_base(view: View, cam: CameraChain, tree: KinematicTree, offsets, radius: float) -> np.ndarray:
     """The object centre this view implies in the base frame: the point pushed back by ``radius``
-    along the viewing ray, through the camera chain at the view's joint positions."""
+    along the viewing ray, through the camera chain at the view's joint positions (a pose view: its
+    target's origin)."""
     q = dict(zip(cam.joints, view.q))
+    if view.kind == "pose":
+        return se3.apply(tree.fk(cam.frame, q, offsets), view.z[:3, 3])
     centre = view.z + radius * view.z / np.linalg.norm(view.z)
     return se3.apply(tree.fk(cam.frame, q, offsets), centre)
+
+
+def mean_pose(poses: np.ndarray) -> np.ndarray:
+    """The mean of (n, 4, 4) transforms: the translations' mean, and the rotation nearest (Frobenius) to
+    the rotations' mean (the chordal L2 mean, by SVD)."""
+    u, _, vt = np.linalg.svd(poses[:, :3, :3].sum(axis=0))
+    out = np.eye(4)
+    out[:3, :3] = u @ np.diag([1.0, 1.0, float(np.sign(np.linalg.det(u @ vt)))]) @ vt
+    out[:3, 3] = poses[:, :3, 3].mean(axis=0)
+    return out
+
+
+def pose_views(cfg: Config, cams: Sequence[CameraChain], cols: PoseColumns, tracks: JointTracks,
+               keys: Mapping[str, np.ndarray], scene_of: np.ndarray, first_scene: int, plain: bool, path: Path,
+               dropped: Counter[str]) -> list[View]:
+    """The views of the pose cameras in one bag (docs/model.md, "Pose observations"): per scene, still
+    segment and label, the frames' mean pose. A plain-file sample is a still segment of its own (its stamp),
+    and one frame a view; in a bag the segments are the still segments of the camera's chain joints
+    (``keys``: each joint's still piece at every pose stamp, stillness.pieces_at) and a view needs
+    association.min_detections frames. Every pose label must be a fixed or attached landmark's
+    (``landmarks:``): DataError otherwise."""
+    targets = cfg.landmark_of_label()
+    tol = cfg.kinematics.sync_tolerance
+    out: list[View] = []
+    for c, cam in enumerate(cams):
+        mine = np.flatnonzero(cols.camera == c)
+        if not len(mine):
+            continue
+        for label in sorted({cols.labels[int(i)] for i in mine}):
+            if label not in targets:
+                known = ", ".join(sorted(targets)) or "none: the config has no fixed or attached landmark"
+                raise DataError(f"{path}: cameras[{c}] ({cam.name}, observation: pose) measured the pose of label "
+                                f"{label!r} on topic {cam.topic}, which no landmark has (landmarks' labels: {known}): "
+                                "add it to the labels of the fixed or attached landmark it is, or map the id with "
+                                f"cameras[{c}].labels", file=path, topic=cam.topic)
+        stamps = cols.stamps[mine]
+        q = (np.stack([tracks.at(j, stamps, tol) for j in cam.joints], axis=1) if cam.joints
+             else np.zeros((len(mine), 0)))
+        synced = ~np.isnan(q).any(axis=1)
+        if (~synced).any():
+            dropped[f"{cam.name}: no joint state within {tol} s"] += int((~synced).sum())
+        mine, q, stamps = mine[synced], q[synced], stamps[synced]
+        if plain:
+            seg = np.unique(stamps, return_inverse=True)[1].reshape(-1)
+        elif cfg.kinematics.stillness == "fixed":
+            seg = still_segments(q, cfg.kinematics.static_tolerance)
+        else:
+            piece = (np.stack([keys[j][mine] for j in cam.joints], axis=1) if cam.joints
+                     else np.zeros((len(mine), 0), dtype=int))
+            seg = segments(piece, stamps)
+        groups: dict[tuple[int, int, str], list[int]] = {}
+        for k, i in enumerate(mine):
+            groups.setdefault((int(scene_of[i]), int(seg[k]), cols.labels[int(i)]), []).append(k)
+        need = 1 if plain else cfg.association.min_detections
+        for (scene, segment, label), rows in sorted(groups.items()):
+            if len(rows) < need:
+                dropped[f"{cam.name}: pose tracks with fewer than {need} frames (flicker, or the joints moved)"] += 1
+                continue
+            frames = cols.poses[mine[rows]]
+            mean = mean_pose(frames)
+            scatter = float(math.sqrt(np.mean(np.sum((frames[:, :3, 3] - mean[:3, 3]) ** 2, axis=1))))
+            out.append(View(first_scene + scene, c, segment, label, mean, len(rows), q[rows].mean(axis=0), scatter,
+                            float(stamps[rows[0]]), kind="pose", landmark=targets[label].name))
+    return out

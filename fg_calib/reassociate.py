@@ -207,6 +207,8 @@ def predict(cfg: Config, data: Dataset, tree: KinematicTree, est: Estimate) -> P
     keys = chain_keys(est)
     segments: dict[tuple[int, bytes], list[int]] = {}
     for i, v in enumerate(data.views):
+        if v.kind == "pose":  # a target's pose: associated by label, nothing to predict (its row stays zero)
+            continue
         segments.setdefault((v.camera, np.asarray(v.q, dtype=np.float64).tobytes()), []).append(i)
     for (c, _q), idx in segments.items():
         cam = data.cameras[c]

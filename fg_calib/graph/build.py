@@ -23,7 +23,9 @@ from fg_calib.graph.segment import (
     segment_factor,
     segment_views,
 )
+from fg_calib.graph.poses import PoseMeasurement, pose_sqrt_information
 from fg_calib.graph.targets import (
+    Measurement,
     PointMeasurement,
     Target,
     TargetObservation,
@@ -268,11 +270,16 @@ def add_targets(problem: Problem, cfg: Config, tree: KinematicTree, data: Datase
             goal = goals.get(t.target)
             if goal is None:  # attached: the chain to its frame at this view's joints
                 goal = chain_target(build_chain_model(tree.chain(t.target), qd, tree, origin_key, angle_key))
-            cov = view_covariance(cfg.cameras[view.camera].noise or cfg.noise, view.z, view.n)
-            white = gtsam.noiseModel.Gaussian.Covariance(cov).R()
-            obs = TargetObservation(model, goal, PointMeasurement(np.asarray(view.z, dtype=np.float64), t.point,
-                                                                  target_radius(t.label, cfg.objects.classes)),
-                                    white)
+            measurement: Measurement
+            if view.kind == "pose":  # a 6-DOF target pose (graph/poses.py)
+                white = pose_sqrt_information(cfg.cameras[view.camera].noise or cfg.noise)
+                measurement = PoseMeasurement(np.asarray(view.z, dtype=np.float64))
+            else:
+                cov = view_covariance(cfg.cameras[view.camera].noise or cfg.noise, view.z, view.n)
+                white = gtsam.noiseModel.Gaussian.Covariance(cov).R()
+                measurement = PointMeasurement(np.asarray(view.z, dtype=np.float64), t.point,
+                                               target_radius(t.label, cfg.objects.classes))
+            obs = TargetObservation(model, goal, measurement, white)
             noise = robust(gtsam.noiseModel.Gaussian.SqrtInformation(white), cfg.solver.robust, cfg.solver.robust_k)
             problem.data_graph.add(target_factor(obs, noise, cache))
             problem.targets.append(obs)

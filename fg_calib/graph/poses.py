@@ -36,6 +36,7 @@ import numpy as np
 from fg_calib import se3
 from fg_calib.config import NoiseConfig
 from fg_calib.graph.factors import POSE, REVOLUTE, ChainCache, ChainEval, ChainModel, chain_eval
+from fg_calib.graph.targets import Relative, TargetObservation, relative_pose
 
 
 def adjoint(t: np.ndarray) -> np.ndarray:
@@ -165,3 +166,44 @@ def pose_differences(predicted: np.ndarray, measured: np.ndarray) -> tuple[np.nd
     sin = 0.5 * np.linalg.norm(np.stack([rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0],
                                          rel[:, 1, 0] - rel[:, 0, 1]], axis=1), axis=1)
     return pos, np.arctan2(sin, cos)
+
+
+@dataclass(frozen=True)
+class PoseMeasurement:
+    """graph/targets.py's measurement plug-in for a 6-DOF pose ``z`` (4x4 camera_T_target): r = Log(z⁻¹·G)
+    with G = cam_T_target, and ∂r/∂key = Jr⁻¹(r)·∂ε/∂key from the relative pose's right-perturbation
+    Jacobians (the module docstring's formulas, factored through G)."""
+
+    z: np.ndarray
+
+    @property
+    def dim(self) -> int:
+        return 6
+
+    @property
+    def keys(self) -> tuple[int, ...]:
+        return ()
+
+    def residual(self, rel: Relative, values: gtsam.Values,
+                 want_jacobians: bool) -> tuple[np.ndarray, dict[int, np.ndarray]]:
+        r, jr_inv = log_pose(inverse(self.z) @ rel.pose)
+        if not want_jacobians:
+            return r, {}
+        return r, {k: jr_inv @ j for k, j in rel.jacobians.items()}
+
+
+def pose_sqrt_information(noise: NoiseConfig) -> np.ndarray:
+    """W (Wᵀ W = Σ⁻¹) of :func:`pose_covariance`: diag(1/σ_rot ×3, 1/σ_pos ×3)."""
+    return np.diag([1.0 / noise.pose_rotation] * 3 + [1.0 / noise.pose_position] * 3)
+
+
+def observed_pose_differences(observations: Sequence[TargetObservation], values: gtsam.Values,
+                              cache: ChainCache | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Of the pose observations among ``observations``: their indices in it, and the position (m) and
+    orientation (rad) differences between measured and predicted camera_T_target (:func:`pose_differences`)."""
+    found = [(i, o, o.measurement) for i, o in enumerate(observations) if isinstance(o.measurement, PoseMeasurement)]
+    if not found:
+        return np.zeros(0, dtype=int), np.zeros(0), np.zeros(0)
+    predicted = np.array([relative_pose(o.camera, o.target, values, False, cache).pose for _, o, _ in found])
+    pos, ang = pose_differences(predicted, np.array([m.z for _, _, m in found]))
+    return np.array([i for i, _, _ in found], dtype=int), pos, ang
