@@ -1,0 +1,103 @@
+"""Held-out check of 6-DOF pose observations (docs/model.md, "Pose observations"): k-fold cross-validation
+over the pose views, in a stated fold layout.
+
+The run's self-check (selfcheck.py) holds out whole scenes and compares the cameras' estimates of an
+object; a stand camera measuring a target on a positioner has one camera and, often, one scene. Here the
+unit is the pose view (a sample of a plain file, a still segment of a bag), in dataset order (stamp order;
+a plain file's samples in stamp order): fold f holds out
+
+* ``interleaved``: the views with index mod k = f (neighbouring samples land in different folds);
+* ``blocks``: the f-th of k contiguous blocks (index·k // n = f: blocks of n/k, rounded), which also tests
+  extrapolation to a stretch of the recording the calibration never saw.
+
+Each fold is calibrated on the other views with the run's own build and solve stages (graph.build_problem,
+solve.solve; warm-started at the nominal model like the run), and predicts its held-out poses: the
+position and orientation differences of measured vs predicted camera_T_target, per view.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import numpy as np
+
+from fg_calib import analysis
+from fg_calib.graph import build_problem
+from fg_calib.results import Prepared
+from fg_calib.solve import solve
+
+FoldLayout = Literal["interleaved", "blocks"]
+FOLD_LAYOUTS: tuple[FoldLayout, ...] = ("interleaved", "blocks")
+
+
+def fold_of(n: int, k: int, layout: FoldLayout) -> np.ndarray:
+    """The fold of each of ``n`` items in order (module docstring)."""
+    index = np.arange(n)
+    if layout == "interleaved":
+        return index % k
+    return index * k // max(n, 1)
+
+
+@dataclass(frozen=True)
+class PoseCheck:
+    """Per pose view (in ``views`` order: indices into Dataset.views), held out by its fold."""
+
+    layout: FoldLayout
+    k: int
+    views: np.ndarray  # (n,) view indices
+    fold: np.ndarray  # (n,)
+    position: np.ndarray  # (n,) m, held-out position difference
+    orientation: np.ndarray  # (n,) rad, held-out orientation difference
+    time_s: float
+
+    @property
+    def mean_position(self) -> float:
+        return float(np.mean(self.position))
+
+    @property
+    def mean_orientation(self) -> float:
+        return float(np.mean(self.orientation))
+
+
+def in_sample(prep: Prepared) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pose views fitted all at once: (view indices, position differences m, orientation rad), in
+    view order."""
+    problem = build_problem(prep.cfg, prep.tree, prep.data, prep.assoc, prep.specs)
+    result = solve(problem.graph, problem.initial, prep.cfg.solver)
+    return _differences(prep, problem, result.values)
+
+
+def _differences(prep: Prepared, problem, values) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    index, pos, ang = analysis.pose_residuals(problem, values)
+    views = np.array([problem.target_observations[i][1] for i in index], dtype=int)
+    order = np.argsort(views, kind="stable")
+    return views[order], pos[order], ang[order]
+
+
+def cross_validate(prep: Prepared, layout: FoldLayout, k: int = 5) -> PoseCheck:
+    """k-fold cross-validation of the pose views of ``prep`` (module docstring). Views of other kinds stay in
+    every fold's calibration."""
+    t0 = time.perf_counter()
+    full = build_problem(prep.cfg, prep.tree, prep.data, prep.assoc, prep.specs)
+    posed = sorted({v for _, v in full.target_observations if prep.data.views[v].kind == "pose"})
+    if len(posed) < k:
+        raise ValueError(f"{len(posed)} pose views cannot be split into {k} folds")
+    fold = fold_of(len(posed), k, layout)
+    fold_by_view = dict(zip(posed, fold.tolist()))
+    position = np.full(len(posed), np.nan)
+    orientation = np.full(len(posed), np.nan)
+    where = {v: i for i, v in enumerate(posed)}
+    for f in range(k):
+        held = {v for v, g in fold_by_view.items() if g == f}
+        targets = [replace(t, views=kept) for t in prep.assoc.targets
+                   if (kept := tuple(v for v in t.views if v not in held))]
+        train = replace(prep, assoc=replace(prep.assoc, targets=targets))
+        problem = build_problem(train.cfg, train.tree, train.data, train.assoc, train.specs)
+        result = solve(problem.graph, problem.initial, prep.cfg.solver)
+        views, pos, ang = _differences(prep, full, result.values)
+        for v, p, a in zip(views.tolist(), pos, ang):
+            if v in held:
+                position[where[v]], orientation[where[v]] = p, a
+    return PoseCheck(layout, k, np.array(posed, dtype=int), fold, position, orientation, time.perf_counter() - t0)
