@@ -39,7 +39,8 @@ def main() -> int:
         print(f"skipped: {DATA} is absent")
         return 0
     base = config.load(CONFIG)
-    for name, params in (("nominal DH (camera + target)", (CAMERA,)), ("DH row 1 free (upstream's code)", (CAMERA, *ROW1)),
+    for name, params in (("nominal DH (camera + target)", (CAMERA,)),
+                         ("DH row 1 free (upstream's code)", (CAMERA, *ROW1)),
                          ("DH row 2 free (the config; upstream's README)", (CAMERA, *ROW2))):
         cfg = dataclasses.replace(base, parameters=params)
         t0 = time.perf_counter()

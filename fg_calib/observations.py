@@ -457,7 +457,8 @@ def load_dataset(cfg: Config, tree: KinematicTree,
         posed = dets.pose_columns()
         del dets
         for cam in cams:
-            per_camera[cam.name] += int(np.sum(cam_of == cams.index(cam))) + int(np.sum(posed.camera == cams.index(cam)))
+            c = cams.index(cam)
+            per_camera[cam.name] += int(np.sum(cam_of == c)) + int(np.sum(posed.camera == c))
         q_all = {j: tracks.at(j, stamps, cfg.kinematics.sync_tolerance) for j in tracks.stamps}
         piece_all = {}
         analysed = {}

@@ -29,7 +29,8 @@ ORDER: list[tuple[str, ...]] = [
     ("observations",), ("association",), ("graph",), ("solve",), ("analysis",), ("noise_model",), ("results",),
     ("reassociate",), ("manifest",), ("export",), ("verdict",), ("calibration_file",), ("svgplot",), ("pngplot",),
     ("report",), ("report_png",), ("ros_outputs",), ("result_folder",),
-    ("pipeline",), ("selfcheck",), ("pose_check",), ("inspect",), ("recalibrate",), ("incremental",), ("node",), ("baseline",), ("sim",),
+    ("pipeline",), ("selfcheck",), ("pose_check",), ("inspect",), ("recalibrate",), ("incremental",), ("node",),
+    ("baseline",), ("sim",),
     ("sweep",), ("experiment",), ("fleet",), ("plan",), ("console",), ("cli",),
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {

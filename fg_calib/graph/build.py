@@ -15,6 +15,7 @@ from fg_calib.config import TRANSLATION_AXES, ClassConfig, Config, LandmarkConfi
 from fg_calib.graph import keys
 from fg_calib.graph.factors import ChainCache, ChainModel, build_chain_model, observation_factor, view_covariance
 from fg_calib.graph.params import LOCKED_SIGMA, TANGENT, ParamSpec, barrier_factor, prior_factor
+from fg_calib.graph.poses import PoseMeasurement, pose_sqrt_information
 from fg_calib.graph.segment import (
     CurvatureSwitch,
     Kernel,
@@ -23,7 +24,6 @@ from fg_calib.graph.segment import (
     segment_factor,
     segment_views,
 )
-from fg_calib.graph.poses import PoseMeasurement, pose_sqrt_information
 from fg_calib.graph.targets import (
     Measurement,
     PointMeasurement,
