@@ -35,7 +35,7 @@ from fg_calib.graph.targets import (
     target_factor,
     whitened,
 )
-from fg_calib.observations import Dataset
+from fg_calib.observations import Dataset, View, mean_pose
 from fg_calib.robot import KinematicTree
 
 UNCONFIGURED_RADIUS = (0.03, 0.02)  # m: prior (mean, sigma) of a class with no radius in objects.classes
@@ -247,14 +247,19 @@ def add_targets(problem: Problem, cfg: Config, tree: KinematicTree, data: Datase
     configs = {lm.name: (i, lm) for i, lm in enumerate(cfg.landmarks)}
     chains = {c: tree.chain(cam.frame) for c, cam in enumerate(data.cameras)}
     goals: dict[str, Target] = {}
+    # a fixed landmark whose pose a camera measures is a Pose3 (graph/poses.py), one point or several
+    posed = {t.target for t in targets if any(data.views[v].kind == "pose" for v in t.views)}
     for name in dict.fromkeys(t.target for t in targets if t.target is not None):
         i, lm = configs[name]
         if lm.kind == "fixed":
             key = keys.T(i)
             mine = [t for t in targets if t.target == name]
-            problem.target_unknowns += add_fixed_variable(problem, cfg, lm, key, mine)
+            rigid = lm.rigid or name in posed
+            initial = posed_initial(lm, [data.views[v] for t in mine for v in t.views], data, tree) \
+                if name in posed else None
+            problem.target_unknowns += add_fixed_variable(problem, cfg, lm, key, mine, rigid, initial)
             problem.target_keys[name] = key
-            goals[name] = pose_target(key) if lm.rigid else point_target(key)
+            goals[name] = pose_target(key) if rigid else point_target(key)
     models: dict[tuple[str, bytes], ChainModel] = {}
     for t in targets:
         assert t.target is not None and t.point is not None
@@ -286,17 +291,32 @@ def add_targets(problem: Problem, cfg: Config, tree: KinematicTree, data: Datase
             problem.target_observations.append((t.index, v))
 
 
+def posed_initial(lm: LandmarkConfig, views: Sequence[View], data: Dataset, tree: KinematicTree) -> np.ndarray:
+    """base_T_target of a fixed landmark measured by pose cameras: its xyz/rpy where given, else the mean of
+    what its pose views imply under the nominal model (base_T_cam(q)·z)."""
+    seen = np.array([tree.fk(data.cameras[v.camera].frame, dict(zip(data.cameras[v.camera].joints, v.q))) @ v.z
+                     for v in views if v.kind == "pose"])
+    out = mean_pose(seen)
+    if lm.rpy is not None:
+        out[:3, :3] = se3.rpy_to_matrix(*lm.rpy)
+    if lm.xyz is not None:
+        out[:3, 3] = lm.xyz
+    return out
+
+
 def add_fixed_variable(problem: Problem, cfg: Config, lm: LandmarkConfig, key: int,
-                       points: Sequence[Landmark]) -> int:
+                       points: Sequence[Landmark], rigid: bool | None = None, initial: np.ndarray | None = None) -> int:
     """Insert fixed landmark ``lm``'s variable (a Point3, or a Pose3 base_T_target when rigid) at its
     config pose, or where its points' nominal positions put it, and its prior (into the data graph: a
     known pose is information about the scene, eliminated with the variable like a landmark); returns
-    the number of estimated axes."""
-    nominal = fixed_initial(lm, points)
+    the number of estimated axes. ``rigid`` (default ``lm.rigid``) and ``initial`` (default
+    :func:`fixed_initial`): a pose-measured target's (:func:`posed_initial`)."""
+    rigid = lm.rigid if rigid is None else rigid
+    nominal = fixed_initial(lm, points) if initial is None else initial
     free = set(lm.free)
     sig_t = lm.prior_translation or cfg.priors.translation
     sig_r = lm.prior_rotation or cfg.priors.rotation
-    axes = TRANSLATION_AXES if not lm.rigid else tuple(TANGENT)
+    axes = TRANSLATION_AXES if not rigid else tuple(TANGENT)
     rows: list[str] = []
     sigmas: list[float] = []
     for a in axes:
@@ -304,14 +324,14 @@ def add_fixed_variable(problem: Problem, cfg: Config, lm: LandmarkConfig, key: i
         if a not in free or given:  # known: held by the locked prior; estimated: the prior about its nominal
             rows.append(a)
             sigmas.append(LOCKED_SIGMA if a not in free else sig_t if a in TRANSLATION_AXES else sig_r)
-    if lm.rigid:
+    if rigid:
         problem.initial.insert(key, gtsam.Pose3(nominal))
         idx = np.array([TANGENT[a] for a in rows], dtype=int)
     else:
         problem.initial.insert(key, nominal[:3, 3].copy())
         idx = np.array(["xyz".index(a) for a in rows], dtype=int)
     if len(rows):
-        problem.data_graph.add(fixed_prior(key, nominal, idx, np.array(sigmas), lm.rigid))
+        problem.data_graph.add(fixed_prior(key, nominal, idx, np.array(sigmas), rigid))
     return len([a for a in axes if a in free])
 
 
