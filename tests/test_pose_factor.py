@@ -8,7 +8,8 @@ import pytest
 
 from fg_calib.graph import keys
 from fg_calib.graph.factors import PRISMATIC, REVOLUTE, ChainCache, ChainModel, ChainTerm, build_chain_model, chain_pose
-from fg_calib.graph.poses import inverse, pose_differences, pose_factor, relative_poses
+from fg_calib.graph.poses import PoseMeasurement, inverse, pose_differences, pose_factor, relative_poses
+from fg_calib.graph.targets import TargetObservation, chain_target, pose_target, target_factor
 from fg_calib.robot import KinematicTree
 from tests.helpers import analytic_jacobian, numeric_jacobian
 
@@ -116,3 +117,26 @@ def test_residual_is_zero_at_the_measurement_and_the_metrics():
     pos, ang = pose_differences(z[None], (z @ err)[None])
     assert pos[0] == pytest.approx(np.linalg.norm(z[:3, :3] @ [0.0, 0.003, 0.004]), rel=1e-12)
     assert ang[0] == pytest.approx(1e-4, rel=1e-9)
+
+
+@pytest.mark.parametrize("attached", [True, False])
+def test_pose_measurement_in_the_generic_factor(tree, attached):
+    """PoseMeasurement plugged into graph/targets.py's factor: the same residual as pose_factor, and its
+    Jacobians against central differences (an attached target's chain, or a fixed target's Pose3)."""
+    rng = np.random.default_rng(21 if attached else 22)
+    cam, tgt, values = _chains(tree, rng)
+    if attached:
+        target = chain_target(tgt)
+        t, _ = chain_pose(tgt, values)
+    else:
+        t = _random_pose(rng, 1.0, 0.5).matrix()
+        values.insert(keys.T(0), gtsam.Pose3(t))
+        target = pose_target(keys.T(0))
+    c, _ = chain_pose(cam, values)
+    z = inverse(c) @ t @ _random_pose(rng, 0.05, 0.02).matrix()
+    f = target_factor(TargetObservation(cam, target, PoseMeasurement(z), np.eye(6)), UNIT6)
+    plain = pose_factor(UNIT6, cam, tgt if attached else None, None if attached else keys.T(0), z)
+    assert np.abs(f.unwhitenedError(values) - plain.unwhitenedError(values)).max() < 1e-12
+    a, n = analytic_jacobian(f, values), numeric_jacobian(f, values)
+    assert a.shape == n.shape == (6, 6 + (6 + 6 + 6 if attached else 6))  # camera mount; target chain or Pose3
+    assert _relative_error(a, n) < 1e-6
