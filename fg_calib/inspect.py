@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from fg_calib import analysis, pipeline, se3
-from fg_calib.bags import BagError, JointState, TfEdge, bag_info, read_bag
+from fg_calib.bags import BagError, JointState, PlainLayout, TfEdge, bag_info, layout_of, read_bag
 from fg_calib.calibration_file import jitter_block
 from fg_calib.config import Config
 from fg_calib.errors import InspectError as InspectError  # re-exported: the inspect command's error
@@ -159,7 +159,8 @@ def inspect_config(cfg: Config, progress: Callable[[str, int, int], None] | None
             out.problems.append(f"cameras[{i}]: {err}")
     bag_paths = cfg.bag_paths()
     for path, bag_cfg in bag_paths:
-        _inspect_bag(cfg, tree, path, bag_cfg.group, chain_joints, out, progress)
+        _inspect_bag(cfg, tree, path, bag_cfg.group, chain_joints, out, progress,
+                     layout_of(path, bag_cfg.format, bag_cfg.mapping))
     try:
         prep = pipeline.prepare(cfg, progress, status=status)
     except (BagError, DataError, RobotError) as err:
@@ -181,10 +182,12 @@ def inspect_config(cfg: Config, progress: Callable[[str, int, int], None] | None
 
 
 def _inspect_bag(cfg: Config, tree: KinematicTree, path: Path, group: str | None, chain_joints: set[str],
-                 out: Inspection, progress: Callable[[str, int, int], None] | None) -> None:
-    """One bag's contents, its missing topics and its /tf edges against the URDF, into ``out``."""
+                 out: Inspection, progress: Callable[[str, int, int], None] | None,
+                 layout: PlainLayout | None = None) -> None:
+    """One bag's contents, its missing topics and its /tf edges against the URDF, into ``out``; a plain-file
+    dataset (``layout``) has no joint topic and no /tf to check."""
     try:
-        info = bag_info(path)
+        info = bag_info(path, layout)
     except BagError as err:
         out.problems.append(str(err))
         return
@@ -197,6 +200,8 @@ def _inspect_bag(cfg: Config, tree: KinematicTree, path: Path, group: str | None
     for cam in cfg.cameras:
         if cam.topic not in info.topics:
             out.problems.append(f"{path.name}: camera {cam.name!r} topic {cam.topic} is not in the bag")
+    if layout is not None:
+        return
     if cfg.kinematics.source == "joint_states" and cfg.kinematics.topic not in info.topics:
         out.problems.append(f"{path.name}: joint topic {cfg.kinematics.topic} is not in the bag")
     try:

@@ -98,3 +98,12 @@ def test_good_entries_calibrate(tmp_path, capsys):
     assert code == 0, err
     doc = yaml.safe_load((tmp_path / "out" / "calibration.yaml").read_text())
     assert doc["residuals"]["pose"]["metrology"]["observations"] == 12
+
+
+def test_inspect_reads_a_measurement_file(tmp_path, capsys):
+    path, _ = _setup(tmp_path, _entries())
+    assert cli.main(["inspect", str(path), "--json"]) == 0
+    out = capsys.readouterr().out
+    doc = yaml.safe_load(out)
+    bag = doc["bags"][0]
+    assert bag["storage"] == "plain" and bag["topics"]["/m"]["count"] == 12, bag
