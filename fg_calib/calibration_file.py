@@ -252,6 +252,8 @@ def document(run: RunResult) -> dict[str, Any]:
         "timings_s": run.timings,
         "inputs": input_hashes(cfg),
     })
+    if run.pose_check is not None:
+        doc["pose_check"] = run.pose_check
     if run.self_check is not None:
         doc["self_check"] = self_check_block(run.self_check)
         doc["timings_s"] = {**run.timings, "self_check": run.self_check.time_s}  # times stay in one place

@@ -60,6 +60,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 
                 console.stage("self-check")
                 run.self_check = selfcheck.check(run, status=console.status)
+            if args.pose_folds:
+                from fg_calib import pose_check
+
+                console.stage("pose check")
+                run.pose_check = pose_check.block(pose_check.cross_validate(run.prepared, args.pose_folds))
             console.stage("writing")
             doc = result_folder.write_result(run, out_dir, report=not args.no_report, status=console.status,
                                              renderer=pngs)
@@ -353,6 +358,9 @@ def _add_run(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--no-report", action="store_true", help="skip report.html and the plots")
     p.add_argument("--incremental", action="store_true",
                    help="solve with gtsam.ISAM2, adding the scenes one by one (same answer as the batch solve)")
+    p.add_argument("--pose-folds", choices=("interleaved", "blocks"),
+                   help="also a 5-fold held-out check of the pose views (cameras with observation: pose), fold = "
+                        "view index mod 5 (interleaved) or 5 contiguous blocks: pose_check in calibration.yaml")
     p.add_argument("--no-check", action="store_true",
                    help="skip the held-out self-check (with 3 or more scenes, each of up to 5 folds of scenes is "
                         "calibrated on the others and predicts the left-out ones: up to 5 more solves)")

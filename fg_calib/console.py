@@ -339,6 +339,7 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
               f"{cc['after']['median'] * 1000:.1f} mm; variance factor {doc['residuals']['variance_factor']:.2f}")
     print_self_check(doc, con)
     print_residuals(doc, con)
+    print_pose_check(doc, con)
     print_noise_estimate(doc, con)
     if doc["unobservable"]:
         con.print("warning: the data cannot determine these directions (the prior decides them):", style="bold yellow")
@@ -583,6 +584,16 @@ def print_noise_estimate(doc, con) -> None:
                   f"{mm(c['iid_sigma_along'])} along, {mm(c['iid_sigma_across'])} across; static σ per view "
                   f"{mm(c['static_sigma_along'])} along, {mm(c['static_sigma_across'])} across; static share "
                   f"{share(c['static_share_along'])} along, {share(c['static_share_across'])} across", soft_wrap=True)
+
+
+def print_pose_check(doc, con) -> None:
+    """The held-out check of the pose views (``fgcalib run --pose-folds``), when the run has one."""
+    pc = doc.get("pose_check")
+    if not pc:
+        return
+    pos, ang = pc["position_mm"], pc["orientation_deg"]
+    con.print(f"pose check ({pc['folds']}-fold, {pc['layout']}, {pc['views']} poses held out): position mean "
+              f"{pos['mean']:.3f} mm (95% {pos['p95']:.3f}), orientation mean {ang['mean']:.4f}° (95% {ang['p95']:.4f})")
 
 
 def print_residuals(doc, con) -> None:

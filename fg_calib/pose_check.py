@@ -19,11 +19,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from fg_calib import analysis
+from fg_calib.errors import DataError
 from fg_calib.graph import build_problem
 from fg_calib.results import Prepared
 from fg_calib.solve import solve
@@ -83,7 +84,9 @@ def cross_validate(prep: Prepared, layout: FoldLayout, k: int = 5) -> PoseCheck:
     full = build_problem(prep.cfg, prep.tree, prep.data, prep.assoc, prep.specs)
     posed = sorted({v for _, v in full.target_observations if prep.data.views[v].kind == "pose"})
     if len(posed) < k:
-        raise ValueError(f"{len(posed)} pose views cannot be split into {k} folds")
+        raise DataError(f"--pose-folds: {len(posed)} pose view(s) cannot be split into {k} folds: the held-out "
+                        "check of pose observations needs cameras with observation: pose and at least one view "
+                        "per fold")
     fold = fold_of(len(posed), k, layout)
     fold_by_view = dict(zip(posed, fold.tolist()))
     position = np.full(len(posed), np.nan)
@@ -101,3 +104,11 @@ def cross_validate(prep: Prepared, layout: FoldLayout, k: int = 5) -> PoseCheck:
             if v in held:
                 position[where[v]], orientation[where[v]] = p, a
     return PoseCheck(layout, k, np.array(posed, dtype=int), fold, position, orientation, time.perf_counter() - t0)
+
+
+def block(check: PoseCheck) -> dict[str, Any]:
+    """calibration.yaml's ``pose_check``: the layout, and the held-out differences' statistics (mm, deg)."""
+    return {"layout": check.layout, "folds": check.k, "views": int(len(check.views)),
+            "position_mm": vars(analysis.Stats.of(check.position * 1000.0)),
+            "orientation_deg": vars(analysis.Stats.of(np.degrees(check.orientation))),
+            "time_s": check.time_s}

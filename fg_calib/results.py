@@ -136,3 +136,6 @@ class RunResult:
     recorded: Association | None = None
     noise_estimate: NoiseEstimate | None = None  # set when noise.estimate (pipeline.solve_estimating_noise)
     association: AssociationHistory | None = None  # set by pipeline.calibrate
+    # set by ``fgcalib run --pose-folds``: the k-fold held-out check of the pose views, calibration.yaml's
+    # ``pose_check`` block (pose_check.block)
+    pose_check: dict[str, Any] | None = None

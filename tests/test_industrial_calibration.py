@@ -34,9 +34,10 @@ def run():
     return pipeline.calibrate(pipeline.prepare(config.load(CONFIG)))
 
 
-def test_fgcalib_run_fits_the_measurements(tmp_path):
+@pytest.mark.parametrize("layout", pose_check.FOLD_LAYOUTS)
+def test_fgcalib_run_fits_and_predicts_held_out_poses(tmp_path, layout):
     out = tmp_path / "out"
-    assert cli.main(["run", str(CONFIG), "--out", str(out), "--quiet", "--no-report"]) == 0
+    assert cli.main(["run", str(CONFIG), "--out", str(out), "--quiet", "--no-report", "--pose-folds", layout]) == 0
     doc = yaml.safe_load((out / "calibration.yaml").read_text(encoding="utf-8"))
     assert doc["solver"]["status"] == "converged"
     pose = doc["residuals"]["pose"]["metrology"]
@@ -44,16 +45,19 @@ def test_fgcalib_run_fits_the_measurements(tmp_path):
     assert pose["position_mm"]["after"]["mean"] <= 0.5
     assert pose["orientation_deg"]["after"]["mean"] <= 0.05
     assert pose["position_mm"]["before"]["mean"] > 50.0  # the initial guesses are off by centimetres
+    held = doc["pose_check"]
+    assert held["layout"] == layout and held["folds"] == 5 and held["views"] == 205
+    assert held["position_mm"]["mean"] <= 0.55 and held["orientation_deg"]["mean"] <= 0.055
+    assert held["position_mm"]["mean"] >= pose["position_mm"]["after"]["mean"] - 1e-3  # held out is no better
     # the second row's four DH offsets: every one a combination the data cannot determine
     assert len(doc["unobservable"]) == 4
 
 
-@pytest.mark.parametrize("layout", pose_check.FOLD_LAYOUTS)
-def test_five_fold_held_out(run, layout):
-    cv = pose_check.cross_validate(run.prepared, layout)
-    assert len(cv.views) == 205 and np.bincount(cv.fold).tolist() == [41] * 5
-    assert cv.mean_position <= 0.55e-3
-    assert np.degrees(cv.mean_orientation) <= 0.055
+def test_the_fold_layouts():
+    """README: interleaved = index mod 5 in file order; contiguous blocks of ~41."""
+    assert pose_check.fold_of(12, 5, "interleaved").tolist() == [0, 1, 2, 3, 4, 0, 1, 2, 3, 4, 0, 1]
+    blocks = pose_check.fold_of(205, 5, "blocks")
+    assert np.bincount(blocks).tolist() == [41] * 5 and np.all(np.diff(blocks) >= 0)
 
 
 def test_the_second_dh_row_gains_nothing_and_is_named_unobservable(run):
