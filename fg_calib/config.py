@@ -476,9 +476,9 @@ def _check_landmarks(cfg: Config) -> None:
             claimed[label] = lm.name
 
 
-def _check_landmark(lm: LandmarkConfig, here: str, posed: bool = False) -> None:
-    """``posed``: a camera measures 6-DOF poses (cameras[].observation: pose), which fix a one-point
-    target's orientation too."""
+def _check_landmark(lm: LandmarkConfig, here: str, poses: bool = False) -> None:
+    """One entry's keys against its kind; ``poses``: a camera measures 6-DOF poses (then a target of
+    fewer than 3 points still has an orientation to estimate)."""
     for key in ("xyz", "rpy"):
         v = getattr(lm, key)
         if v is not None and len(v) != 3:
@@ -513,7 +513,7 @@ def _check_landmark(lm: LandmarkConfig, here: str, posed: bool = False) -> None:
     if lm.kind == "fixed" and lm.link is not None:
         fail(f"{here}.link", "a fixed landmark is in the base frame: remove 'link', or use kind attached")
     rotations = [a for a in lm.free if a not in TRANSLATION_AXES]
-    if rotations and len(lm.points) < 3 and not posed:
+    if rotations and len(lm.points) < 3 and not poses:
         fail(f"{here}.free", f"{', '.join(rotations)}: a target of {len(lm.points) or 1} point(s) has no orientation "
                              "the data can fix: free only x, y, z, or give 3 or more points")
     if lm.kind == "fixed" and lm.xyz is None:
