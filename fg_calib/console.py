@@ -313,7 +313,9 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
     d = doc["data"]
     con.print(f"read {d['bags']} bag(s): {d['scenes']} scenes, detections "
               + ", ".join(f"{k} {v}" for k, v in d["detections"].items())
-              + f"; {d['views']} views -> {d['landmarks']} landmarks, {d['observations']} observations")
+              + f"; {d['views']} views -> {d['landmarks']} landmarks, {d['observations']} observations"
+              + (f" (+ {d['target_observations']} of fixed or attached landmarks)" if d.get("target_observations")
+                 else ""))
     for reason, n in d["dropped"].items():
         con.print(f"  dropped {n}: {reason}")
     if d.get("association"):
@@ -469,6 +471,9 @@ def print_inspection(ins, con, topics: list[str]) -> None:
         d = ins.data
         con.print(f"scenes {d['scenes']}; detections " + ", ".join(f"{k} {v}" for k, v in d["detections"].items())
                   + f"; views {d['views']}; landmarks {d['landmarks']} ({d['observations']} observations)")
+        if d.get("landmark_kinds"):
+            con.print("landmark kinds: " + ", ".join(f"{k} {v['landmarks']} ({v['observations']} observations)"
+                                                     for k, v in d["landmark_kinds"].items()))
         for reason, n in d["dropped"].items():
             con.print(f"  dropped {n}: {reason}")
         if d.get("joint_jitter"):
@@ -593,7 +598,8 @@ def print_pose_check(doc, con) -> None:
         return
     pos, ang = pc["position_mm"], pc["orientation_deg"]
     con.print(f"pose check ({pc['folds']}-fold, {pc['layout']}, {pc['views']} poses held out): position mean "
-              f"{pos['mean']:.3f} mm (95% {pos['p95']:.3f}), orientation mean {ang['mean']:.4f}° (95% {ang['p95']:.4f})")
+              f"{pos['mean']:.3f} mm (95% {pos['p95']:.3f}), orientation mean {ang['mean']:.4f}° "
+              f"(95% {ang['p95']:.4f})")
 
 
 def print_residuals(doc, con) -> None:

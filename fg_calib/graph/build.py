@@ -73,6 +73,10 @@ class Problem:
     targets: list[TargetObservation] = field(default_factory=list)  # per target observation
     target_keys: dict[str, int] = field(default_factory=dict)  # fixed landmark name -> its variable's key
     target_unknowns: int = 0  # estimated axes of those variables (for the degrees of freedom)
+    # camera frame -> what it sees: "free" (free objects) and the fixed / attached landmarks' configs by name
+    # (analysis names the gauges these rigs bring from it)
+    observers: dict[str, set[str]] = field(default_factory=dict)
+    landmark_configs: dict[str, LandmarkConfig] = field(default_factory=dict)
 
     @property
     def graph(self) -> gtsam.NonlinearFactorGraph:
@@ -108,6 +112,16 @@ class Problem:
     def target_whitened(self, values: gtsam.Values) -> np.ndarray:
         """The target observations' whitened residuals, concatenated (no robust weights)."""
         return whitened(self.targets, values)
+
+    def target_poses(self, values: gtsam.Values) -> dict[str, np.ndarray]:
+        """Per fixed landmark its base_T_target (4x4; a point landmark's rotation is the identity)."""
+        out = {}
+        for name, key in self.target_keys.items():
+            if any(o.target.key == key and o.target.kind == "pose" for o in self.targets):
+                out[name] = np.asarray(values.atPose3(key).matrix(), dtype=np.float64)
+            else:
+                out[name] = se3.transform(translation=np.asarray(values.atPoint3(key), dtype=np.float64))
+        return out
 
     @property
     def target_rows(self) -> int:
@@ -221,6 +235,7 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
             groups.setdefault((view.scene, view.camera, q.tobytes()), []).append(
                 (len(problem.observations), radius, white))
             problem.chains.append(model)
+            problem.observers.setdefault(cam.frame, set()).add("free")
             problem.observations.append((lm.index, v))
             problem.noise_sqrt_info.append(np.linalg.cholesky(np.linalg.inv(cov)).T)
     problem.kernel = Kernel(cfg.solver.robust, cfg.solver.robust_k)
@@ -238,6 +253,30 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
         add_targets(problem, cfg, tree.with_landmarks(cfg.landmarks), data, assoc.targets, origin_key, angle_key,
                     cache)
     return problem
+
+
+def point_measurement(problem: Problem, cfg: Config, view: View, target: Landmark) -> tuple[Measurement, np.ndarray]:
+    """A 3-D point view (View.kind "point") of a target point: its PointMeasurement (the point's surface
+    offset: association.target_radius) and whitening W (Wᵀ W = Σ⁻¹, graph.factors.view_covariance)."""
+    assert target.point is not None
+    cov = view_covariance(cfg.cameras[view.camera].noise or cfg.noise, view.z, view.n)
+    white = gtsam.noiseModel.Gaussian.Covariance(cov).R()
+    return (PointMeasurement(np.asarray(view.z, dtype=np.float64), target.point,
+                             target_radius(target.label, cfg.objects.classes)), white)
+
+
+def pose_measurement(problem: Problem, cfg: Config, view: View, target: Landmark) -> tuple[Measurement, np.ndarray]:
+    """A 6-DOF pose view (View.kind "pose", z = camera_T_target) of a target: its PoseMeasurement and whitening
+    diag(1/σ_rot ×3, 1/σ_pos ×3) (noise.pose_rotation, noise.pose_position; graph/poses.py)."""
+    return (PoseMeasurement(np.asarray(view.z, dtype=np.float64)),
+            pose_sqrt_information(cfg.cameras[view.camera].noise or cfg.noise))
+
+
+# View.kind -> how a fixed or attached landmark's view is measured: (problem, cfg, view, target point) ->
+# (Measurement, whitening). A measurement with variables of its own (intrinsics) inserts them into
+# problem.initial (and their priors) the first time it meets them.
+MEASUREMENTS: dict[str, Callable[[Problem, Config, View, Landmark], tuple[Measurement, np.ndarray]]] = {
+    "point": point_measurement, "pose": pose_measurement}
 
 
 def add_targets(problem: Problem, cfg: Config, tree: KinematicTree, data: Dataset, targets: Sequence[Landmark],
@@ -275,18 +314,12 @@ def add_targets(problem: Problem, cfg: Config, tree: KinematicTree, data: Datase
             goal = goals.get(t.target)
             if goal is None:  # attached: the chain to its frame at this view's joints
                 goal = chain_target(build_chain_model(tree.chain(t.target), qd, tree, origin_key, angle_key))
-            measurement: Measurement
-            if view.kind == "pose":  # a 6-DOF target pose (graph/poses.py)
-                white = pose_sqrt_information(cfg.cameras[view.camera].noise or cfg.noise)
-                measurement = PoseMeasurement(np.asarray(view.z, dtype=np.float64))
-            else:
-                cov = view_covariance(cfg.cameras[view.camera].noise or cfg.noise, view.z, view.n)
-                white = gtsam.noiseModel.Gaussian.Covariance(cov).R()
-                measurement = PointMeasurement(np.asarray(view.z, dtype=np.float64), t.point,
-                                               target_radius(t.label, cfg.objects.classes))
+            measurement, white = MEASUREMENTS[view.kind](problem, cfg, view, t)
             obs = TargetObservation(model, goal, measurement, white)
             noise = robust(gtsam.noiseModel.Gaussian.SqrtInformation(white), cfg.solver.robust, cfg.solver.robust_k)
             problem.data_graph.add(target_factor(obs, noise, cache))
+            problem.observers.setdefault(cam.frame, set()).add(t.target)
+            problem.landmark_configs[t.target] = configs[t.target][1]
             problem.targets.append(obs)
             problem.target_observations.append((t.index, v))
 
