@@ -359,6 +359,7 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
         con.print(line)
     print_self_check(doc, con)
     print_residuals(doc, con)
+    print_pose_check(doc, con)
     print_noise_estimate(doc, con)
     if doc["unobservable"]:
         con.print("warning: the data cannot determine these directions (the prior decides them):", style="bold yellow")
@@ -609,6 +610,17 @@ def print_noise_estimate(doc, con) -> None:
                   f"{share(c['static_share_along'])} along, {share(c['static_share_across'])} across", soft_wrap=True)
 
 
+def print_pose_check(doc, con) -> None:
+    """The held-out check of the pose views (``fgcalib run --pose-folds``), when the run has one."""
+    pc = doc.get("pose_check")
+    if not pc:
+        return
+    pos, ang = pc["position_mm"], pc["orientation_deg"]
+    con.print(f"pose check ({pc['folds']}-fold, {pc['layout']}, {pc['views']} poses held out): position mean "
+              f"{pos['mean']:.3f} mm (95% {pos['p95']:.3f}), orientation mean {ang['mean']:.4f}° "
+              f"(95% {ang['p95']:.4f})")
+
+
 def print_residuals(doc, con) -> None:
     """Per-camera residuals and the robust kernel's work (results written before they existed lack them)."""
     res = doc.get("residuals", {})
@@ -618,6 +630,12 @@ def print_residuals(doc, con) -> None:
             + (f": {c['whitened_rms_along_ray']:.2f} along the ray, {c['whitened_rms_across_ray']:.2f} across"
                if "whitened_rms_along_ray" in c else "") + f"; {c['observations']} views)"
             for name, c in res["per_camera"].items()))
+    for name, c in res.get("pose", {}).items():
+        pos, ang = c["position_mm"], c["orientation_deg"]
+        con.print(f"pose residuals, {name} ({c['observations']} poses): position mean {pos['after']['mean']:.3f} mm "
+                  f"(median {pos['after']['median']:.3f}, 95% {pos['after']['p95']:.3f}; before "
+                  f"{pos['before']['mean']:.1f}), orientation mean {ang['after']['mean']:.4f}° (median "
+                  f"{ang['after']['median']:.4f}, 95% {ang['after']['p95']:.4f}; before {ang['before']['mean']:.2f})")
     if "downweighted" in res and res.get("worst_views"):
         d, w = res["downweighted"], res["worst_views"][0]
         con.print(f"robust kernel down-weighted {d['count']} of {d['of']} views (beyond {d['threshold']:g} σ); "

@@ -29,12 +29,13 @@ ORDER: list[tuple[str, ...]] = [
     ("observations",), ("association",), ("graph",), ("solve",), ("analysis",), ("noise_model",), ("results",),
     ("reassociate",), ("manifest",), ("export",), ("verdict",), ("calibration_file",), ("svgplot",), ("pngplot",),
     ("report",), ("report_png",), ("ros_outputs",), ("result_folder",),
-    ("pipeline",), ("selfcheck",), ("inspect",), ("recalibrate",), ("incremental",), ("node",), ("baseline",), ("sim",),
+    ("pipeline",), ("selfcheck",), ("pose_check",), ("inspect",), ("recalibrate",), ("incremental",), ("node",),
+    ("baseline",), ("sim",),
     ("sweep",), ("experiment",), ("fleet",), ("plan",), ("console",), ("cli",),
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {
-    "bags": ["records", "ros1defs", "msgtypes", "decoder", "reader", "writer", "merge"],
-    "graph": ["keys", "marginals", "params", "priors", "factors", "segment", "targets", "build"],
+    "bags": ["records", "plainfile", "ros1defs", "msgtypes", "decoder", "reader", "writer", "merge"],
+    "graph": ["keys", "marginals", "params", "priors", "factors", "segment", "targets", "poses", "build"],
     "recalibrate": ["session", "held", "keep_covariance", "detector", "output"],
     "sim": ["scenario", "model", "plan", "render", "outputs"],
     "experiment": ["common", "output", "groups", "solvers", "spread", "perturbation", "driver"],
