@@ -34,6 +34,7 @@ parameters:                               # the thesis's 15: chest translation, 
   - {joint: chest_camera_joint, offset: origin, free: [x, y, z]}
   - {joints: [joint1, joint2, joint3, joint4, joint5, joint6], offset: angle}
   - {joint: arm_camera_joint, offset: origin, free: [x, y, z, roll, pitch, yaw]}
+landmarks: []                             # fixed / attached targets (markers, LEDs, boards); none: every object is free
 priors:
   translation: 0.05                       # m, prior sigma of free translations
   rotation: 0.3927                        # rad (pi/8), prior sigma of free rotations and angle offsets
@@ -49,6 +50,8 @@ noise:
   static_share: 0.0                       # share of the per-frame noise that repeats in every frame of a view
   static_share_across: null               # the same across the viewing ray (null: static_share)
   estimate: false                         # true: the noise's scale and static shares from the data
+  pose_position: 0.001                    # m, per axis of a measured target pose (cameras with observation: pose)
+  pose_rotation: 0.001                    # rad, per axis of the same
   pixel_sigma: 1.0                        # px, a 2-D detection's per-frame sigma (cameras with intrinsics)
   pixel_view_sigma: 0.0                   # px, its per-view part that does not average down
 solver:

@@ -99,6 +99,27 @@ def _stats(x: np.ndarray) -> dict[str, float]:
     return vars(analysis.Stats.of(x))
 
 
+def pose_residual_block(run: RunResult) -> dict[str, Any]:
+    """Per pose camera (cameras[].observation: pose), the position and orientation differences between the
+    measured and the predicted target poses, before and after calibration (mm, deg: industrial_calibration's
+    metrics, docs/model.md "Pose observations"); {} without pose observations."""
+    out: dict[str, Any] = {}
+    index, pos, ang = analysis.pose_residuals(run.problem, run.solution.values)
+    if not len(index):
+        return out
+    _, pos0, ang0 = analysis.pose_residuals(run.problem, run.problem.initial)
+    views = run.prepared.data.views
+    cams = np.array([views[run.problem.target_observations[i][1]].camera for i in index], dtype=int)
+    for c, cam in enumerate(run.prepared.data.cameras):
+        m = cams == c
+        if m.any():
+            out[cam.name] = {"observations": int(m.sum()),
+                             "position_mm": {"before": _stats(pos0[m] * 1000.0), "after": _stats(pos[m] * 1000.0)},
+                             "orientation_deg": {"before": _stats(np.degrees(ang0[m])),
+                                                 "after": _stats(np.degrees(ang[m]))}}
+    return out
+
+
 def residual_breakdown(run: RunResult) -> dict[str, Any]:
     """After solving: per camera, the residual RMS (m) and whitened RMS per axis (≈ 1 when that
     camera's noise settings fit); the views the robust kernel down-weighted (whitened norm above
@@ -133,11 +154,44 @@ def residual_breakdown(run: RunResult) -> dict[str, Any]:
                       "label": view.label, "frames": view.n, "whitened_norm": float(white[i]),
                       "residual": float(run.residual_after[i])})
     out: dict[str, Any] = {"per_camera": per_camera, "worst_views": worst}
+    if run.problem.targets:
+        out["targets"] = target_residuals(run, absorbed)
     if run.problem.pixels:
         out["pixels"] = pixel_residuals(run, absorbed)
     if cfg.solver.robust != "none":
         out["downweighted"] = {"count": int(np.sum(white > cfg.solver.robust_k)), "of": int(len(white)),
                                "threshold": cfg.solver.robust_k}
+    return out
+
+
+def target_residuals(run: RunResult, absorbed: float) -> dict[str, Any]:
+    """``residuals.targets``: per fixed or attached landmark its observations, residual RMS (m) and
+    whitened RMS (scaled like per_camera's), before and after."""
+    problem, values = run.problem, run.solution.values
+    after = problem.target_residuals(values)
+    before = problem.target_residuals(problem.initial)
+    kinds = {lm.name: lm.kind for lm in run.prepared.cfg.landmarks}
+    names = [run.prepared.assoc.targets[t].target or "" for t, _ in problem.target_observations]
+    out: dict[str, Any] = {}
+    for name in dict.fromkeys(names):
+        rows = [i for i, n in enumerate(names) if n == name]
+        white = np.concatenate([problem.targets[i].sqrt_info @ after[i] for i in rows])
+        out[name] = {"kind": kinds.get(name, "?"), "observations": len(rows),
+                     "rms_before": float(np.sqrt(np.mean(np.concatenate([before[i] for i in rows]) ** 2))),
+                     "rms": float(np.sqrt(np.mean(np.concatenate([after[i] for i in rows]) ** 2))),
+                     "whitened_rms": absorbed * float(np.sqrt(np.mean(white**2)))}
+    return out
+
+
+def fixed_landmarks(run: RunResult) -> dict[str, Any]:
+    """``fixed_landmarks``: each fixed landmark's estimated pose in the base frame (xyz m, rpy rad)."""
+    out: dict[str, Any] = {}
+    rigid = {lm.name: lm.rigid for lm in run.prepared.cfg.landmarks}
+    for name, t in run.problem.target_poses(run.solution.values).items():
+        entry: dict[str, Any] = {"xyz": [float(v) for v in t[:3, 3]]}
+        if rigid.get(name):
+            entry["rpy"] = [float(v) for v in se3.matrix_to_rpy(t[:3, :3])]
+        out[name] = entry
     return out
 
 
@@ -241,6 +295,7 @@ def document(run: RunResult) -> dict[str, Any]:
     if prep.data.intrinsics:
         doc["intrinsics"] = intrinsics_block(run)
     covariance = _covariance(run)
+    poses = pose_residual_block(run)
     noise: dict[str, Any] = {} if run.noise_estimate is None else {"noise_estimate": run.noise_estimate.as_dict()}
     doc.update({
         "covariance": covariance,
@@ -254,9 +309,11 @@ def document(run: RunResult) -> dict[str, Any]:
                           "covariance_method": run.posterior.method},
         "residuals": {"before": _stats(run.residual_before), "after": _stats(run.residual_after),
                       "variance_factor": run.posterior.variance_factor, "dof": run.posterior.dof,
-                      **breakdown,
-                      "units": "m (per observation, camera frame); whitened: in noise sigmas"},
+                      **breakdown, **({"pose": poses} if poses else {}),
+                      "units": "m (per observation, camera frame); whitened: in noise sigmas"
+                               + ("; pose: mm and deg (measured vs predicted camera_T_target)" if poses else "")},
         **noise,
+        **({"fixed_landmarks": fixed_landmarks(run)} if run.problem.target_keys else {}),
         "cross_camera": {"before": _stats(run.cross_before), "after": _stats(run.cross_after),
                          "units": "m (per landmark, distance between the cameras' estimates)",
                          "per_scene": _cross_camera_per_scene(run)},
@@ -267,11 +324,14 @@ def document(run: RunResult) -> dict[str, Any]:
         "data": {"bags": len(prep.data.bag_paths), "scenes": len(prep.data.scenes),
                  "detections": dict(prep.data.detections_per_camera), "views": len(prep.data.views),
                  "landmarks": len(prep.assoc.landmarks), "observations": len(run.problem.observations),
+                 **({"target_observations": len(run.problem.targets)} if run.problem.targets else {}),
                  "dropped": dict(prep.data.dropped + prep.assoc.dropped),
                  **association_block(run.association), **jitter_block(prep.data.joint_jitter)},
         "timings_s": run.timings,
         "inputs": input_hashes(cfg),
     })
+    if run.pose_check is not None:
+        doc["pose_check"] = run.pose_check
     if run.self_check is not None:
         doc["self_check"] = self_check_block(run.self_check)
         doc["timings_s"] = {**run.timings, "self_check": run.self_check.time_s}  # times stay in one place

@@ -28,11 +28,39 @@ class RobotConfig:
 
 
 @dataclass(frozen=True)
+class MeasurementField:
+    """One observation each entry of a measurement file holds (docs/config.md, "Plain-file datasets")."""
+
+    key: str  # the entry's key that holds it
+    topic: str  # the camera (cameras[].topic) that measured it
+    label: str  # its detection label (a landmark's label)
+    kind: Literal["pose", "point"] = "pose"  # {x, y, z, qw, qx, qy, qz} (m, unit quaternion) | {x, y, z} (m)
+    frame: str | None = None  # the frame it is given in (default: the camera's frame)
+
+
+@dataclass(frozen=True)
+class MeasurementMapping:
+    """How a foreign measurement file (a mapping of entries, e.g. industrial_calibration's
+    measurements.yaml) reads as a plain-file dataset."""
+
+    observations: tuple[MeasurementField, ...] = field(
+        metadata=check("non-empty", message="the list is empty: name the key of at least one observation"))
+    # entry key -> the joints its list of positions is for, in order (rad or m)
+    joints: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    # stamp: the entry keys are times in s (e.g. Unix time); id: sample ids, stamped 0, 1, 2, ... s in file order
+    keys: Literal["stamp", "id"] = "stamp"
+
+
+@dataclass(frozen=True)
 class BagConfig:
     path: str  # a file/dir or a glob, relative to the config file
     group: str | None = None
     # s without any detection that starts a new scene; None: one scene per bag
     scene_gap: float | None = field(default=1.0, metadata=check("> 0"))
+    # auto: a .yaml/.yml/.csv file is a plain-file dataset (format samples), anything else a ROS bag;
+    # measurements: a foreign measurement file read through `mapping`
+    format: Literal["auto", "ros", "samples", "measurements"] = "auto"
+    mapping: MeasurementMapping | None = None
 
 
 @dataclass(frozen=True)
@@ -126,6 +154,10 @@ class ParameterConfig:
     joints: tuple[str, ...]
     offset: Literal["origin", "angle"]
     free: tuple[str, ...] = AXES
+    # this entry's prior sigmas (and bounds) instead of priors.translation / priors.rotation: a camera
+    # stand's pose known to decimetres next to DH offsets known to millimetres; None: the priors: ones
+    prior_translation: float | None = field(default=None, metadata=check("> 0"))  # m
+    prior_rotation: float | None = field(default=None, metadata=check("> 0"))  # rad
 
 
 @dataclass(frozen=True)
@@ -159,6 +191,10 @@ class NoiseConfig:
     # estimate this camera's noise from the data (noise_model.py): the frames' scatter within views gives
     # the i.i.d. part, the residuals the static part, along and across the ray
     estimate: bool = False
+    # 6-DOF pose observations (cameras[].observation: pose): sigma of each position axis (m) and of each
+    # rotation axis (rad) of the measured camera_T_target, in the target frame
+    pose_position: float = field(default=0.001, metadata=check("> 0"))
+    pose_rotation: float = field(default=0.001, metadata=check("> 0"))
     # px, a 2-D detection's per-frame sigma in u and v (cameras with intrinsics); a view of n frames has
     # pixel_sigma²·(s + (1 − s)/n) + pixel_view_sigma² per axis (s = static_share)
     pixel_sigma: float = field(default=1.0, metadata=check("> 0"))
@@ -346,7 +382,7 @@ def parse_parameters(raw: Any, where: str) -> tuple[ParameterConfig, ...]:
         if len(set(p.free)) != len(p.free) or not p.free:
             fail(f"{here}.free", "list each axis once, at least one")
         free = tuple(a for a in AXES if a in p.free)
-        out.append(ParameterConfig(tuple(names), p.offset, free))
+        out.append(replace(p, joints=tuple(names), free=free))
     return tuple(out)
 
 
@@ -370,6 +406,7 @@ def parse(data: Any, source: Path | None = None) -> Config:
         cfg = build(data, Config, "", skip=("source", "base_dir"))
         cfg = replace(cfg, cameras=_with_camera_noise(cfg, overrides))
         _check_unique(cfg, params)
+        _check_bag_formats(cfg)
         _check_intrinsics(cfg)
         _check_landmarks(cfg)
     except SchemaError as err:
@@ -415,6 +452,17 @@ def _with_camera_noise(cfg: Config, overrides: dict[int, Any]) -> tuple[CameraCo
         cameras[i] = replace(cameras[i], noise=build({**asdict(cfg.noise), **raw}, NoiseConfig,
                                                      f"cameras[{i}].noise"))
     return tuple(cameras)
+
+
+def _check_bag_formats(cfg: Config) -> None:
+    """A measurement file needs its mapping, and only it has one."""
+    for i, b in enumerate(cfg.bags):
+        if b.format == "measurements" and b.mapping is None:
+            fail(f"bags[{i}].mapping", "format measurements needs a mapping: which keys hold the joint positions "
+                                       "and the observations (docs/config.md, \"Plain-file datasets\")")
+        if b.format != "measurements" and b.mapping is not None:
+            fail(f"bags[{i}].mapping", f"a mapping applies to format: measurements only (this entry's format is "
+                                       f"{b.format})")
 
 
 def _check_intrinsics(cfg: Config) -> None:
@@ -473,20 +521,9 @@ def _check_unique(cfg: Config, params: tuple[ParameterConfig, ...]) -> None:
             seen[(j, p.offset)] = i
 
 
-# the pieces of the pipeline that handle each camera observation kind; until one is plugged in, a config
-# asking for it is refused (ConfigError) with this part named
-OBSERVATION_HANDLERS: dict[str, str | None] = {"point": None, "pixel": None,
-                                               "pose": "6-DOF pose observations (part 'poses')"}
-
-
 def _check_landmarks(cfg: Config) -> None:
     """Names unique, a label claimed by one landmark, and each kind's keys consistent (SchemaError at
     the key). Whether ``link`` is a link of the URDF is the robot's check (robot.py, with_landmarks)."""
-    for i, cam in enumerate(cfg.cameras):
-        missing = OBSERVATION_HANDLERS[cam.observation]
-        if missing is not None:
-            fail(f"cameras[{i}].observation", f"{cam.observation!r} is not handled yet: {missing} is missing "
-                                              "from this build; use 'point'")
     names: dict[str, int] = {}
     claimed: dict[str, str] = {}
     for i, lm in enumerate(cfg.landmarks):
@@ -494,7 +531,7 @@ def _check_landmarks(cfg: Config) -> None:
         if lm.name in names:
             fail(f"{here}.name", f"landmark {lm.name!r} is already landmarks[{names[lm.name]}]: give each its own name")
         names[lm.name] = i
-        _check_landmark(lm, here)
+        _check_landmark(lm, here, any(c.observation == "pose" for c in cfg.cameras))
         for k, label in enumerate(lm.point_labels):
             if label in claimed:
                 key = f"{here}.points[{k}].label" if lm.points else f"{here}.labels[{k}]"
@@ -503,7 +540,9 @@ def _check_landmarks(cfg: Config) -> None:
             claimed[label] = lm.name
 
 
-def _check_landmark(lm: LandmarkConfig, here: str) -> None:
+def _check_landmark(lm: LandmarkConfig, here: str, poses: bool = False) -> None:
+    """One entry's keys against its kind; ``poses``: a camera measures 6-DOF poses (then a target of
+    fewer than 3 points still has an orientation to estimate)."""
     for key in ("xyz", "rpy"):
         v = getattr(lm, key)
         if v is not None and len(v) != 3:
@@ -538,7 +577,7 @@ def _check_landmark(lm: LandmarkConfig, here: str) -> None:
     if lm.kind == "fixed" and lm.link is not None:
         fail(f"{here}.link", "a fixed landmark is in the base frame: remove 'link', or use kind attached")
     rotations = [a for a in lm.free if a not in TRANSLATION_AXES]
-    if rotations and len(lm.points) < 3:
+    if rotations and len(lm.points) < 3 and not poses:
         fail(f"{here}.free", f"{', '.join(rotations)}: a target of {len(lm.points) or 1} point(s) has no orientation "
                              "the data can fix: free only x, y, z, or give 3 or more points")
     if lm.kind == "fixed" and lm.xyz is None:

@@ -302,6 +302,22 @@ def association_line(a: dict[str, Any]) -> str:
             f"{a['changed_per_round']} ({solves})")
 
 
+def cross_camera_line(cc: dict[str, Any]) -> str:
+    """"cross-camera distance median B mm -> A mm", or "" when there were no free objects to measure it on."""
+    before, after = cc.get("before") or {}, cc.get("after") or {}
+    if not before.get("count", 1):
+        return ""
+    return f"cross-camera distance median {before['median'] * 1000:.1f} mm -> {after['median'] * 1000:.1f} mm"
+
+
+def target_lines(doc: dict[str, Any]) -> list[str]:
+    """One line per fixed or attached landmark: its observations and residual RMS before -> after."""
+    targets = (doc.get("residuals") or {}).get("targets") or {}
+    return [f"landmark {name} ({t['kind']}): {t['observations']} observations, residual RMS "
+            f"{t['rms_before'] * 1000:.2f} mm -> {t['rms'] * 1000:.2f} mm (whitened {t['whitened_rms']:.2f})"
+            for name, t in targets.items()]
+
+
 def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
     """The run's summary from the calibration.yaml document it wrote."""
     if quiet:
@@ -313,7 +329,9 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
     d = doc["data"]
     con.print(f"read {d['bags']} bag(s): {d['scenes']} scenes, detections "
               + ", ".join(f"{k} {v}" for k, v in d["detections"].items())
-              + f"; {d['views']} views -> {d['landmarks']} landmarks, {d['observations']} observations")
+              + f"; {d['views']} views -> {d['landmarks']} landmarks, {d['observations']} observations"
+              + (f" (+ {d['target_observations']} of fixed or attached landmarks)" if d.get("target_observations")
+                 else ""))
     for reason, n in d["dropped"].items():
         con.print(f"  dropped {n}: {reason}")
     if d.get("association"):
@@ -335,10 +353,13 @@ def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
         table.add_row(*r["name"].rsplit(".", 1), f"{r['estimate']:+.5f}", f"{r['sigma']:.5f}")
     con.print(table)
     cc = doc["cross_camera"]
-    con.print(f"cross-camera distance median {cc['before']['median'] * 1000:.1f} mm -> "
-              f"{cc['after']['median'] * 1000:.1f} mm; variance factor {doc['residuals']['variance_factor']:.2f}")
+    con.print((cross_camera_line(cc) or "no free objects: no cross-camera distance")
+              + f"; variance factor {doc['residuals']['variance_factor']:.2f}")
+    for line in target_lines(doc):
+        con.print(line)
     print_self_check(doc, con)
     print_residuals(doc, con)
+    print_pose_check(doc, con)
     print_noise_estimate(doc, con)
     if doc["unobservable"]:
         con.print("warning: the data cannot determine these directions (the prior decides them):", style="bold yellow")
@@ -468,6 +489,9 @@ def print_inspection(ins, con, topics: list[str]) -> None:
         d = ins.data
         con.print(f"scenes {d['scenes']}; detections " + ", ".join(f"{k} {v}" for k, v in d["detections"].items())
                   + f"; views {d['views']}; landmarks {d['landmarks']} ({d['observations']} observations)")
+        if d.get("landmark_kinds"):
+            con.print("landmark kinds: " + ", ".join(f"{k} {v['landmarks']} ({v['observations']} observations)"
+                                                     for k, v in d["landmark_kinds"].items()))
         for reason, n in d["dropped"].items():
             con.print(f"  dropped {n}: {reason}")
         if d.get("joint_jitter"):
@@ -534,9 +558,10 @@ def print_result(doc, con) -> None:
         for _, a, b, c in strong:
             con.print(f"  {c:+.3f}  {a} ~ {b}")
     cc = doc.get("cross_camera", {})
-    if cc:
-        con.print(f"cross-camera distance median {cc['before']['median'] * 1000:.1f} mm -> "
-                  f"{cc['after']['median'] * 1000:.1f} mm")
+    if cc and cross_camera_line(cc):
+        con.print(cross_camera_line(cc))
+    for line in target_lines(doc):
+        con.print(line)
     print_self_check(doc, con)
     print_residuals(doc, con)
     print_noise_estimate(doc, con)
@@ -585,6 +610,17 @@ def print_noise_estimate(doc, con) -> None:
                   f"{share(c['static_share_along'])} along, {share(c['static_share_across'])} across", soft_wrap=True)
 
 
+def print_pose_check(doc, con) -> None:
+    """The held-out check of the pose views (``fgcalib run --pose-folds``), when the run has one."""
+    pc = doc.get("pose_check")
+    if not pc:
+        return
+    pos, ang = pc["position_mm"], pc["orientation_deg"]
+    con.print(f"pose check ({pc['folds']}-fold, {pc['layout']}, {pc['views']} poses held out): position mean "
+              f"{pos['mean']:.3f} mm (95% {pos['p95']:.3f}), orientation mean {ang['mean']:.4f}° "
+              f"(95% {ang['p95']:.4f})")
+
+
 def print_residuals(doc, con) -> None:
     """Per-camera residuals and the robust kernel's work (results written before they existed lack them)."""
     res = doc.get("residuals", {})
@@ -594,6 +630,12 @@ def print_residuals(doc, con) -> None:
             + (f": {c['whitened_rms_along_ray']:.2f} along the ray, {c['whitened_rms_across_ray']:.2f} across"
                if "whitened_rms_along_ray" in c else "") + f"; {c['observations']} views)"
             for name, c in res["per_camera"].items()))
+    for name, c in res.get("pose", {}).items():
+        pos, ang = c["position_mm"], c["orientation_deg"]
+        con.print(f"pose residuals, {name} ({c['observations']} poses): position mean {pos['after']['mean']:.3f} mm "
+                  f"(median {pos['after']['median']:.3f}, 95% {pos['after']['p95']:.3f}; before "
+                  f"{pos['before']['mean']:.1f}), orientation mean {ang['after']['mean']:.4f}° (median "
+                  f"{ang['after']['median']:.4f}, 95% {ang['after']['p95']:.4f}; before {ang['before']['mean']:.2f})")
     if "downweighted" in res and res.get("worst_views"):
         d, w = res["downweighted"], res["worst_views"][0]
         con.print(f"robust kernel down-weighted {d['count']} of {d['of']} views (beyond {d['threshold']:g} σ); "

@@ -16,6 +16,7 @@ from fg_calib.graph import keys
 from fg_calib.graph.factors import ChainCache, ChainModel, build_chain_model, observation_factor, view_covariance
 from fg_calib.graph.params import LOCKED_SIGMA, TANGENT, ParamSpec, barrier_factor, prior_factor
 from fg_calib.graph.pixels import IntrinsicsVariable, PixelMeasurement, intrinsics_variable, pixel_covariance
+from fg_calib.graph.poses import PoseMeasurement, pose_sqrt_information
 from fg_calib.graph.segment import (
     CurvatureSwitch,
     Kernel,
@@ -25,6 +26,7 @@ from fg_calib.graph.segment import (
     segment_views,
 )
 from fg_calib.graph.targets import (
+    Measurement,
     PointMeasurement,
     Target,
     TargetObservation,
@@ -34,7 +36,7 @@ from fg_calib.graph.targets import (
     target_factor,
     whitened,
 )
-from fg_calib.observations import Dataset, View
+from fg_calib.observations import Dataset, View, mean_pose
 from fg_calib.robot import KinematicTree
 
 UNCONFIGURED_RADIUS = (0.03, 0.02)  # m: prior (mean, sigma) of a class with no radius in objects.classes
@@ -72,6 +74,10 @@ class Problem:
     targets: list[TargetObservation] = field(default_factory=list)  # per target observation
     target_keys: dict[str, int] = field(default_factory=dict)  # fixed landmark name -> its variable's key
     target_unknowns: int = 0  # estimated axes of those variables (for the degrees of freedom)
+    # camera frame -> what it sees: "free" (free objects) and the fixed / attached landmarks' configs by name
+    # (analysis names the gauges these rigs bring from it)
+    observers: dict[str, set[str]] = field(default_factory=dict)
+    landmark_configs: dict[str, LandmarkConfig] = field(default_factory=dict)
     # the free landmarks' 2-D (pixel) views (graph/pixels.py), apart from the 3-D ones above: one generic
     # observation factor each in data_graph, after the targets'
     pixel_observations: list[tuple[int, int]] = field(default_factory=list)  # (landmark index, view)
@@ -112,6 +118,16 @@ class Problem:
     def target_whitened(self, values: gtsam.Values) -> np.ndarray:
         """The target observations' whitened residuals, concatenated (no robust weights)."""
         return whitened(self.targets, values)
+
+    def target_poses(self, values: gtsam.Values) -> dict[str, np.ndarray]:
+        """Per fixed landmark its base_T_target (4x4; a point landmark's rotation is the identity)."""
+        out = {}
+        for name, key in self.target_keys.items():
+            if any(o.target.key == key and o.target.kind == "pose" for o in self.targets):
+                out[name] = np.asarray(values.atPose3(key).matrix(), dtype=np.float64)
+            else:
+                out[name] = se3.transform(translation=np.asarray(values.atPoint3(key), dtype=np.float64))
+        return out
 
     @property
     def target_rows(self) -> int:
@@ -249,6 +265,7 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
             groups.setdefault((view.scene, view.camera, q.tobytes()), []).append(
                 (len(problem.observations), radius, white))
             problem.chains.append(model)
+            problem.observers.setdefault(cam.frame, set()).add("free")
             problem.observations.append((lm.index, v))
             problem.noise_sqrt_info.append(np.linalg.cholesky(np.linalg.inv(cov)).T)
     problem.kernel = Kernel(cfg.solver.robust, cfg.solver.robust_k)
@@ -270,6 +287,30 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
     return problem
 
 
+def point_measurement(problem: Problem, cfg: Config, view: View, target: Landmark) -> tuple[Measurement, np.ndarray]:
+    """A 3-D point view (View.kind "point") of a target point: its PointMeasurement (the point's surface
+    offset: association.target_radius) and whitening W (Wᵀ W = Σ⁻¹, graph.factors.view_covariance)."""
+    assert target.point is not None
+    cov = view_covariance(cfg.cameras[view.camera].noise or cfg.noise, view.z, view.n)
+    white = gtsam.noiseModel.Gaussian.Covariance(cov).R()
+    return (PointMeasurement(np.asarray(view.z, dtype=np.float64), target.point,
+                             target_radius(target.label, cfg.objects.classes)), white)
+
+
+def pose_measurement(problem: Problem, cfg: Config, view: View, target: Landmark) -> tuple[Measurement, np.ndarray]:
+    """A 6-DOF pose view (View.kind "pose", z = camera_T_target) of a target: its PoseMeasurement and whitening
+    diag(1/σ_rot ×3, 1/σ_pos ×3) (noise.pose_rotation, noise.pose_position; graph/poses.py)."""
+    return (PoseMeasurement(np.asarray(view.z, dtype=np.float64)),
+            pose_sqrt_information(cfg.cameras[view.camera].noise or cfg.noise))
+
+
+# View.kind -> how a fixed or attached landmark's view is measured: (problem, cfg, view, target point) ->
+# (Measurement, whitening). A measurement with variables of its own (intrinsics) inserts them into
+# problem.initial (and their priors) the first time it meets them.
+MEASUREMENTS: dict[str, Callable[[Problem, Config, View, Landmark], tuple[Measurement, np.ndarray]]] = {
+    "point": point_measurement, "pose": pose_measurement}
+
+
 def add_targets(problem: Problem, cfg: Config, tree: KinematicTree, data: Dataset, targets: Sequence[Landmark],
                 origin_key: dict[str, int], angle_key: dict[str, int], cache: ChainCache) -> None:
     """The fixed and attached landmarks' views as generic observation factors (graph/targets.py) and the
@@ -277,14 +318,19 @@ def add_targets(problem: Problem, cfg: Config, tree: KinematicTree, data: Datase
     configs = {lm.name: (i, lm) for i, lm in enumerate(cfg.landmarks)}
     chains = {c: tree.chain(cam.frame) for c, cam in enumerate(data.cameras)}
     goals: dict[str, Target] = {}
+    # a fixed landmark whose pose a camera measures is a Pose3 (graph/poses.py), one point or several
+    posed = {t.target for t in targets if any(data.views[v].kind == "pose" for v in t.views)}
     for name in dict.fromkeys(t.target for t in targets if t.target is not None):
         i, lm = configs[name]
         if lm.kind == "fixed":
             key = keys.T(i)
             mine = [t for t in targets if t.target == name]
-            problem.target_unknowns += add_fixed_variable(problem, cfg, lm, key, mine)
+            rigid = lm.rigid or name in posed
+            initial = posed_initial(lm, [data.views[v] for t in mine for v in t.views], data, tree) \
+                if name in posed else None
+            problem.target_unknowns += add_fixed_variable(problem, cfg, lm, key, mine, rigid, initial)
             problem.target_keys[name] = key
-            goals[name] = pose_target(key) if lm.rigid else point_target(key)
+            goals[name] = pose_target(key) if rigid else point_target(key)
     models: dict[tuple[str, bytes], ChainModel] = {}
     for t in targets:
         assert t.target is not None and t.point is not None
@@ -300,19 +346,31 @@ def add_targets(problem: Problem, cfg: Config, tree: KinematicTree, data: Datase
             goal = goals.get(t.target)
             if goal is None:  # attached: the chain to its frame at this view's joints
                 goal = chain_target(build_chain_model(tree.chain(t.target), qd, tree, origin_key, angle_key))
-            if view.kind == "pixel":
+            if view.kind == "pixel":  # needs the dataset's intrinsics: not a MEASUREMENTS entry
                 obs = pixel_observation(cfg, data, view, model, goal, t.point, problem.intrinsics)
                 white = obs.sqrt_info
             else:
-                cov = view_covariance(cfg.cameras[view.camera].noise or cfg.noise, view.z, view.n)
-                white = gtsam.noiseModel.Gaussian.Covariance(cov).R()
-                obs = TargetObservation(model, goal, PointMeasurement(np.asarray(view.z, dtype=np.float64), t.point,
-                                                                      target_radius(t.label, cfg.objects.classes)),
-                                        white)
+                measurement, white = MEASUREMENTS[view.kind](problem, cfg, view, t)
+                obs = TargetObservation(model, goal, measurement, white)
             noise = robust(gtsam.noiseModel.Gaussian.SqrtInformation(white), cfg.solver.robust, cfg.solver.robust_k)
             problem.data_graph.add(target_factor(obs, noise, cache))
+            problem.observers.setdefault(cam.frame, set()).add(t.target)
+            problem.landmark_configs[t.target] = configs[t.target][1]
             problem.targets.append(obs)
             problem.target_observations.append((t.index, v))
+
+
+def posed_initial(lm: LandmarkConfig, views: Sequence[View], data: Dataset, tree: KinematicTree) -> np.ndarray:
+    """base_T_target of a fixed landmark measured by pose cameras: its xyz/rpy where given, else the mean of
+    what its pose views imply under the nominal model (base_T_cam(q)·z)."""
+    seen = np.array([tree.fk(data.cameras[v.camera].frame, dict(zip(data.cameras[v.camera].joints, v.q))) @ v.z
+                     for v in views if v.kind == "pose"])
+    out = mean_pose(seen)
+    if lm.rpy is not None:
+        out[:3, :3] = se3.rpy_to_matrix(*lm.rpy)
+    if lm.xyz is not None:
+        out[:3, 3] = lm.xyz
+    return out
 
 
 def add_intrinsics(problem: Problem, cfg: Config, data: Dataset) -> None:
@@ -366,16 +424,18 @@ def add_pixels(problem: Problem, cfg: Config, tree: KinematicTree, data: Dataset
 
 
 def add_fixed_variable(problem: Problem, cfg: Config, lm: LandmarkConfig, key: int,
-                       points: Sequence[Landmark]) -> int:
+                       points: Sequence[Landmark], rigid: bool | None = None, initial: np.ndarray | None = None) -> int:
     """Insert fixed landmark ``lm``'s variable (a Point3, or a Pose3 base_T_target when rigid) at its
     config pose, or where its points' nominal positions put it, and its prior (into the data graph: a
     known pose is information about the scene, eliminated with the variable like a landmark); returns
-    the number of estimated axes."""
-    nominal = fixed_initial(lm, points)
+    the number of estimated axes. ``rigid`` (default ``lm.rigid``) and ``initial`` (default
+    :func:`fixed_initial`): a pose-measured target's (:func:`posed_initial`)."""
+    rigid = lm.rigid if rigid is None else rigid
+    nominal = fixed_initial(lm, points) if initial is None else initial
     free = set(lm.free)
     sig_t = lm.prior_translation or cfg.priors.translation
     sig_r = lm.prior_rotation or cfg.priors.rotation
-    axes = TRANSLATION_AXES if not lm.rigid else tuple(TANGENT)
+    axes = TRANSLATION_AXES if not rigid else tuple(TANGENT)
     rows: list[str] = []
     sigmas: list[float] = []
     for a in axes:
@@ -383,14 +443,14 @@ def add_fixed_variable(problem: Problem, cfg: Config, lm: LandmarkConfig, key: i
         if a not in free or given:  # known: held by the locked prior; estimated: the prior about its nominal
             rows.append(a)
             sigmas.append(LOCKED_SIGMA if a not in free else sig_t if a in TRANSLATION_AXES else sig_r)
-    if lm.rigid:
+    if rigid:
         problem.initial.insert(key, gtsam.Pose3(nominal))
         idx = np.array([TANGENT[a] for a in rows], dtype=int)
     else:
         problem.initial.insert(key, nominal[:3, 3].copy())
         idx = np.array(["xyz".index(a) for a in rows], dtype=int)
     if len(rows):
-        problem.data_graph.add(fixed_prior(key, nominal, idx, np.array(sigmas), lm.rigid))
+        problem.data_graph.add(fixed_prior(key, nominal, idx, np.array(sigmas), rigid))
     return len([a for a in axes if a in free])
 
 
