@@ -36,7 +36,7 @@ def one(tmp: Path, seed: int, cams: tuple[str, ...], focal_error: float | None) 
     train = scenario(tmp, f"train{seed}", seed, 12, cams)
     raw = yaml.safe_load((train / "config.yaml").read_text())
     if focal_error is not None:
-        f = TRUE_F + focal_error
+        f = float(TRUE_F + focal_error)
         for c in raw["cameras"]:
             if "intrinsics" in c:
                 c["intrinsics"] = {"fx": f, "fy": f, "cx": 319.5, "cy": 239.5, "distortion": MONO["distortion"],
