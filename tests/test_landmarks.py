@@ -52,9 +52,9 @@ def test_config_errors_name_the_key(landmarks, key, needle):
     assert needle in str(err.value) and "\n" not in str(err.value)
 
 
-def test_observation_kinds_not_handled_are_refused():
+def test_a_pixel_camera_without_intrinsics_is_refused():
     cams = [{"name": "chest", "frame": "chest_camera_link", "topic": "/chest", "observation": "pixel"}]
-    with pytest.raises(ConfigError, match=r"cameras\[0\]\.observation: 'pixel' is not handled yet"):
+    with pytest.raises(ConfigError, match=r"cameras\[0\]\.intrinsics: required for observation: pixel"):
         parse([], cameras=cams)
     assert parse([]).cameras[0].observation == "point"
 
