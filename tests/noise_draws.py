@@ -7,6 +7,17 @@ The observable subspace: the eigen-directions of the data's information over the
 (landmarks eliminated, each axis in units of its prior sigma) along which the posterior sigma is below
 analysis.WEAK_RATIO of the prior's. Along the others the prior (mean 0, the truth is not) decides, so
 no error bar there is expected to cover the truth.
+
+The aligned NEES (``draw(..., aligned=True)``) compares the estimate not with the truth itself but with
+the truth moved along the directions the data cannot see to where the estimate is: the estimate of a
+noiseless twin of the dataset (same seed, the stereo noise scaled by TWIN_NOISE, no encoder jitter)
+solved from the estimate. Where the data leave a direction free (the OM-P's stand mount rotated about
+joint1's axis together with joint1, the wrist camera about joint6's), the equivalent parameters lie on
+a curved manifold: a point 0.1 rad along it is off the straight null direction by ~0.1² / 2 rad times
+the lever arm, and that second-order part lands in the best-determined directions (a posterior sigma
+of ~0.2 mrad on the OM-P family with the stand's rotation free): with the true noise the plain NEES
+there was 22.7 for 18 dimensions over 30 draws, 5.2 of it in that one direction (a bias of −2.0σ,
+spread 1.0), the aligned one 19.2.
 """
 
 from __future__ import annotations
@@ -26,6 +37,7 @@ from fg_calib.sim import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO_SCENARIO = ROOT / "data" / "demo" / "scenario.yaml"
+TWIN_NOISE = 1e-3  # the noiseless twin's stereo sigmas, as a share of the scenario's
 
 
 @dataclass(frozen=True)
@@ -40,6 +52,7 @@ class Draw:
     variance_factor: float
     rounds: int
     converged: bool
+    nees_aligned: float = float("nan")  # against the truth aligned along the unobservable manifold (NaN: not computed)
 
 
 def scenario_with_share(src: Path, dst: Path, share: float, seed: int,
@@ -101,7 +114,8 @@ def estimate_vector(run: RunResult) -> np.ndarray:
 
 
 def nees_observable(run: RunResult, true: np.ndarray) -> tuple[float, int]:
-    """NEES of the estimate over the observable subspace (module docstring), and its dimension."""
+    """NEES of the estimate over the observable subspace (module docstring), and its dimension;
+    ``true``: the truth, or the aligned truth (:func:`aligned_truth`)."""
     axes = run.posterior.axes
     info, _ = analysis.schur_information(run.problem, run.solution.values, axes)
     d = np.array([a.prior_sigma for a in axes])
@@ -126,10 +140,28 @@ def pooled(along: dict[str, float], across: dict[str, float]) -> tuple[float, fl
     return float(w @ x / w.sum()), float(1.0 / np.sqrt(w.sum()))
 
 
+def aligned_truth(run: RunResult, scenario: Path, tmp: Path, share: float, seed: int,
+                  changes: dict[str, Any] | None = None) -> np.ndarray:
+    """The truth moved along the unobservable manifold to the estimate of ``run`` (module docstring):
+    the noiseless twin of the draw simulated into ``tmp`` and solved from the estimate (association,
+    priors and rejection as configured; its noise the twin's true one)."""
+    twin = copy.deepcopy(changes or {})
+    sc = yaml.safe_load(Path(scenario).read_text())
+    stereo = {**sc["noise"]["stereo"], **((twin.get("noise") or {}).get("stereo") or {})}
+    twin["noise"] = {**(twin.get("noise") or {}), "joint_sigma": 0.0,
+                     "stereo": {k: v * TWIN_NOISE for k, v in stereo.items()}}
+    tmp.mkdir(parents=True, exist_ok=True)
+    simulate(scenario_with_share(scenario, tmp, share, seed, twin), tmp / "sim")
+    cfg = config.load(tmp / "sim" / "config.yaml")
+    start = {s.name: s.local(run.solution.values) for s in run.prepared.specs}
+    return estimate_vector(pipeline.calibrate(pipeline.prepare(cfg), initial_locals=start))
+
+
 def draw(scenario: Path, tmp: Path, share: float, seed: int, changes: dict[str, Any] | None = None,
-         estimate: bool = True) -> Draw:
+         estimate: bool = True, aligned: bool = False) -> Draw:
     """Simulate ``scenario`` with static share ``share`` and ``seed`` into ``tmp`` and calibrate it
-    (``estimate`` False: under the config's noise as it is, nothing static; no shares then)."""
+    (``estimate`` False: under the config's noise as it is, nothing static; no shares then);
+    ``aligned``: also the NEES against the aligned truth (a second, noiseless simulation and solve)."""
     tmp.mkdir(parents=True, exist_ok=True)
     path = scenario_with_share(scenario, tmp, share, seed, changes)
     simulate(path, tmp / "sim")
@@ -139,6 +171,8 @@ def draw(scenario: Path, tmp: Path, share: float, seed: int, changes: dict[str, 
     sc = yaml.safe_load(path.read_text())
     radii = {k: v["radius"] for k, v in sc["objects"]["classes"].items()}
     nees, k = nees_observable(run, truth_vector(run, truth["parameters"], radii))
+    nees_aligned = (nees_observable(run, aligned_truth(run, scenario, tmp / "twin", share, seed, changes))[0]
+                    if aligned else float("nan"))
     est = run.noise_estimate
     shares: dict[str, tuple[float, float, float, float]] = {}
     for cam in est.cameras if est is not None else ():
@@ -146,4 +180,4 @@ def draw(scenario: Path, tmp: Path, share: float, seed: int, changes: dict[str, 
         p, se = pooled(a.as_dict(), c.as_dict())
         shares[cam.name] = (a.value, c.value, p, se)
     return Draw(seed, nees, k, shares, run.posterior.variance_factor, est.rounds if est else 0,
-                est.converged if est else True)
+                est.converged if est else True, nees_aligned)
