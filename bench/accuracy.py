@@ -26,6 +26,11 @@ divided by the same median under the truth model (the floor: what the noise alon
 * HEAD fixed / HEAD radius: the same two configs run by the code at ``--head`` (a ``git worktree``
   in a temporary folder, ``python -m fg_calib.cli run`` with PYTHONPATH to it); scored by this code.
 
+ideal: the held-out ratio an efficient estimator with the reported error bars reaches on that seed: the
+truth plus a draw from N(0, the run's reported covariance) in the covariance's coordinates (radii
+included), scored like a calibration; the mean over IDEAL_DRAWS draws, per run with estimated radii.
+A run near its ideal is limited by the information in the 12 calibration scenes, not by the model.
+
 NEES: (estimate − truth) over the observable subspace of the calibrated axes (and radii), with the
 covariance calibration.yaml reports: the axes' functionals orthogonal to every reported unobservable
 direction; NEES/dof ≈ 1 for honest error bars (95 % band printed with the dof).
@@ -54,6 +59,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import gtsam
 import numpy as np
 import scipy.stats
 import yaml
@@ -83,6 +89,7 @@ HEADS = ("fixed", "radius")
 METHODS = ("nominal", "thesis", *OURS, *(f"HEAD {m}" for m in HEADS))
 CHOICES = ("nominal", "thesis", *OURS, "head")
 RUN_TIMEOUT = 900.0  # s per fgcalib run
+IDEAL_DRAWS = 40  # draws from a run's reported covariance for its ideal ratio (module docstring)
 
 
 # -- the scenario of one seed -----------------------------------------------------------------------
@@ -231,6 +238,7 @@ class Scored:
     dof: int = 0
     note: str = ""
     shares: dict[str, tuple[float, ...]] = field(default_factory=dict)  # camera -> estimated static shares
+    ideal: float = float("nan")  # the ratio of the truth + N(0, reported covariance), mean over draws
 
 
 def estimated_shares(doc: Mapping[str, Any]) -> dict[str, tuple[float, ...]]:
@@ -269,6 +277,18 @@ def _true_locals(cfg_path: Path, truth: Mapping[str, Any]) -> tuple[dict[str, fl
     return values, prior
 
 
+def _observable_basis(doc: Mapping[str, Any], names: list[str], prior: Mapping[str, float]) -> np.ndarray:
+    """An orthonormal basis (columns, the covariance's coordinates) of the functionals orthogonal to every
+    unobservable direction calibration.yaml reports."""
+    d = np.array([prior.get(n, 1.0) for n in names])
+    null = np.array([[float(u["components"].get(n, 0.0)) for n in names] for u in doc.get("unobservable") or []])
+    null = null.reshape(-1, len(names)) * d[None, :]  # unscaled directions the data leave free
+    if not len(null):
+        return np.eye(len(names))
+    q, _ = np.linalg.qr(null.T)
+    return np.linalg.svd(np.eye(len(names)) - q @ q.T)[0][:, :len(names) - len(null)]
+
+
 def nees(result: Path, cfg_path: Path, sim: Path, true_radii: Mapping[str, float]) -> tuple[float, int]:
     """NEES of the estimate over the observable subspace, and its dof (see the module docstring)."""
     cfg = config.load(cfg_path)
@@ -288,16 +308,43 @@ def nees(result: Path, cfg_path: Path, sim: Path, true_radii: Mapping[str, float
         return float("nan"), 0
     e = np.array([est[n] - true[n] for n in names])
     cov = np.array(doc["covariance"]["matrix"], dtype=np.float64)
-    d = np.array([prior[n] for n in names])
-    null = np.array([[float(u["components"].get(n, 0.0)) for n in names] for u in doc.get("unobservable") or []])
-    null = null.reshape(-1, len(names)) * d[None, :]  # unscaled directions the data leave free
-    if len(null):
-        q, _ = np.linalg.qr(null.T)
-        basis = np.linalg.svd(np.eye(len(names)) - q @ q.T)[0][:, :len(names) - len(null)]
-    else:
-        basis = np.eye(len(names))
+    basis = _observable_basis(doc, names, prior)
     v = basis.T @ e
     return float(v @ np.linalg.solve(basis.T @ cov @ basis, v)), basis.shape[1]
+
+
+def ideal_ratio(result: Path, cfg_path: Path, held: Held, sim: Path, draws: int = IDEAL_DRAWS) -> float:
+    """The mean held-out ratio of the truth plus draws from N(0, the reported covariance) (module
+    docstring); NaN when the covariance names an axis without a truth."""
+    cfg = config.load(cfg_path)
+    tree = KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)
+    specs = parameter_specs(cfg, tree)
+    doc = load_parent(result, tree, specs).doc
+    true, _ = _true_locals(cfg_path, yaml.safe_load((sim / "truth.yaml").read_text(encoding="utf-8"))["parameters"])
+    names = list(doc["covariance"]["names"])
+    cov = np.array(doc["covariance"]["matrix"], dtype=np.float64)
+    if not all(n in true or n.removeprefix("radius.") in held.true_radii for n in names):
+        return float("nan")
+    # not along the reported unobservable directions: they leave the held-out figure unchanged to first
+    # order, but a prior-sized step along their straight line is far off the curved manifold of
+    # equivalent parameters (tests/noise_draws.py) and would inflate the figure
+    basis = _observable_basis(doc, names, _true_locals(cfg_path, {})[1])
+    w, v = np.linalg.eigh(basis.T @ cov @ basis)
+    root = basis @ (v * np.sqrt(np.clip(w, 0.0, None)))
+    rng = np.random.default_rng(0)
+    ratios = []
+    for _ in range(draws):
+        x, radii = dict(true), dict(held.true_radii)
+        for n, dx in zip(names, root @ rng.standard_normal(root.shape[1])):
+            if n.startswith("radius."):
+                radii[n.removeprefix("radius.")] += float(dx)
+            else:
+                x[n] += float(dx)
+        values = gtsam.Values()
+        for s in specs:
+            s.insert(values, np.array([x[a] for a in s.axis_names]))
+        ratios.append(held.median(pipeline.offsets_from(values, specs), radii) / held.floor)
+    return float(np.mean(ratios))
 
 
 def score(method: str, result: Path | None, cfg_path: Path | None, held: Held, sim: Path,
@@ -315,7 +362,8 @@ def score(method: str, result: Path | None, cfg_path: Path | None, held: Held, s
                  for label, r in held.true_radii.items()}
     ratio = held.median(parent.offsets, radii) / held.floor
     value, dof = nees(result, cfg_path, sim, held.true_radii)
-    return Scored(ratio, value, dof, shares=estimated_shares(parent.doc))
+    ideal = float("nan") if fixed or not parent.doc.get("radii") else ideal_ratio(result, cfg_path, held, sim)
+    return Scored(ratio, value, dof, shares=estimated_shares(parent.doc), ideal=ideal)
 
 
 # -- the table -------------------------------------------------------------------------------------------
@@ -361,6 +409,25 @@ def print_tables(results: list[SeedResult], methods: list[str]) -> None:
     for k in dofs:
         lo, hi = scipy.stats.chi2.ppf([0.025, 0.975], k)
         print(f"  dof {k}: 95 % band of NEES {lo:.1f} to {hi:.1f}")
+    with_ideal = [m for m in methods if any(math.isfinite(r.scores[m].ideal) for r in results if m in r.scores)]
+    if with_ideal:
+        print(f"\nideal: the held-out ratio of the truth + N(0, the run's reported covariance), mean over "
+              f"{IDEAL_DRAWS} draws (what the information in the calibration scenes allows); the run's own ratio")
+        print(f"{'family':7s} {'seed':>4s} " + " ".join(f"{m:>{width + 6}s}" for m in with_ideal))
+        for r in results:
+            cells = []
+            for m in with_ideal:
+                sc = r.scores.get(m)
+                ok = sc is not None and math.isfinite(sc.ideal)
+                cells.append((f"{sc.ideal:.3f} ({sc.ratio:.3f})" if ok and sc is not None else "n/a").rjust(width + 6))
+            print(f"{r.family:7s} {r.seed:4d} " + " ".join(cells))
+        fams = [(f, [r for r in results if r.family == f]) for f in dict.fromkeys(r.family for r in results)]
+        for name, rows in fams + [("all", results)]:
+            cells = []
+            for m in with_ideal:
+                v = [r.scores[m].ideal for r in rows if m in r.scores and math.isfinite(r.scores[m].ideal)]
+                cells.append((f"{np.mean(v):.3f}/{np.max(v):.3f}" if v else "n/a").rjust(width + 6))
+            print(f"{name:7s} {'':>4s} " + " ".join(cells) + "   (mean/max)")
     shares = [(r, m, s.shares) for r in results for m, s in r.scores.items() if s.shares]
     if shares:
         print(f"\nstatic share estimated by the noise runs (the simulator's: {results[0].true_share:g}); "
