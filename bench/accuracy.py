@@ -255,7 +255,7 @@ def estimated_shares(doc: Mapping[str, Any]) -> dict[str, tuple[float, ...]]:
     return out
 
 
-def _true_locals(cfg_path: Path, truth: Mapping[str, Any]) -> tuple[dict[str, float], dict[str, float]]:
+def true_locals(cfg_path: Path, truth: Mapping[str, Any]) -> tuple[dict[str, float], dict[str, float]]:
     """Per axis name the true value in the covariance's coordinates (free-axis Pose3 logmap components,
     or δ), and per axis its prior sigma (the unobservable directions are unit vectors scaled by it)."""
     cfg = config.load(cfg_path)
@@ -277,7 +277,7 @@ def _true_locals(cfg_path: Path, truth: Mapping[str, Any]) -> tuple[dict[str, fl
     return values, prior
 
 
-def _observable_basis(doc: Mapping[str, Any], names: list[str], prior: Mapping[str, float]) -> np.ndarray:
+def observable_basis(doc: Mapping[str, Any], names: list[str], prior: Mapping[str, float]) -> np.ndarray:
     """An orthonormal basis (columns, the covariance's coordinates) of the functionals orthogonal to every
     unobservable direction calibration.yaml reports."""
     d = np.array([prior.get(n, 1.0) for n in names])
@@ -296,7 +296,7 @@ def nees(result: Path, cfg_path: Path, sim: Path, true_radii: Mapping[str, float
     parent = load_parent(result, tree, parameter_specs(cfg, tree))
     doc = parent.doc
     truth = yaml.safe_load((sim / "truth.yaml").read_text(encoding="utf-8"))["parameters"]
-    true, prior = _true_locals(cfg_path, truth)
+    true, prior = true_locals(cfg_path, truth)
     est: dict[str, float] = {}
     for s in parameter_specs(cfg, tree):
         est.update(zip(s.axis_names, map(float, parent.locals[s.name])))
@@ -308,7 +308,7 @@ def nees(result: Path, cfg_path: Path, sim: Path, true_radii: Mapping[str, float
         return float("nan"), 0
     e = np.array([est[n] - true[n] for n in names])
     cov = np.array(doc["covariance"]["matrix"], dtype=np.float64)
-    basis = _observable_basis(doc, names, prior)
+    basis = observable_basis(doc, names, prior)
     v = basis.T @ e
     return float(v @ np.linalg.solve(basis.T @ cov @ basis, v)), basis.shape[1]
 
@@ -318,9 +318,18 @@ def ideal_ratio(result: Path, cfg_path: Path, held: Held, sim: Path, draws: int 
     docstring); NaN when the covariance names an axis without a truth."""
     cfg = config.load(cfg_path)
     tree = KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)
-    specs = parameter_specs(cfg, tree)
-    doc = load_parent(result, tree, specs).doc
-    true, _ = _true_locals(cfg_path, yaml.safe_load((sim / "truth.yaml").read_text(encoding="utf-8"))["parameters"])
+    doc = load_parent(result, tree, parameter_specs(cfg, tree)).doc
+    truth = yaml.safe_load((sim / "truth.yaml").read_text(encoding="utf-8"))["parameters"]
+    return ideal_of(doc, cfg_path, held, truth, draws)
+
+
+def ideal_of(doc: Mapping[str, Any], cfg_path: Path, held: Held, truth: Mapping[str, Any],
+             draws: int = IDEAL_DRAWS) -> float:
+    """:func:`ideal_ratio` for a calibration.yaml document ``doc`` (its covariance and unobservable
+    directions) and the truth's ``parameters`` block."""
+    cfg = config.load(cfg_path)
+    specs = parameter_specs(cfg, KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame))
+    true, prior = true_locals(cfg_path, truth)
     names = list(doc["covariance"]["names"])
     cov = np.array(doc["covariance"]["matrix"], dtype=np.float64)
     if not all(n in true or n.removeprefix("radius.") in held.true_radii for n in names):
@@ -328,7 +337,7 @@ def ideal_ratio(result: Path, cfg_path: Path, held: Held, sim: Path, draws: int 
     # not along the reported unobservable directions: they leave the held-out figure unchanged to first
     # order, but a prior-sized step along their straight line is far off the curved manifold of
     # equivalent parameters (tests/noise_draws.py) and would inflate the figure
-    basis = _observable_basis(doc, names, _true_locals(cfg_path, {})[1])
+    basis = observable_basis(doc, names, prior)
     w, v = np.linalg.eigh(basis.T @ cov @ basis)
     root = basis @ (v * np.sqrt(np.clip(w, 0.0, None)))
     rng = np.random.default_rng(0)

@@ -5,7 +5,10 @@ Per case it simulates 15 scenes (11 to calibrate, 4 held out), runs the pipeline
 config's association settings (``--gate fixed|predicted``) and prints: the objects both cameras saw
 (under the truth) and how many became landmarks, the landmarks whose views belong to more than one
 true object (or to none: a false positive), the variance factor, the held-out median cross-camera
-distance against the floor (the truth URDF on the same held-out views), the worst estimate in σ of
+distance against the floor (the truth URDF on the same held-out views), with the true radii and with
+the run's estimated ones (its own prediction, as bench/accuracy.py scores; the offsets were fitted
+together with those radii), the ideal ratio (bench/accuracy.py: the truth + N(0, the reported
+covariance), what the information in the 11 scenes allows on average), the worst estimate in σ of
 its truth, the solves run and the views rejected. It asserts nothing.
 
     python bench/association.py [--seeds 2025 7 11] [--gate fixed|predicted] [--dense] [--keep DIR]
@@ -25,6 +28,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.accuracy import Held, ideal_of  # noqa: E402
 from fg_calib import calibration_file, config, pipeline  # noqa: E402
 from fg_calib.association import Association, class_radius, cross_camera_distances  # noqa: E402
 from fg_calib.cli import main  # noqa: E402
@@ -157,12 +161,17 @@ def run_case(tmp: Path, seed: int, truth: list[dict], association: dict) -> None
     urdf.write_bytes(run.prepared.tree.calibrated_urdf(run.offsets))
     ours = float(np.median(cross_camera_distances(held.data, held.assoc, KinematicTree.load(urdf), NO_OFFSETS, radius)))
     floor = float(np.median(cross_camera_distances(held.data, held.assoc, true_tree, NO_OFFSETS, radius)))
-    z, zname = worst_sigma(doc, yaml.safe_load((sim / "truth.yaml").read_text()))
+    own = float(np.median(cross_camera_distances(held.data, held.assoc, KinematicTree.load(urdf), NO_OFFSETS,
+                                                 {**radius, **run.radii})))
+    truth = yaml.safe_load((sim / "truth.yaml").read_text())
+    ideal = ideal_of(doc, sim / "train.yaml", Held(held, true_tree, radius, floor), truth["parameters"])
+    z, zname = worst_sigma(doc, truth)
     rejected = [k for k in doc["data"]["dropped"] if "rejected" in k or "unmatched" in k or "round" in k]
     print(f"seed {seed}: nominal association {n0} landmarks ({nominal_found}/{nominal_both} objects, "
           f"{nominal_wrong} wrong) -> final {len(run.prepared.assoc.landmarks)} landmarks: {found}/{both} objects "
           f"({100 * found / max(both, 1):.0f} %), {wrong} wrong; variance factor {run.posterior.variance_factor:.2f}; "
-          f"held-out {ours * 1000:.2f} mm vs floor {floor * 1000:.2f} mm ({ours / floor:.3f}x); worst estimate "
+          f"held-out {ours * 1000:.2f} mm vs floor {floor * 1000:.2f} mm ({ours / floor:.3f}x; with the estimated "
+          f"radii {own / floor:.3f}x; ideal {ideal:.3f}x); worst estimate "
           f"{z:.1f} σ ({zname}); {solves[0]} solves, {elapsed:.1f} s; {len(rejected)} views rejected/unmatched")
     for r in rejected:
         print(f"    {r}")
