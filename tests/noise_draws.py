@@ -17,7 +17,7 @@ a curved manifold: a point 0.1 rad along it is off the straight null direction b
 the lever arm, and that second-order part lands in the best-determined directions (a posterior sigma
 of ~0.2 mrad on the OM-P family with the stand's rotation free): with the true noise the plain NEES
 there was 22.7 for 18 dimensions over 30 draws, 5.2 of it in that one direction (a bias of −2.0σ,
-spread 1.0), the aligned one 19.2.
+spread 1.0), the aligned one 19.1.
 """
 
 from __future__ import annotations
