@@ -20,9 +20,10 @@ import numpy as np
 
 from fg_calib.graph.build import Problem
 from fg_calib.graph.marginals import key_dims, marginal_information, touched_keys
+from fg_calib.graph.params import ParamSpec
 from fg_calib.graph.poses import observed_pose_differences
 from fg_calib.graph.segment import segment_evaluate
-from fg_calib.robot import KinematicTree
+from fg_calib.robot import MOVABLE, Joint, KinematicTree
 
 # eigenvalue / largest eigenvalue at or below this: numerically zero, a null direction of the data. The
 # rounding of the Schur complement leaves exact gauges near 1e-16 of the largest; anything the data
@@ -368,6 +369,82 @@ def absorbing_mounts(problem: Problem, tree: KinematicTree) -> dict[str, str]:
     return out
 
 
+def _commuting(joint: Joint, spec: ParamSpec) -> list[str]:
+    """The free axes of ``joint``'s origin offset that commute with its motion (an origin offset Δ comes
+    right before the motion: origin·Δ·motion(q)): the rotation about a revolute joint's axis and the
+    translation along it; for a prismatic joint every translation and the rotation about its axis. Only for
+    an axis along a coordinate axis of the joint frame, where these are single tangent coordinates."""
+    k = np.flatnonzero(np.abs(joint.axis) > 1.0 - 1e-12)
+    if len(k) != 1 or joint.type not in MOVABLE:
+        return []
+    rot, trans = ("roll", "pitch", "yaw")[int(k[0])], ("x", "y", "z")[int(k[0])]
+    keep = {rot, "x", "y", "z"} if joint.type == "prismatic" else {rot, trans}
+    return [f"{joint.name}.{a}" for a in spec.free if a in keep]
+
+
+def absorbed_constants(problem: Problem, tree: KinematicTree) -> dict[str, frozenset[str]]:
+    """Free 6-DoF mounts of a rig that sees only fixed or attached landmarks, each with the calibration
+    axes it absorbs exactly, whatever the joint positions (docs/model.md, "Observability").
+
+    Every such observation depends on one relative product, ``base_T_A(q)⁻¹ · base_T_B(q)`` (camera and
+    attached target; the base and the camera for a fixed landmark of known pose), the shared prefix
+    cancelling. Between two movable joints' motions the product is a run of constants; a mount whose six
+    axes are free reproduces any change of a constant in its run (and of the part of an origin offset that
+    commutes with its joint's motion, which may cross that motion). A mount absorbs an axis when the two
+    share a run in every product either appears in. Free objects (whose positions move with the cameras'
+    common frame, per scene) and fixed landmarks of free pose (landmark_gauges) are left out: {} then.
+    """
+    if any("free" in seen for seen in problem.observers.values()):
+        return {}
+    origin = {s.joint: s for s in problem.specs if s.kind == "origin"}
+    pairs: set[tuple[str, str]] = set()
+    for camera, seen in problem.observers.items():
+        for name in seen:
+            lm = problem.landmark_configs[name]
+            if lm.kind == "attached":
+                pairs.add((camera, name))
+            elif lm.free:
+                return {}
+            else:
+                pairs.add((tree.base_frame, camera))
+    where: list[tuple[dict[str, set[int]], dict[str, int]]] = []  # per product: axis -> runs, mount -> run
+    for a, b in sorted(pairs):
+        ca, cb = tree.chain(a), tree.chain(b)
+        n = 0
+        while n < min(len(ca), len(cb)) and ca[n].name == cb[n].name:
+            n += 1
+        # the product as a sequence of (joint, "O" origin | "M" motion), A's part inverted
+        seq = [(j, part) for j in reversed(ca[n:]) for part in ("M", "O")] + \
+              [(j, part) for j in cb[n:] for part in ("O", "M")]
+        axes: dict[str, set[int]] = {}
+        mounts: dict[str, int] = {}
+        run = 0
+        for i, (j, part) in enumerate(seq):
+            if part == "M":
+                run += int(j.movable)
+                continue
+            spec = origin.get(j.name)
+            if spec is None:
+                continue
+            for name in spec.axis_names:
+                axes.setdefault(name, set()).add(run)
+            if len(spec.free) == 6:
+                mounts[j.name] = run
+            if j.movable:  # the commuting part crosses its own motion, on A's side before it, on B's after
+                across = run - 1 if i > 0 and seq[i - 1][0] is j and seq[i - 1][1] == "M" else run + 1
+                for name in _commuting(j, spec):
+                    axes[name].add(across)
+        where.append((axes, mounts))
+    names = {n for s in problem.specs for n in s.axis_names}
+    out: dict[str, frozenset[str]] = {}
+    for mount in sorted({m for _, ms in where for m in ms}):
+        absorbed = {k for k in names
+                    if all((k in axes) == (mount in ms) and (mount not in ms or ms[mount] in axes[k])
+                           for axes, ms in where)}
+        out[mount] = frozenset(absorbed)
+    return out
+
+
 def object_jacobians(problem: Problem, values: gtsam.Values, axes: Sequence[Axis]) -> np.ndarray:
     """Per observation, how the camera's estimate of its object (base frame, m) moves with the axes
     (n_obs, 3, n_axes), the measurement held: h(θ, L) = z gives ∂L/∂θ = −(∂h/∂L)⁻¹ ∂h/∂θ. The
@@ -419,6 +496,7 @@ def observability(problem: Problem, values: gtsam.Values, post: Posterior | None
             no_effect.append(s.name)
     cov_s = None if post is None else post.covariance / np.outer(d, d)
     gauges = landmark_gauges(problem, tree) if tree is not None and problem.targets else []
+    absorbed = absorbed_constants(problem, tree) if tree is not None and problem.targets else {}
     jac: np.ndarray | None = None  # object_jacobians, computed once there is a direction to report
     landmarks = np.array([lm for lm, _ in problem.observations], dtype=int)
     unobs: list[Direction] = []
@@ -437,12 +515,23 @@ def observability(problem: Problem, values: gtsam.Values, post: Posterior | None
             gauge = landmark_gauge(comps, gauges) if null and kind == "null" else None
             if gauge is not None:
                 kind, note = "landmark", gauge.note
+            advice = gauge.advice if gauge is not None else ""
+            mount = next((m for m, axes in absorbed.items() if set(comps) <= axes), None) \
+                if null and kind == "null" else None
+            if mount is not None:
+                others = sorted(n for n in comps if not n.startswith(f"{mount}."))
+                kind = "structural"
+                note = (f"structural: the free mount {mount} absorbs {', '.join(others) or 'it'} exactly (constants "
+                        "with no joint motion between them, at any joint positions): no pose can separate them; "
+                        "the prior decides the split")
+                advice = (f"lock {', '.join(others)} (drop them from 'free'): {mount} then carries them exactly"
+                          if others else f"lock some of {mount}'s axes")
             if jac is None:
                 jac = object_jacobians(problem, values, axes)
             effect, shift = (object_effect(jac, landmarks, d * vec * (ratio if np.isfinite(ratio) else 1.0))
                              if problem.observations else (float("nan"), float("nan")))  # no free objects
             (unobs if null else weak).append(Direction(comps, float(max(w[i], 0.0)), ratio, note, kind,
-                                                       effect, shift, gauge.advice if gauge is not None else ""))
+                                                       effect, shift, advice))
     return Observability(axes, w, unobs, weak, no_effect, _indices(w, m))
 
 

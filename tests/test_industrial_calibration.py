@@ -69,6 +69,9 @@ def test_the_second_dh_row_gains_nothing_and_is_named_unobservable(run):
         inside = sum(v * v for k, v in d.components.items() if k in ROW2)
         assert inside > 0.999, d.components
     assert len(run.observability.unobservable) == 4
+    # structural: at any joint positions (analysis.absorbed_constants), so no recording can fix them
+    assert {d.kind for d in run.observability.unobservable} == {"structural"}
+    assert all("absorbs" in d.note and "target_joint" in d.note for d in run.observability.unobservable)
     sigma = dict(zip(axes, run.posterior.sigma))
     assert all(sigma[a] == pytest.approx(0.005, rel=1e-3) for a in ROW2)  # the prior's, the data adds nothing
     nominal = dataclasses.replace(run.prepared.cfg, parameters=run.prepared.cfg.parameters[:1])
@@ -85,6 +88,7 @@ def test_the_first_dh_row_a1_alpha1_observable_d1_theta1_not(run):
     assert len(row1.observability.unobservable) == 2
     for d in row1.observability.unobservable:
         assert sum(v * v for k, v in d.components.items() if k in ("j1.z", "j1.yaw")) > 0.999
+        assert d.kind == "structural" and "metrology_camera_joint" in d.note  # the stand carries them
     sigma = dict(zip([a.name for a in row1.posterior.axes], row1.posterior.sigma))
     assert sigma["j2.y"] < 0.05 * 0.005 and sigma["j2.pitch"] < 0.05 * 0.005
 
