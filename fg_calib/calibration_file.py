@@ -164,6 +164,10 @@ def residual_breakdown(run: RunResult) -> dict[str, Any]:
     return out
 
 
+# residuals.targets' unit per observation kind (a pose residual is 3 positions and 3 rotations)
+TARGET_UNITS = {"point": "m", "pixel": "px", "pose": "m, rad"}
+
+
 def target_residuals(run: RunResult, absorbed: float) -> dict[str, Any]:
     """``residuals.targets``: per fixed or attached landmark its observations, residual RMS (m) and
     whitened RMS (scaled like per_camera's), before and after."""
@@ -172,11 +176,14 @@ def target_residuals(run: RunResult, absorbed: float) -> dict[str, Any]:
     before = problem.target_residuals(problem.initial)
     kinds = {lm.name: lm.kind for lm in run.prepared.cfg.landmarks}
     names = [run.prepared.assoc.targets[t].target or "" for t, _ in problem.target_observations]
+    units = [TARGET_UNITS.get(run.prepared.data.views[v].kind, "?") for _, v in problem.target_observations]
     out: dict[str, Any] = {}
     for name in dict.fromkeys(names):
         rows = [i for i, n in enumerate(names) if n == name]
         white = np.concatenate([problem.targets[i].sqrt_info @ after[i] for i in rows])
+        unit = {units[i] for i in rows}
         out[name] = {"kind": kinds.get(name, "?"), "observations": len(rows),
+                     "unit": unit.pop() if len(unit) == 1 else "mixed",
                      "rms_before": float(np.sqrt(np.mean(np.concatenate([before[i] for i in rows]) ** 2))),
                      "rms": float(np.sqrt(np.mean(np.concatenate([after[i] for i in rows]) ** 2))),
                      "whitened_rms": absorbed * float(np.sqrt(np.mean(white**2)))}

@@ -314,8 +314,9 @@ def target_lines(doc: dict[str, Any]) -> list[str]:
     """One line per fixed or attached landmark: its observations and residual RMS before -> after."""
     targets = (doc.get("residuals") or {}).get("targets") or {}
     return [f"landmark {name} ({t['kind']}): {t['observations']} observations, residual RMS "
-            f"{t['rms_before'] * 1000:.2f} mm -> {t['rms'] * 1000:.2f} mm (whitened {t['whitened_rms']:.2f})"
-            for name, t in targets.items()]
+            + (f"{t['rms_before']:.2f} px -> {t['rms']:.2f} px" if t.get("unit") == "px" else
+               f"{t['rms_before'] * 1000:.2f} mm -> {t['rms'] * 1000:.2f} mm")
+            + f" (whitened {t['whitened_rms']:.2f})" for name, t in targets.items()]
 
 
 def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:

@@ -651,13 +651,14 @@ def _segment_views(cfg: Config, c: int, cam: CameraChain, cols: BagColumns, idx:
         zt = cols.z[tr]
         mean = zt.mean(axis=0)
         label = Counter(cols.labels[i] for i in tr).most_common(1)[0][0]
+        target = cfg.landmark_of_label().get(label) if cfg.landmarks else None
         if pixel:  # an image point (px): no ray to split the scatter along
-            views.append(pixel_view(scene, c, segment, label, zt[:, :2], q, float(cols.stamps[tr[0]])))
+            views.append(pixel_view(scene, c, segment, label, zt[:, :2], q, float(cols.stamps[tr[0]]),
+                                    target.name if target is not None else None))
             continue
         dev = zt - mean
         scatter = float(math.sqrt(np.mean(np.sum(dev**2, axis=1))))
         along = float(np.sum((dev @ (mean / np.linalg.norm(mean))) ** 2))
-        target = cfg.landmark_of_label().get(label) if cfg.landmarks else None
         views.append(View(scene, c, segment, label, mean, len(tr), q, scatter, float(cols.stamps[tr[0]]),
                           along, max(float(np.sum(dev**2)) - along, 0.0), cfg.cameras[c].observation,
                           target.name if target is not None else None))
@@ -665,11 +666,12 @@ def _segment_views(cfg: Config, c: int, cam: CameraChain, cols: BagColumns, idx:
 
 
 def pixel_view(scene: int, camera: int, segment: int, label: str, uv: np.ndarray, q: np.ndarray,
-               stamp: float) -> View:
-    """A 2-D camera's view: the mean image point (2,) px of its frames ``uv`` (n, 2), their RMS scatter (px)."""
+               stamp: float, landmark: str | None = None) -> View:
+    """A 2-D camera's view: the mean image point (2,) px of its frames ``uv`` (n, 2), their RMS scatter (px);
+    ``landmark``: the fixed or attached landmark its label belongs to (None: a free object)."""
     mean = uv.mean(axis=0)
     scatter = float(math.sqrt(np.mean(np.sum((uv - mean) ** 2, axis=1))))
-    return View(scene, camera, segment, label, mean, len(uv), q, scatter, stamp, kind="pixel")
+    return View(scene, camera, segment, label, mean, len(uv), q, scatter, stamp, kind="pixel", landmark=landmark)
 
 
 def view_point_base(view: View, cam: CameraChain, tree: KinematicTree, offsets, radius: float) -> np.ndarray:

@@ -145,8 +145,9 @@ def _config_noise(st: StereoSpec, view_sigma: float, share: float) -> dict[str, 
 
 def _class_ids(sc: Scenario) -> dict[str, int]:
     """ROS1 vision_msgs (noetic) carry a numeric class id per hypothesis: every label the detector can
-    report, numbered; {} where the messages carry the label itself."""
-    if sc.output.storage != "ros1" or sc.output.detection_msg != "vision_msgs":
+    report, numbered; {} where the messages carry the label itself (a monocular camera writes vision_msgs)."""
+    if sc.output.storage != "ros1" or (sc.output.detection_msg != "vision_msgs"
+                                       and all(c.monocular is None for c in sc.cameras)):
         return {}
     labels = [*sc.objects.classes, *sc.detector.distractors, *(p.label for p in sc.detector.phantoms if p.label),
               *(pt.label for m in sc.markers for pt in m.labelled_points)]
@@ -186,7 +187,8 @@ def _config_yaml(sc: Scenario, model: Model, scenes: list[Scene]) -> dict[str, A
         "cameras": [{"name": c.name, "frame": c.frame, "topic": c.topic,
                      **({"noise": _config_noise(*sc.camera_noise(i), sc.camera_static_share(i))}
                         if c.noise is not None and c.monocular is None else {}),
-                     **({"labels": {i: label for label, i in ids.items()}} if ids else {}),
+                     **({"labels": {i: label for label, i in ids.items()}}
+                        if ids and (c.monocular is not None or sc.output.detection_msg == "vision_msgs") else {}),
                      **_monocular_config(c)}
                     for i, c in enumerate(sc.cameras)],
         "association": {"labels": "strict"},

@@ -358,11 +358,34 @@ def _marker_detections(sc: Scenario, scene: Scene, cam: CameraSpec, t: float, ma
     return out
 
 
+def _marker_pixels(sc: Scenario, scene: Scene, cam: CameraSpec, t: float,
+                   markers: list[_MarkerView]) -> list[tuple[str, np.ndarray, float]]:
+    """A monocular camera's marker detections in one frame at ``t``: every point in view and inside the
+    image, projected, plus its view's pixel bias and per-frame pixel noise (drops as for the objects)."""
+    mono = cam.monocular
+    assert mono is not None
+    out = []
+    for mv in markers:
+        k = _camera_view(scene, t, mv.chain, sc.scenes.settle) if mv.chain else 0
+        if k is None:
+            continue
+        seen = in_view(cam, mv.local[k]) & in_image(cam, mv.local[k])
+        uv = pixels(cam, mv.local[k])
+        for i, pt in enumerate(mv.marker.labelled_points):
+            u_drop, u_score = mv.rng.random(2)
+            g = mv.rng.standard_normal(2)  # drawn for every point: the stream does not depend on what is seen
+            if u_drop >= sc.detector.drop and seen[i]:
+                out.append((pt.label, uv[i] + mv.bias[k, i, :2] + mono.pixel_sigma * g, 0.6 + 0.39 * float(u_score)))
+    return out
+
+
 def _pixel_frames(sc: Scenario, model: Model, scene: Scene, c: int, cam: CameraSpec, views: _Views,
-                  labels_all: list[str], rng: np.random.Generator, counts: Counts, events: list[_Event]) -> None:
+                  labels_all: list[str], rng: np.random.Generator, counts: Counts, events: list[_Event],
+                  markers: list[_MarkerView] | None = None) -> None:
     """A monocular camera's Detection2DArray messages during ``scene``: per frame each visible object's
     projected centre plus the view's pixel bias and per-frame pixel noise (drop, label flip and false
-    positives as for a 3-D camera; the persistent failures are not simulated for 2-D cameras)."""
+    positives as for a 3-D camera; the persistent failures are not simulated for 2-D cameras), then the
+    markers' projected points (their own random stream)."""
     det, mono = sc.detector, cam.monocular
     assert mono is not None
     phase = (c + 1) / (cam.rate * (len(sc.cameras) + 1))
@@ -394,6 +417,10 @@ def _pixel_frames(sc: Scenario, model: Model, scene: Scene, c: int, cam: CameraS
                 lab.append(labels_all[min(int(pick * len(labels_all)), len(labels_all) - 1)])
                 score.append(0.3 + 0.3 * float(s_fp))
                 counts.false_positives[cam.name] += 1
+        for label, uv, sc_ in _marker_pixels(sc, scene, cam, t, markers) if markers else ():
+            lab.append(label)
+            pos.append(uv)
+            score.append(sc_)
         counts.detections[cam.name] += len(lab)
         events.append((t, 3 + c, f, (lab, np.array(pos, dtype=np.float64).reshape(-1, 2),
                                      np.array(score, dtype=np.float64))))
@@ -454,11 +481,11 @@ def render_scenes(sc: Scenario, model: Model, scenes: list[Scene], writer: BagWr
         views, hard = _scene_views(sc, model, scene, rng, view_sigma,
                                    [sc.camera_static_share(c) for c in range(len(sc.cameras))])
         for c, cam in enumerate(sc.cameras):
+            markers = _marker_views(sc, model, scene, c, view_sigma[c]) if sc.markers else None
             if cam.monocular is not None:
                 events.append((scene.start, 3 + len(sc.cameras) + c, 0, None))
-                _pixel_frames(sc, model, scene, c, cam, views[c], labels_all, rng, counts, events)
+                _pixel_frames(sc, model, scene, c, cam, views[c], labels_all, rng, counts, events, markers)
                 continue
-            markers = _marker_views(sc, model, scene, c, noise[c][1]) if sc.markers else None
             _camera_frames(sc, model, scene, c, cam, views[c], noise[c][0], labels_all, rng, counts, events, hard,
                            markers)
         if k + 1 < len(scenes):  # the gap to the next scene of this bag: joint states only
