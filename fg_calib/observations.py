@@ -312,7 +312,8 @@ def read_bag_detections(path: Path, cfg: Config, tree: KinematicTree,
     records = read_bag(path, joint_topic=cfg.kinematics.topic if source == "joint_states" else None,
                        tf=source == "tf", detection_topics=list(topic_cam), progress=progress,
                        on_absent_detections=on_absent, plain=layout, known_joints=tree.joints.keys(),
-                       pose_topics=pose_topics, camera_info_topics=info_topics)
+                       pose_topics=pose_topics, camera_info_topics=info_topics,
+                       pixel_topics=[c.topic for c in cfg.cameras if c.observation == "pixel"])
     for rec in records:
         if isinstance(rec, (DetectionArray, PixelDetectionArray)):
             _check_kind(path, rec, cfg, topic_cam[rec.topic])
@@ -613,7 +614,9 @@ def _camera_views(cfg: Config, c: int, cam: CameraChain, cols: BagColumns, q_all
     if (~synced).any():
         dropped[f"{cam.name}: no joint state within {cfg.kinematics.sync_tolerance} s"] += int((~synced).sum())
     mine, q = mine[synced], q[synced]
-    keys = np.stack([piece_all[j][mine] for j in cam.joints], axis=1) if cam.joints else np.zeros((len(mine), 0), int)
+    # a plain file's samples are still by definition: no still pieces (its segments are its stamps)
+    keys = (np.stack([piece_all[j][mine] for j in cam.joints], axis=1) if cam.joints and not plain
+            else np.zeros((len(mine), 0), int))
     n = len(cam.joints) if segment_by is None else segment_by
     views: list[View] = []
     for s in np.unique(scene_of[mine]):

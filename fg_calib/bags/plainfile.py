@@ -1,10 +1,11 @@
 """Plain-file datasets: rigs without ROS (docs/config.md, "Plain-file datasets").
 
 The second back end of the bags layer's reader: a YAML or CSV file of samples -- a stamp or a sample id,
-joint positions, and per sensor the observations (3-D points, 6-DOF poses) with labels -- or a foreign
+joint positions, and per sensor the observations (3-D points, image points, 6-DOF poses) with labels -- or a foreign
 measurement file read through a mapping in the config (``format: measurements``, e.g.
 industrial_calibration's ``measurements.yaml``). It yields the records a bag yields
-(:class:`JointState`, :class:`DetectionArray`, :class:`PoseDetectionArray`), in stamp order, so the
+(:class:`JointState`, :class:`DetectionArray`, :class:`PixelDetectionArray`, :class:`PoseDetectionArray`), in
+stamp order, so the
 stages after reading do not know where the data came from.
 
 Every sample is one still pose of the robot (a plain file lists measurements, not a stream): its joint
@@ -30,6 +31,7 @@ from fg_calib.bags.records import (
     BagInfo,
     DetectionArray,
     JointState,
+    PixelDetectionArray,
     PoseDetectionArray,
     Record,
     TopicInfo,
@@ -42,8 +44,10 @@ PLAIN_SUFFIXES = (".yaml", ".yml", ".csv")
 PlainFormat = Literal["samples", "measurements"]
 POSE_KEYS = ("x", "y", "z", "qw", "qx", "qy", "qz")
 POINT_KEYS = ("x", "y", "z")
+PIXEL_KEYS = ("u", "v")
 POSE_TYPE = "fg_calib/plain/pose"  # the "message type" bag_info lists for a plain file's topics
 POINT_TYPE = "fg_calib/plain/point"
+PIXEL_TYPE = "fg_calib/plain/pixel"
 _PROGRESS_EVERY = 1000
 _FIX = "fix the file (docs/config.md, \"Plain-file datasets\")"
 
@@ -69,8 +73,8 @@ def layout_of(path: Path, fmt: str = "auto", mapping: MeasurementMapping | None 
 class Observation:
     topic: str
     label: str
-    kind: Literal["pose", "point"]
-    value: np.ndarray  # pose: 4x4 camera_T_target; point: (3,) m
+    kind: Literal["pose", "point", "pixel"]
+    value: np.ndarray  # pose: 4x4 camera_T_target; point: (3,) m; pixel: (2,) px (u right, v down)
     frame: str | None
     score: float = 1.0
 
@@ -130,6 +134,16 @@ def _point(where: _Where, entry: str, key: str, raw: Any) -> np.ndarray:
     return np.array([_number(where, entry, f"{key}[{i}]", v) for i, v in enumerate(raw)], dtype=np.float64)
 
 
+def _pixel(where: _Where, entry: str, key: str, raw: Any) -> np.ndarray:
+    if isinstance(raw, Mapping):
+        if set(raw) != set(PIXEL_KEYS):
+            raise where.error(entry, f"{key} is {dict(raw)!r}, expected {{u, v}} (px)")
+        raw = [raw[k] for k in PIXEL_KEYS]
+    if not isinstance(raw, list) or len(raw) != 2:
+        raise where.error(entry, f"{key} is {raw!r}, expected [u, v] or {{u, v}} (px)")
+    return np.array([_number(where, entry, f"{key}[{i}]", v) for i, v in enumerate(raw)], dtype=np.float64)
+
+
 def _joint_value(where: _Where, entry: str, name: str, value: Any, known: Collection[str] | None) -> float:
     if known is not None and name not in known:
         raise where.error(entry, f"joint {name!r} is not a joint of the robot",
@@ -140,7 +154,8 @@ def _joint_value(where: _Where, entry: str, name: str, value: Any, known: Collec
 # -- fg_calib's own sample files ------------------------------------------------------------------
 
 _SAMPLE_KEYS = ("stamp", "id", "joints", "observations")
-_OBSERVATION_KEYS = ("topic", "label", "pose", "point", "frame", "score")
+_OBSERVATION_KEYS = ("topic", "label", "pose", "point", "pixel", "frame", "score")
+_VALUE_KEYS = ("pose", "point", "pixel")
 
 
 def _yaml_samples(where: _Where, doc: Any, known: Collection[str] | None) -> list[Sample]:
@@ -185,22 +200,25 @@ def _text(where: _Where, entry: str, key: str, raw: Mapping[str, Any], required:
 
 def _yaml_observation(where: _Where, entry: str, raw: Any) -> Observation:
     if not isinstance(raw, Mapping):
-        raise where.error(entry, "expected a mapping {topic, label, pose | point}")
+        raise where.error(entry, "expected a mapping {topic, label, pose | point | pixel}")
     unknown = sorted(str(k) for k in raw if k not in _OBSERVATION_KEYS)
     if unknown:
         raise where.error(entry, f"unknown key {unknown[0]!r} (an observation has {', '.join(_OBSERVATION_KEYS)})")
-    if ("pose" in raw) == ("point" in raw):
-        raise where.error(entry, "give exactly one of 'pose' {x, y, z, qw, qx, qy, qz} or 'point' [x, y, z]")
+    if sum(k in raw for k in _VALUE_KEYS) != 1:
+        raise where.error(entry, "give exactly one of 'pose' {x, y, z, qw, qx, qy, qz}, 'point' [x, y, z] or "
+                                 "'pixel' [u, v]")
     topic, label = _text(where, entry, "topic", raw), _text(where, entry, "label", raw)
     assert topic is not None and label is not None
     score = _number(where, entry, "score", raw["score"]) if "score" in raw else 1.0
     frame = _text(where, entry, "frame", raw, required=False)
     if "pose" in raw:
         return Observation(topic, label, "pose", _pose(where, entry, "pose", raw["pose"]), frame, score)
+    if "pixel" in raw:
+        return Observation(topic, label, "pixel", _pixel(where, entry, "pixel", raw["pixel"]), frame, score)
     return Observation(topic, label, "point", _point(where, entry, "point", raw["point"]), frame, score)
 
 
-_CSV_FIXED = ("stamp", "id", "topic", "label", "frame", "score", *POSE_KEYS)
+_CSV_FIXED = ("stamp", "id", "topic", "label", "frame", "score", *POSE_KEYS, *PIXEL_KEYS)
 
 
 def _csv_samples(where: _Where, path: Path, known: Collection[str] | None) -> list[Sample]:
@@ -261,6 +279,13 @@ def _csv_observation(where: _Where, entry: str, cell: Mapping[str, str]) -> Obse
     score = _csv_number(where, entry, "score", cell["score"]) if cell.get("score") else 1.0
     frame = cell.get("frame") or None
     quat = [k for k in POSE_KEYS[3:] if k in given]
+    uv = {k: cell[k] for k in PIXEL_KEYS if cell.get(k)}
+    if uv:  # an image point: u, v and no 3-D column
+        if given:
+            raise where.error(entry, f"both u, v (a pixel) and {', '.join(given)} (a point or pose) are given")
+        numbers = {k: _csv_number(where, entry, k, v) for k, v in uv.items()}
+        return Observation(cell["topic"], cell["label"], "pixel", _pixel(where, entry, "the pixel", numbers), frame,
+                           score)
     numbers = {k: _csv_number(where, entry, k, v) for k, v in given.items()}
     if quat:
         return Observation(cell["topic"], cell["label"], "pose", _pose(where, entry, "the pose", numbers), frame, score)
@@ -342,14 +367,15 @@ def load_samples(path: Path, layout: PlainLayout, known_joints: Collection[str] 
     return sorted(samples, key=lambda s: s.stamp)
 
 
-def _records(sample: Sample, topics: Collection[str], pose_topics: Collection[str], where: _Where) -> Iterator[Record]:
+def _records(sample: Sample, topics: Collection[str], pose_topics: Collection[str], where: _Where,
+             pixel_topics: Collection[str] = ()) -> Iterator[Record]:
     if sample.joints:
         names = tuple(sample.joints)
         yield JointState(sample.stamp, names, np.array([sample.joints[n] for n in names], dtype=np.float64))
     groups: dict[tuple[str, str, str | None], list[Observation]] = {}
     for obs in sample.observations:
-        if obs.topic in topics and (obs.kind == "pose") != (obs.topic in pose_topics):
-            want = "pose" if obs.topic in pose_topics else "point"
+        want = "pose" if obs.topic in pose_topics else "pixel" if obs.topic in pixel_topics else "point"
+        if obs.topic in topics and obs.kind != want:
             raise where.error(sample.entry, f"the observation on topic {obs.topic!r} is a {obs.kind}, but the camera "
                                             f"of that topic reads {want}s (cameras[].observation)",
                               "fix the camera's observation or the file")
@@ -360,6 +386,9 @@ def _records(sample: Sample, topics: Collection[str], pose_topics: Collection[st
         scores = np.array([o.score for o in items], dtype=np.float64)
         if kind == "pose":
             yield PoseDetectionArray(sample.stamp, topic, frame, labels, np.stack([o.value for o in items]), scores)
+        elif kind == "pixel":  # the file's image point is both the bbox centre and the result pose's point
+            uv = np.stack([o.value for o in items])
+            yield PixelDetectionArray(sample.stamp, topic, frame, labels, uv, uv.copy(), scores)
         else:
             yield DetectionArray(sample.stamp, topic, frame, labels, np.stack([o.value for o in items]), scores)
 
@@ -369,7 +398,7 @@ def plain_topics(samples: Sequence[Sample]) -> dict[str, TopicInfo]:
     counts: dict[str, int] = {}
     for s in samples:
         for topic, kind in dict.fromkeys((o.topic, o.kind) for o in s.observations):
-            types.setdefault(topic, set()).add(POSE_TYPE if kind == "pose" else POINT_TYPE)
+            types.setdefault(topic, set()).add({"pose": POSE_TYPE, "pixel": PIXEL_TYPE}.get(kind, POINT_TYPE))
             counts[topic] = counts.get(topic, 0) + 1
     return {t: TopicInfo(t, " | ".join(sorted(types[t])), counts[t]) for t in sorted(types)}
 
@@ -386,9 +415,11 @@ def plain_info(path: Path, layout: PlainLayout) -> BagInfo:
 def read_plain(path: Path, layout: PlainLayout, *, tf: bool, detection_topics: Sequence[str],
                progress: Callable[[int, int], None] | None = None,
                on_absent_detections: Callable[[BagError], None] | None = None,
-               known_joints: Collection[str] | None = None, pose_topics: Sequence[str] = ()) -> Iterator[Record]:
+               known_joints: Collection[str] | None = None, pose_topics: Sequence[str] = (),
+               pixel_topics: Sequence[str] = ()) -> Iterator[Record]:
     """read_bag for a plain file: per sample its JointState, then its observations of ``detection_topics``
-    (one DetectionArray / PoseDetectionArray per topic and kind), in stamp order."""
+    (one DetectionArray / PixelDetectionArray / PoseDetectionArray per topic and kind), in stamp order;
+    ``pixel_topics``: the 2-D cameras' topics (their observations must be pixels)."""
     path = Path(path)
     if tf:
         raise BagError(f"dataset {path}: a plain-file dataset gives joint positions, not /tf: set "
@@ -412,7 +443,7 @@ def read_plain(path: Path, layout: PlainLayout, *, tf: bool, detection_topics: S
             on_absent_detections(error)
     wanted = set(detection_topics)
     for done, sample in enumerate(samples, start=1):
-        yield from _records(sample, wanted, set(pose_topics), _Where(path))
+        yield from _records(sample, wanted, set(pose_topics), _Where(path), set(pixel_topics))
         if progress is not None and done % _PROGRESS_EVERY == 0:
             progress(done, len(samples))
     if progress is not None:

@@ -674,6 +674,7 @@ def read_bag(
     known_joints: Collection[str] | None = None,
     pose_topics: Sequence[str] = (),
     camera_info_topics: Sequence[str] = (),
+    pixel_topics: Sequence[str] = (),
 ) -> Iterator[Record]:
     """Stream joint states, tf edges and detections of a bag in record-time order.
 
@@ -691,14 +692,15 @@ def read_bag(
     PoseArray). ``known_joints`` (the robot's joints) then makes a joint name it lacks an error, as a plain file
     names its joints by hand (a bag's joint_states may carry other devices' joints). ``camera_info_topics``:
     sensor_msgs/CameraInfo topics to read where the bag has
-    them (a bag without one is not an error: the caller checks that some bag had it).
+    them (a bag without one is not an error: the caller checks that some bag had it). ``pixel_topics``: the
+    2-D cameras' topics, which a plain file's observations must give as pixels (a bag's messages say their kind).
     """
     path = Path(path)
     plain = plain or layout_of(path)
     if plain is not None:
         yield from read_plain(path, plain, tf=tf, detection_topics=detection_topics, progress=progress,
                               on_absent_detections=on_absent_detections, known_joints=known_joints,
-                              pose_topics=pose_topics)
+                              pose_topics=pose_topics, pixel_topics=pixel_topics)
         return
     with _open(path) as (reader, _resolved):
         if int(reader.message_count) == 0:
