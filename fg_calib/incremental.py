@@ -1,8 +1,10 @@
 """Incremental solving with gtsam.ISAM2 (``fgcalib run --incremental``): scenes are added one by one.
 
 The first update carries the parameter variables with their priors and barriers (and the class
-radii, when estimated); then each scene adds its landmarks (initialised from the nominal model) and
-their observation factors, and ISAM2 updates the estimate without re-solving from scratch (one
+radii, when estimated; an attached landmark's estimated axes are parameters too); then each scene adds its
+landmarks (initialised from the nominal model) and their observation factors -- also its views of fixed
+and attached landmarks (one factor per view), a fixed landmark's variable and prior with the first scene
+that sees it -- and ISAM2 updates the estimate without re-solving from scratch (one
 ``update()`` per scene; its Bayes tree is re-eliminated only where the new factors touch it, and
 variables are relinearised only when their step exceeds the relinearisation threshold). After the
 last scene, further ``update()`` calls without new factors iterate Gauss–Newton on the whole graph
@@ -24,7 +26,7 @@ import numpy as np
 
 from fg_calib.graph import keys
 from fg_calib.graph.build import Problem
-from fg_calib.observations import DataError, Dataset
+from fg_calib.observations import Dataset
 from fg_calib.solve import SolveResult
 
 RELINEARIZE = 1e-9  # m or rad: a variable whose step exceeds this is relinearised
@@ -47,10 +49,6 @@ def isam2_solver(data: Dataset,
     """A ``pipeline.calibrate`` solver hook (``solver=``) adding the scenes of ``data`` in order."""
 
     def run(problem: Problem) -> SolveResult:
-        if problem.targets:  # its updates add the free objects' segment factors scene by scene, nothing else
-            names = ", ".join(sorted(problem.landmark_configs))
-            raise DataError(f"--incremental handles free objects only, and this data has fixed or attached "
-                            f"landmarks ({names}): run without --incremental")
         start = time.perf_counter()
         isam = _isam2()
         updates = _add_scenes(isam, problem, data, progress)
@@ -85,6 +83,8 @@ def _add_scenes(isam: gtsam.ISAM2, problem: Problem, data: Dataset,
     observation_scenes = [data.views[v].scene for _, v in problem.observations]
     kinds = {k: "point" for k in problem.landmark_keys}
     kinds.update({s.key: "pose" for s in problem.specs if s.kind == "origin"})
+    kinds.update({k: "pose" if o.target.kind == "pose" else "point" for o in problem.targets
+                  if (k := o.target.key) is not None and k in problem.target_keys.values()})
 
     initial = problem.initial
     by_scene: dict[int, list[int]] = {}  # scene -> its segment factors (a still segment lies in one scene)
@@ -94,6 +94,10 @@ def _add_scenes(isam: gtsam.ISAM2, problem: Problem, data: Dataset,
     pixels: dict[int, list[int]] = {}
     for i, (_lm, v) in enumerate(problem.pixel_observations):
         pixels.setdefault(data.views[v].scene, []).append(i)
+    targets: dict[int, list[int]] = {}  # scene -> its target observations (fixed and attached landmarks)
+    for i, (_t, v) in enumerate(problem.target_observations):
+        targets.setdefault(data.views[v].scene, []).append(i)
+    fixed = set(problem.target_keys.values())
 
     # first update: parameters, priors and barriers
     first = gtsam.NonlinearFactorGraph()
@@ -104,7 +108,7 @@ def _add_scenes(isam: gtsam.ISAM2, problem: Problem, data: Dataset,
     isam.update(first, theta)
     updates: list[dict[str, int]] = []
     total = 1
-    for scene in sorted(set(by_scene) | set(pixels)):
+    for scene in sorted(set(by_scene) | set(pixels) | set(targets)):
         graph = gtsam.NonlinearFactorGraph()
         theta = gtsam.Values()
         seen: set[int] = set()
@@ -116,6 +120,17 @@ def _add_scenes(isam: gtsam.ISAM2, problem: Problem, data: Dataset,
             if key not in seen:
                 seen.add(key)
                 _copy(theta, initial, kinds, key)
+        for i in targets.get(scene, []):
+            graph.push_back(problem.data_graph.at(problem.target_factors[i]))
+            observations += 1
+            fixed_key = problem.targets[i].target.key
+            # a fixed landmark first seen: its variable and its prior come with this scene
+            if fixed_key in fixed and fixed_key not in seen and not isam.valueExists(fixed_key):
+                assert fixed_key is not None
+                seen.add(fixed_key)
+                _copy(theta, initial, kinds, fixed_key)
+                if fixed_key in problem.fixed_priors:
+                    graph.push_back(problem.data_graph.at(problem.fixed_priors[fixed_key]))
         for f in by_scene.get(scene, []):
             graph.push_back(problem.data_graph.at(f))
             observations += len(problem.segment_rows[f])

@@ -1,6 +1,6 @@
 """Bad input for the landmark kinds: config checks (one line naming the key), an attached link the URDF lacks,
-a label claimed twice, a landmark label never detected (a warning, not an error); the observation kinds not
-handled by this build."""
+a label claimed twice, a landmark label never detected (a warning, not an error); ``run --incremental`` on
+landmark rigs (the batch solve's answer)."""
 
 from __future__ import annotations
 
@@ -125,7 +125,46 @@ def test_a_label_never_detected_is_a_warning(stand_sim, tmp_path, capsys):
     assert "landmark kinds: free 0 (0 observations), fixed 0 (0 observations), attached 1" in seen.out + seen.err
 
 
-def test_incremental_refuses_landmark_rigs(stand_sim, tmp_path, capsys):
-    path = _config_with(stand_sim, tmp_path, [LED])
-    line = _one_line_error(capsys, ["run", str(path), "--incremental", "--out", str(tmp_path / "out")])
-    assert "--incremental handles free objects only" in line and "(led)" in line
+def _flat_params(doc: dict) -> dict[str, tuple[float, float]]:
+    out = {}
+    for name, p in doc["parameters"].items():
+        est, sig = p["estimate"], p["sigma"]
+        for axis in est if isinstance(est, dict) else [None]:
+            out[f"{name}.{axis}"] = (est[axis], sig[axis]) if axis else (est, sig)
+    return out
+
+
+def _incremental_matches_batch(path: Path, tmp_path: Path) -> dict:
+    batch, inc = tmp_path / "batch", tmp_path / "inc"
+    assert cli.main(["run", str(path), "--out", str(batch), "--no-check", "--no-report", "--quiet"]) == 0
+    assert cli.main(["run", str(path), "--incremental", "--out", str(inc), "--no-check", "--no-report", "--quiet"]) == 0
+    b, i = (yaml.safe_load((d / "calibration.yaml").read_text()) for d in (batch, inc))
+    assert i["solver"]["method"] == "isam2" and i["solver"]["status"] == "converged"
+    assert sum(u["observations"] for u in i["solver"]["updates_per_scene"]) == i["data"]["target_observations"] > 0
+    xb, xi = _flat_params(b), _flat_params(i)
+    for k, (est, sigma) in xb.items():
+        assert abs(xi[k][0] - est) <= 1e-4 * sigma + 1e-15, (k, xi[k][0], est, sigma)
+    assert i["residuals"]["variance_factor"] == pytest.approx(b["residuals"]["variance_factor"], rel=1e-6)
+    return i
+
+
+def test_incremental_with_an_attached_landmark(stand_sim, tmp_path):
+    """--incremental adds each scene's views of a gripper LED (estimated position) with the scene: the
+    answer is the batch solve's."""
+    inc = _incremental_matches_batch(_config_with(stand_sim, tmp_path, [{**LED, "xyz": [0.05, 0.03, 0.02],
+                                                                          "free": ["x", "y", "z"]}]), tmp_path)
+    assert "led_joint" in inc["parameters"]
+
+
+def test_incremental_with_a_fixed_board_in_pixels(tmp_path):
+    """A monocular wrist camera seeing a board of unknown pose: the board's Pose3 variable enters with the
+    first scene that sees it, each scene's 2-D views with the scene; the answer is the batch solve's."""
+    from tests.test_pixel_targets import monocular
+    from tests.test_sim_targets import WRIST
+
+    rig = monocular(WRIST)
+    rig["scenes"] = {"sample": {"count": 4, "poses": 3, "groups": {"A": {"centre": "above", "spread": 0.35}}},
+                     "duration": 0.6, "move_time": 0.4, "settle": 0.1, "min_visible": 0, "max_tries": 400}
+    sim = simulate(write(tmp_path, rig), tmp_path / "sim")
+    inc = _incremental_matches_batch(sim.config, tmp_path)
+    assert len(inc["solver"]["updates_per_scene"]) == 4 and "board" in inc["fixed_landmarks"]

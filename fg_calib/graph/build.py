@@ -83,6 +83,10 @@ class Problem:
     pixel_observations: list[tuple[int, int]] = field(default_factory=list)  # (landmark index, view)
     pixels: list[TargetObservation] = field(default_factory=list)  # per pixel observation
     intrinsics: dict[int, IntrinsicsVariable] = field(default_factory=dict)  # camera index -> refined intrinsics
+    # data_graph indices: of each target observation's factor (``targets`` order), and of each fixed
+    # landmark's prior (by its variable's key; a fully free landmark has none); incremental.py adds them per scene
+    target_factors: list[int] = field(default_factory=list)
+    fixed_priors: dict[int, int] = field(default_factory=dict)
 
     @property
     def graph(self) -> gtsam.NonlinearFactorGraph:
@@ -353,6 +357,7 @@ def add_targets(problem: Problem, cfg: Config, tree: KinematicTree, data: Datase
                 measurement, white = MEASUREMENTS[view.kind](problem, cfg, view, t)
                 obs = TargetObservation(model, goal, measurement, white)
             noise = robust(gtsam.noiseModel.Gaussian.SqrtInformation(white), cfg.solver.robust, cfg.solver.robust_k)
+            problem.target_factors.append(int(problem.data_graph.size()))
             problem.data_graph.add(target_factor(obs, noise, cache))
             problem.observers.setdefault(cam.frame, set()).add(t.target)
             problem.landmark_configs[t.target] = configs[t.target][1]
@@ -450,6 +455,7 @@ def add_fixed_variable(problem: Problem, cfg: Config, lm: LandmarkConfig, key: i
         problem.initial.insert(key, nominal[:3, 3].copy())
         idx = np.array(["xyz".index(a) for a in rows], dtype=int)
     if len(rows):
+        problem.fixed_priors[key] = int(problem.data_graph.size())
         problem.data_graph.add(fixed_prior(key, nominal, idx, np.array(sigmas), rigid))
     return len([a for a in axes if a in free])
 
