@@ -14,9 +14,10 @@ from __future__ import annotations
 import math
 from array import array
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -319,44 +320,23 @@ def read_bag_detections(path: Path, cfg: Config, tree: KinematicTree,
             _check_kind(path, rec, cfg, topic_cam[rec.topic])
         if isinstance(rec, PoseDetectionArray):
             cam = topic_cam[rec.topic]
-            if rec.frame is not None and rec.frame != cams[cam].frame:
-                raise DataError(f"{path}: topic {rec.topic} reports frame {rec.frame!r} but cameras[{cam}].frame "
-                                f"is {cams[cam].frame!r}: set the camera's frame to the sensor's frame")
-            names = labels_of.get(rec.topic, {})
-            for label, pose, score in zip(rec.labels, rec.poses, rec.scores):
-                if score < cfg.association.min_score:
-                    dropped[f"{cams[cam].name}: detections with score below {cfg.association.min_score}"] += 1
-                    continue
-                dets.add_pose(cam, rec.stamp, names.get(label, label), pose)
+            for label, pose in _scored(path, rec, rec.poses, cfg, cam, cams[cam], labels_of, dropped, "sensor"):
+                dets.add_pose(cam, rec.stamp, label, pose)
         elif isinstance(rec, CameraInfo):
             _keep_camera_info(rec, path, infos)
         elif isinstance(rec, PixelDetectionArray):
             cam = topic_cam[rec.topic]
-            if rec.frame is not None and rec.frame != cams[cam].frame:
-                raise DataError(f"{path}: topic {rec.topic} reports frame {rec.frame!r} but cameras[{cam}].frame "
-                                f"is {cams[cam].frame!r}: set the camera's frame to the detector's frame")
-            names = labels_of.get(rec.topic, {})
             use = rec.result_pixels if cfg.cameras[cam].pixel == "result_pose" else rec.pixels
-            for label, uv, score in zip(rec.labels, use, rec.scores):
-                if score < cfg.association.min_score:
-                    dropped[f"{cams[cam].name}: detections with score below {cfg.association.min_score}"] += 1
-                    continue
+            for label, uv in _scored(path, rec, use, cfg, cam, cams[cam], labels_of, dropped, "detector"):
                 if not np.isfinite(uv).all():  # result_pose: a detection without a hypothesis has no point
                     dropped[f"{cams[cam].name}: 2-D detections without a result pose (cameras[{cam}].pixel: "
                             "result_pose)"] += 1
                     continue
-                dets.add(cam, rec.stamp, names.get(label, label), (float(uv[0]), float(uv[1]), 0.0))
+                dets.add(cam, rec.stamp, label, (float(uv[0]), float(uv[1]), 0.0))
         elif isinstance(rec, DetectionArray):
             cam = topic_cam[rec.topic]
-            if rec.frame is not None and rec.frame != cams[cam].frame:
-                raise DataError(f"{path}: topic {rec.topic} reports frame {rec.frame!r} but cameras[{cam}].frame "
-                                f"is {cams[cam].frame!r}: set the camera's frame to the detector's frame")
-            names = labels_of.get(rec.topic, {})
-            for label, z, score in zip(rec.labels, rec.positions, rec.scores):
-                if score < cfg.association.min_score:
-                    dropped[f"{cams[cam].name}: detections with score below {cfg.association.min_score}"] += 1
-                    continue
-                dets.add(cam, rec.stamp, names.get(label, label), z)
+            for label, z in _scored(path, rec, rec.positions, cfg, cam, cams[cam], labels_of, dropped, "detector"):
+                dets.add(cam, rec.stamp, label, z)
         else:
             _joint_samples_from_record(rec, tree, source, edge_joint, samples, rejected)
     origin = cfg.kinematics.topic if source == "joint_states" else "/tf"
@@ -377,6 +357,23 @@ def read_bag_detections(path: Path, cfg: Config, tree: KinematicTree,
             raise DataError(f"{path}: joint {j!r} (on a camera chain) never appears in {what}: "
                             "check kinematics.source/topic and that the URDF matches the robot")
     return dets, JointTracks.build(samples)
+
+
+def _scored(path: Path, rec: DetectionArray | PixelDetectionArray | PoseDetectionArray, values: np.ndarray,
+            cfg: Config, c: int, cam: CameraChain, labels_of: Mapping[str, Mapping[str, str]], dropped: Counter[str],
+            source: str) -> Iterator[tuple[str, Any]]:
+    """A detection record's (label, value) pairs as camera ``c`` keeps them: its header frame checked against
+    the camera's frame (DataError naming the ``source``, "detector" or "sensor"), class ids mapped to labels
+    (cameras[].labels), detections scored below association.min_score counted in ``dropped`` and left out."""
+    if rec.frame is not None and rec.frame != cam.frame:
+        raise DataError(f"{path}: topic {rec.topic} reports frame {rec.frame!r} but cameras[{c}].frame "
+                        f"is {cam.frame!r}: set the camera's frame to the {source}'s frame")
+    names = labels_of.get(rec.topic, {})
+    for label, value, score in zip(rec.labels, values, rec.scores):
+        if score < cfg.association.min_score:
+            dropped[f"{cam.name}: detections with score below {cfg.association.min_score}"] += 1
+            continue
+        yield names.get(label, label), value
 
 
 def _check_kind(path: Path, rec: DetectionArray | PixelDetectionArray, cfg: Config, c: int) -> None:

@@ -160,12 +160,19 @@ def _hypothesis_style(store: Typestore, result_type: str) -> Literal["4.x", "old
     return None
 
 
-def _is_vision(store: Typestore, msgtype: str) -> bool:
+def _vision_parts(store: Typestore, msgtype: str) -> tuple[dict[str, FieldDesc], dict[str, FieldDesc],
+                                                         dict[str, FieldDesc], str | None]:
+    """A vision_msgs detection array's fields down the detection: (the array's, the bbox's, the bbox
+    centre's, the results' element type or None); empty where a level is missing."""
     top = fields_of(store, msgtype)
     det = fields_of(store, _seq_of(top.get("detections")) or "")
     bbox = fields_of(store, sub_type(det.get("bbox")) or "")
     center = fields_of(store, sub_type(bbox.get("center")) or "")
-    result_type = _seq_of(det.get("results"))
+    return top, bbox, center, _seq_of(det.get("results"))
+
+
+def _is_vision(store: Typestore, msgtype: str) -> bool:
+    top, _bbox, center, result_type = _vision_parts(store, msgtype)
     return (
         _has_header(store, top.get("header"))
         and "position" in center
@@ -177,12 +184,8 @@ def _is_vision(store: Typestore, msgtype: str) -> bool:
 def _is_vision_2d(store: Typestore, msgtype: str) -> bool:
     """vision_msgs/Detection2DArray: the bbox centre a Pose2D with x/y (ROS 1, geometry_msgs) or with a
     position of x/y (ROS 2 4.x, vision_msgs' own)."""
-    top = fields_of(store, msgtype)
-    det = fields_of(store, _seq_of(top.get("detections")) or "")
-    bbox = fields_of(store, sub_type(det.get("bbox")) or "")
-    center = fields_of(store, sub_type(bbox.get("center")) or "")
+    top, bbox, center, result_type = _vision_parts(store, msgtype)
     position = fields_of(store, sub_type(center.get("position")) or "")
-    result_type = _seq_of(det.get("results"))
     return (
         _has_header(store, top.get("header"))
         and "size_x" in bbox

@@ -564,18 +564,28 @@ def _tf_handlers(path: Path, store: Any, by_topic: dict[str, set[str]], topics: 
     return {topic: "tf" for topic in present}
 
 
+def _present(path: Path, by_topic: Mapping[str, set[str]], topics: Mapping[str, TopicInfo], wanted: Sequence[str],
+             what: str, on_absent: Callable[[BagError], None] | None) -> list[str]:
+    """The ``wanted`` topics the bag has (each once, in order); a missing one raises its BagError, or goes to
+    ``on_absent`` when given."""
+    out = []
+    for topic in dict.fromkeys(wanted):
+        if topic in by_topic:
+            out.append(topic)
+            continue
+        error = _missing_topic(path, topic, what, topics)
+        if on_absent is None:
+            raise error
+        on_absent(error)
+    return out
+
+
 def _detection_handlers(path: Path, store: Any, by_topic: dict[str, set[str]], topics: dict[str, TopicInfo],
                         detection_topics: Sequence[str], on_absent: Callable[[BagError], None] | None = None,
                         ) -> dict[str, _Handler]:
     """Each configured detection topic and the one detection kind its message type has."""
     out: dict[str, _Handler] = {}
-    for topic in dict.fromkeys(detection_topics):
-        if topic not in by_topic:
-            error = _missing_topic(path, topic, "detection", topics)
-            if on_absent is None:
-                raise error
-            on_absent(error)
-            continue
+    for topic in _present(path, by_topic, topics, detection_topics, "detection", on_absent):
         kinds = {is_detection_type(store, t) for t in by_topic[topic]}
         if None in kinds or len(kinds) != 1:
             raise _unrecognised_detections(path, store, topic, sorted(by_topic[topic]))
@@ -590,13 +600,7 @@ def _pose_handlers(path: Path, store: Any, by_topic: dict[str, set[str]], topics
                    ) -> dict[str, _Handler]:
     """Each configured pose topic and the one pose shape its message type has."""
     out: dict[str, _Handler] = {}
-    for topic in dict.fromkeys(pose_topics):
-        if topic not in by_topic:
-            error = _missing_topic(path, topic, "pose", topics)
-            if on_absent is None:
-                raise error
-            on_absent(error)
-            continue
+    for topic in _present(path, by_topic, topics, pose_topics, "pose", on_absent):
         kinds = {is_pose_type(store, t) for t in by_topic[topic]}
         if None in kinds or len(kinds) != 1:
             types = sorted(by_topic[topic])

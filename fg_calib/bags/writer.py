@@ -313,11 +313,16 @@ class BagWriter:
         pos: np.ndarray, scores: np.ndarray,
     ) -> Any:
         header = self._header(topic, sec, nsec, frame)
+        return self._vision_detections(header, labels, [self._pose(p) for p in pos[:len(labels)]], scores)
+
+    def _vision_detections(self, header: Any, labels: Sequence[str], poses: Sequence[Any], scores: np.ndarray) -> Any:
+        """A vision_msgs/Detection3DArray of one detection per label: its geometry_msgs/Pose ``poses[i]`` as
+        ``results[0].pose`` and ``bbox.center``, its score on the hypothesis."""
         detections = []
         for i, label in enumerate(labels):
-            pose_cov = self._msg("geometry_msgs/msg/PoseWithCovariance", pose=self._pose(pos[i]),
+            pose_cov = self._msg("geometry_msgs/msg/PoseWithCovariance", pose=poses[i],
                                  covariance=np.zeros(36, dtype=np.float64))
-            bbox = self._msg("vision_msgs/msg/BoundingBox3D", center=self._pose(pos[i]),
+            bbox = self._msg("vision_msgs/msg/BoundingBox3D", center=poses[i],
                              size=self._msg("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.0))
             if self._ros1:  # noetic: the class id and score on the hypothesis, a source cloud (empty)
                 result = self._msg("vision_msgs/msg/ObjectHypothesisWithPose", id=self._class_id(label),
@@ -361,23 +366,8 @@ class BagWriter:
             msg = self._msg(POSE_ARRAY, header=header, poses=[self._full_pose(m) for m in mats])
             self._write(topic, POSE_ARRAY, msg, ns)
             return
-        detections = []
-        for i, label in enumerate(labels):
-            pose_cov = self._msg("geometry_msgs/msg/PoseWithCovariance", pose=self._full_pose(mats[i]),
-                                 covariance=np.zeros(36, dtype=np.float64))
-            bbox = self._msg("vision_msgs/msg/BoundingBox3D", center=self._full_pose(mats[i]),
-                             size=self._msg("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.0))
-            if self._ros1:
-                result = self._msg("vision_msgs/msg/ObjectHypothesisWithPose", id=self._class_id(label),
-                                   score=float(sc[i]), pose=pose_cov)
-                detections.append(self._msg("vision_msgs/msg/Detection3D", header=header, results=[result],
-                                            bbox=bbox, source_cloud=self._empty_cloud(header)))
-                continue
-            hypothesis = self._msg("vision_msgs/msg/ObjectHypothesis", class_id=str(label), score=float(sc[i]))
-            result = self._msg("vision_msgs/msg/ObjectHypothesisWithPose", hypothesis=hypothesis, pose=pose_cov)
-            detections.append(self._msg("vision_msgs/msg/Detection3D", header=header, results=[result], bbox=bbox,
-                                        id=""))
-        self._write(topic, VISION_ARRAY, self._msg(VISION_ARRAY, header=header, detections=detections), ns)
+        msg = self._vision_detections(header, labels, [self._full_pose(m) for m in mats], sc)
+        self._write(topic, VISION_ARRAY, msg, ns)
 
     def _class_id(self, label: str) -> int:
         if label in self.class_ids:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -261,6 +261,18 @@ def _detection(sc: Scenario, obj: Object, p: np.ndarray, bias: np.ndarray, st: S
     return label, z, 0.6 + 0.39 * float(u_score)
 
 
+def _frames(sc: Scenario, model: Model, scene: Scene, c: int,
+            cam: CameraSpec) -> Iterator[tuple[int, float, int | None]]:
+    """Camera ``c``'s frames during ``scene``: (frame index, time s, the pose index it sees, or None while
+    its chain moves). The cameras are not synchronised: camera c starts (c + 1) / (rate · (cameras + 1))
+    after the scene."""
+    phase = (c + 1) / (cam.rate * (len(sc.cameras) + 1))
+    frames = int(math.floor((scene.end - scene.start - phase) * cam.rate + 1e-9)) + 1
+    for f in range(frames):
+        t = scene.start + phase + f / cam.rate
+        yield f, t, _camera_view(scene, t, model.chains[c], sc.scenes.settle) if model.chains[c] else 0
+
+
 def _camera_frames(sc: Scenario, model: Model, scene: Scene, c: int, cam: CameraSpec, views: _Views,
                    st: StereoSpec, labels_all: list[str], rng: np.random.Generator, counts: Counts,
                    events: list[_Event], hard: _Hard | None = None, markers: list[_MarkerView] | None = None) -> None:
@@ -268,11 +280,7 @@ def _camera_frames(sc: Scenario, model: Model, scene: Scene, c: int, cam: Camera
     then one false-positive draw, then (from their own stream) the persistent failures' detections."""
     det = sc.detector
     share = sc.camera_static_share(c)
-    phase = (c + 1) / (cam.rate * (len(sc.cameras) + 1))  # cameras are not synchronised
-    frames = int(math.floor((scene.end - scene.start - phase) * cam.rate + 1e-9)) + 1
-    for f in range(frames):
-        t = scene.start + phase + f / cam.rate
-        view = _camera_view(scene, t, model.chains[c], sc.scenes.settle) if model.chains[c] else 0
+    for f, t, view in _frames(sc, model, scene, c, cam):
         lab: list[str] = []
         pos: list[np.ndarray] = []
         score: list[float] = []
@@ -388,13 +396,9 @@ def _pixel_frames(sc: Scenario, model: Model, scene: Scene, c: int, cam: CameraS
     markers' projected points (their own random stream)."""
     det, mono = sc.detector, cam.monocular
     assert mono is not None
-    phase = (c + 1) / (cam.rate * (len(sc.cameras) + 1))
-    frames = int(math.floor((scene.end - scene.start - phase) * cam.rate + 1e-9)) + 1
     local, visible, bias, _static = views
     uv_true = [pixels(cam, p) for p in local]
-    for f in range(frames):
-        t = scene.start + phase + f / cam.rate
-        view = _camera_view(scene, t, model.chains[c], sc.scenes.settle) if model.chains[c] else 0
+    for f, t, view in _frames(sc, model, scene, c, cam):
         lab: list[str] = []
         pos: list[np.ndarray] = []
         score: list[float] = []

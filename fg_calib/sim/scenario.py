@@ -7,7 +7,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from fg_calib.config import AXES, ParameterConfig, RobotConfig, joint_names, parse_parameters, read_yaml
+from fg_calib.config import (
+    AXES,
+    ParameterConfig,
+    RobotConfig,
+    TargetPointConfig,
+    joint_names,
+    parse_parameters,
+    read_yaml,
+)
 from fg_calib.errors import SchemaError, SimError
 from fg_calib.schema import build, check, convert, fail, suggest
 
@@ -309,13 +317,9 @@ class OutputSpec:
     scene_gap: float = field(default=1.0, metadata=check("> 0", message=_POSITIVE_TIME))
 
 
-@dataclass(frozen=True)
-class MarkerPointSpec:
-    """One point of a marker target (a marker corner, an LED): its detection label and its position in
-    the target's frame (m)."""
-
-    label: str
-    xyz: tuple[float, ...] = (0.0, 0.0, 0.0)
+# One point of a marker target (a marker corner, an LED): its detection label and its position in the
+# target's frame (m); the config's landmark point, which the generated config writes back
+MarkerPointSpec = TargetPointConfig
 
 
 @dataclass(frozen=True)
