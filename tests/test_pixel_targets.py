@@ -25,7 +25,7 @@ def monocular(rig: dict, **marker) -> dict:
     return out
 
 
-def test_monocular_stand_camera_and_gripper_marker_target(tmp_path):
+def test_monocular_stand_camera_and_gripper_marker_target(tmp_path, capsys):
     """A four-point marker target on the gripper seen in pixels by the stand camera only: the arm's joints
     2-6 and the stand mount within 3 sigma; joint1 with the mount about its axis is the named gauge."""
     rig = monocular(STAND, xyz=[0.0, 0.0, 0.0], points=CUBE)
@@ -39,6 +39,9 @@ def test_monocular_stand_camera_and_gripper_marker_target(tmp_path):
     notes = [d["note"] for d in doc["unobservable"]]
     assert any("absorbs joint1's angle offset" in n for n in notes), notes
     assert led["kind"] == "attached"
+    printed = " ".join((lambda c: c.out + c.err)(capsys.readouterr()).split())
+    assert f"landmark led (attached): {led['observations']} observations, residual RMS {led['rms_before']:.2f} px" \
+        in printed, printed
 
 
 def test_monocular_wrist_camera_and_fixed_board(tmp_path):
