@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -261,6 +261,18 @@ def _detection(sc: Scenario, obj: Object, p: np.ndarray, bias: np.ndarray, st: S
     return label, z, 0.6 + 0.39 * float(u_score)
 
 
+def _frames(sc: Scenario, model: Model, scene: Scene, c: int,
+            cam: CameraSpec) -> Iterator[tuple[int, float, int | None]]:
+    """Camera ``c``'s frames during ``scene``: (frame index, time s, the pose index it sees, or None while
+    its chain moves). The cameras are not synchronised: camera c starts (c + 1) / (rate · (cameras + 1))
+    after the scene."""
+    phase = (c + 1) / (cam.rate * (len(sc.cameras) + 1))
+    frames = int(math.floor((scene.end - scene.start - phase) * cam.rate + 1e-9)) + 1
+    for f in range(frames):
+        t = scene.start + phase + f / cam.rate
+        yield f, t, _camera_view(scene, t, model.chains[c], sc.scenes.settle) if model.chains[c] else 0
+
+
 def _camera_frames(sc: Scenario, model: Model, scene: Scene, c: int, cam: CameraSpec, views: _Views,
                    st: StereoSpec, labels_all: list[str], rng: np.random.Generator, counts: Counts,
                    events: list[_Event], hard: _Hard | None = None, markers: list[_MarkerView] | None = None) -> None:
@@ -268,11 +280,7 @@ def _camera_frames(sc: Scenario, model: Model, scene: Scene, c: int, cam: Camera
     then one false-positive draw, then (from their own stream) the persistent failures' detections."""
     det = sc.detector
     share = sc.camera_static_share(c)
-    phase = (c + 1) / (cam.rate * (len(sc.cameras) + 1))  # cameras are not synchronised
-    frames = int(math.floor((scene.end - scene.start - phase) * cam.rate + 1e-9)) + 1
-    for f in range(frames):
-        t = scene.start + phase + f / cam.rate
-        view = _camera_view(scene, t, model.chains[c], sc.scenes.settle) if model.chains[c] else 0
+    for f, t, view in _frames(sc, model, scene, c, cam):
         lab: list[str] = []
         pos: list[np.ndarray] = []
         score: list[float] = []
@@ -358,20 +366,39 @@ def _marker_detections(sc: Scenario, scene: Scene, cam: CameraSpec, t: float, ma
     return out
 
 
+def _marker_pixels(sc: Scenario, scene: Scene, cam: CameraSpec, t: float,
+                   markers: list[_MarkerView]) -> list[tuple[str, np.ndarray, float]]:
+    """A monocular camera's marker detections in one frame at ``t``: every point in view and inside the
+    image, projected, plus its view's pixel bias and per-frame pixel noise (drops as for the objects)."""
+    mono = cam.monocular
+    assert mono is not None
+    out = []
+    for mv in markers:
+        k = _camera_view(scene, t, mv.chain, sc.scenes.settle) if mv.chain else 0
+        if k is None:
+            continue
+        seen = in_view(cam, mv.local[k]) & in_image(cam, mv.local[k])
+        uv = pixels(cam, mv.local[k])
+        for i, pt in enumerate(mv.marker.labelled_points):
+            u_drop, u_score = mv.rng.random(2)
+            g = mv.rng.standard_normal(2)  # drawn for every point: the stream does not depend on what is seen
+            if u_drop >= sc.detector.drop and seen[i]:
+                out.append((pt.label, uv[i] + mv.bias[k, i, :2] + mono.pixel_sigma * g, 0.6 + 0.39 * float(u_score)))
+    return out
+
+
 def _pixel_frames(sc: Scenario, model: Model, scene: Scene, c: int, cam: CameraSpec, views: _Views,
-                  labels_all: list[str], rng: np.random.Generator, counts: Counts, events: list[_Event]) -> None:
+                  labels_all: list[str], rng: np.random.Generator, counts: Counts, events: list[_Event],
+                  markers: list[_MarkerView] | None = None) -> None:
     """A monocular camera's Detection2DArray messages during ``scene``: per frame each visible object's
     projected centre plus the view's pixel bias and per-frame pixel noise (drop, label flip and false
-    positives as for a 3-D camera; the persistent failures are not simulated for 2-D cameras)."""
+    positives as for a 3-D camera; the persistent failures are not simulated for 2-D cameras), then the
+    markers' projected points (their own random stream)."""
     det, mono = sc.detector, cam.monocular
     assert mono is not None
-    phase = (c + 1) / (cam.rate * (len(sc.cameras) + 1))
-    frames = int(math.floor((scene.end - scene.start - phase) * cam.rate + 1e-9)) + 1
     local, visible, bias, _static = views
     uv_true = [pixels(cam, p) for p in local]
-    for f in range(frames):
-        t = scene.start + phase + f / cam.rate
-        view = _camera_view(scene, t, model.chains[c], sc.scenes.settle) if model.chains[c] else 0
+    for f, t, view in _frames(sc, model, scene, c, cam):
         lab: list[str] = []
         pos: list[np.ndarray] = []
         score: list[float] = []
@@ -394,6 +421,10 @@ def _pixel_frames(sc: Scenario, model: Model, scene: Scene, c: int, cam: CameraS
                 lab.append(labels_all[min(int(pick * len(labels_all)), len(labels_all) - 1)])
                 score.append(0.3 + 0.3 * float(s_fp))
                 counts.false_positives[cam.name] += 1
+        for label, uv, sc_ in _marker_pixels(sc, scene, cam, t, markers) if markers else ():
+            lab.append(label)
+            pos.append(uv)
+            score.append(sc_)
         counts.detections[cam.name] += len(lab)
         events.append((t, 3 + c, f, (lab, np.array(pos, dtype=np.float64).reshape(-1, 2),
                                      np.array(score, dtype=np.float64))))
@@ -454,11 +485,11 @@ def render_scenes(sc: Scenario, model: Model, scenes: list[Scene], writer: BagWr
         views, hard = _scene_views(sc, model, scene, rng, view_sigma,
                                    [sc.camera_static_share(c) for c in range(len(sc.cameras))])
         for c, cam in enumerate(sc.cameras):
+            markers = _marker_views(sc, model, scene, c, view_sigma[c]) if sc.markers else None
             if cam.monocular is not None:
                 events.append((scene.start, 3 + len(sc.cameras) + c, 0, None))
-                _pixel_frames(sc, model, scene, c, cam, views[c], labels_all, rng, counts, events)
+                _pixel_frames(sc, model, scene, c, cam, views[c], labels_all, rng, counts, events, markers)
                 continue
-            markers = _marker_views(sc, model, scene, c, noise[c][1]) if sc.markers else None
             _camera_frames(sc, model, scene, c, cam, views[c], noise[c][0], labels_all, rng, counts, events, hard,
                            markers)
         if k + 1 < len(scenes):  # the gap to the next scene of this bag: joint states only
