@@ -370,6 +370,11 @@ def _scored(path: Path, rec: DetectionArray | PixelDetectionArray | PoseDetectio
                         f"is {cam.frame!r}: set the camera's frame to the {source}'s frame")
     names = labels_of.get(rec.topic, {})
     for label, value, score in zip(rec.labels, values, rec.scores):
+        if names and label not in names:  # a map that misses an id would make a stray label of it
+            known = ", ".join(sorted(names)[:8]) + (", ..." if len(names) > 8 else "")
+            raise DataError(f"{path}: topic {rec.topic} at t={rec.stamp:.6f} s: class id {label!r} is not in "
+                            f"cameras[{c}].labels (which maps {known}): add {label!r} with the label it stands for, "
+                            "or filter such detections out before recording", topic=rec.topic)
         if score < cfg.association.min_score:
             dropped[f"{cam.name}: detections with score below {cfg.association.min_score}"] += 1
             continue

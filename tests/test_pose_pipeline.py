@@ -56,10 +56,10 @@ def test_a_fixed_board_calibrates_the_wrist_camera_mount(tmp_path):
     assert pose["orientation_deg"]["after"]["max"] < 1e-4 and pose["position_mm"]["before"]["mean"] > 1.0
 
 
-def test_pose_stamped_in_a_bag_still_segments_become_views(tmp_path):
+def test_pose_stamped_in_a_bag_still_segments_become_views(tmp_path, capsys):
     """The same rig recorded as a ROS 2 bag: joint states at 20 Hz, the board's PoseStamped at 10 Hz during
     holds of 1 s between moves; each hold's frames become one view (cameras[].labels names PoseStamped's
-    "0"), the moves' frames none."""
+    "0"), the moves' frames none; an id the map lacks is one error line."""
     from fg_calib.bags import BagWriter
 
     rng = np.random.default_rng(4)
@@ -98,3 +98,10 @@ def test_pose_stamped_in_a_bag_still_segments_become_views(tmp_path):
     got = doc["parameters"]["arm_camera_joint"]["estimate"]
     want = dict(zip(("x", "y", "z", "roll", "pitch", "yaw"), [*TRUTH_XYZ, *TRUTH_RPY]))
     assert max(abs(got[a] - want[a]) for a in want) < 2e-4, (got, want)
+    # a marker id the map lacks: one error line naming the id, the map and the key to fix
+    cfg["cameras"][0]["labels"] = {"3": "board"}
+    path.write_text(yaml.safe_dump(cfg), encoding="utf-8")
+    assert cli.main(["run", str(path), "--out", str(tmp_path / "out2"), "--quiet", "--no-report"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "class id '0' is not in cameras[0].labels" in err[0]
+    assert "which maps 3" in err[0] and not (tmp_path / "out2").exists()
