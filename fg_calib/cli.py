@@ -133,8 +133,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
         raw = plan.sample_around(sc, model, args.sample, args.seed, args.spread)
     else:
         raw = plan.sample_candidates(model, args.sample, args.seed)
+    collider = plan.collision_checker(sc, model, plan.parse_pairs(args.allow_collision or ()),
+                                      Path(args.srdf) if args.srdf else None)
     result = plan.make_plan(cfg, sc, raw, args.add, args.criterion, args.parameters or (),
-                            Path(args.from_dir) if args.from_dir else None, args.reset or ())
+                            Path(args.from_dir) if args.from_dir else None, args.reset or (), collider)
     drawn = f"--sample {args.sample}" + (f" --around --spread {args.spread:g}" if args.around else "")
     source = {"config": str(args.config), "scenario": str(args.scenario),
               "candidate_source": str(args.candidates) if args.candidates else drawn,
@@ -413,6 +415,10 @@ def _add_plan(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="start from an earlier result's posterior (calibration.yaml) instead of the priors")
     p.add_argument("--reset", nargs="+", metavar="JOINT",
                    help="with --from: these parameters start from their priors again (e.g. a bumped camera mount)")
+    p.add_argument("--allow-collision", action="append", metavar="LINK_A,LINK_B",
+                   help="a link pair that may touch: never tested for self-collision (repeatable; adjacent links "
+                        "are never tested)")
+    p.add_argument("--srdf", metavar="FILE", help="a MoveIt SRDF: its <disable_collisions> pairs are never tested")
     p.add_argument("--out", default="plan.yaml", help="plan file to write (default ./plan.yaml)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_plan)

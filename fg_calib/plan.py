@@ -22,7 +22,6 @@ import heapq
 import itertools
 import math
 import os
-import xml.etree.ElementTree as ET
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -32,7 +31,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from fg_calib import analysis, calibration_file, se3
+from fg_calib import analysis, calibration_file, collision, se3
 from fg_calib.association import Association, Landmark, class_radius
 from fg_calib.config import Config, read_yaml
 from fg_calib.errors import InputError, PlanError
@@ -80,12 +79,27 @@ def scenario_model(sc: Scenario) -> Model:
     return replace(model, truth=NO_OFFSETS)
 
 
-def self_collision_note(urdf: Path) -> str:
-    """Whether self-collision is checked: it is not; say why."""
-    has = any(True for _ in ET.parse(urdf).getroot().iter("collision"))
-    if not has:
-        return "self-collision not checked (no collision geometry in the URDF)"
-    return "self-collision not checked (the URDF has collision geometry; fg_calib does not test it yet)"
+def parse_pairs(items: Sequence[str]) -> list[tuple[str, str]]:
+    """``--allow-collision LINK_A,LINK_B`` values as link pairs."""
+    out = []
+    for item in items:
+        parts = [x.strip() for x in item.split(",")]
+        if len(parts) != 2 or not all(parts):
+            raise PlanError(f"--allow-collision {item}: expected two link names separated by a comma (LINK_A,LINK_B)")
+        out.append((parts[0], parts[1]))
+    return out
+
+
+def collision_checker(sc: Scenario, model: Model, allowed: Sequence[tuple[str, str]] = (),
+                      srdf: Path | None = None) -> collision.Checker:
+    """The self-collision test of the scenario's URDF (its collision geometry; adjacent links, the
+    ``allowed`` pairs and an SRDF's disabled pairs skipped)."""
+    parent_of = {j.child: j.parent for j in model.tree.joints.values()}
+    try:
+        pairs = list(allowed) + (collision.srdf_pairs(srdf) if srdf is not None else [])
+        return collision.checker(sc.robot.urdf, parent_of, pairs)
+    except InputError as err:
+        raise PlanError(str(err)) from None
 
 
 def read_candidates(path: Path, sc: Scenario, model: Model) -> list[tuple[str, dict[str, float]]]:
@@ -170,12 +184,19 @@ def objects_per_layout(sc: Scenario) -> float:
                      for c in sc.objects.classes.values()))
 
 
-def check(sc: Scenario, model: Model, name: str, q: dict[str, float], grid: np.ndarray) -> Candidate:
-    """Feasibility of one configuration: limits, clearance, every camera sees at least scenes.min_visible
-    grid points of objects.region (room for that many objects) and at least one point every camera sees."""
+def check(sc: Scenario, model: Model, name: str, q: dict[str, float], grid: np.ndarray,
+          collider: collision.Checker | None = None) -> Candidate:
+    """Feasibility of one configuration: limits, clearance, no self-collision (when ``collider`` is
+    given and the URDF has collision geometry), every camera sees at least scenes.min_visible grid points
+    of objects.region (room for that many objects) and at least one point every camera sees."""
     bad = limit_violation(model, q)
     poses = model.true_poses(q)
     bad = bad or clearance_violation(sc, model, poses)
+    if not bad and collider is not None:
+        hit = collider.collision(poses)
+        if hit is not None:
+            bad = (f"self-collision: links {hit[0]} and {hit[1]} collide (their bounding volumes overlap; "
+                   f"--allow-collision {hit[0]},{hit[1]} if the pair may touch)")
     if bad:
         return Candidate(name, q, bad)
     seen = [in_view(c, se3.apply(se3.inverse(poses[c.frame]), grid)) for c in sc.cameras]
@@ -375,6 +396,7 @@ class Setup:
     tree: KinematicTree
     grid: np.ndarray
     labels: list[str]  # per grid point
+    collider: collision.Checker
 
     def error_mm(self, chosen: Sequence[int]) -> float:
         """Predicted cross-camera error (mm) after adding the feasible candidates ``chosen``."""
@@ -384,7 +406,9 @@ class Setup:
 
 def prepare(cfg: Config, sc: Scenario, raw: Sequence[tuple[str, dict[str, float]]], k: int,
             criterion: str = "D", parameters: Sequence[str] = (), result: Path | None = None,
-            reset: Sequence[str] = ()) -> Setup:
+            reset: Sequence[str] = (), collider: collision.Checker | None = None) -> Setup:
+    """The candidates checked and turned into information; ``collider`` (default: the scenario URDF's
+    collision geometry, adjacent links skipped) refuses self-colliding candidates."""
     if criterion not in CRITERIA:
         raise PlanError(f"--criterion {criterion}: expected one of {', '.join(CRITERIA)}")
     if criterion == "A" and not parameters:
@@ -394,7 +418,8 @@ def prepare(cfg: Config, sc: Scenario, raw: Sequence[tuple[str, dict[str, float]
     model = scenario_model(sc)
     tree = KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)
     grid, labels = region_grid(sc)
-    cands = [check(sc, model, name, q, grid) for name, q in raw]
+    collider = collider if collider is not None else collision_checker(sc, model)
+    cands = [check(sc, model, name, q, grid, collider) for name, q in raw]
     feasible = [i for i, c in enumerate(cands) if c.problem is None]
     if len(feasible) < k:
         why = Counter((c.problem or "").split(" (")[0].split(" = ")[0] for c in cands if c.problem)
@@ -410,14 +435,15 @@ def prepare(cfg: Config, sc: Scenario, raw: Sequence[tuple[str, dict[str, float]
     basis = observable_basis(sum(infos, np.zeros_like(h0)), scale)
     metric = error_metric(problem, values, axes)
     score = make_score(criterion, scale, basis, parameter_axes(parameters, axes) if parameters else [], metric)
-    return Setup(cands, feasible, infos, h0, metric, score, axes, list(model.actuated), views, tree, grid, labels)
+    return Setup(cands, feasible, infos, h0, metric, score, axes, list(model.actuated), views, tree, grid, labels,
+                 collider)
 
 
 def make_plan(cfg: Config, sc: Scenario, raw: Sequence[tuple[str, dict[str, float]]], k: int,
               criterion: str = "D", parameters: Sequence[str] = (), result: Path | None = None,
-              reset: Sequence[str] = ()) -> Plan:
+              reset: Sequence[str] = (), collider: collision.Checker | None = None) -> Plan:
     """Choose ``k`` of the candidates ``raw`` (name, joint positions) by ``criterion``."""
-    st = prepare(cfg, sc, raw, k, criterion, parameters, result, reset)
+    st = prepare(cfg, sc, raw, k, criterion, parameters, result, reset, collider)
     chosen, gains = greedy(st.infos, st.h0, k, st.score, lazy=criterion == "D")
     h1 = st.h0 + sum((st.infos[i] for i in chosen), np.zeros_like(st.h0))
     cov0, cov1 = np.linalg.inv(st.h0), np.linalg.inv(h1)
@@ -426,7 +452,7 @@ def make_plan(cfg: Config, sc: Scenario, raw: Sequence[tuple[str, dict[str, floa
     return Plan(criterion, [a.name for a in st.axes], [unit(a.name) for a in st.axes],
                 [st.feasible[i] for i in chosen], gains, st.candidates,
                 np.sqrt(np.diag(cov0)), np.sqrt(np.diag(cov1)), st.error_mm([]), st.error_mm(chosen),
-                remaining, self_collision_note(sc.robot.urdf), st.joints)
+                remaining, st.collider.note(), st.joints)
 
 
 def unit(axis: str) -> str:

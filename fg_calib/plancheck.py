@@ -1,0 +1,191 @@
+"""Checking a plan in simulation (issue 14; bench/plan.py, tests/test_plan.py): record a pose list with the
+simulator (as ``fgcalib simulate SCENARIO --poses plan.yaml``), calibrate it with ``fgcalib run``'s
+stages (``pipeline.prepare`` + ``pipeline.calibrate``: the same estimate; without the self-check and the
+result files, which do not change it), and measure the estimate against the simulator's truth:
+
+* per axis (the plan's axes, tangent order): estimate, the run's posterior sigma, the truth;
+* the held-out error: the RMS cross-camera distance (mm) that the estimate's error makes over a workspace
+  of poses the plan never chose (``sqrt(e·M·e)``, M = :func:`fg_calib.plan.error_metric` over an
+  independent candidate draw: the same quantity the plan predicts as ``sqrt(trace(Σ·M))``).
+
+One trial is a sweep task (:func:`trial_task`): its randomness is its seed's, so it gives the same bits
+serially or on Dask. Lengths m, angles rad, errors mm.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from fg_calib import config, pipeline, plan, se3
+from fg_calib.errors import PlanError, SimError
+from fg_calib.results import RunResult
+from fg_calib.sim import load_scenario, simulate
+from fg_calib.sim.model import Model
+from fg_calib.sim.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One simulated recording of a pose list and its calibration (arrays per axis, the plan's order)."""
+
+    seed: int
+    label: str
+    estimate: np.ndarray  # m or rad; nan for an axis the run did not calibrate (a class never seen)
+    sigma: np.ndarray  # the run's own posterior sigma
+    truth: np.ndarray
+    failed: str | None = None  # why the simulator could not record the poses (then the arrays are nan)
+
+    @property
+    def error(self) -> np.ndarray:
+        return self.estimate - self.truth
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """What a sweep task records: the scenario at ``seed``, the arm poses ``poses`` (one scene each)."""
+
+    seed: int
+    label: str
+    poses: tuple[Mapping[str, float], ...]
+
+
+@dataclass(frozen=True)
+class Shared:
+    """What every trial reads: the scenario file, a scratch folder, the axis names to report."""
+
+    scenario: Path
+    folder: Path
+    axes: tuple[str, ...]
+
+
+def scenario_with_seed(source: Path, seed: int, folder: Path) -> Path:
+    """A copy of the scenario file in ``folder`` with ``seed`` (its URDF path made absolute)."""
+    data = yaml.safe_load(Path(source).read_text(encoding="utf-8"))
+    data["robot"]["urdf"] = str((Path(source).resolve().parent / data["robot"]["urdf"]).resolve())
+    data["seed"] = int(seed)
+    path = Path(folder) / f"scenario_{seed}.yaml"
+    if not path.exists():  # several trials of one seed share it (same bytes)
+        tmp = path.with_name(f".{path.name}.{id(data)}")
+        tmp.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+        tmp.replace(path)
+    return path
+
+
+def axis_truth(truth: Mapping[str, object], sc: Scenario, names: Sequence[str]) -> np.ndarray:
+    """The simulator's truth per axis name (truth.yaml's ``parameters``; a radius: the scenario's class)."""
+    params = truth["parameters"]
+    assert isinstance(params, Mapping)
+    out = []
+    for n in names:
+        joint, ax = n.rsplit(".", 1)
+        if joint == "radius":
+            out.append(sc.objects.classes[ax].radius)
+            continue
+        est = params[joint]["estimate"]
+        out.append(float(est) if ax == "angle" else float(est[ax]))
+    return np.array(out)
+
+
+def axis_estimate(run: RunResult, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    """A run's estimate (as calibration.yaml lists it: x y z roll pitch yaw of an origin offset, an angle
+    offset, a radius) and posterior sigma per axis name; nan where the run has no such axis."""
+    sig = dict(zip([a.name for a in run.posterior.axes], run.posterior.sigma.tolist()))
+    est, s = [], []
+    for n in names:
+        joint, ax = n.rsplit(".", 1)
+        if n not in sig:
+            est.append(math.nan)
+        elif joint == "radius":
+            est.append(float(run.radii[ax]))
+        elif ax == "angle":
+            est.append(float(run.offsets.angle[joint]))
+        else:
+            est.append(float(se3.xyz_rpy_dict(run.offsets.origin[joint])[ax]))
+        s.append(sig.get(n, math.nan))
+    return np.array(est), np.array(s)
+
+
+def trial_task(shared: Shared, spec: TrialSpec) -> Trial:
+    """Simulate ``spec.poses`` at ``spec.seed`` and calibrate (a sweep task: module level, no globals)."""
+    scen = scenario_with_seed(shared.scenario, spec.seed, shared.folder)
+    out = Path(shared.folder) / f"sim_{spec.seed}_{spec.label.replace(' ', '_')}"
+    try:
+        res = simulate(scen, out, poses=[dict(q) for q in spec.poses])
+    except SimError as err:  # e.g. no object layout of the seed that a pose sees enough of
+        nan = np.full(len(shared.axes), math.nan)
+        return Trial(spec.seed, spec.label, nan, nan, nan, str(err))
+    cfg = config.load(res.config)
+    run = pipeline.calibrate(pipeline.prepare(cfg))
+    truth = yaml.safe_load(res.truth.read_text(encoding="utf-8"))
+    est, sig = axis_estimate(run, shared.axes)
+    return Trial(spec.seed, spec.label, est, sig, axis_truth(truth, load_scenario(scen), shared.axes))
+
+
+def held_out_error_mm(error: np.ndarray, metric: np.ndarray) -> float:
+    """RMS cross-camera distance (mm) that the parameter error ``error`` makes under ``metric``
+    (axes the run lacks count as no error: they are the same for every pose list)."""
+    e = np.nan_to_num(error)
+    return 1000.0 * math.sqrt(max(float(e @ metric @ e), 0.0))
+
+
+def held_out_metric(cfg: config.Config, sc: Scenario, model: Model, names: Sequence[str], n: int = 300,
+                    seed: int = 12345, spread: float = 0.3) -> np.ndarray:
+    """The error metric (plan.error_metric) over ``n`` candidates drawn around the scenario's poses with
+    their own seed (feasible ones only): a workspace independent of the candidates a plan chose from,
+    over the axes ``names`` (an axis the draw's views lack: zero rows)."""
+    st = plan.prepare(cfg, sc, plan.sample_around(sc, model, n, seed, spread), 1)
+    index = {a.name: i for i, a in enumerate(st.axes)}
+    pick = [index.get(nm) for nm in names]
+    m = np.zeros((len(names), len(names)))
+    for r, i in enumerate(pick):
+        for c, j in enumerate(pick):
+            if i is not None and j is not None:
+                m[r, c] = st.metric[i, j]
+    return m
+
+
+def random_feasible(st: plan.Setup, pool: Sequence[int], k: int, rng: np.random.Generator) -> list[int]:
+    """``k`` distinct feasible candidates (indices into ``st.infos``) drawn uniformly from ``pool``."""
+    if len(pool) < k:
+        raise PlanError(f"only {len(pool)} feasible candidates to draw {k} random poses from")
+    return [pool[i] for i in rng.choice(len(pool), k, replace=False).tolist()]
+
+
+def group_poses(sc: Scenario, model: Model, grid: np.ndarray, groups: Sequence[str], k: int,
+                rng: np.random.Generator, tries: int = 10_000) -> list[dict[str, float]]:
+    """``k`` feasible poses drawn as the simulator draws a group's (uniform within the group's spread of
+    its centre; several groups taken in turn): the thesis's pose groups (Exp. 3) at ``k`` poses."""
+    sample = sc.scenes.sample
+    if sample is None:
+        raise PlanError("the scenario has no scenes.sample.groups (the pose groups to compare with)")
+    out: list[dict[str, float]] = []
+    for _ in range(tries):
+        if len(out) == k:
+            return out
+        g = sample.groups[groups[len(out) % len(groups)]]
+        c = sc.poses[g.centre] if isinstance(g.centre, str) else g.centre
+        spread = {j: (g.spread.get(j, 0.0) if isinstance(g.spread, dict) else g.spread) for j in model.actuated}
+        q = {j: float(c.get(j, 0.0) + rng.uniform(-spread[j], spread[j])) for j in model.actuated}
+        if plan.check(sc, model, "group", q, grid).problem is None:
+            out.append(q)
+    raise PlanError(f"pose groups {', '.join(groups)}: fewer than {k} feasible poses in {tries} draws")
+
+
+def sandwich_sigma(h0: np.ndarray, data: np.ndarray) -> np.ndarray:
+    """The spread (sigma per axis) of a MAP estimate over noise draws, at a fixed truth, linearised:
+    P·H·P with P = (H0 + H)⁻¹. It equals the posterior sigma sqrt(diag P) where the data dominate the
+    prior; where the prior decides (an unobservable direction) the estimate stays at the prior's mean
+    and its spread tends to 0, while the posterior sigma tends to the prior's."""
+    p = np.linalg.inv(h0 + data)
+    return np.sqrt(np.clip(np.diag(p @ data @ p), 0.0, None))
+
+
+def spread(trials: Sequence[Trial]) -> np.ndarray:
+    """Sample standard deviation per axis of the trials' estimates (ddof 1)."""
+    return np.nanstd(np.array([t.estimate for t in trials]), axis=0, ddof=1)
