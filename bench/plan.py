@@ -41,6 +41,10 @@ def main() -> None:
     ap.add_argument("--draws", type=int, default=30, help="simulated draws (seeds)")
     ap.add_argument("--mc", type=int, default=100, help="Monte-Carlo draws of the planned set (>= --draws)")
     ap.add_argument("--seed0", type=int, default=1000)
+    ap.add_argument("--candidates", type=int, default=3000, help="--sample N --around candidates to plan from")
+    ap.add_argument("--spread", type=float, default=0.5, help="their --spread (rad)")
+    ap.add_argument("--set-seeds", type=int, default=1,
+                    help="also simulate every random / group set at this many seeds (its error: the RMS over them)")
     ap.add_argument("--workers", type=int, default=1, help="sweep workers (1: this process; 2: Dask, 2 cores)")
     ap.add_argument("--no-sim", action="store_true", help="predicted errors only")
     ap.add_argument("--no-runtime", action="store_true", help="skip the 10-of-1000 timing")
@@ -67,114 +71,145 @@ def main() -> None:
         print(f"runtime: 10 of 1000 uniform-in-limits candidates "
               f"({sum(c.problem is None for c in big_u.candidates)} feasible) in {time.perf_counter() - t:.1f} s")
 
-    t = time.perf_counter()
-    st = plan.prepare(cfg, sc, plan.sample_around(sc, model, 300, 0, 0.3), K)
-    pool = list(range(len(st.infos)))
-    planned, _ = plan.greedy(st.infos, st.h0, K, st.score)
-    print(f"plan: {K} of {len(st.candidates)} candidates ({len(pool)} feasible) in {time.perf_counter() - t:.1f} s")
-    base = st.score(st.h0)
+    # greedy against the exhaustive optimum on small subsets of 300 --around candidates
+    small = plan.prepare(cfg, sc, plan.sample_around(sc, model, 300, 0, 0.3), K)
+    base = small.score(small.h0)
     sub_rng = np.random.default_rng(2)
     for n, k in ((14, 3), (18, 4), (20, 6)):
         ratios = []
         for _rep in range(5):
-            sub = [st.infos[i] for i in sub_rng.choice(len(pool), n, replace=False)]
-            g, _ = plan.greedy(sub, st.h0, k, st.score)
-            _best, best = plan.exhaustive(sub, st.h0, k, st.score)
-            ratios.append((st.score(st.h0 + sum(sub[i] for i in g)) - base) / (best - base))
+            sub = [small.infos[i] for i in sub_rng.choice(len(small.infos), n, replace=False)]
+            g, _ = plan.greedy(sub, small.h0, k, small.score)
+            _best, best = plan.exhaustive(sub, small.h0, k, small.score)
+            ratios.append((small.score(small.h0 + sum(sub[i] for i in g)) - base) / (best - base))
         print(f"greedy D gain / exhaustive optimum's, {k} of {n} candidates, 5 draws: "
               f"min {min(ratios):.4f}, mean {np.mean(ratios):.4f}")
+
+    t = time.perf_counter()
+    st = plan.prepare(cfg, sc, plan.sample_around(sc, model, args.candidates, 0, args.spread), K)
+    pool = list(range(len(st.infos)))
+    planned, _ = plan.greedy(st.infos, st.h0, K, st.score)
+    print(f"\nplan (D, the default): {K} of {len(st.candidates)} candidates (--sample {args.candidates} --around "
+          f"--spread {args.spread:g}; {len(pool)} feasible) in {time.perf_counter() - t:.1f} s; the random sets "
+          "are drawn from the same feasible candidates")
 
     names = [a.name for a in st.axes]
     metric = plancheck.held_out_metric(cfg, sc, model, names)
     groups = list(sc.scenes.sample.groups) if sc.scenes.sample is not None else []
     group_sets = [*([g] for g in groups), *([groups] if groups else [])]
     group_label = [f"thesis {g}" for g in groups] + (["thesis mixed"] if groups else [])
+    labels = ["planned", "random", *group_label]
     rng = np.random.default_rng(1)
-    random_sets = [plancheck.random_feasible(st, pool, K, rng) for _ in range(args.draws)]
+    q_of = [st.candidates[st.feasible[i]].q for i in range(len(st.infos))]
+    sets: dict[str, list[list[dict[str, float]]]] = {"planned": [[q_of[i] for i in planned]] * args.draws}
+    sets["random"] = [[q_of[i] for i in plancheck.random_feasible(st, pool, K, rng)] for _ in range(args.draws)]
+    for label, gs in zip(group_label, group_sets):
+        grng = np.random.default_rng([1, len(gs), ord(label[-1])])
+        sets[label] = [plancheck.group_poses(sc, model, grid, gs, K, grng) for _ in range(args.draws)]
 
-    def predicted(idx: list[int]) -> float:
-        h = st.h0 + sum((st.infos[i] for i in idx), np.zeros_like(st.h0))
+    def predicted(poses: list[dict[str, float]]) -> float:
+        if not poses:
+            h = st.h0
+        else:
+            one = plan.prepare(cfg, sc, [(f"p{i}", q) for i, q in enumerate(poses)], 1)
+            h = st.h0 + sum(one.infos, np.zeros_like(st.h0))
         return 1000.0 * float(np.sqrt(max(np.trace(np.linalg.inv(h) @ metric), 0.0)))
 
-    rand_pred = [predicted(d) for d in random_sets]
-    print(f"\npredicted held-out error (mm; priors only {predicted([]):.1f}): planned {predicted(planned):.2f}; "
-          f"random median {np.median(rand_pred):.2f} (10-90 % {np.percentile(rand_pred, 10):.2f}-"
-          f"{np.percentile(rand_pred, 90):.2f}); planned below {sum(predicted(planned) < r for r in rand_pred)} "
-          f"of {args.draws}")
+    pred = {lab: [predicted(x) for x in (sets[lab][:1] if lab == "planned" else sets[lab])] for lab in labels}
+    print(f"\npredicted held-out error (mm; priors only {predicted([]):.1f}), {args.draws} draws of each pose set:")
+    for lab in labels:
+        v = np.array(pred[lab])
+        extra = "" if lab == "planned" else (f" (10-90 % {np.percentile(v, 10):.2f}-{np.percentile(v, 90):.2f}); "
+                                             f"planned below it in {int((pred['planned'][0] < v).sum())} of {len(v)}")
+        print(f"  {lab:14s} median {np.median(v):6.2f}{extra}")
     if args.no_sim:
         return
 
-    # the tasks: per draw the planned set, its random set and one draw of every group set, at one seed
-    q_of = [st.candidates[st.feasible[i]].q for i in range(len(st.infos))]
+    # the tasks: the planned set at --mc seeds; every other set at its draw's seed (and --set-seeds - 1 more)
     tasks: list[plancheck.TrialSpec] = []
+    meta: list[tuple[str, int, int]] = []  # (label, draw, repeat)
     for d in range(max(args.mc, args.draws)):
-        seed = args.seed0 + d
-        tasks.append(plancheck.TrialSpec(seed, "planned", tuple(q_of[i] for i in planned)))
-        if d >= args.draws:
-            continue
-        tasks.append(plancheck.TrialSpec(seed, "random", tuple(q_of[i] for i in random_sets[d])))
-        grng = np.random.default_rng([seed, 7])
-        for label, gs in zip(group_label, group_sets):
-            tasks.append(plancheck.TrialSpec(seed, label, tuple(plancheck.group_poses(sc, model, grid, gs, K, grng))))
+        tasks.append(plancheck.TrialSpec(args.seed0 + d, "planned", tuple(sets["planned"][0])))
+        meta.append(("planned", d, 0))
+    for lab in labels[1:]:
+        for d in range(args.draws):
+            for r in range(args.set_seeds):
+                tasks.append(plancheck.TrialSpec(args.seed0 + d + 10_000 * r, f"{lab} {d}", tuple(sets[lab][d])))
+                meta.append((lab, d, r))
     shared = plancheck.Shared(args.scenario.resolve(), scratch, tuple(names))
     t = time.perf_counter()
     trials = sweep.run(plancheck.trial_task, tasks, shared, sweep.Engine(args.workers), name="trial")
     took = time.perf_counter() - t
-    labels = ["planned", "random", *group_label]
-    err = {lab: [] for lab in labels}  # per label: per draw, held-out error (mm)
-    by_label: dict[str, list[plancheck.Trial]] = {lab: [] for lab in labels}
-    for tr in trials:
-        err[tr.label].append(math.nan if tr.failed else plancheck.held_out_error_mm(tr.error, metric))
-        if tr.failed is None:
-            by_label[tr.label].append(tr)
-        else:
-            print(f"  seed {tr.seed} {tr.label}: not recorded ({tr.failed.split(': ', 1)[-1][:160]})")
+    err = {lab: np.full((max(args.mc, args.draws), args.set_seeds), math.nan) for lab in labels}
+    mc: list[plancheck.Trial] = []
+    for tr, (lab, d, r) in zip(trials, meta):
+        if tr.failed is not None:
+            print(f"  seed {tr.seed} {tr.label}: not recorded ({tr.failed.split(': ', 1)[-1][:150]})")
+            continue
+        err[lab][d, r] = plancheck.held_out_error_mm(tr.error, metric)
+        if lab == "planned":
+            mc.append(tr)
     print(f"\nsimulated: {len(tasks)} simulate + run in {took:.0f} s ({took / len(tasks):.2f} s each, "
-          f"{args.workers} worker(s)); held-out error of the estimate against the truth (mm)")
-    print("  draw  seed  " + "  ".join(f"{lab:>14s}" for lab in labels))
+          f"{args.workers} worker(s)); held-out error of the estimate against the truth (mm), per draw d the "
+          f"seed {args.seed0} + d for every set")
+    print("  draw  " + "  ".join(f"{lab:>14s}" for lab in labels))
     for d in range(args.draws):
-        print(f"  {d:4d}  {args.seed0 + d:4d}  " + "  ".join(f"{err[lab][d]:14.2f}" for lab in labels))
-    err["planned"] = err["planned"][: args.draws]
-    p = np.nan_to_num(np.array(err["planned"]), nan=math.inf)  # a plan the simulator cannot record loses
-    print("  median      " + "  ".join(f"{np.nanmedian(err[lab]):14.2f}" for lab in labels))
+        print(f"  {d:4d}  " + "  ".join(f"{err[lab][d, 0]:14.2f}" for lab in labels))
+    print("  median" + "  ".join(f"{np.nanmedian(err[lab][: args.draws, 0]):14.2f}" for lab in labels))
+    p = np.nan_to_num(err["planned"][: args.draws, 0], nan=math.inf)  # a plan the simulator cannot record loses
+    print("paired (one simulated recording of each set per draw, the same seed):")
     for lab in labels[1:]:
-        other = np.array(err[lab])
+        other = err[lab][: args.draws, 0]
         ok = np.isfinite(other)  # a pose set the simulator cannot record is left out (a user would redraw it)
         wins = int((p[ok] < other[ok]).sum())
         print(f"  planned below {lab:14s} in {wins} of {int(ok.sum())} draws ({wins / max(ok.sum(), 1):.0%}"
               f"{f'; {int((~ok).sum())} not recorded' if (~ok).any() else ''}); median ratio planned / {lab} "
               f"{np.median(p[ok] / other[ok]):.2f}")
+    planned_rms = float(np.sqrt(np.nanmean(err["planned"][:, 0] ** 2)))
+    if args.set_seeds > 1:
+        print(f"per pose set (its RMS error over {args.set_seeds} seeds; the planned set's over its "
+              f"{len(mc)} Monte-Carlo draws: {planned_rms:.2f} mm):")
+        for lab in labels[1:]:
+            rms = np.sqrt(np.nanmean(err[lab][: args.draws] ** 2, axis=1))
+            ok = np.isfinite(rms)
+            wins = int((planned_rms < rms[ok]).sum())
+            print(f"  planned below {lab:14s} in {wins} of {int(ok.sum())} pose sets ({wins / max(ok.sum(), 1):.0%}); "
+                  f"median {np.median(rms[ok]):.2f} mm")
 
     # Monte-Carlo: the planned set's draws against the plan's predicted sigma
     h = sum((st.infos[i] for i in planned), np.zeros_like(st.h0))
-    sigma_plan = np.sqrt(np.diag(np.linalg.inv(st.h0 + h)))
+    cov = np.linalg.inv(st.h0 + h)
+    sigma_plan = np.sqrt(np.diag(cov))
     sigma_sand = plancheck.sandwich_sigma(st.h0, h)
-    mc = by_label["planned"]
     spread = plancheck.spread(mc)
     own = np.nanmean(np.array([t.sigma for t in mc]), axis=0)
     bias = np.nanmean(np.array([t.error for t in mc]), axis=0)
     share = sigma_plan**2 * np.diag(st.h0)  # posterior / prior variance
     rel_se = 1.0 / np.sqrt(2.0 * (len(mc) - 1))
     print(f"\nMonte-Carlo of the plan: {len(mc)} noise draws of the simulator for the planned poses "
-          f"(sample spread's relative standard error ~{rel_se:.0%})")
-    print(f"  {'axis':28s} {'plan sigma':>11s} {'sandwich':>11s} {'MC spread':>11s} {'spread/plan':>12s} "
-          f"{'spread/sandw':>12s} {'run sigma':>11s} {'mean error':>11s} {'prior share':>11s}")
+          f"(a sample spread's relative standard error ~{rel_se:.0%})")
+    print(f"  {'axis':32s} {'plan sigma':>10s} {'sandwich':>9s} {'MC spread':>9s} {'spread/plan':>11s} "
+          f"{'spread/sandw':>12s} {'run sigma':>9s} {'mean err':>9s} {'prior share':>11s}")
     for i, a in enumerate(names):
         u = 1000.0  # m -> mm, rad -> mrad
-        print(f"  {a:28s} {u * sigma_plan[i]:11.3f} {u * sigma_sand[i]:11.3f} {u * spread[i]:11.3f} "
-              f"{spread[i] / sigma_plan[i]:12.2f} {spread[i] / sigma_sand[i]:12.2f} {u * own[i]:11.3f} "
-              f"{u * bias[i]:11.3f} {share[i]:11.2f}")
-    print("  (mm or mrad; 'prior share' = sigma_plan² / sigma_prior²: near 1 the prior decides the axis and"
-          " the estimate's spread falls below the posterior sigma; 'sandwich' is that spread, linearised)")
-    # data-decided: the prior does not change the estimate's spread (sandwich = posterior sigma within 5 %)
+        print(f"  {a:32s} {u * sigma_plan[i]:10.3f} {u * sigma_sand[i]:9.3f} {u * spread[i]:9.3f} "
+              f"{spread[i] / sigma_plan[i]:11.2f} {spread[i] / sigma_sand[i]:12.2f} {u * own[i]:9.3f} "
+              f"{u * bias[i]:9.3f} {share[i]:11.2f}")
+    print("  (mm or mrad; 'prior share' = plan sigma² / prior sigma²; 'sandwich' = the spread a MAP estimate has at a"
+          " fixed truth, linearised: where the prior decides an axis the estimate stays at the prior's mean, so the"
+          " spread falls below the posterior sigma)")
     data_axes = [i for i in range(len(names)) if sigma_sand[i] >= 0.95 * sigma_plan[i]]
     r = spread[data_axes] / sigma_plan[data_axes]
-    print(f"  spread / plan sigma on the {len(data_axes)} data-decided axes (sandwich >= 0.95 plan sigma): median "
+    print(f"  spread / plan sigma on the {len(data_axes)} axes the data decide (sandwich >= 0.95 plan sigma): median "
           f"{np.median(r):.2f}, range {r.min():.2f}-{r.max():.2f}; within 20 %: {int((np.abs(r - 1) <= 0.2).sum())}"
           f" of {len(data_axes)}")
-    rs = spread / np.where(sigma_sand > 0, sigma_sand, np.nan)
-    print(f"  spread / sandwich sigma on all {len(names)} axes: median {np.nanmedian(rs):.2f}, range "
-          f"{np.nanmin(rs):.2f}-{np.nanmax(rs):.2f}; within 20 %: {int((np.abs(rs - 1) <= 0.2).sum())} of {len(names)}")
+    rs = spread / sigma_sand
+    print(f"  spread / sandwich sigma on all {len(names)} axes: median {np.median(rs):.2f}, range "
+          f"{rs.min():.2f}-{rs.max():.2f}; within 20 %: {int((np.abs(rs - 1) <= 0.2).sum())} of {len(names)}")
+    stat = plancheck.whitened_spread(mc, st.h0, h)
+    print(f"  whitened over the {stat.directions} data-decided directions (data information >= 10x the prior's): "
+          f"spread / predicted sigma = {stat.ratio:.3f} (its sampling sd {stat.sd:.3f}); per direction "
+          f"{' '.join(f'{x:.2f}' for x in stat.per_direction)}")
     keep.cleanup()
 
 

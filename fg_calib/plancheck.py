@@ -189,3 +189,36 @@ def sandwich_sigma(h0: np.ndarray, data: np.ndarray) -> np.ndarray:
 def spread(trials: Sequence[Trial]) -> np.ndarray:
     """Sample standard deviation per axis of the trials' estimates (ddof 1)."""
     return np.nanstd(np.array([t.estimate for t in trials]), axis=0, ddof=1)
+
+
+@dataclass(frozen=True)
+class Whitened:
+    """The trials' spread against the plan's sigma along the directions the data decide."""
+
+    directions: int  # data-decided directions (data information >= ``threshold`` x the prior's)
+    ratio: float  # sqrt(mean over them of sample variance / predicted variance)
+    sd: float  # the ratio's sampling sd if the prediction were exact (Gaussian): 1/sqrt(2·p·(n−1))
+    per_direction: tuple[float, ...]  # sample sigma / predicted sigma, strongest direction first
+
+
+def whitened_spread(trials: Sequence[Trial], h0: np.ndarray, data: np.ndarray, threshold: float = 10.0) -> Whitened:
+    """Compare the spread of the trials' estimates with the plan's posterior covariance P = (H0 + H)⁻¹ along
+    the generalised eigenvectors of (H, H0) whose data information is at least ``threshold`` times the
+    prior's (there the posterior sigma and the estimate's spread agree within 1/sqrt(1 + 1/threshold)).
+    Whitened, these directions are independent under the prediction, so the pooled ratio's sampling error
+    is 1/sqrt(2·p·(n−1)) for p directions and n trials, not the 1/sqrt(2·(n−1)) of one axis."""
+    est = np.array([t.estimate for t in trials])
+    est = est[np.isfinite(est).all(axis=1)]
+    if len(est) < 3:
+        raise PlanError(f"only {len(est)} trials with every axis estimated: need at least 3")
+    chol = np.linalg.cholesky(h0)
+    a = np.linalg.solve(chol, np.linalg.solve(chol, data).T)  # L⁻¹ H L⁻ᵀ (symmetric)
+    mu, u = np.linalg.eigh(0.5 * (a + a.T))
+    order = np.argsort(mu)[::-1]
+    mu, u = mu[order], u[:, order]
+    keep = mu >= threshold
+    z = (est - est.mean(axis=0)) @ chol @ u[:, keep]  # y = Lᵀ·e, then the eigen-coordinates
+    var = z.var(axis=0, ddof=1) * (1.0 + mu[keep])  # predicted variance of each: 1 / (1 + mu)
+    p, n = int(keep.sum()), len(est)
+    return Whitened(p, float(np.sqrt(var.mean())), float(1.0 / np.sqrt(2.0 * p * (n - 1))),
+                    tuple(float(x) for x in np.sqrt(var)))

@@ -25,12 +25,12 @@ PACKAGE = ROOT / "fg_calib"
 # errors.py (the one error hierarchy, every layer's base) comes first
 ORDER: list[tuple[str, ...]] = [
     ("errors",), ("interrupts",), ("se3",), ("schema",), ("config",), ("urdf_text",), ("robot",), ("dh",), ("bags",),
-    ("stillness",),
+    ("collision",), ("stillness",),
     ("observations",), ("association",), ("graph",), ("solve",), ("analysis",), ("noise_model",), ("results",),
     ("reassociate",), ("manifest",), ("export",), ("verdict",), ("calibration_file",), ("svgplot",), ("pngplot",),
     ("report",), ("report_png",), ("ros_outputs",), ("result_folder",),
     ("pipeline",), ("selfcheck",), ("inspect",), ("recalibrate",), ("incremental",), ("node",), ("baseline",), ("sim",),
-    ("sweep",), ("experiment",), ("fleet",), ("plan",), ("console",), ("cli",),
+    ("sweep",), ("experiment",), ("fleet",), ("plan",), ("plancheck",), ("console",), ("cli",),
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {
     "bags": ["records", "ros1defs", "msgtypes", "decoder", "reader", "writer", "merge"],
