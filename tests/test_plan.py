@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from fg_calib import config, plan, se3
+from fg_calib import config, plan, plancheck, se3
 from fg_calib.cli import main
 from fg_calib.graph.factors import view_covariance
 from fg_calib.robot import Offsets
@@ -209,3 +209,72 @@ def test_criteria_a_and_error_pick_what_they_minimise(setup):
     score_e = plan.make_score("error", np.ones(len(setup.axes)), np.eye(len(setup.axes)), [], setup.metric)
     e_pick, _ = plan.greedy(setup.infos, setup.h0, 1, score_e, lazy=False)
     assert setup.error_mm(e_pick) == pytest.approx(min(setup.error_mm([i]) for i in range(len(setup.infos))))
+
+
+@pytest.fixture(scope="module")
+def simulated(demo, setup, tmp_path_factory) -> dict[str, list[plancheck.Trial]]:
+    """The planned 6 poses recorded with the simulator at 8 seeds and calibrated (`simulate --poses` +
+    `run`'s stages), and at the first 3 seeds a random feasible set of 6 and a thesis group (A, B, C)."""
+    cfg, sc, model = demo
+    chosen, _ = plan.greedy(setup.infos, setup.h0, 6, setup.score)
+    q = [setup.candidates[setup.feasible[i]].q for i in range(len(setup.infos))]
+    rng = np.random.default_rng(0)
+    grid = plan.region_grid(sc)[0]
+    specs = [plancheck.TrialSpec(100 + d, "planned", tuple(q[i] for i in chosen)) for d in range(8)]
+    for d, group in enumerate("ABC"):
+        specs.append(plancheck.TrialSpec(100 + d, "random",
+                                         tuple(q[i] for i in plancheck.random_feasible(setup, range(len(q)), 6, rng))))
+        thesis = plancheck.group_poses(sc, model, grid, [group], 6, rng)
+        specs.append(plancheck.TrialSpec(100 + d, "thesis", tuple(thesis)))
+    shared = plancheck.Shared(SCENARIO, tmp_path_factory.mktemp("trials"), tuple(a.name for a in setup.axes))
+    out: dict[str, list[plancheck.Trial]] = {"planned": [], "random": [], "thesis": []}
+    for spec in specs:
+        trial = plancheck.trial_task(shared, spec)
+        assert trial.failed is None, trial.failed
+        out[spec.label].append(trial)
+    return out
+
+
+def test_planned_poses_beat_random_ones_and_a_thesis_group_in_simulation(demo, setup, simulated):
+    """bench/plan.py does 30 draws (paired by seed); here 3: the planned set's held-out error (the
+    estimate against the truth over an independent workspace) is below a thesis group's in every draw
+    (4-9x apart in the bench) and below the random sets' median."""
+    cfg, sc, model = demo
+    metric = plancheck.held_out_metric(cfg, sc, model, [a.name for a in setup.axes], n=100)
+    err = {k: [plancheck.held_out_error_mm(t.error, metric) for t in v[:3]] for k, v in simulated.items()}
+    assert all(p < g for p, g in zip(err["planned"], err["thesis"])), err
+    assert np.median(err["planned"]) < np.median(err["random"]), err
+
+
+def test_the_plans_sigma_matches_the_simulated_spread(setup, simulated):
+    """8 simulated noise draws of the planned poses: their spread along the directions the data decide,
+    whitened by the plan's posterior covariance, is 1 if the predicted sigma is right. Whitened, the
+    p ≈ 14 directions are independent under the prediction, so the pooled ratio's sampling sd is
+    1/sqrt(2·p·7) ≈ 0.07: the issue's ±20 % band is ~2.8 sd wide (bench/plan.py, 100 draws: 1.0-1.1).
+    Per axis, 8 draws would give a relative sd of 1/sqrt(14) ≈ 0.27 each: the bench prints those."""
+    chosen, _ = plan.greedy(setup.infos, setup.h0, 6, setup.score)
+    h = sum((setup.infos[i] for i in chosen), np.zeros_like(setup.h0))
+    stat = plancheck.whitened_spread(simulated["planned"], setup.h0, h)
+    assert stat.directions >= 12 and stat.sd < 0.08
+    assert 1 / 1.2 <= stat.ratio <= 1.2, stat
+
+
+@pytest.mark.parametrize("mount", ["chest_camera_joint", "arm_camera_joint"])
+def test_cli_from_a_result_with_one_mount_freed_picks_poses_for_that_mount(mount, setup, tmp_path):
+    """`fgcalib plan --from RESULT --reset MOUNT`: every axis known to 1 mm / 1 mrad except the bumped
+    mount's (back at its prior): the plan's poses shrink that mount's sigma most (its observable axes:
+    the arm mount's roll is the structural direction with joint6 and stays at its prior)."""
+    names = [a.name for a in setup.axes]
+    cov = np.diag([1e-6] * len(names)).tolist()
+    (tmp_path / "calibration.yaml").write_text(yaml.safe_dump(
+        {"robot": {}, "parameters": {}, "covariance": {"names": names, "matrix": cov}}))
+    out = tmp_path / "plan.yaml"
+    assert main(["plan", str(CONFIG), "--scenario", str(SCENARIO), "--sample", "40", "--around", "--add", "3",
+                 "--from", str(tmp_path), "--reset", mount, "--out", str(out), "--quiet"]) == 0
+    doc = yaml.safe_load(out.read_text())
+    assert doc["plan"]["from"] == str(tmp_path)
+    ratio = {n: s["after"] / s["before"] for n, s in doc["sigma"].items()}
+    freed = [n for n in ratio if n.startswith(mount + ".") and n != "arm_camera_joint.roll"]
+    others = [n for n in ratio if not n.startswith(mount + ".")]
+    assert freed and all(doc["sigma"][n]["before"] > 0.04 for n in freed)  # reset to the prior
+    assert max(ratio[n] for n in freed) < 0.3 < min(ratio[n] for n in others), ratio
