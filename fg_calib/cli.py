@@ -103,14 +103,15 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from fg_calib import console, sim
 
-    poses = None
+    poses = objects = None
     if args.poses:
         from fg_calib import plan
 
         poses = plan.read_plan_poses(Path(args.poses))
+        objects = plan.read_plan_objects(Path(args.poses))
     with console.progress(not args.quiet, kind="simulate") as progress:
         result = sim.simulate(Path(args.scenario), Path(args.out) if args.out else None, progress,
-                              status=console.status, poses=poses)
+                              status=console.status, poses=poses, objects=objects)
     if not args.quiet:
         console.terminal().print(f"wrote {result.out}: {result.summary}" if hasattr(result, "summary")
                          else f"wrote {result.out}")
@@ -135,12 +136,21 @@ def cmd_plan(args: argparse.Namespace) -> int:
         raw = plan.sample_candidates(model, args.sample, args.seed)
     collider = plan.collision_checker(sc, model, plan.parse_pairs(args.allow_collision or ()),
                                       Path(args.srdf) if args.srdf else None)
-    result = plan.make_plan(cfg, sc, raw, args.add, args.criterion, args.parameters or (),
-                            Path(args.from_dir) if args.from_dir else None, args.reset or (), collider)
+    start = Path(args.from_dir) if args.from_dir else None
+    if args.objects is not None:
+        from fg_calib import placements
+
+        result = placements.make_plan(cfg, sc, raw, args.add, args.objects, args.criterion, args.parameters or (),
+                                      start, args.reset or (), collider)
+    else:
+        result = plan.make_plan(cfg, sc, raw, args.add, args.criterion, args.parameters or (), start,
+                                args.reset or (), collider)
     drawn = f"--sample {args.sample}" + (f" --around --spread {args.spread:g}" if args.around else "")
     source = {"config": str(args.config), "scenario": str(args.scenario),
               "candidate_source": str(args.candidates) if args.candidates else drawn,
               "seed": args.seed, "from": str(args.from_dir) if args.from_dir else None}
+    if args.objects is not None:
+        source["objects_per_pose"] = args.objects
     doc = plan.document(result, source)
     out = Path(args.out)
     plan.write(out, doc)
@@ -418,6 +428,9 @@ def _add_plan(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--allow-collision", action="append", metavar="LINK_A,LINK_B",
                    help="a link pair that may touch: never tested for self-collision (repeatable; adjacent links "
                         "are never tested)")
+    p.add_argument("--objects", type=int, metavar="N",
+                   help="also place N objects for every pose on objects.region's grid (written to plan.yaml; "
+                        "'simulate --poses' puts exactly those on the table)")
     p.add_argument("--srdf", metavar="FILE", help="a MoveIt SRDF: its <disable_collisions> pairs are never tested")
     p.add_argument("--out", default="plan.yaml", help="plan file to write (default ./plan.yaml)")
     p.add_argument("--quiet", action="store_true")

@@ -71,6 +71,8 @@ class Plan:
     unobservable: list[dict[str, Any]]
     self_collision: str
     joints: list[str]
+    # per chosen pose, the planned objects ({label, xyz} in the base frame, m): fgcalib plan --objects N
+    objects: list[list[dict[str, Any]]] | None = None
 
 
 def scenario_model(sc: Scenario) -> Model:
@@ -221,7 +223,11 @@ class Views:
 
 
 def build_views(cfg: Config, tree: KinematicTree, sc: Scenario, cands: Sequence[Candidate],
-                grid: np.ndarray, labels: Sequence[str]) -> Views:
+                grid: np.ndarray, labels: Sequence[str], masks: Sequence[np.ndarray] | None = None,
+                per_point: bool = False) -> Views:
+    """The candidates' views of the grid points every camera sees (``masks``: per candidate, only these
+    grid points: its planned objects). ``per_point``: every (candidate, grid point) is its own group,
+    candidate-major (group k·len(grid) + g), for the information of single object placements."""
     cams = camera_chains(cfg, tree)
     by_name = {c.name: c for c in sc.cameras}
     radius = {lab: class_radius(lab, cfg.objects.surface_offset, cfg.objects.classes) for lab in set(labels)}
@@ -236,22 +242,25 @@ def build_views(cfg: Config, tree: KinematicTree, sc: Scenario, cands: Sequence[
             raise PlanError(f"the scenario has no camera named {missing[0]!r} (the config's cameras must be "
                             "the scenario's, by name)")
         vis = [in_view(s, local[c.name]) for c, s in zip(cams, spec) if s is not None]
+        if masks is not None:
+            vis.append(np.asarray(masks[k], dtype=bool))
         for g in np.flatnonzero(np.logical_and.reduce(vis)).tolist():
+            scene = k * len(grid) + g if per_point else k
             idx = []
             for c, (cam, s) in enumerate(zip(cams, spec)):
                 assert s is not None
                 p = local[cam.name][g]
                 z = p - radius[labels[g]] * p / np.linalg.norm(p)
                 n = max(1, int(round(s.rate * sc.scenes.duration)))
-                views.append(View(k, c, 0, labels[g], z, n, np.array([cand.q.get(j, 0.0) for j in cam.joints]),
-                                  0.0, 0.0))
+                views.append(View(scene, c, 0, labels[g], z, n,
+                                  np.array([cand.q.get(j, 0.0) for j in cam.joints]), 0.0, 0.0))
                 idx.append(len(views) - 1)
-            landmarks.append(Landmark(len(landmarks), k, labels[g], tuple(idx), grid[g].copy()))
+            landmarks.append(Landmark(len(landmarks), scene, labels[g], tuple(idx), grid[g].copy()))
     data = Dataset(cams, [], views, Counter(), Counter(), [])
     problem = build_problem(cfg, tree, data, Association(landmarks, Counter()), parameter_specs(cfg, tree))
     # a data factor holds one still segment of one camera (graph.build): here one candidate's views
     scene_of = {lm.index: lm.scene for lm in landmarks}
-    groups: list[list[int]] = [[] for _ in cands]
+    groups: list[list[int]] = [[] for _ in range(len(cands) * (len(grid) if per_point else 1))]
     for i, rows in enumerate(problem.segment_rows):
         owners = {scene_of[problem.observations[r][0]] for r in rows.tolist()}
         assert len(owners) == 1, "a data factor spans two candidates"
@@ -460,9 +469,11 @@ def unit(axis: str) -> str:
 
 
 def remaining_directions(cfg: Config, tree: KinematicTree, sc: Scenario, chosen: Sequence[Candidate],
-                         grid: np.ndarray, labels: Sequence[str]) -> list[dict[str, Any]]:
-    """The unobservable directions of the chosen poses' data alone (analysis.observability)."""
-    views = build_views(cfg, tree, sc, chosen, grid, labels)
+                         grid: np.ndarray, labels: Sequence[str],
+                         masks: Sequence[np.ndarray] | None = None) -> list[dict[str, Any]]:
+    """The unobservable directions of the chosen poses' data alone (analysis.observability); ``masks``:
+    per pose, the grid points its planned objects are at."""
+    views = build_views(cfg, tree, sc, chosen, grid, labels, masks)
     obs = analysis.observability(views.problem, views.problem.initial, tree=tree)
     out = []
     for d in obs.unobservable:
@@ -481,6 +492,8 @@ def document(plan: Plan, source: Mapping[str, Any]) -> dict[str, Any]:
         c = plan.candidates[i]
         poses.append({"rank": rank, "name": c.name, "joints": {j: round(c.q[j], 6) for j in plan.joints},
                       "gain": round(g, 6)})
+        if plan.objects is not None:
+            poses[-1]["objects"] = plan.objects[rank - 1]
     return {
         "format": FORMAT,
         "plan": {**dict(source), "criterion": plan.criterion, "added": len(plan.chosen),
@@ -514,6 +527,31 @@ def write(path: Path, doc: Mapping[str, Any]) -> None:
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def read_plan_objects(path: Path) -> list[list[tuple[str, list[float]]]] | None:
+    """The planned object placements of a plan.yaml (``fgcalib plan --objects``), per pose in rank order:
+    (class label, base-frame centre in m); None when the plan has none."""
+    raw = read_yaml(path, PlanError, "plan file")
+    items = raw.get("poses") if isinstance(raw, dict) else raw
+    if not isinstance(items, list) or not any(isinstance(p, dict) and "objects" in p for p in items):
+        return None
+    out = []
+    for i, item in enumerate(items):
+        objs = item.get("objects") if isinstance(item, dict) else None
+        if not isinstance(objs, list):
+            raise PlanError(f"{path}: poses[{i}]: no 'objects:' list, while other poses have one: give every pose "
+                            "its objects or none")
+        row = []
+        for k, o in enumerate(objs):
+            xyz = o.get("xyz") if isinstance(o, dict) else None
+            if (not isinstance(o, dict) or not isinstance(o.get("label"), str) or not isinstance(xyz, list)
+                    or len(xyz) != 3 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in xyz)):
+                raise PlanError(f"{path}: poses[{i}].objects[{k}]: expected {{label: CLASS, xyz: [x, y, z]}}, "
+                                f"got {o!r}")
+            row.append((o["label"], [float(v) for v in xyz]))
+        out.append(row)
+    return out
 
 
 def read_plan_poses(path: Path) -> list[dict[str, float]]:

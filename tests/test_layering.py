@@ -30,7 +30,7 @@ ORDER: list[tuple[str, ...]] = [
     ("reassociate",), ("manifest",), ("export",), ("verdict",), ("calibration_file",), ("svgplot",), ("pngplot",),
     ("report",), ("report_png",), ("ros_outputs",), ("result_folder",),
     ("pipeline",), ("selfcheck",), ("inspect",), ("recalibrate",), ("incremental",), ("node",), ("baseline",), ("sim",),
-    ("sweep",), ("experiment",), ("fleet",), ("plan",), ("plancheck",), ("console",), ("cli",),
+    ("sweep",), ("experiment",), ("fleet",), ("plan",), ("placements",), ("plancheck",), ("console",), ("cli",),
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {
     "bags": ["records", "ros1defs", "msgtypes", "decoder", "reader", "writer", "merge"],

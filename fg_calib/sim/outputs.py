@@ -16,7 +16,7 @@ from fg_calib.config import AXES, ConfigError, NoiseConfig
 from fg_calib.config import load as load_config
 from fg_calib.errors import OutputError, SchemaError
 from fg_calib.sim.model import Model, build_model
-from fg_calib.sim.plan import Progress, Scene, plan_scenes, schedule
+from fg_calib.sim.plan import Object, Progress, Scene, plan_scenes, schedule
 from fg_calib.sim.render import Counts, render_scenes
 from fg_calib.sim.scenario import Scenario, SceneSpec, SimError, StereoSpec, load_scenario
 
@@ -230,16 +230,41 @@ def _write_truth_and_config(sc: Scenario, model: Model, scenes: list[Scene], bag
         raise SimError.in_file(scenario_path, f"calibrate: the generated config.yaml is invalid: {err}") from None
 
 
+def _layouts(sc: Scenario, path: Path, objects: Sequence[Sequence[tuple[str, Sequence[float]]]],
+             poses: int) -> list[list[Object]]:
+    """--poses' object placements as the scenes' layouts (a class's radius from the scenario)."""
+    if len(objects) != poses:
+        raise SimError.in_file(path, f"--poses: {len(objects)} object layouts for {poses} poses: give one per pose "
+                                     "(or none)")
+    out = []
+    for i, layout in enumerate(objects):
+        row = []
+        for k, (label, centre) in enumerate(layout):
+            cls = sc.objects.classes.get(label)
+            if cls is None:
+                raise SimError.in_file(path, f"--poses: poses[{i}].objects[{k}]: class {label!r} is not one of the "
+                                             f"scenario's objects.classes ({', '.join(sc.objects.classes)})")
+            c = np.asarray(centre, dtype=float)
+            if c.shape != (3,) or not np.isfinite(c).all():
+                raise SimError.in_file(path, f"--poses: poses[{i}].objects[{k}].xyz: expected 3 finite numbers (m)")
+            row.append(Object(label, cls.radius, c))
+        out.append(row)
+    return out
+
+
 def simulate(scenario_path: Path, out: Path | None = None, progress: Progress | None = None,
              status: Callable[[str], None] | None = None,
-             poses: Sequence[Mapping[str, float]] | None = None) -> SimResult:
+             poses: Sequence[Mapping[str, float]] | None = None,
+             objects: Sequence[Sequence[tuple[str, Sequence[float]]]] | None = None) -> SimResult:
     """Write bags, ground truth and a calibration config for a scenario into a new folder (atomically).
 
     ``out`` defaults to the scenario's ``output.dir``. ``progress(stage, done, total)`` is called with
     stage 'plan' and then 'write', once per scene. Raises SimError for a bad scenario or an existing
     non-empty output folder; on any failure nothing is left behind. ``status(text)`` names the other steps.
     ``poses`` (e.g. a plan.yaml's, ``fgcalib simulate --poses``) replace the scenario's scenes: one scene
-    per pose, in order, each with its own object layout (group 'plan').
+    per pose, in order, each with its own object layout (group 'plan'). ``objects`` (with ``poses``, one
+    list per pose of (class label, base-frame centre in m): a plan's ``--objects`` placements) replace
+    those random layouts.
     """
     scenario_path = Path(scenario_path)
     sc = load_scenario(scenario_path)
@@ -248,6 +273,9 @@ def simulate(scenario_path: Path, out: Path | None = None, progress: Progress | 
             raise SimError.in_file(scenario_path, "--poses: the pose list is empty")
         plan_scenes_spec = tuple(SceneSpec((dict(q),), "plan") for q in poses)
         sc = replace(sc, scenes=replace(sc.scenes, explicit=plan_scenes_spec, sample=None))
+    layouts = None
+    if objects is not None:
+        layouts = _layouts(sc, scenario_path, objects, 0 if poses is None else len(poses))
     out = Path(out) if out is not None else sc.output.dir
     _check_out(out, scenario_path)
     say = status or (lambda _text: None)
@@ -255,7 +283,7 @@ def simulate(scenario_path: Path, out: Path | None = None, progress: Progress | 
     try:
         say("building the true robot")
         model = build_model(sc, rng)
-        scenes = plan_scenes(sc, model, rng, progress)
+        scenes = plan_scenes(sc, model, rng, progress, layouts)
     except SchemaError as err:
         raise SimError.in_file(scenario_path, err) from None
     schedule(sc, scenes)

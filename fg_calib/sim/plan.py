@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -177,9 +177,13 @@ def _visibility_error(sc: Scenario, fail: _Failure, where: str, tried: str, fix:
 
 
 def plan_scenes(sc: Scenario, model: Model, rng: np.random.Generator,
-                progress: Progress | None) -> list[Scene]:
+                progress: Progress | None, layouts: Sequence[Sequence[Object]] | None = None) -> list[Scene]:
     """The scenes of ``scenes:`` (explicit poses, or sampled around the groups' centres), each with an
-    object layout that every camera sees from every pose; ``progress('plan', done, total)`` per scene."""
+    object layout that every camera sees from every pose; ``progress('plan', done, total)`` per scene.
+    ``layouts`` (explicit scenes only, one per scene: e.g. a plan's object placements) replace the
+    random layouts; every pose must see enough of them."""
+    if layouts is not None:
+        return _given_layouts(sc, model, layouts, progress)
     scenes = (_explicit_scenes if sc.scenes.explicit is not None else _sampled_scenes)(sc, model, rng, progress)
     _add_twins(sc, scenes)
     return scenes
@@ -243,6 +247,26 @@ def _explicit_scenes(sc: Scenario, model: Model, rng: np.random.Generator,
                 f"scenes.max_tries = {s.max_tries} random object layouts",
                 "change the pose so that every camera looks at objects.region, or move the region")
         scenes.append(Scene(i, spec.group, where, objects, poses))
+        if progress is not None:
+            progress("plan", i + 1, len(s.explicit))
+    return scenes
+
+
+def _given_layouts(sc: Scenario, model: Model, layouts: Sequence[Sequence[Object]],
+                   progress: Progress | None) -> list[Scene]:
+    """The explicit scenes with the given object layouts (no random placement, no twins)."""
+    s = sc.scenes
+    assert s.explicit is not None and len(layouts) == len(s.explicit)
+    scenes: list[Scene] = []
+    for i, (spec, objects) in enumerate(zip(s.explicit, layouts)):
+        where = f"scenes.explicit[{i}]"
+        poses = [_resolve_pose(sc, model, p, f"{where}.poses[{k}]") for k, p in enumerate(spec.poses)]
+        placed = [Object(o.label, o.radius, np.array(o.centre, dtype=float)) for o in objects]
+        for k, q in enumerate(poses):
+            fail = _Failure()
+            if not _check_pose(sc, model, q, placed, fail):
+                _fail(f"{where}.poses[{k}]", f"the given object layout does not fit this pose: {fail.detail}")
+        scenes.append(Scene(i, spec.group, where, placed, poses))
         if progress is not None:
             progress("plan", i + 1, len(s.explicit))
     return scenes
