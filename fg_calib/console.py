@@ -373,6 +373,10 @@ def print_plan(doc: dict[str, Any], out: Path, con: Any) -> None:
         t.add_row(str(pose["rank"]), pose["name"], *(f"{pose['joints'][j]:+.3f}" for j in doc["joints"]),
                   f"{pose['gain']:.3g}")
     con.print(t)
+    for pose in doc["poses"]:
+        if "objects" in pose:  # fgcalib plan --objects: where to put them (base frame, m)
+            where = ", ".join(f"{o['label']} ({o['xyz'][0]:.3f}, {o['xyz'][1]:.3f})" for o in pose["objects"])
+            con.print(f"pose {pose['rank']}: objects at {where}")
     s = Table(title="predicted sigma (mm or mrad)")
     for col in ("axis", "before", "after", "after/before"):
         s.add_column(col, justify="left" if col == "axis" else "right")
