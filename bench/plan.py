@@ -28,7 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fg_calib import config, plan, plancheck, sweep  # noqa: E402
+from fg_calib import config, placements, plan, plancheck, sweep  # noqa: E402
 from fg_calib.sim import load_scenario, simulate  # noqa: E402
 
 CONFIG = ROOT / "configs" / "demo.yaml"
@@ -43,6 +43,8 @@ def main() -> None:
     ap.add_argument("--seed0", type=int, default=1000)
     ap.add_argument("--candidates", type=int, default=3000, help="--sample N --around candidates to plan from")
     ap.add_argument("--spread", type=float, default=0.5, help="their --spread (rad)")
+    ap.add_argument("--objects", type=int, default=0, help="also plan N objects per pose (plan --objects) and "
+                                                              "simulate that plan with exactly those objects")
     ap.add_argument("--set-seeds", type=int, default=1,
                     help="also simulate every random / group set at this many seeds (its error: the RMS over them)")
     ap.add_argument("--workers", type=int, default=1, help="sweep workers (1: this process; 2: Dask, 2 cores)")
@@ -98,7 +100,7 @@ def main() -> None:
     groups = list(sc.scenes.sample.groups) if sc.scenes.sample is not None else []
     group_sets = [*([g] for g in groups), *([groups] if groups else [])]
     group_label = [f"thesis {g}" for g in groups] + (["thesis mixed"] if groups else [])
-    labels = ["planned", "random", *group_label]
+    labels = ["planned", "random", *group_label] + ([f"planned+{args.objects}obj"] if args.objects else [])
     rng = np.random.default_rng(1)
     q_of = [st.candidates[st.feasible[i]].q for i in range(len(st.infos))]
     sets: dict[str, list[list[dict[str, float]]]] = {"planned": [[q_of[i] for i in planned]] * args.draws}
@@ -115,13 +117,23 @@ def main() -> None:
             h = st.h0 + sum(one.infos, np.zeros_like(st.h0))
         return 1000.0 * float(np.sqrt(max(np.trace(np.linalg.inv(h) @ metric), 0.0)))
 
-    pred = {lab: [predicted(x) for x in (sets[lab][:1] if lab == "planned" else sets[lab])] for lab in labels}
+    pred = {lab: [predicted(x) for x in (sets[lab][:1] if lab == "planned" else sets[lab])] for lab in sets}
     print(f"\npredicted held-out error (mm; priors only {predicted([]):.1f}), {args.draws} draws of each pose set:")
-    for lab in labels:
+    for lab in sets:
         v = np.array(pred[lab])
         extra = "" if lab == "planned" else (f" (10-90 % {np.percentile(v, 10):.2f}-{np.percentile(v, 90):.2f}); "
                                              f"planned below it in {int((pred['planned'][0] < v).sum())} of {len(v)}")
         print(f"  {lab:14s} median {np.median(v):6.2f}{extra}")
+    placed = None
+    if args.objects:
+        t = time.perf_counter()
+        with_objects = placements.make_plan(cfg, sc, plan.sample_around(sc, model, args.candidates, 0, args.spread),
+                                            K, args.objects)
+        assert with_objects.objects is not None
+        placed = (tuple(with_objects.candidates[i].q for i in with_objects.chosen),
+                  tuple(tuple((o["label"], tuple(o["xyz"])) for o in objs) for objs in with_objects.objects))
+        print(f"  planned with {args.objects} objects per pose (--objects): plan-predicted "
+              f"{with_objects.error_after_mm:.2f} mm over the candidates' workspace ({time.perf_counter() - t:.0f} s)")
     if args.no_sim:
         return
 
@@ -133,6 +145,11 @@ def main() -> None:
         meta.append(("planned", d, 0))
     for lab in labels[1:]:
         for d in range(args.draws):
+            if lab.startswith("planned+"):
+                assert placed is not None
+                tasks.append(plancheck.TrialSpec(args.seed0 + d, lab, placed[0], placed[1]))
+                meta.append((lab, d, 0))
+                continue
             for r in range(args.set_seeds):
                 tasks.append(plancheck.TrialSpec(args.seed0 + d + 10_000 * r, f"{lab} {d}", tuple(sets[lab][d])))
                 meta.append((lab, d, r))
@@ -161,6 +178,14 @@ def main() -> None:
     for lab in labels[1:]:
         other = err[lab][: args.draws, 0]
         ok = np.isfinite(other)  # a pose set the simulator cannot record is left out (a user would redraw it)
+        if lab.startswith("planned+"):  # the plan with its objects against the random sets
+            mine = np.nan_to_num(other, nan=math.inf)
+            rand = err["random"][: args.draws, 0]
+            both = np.isfinite(rand)
+            wins = int((mine[both] < rand[both]).sum())
+            print(f"  {lab} below random in {wins} of {int(both.sum())} draws ({wins / max(both.sum(), 1):.0%}); "
+                  f"median {np.median(mine):.2f} mm against planned {np.median(p):.2f} mm")
+            continue
         wins = int((p[ok] < other[ok]).sum())
         print(f"  planned below {lab:14s} in {wins} of {int(ok.sum())} draws ({wins / max(ok.sum(), 1):.0%}"
               f"{f'; {int((~ok).sum())} not recorded' if (~ok).any() else ''}); median ratio planned / {lab} "
@@ -169,7 +194,7 @@ def main() -> None:
     if args.set_seeds > 1:
         print(f"per pose set (its RMS error over {args.set_seeds} seeds; the planned set's over its "
               f"{len(mc)} Monte-Carlo draws: {planned_rms:.2f} mm):")
-        for lab in labels[1:]:
+        for lab in [x for x in labels[1:] if not x.startswith("planned+")]:
             rms = np.sqrt(np.nanmean(err[lab][: args.draws] ** 2, axis=1))
             ok = np.isfinite(rms)
             wins = int((planned_rms < rms[ok]).sum())

@@ -53,6 +53,8 @@ class TrialSpec:
     seed: int
     label: str
     poses: tuple[Mapping[str, float], ...]
+    # per pose, planned objects (label, base-frame centre m: plan --objects); None: the simulator's layouts
+    objects: tuple[tuple[tuple[str, tuple[float, ...]], ...], ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -116,7 +118,7 @@ def trial_task(shared: Shared, spec: TrialSpec) -> Trial:
     scen = scenario_with_seed(shared.scenario, spec.seed, shared.folder)
     out = Path(shared.folder) / f"sim_{spec.seed}_{spec.label.replace(' ', '_')}"
     try:
-        res = simulate(scen, out, poses=[dict(q) for q in spec.poses])
+        res = simulate(scen, out, poses=[dict(q) for q in spec.poses], objects=spec.objects)
     except SimError as err:  # e.g. no object layout of the seed that a pose sees enough of
         nan = np.full(len(shared.axes), math.nan)
         return Trial(spec.seed, spec.label, nan, nan, nan, str(err))
