@@ -21,6 +21,7 @@ import math
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +46,8 @@ def main() -> None:
     ap.add_argument("--spread", type=float, default=0.5, help="their --spread (rad)")
     ap.add_argument("--objects", type=int, default=0, help="also plan N objects per pose (plan --objects) and "
                                                               "simulate that plan with exactly those objects")
+    ap.add_argument("--clean-detector", action="store_true",
+                    help="simulate without detector failures (drops, label flips, false positives)")
     ap.add_argument("--set-seeds", type=int, default=1,
                     help="also simulate every random / group set at this many seeds (its error: the RMS over them)")
     ap.add_argument("--workers", type=int, default=1, help="sweep workers (1: this process; 2: Dask, 2 cores)")
@@ -153,9 +156,25 @@ def main() -> None:
             for r in range(args.set_seeds):
                 tasks.append(plancheck.TrialSpec(args.seed0 + d + 10_000 * r, f"{lab} {d}", tuple(sets[lab][d])))
                 meta.append((lab, d, r))
-    shared = plancheck.Shared(args.scenario.resolve(), scratch, tuple(names))
+    detector = {"surface": True, "drop": 0.0, "label_flip": 0.0, "false_positive": 0.0} if args.clean_detector else None
+    shared = plancheck.Shared(args.scenario.resolve(), scratch, tuple(names), detector)
     t = time.perf_counter()
     trials = sweep.run(plancheck.trial_task, tasks, shared, sweep.Engine(args.workers), name="trial")
+    # a random set the simulator cannot record (a pose sees too few of every layout it tries) is redrawn,
+    # as a user would: the same draw's seeds, a new set from the same feasible candidates
+    redraw = np.random.default_rng(3)
+    for _round in range(20):
+        bad = sorted({meta[k][1] for k, tr in enumerate(trials) if tr.failed and meta[k][0] == "random"})
+        if not bad:
+            break
+        print(f"  redrawing the random sets of draws {bad} (the simulator could not record them)")
+        for d in bad:
+            sets["random"][d] = [q_of[i] for i in plancheck.random_feasible(st, pool, K, redraw)]
+        again = [k for k, m in enumerate(meta) if m[0] == "random" and m[1] in bad]
+        fresh = sweep.run(plancheck.trial_task, [replace(tasks[k], poses=tuple(sets["random"][meta[k][1]]))
+                                                 for k in again], shared, sweep.Engine(args.workers), name="trial")
+        for k, tr in zip(again, fresh):
+            trials[k] = tr
     took = time.perf_counter() - t
     err = {lab: np.full((max(args.mc, args.draws), args.set_seeds), math.nan) for lab in labels}
     mc: list[plancheck.Trial] = []
@@ -207,6 +226,9 @@ def main() -> None:
     sigma_plan = np.sqrt(np.diag(cov))
     sigma_sand = plancheck.sandwich_sigma(st.h0, h)
     spread = plancheck.spread(mc)
+    t = time.perf_counter()
+    sigma_layout = plancheck.layout_spread(cfg, sc, st, planned, 200)
+    took_layout = time.perf_counter() - t
     own = np.nanmean(np.array([t.sigma for t in mc]), axis=0)
     bias = np.nanmean(np.array([t.error for t in mc]), axis=0)
     share = sigma_plan**2 * np.diag(st.h0)  # posterior / prior variance
@@ -214,11 +236,13 @@ def main() -> None:
     print(f"\nMonte-Carlo of the plan: {len(mc)} noise draws of the simulator for the planned poses "
           f"(a sample spread's relative standard error ~{rel_se:.0%})")
     print(f"  {'axis':32s} {'plan sigma':>10s} {'sandwich':>9s} {'MC spread':>9s} {'spread/plan':>11s} "
-          f"{'spread/sandw':>12s} {'run sigma':>9s} {'mean err':>9s} {'prior share':>11s}")
+          f"{'spread/sandw':>12s} {'layouts':>8s} {'spread/lay':>10s} {'run sigma':>9s} {'mean err':>9s} "
+          f"{'prior share':>11s}")
     for i, a in enumerate(names):
         u = 1000.0  # m -> mm, rad -> mrad
         print(f"  {a:32s} {u * sigma_plan[i]:10.3f} {u * sigma_sand[i]:9.3f} {u * spread[i]:9.3f} "
-              f"{spread[i] / sigma_plan[i]:11.2f} {spread[i] / sigma_sand[i]:12.2f} {u * own[i]:9.3f} "
+              f"{spread[i] / sigma_plan[i]:11.2f} {spread[i] / sigma_sand[i]:12.2f} {u * sigma_layout[i]:8.3f} "
+              f"{spread[i] / sigma_layout[i]:10.2f} {u * own[i]:9.3f} "
               f"{u * bias[i]:9.3f} {share[i]:11.2f}")
     print("  (mm or mrad; 'prior share' = plan sigma² / prior sigma²; 'sandwich' = the spread a MAP estimate has at a"
           " fixed truth, linearised: where the prior decides an axis the estimate stays at the prior's mean, so the"
@@ -231,6 +255,11 @@ def main() -> None:
     rs = spread / sigma_sand
     print(f"  spread / sandwich sigma on all {len(names)} axes: median {np.median(rs):.2f}, range "
           f"{rs.min():.2f}-{rs.max():.2f}; within 20 %: {int((np.abs(rs - 1) <= 0.2).sum())} of {len(names)}")
+    rl = spread / sigma_layout
+    print(f"  spread / layout-averaged sandwich ('layouts': each pose its own random object layout as the simulator "
+          f"draws them, 200 draws, linear model, {took_layout:.0f} s) on all {len(names)} axes: median "
+          f"{np.median(rl):.2f}, range {rl.min():.2f}-{rl.max():.2f}; within 20 %: {int((np.abs(rl - 1) <= 0.2).sum())}"
+          f" of {len(names)}; layouts / sandwich: median {np.median(sigma_layout / sigma_sand):.2f}")
     stat = plancheck.whitened_spread(mc, st.h0, h)
     print(f"  whitened over the {stat.directions} data-decided directions (data information >= 10x the prior's): "
           f"spread / predicted sigma = {stat.ratio:.3f} (its sampling sd {stat.sd:.3f}); per direction "

@@ -22,11 +22,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from fg_calib import config, pipeline, plan, se3
+from fg_calib import analysis, config, pipeline, plan, se3
 from fg_calib.errors import PlanError, SimError
 from fg_calib.results import RunResult
 from fg_calib.sim import load_scenario, simulate
 from fg_calib.sim.model import Model
+from fg_calib.sim.plan import in_view
 from fg_calib.sim.scenario import Scenario
 
 
@@ -64,11 +65,15 @@ class Shared:
     scenario: Path
     folder: Path
     axes: tuple[str, ...]
+    detector: Mapping[str, object] | None = None  # replaces the scenario's detector: block (e.g. no failures)
 
 
-def scenario_with_seed(source: Path, seed: int, folder: Path) -> Path:
-    """A copy of the scenario file in ``folder`` with ``seed`` (its URDF path made absolute)."""
+def scenario_with_seed(source: Path, seed: int, folder: Path, detector: Mapping[str, object] | None = None) -> Path:
+    """A copy of the scenario file in ``folder`` with ``seed`` (its URDF path made absolute; ``detector``
+    replacing its detector: block)."""
     data = yaml.safe_load(Path(source).read_text(encoding="utf-8"))
+    if detector is not None:
+        data["detector"] = dict(detector)
     data["robot"]["urdf"] = str((Path(source).resolve().parent / data["robot"]["urdf"]).resolve())
     data["seed"] = int(seed)
     path = Path(folder) / f"scenario_{seed}.yaml"
@@ -115,7 +120,7 @@ def axis_estimate(run: RunResult, names: Sequence[str]) -> tuple[np.ndarray, np.
 
 def trial_task(shared: Shared, spec: TrialSpec) -> Trial:
     """Simulate ``spec.poses`` at ``spec.seed`` and calibrate (a sweep task: module level, no globals)."""
-    scen = scenario_with_seed(shared.scenario, spec.seed, shared.folder)
+    scen = scenario_with_seed(shared.scenario, spec.seed, shared.folder, shared.detector)
     out = Path(shared.folder) / f"sim_{spec.seed}_{spec.label.replace(' ', '_')}"
     try:
         res = simulate(scen, out, poses=[dict(q) for q in spec.poses], objects=spec.objects)
@@ -224,3 +229,48 @@ def whitened_spread(trials: Sequence[Trial], h0: np.ndarray, data: np.ndarray, t
     p, n = int(keep.sum()), len(est)
     return Whitened(p, float(np.sqrt(var.mean())), float(1.0 / np.sqrt(2.0 * p * (n - 1))),
                     tuple(float(x) for x in np.sqrt(var)))
+
+
+def layout_spread(cfg: config.Config, sc: Scenario, st: plan.Setup, chosen: Sequence[int], draws: int,
+                  seed: int = 0, tries: int = 2000) -> np.ndarray:
+    """The estimate's spread per axis (``st.axes``) that the linear model predicts when each pose gets
+    its own random object layout, drawn as the simulator draws one (class counts, uniform positions
+    ``objects.min_separation`` apart, redrawn until every camera sees ``scenes.min_visible`` of them and
+    one object is seen by all): sqrt(diag(mean over draws of P·H·P)), P = (H0 + H)⁻¹. The plan itself
+    uses the expected information of a uniform layout; the difference is the layouts' variability
+    (the mean of the inverse exceeds the inverse of the mean)."""
+    rng = np.random.default_rng(seed)
+    o = sc.objects
+    classes = list(o.classes.items())
+    cands = [st.candidates[st.feasible[i]] for i in chosen]
+    frames = [{c.frame: st.tree.fk(c.frame, cand.q) for c in sc.cameras} for cand in cands]
+    total = np.zeros_like(st.h0)
+    index = {a.name: i for i, a in enumerate(st.axes)}
+    for _ in range(draws):
+        h = np.zeros_like(st.h0)
+        for cand, poses in zip(cands, frames):
+            for _try in range(tries):
+                pts: list[np.ndarray] = []
+                labels: list[str] = []
+                for label, cls in classes:
+                    lo, hi = (cls.count, cls.count) if isinstance(cls.count, int) else cls.count
+                    for _n in range(int(rng.integers(lo, hi + 1))):
+                        for _p in range(2000):
+                            x, y = rng.uniform(o.region.x[0], o.region.x[1]), rng.uniform(o.region.y[0], o.region.y[1])
+                            c = np.array([x, y, o.region.table_height + cls.radius])
+                            if all(np.linalg.norm(c[:2] - p[:2]) >= o.min_separation for p in pts):
+                                pts.append(c)
+                                labels.append(label)
+                                break
+                grid = np.array(pts).reshape(-1, 3)
+                seen = [in_view(cam, se3.apply(se3.inverse(poses[cam.frame]), grid)) for cam in sc.cameras]
+                if min(int(s.sum()) for s in seen) >= sc.scenes.min_visible and np.logical_and.reduce(seen).any():
+                    break
+            views = plan.build_views(cfg, st.tree, sc, [cand], grid, labels)
+            axes = analysis.calibration_axes(views.problem)
+            info = analysis.group_information(views.problem, views.problem.initial, axes, views.groups)[0]
+            pick = [index[a.name] for a in axes]
+            h[np.ix_(pick, pick)] += info
+        p = np.linalg.inv(st.h0 + h)
+        total += p @ h @ p
+    return np.sqrt(np.clip(np.diag(total / draws), 0.0, None))
