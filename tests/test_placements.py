@@ -82,3 +82,24 @@ def test_cli_plans_objects_and_simulate_puts_them_on_the_table(tmp_path, capsys)
     assert main(["plan", str(CONFIG), "--scenario", str(SCENARIO), "--sample", "30", "--around", "--add", "2",
                  "--objects", "1", "--out", str(tmp_path / "bad.yaml")]) == 2
     assert "scenes.min_visible = 2" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("case", ["some_poses_only", "bad_xyz", "unknown_class"])
+def test_simulate_refuses_bad_planned_objects_with_one_error_line(case, tmp_path, capsys):
+    named = load_scenario(SCENARIO).poses
+    two = [{"label": "apple", "xyz": [0.4, 0.0, 0.035]}, {"label": "apple", "xyz": [0.3, 0.1, 0.035]}]
+    poses = [{"joints": named["above"], "objects": two}, {"joints": named["low"]}]
+    if case == "some_poses_only":
+        expected = "no 'objects:' list"
+    elif case == "bad_xyz":
+        poses[1]["objects"] = [{"label": "apple", "xyz": [0.4, 0.0]}]
+        expected = "expected {label: CLASS, xyz: [x, y, z]}"
+    else:
+        poses[1]["objects"] = [{"label": "pear", "xyz": [0.4, 0.0, 0.035]}]
+        expected = "class 'pear' is not one of the scenario's objects.classes"
+    path = tmp_path / "plan.yaml"
+    path.write_text(yaml.safe_dump({"poses": poses}))
+    assert main(["simulate", str(SCENARIO), "--poses", str(path), "--out", str(tmp_path / "sim"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and expected in err[0], err
+    assert not (tmp_path / "sim").exists()
