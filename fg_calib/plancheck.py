@@ -14,6 +14,7 @@ serially or on Dask. Lengths m, angles rad, errors mm.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -121,7 +122,9 @@ def axis_estimate(run: RunResult, names: Sequence[str]) -> tuple[np.ndarray, np.
 def trial_task(shared: Shared, spec: TrialSpec) -> Trial:
     """Simulate ``spec.poses`` at ``spec.seed`` and calibrate (a sweep task: module level, no globals)."""
     scen = scenario_with_seed(shared.scenario, spec.seed, shared.folder, shared.detector)
-    out = Path(shared.folder) / f"sim_{spec.seed}_{spec.label.replace(' ', '_')}"
+    # its own folder per pose list: a redrawn set of the same seed and label must not meet the old one's
+    tag = hashlib.sha1(repr((spec.poses, spec.objects)).encode()).hexdigest()[:10]
+    out = Path(shared.folder) / f"sim_{spec.seed}_{spec.label.replace(' ', '_')}_{tag}"
     try:
         res = simulate(scen, out, poses=[dict(q) for q in spec.poses], objects=spec.objects)
     except SimError as err:  # e.g. no object layout of the seed that a pose sees enough of
