@@ -20,8 +20,10 @@ import numpy as np
 
 from fg_calib.graph.build import Problem
 from fg_calib.graph.marginals import key_dims, marginal_information, touched_keys
+from fg_calib.graph.params import ParamSpec
+from fg_calib.graph.poses import observed_pose_differences
 from fg_calib.graph.segment import segment_evaluate
-from fg_calib.robot import KinematicTree
+from fg_calib.robot import MOVABLE, Joint, KinematicTree
 
 # eigenvalue / largest eigenvalue at or below this: numerically zero, a null direction of the data. The
 # rounding of the Schur complement leaves exact gauges near 1e-16 of the largest; anything the data
@@ -52,7 +54,17 @@ class Axis:
 
 # why a direction is poorly determined: its joints are on no camera's chain; a free-rotation mount
 # absorbs an angle offset; another null direction of the data; weak (posterior sigma > WEAK_RATIO prior sigma)
-DirectionKind = Literal["no_effect", "structural", "null", "weak"]
+DirectionKind = Literal["no_effect", "structural", "null", "weak", "landmark"]
+
+
+@dataclass(frozen=True)
+class Gauge:
+    """A null direction a rig with fixed or attached landmarks brings by construction: the axes it may
+    involve (names as in Axis.name), what it is and what to do about it."""
+
+    axes: frozenset[str]
+    note: str
+    advice: str
 
 
 @dataclass(frozen=True)
@@ -66,6 +78,7 @@ class Direction:
     # distance between two views' estimates of one object, and the largest shift of an object's estimate
     effect_mm: float = float("nan")
     shift_mm: float = float("nan")
+    advice: str = ""  # the suggestion, when the kind's own does not fit (a landmark gauge's)
 
     @property
     def effect(self) -> str:
@@ -83,6 +96,8 @@ class Direction:
     def suggestion(self) -> str:
         """What the user can do about it, in their parameter names."""
         main = [n for n, c in self.components.items() if abs(c) >= 0.3] or list(self.components)[:1]
+        if self.advice:
+            return self.advice
         if self.kind == "structural":
             angle = next((n for n in self.components if n.endswith(".angle")), "the angle offset")
             return f"lock {angle} (remove it from parameters): the camera mount then carries it exactly"
@@ -145,6 +160,9 @@ def calibration_axes(problem: Problem) -> list[Axis]:
             axes.append(Axis(name, s.key, int(idx), float(sig)))
     for label, key in problem.radius_keys.items():
         axes.append(Axis(f"radius.{label}", key, 0, float(problem.radius_prior_sigma[label])))
+    for var in problem.intrinsics.values():  # refined intrinsics: one axis per free entry (px or unitless)
+        for i, (name, sig) in enumerate(zip(var.names, var.sigma)):
+            axes.append(Axis(f"intrinsics.{var.camera}.{name}", var.key, i, float(sig)))
     return axes
 
 
@@ -230,10 +248,20 @@ def linear_model(problem: Problem, values: gtsam.Values) -> LinearModel:
 
 
 def variance_factor(problem: Problem, values: gtsam.Values) -> tuple[float, int]:
-    """chi²/dof of the data, dof = 3·observations − 3·landmarks − free axes."""
+    """chi²/dof of the data, dof = 3·observations − 3·landmarks − free axes (with fixed and attached
+    landmarks: + their observations' rows − the fixed landmarks' estimated axes)."""
     r = data_residuals(problem, values)
+    chi2 = float(np.sum(r**2))
     dof = r.size - 3 * len(problem.landmark_keys) - len(calibration_axes(problem))
-    return (float(np.sum(r**2)) / dof if dof > 0 else float("nan")), dof
+    if problem.targets:
+        t = problem.target_whitened(values)
+        chi2 += float(np.sum(t**2))
+        dof += t.size - problem.target_unknowns
+    if problem.pixels:  # 2 rows per pixel observation
+        px = problem.pixel_whitened(values)
+        chi2 += float(np.sum(px**2))
+        dof += px.size
+    return (chi2 / dof if dof > 0 else float("nan")), dof
 
 
 def posterior(problem: Problem, values: gtsam.Values) -> Posterior:
@@ -287,7 +315,7 @@ def schur_information(problem: Problem, values: gtsam.Values, axes: Sequence[Axi
     """Data-only information of the calibration axes with landmarks marginalised (unscaled)."""
     info = marginal_information(problem.data_graph, values, [a.key for a in axes]).block(
         [(a.key, a.index) for a in axes])
-    rows_m = 3 * len(problem.observations)
+    rows_m = 3 * len(problem.observations) + problem.data_rows
     return 0.5 * (info + info.T), rows_m
 
 
@@ -341,6 +369,82 @@ def absorbing_mounts(problem: Problem, tree: KinematicTree) -> dict[str, str]:
     return out
 
 
+def _commuting(joint: Joint, spec: ParamSpec) -> list[str]:
+    """The free axes of ``joint``'s origin offset that commute with its motion (an origin offset Δ comes
+    right before the motion: origin·Δ·motion(q)): the rotation about a revolute joint's axis and the
+    translation along it; for a prismatic joint every translation and the rotation about its axis. Only for
+    an axis along a coordinate axis of the joint frame, where these are single tangent coordinates."""
+    k = np.flatnonzero(np.abs(joint.axis) > 1.0 - 1e-12)
+    if len(k) != 1 or joint.type not in MOVABLE:
+        return []
+    rot, trans = ("roll", "pitch", "yaw")[int(k[0])], ("x", "y", "z")[int(k[0])]
+    keep = {rot, "x", "y", "z"} if joint.type == "prismatic" else {rot, trans}
+    return [f"{joint.name}.{a}" for a in spec.free if a in keep]
+
+
+def absorbed_constants(problem: Problem, tree: KinematicTree) -> dict[str, frozenset[str]]:
+    """Free 6-DoF mounts of a rig that sees only fixed or attached landmarks, each with the calibration
+    axes it absorbs exactly, whatever the joint positions (docs/model.md, "Observability").
+
+    Every such observation depends on one relative product, ``base_T_A(q)⁻¹ · base_T_B(q)`` (camera and
+    attached target; the base and the camera for a fixed landmark of known pose), the shared prefix
+    cancelling. Between two movable joints' motions the product is a run of constants; a mount whose six
+    axes are free reproduces any change of a constant in its run (and of the part of an origin offset that
+    commutes with its joint's motion, which may cross that motion). A mount absorbs an axis when the two
+    share a run in every product either appears in. Free objects (whose positions move with the cameras'
+    common frame, per scene) and fixed landmarks of free pose (landmark_gauges) are left out: {} then.
+    """
+    if any("free" in seen for seen in problem.observers.values()):
+        return {}
+    origin = {s.joint: s for s in problem.specs if s.kind == "origin"}
+    pairs: set[tuple[str, str]] = set()
+    for camera, seen in problem.observers.items():
+        for name in seen:
+            lm = problem.landmark_configs[name]
+            if lm.kind == "attached":
+                pairs.add((camera, name))
+            elif lm.free:
+                return {}
+            else:
+                pairs.add((tree.base_frame, camera))
+    where: list[tuple[dict[str, set[int]], dict[str, int]]] = []  # per product: axis -> runs, mount -> run
+    for a, b in sorted(pairs):
+        ca, cb = tree.chain(a), tree.chain(b)
+        n = 0
+        while n < min(len(ca), len(cb)) and ca[n].name == cb[n].name:
+            n += 1
+        # the product as a sequence of (joint, "O" origin | "M" motion), A's part inverted
+        seq = [(j, part) for j in reversed(ca[n:]) for part in ("M", "O")] + \
+              [(j, part) for j in cb[n:] for part in ("O", "M")]
+        axes: dict[str, set[int]] = {}
+        mounts: dict[str, int] = {}
+        run = 0
+        for i, (j, part) in enumerate(seq):
+            if part == "M":
+                run += int(j.movable)
+                continue
+            spec = origin.get(j.name)
+            if spec is None:
+                continue
+            for name in spec.axis_names:
+                axes.setdefault(name, set()).add(run)
+            if len(spec.free) == 6:
+                mounts[j.name] = run
+            if j.movable:  # the commuting part crosses its own motion, on A's side before it, on B's after
+                across = run - 1 if i > 0 and seq[i - 1][0] is j and seq[i - 1][1] == "M" else run + 1
+                for name in _commuting(j, spec):
+                    axes[name].add(across)
+        where.append((axes, mounts))
+    names = {n for s in problem.specs for n in s.axis_names}
+    out: dict[str, frozenset[str]] = {}
+    for mount in sorted({m for _, ms in where for m in ms}):
+        absorbed = {k for k in names
+                    if all((k in axes) == (mount in ms) and (mount not in ms or ms[mount] in axes[k])
+                           for axes, ms in where)}
+        out[mount] = frozenset(absorbed)
+    return out
+
+
 def object_jacobians(problem: Problem, values: gtsam.Values, axes: Sequence[Axis]) -> np.ndarray:
     """Per observation, how the camera's estimate of its object (base frame, m) moves with the axes
     (n_obs, 3, n_axes), the measurement held: h(θ, L) = z gives ∂L/∂θ = −(∂h/∂L)⁻¹ ∂h/∂θ. The
@@ -391,6 +495,8 @@ def observability(problem: Problem, values: gtsam.Values, post: Posterior | None
         if s.key not in present:
             no_effect.append(s.name)
     cov_s = None if post is None else post.covariance / np.outer(d, d)
+    gauges = landmark_gauges(problem, tree) if tree is not None and problem.targets else []
+    absorbed = absorbed_constants(problem, tree) if tree is not None and problem.targets else {}
     jac: np.ndarray | None = None  # object_jacobians, computed once there is a direction to report
     landmarks = np.array([lm for lm, _ in problem.observations], dtype=int)
     unobs: list[Direction] = []
@@ -406,12 +512,98 @@ def observability(problem: Problem, values: gtsam.Values, post: Posterior | None
         null = w[i] <= NULL_RELATIVE * wmax
         if null or ratio > WEAK_RATIO:
             kind, note = _classify(comps, null, ratio, no_effect, structural)
+            gauge = landmark_gauge(comps, gauges) if null and kind == "null" else None
+            if gauge is not None:
+                kind, note = "landmark", gauge.note
+            advice = gauge.advice if gauge is not None else ""
+            mount = next((m for m, axes in absorbed.items() if set(comps) <= axes), None) \
+                if null and kind == "null" else None
+            if mount is not None:
+                others = sorted(n for n in comps if not n.startswith(f"{mount}."))
+                kind = "structural"
+                note = (f"structural: the free mount {mount} absorbs {', '.join(others) or 'it'} exactly (constants "
+                        "with no joint motion between them, at any joint positions): no pose can separate them; "
+                        "the prior decides the split")
+                advice = (f"lock {', '.join(others)} (drop them from 'free'): {mount} then carries them exactly"
+                          if others else f"lock some of {mount}'s axes")
             if jac is None:
                 jac = object_jacobians(problem, values, axes)
-            effect, shift = object_effect(jac, landmarks, d * vec * (ratio if np.isfinite(ratio) else 1.0))
+            effect, shift = (object_effect(jac, landmarks, d * vec * (ratio if np.isfinite(ratio) else 1.0))
+                             if problem.observations else (float("nan"), float("nan")))  # no free objects
             (unobs if null else weak).append(Direction(comps, float(max(w[i], 0.0)), ratio, note, kind,
-                                                       effect, shift))
+                                                       effect, shift, advice))
     return Observability(axes, w, unobs, weak, no_effect, _indices(w, m))
+
+
+def landmark_gauge(comps: dict[str, float], gauges: Sequence[Gauge]) -> Gauge | None:
+    """The first of ``gauges`` that holds every main component (>= 0.3) of a null direction."""
+    main = {n for n in comps if abs(comps[n]) >= 0.3}
+    return next((g for g in gauges if main and main <= g.axes), None)
+
+
+def landmark_gauges(problem: Problem, tree: KinematicTree) -> list[Gauge]:
+    """The null directions fixed and attached landmarks bring by construction (docs/model.md,
+    "Observability"), for the cameras that see only such landmarks (free objects, seen by two cameras,
+    tie the cameras together):
+
+    * a fixed landmark with an estimated position seen by one camera only: the camera's mounts before
+      its first movable joint move with it (a stand camera's whole pose), and that joint's angle offset
+      turns both about its axis;
+    * a camera that sees only attached landmarks (a stand camera watching the gripper) whose chains share
+      a first movable joint it is not on: a free 6-DoF mount turns with that joint's angle offset.
+    """
+    specs = {s.joint: s for s in problem.specs}
+    names = {(s.joint, s.kind): s.axis_names for s in problem.specs}
+    out: list[Gauge] = []
+
+    def chain_specs(frame: str) -> list[str]:
+        return [n for j in tree.chain(frame) for kind in ("origin", "angle") for n in names.get((j.name, kind), [])]
+
+    def first_movable(frame: str) -> str | None:
+        return next((j.name for j in tree.chain(frame) if j.movable), None)
+
+    for camera, seen in sorted(problem.observers.items()):
+        if "free" in seen:
+            continue
+        configs = [problem.landmark_configs[n] for n in sorted(seen)]
+        fixed = [c for c in configs if c.kind == "fixed" and {"x", "y", "z"} <= set(c.free)]
+        alone = [c for c in fixed if [cam for cam, s in problem.observers.items() if c.name in s] == [camera]]
+        if alone and len(alone) == len(configs):
+            what = ", ".join(c.name for c in alone)
+            chain = tree.chain(camera)
+            still = chain[:next((k for k, j in enumerate(chain) if j.movable), len(chain))]  # before any joint
+            mounts = [n for j in still for n in names.get((j.name, "origin"), [])]
+            if mounts:
+                out.append(Gauge(frozenset(mounts), f"structural: the free position of fixed landmark(s) {what} "
+                                                    f"absorbs the pose of the camera {camera}, the only one that "
+                                                    "sees them: only their relative pose is seen",
+                                 f"give {what} a known pose (xyz/rpy, drop its free axes), or lock the camera "
+                                 "mount's axes, or let a second camera (or free objects) see it"))
+            first = first_movable(camera)
+            if first is not None and (first, "angle") in names:
+                out.append(Gauge(frozenset(chain_specs(camera)),
+                                 f"structural: the free pose of fixed landmark(s) {what} absorbs {first}'s angle "
+                                 f"offset: everything that sees {what} turns with {first} about its axis",
+                                 f"lock {names[(first, 'angle')][0]} (remove it from parameters), or give {what} a "
+                                 "known pose"))
+            continue
+        attached = [c for c in configs if c.kind == "attached"]
+        if len(attached) != len(configs):
+            continue
+        firsts = {first_movable(c.name) for c in attached}
+        first = next(iter(firsts)) if len(firsts) == 1 else None
+        on_camera = {j.name for j in tree.chain(camera)}
+        mount = next((specs[j.name] for j in tree.chain(camera) if j.name in specs and specs[j.name].kind == "origin"
+                      and {"roll", "pitch", "yaw"} <= set(specs[j.name].free)), None)
+        if first is None or first in on_camera or (first, "angle") not in names or mount is None:
+            continue
+        seen_names = ", ".join(c.name for c in attached)
+        out.append(Gauge(frozenset(names[(first, "angle")]) | frozenset(mount.axis_names),
+                         f"structural: the free mount of {camera} ({mount.joint}) absorbs {first}'s angle offset: "
+                         f"the camera sees only landmarks on the robot ({seen_names}), which all turn with {first}",
+                         f"lock {names[(first, 'angle')][0]} (remove it from parameters), or lock the mount's "
+                         f"rotation, or let {camera} see something that does not turn with {first}"))
+    return out
 
 
 def _classify(comps: dict[str, float], null: bool, ratio: float, no_effect: list[str],
@@ -476,6 +668,13 @@ def landmark_sigmas(problem: Problem, values: gtsam.Values) -> np.ndarray:
     except RuntimeError:
         return np.full(len(problem.landmark_keys), np.nan)
     return np.array([float(np.sqrt(np.trace(marg.marginalCovariance(k)) / 3)) for k in problem.landmark_keys])
+
+
+def pose_residuals(problem: Problem, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The 6-DOF pose observations (cameras[].observation: pose): their indices into
+    ``problem.target_observations``, and per observation the position difference (m) and orientation
+    difference (rad) between measured and predicted camera_T_target (docs/model.md, "Pose observations")."""
+    return observed_pose_differences(problem.targets, values)
 
 
 def residual_norms(problem: Problem, values: gtsam.Values) -> np.ndarray:

@@ -19,6 +19,7 @@ import numpy as np
 import yaml
 
 from fg_calib import __version__, analysis, export, noise_model, schema, se3, verdict
+from fg_calib.camera_model import convention
 from fg_calib.config import Config
 from fg_calib.results import AssociationHistory, HeldParameters, RunResult, SelfCheck
 from fg_calib.stillness import Jitter
@@ -98,6 +99,27 @@ def _stats(x: np.ndarray) -> dict[str, float]:
     return vars(analysis.Stats.of(x))
 
 
+def pose_residual_block(run: RunResult) -> dict[str, Any]:
+    """Per pose camera (cameras[].observation: pose), the position and orientation differences between the
+    measured and the predicted target poses, before and after calibration (mm, deg: industrial_calibration's
+    metrics, docs/model.md "Pose observations"); {} without pose observations."""
+    out: dict[str, Any] = {}
+    index, pos, ang = analysis.pose_residuals(run.problem, run.solution.values)
+    if not len(index):
+        return out
+    _, pos0, ang0 = analysis.pose_residuals(run.problem, run.problem.initial)
+    views = run.prepared.data.views
+    cams = np.array([views[run.problem.target_observations[i][1]].camera for i in index], dtype=int)
+    for c, cam in enumerate(run.prepared.data.cameras):
+        m = cams == c
+        if m.any():
+            out[cam.name] = {"observations": int(m.sum()),
+                             "position_mm": {"before": _stats(pos0[m] * 1000.0), "after": _stats(pos[m] * 1000.0)},
+                             "orientation_deg": {"before": _stats(np.degrees(ang0[m])),
+                                                 "after": _stats(np.degrees(ang[m]))}}
+    return out
+
+
 def residual_breakdown(run: RunResult) -> dict[str, Any]:
     """After solving: per camera, the residual RMS (m) and whitened RMS per axis (≈ 1 when that
     camera's noise settings fit); the views the robust kernel down-weighted (whitened norm above
@@ -114,7 +136,7 @@ def residual_breakdown(run: RunResult) -> dict[str, Any]:
     z = np.array([prep.data.views[v].z for _, v in run.problem.observations], dtype=float).reshape(-1, 3)
     ray = analysis.ray_residuals(run.problem, run.solution.values, z / np.linalg.norm(z, axis=1, keepdims=True))
     dof = run.posterior.dof
-    absorbed = float(np.sqrt(3 * len(white) / dof)) if dof > 0 else float("nan")
+    absorbed = float(np.sqrt((3 * len(white) + run.problem.data_rows) / dof)) if dof > 0 else float("nan")
     per_camera = {}
     for c, cam in enumerate(prep.data.cameras):
         m = cams == c
@@ -132,9 +154,89 @@ def residual_breakdown(run: RunResult) -> dict[str, Any]:
                       "label": view.label, "frames": view.n, "whitened_norm": float(white[i]),
                       "residual": float(run.residual_after[i])})
     out: dict[str, Any] = {"per_camera": per_camera, "worst_views": worst}
+    if run.problem.targets:
+        out["targets"] = target_residuals(run, absorbed)
+    if run.problem.pixels:
+        out["pixels"] = pixel_residuals(run, absorbed)
     if cfg.solver.robust != "none":
         out["downweighted"] = {"count": int(np.sum(white > cfg.solver.robust_k)), "of": int(len(white)),
                                "threshold": cfg.solver.robust_k}
+    return out
+
+
+# residuals.targets' unit per observation kind (a pose residual is 3 positions and 3 rotations)
+TARGET_UNITS = {"point": "m", "pixel": "px", "pose": "m, rad"}
+
+
+def target_residuals(run: RunResult, absorbed: float) -> dict[str, Any]:
+    """``residuals.targets``: per fixed or attached landmark its observations, residual RMS (m) and
+    whitened RMS (scaled like per_camera's), before and after."""
+    problem, values = run.problem, run.solution.values
+    after = problem.target_residuals(values)
+    before = problem.target_residuals(problem.initial)
+    kinds = {lm.name: lm.kind for lm in run.prepared.cfg.landmarks}
+    names = [run.prepared.assoc.targets[t].target or "" for t, _ in problem.target_observations]
+    units = [TARGET_UNITS.get(run.prepared.data.views[v].kind, "?") for _, v in problem.target_observations]
+    out: dict[str, Any] = {}
+    for name in dict.fromkeys(names):
+        rows = [i for i, n in enumerate(names) if n == name]
+        white = np.concatenate([problem.targets[i].sqrt_info @ after[i] for i in rows])
+        unit = {units[i] for i in rows}
+        out[name] = {"kind": kinds.get(name, "?"), "observations": len(rows),
+                     "unit": unit.pop() if len(unit) == 1 else "mixed",
+                     "rms_before": float(np.sqrt(np.mean(np.concatenate([before[i] for i in rows]) ** 2))),
+                     "rms": float(np.sqrt(np.mean(np.concatenate([after[i] for i in rows]) ** 2))),
+                     "whitened_rms": absorbed * float(np.sqrt(np.mean(white**2)))}
+    return out
+
+
+def fixed_landmarks(run: RunResult) -> dict[str, Any]:
+    """``fixed_landmarks``: each fixed landmark's estimated pose in the base frame (xyz m, rpy rad)."""
+    out: dict[str, Any] = {}
+    rigid = {lm.name: lm.rigid for lm in run.prepared.cfg.landmarks}
+    for name, t in run.problem.target_poses(run.solution.values).items():
+        entry: dict[str, Any] = {"xyz": [float(v) for v in t[:3, 3]]}
+        if rigid.get(name):
+            entry["rpy"] = [float(v) for v in se3.matrix_to_rpy(t[:3, :3])]
+        out[name] = entry
+    return out
+
+
+def pixel_residuals(run: RunResult, absorbed: float) -> dict[str, Any]:
+    """``residuals.pixels``: per camera of 2-D views its pixel observations, the residual RMS per axis before and
+    after (px) and the whitened RMS per axis (scaled like per_camera's: ≈ 1 when its pixel noise fits)."""
+    problem, values, prep = run.problem, run.solution.values, run.prepared
+    after, before = problem.pixel_residuals(values), problem.pixel_residuals(problem.initial)
+    white = problem.pixel_whitened(values)
+    cams = np.array([prep.data.views[v].camera for _, v in problem.pixel_observations], dtype=int)
+    out: dict[str, Any] = {}
+    for c, cam in enumerate(prep.data.cameras):
+        m = cams == c
+        if m.any():
+            out[cam.name] = {"observations": int(m.sum()), "rms_before_px": float(np.sqrt(np.mean(before[m] ** 2))),
+                             "rms_px": float(np.sqrt(np.mean(after[m] ** 2))),
+                             "whitened_rms": absorbed * float(np.sqrt(np.mean(white[m] ** 2)))}
+    return out
+
+
+def intrinsics_block(run: RunResult) -> dict[str, Any]:
+    """``intrinsics``: per camera of 2-D views where its intrinsics came from, the frame convention, the values
+    used (px; distortion unitless) and, when refined, each free entry's estimate, posterior sigma and prior."""
+    prep, problem = run.prepared, run.problem
+    sig = dict(zip([a.name for a in run.posterior.axes], run.posterior.sigma))
+    out: dict[str, Any] = {}
+    for c, intr in sorted(prep.data.intrinsics.items()):
+        cam = prep.cfg.cameras[c]
+        var = problem.intrinsics.get(c)
+        theta = var.theta(run.solution.values) if var is not None else intr.vector()
+        entry: dict[str, Any] = {"source": intr.source, "distortion_model": intr.model,
+                                 "frame": convention(cam.frame, cam.intrinsics.optical if cam.intrinsics else None),
+                                 "values": {n: float(x) for n, x in zip(intr.names, theta)}}
+        if var is not None:
+            entry["refined"] = {n: {"estimate": float(theta[i]), "sigma": float(sig[f"intrinsics.{cam.name}.{n}"]),
+                                    "prior": float(intr.vector()[i]), "prior_sigma": float(sd)}
+                                for n, i, sd in zip(var.names, var.free, var.sigma)}
+        out[cam.name] = entry
     return out
 
 
@@ -197,7 +299,10 @@ def document(run: RunResult) -> dict[str, Any]:
         sig = dict(zip([a.name for a in run.posterior.axes], run.posterior.sigma))
         doc["radii"] = {lab: {"estimate": run.radii[lab], "sigma": sig[f"radius.{lab}"]}
                         for lab in run.problem.radius_keys}
+    if prep.data.intrinsics:
+        doc["intrinsics"] = intrinsics_block(run)
     covariance = _covariance(run)
+    poses = pose_residual_block(run)
     noise: dict[str, Any] = {} if run.noise_estimate is None else {"noise_estimate": run.noise_estimate.as_dict()}
     doc.update({
         "covariance": covariance,
@@ -211,9 +316,11 @@ def document(run: RunResult) -> dict[str, Any]:
                           "covariance_method": run.posterior.method},
         "residuals": {"before": _stats(run.residual_before), "after": _stats(run.residual_after),
                       "variance_factor": run.posterior.variance_factor, "dof": run.posterior.dof,
-                      **breakdown,
-                      "units": "m (per observation, camera frame); whitened: in noise sigmas"},
+                      **breakdown, **({"pose": poses} if poses else {}),
+                      "units": "m (per observation, camera frame); whitened: in noise sigmas"
+                               + ("; pose: mm and deg (measured vs predicted camera_T_target)" if poses else "")},
         **noise,
+        **({"fixed_landmarks": fixed_landmarks(run)} if run.problem.target_keys else {}),
         "cross_camera": {"before": _stats(run.cross_before), "after": _stats(run.cross_after),
                          "units": "m (per landmark, distance between the cameras' estimates)",
                          "per_scene": _cross_camera_per_scene(run)},
@@ -224,11 +331,14 @@ def document(run: RunResult) -> dict[str, Any]:
         "data": {"bags": len(prep.data.bag_paths), "scenes": len(prep.data.scenes),
                  "detections": dict(prep.data.detections_per_camera), "views": len(prep.data.views),
                  "landmarks": len(prep.assoc.landmarks), "observations": len(run.problem.observations),
+                 **({"target_observations": len(run.problem.targets)} if run.problem.targets else {}),
                  "dropped": dict(prep.data.dropped + prep.assoc.dropped),
                  **association_block(run.association), **jitter_block(prep.data.joint_jitter)},
         "timings_s": run.timings,
         "inputs": input_hashes(cfg),
     })
+    if run.pose_check is not None:
+        doc["pose_check"] = run.pose_check
     if run.self_check is not None:
         doc["self_check"] = self_check_block(run.self_check)
         doc["timings_s"] = {**run.timings, "self_check": run.self_check.time_s}  # times stay in one place
@@ -312,4 +422,10 @@ def axis_rows(doc: dict[str, Any], radii: bool = False) -> list[dict[str, Any]]:
         rows.append({"name": f"radius.{label}", "unit": "m", "estimate": r["estimate"], "sigma": r["sigma"],
                      "prior_sigma": None, "shrinkage": None, "unobservable": f"radius.{label}" in involved,
                      "held": False})
+    for cam, block in (doc.get("intrinsics") or {}).items() if radii else ():
+        for n, r in (block.get("refined") or {}).items():
+            name = f"intrinsics.{cam}.{n}"
+            rows.append({"name": name, "unit": "px" if n in ("fx", "fy", "cx", "cy") else "", "estimate": r["estimate"],
+                         "sigma": r["sigma"], "prior_sigma": r["prior_sigma"], "shrinkage": None,
+                         "unobservable": name in involved, "held": False})
     return rows

@@ -17,8 +17,9 @@ from typing import Any
 import numpy as np
 
 from fg_calib import analysis, pipeline, se3
-from fg_calib.bags import BagError, JointState, TfEdge, bag_info, read_bag
+from fg_calib.bags import BagError, JointState, PlainLayout, TfEdge, bag_info, layout_of, read_bag
 from fg_calib.calibration_file import jitter_block
+from fg_calib.camera_model import convention
 from fg_calib.config import Config
 from fg_calib.errors import InspectError as InspectError  # re-exported: the inspect command's error
 from fg_calib.graph import build_problem
@@ -159,13 +160,22 @@ def inspect_config(cfg: Config, progress: Callable[[str, int, int], None] | None
             out.problems.append(f"cameras[{i}]: {err}")
     bag_paths = cfg.bag_paths()
     for path, bag_cfg in bag_paths:
-        _inspect_bag(cfg, tree, path, bag_cfg.group, chain_joints, out, progress)
+        _inspect_bag(cfg, tree, path, bag_cfg.group, chain_joints, out, progress,
+                     layout_of(path, bag_cfg.format, bag_cfg.mapping))
     try:
         prep = pipeline.prepare(cfg, progress, status=status)
     except (BagError, DataError, RobotError) as err:
         out.problems.append(f"calibration data: {err}")
         return out
     out.data = _data_summary(prep)
+    for c, intr in sorted(prep.data.intrinsics.items()):  # what a pixel camera's model is built on
+        cam = cfg.cameras[c]
+        values = ", ".join(f"{n} {x:.6g}" for n, x in zip(intr.names, intr.vector()))
+        axes = convention(cam.frame, cam.intrinsics.optical if cam.intrinsics else None)
+        out.notes.append(f"camera {cam.name!r} (2-D views): intrinsics from {intr.source}: {intr.model} {values}; "
+                         f"frame {cam.frame}: {axes}"
+                         + (f"; refined: {', '.join(cam.intrinsics.free)}" if cam.intrinsics and cam.intrinsics.free
+                            else ""))
     say("building the graph")
     problem = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs)
     try:
@@ -181,10 +191,12 @@ def inspect_config(cfg: Config, progress: Callable[[str, int, int], None] | None
 
 
 def _inspect_bag(cfg: Config, tree: KinematicTree, path: Path, group: str | None, chain_joints: set[str],
-                 out: Inspection, progress: Callable[[str, int, int], None] | None) -> None:
-    """One bag's contents, its missing topics and its /tf edges against the URDF, into ``out``."""
+                 out: Inspection, progress: Callable[[str, int, int], None] | None,
+                 layout: PlainLayout | None = None) -> None:
+    """One bag's contents, its missing topics and its /tf edges against the URDF, into ``out``; a plain-file
+    dataset (``layout``) has no joint topic and no /tf to check."""
     try:
-        info = bag_info(path)
+        info = bag_info(path, layout)
     except BagError as err:
         out.problems.append(str(err))
         return
@@ -197,6 +209,8 @@ def _inspect_bag(cfg: Config, tree: KinematicTree, path: Path, group: str | None
     for cam in cfg.cameras:
         if cam.topic not in info.topics:
             out.problems.append(f"{path.name}: camera {cam.name!r} topic {cam.topic} is not in the bag")
+    if layout is not None:
+        return
     if cfg.kinematics.source == "joint_states" and cfg.kinematics.topic not in info.topics:
         out.problems.append(f"{path.name}: joint topic {cfg.kinematics.topic} is not in the bag")
     try:
@@ -235,4 +249,16 @@ def _data_summary(prep: Prepared) -> dict[str, Any]:
         "landmarks_per_scene": {str(s.index): sum(1 for lm in prep.assoc.landmarks if lm.scene == s.index)
                                 for s in d.scenes},
         **jitter_block(d.joint_jitter),
+        **({"landmark_kinds": landmark_kinds(prep)} if prep.cfg.landmarks else {}),
     }
+
+
+def landmark_kinds(prep: Prepared) -> dict[str, dict[str, int]]:
+    """Per landmark kind: the landmarks (free: associated objects; fixed/attached: the configured landmarks
+    seen) and their observations (views)."""
+    out = {"free": {"landmarks": len(prep.assoc.landmarks),
+                    "observations": sum(len(lm.views) for lm in prep.assoc.landmarks)}}
+    for kind in ("fixed", "attached"):
+        mine = [t for t in prep.assoc.targets if t.kind == kind]
+        out[kind] = {"landmarks": len({t.target for t in mine}), "observations": sum(len(t.views) for t in mine)}
+    return out

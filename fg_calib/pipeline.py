@@ -15,6 +15,7 @@ import numpy as np
 
 from fg_calib import analysis, noise_model, reassociate
 from fg_calib.association import (
+    CHI2_MEDIAN,
     REJECT_MAX_FRACTION,
     REJECT_ROUNDS,
     associate,
@@ -42,7 +43,8 @@ def prepare(cfg: Config, progress: Callable[[str, int, int], None] | None = None
     ``model`` (default: ``tree``) is the robot association projects the views with: recalibrate passes
     ``tree.with_offsets(earlier offsets)``, so that the earlier calibration matches the new views."""
     t_robot = time.perf_counter()
-    tree = tree or KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)
+    tree = (tree or KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)).with_landmarks(cfg.landmarks)
+    model = model.with_landmarks(cfg.landmarks) if model is not None else None
     specs = parameter_specs(cfg, tree)
     t0 = time.perf_counter()
     data = load_dataset(cfg, tree, progress)
@@ -50,9 +52,9 @@ def prepare(cfg: Config, progress: Callable[[str, int, int], None] | None = None
     if status is not None:
         status(f"associating {len(data.views)} views")
     assoc = associate(data, model or tree, cfg.objects.surface_offset, cfg.objects.classes, cfg.association.gate,
-                      cfg.association.labels)
+                      cfg.association.labels, cfg.landmarks)
     t2 = time.perf_counter()
-    if not assoc.landmarks:
+    if not assoc.landmarks and not assoc.targets:
         seen = ", ".join(f"{c}: {n} detections" for c, n in sorted(data.detections_per_camera.items())) \
             or "no detections"
         lost = data.dropped + assoc.dropped
@@ -85,13 +87,17 @@ def check_redundancy(problem: Problem) -> None:
     n, landmarks = len(problem.observations), len(problem.landmark_keys)
     radii = len(problem.radius_keys)
     axes = len(analysis.calibration_axes(problem)) - radii
-    unknowns = 3 * landmarks + axes + radii
-    if 3 * n > unknowns:
+    fixed = problem.target_unknowns
+    unknowns = 3 * landmarks + axes + radii + fixed
+    rows = 3 * n + problem.data_rows
+    n += len(problem.targets) + len(problem.pixels)
+    if rows > unknowns:
         return
     parts = (f"{landmarks} landmark{'s' * (landmarks != 1)} x 3 + {axes} calibration ax{'i' if axes == 1 else 'e'}s"
-             + (f" + {radii} radi{'us' if radii == 1 else 'i'}" if radii else ""))
-    raise DataError(f"{n} observations ({3 * n} residuals) for {unknowns} unknowns ({parts}): "
-                    f"{'fewer residuals than' if 3 * n < unknowns else 'no more residuals than'} unknowns, so the "
+             + (f" + {radii} radi{'us' if radii == 1 else 'i'}" if radii else "")
+             + (f" + {fixed} fixed-landmark ax{'i' if fixed == 1 else 'e'}s" if fixed else ""))
+    raise DataError(f"{n} observations ({rows} residuals) for {unknowns} unknowns ({parts}): "
+                    f"{'fewer residuals than' if rows < unknowns else 'no more residuals than'} unknowns, so the "
                     "data cannot determine the calibration nor check its fit: record more scenes, or more objects "
                     "seen by both cameras")
 
@@ -107,11 +113,17 @@ def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared],
     cfg = prep.cfg
     say = status or (lambda _text: None)
     problem, result = build_and_solve(prep)
-    first, rejected, reassociated, solves, second_look = len(problem.observations), 0, False, 1, False
+    first, rejected, reassociated, solves, second_look = (len(problem.observations) + len(problem.pixels), 0, False,
+                                                          1, False)
     for _round in range(REJECT_ROUNDS):
         white = np.linalg.norm(analysis.data_residuals(problem, result.values), axis=1)
         threshold = reject_threshold(white)
         bad = outlying_views(problem.observations, white, threshold)
+        if problem.pixels:  # 2-D views: their own threshold (2 degrees of freedom), the same rule
+            white_px = np.linalg.norm(problem.pixel_whitened(result.values), axis=1)
+            threshold_px = reject_threshold(white_px, CHI2_MEDIAN)
+            bad.update(outlying_views(problem.pixel_observations, white_px, threshold_px))
+            threshold = max(threshold, threshold_px) if len(white) else threshold_px
         if not bad:
             break
         if not reassociated:
@@ -119,7 +131,7 @@ def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared],
             say(f"second look: {len(bad)} outlying views, associating again under the solved calibration")
             solved = prep.tree.with_offsets(offsets_from(result.values, prep.specs))
             again = associate(prep.data, solved, cfg.objects.surface_offset, cfg.objects.classes,
-                              cfg.association.gate, cfg.association.labels)
+                              cfg.association.gate, cfg.association.labels, cfg.landmarks)
             changed = {lm.views for lm in again.landmarks} ^ {lm.views for lm in prep.assoc.landmarks}
             if again.landmarks and changed:
                 again.dropped[f"re-associated under the first solve's calibration ({len(changed)} landmark "
@@ -154,7 +166,8 @@ def associate_and_solve(prep: Prepared, build_and_solve: Callable[[Prepared], tu
     """The association's solve loop: association.method fixed is :func:`solve_with_second_look`;
     predicted re-associates under every solution's uncertainty until stable, then a χ² pass
     (reassociate.associate_and_solve)."""
-    if prep.cfg.association.method == "fixed":
+    # 2-D views have no predicted 3-D point: their scenes are associated on rays (association.add_ray_landmarks)
+    if prep.cfg.association.method == "fixed" or any(v.kind == "pixel" for v in prep.data.views):
         return solve_with_second_look(prep, build_and_solve, status)
     out = reassociate.associate_and_solve(prep, build_and_solve, status)
     return out.prepared, out.problem, out.result, AssociationHistory(

@@ -207,6 +207,8 @@ def predict(cfg: Config, data: Dataset, tree: KinematicTree, est: Estimate) -> P
     keys = chain_keys(est)
     segments: dict[tuple[int, bytes], list[int]] = {}
     for i, v in enumerate(data.views):
+        if v.kind == "pose":  # a target's pose: associated by label, nothing to predict (its row stays zero)
+            continue
         segments.setdefault((v.camera, np.asarray(v.q, dtype=np.float64).tobytes()), []).append(i)
     for (c, _q), idx in segments.items():
         cam = data.cameras[c]
@@ -284,7 +286,8 @@ def in_order_of(assoc: Association, reference: Association) -> Association:
     # the same order (a different order changes the last bit, and the unobservable directions with it)
     same = [reference.landmarks[where[lm.views]] if lm.views in where else lm for lm in assoc.landmarks]
     ordered = sorted(same, key=lambda lm: (lm.scene, where.get(lm.views, len(where)), lm.views))
-    return Association([replace(lm, index=k) for k, lm in enumerate(ordered)], Counter(assoc.dropped))
+    return Association([replace(lm, index=k) for k, lm in enumerate(ordered)], Counter(assoc.dropped),
+                       reference.targets)
 
 
 def view_name(data: Dataset, v: int) -> str:

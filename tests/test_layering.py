@@ -24,17 +24,19 @@ PACKAGE = ROOT / "fg_calib"
 # each entry a stage; alternatives name the same stage;
 # errors.py (the one error hierarchy, every layer's base) comes first
 ORDER: list[tuple[str, ...]] = [
-    ("errors",), ("interrupts",), ("se3",), ("schema",), ("config",), ("urdf_text",), ("robot",), ("dh",), ("bags",),
-    ("collision",), ("stillness",),
-    ("observations",), ("association",), ("graph",), ("solve",), ("analysis",), ("noise_model",), ("results",),
+    ("errors",), ("interrupts",), ("se3",), ("camera_model",), ("schema",), ("config",), ("urdf_text",), ("robot",),
+    ("dh",), ("bags",), ("intrinsics",), ("collision",),
+    ("stillness",), ("observations",), ("rays",), ("association",), ("graph",), ("solve",), ("analysis",),
+    ("noise_model",), ("results",),
     ("reassociate",), ("manifest",), ("export",), ("verdict",), ("calibration_file",), ("svgplot",), ("pngplot",),
     ("report",), ("report_png",), ("ros_outputs",), ("result_folder",),
-    ("pipeline",), ("selfcheck",), ("inspect",), ("recalibrate",), ("incremental",), ("node",), ("baseline",), ("sim",),
+    ("pipeline",), ("selfcheck",), ("pose_check",), ("inspect",), ("recalibrate",), ("incremental",), ("node",),
+    ("baseline",), ("sim",),
     ("sweep",), ("experiment",), ("fleet",), ("plan",), ("placements",), ("plancheck",), ("console",), ("cli",),
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {
-    "bags": ["records", "ros1defs", "msgtypes", "decoder", "reader", "writer", "merge"],
-    "graph": ["keys", "marginals", "params", "priors", "factors", "segment", "build"],
+    "bags": ["records", "plainfile", "ros1defs", "msgtypes", "decoder", "reader", "writer", "merge"],
+    "graph": ["keys", "marginals", "params", "priors", "factors", "segment", "targets", "poses", "pixels", "build"],
     "recalibrate": ["session", "held", "keep_covariance", "detector", "output"],
     "sim": ["scenario", "model", "plan", "render", "outputs"],
     "experiment": ["common", "output", "groups", "solvers", "spread", "perturbation", "driver"],

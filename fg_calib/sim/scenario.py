@@ -7,7 +7,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from fg_calib.config import AXES, ParameterConfig, RobotConfig, joint_names, parse_parameters, read_yaml
+from fg_calib.config import (
+    AXES,
+    ParameterConfig,
+    RobotConfig,
+    TargetPointConfig,
+    joint_names,
+    parse_parameters,
+    read_yaml,
+)
 from fg_calib.errors import SchemaError, SimError
 from fg_calib.schema import build, check, convert, fail, suggest
 
@@ -50,6 +58,25 @@ class MountSpec:
 
 
 @dataclass(frozen=True)
+class MonocularSpec:
+    """A 2-D camera: it publishes sensor_msgs/CameraInfo (once per scene) and vision_msgs/Detection2DArray
+    (each visible object's projected centre, with pixel noise) instead of 3-D points. Its frame's axes follow
+    the camera's ``forward``: z an optical frame, x a REP 103 body frame (the config says which)."""
+
+    width: int = field(default=640, metadata=check("> 0"))  # px
+    height: int = field(default=480, metadata=check("> 0"))  # px
+    fx: float | None = field(default=None, metadata=check("> 0"))  # px; default: the fov fills the width
+    fy: float | None = field(default=None, metadata=check("> 0"))  # px; default fx
+    cx: float | None = None  # px; default (width − 1)/2
+    cy: float | None = None  # px; default (height − 1)/2
+    distortion_model: Literal["plumb_bob", "rational_polynomial"] = "plumb_bob"
+    distortion: tuple[float, ...] = ()  # CameraInfo's D order; empty: none
+    pixel_sigma: float = field(default=0.0, metadata=_SIGMA)  # px, per frame, on u and v
+    pixel_view_sigma: float = field(default=0.0, metadata=_SIGMA)  # px, a bias per (object, view)
+    camera_info: str | None = None  # topic; default <topic>/camera_info
+
+
+@dataclass(frozen=True)
 class CameraSpec:
     name: str
     frame: str  # a URDF link (or, with ``mount``, the link to add); detections are expressed in it
@@ -60,10 +87,27 @@ class CameraSpec:
     forward: Literal["x", "z"] = "x"  # optical axis: x (ROS body, ZED camera_link) or z (optical frame)
     mount: MountSpec | None = None  # add the camera to the URDF (nominal.urdf then holds it)
     noise: CameraNoiseSpec | None = None  # this camera's own stereo / view noise (else noise:'s)
+    monocular: MonocularSpec | None = None  # a 2-D camera (pixels) instead of a 3-D (stereo) one
 
     @property
     def mount_joint(self) -> str | None:
         return None if self.mount is None else self.mount.joint or f"{self.frame}_joint"
+
+    @property
+    def camera_info_topic(self) -> str | None:
+        """A monocular camera's CameraInfo topic; None for a 3-D camera."""
+        if self.monocular is None:
+            return None
+        return self.monocular.camera_info or f"{self.topic.rstrip('/')}/camera_info"
+
+    @property
+    def pinhole(self) -> tuple[float, float, float, float]:
+        """A monocular camera's (fx, fy, cx, cy), px, its defaults filled in."""
+        m = self.monocular
+        assert m is not None
+        fx = m.fx if m.fx is not None else (m.width / 2.0) / math.tan(self.fov[0] / 2.0)
+        return (fx, m.fy if m.fy is not None else fx, m.cx if m.cx is not None else (m.width - 1) / 2.0,
+                m.cy if m.cy is not None else (m.height - 1) / 2.0)
 
 
 @dataclass(frozen=True)
@@ -273,6 +317,36 @@ class OutputSpec:
     scene_gap: float = field(default=1.0, metadata=check("> 0", message=_POSITIVE_TIME))
 
 
+# One point of a marker target (a marker corner, an LED): its detection label and its position in the
+# target's frame (m); the config's landmark point, which the generated config writes back
+MarkerPointSpec = TargetPointConfig
+
+
+@dataclass(frozen=True)
+class MarkerSpec:
+    """A marker target (docs/config.md, the scenario's ``markers``): ``attached`` to a URDF ``link`` (it moves
+    with the arm; a stand camera watching a gripper marker) or ``fixed`` on the table (a board the wrist
+    camera sees). ``xyz``/``rpy`` is its nominal pose (link_T_target, or base_T_target), ``truth`` the
+    true one's error (true = nominal · Pose3(truth)); the generated config gets a ``landmarks:`` entry
+    estimating ``free`` (a fixed marker with ``known: false`` is placed by the data: every axis free, no
+    pose given)."""
+
+    name: str
+    kind: Literal["attached", "fixed"]
+    link: str | None = None
+    xyz: tuple[float, ...] = (0.0, 0.0, 0.0)
+    rpy: tuple[float, ...] = (0.0, 0.0, 0.0)
+    points: tuple[MarkerPointSpec, ...] = ()  # default: one point at the origin, labelled with the name
+    truth: OriginValue | None = None
+    cameras: tuple[str, ...] = ()  # cameras that must see every point in every pose (default: all)
+    free: tuple[str, ...] = ()
+    known: bool = True
+
+    @property
+    def labelled_points(self) -> tuple[MarkerPointSpec, ...]:
+        return self.points or (MarkerPointSpec(self.name),)
+
+
 @dataclass(frozen=True)
 class Scenario:
     robot: RobotSpec
@@ -293,6 +367,7 @@ class Scenario:
     output: OutputSpec = OutputSpec()
     source: Path | None = None
     base_dir: Path = Path(".")
+    markers: tuple[MarkerSpec, ...] = ()
 
     def camera_noise(self, camera: int) -> tuple[StereoSpec, float]:
         """Camera ``camera``'s stereo noise and view sigma: its own ``noise:`` blocks, else the scenario's."""
@@ -369,9 +444,16 @@ def _check(sc: Scenario) -> None:
                 v = getattr(cam.mount, key)
                 if len(v) != 3 or not all(math.isfinite(x) for x in v):
                     fail(f"cameras[{i}].mount.{key}", f"expected 3 finite numbers (m or rad), got {list(v)}")
+        if cam.monocular is not None:
+            n = len(cam.monocular.distortion)
+            want = {"plumb_bob": (0, 4, 5), "rational_polynomial": (0, 8)}[cam.monocular.distortion_model]
+            if n not in want:
+                fail(f"cameras[{i}].monocular.distortion", f"{cam.monocular.distortion_model} takes "
+                                                           f"{' or '.join(map(str, want[1:]))} coefficients, got {n}")
     names = [c.name for c in sc.cameras]
-    if len(sc.cameras) < 2:
-        fail("cameras", "name at least two cameras (the calibration signal is their disagreement)")
+    if len(sc.cameras) < 2 and not sc.markers:
+        fail("cameras", "name at least two cameras (the calibration signal is their disagreement), or one "
+                        "camera and markers: (targets of known shape)")
     if len(set(names)) != len(names):
         fail("cameras", f"camera names must be unique, got {names}")
     if len({c.topic for c in sc.cameras}) != len(names):
@@ -401,6 +483,35 @@ def _check(sc: Scenario) -> None:
             fail(f"truth[{i}].random", "expected a scale >= 0")
     _check_demand(sc)
     _check_detector(sc)
+    _check_markers(sc)
+
+
+def _check_markers(sc: Scenario) -> None:
+    """Marker names and point labels unique (and apart from the object classes), keys that fit the kind."""
+    names = [c.name for c in sc.cameras]
+    seen: set[str] = set(sc.objects.classes)
+    for i, m in enumerate(sc.markers):
+        here = f"markers[{i}]"
+        if (m.kind == "attached") != (m.link is not None):
+            fail(f"{here}.link", "an attached marker needs its link; a fixed one has none")
+        for key in ("xyz", "rpy"):
+            if len(getattr(m, key)) != 3:
+                fail(f"{here}.{key}", "expected 3 numbers (m or rad)")
+        for k, pt in enumerate(m.labelled_points):
+            if len(pt.xyz) != 3:
+                fail(f"{here}.points[{k}].xyz", "expected 3 numbers (m)")
+            if pt.label in seen:
+                fail(f"{here}.points[{k}].label" if m.points else f"{here}.name",
+                     f"label {pt.label!r} is already used (an object class or another marker's point)")
+            seen.add(pt.label)
+        for k, cam in enumerate(m.cameras):
+            if cam not in names:
+                fail(f"{here}.cameras[{k}]", f"no camera {cam!r}{suggest(cam, names)}")
+        for k, axis in enumerate(m.free):
+            if axis not in AXES:
+                fail(f"{here}.free[{k}]", f"unknown axis {axis!r}" + suggest(axis, list(AXES)))
+        if m.name in {x.name for x in sc.markers[:i]}:
+            fail(f"{here}.name", f"marker {m.name!r} is named twice")
 
 
 @dataclass(frozen=True)
