@@ -25,14 +25,14 @@ PACKAGE = ROOT / "fg_calib"
 # errors.py (the one error hierarchy, every layer's base) comes first
 ORDER: list[tuple[str, ...]] = [
     ("errors",), ("interrupts",), ("se3",), ("camera_model",), ("schema",), ("config",), ("urdf_text",), ("robot",),
-    ("dh",), ("bags",), ("intrinsics",),
+    ("dh",), ("bags",), ("intrinsics",), ("collision",),
     ("stillness",), ("observations",), ("rays",), ("association",), ("graph",), ("solve",), ("analysis",),
     ("noise_model",), ("results",),
     ("reassociate",), ("manifest",), ("export",), ("verdict",), ("calibration_file",), ("svgplot",), ("pngplot",),
     ("report",), ("report_png",), ("ros_outputs",), ("result_folder",),
     ("pipeline",), ("selfcheck",), ("pose_check",), ("inspect",), ("recalibrate",), ("incremental",), ("node",),
     ("baseline",), ("sim",),
-    ("sweep",), ("experiment",), ("fleet",), ("plan",), ("console",), ("cli",),
+    ("sweep",), ("experiment",), ("fleet",), ("plan",), ("placements",), ("plancheck",), ("console",), ("cli",),
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {
     "bags": ["records", "plainfile", "ros1defs", "msgtypes", "decoder", "reader", "writer", "merge"],
