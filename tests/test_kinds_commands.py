@@ -34,16 +34,10 @@ def _free_pixels(tmp_path: Path) -> Path:
 
 
 def _plain_pose(tmp_path: Path) -> Path:
-    from tests.test_pose_pipeline import URDF, _samples
-    (tmp_path / "samples.yaml").write_text(yaml.safe_dump(_samples(12)), encoding="utf-8")
-    cfg = {"robot": {"urdf": str(URDF), "base_frame": "robot_base_link"},
-           "bags": [{"path": "samples.yaml", "scene_gap": None}],
-           "cameras": [{"name": "arm", "frame": "arm_camera_link", "topic": "/board", "observation": "pose"}],
-           "landmarks": [{"name": "board", "kind": "fixed", "labels": ["board"],
-                          "free": ["x", "y", "z", "roll", "pitch", "yaw"], "prior_translation": 1.0,
-                          "prior_rotation": 1.0}],
-           "parameters": [{"joint": "arm_camera_joint", "offset": "origin"}, {"joint": "joint6", "offset": "angle"}],
-           "solver": {"robust": "none"}}
+    from tests.test_pose_pipeline import board_samples, board_config
+    (tmp_path / "samples.yaml").write_text(yaml.safe_dump(board_samples(12)), encoding="utf-8")
+    cfg = board_config("samples.yaml", parameters=[{"joint": "arm_camera_joint", "offset": "origin"},
+                                                   {"joint": "joint6", "offset": "angle"}])
     path = tmp_path / "config.yaml"
     path.write_text(yaml.safe_dump(cfg), encoding="utf-8")
     return path

@@ -16,7 +16,7 @@ JOINTS = [f"joint{i}" for i in range(1, 7)]
 TRUTH_XYZ, TRUTH_RPY = np.array([0.004, -0.003, 0.005]), np.array([0.01, -0.008, 0.012])
 
 
-def _samples(n=25, seed=3):
+def board_samples(n=25, seed=3):
     rng = np.random.default_rng(seed)
     tree = KinematicTree.load(URDF)
     truth = Offsets({"arm_camera_joint": se3.xyz_rpy_to_matrix(TRUTH_XYZ, TRUTH_RPY)}, {})
@@ -31,16 +31,23 @@ def _samples(n=25, seed=3):
     return {"samples": out}
 
 
+def board_config(bag: str, labels: dict[str, str] | None = None,
+                 parameters: list[dict] | None = None) -> dict:
+    """The wrist camera measuring a fixed board of free pose (6-DOF poses) from ``bag``, as a config dict."""
+    camera = {"name": "arm", "frame": "arm_camera_link", "topic": "/board", "observation": "pose",
+              **({"labels": labels} if labels else {})}
+    return {"robot": {"urdf": str(URDF), "base_frame": "robot_base_link"},
+            "bags": [{"path": bag, "scene_gap": None}], "cameras": [camera],
+            "landmarks": [{"name": "board", "kind": "fixed", "labels": ["board"],
+                           "free": ["x", "y", "z", "roll", "pitch", "yaw"], "prior_translation": 1.0,
+                           "prior_rotation": 1.0}],
+            "parameters": parameters or [{"joint": "arm_camera_joint", "offset": "origin"}],
+            "solver": {"robust": "none"}}
+
+
 def test_a_fixed_board_calibrates_the_wrist_camera_mount(tmp_path):
-    (tmp_path / "samples.yaml").write_text(yaml.safe_dump(_samples()), encoding="utf-8")
-    cfg = {"robot": {"urdf": str(URDF), "base_frame": "robot_base_link"},
-           "bags": [{"path": "samples.yaml", "scene_gap": None}],
-           "cameras": [{"name": "arm", "frame": "arm_camera_link", "topic": "/board", "observation": "pose"}],
-           "landmarks": [{"name": "board", "kind": "fixed", "labels": ["board"],
-                          "free": ["x", "y", "z", "roll", "pitch", "yaw"], "prior_translation": 1.0,
-                          "prior_rotation": 1.0}],
-           "parameters": [{"joint": "arm_camera_joint", "offset": "origin"}],
-           "solver": {"robust": "none"}}
+    (tmp_path / "samples.yaml").write_text(yaml.safe_dump(board_samples()), encoding="utf-8")
+    cfg = board_config("samples.yaml")
     path = tmp_path / "config.yaml"
     path.write_text(yaml.safe_dump(cfg), encoding="utf-8")
     out = tmp_path / "out"
@@ -80,15 +87,7 @@ def test_pose_stamped_in_a_bag_still_segments_become_views(tmp_path, capsys):
             for i in range(10):
                 w.write_joint_state(t + 1.0 + 0.05 * i, JOINTS, q + (nxt - q) * (i + 1) / 10)
             t += 1.5
-    cfg = {"robot": {"urdf": str(URDF), "base_frame": "robot_base_link"},
-           "bags": [{"path": "rec", "scene_gap": None}],
-           "cameras": [{"name": "arm", "frame": "arm_camera_link", "topic": "/board", "observation": "pose",
-                        "labels": {"0": "board"}}],
-           "landmarks": [{"name": "board", "kind": "fixed", "labels": ["board"],
-                          "free": ["x", "y", "z", "roll", "pitch", "yaw"], "prior_translation": 1.0,
-                          "prior_rotation": 1.0}],
-           "parameters": [{"joint": "arm_camera_joint", "offset": "origin"}],
-           "solver": {"robust": "none"}}
+    cfg = board_config("rec", labels={"0": "board"})
     path = tmp_path / "config.yaml"
     path.write_text(yaml.safe_dump(cfg), encoding="utf-8")
     out = tmp_path / "out"
