@@ -34,7 +34,7 @@ def _free_pixels(tmp_path: Path) -> Path:
 
 
 def _plain_pose(tmp_path: Path) -> Path:
-    from tests.test_pose_pipeline import board_samples, board_config
+    from tests.test_pose_pipeline import board_config, board_samples
     (tmp_path / "samples.yaml").write_text(yaml.safe_dump(board_samples(12)), encoding="utf-8")
     cfg = board_config("samples.yaml", parameters=[{"joint": "arm_camera_joint", "offset": "origin"},
                                                    {"joint": "joint6", "offset": "angle"}])
