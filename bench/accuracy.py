@@ -1,6 +1,7 @@
 """Held-out accuracy on issue 8's scenario families: ratio to the truth model, per seed, per method.
 
-    python bench/accuracy.py [--seeds 1,2,3,4] [--families omp,ur5e,panda] [--quick] [--jobs 2]
+    python bench/accuracy.py [--seeds 1,2,3,4] [--families omp,ur5e,panda] [--quick]
+                             [--workers 1|N|auto | --scheduler ADDRESS] [--compare-serial]
                              [--head bf3e79c | --no-head] [--panda-urdf PATH] [--keep DIR]
                              [--methods nominal,thesis,fixed,radius,share,noise,head] [--static-share S]
 
@@ -38,14 +39,26 @@ direction; NEES/dof ≈ 1 for honest error bars (95 % band printed with the dof)
 Prints per seed the ratios and NEES, then per family and overall the mean and max ratio per method, and
 the timings. Asserts nothing. ``--quick``: one seed, 8 + 4 scenes, no HEAD. ``--static-share S``
 simulates another static share (a Monte-Carlo of the noise estimate: e.g. ``--static-share 0.3
---methods noise --seeds 1,...,30``). The fgcalib runs start as soon as their data is simulated; the
-held-out sets, the nominal model and the thesis method are computed in this process meanwhile.
+--methods noise --seeds 1,...,30``).
+
+Engine: one task per family x seed (simulate, the held-out set, nominal, thesis, every fgcalib run,
+scoring), mapped by fg_calib.sweep: ``--workers 1`` in this process, ``--workers N`` / ``auto`` a Dask
+LocalCluster (default auto: one worker per core), ``--scheduler ADDRESS`` a running Dask cluster. A
+task's randomness is its seed's, so the tables are the same bits on any engine. Our fgcalib runs are
+``fg_calib.cli.main`` calls inside the task (no interpreter start-up per run); the HEAD runs are
+subprocesses of the code at --head. The tasks are submitted longest first (TASK_COST) so that the last
+one does not run alone. ``--compare-serial``: the same sweep serially, then on the engine, in one run
+and the same work folder; prints both wall times, their ratio and whether the tables and a pickled
+summary (every number, exactly) are identical byte for byte.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
+import dataclasses
+import io
 import math
 import os
 import shutil
@@ -54,7 +67,6 @@ import sys
 import tempfile
 import time
 from collections.abc import Mapping
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -67,7 +79,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fg_calib import baseline, config, pipeline, se3  # noqa: E402
+from fg_calib import baseline, config, pipeline, se3, sweep  # noqa: E402
 from fg_calib.association import cross_camera_distances  # noqa: E402
 from fg_calib.errors import InputError  # noqa: E402
 from fg_calib.experiment.common import absolute_scenario, load, prepared, simulate, with_offset  # noqa: E402
@@ -90,6 +102,8 @@ METHODS = ("nominal", "thesis", *OURS, *(f"HEAD {m}" for m in HEADS))
 CHOICES = ("nominal", "thesis", *OURS, "head")
 RUN_TIMEOUT = 900.0  # s per fgcalib run
 IDEAL_DRAWS = 40  # draws from a run's reported covariance for its ideal ratio (module docstring)
+# relative cost of a family's task (measured: quiet 2-core machine), to submit the longest first
+TASK_COST = {"panda": 3.0, "ur5e": 2.0, "omp": 1.0}
 
 
 # -- the scenario of one seed -----------------------------------------------------------------------
@@ -180,8 +194,11 @@ class Job:
     pythonpath: Path
     seconds: float = float("nan")
     error: str | None = None
+    in_process: bool = False  # ours: fg_calib.cli.main here; HEAD: a subprocess of that checkout
 
     def run(self) -> Job:
+        if self.in_process:
+            return self.run_here()
         env = dict(os.environ, PYTHONPATH=str(self.pythonpath))
         start = time.perf_counter()
         # cwd outside every checkout: `python -m` puts the cwd first on sys.path
@@ -192,6 +209,19 @@ class Job:
         if done.returncode != 0:
             lines = (done.stderr or done.stdout).strip().splitlines()
             self.error = f"exit {done.returncode}: {lines[-1][:120] if lines else ''}"
+        return self
+
+    def run_here(self) -> Job:
+        from fg_calib import cli
+
+        start = time.perf_counter()
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            code = cli.main(["run", str(self.config), "--out", str(self.out), "--no-report", "--no-check", "--quiet"])
+        self.seconds = time.perf_counter() - start
+        if code != 0:
+            lines = err.getvalue().strip().splitlines()
+            self.error = f"exit {code}: {lines[-1][:120] if lines else ''}"
         return self
 
 
@@ -473,12 +503,145 @@ def head_checkout(ref: str, work: Path) -> Path:
     return path
 
 
+@dataclass(frozen=True)
+class Shared:
+    """What every task reads (sent to each worker once)."""
+
+    work: Path
+    n_cal: int
+    n_held: int
+    wanted: frozenset[str]
+    head: Path | None
+    panda_urdf: Path
+    static_share: float | None
+
+
+@dataclass(frozen=True)
+class SeedTask:
+    family: str
+    seed: int
+
+
+@dataclass
+class Outcome:
+    """One task's result: the seed's row of the tables, its runs, the n/a lines, its stage times."""
+
+    result: SeedResult
+    runs: list[Job]
+    notes: dict[str, str]  # method -> why it is n/a
+    timings: dict[str, float]  # s per stage
+    seconds: float  # s, the whole task
+
+
+def seed_task(shared: Shared, task: SeedTask) -> Outcome:
+    """Simulate one family x seed, then its held-out set, nominal, thesis, the fgcalib runs and their scores
+    (everything a seed's row needs; nothing random that is not the seed's)."""
+    start = time.perf_counter()
+    fam, seed = task.family, task.seed
+    wanted = shared.wanted
+    folder = shared.work / fam / f"seed{seed}"
+    folder.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
+    t = time.perf_counter()
+    raw = seed_scenario(FAMILIES[fam], seed, shared.n_cal + shared.n_held,
+                        shared.panda_urdf if fam == "panda" else None, shared.static_share)
+    share = float((raw.get("noise") or {}).get("static_share", 0.0))
+    simulate(raw, folder / "scenario.yaml", folder / "sim")
+    timings["simulate"] = time.perf_counter() - t
+    cfgs = write_configs(folder / "sim", shared.n_cal, share)
+    t = time.perf_counter()
+    held = held_out(Path(cfgs["held"]), folder / "sim")
+    res = SeedResult(fam, seed, held.floor * 1000, len(held.prep.assoc.landmarks), share)
+    if "nominal" in wanted:
+        classes = config.load(Path(cfgs["radius"])).objects.classes
+        res.scores["nominal"] = Scored(held.median(NO_OFFSETS, {
+            k: float(v.radius or 0.0) for k, v in classes.items()}) / held.floor)
+    if "thesis" in wanted:
+        res.scores["thesis"] = Scored(held.median(thesis_offsets(Path(cfgs["fixed"])),
+                                                  {k: FIXED_OFFSET for k in held.true_radii}) / held.floor)
+    timings["held-out sets, nominal, thesis"] = time.perf_counter() - t
+    t = time.perf_counter()
+    jobs = [Job(fam, seed, m, Path(cfgs[m]), folder / f"ours_{m}", ROOT, in_process=True)
+            for m in OURS if m in wanted and isinstance(cfgs[m], Path)]
+    jobs += [Job(fam, seed, f"HEAD {m}", Path(cfgs[m]), folder / f"head_{m}", shared.head)
+             for m in HEADS if shared.head is not None]
+    for j in jobs:
+        j.run()
+    timings["fgcalib runs"] = time.perf_counter() - t
+    t = time.perf_counter()
+    by_method = {j.method: j for j in jobs}
+    for m in (*OURS, *(f"HEAD {h}" for h in HEADS)):
+        job = by_method.get(m)
+        if job is None:
+            why = cfgs.get(m)
+            if isinstance(why, str) and m in wanted:
+                res.scores[m] = Scored(float("nan"), note=why)
+            continue
+        res.scores[m] = score(m, job.out if job.error is None else None, job.config, held, folder / "sim",
+                              job.error)
+    timings["scoring the runs"] = time.perf_counter() - t
+    notes = {m: str(cfgs[m]) for m in ("share", "noise") if m in wanted and isinstance(cfgs[m], str)}
+    return Outcome(res, jobs, notes, timings, time.perf_counter() - start)
+
+
+def longest_first(tasks: list[SeedTask]) -> list[SeedTask]:
+    """The tasks in submission order: the costliest family first (TASK_COST), input order among equals."""
+    return sorted(tasks, key=lambda t: -TASK_COST.get(t.family, 1.0))
+
+
+@dataclass
+class Swept:
+    outcomes: list[Outcome]  # in the order of the tasks
+    wall: float  # s, the cluster's start-up and shut-down included
+    cpu: float  # s, this process and the finished workers
+
+
+def cpu_seconds() -> float:
+    """CPU seconds of this process and its finished children (the LocalCluster's workers, once closed)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def run_sweep(engine: sweep.Engine, shared: Shared, tasks: list[SeedTask]) -> Swept:
+    order = longest_first(tasks)
+    start, c0 = time.perf_counter(), cpu_seconds()
+    with sweep.session(engine, warm=() if engine.serial else (__name__,)) as pool:
+        done = pool.map(seed_task, order, shared, name="accuracy-seed")
+    seconds, cpu = time.perf_counter() - start, cpu_seconds() - c0
+    of = {(t.family, t.seed): o for t, o in zip(order, done)}
+    return Swept([of[(t.family, t.seed)] for t in tasks], seconds, cpu)
+
+
+def task_times(outcomes: list[Outcome]) -> str:
+    return ", ".join(f"{o.result.family} {o.result.seed} {o.seconds:.1f}"
+                     for o in sorted(outcomes, key=lambda o: -o.seconds))
+
+
+def summary(results: list[SeedResult]) -> bytes:
+    """Every number of the rows, exactly (repr of a float round-trips its bits), as bytes to compare. Not a
+    pickle of the rows: pickle's memo records which equal strings are one object, which differs between
+    rows built here and rows unpickled from workers."""
+    return repr([dataclasses.asdict(r) for r in results]).encode()
+
+
+def tables_text(results: list[SeedResult], methods: list[str]) -> str:
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        print_tables(results, methods)
+    return buf.getvalue()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="1,2,3,4", help="comma-separated seeds (default 1,2,3,4)")
     ap.add_argument("--families", default=",".join(FAMILIES), help=f"comma-separated, of {', '.join(FAMILIES)}")
     ap.add_argument("--quick", action="store_true", help="one seed, 8 + 4 scenes, no HEAD")
-    ap.add_argument("--jobs", type=int, default=2, help="fgcalib runs in parallel")
+    ap.add_argument("--workers", default="auto",
+                    help="1: serial in this process; N: a Dask LocalCluster of N workers; auto (default): one per core")
+    ap.add_argument("--scheduler", help="address of a running Dask scheduler (then --workers is unused)")
+    ap.add_argument("--compare-serial", action="store_true",
+                    help="also run serially first (same work folder); print both wall times, the ratio and "
+                         "whether the tables are identical")
     ap.add_argument("--head", default=HEAD, help=f"git ref of the code to compare with (default {HEAD})")
     ap.add_argument("--no-head", action="store_true", help="skip the HEAD runs")
     ap.add_argument("--panda-urdf", type=Path, default=PANDA, help=f"the Panda URDF (default {PANDA})")
@@ -487,6 +650,7 @@ def main() -> None:
                     help=f"comma-separated, of {', '.join(CHOICES)} (head: the HEAD runs; default all)")
     ap.add_argument("--static-share", type=float, help="the simulator's noise.static_share (default the families' 0.5)")
     args = ap.parse_args()
+    engine = sweep.Engine(sweep.parse_workers(args.workers), args.scheduler)
     wanted = {m.strip() for m in args.methods.split(",") if m.strip()}
     if wanted - set(CHOICES):
         sys.exit(f"unknown methods {sorted(wanted - set(CHOICES))}: choose from {', '.join(CHOICES)}")
@@ -506,86 +670,52 @@ def main() -> None:
     work.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     head = head_checkout(args.head, work) if use_head else None
-    timings: dict[str, float] = {"simulate": 0.0}
-    t_runs = time.perf_counter()
     try:
-        seeds_of: list[tuple[str, int, Path, dict[str, Path | str]]] = []
-        jobs: list[Job] = []
-        results: list[SeedResult] = []
-        helds: list[Held] = []
-        shares_of: dict[tuple[str, int], float] = {}
-        with ThreadPoolExecutor(args.jobs) as pool:
-            futures = []
-            for fam in families:
-                for seed in seeds:
-                    folder = work / fam / f"seed{seed}"
-                    folder.mkdir(parents=True, exist_ok=True)
-                    t = time.perf_counter()
-                    raw = seed_scenario(FAMILIES[fam], seed, n_cal + n_held,
-                                        args.panda_urdf if fam == "panda" else None, args.static_share)
-                    share = float((raw.get("noise") or {}).get("static_share", 0.0))
-                    simulate(raw, folder / "scenario.yaml", folder / "sim")
-                    timings["simulate"] += time.perf_counter() - t
-                    cfgs = write_configs(folder / "sim", n_cal, share)
-                    seeds_of.append((fam, seed, folder, cfgs))
-                    shares_of[(fam, seed)] = share
-                    # the runs start as soon as their data is there
-                    mine = [Job(fam, seed, m, Path(cfgs[m]), folder / f"ours_{m}", ROOT)
-                            for m in OURS if m in wanted and isinstance(cfgs[m], Path)]
-                    mine += [Job(fam, seed, f"HEAD {m}", Path(cfgs[m]), folder / f"head_{m}", head)
-                             for m in HEADS if head is not None]
-                    jobs += mine
-                    futures += [pool.submit(j.run) for j in mine]
-            print(f"{len(seeds_of)} datasets simulated in {timings['simulate']:.0f} s; {len(jobs)} fgcalib runs "
-                  f"on {args.jobs} jobs ...", flush=True)
-            # meanwhile, in this process: the held-out sets, the nominal model and the thesis method
-            t = time.perf_counter()
-            for fam, seed, folder, cfgs in seeds_of:
-                held = held_out(Path(cfgs["held"]), folder / "sim")
-                res = SeedResult(fam, seed, held.floor * 1000, len(held.prep.assoc.landmarks), shares_of[(fam, seed)])
-                if "nominal" in wanted:
-                    classes = config.load(Path(cfgs["radius"])).objects.classes
-                    res.scores["nominal"] = Scored(held.median(NO_OFFSETS, {
-                        k: float(v.radius or 0.0) for k, v in classes.items()}) / held.floor)
-                if "thesis" in wanted:
-                    res.scores["thesis"] = Scored(held.median(thesis_offsets(Path(cfgs["fixed"])),
-                                                              {k: FIXED_OFFSET for k in held.true_radii}) / held.floor)
-                results.append(res)
-                helds.append(held)
-            timings["held-out sets, nominal, thesis"] = time.perf_counter() - t
-            done = [f.result() for f in futures]
-        timings["fgcalib runs (until the last ended)"] = time.perf_counter() - t_runs
-        by_key = {(j.family, j.seed, j.method): j for j in done}
-        t = time.perf_counter()
-        for (fam, seed, folder, cfgs), held, res in zip(seeds_of, helds, results):
-            for m in (*OURS, *(f"HEAD {h}" for h in HEADS)):
-                job = by_key.get((fam, seed, m))
-                if job is None:
-                    why = cfgs.get(m)
-                    if isinstance(why, str) and m in wanted:
-                        res.scores[m] = Scored(float("nan"), note=why)
-                    continue
-                res.scores[m] = score(m, job.out if job.error is None else None, job.config, held, folder / "sim",
-                                      job.error)
-        timings["scoring the runs"] = time.perf_counter() - t
-        for _fam, _seed, _f, cfgs in seeds_of[:1]:
-            for m in ("share", "noise"):
-                if m in wanted and isinstance(cfgs[m], str):
-                    print(f"{m}: {cfgs[m]}")
+        shared = Shared(work, n_cal, n_held, frozenset(wanted), head, args.panda_urdf, args.static_share)
+        tasks = [SeedTask(fam, seed) for fam in families for seed in seeds]
+        serial: Swept | None = None
+        if args.compare_serial and not engine.serial:
+            print(f"{len(tasks)} tasks serially (this process) ...", flush=True)
+            serial = run_sweep(sweep.Engine(1), shared, tasks)
+            for fam in families:  # the engine's run writes the same paths (the notes name them)
+                shutil.rmtree(work / fam, ignore_errors=True)
+        print(f"{len(tasks)} tasks on {engine.describe(len(tasks))} ...", flush=True)
+        swept = run_sweep(engine, shared, tasks)
+        outcomes, wall = swept.outcomes, swept.wall
+        results = [o.result for o in outcomes]
+        for m, note in (outcomes[0].notes.items() if outcomes else ()):
+            print(f"{m}: {note}")
         methods = [m for m in METHODS if any(m in r.scores for r in results)]
-        print_tables(results, methods)
-        runs = list(done)
+        text = tables_text(results, methods)
+        print(text, end="")
+        runs = [j for o in outcomes for j in o.runs]
         for label, sel in (("ours", [j for j in runs if not j.method.startswith("HEAD")]),
                            ("HEAD", [j for j in runs if j.method.startswith("HEAD")])):
             if sel:
                 s = [j.seconds for j in sel]
                 print(f"fgcalib run ({label}): {len(s)} runs, {np.mean(s):.1f} s mean, {np.max(s):.1f} s max")
-        failed = [j for j in runs if j.error]
-        for j in failed:
+        for j in (j for j in runs if j.error):
             print(f"failed: {j.family} seed {j.seed} {j.method}: {j.error}")
-        total = time.perf_counter() - t0
-        print("timings: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items())
-              + f"; total {total:.0f} s on {os.cpu_count()} cores, {args.jobs} jobs")
+        stages: dict[str, float] = {}
+        for o in outcomes:
+            for k, v in o.timings.items():
+                stages[k] = stages.get(k, 0.0) + v
+        print(f"task times (s, longest first): {task_times(outcomes)}")
+        print("timings (summed over the tasks): " + ", ".join(f"{k} {v:.0f} s" for k, v in stages.items())
+              + f"; sweep {wall:.1f} s wall on {engine.describe(len(tasks))}; total {time.perf_counter() - t0:.0f} s "
+              f"on {sweep.cores()} cores")
+        if serial is not None:
+            s_wall = serial.wall
+            s_results = [o.result for o in serial.outcomes]
+            same_text = tables_text(s_results, methods) == text
+            same_summary = summary(s_results) == summary(results)
+            print(f"serial {s_wall:.1f} s, {engine.describe(len(tasks))} {wall:.1f} s: speed-up {s_wall / wall:.2f}x; "
+                  f"tables {'identical' if same_text else 'DIFFERENT'}, every number (repr of the rows) "
+                  f"{'identical' if same_summary else 'DIFFERENT'} byte for byte")
+            busy, busy_engine = sum(o.seconds for o in serial.outcomes), sum(o.seconds for o in outcomes)
+            print(f"  serial task times (s): {task_times(serial.outcomes)}; sum {busy:.1f} s serial, "
+                  f"{busy_engine:.1f} s on the engine; CPU s serial {serial.cpu:.1f}, "
+                  f"engine {swept.cpu:.1f} (local workers included)")
     finally:
         if head is not None:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(head)], check=False,
@@ -595,4 +725,8 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    # run as the importable module bench.accuracy, so that the workers find the task and its classes by
+    # name (a function of __main__ would travel by value, its dataclasses with it)
+    import bench.accuracy
+
+    bench.accuracy.main()
