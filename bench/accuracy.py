@@ -602,9 +602,15 @@ def cpu_seconds() -> float:
     return t.user + t.system + t.children_user + t.children_system
 
 
-def run_sweep(engine: sweep.Engine, shared: Shared, tasks: list[SeedTask]) -> Swept:
+def run_sweep(engine: sweep.Engine, shared: Shared, tasks: list[SeedTask], fork: bool = False) -> Swept:
+    """The sweep on ``engine``; ``fork``: a LocalCluster's workers are forks of this process (they start
+    with its modules imported: no interpreter start-up, no second import of gtsam / scipy / fg_calib)."""
     order = longest_first(tasks)
     start, c0 = time.perf_counter(), cpu_seconds()
+    if fork and not engine.serial and engine.scheduler is None:
+        import dask
+
+        dask.config.set({"distributed.worker.multiprocessing-method": "fork"})
     with sweep.session(engine, warm=() if engine.serial else (__name__,)) as pool:
         done = pool.map(seed_task, order, shared, name="accuracy-seed")
     seconds, cpu = time.perf_counter() - start, cpu_seconds() - c0
@@ -642,6 +648,8 @@ def main() -> None:
     ap.add_argument("--compare-serial", action="store_true",
                     help="also run serially first (same work folder); print both wall times, the ratio and "
                          "whether the tables are identical")
+    ap.add_argument("--spawn", dest="fork", action="store_false",
+                    help="LocalCluster workers as fresh interpreters (dask's default) rather than forks of this one")
     ap.add_argument("--head", default=HEAD, help=f"git ref of the code to compare with (default {HEAD})")
     ap.add_argument("--no-head", action="store_true", help="skip the HEAD runs")
     ap.add_argument("--panda-urdf", type=Path, default=PANDA, help=f"the Panda URDF (default {PANDA})")
@@ -673,6 +681,7 @@ def main() -> None:
     try:
         shared = Shared(work, n_cal, n_held, frozenset(wanted), head, args.panda_urdf, args.static_share)
         tasks = [SeedTask(fam, seed) for fam in families for seed in seeds]
+        from fg_calib import cli  # noqa: F401 (imported once here: forked workers inherit it, as serial runs do)
         serial: Swept | None = None
         if args.compare_serial and not engine.serial:
             print(f"{len(tasks)} tasks serially (this process) ...", flush=True)
@@ -680,7 +689,7 @@ def main() -> None:
             for fam in families:  # the engine's run writes the same paths (the notes name them)
                 shutil.rmtree(work / fam, ignore_errors=True)
         print(f"{len(tasks)} tasks on {engine.describe(len(tasks))} ...", flush=True)
-        swept = run_sweep(engine, shared, tasks)
+        swept = run_sweep(engine, shared, tasks, args.fork)
         outcomes, wall = swept.outcomes, swept.wall
         results = [o.result for o in outcomes]
         for m, note in (outcomes[0].notes.items() if outcomes else ()):
