@@ -43,13 +43,15 @@ simulates another static share (a Monte-Carlo of the noise estimate: e.g. ``--st
 
 Engine: one task per family x seed (simulate, the held-out set, nominal, thesis, every fgcalib run,
 scoring), mapped by fg_calib.sweep: ``--workers 1`` in this process, ``--workers N`` / ``auto`` a Dask
-LocalCluster (default auto: one worker per core), ``--scheduler ADDRESS`` a running Dask cluster. A
+LocalCluster (default auto: one worker per core; its workers are forks of this process, which has
+imported everything a task needs: ``--spawn`` for dask's fresh interpreters, which cost each worker
+its start-up and imports), ``--scheduler ADDRESS`` a running Dask cluster. A
 task's randomness is its seed's, so the tables are the same bits on any engine. Our fgcalib runs are
 ``fg_calib.cli.main`` calls inside the task (no interpreter start-up per run); the HEAD runs are
 subprocesses of the code at --head. The tasks are submitted longest first (TASK_COST) so that the last
 one does not run alone. ``--compare-serial``: the same sweep serially, then on the engine, in one run
-and the same work folder; prints both wall times, their ratio and whether the tables and a pickled
-summary (every number, exactly) are identical byte for byte.
+and the same work folder; prints both wall times, their ratio and whether the printed tables and
+every number of the rows (their repr) are identical byte for byte.
 """
 
 from __future__ import annotations
