@@ -256,7 +256,8 @@ def test_the_plans_sigma_matches_the_simulated_spread(setup, simulated):
     h = sum((setup.infos[i] for i in chosen), np.zeros_like(setup.h0))
     stat = plancheck.whitened_spread(simulated["planned"], setup.h0, h)
     assert stat.directions >= 12 and stat.sd < 0.08
-    assert 1 / 1.2 <= stat.ratio <= 1.2, stat
+    within = 1.2  # the spread agrees with the plan's sigma within 20 % either way
+    assert stat.ratio <= within and stat.ratio * within >= 1.0, stat
 
 
 @pytest.mark.parametrize("mount", ["chest_camera_joint", "arm_camera_joint"])
