@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-import yaml
 
 from fg_calib.bags.records import (
     BagError,
@@ -37,8 +36,7 @@ from fg_calib.bags.records import (
     TopicInfo,
     pose_matrix,
 )
-from fg_calib.config import MeasurementMapping
-from fg_calib.schema import YamlLimitError, load_yaml
+from fg_calib.config import MeasurementMapping, read_yaml
 
 PLAIN_SUFFIXES = (".yaml", ".yml", ".csv")
 PlainFormat = Literal["samples", "measurements"]
@@ -343,14 +341,7 @@ def load_samples(path: Path, layout: PlainLayout, known_joints: Collection[str] 
     if layout.format == "samples" and path.suffix.lower() == ".csv":
         samples = _csv_samples(where, path, known_joints)
     else:
-        try:
-            doc = load_yaml(path)
-        except YamlLimitError as err:
-            raise BagError(f"{path}: {err}", file=path) from None
-        except (yaml.YAMLError, UnicodeDecodeError) as err:
-            raise BagError(f"{path}: not valid YAML: {err}".replace("\n", " "), file=path) from err
-        except OSError as err:
-            raise BagError(f"{path}: cannot be read ({err.strerror})", file=path) from err
+        doc = read_yaml(path, BagError, "dataset")
         if layout.format == "samples":
             samples = _yaml_samples(where, doc, known_joints)
         else:
