@@ -291,7 +291,8 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
     return problem
 
 
-def point_measurement(problem: Problem, cfg: Config, view: View, target: Landmark) -> tuple[Measurement, np.ndarray]:
+def point_measurement(problem: Problem, cfg: Config, data: Dataset, view: View,
+                      target: Landmark) -> tuple[Measurement, np.ndarray]:
     """A 3-D point view (View.kind "point") of a target point: its PointMeasurement (the point's surface
     offset: association.target_radius) and whitening W (Wᵀ W = Σ⁻¹, graph.factors.view_covariance)."""
     assert target.point is not None
@@ -301,18 +302,26 @@ def point_measurement(problem: Problem, cfg: Config, view: View, target: Landmar
                              target_radius(target.label, cfg.objects.classes)), white)
 
 
-def pose_measurement(problem: Problem, cfg: Config, view: View, target: Landmark) -> tuple[Measurement, np.ndarray]:
+def pose_measurement(problem: Problem, cfg: Config, data: Dataset, view: View,
+                     target: Landmark) -> tuple[Measurement, np.ndarray]:
     """A 6-DOF pose view (View.kind "pose", z = camera_T_target) of a target: its PoseMeasurement and whitening
     diag(1/σ_rot ×3, 1/σ_pos ×3) (noise.pose_rotation, noise.pose_position; graph/poses.py)."""
     return (PoseMeasurement(np.asarray(view.z, dtype=np.float64)),
             pose_sqrt_information(cfg.cameras[view.camera].noise or cfg.noise))
 
 
-# View.kind -> how a fixed or attached landmark's view is measured: (problem, cfg, view, target point) ->
-# (Measurement, whitening). A measurement with variables of its own (intrinsics) inserts them into
-# problem.initial (and their priors) the first time it meets them.
-MEASUREMENTS: dict[str, Callable[[Problem, Config, View, Landmark], tuple[Measurement, np.ndarray]]] = {
-    "point": point_measurement, "pose": pose_measurement}
+def pixel_measurement(problem: Problem, cfg: Config, data: Dataset, view: View,
+                      target: Landmark) -> tuple[Measurement, np.ndarray]:
+    """A 2-D view (View.kind "pixel") of a target point: its reprojection measurement (the camera's refined
+    intrinsics, ``problem.intrinsics``, when it has them) and whitening (graph/pixels.py)."""
+    assert target.point is not None
+    return pixel_parts(cfg, data, view, target.point, problem.intrinsics)
+
+
+# View.kind -> how a fixed or attached landmark's view is measured: (problem, cfg, data, view, target) ->
+# (Measurement, whitening). Variables of a measurement's own (intrinsics) are in the problem before.
+MEASUREMENTS: dict[str, Callable[[Problem, Config, Dataset, View, Landmark], tuple[Measurement, np.ndarray]]] = {
+    "point": point_measurement, "pose": pose_measurement, "pixel": pixel_measurement}
 
 
 def add_targets(problem: Problem, cfg: Config, tree: KinematicTree, data: Dataset, targets: Sequence[Landmark],
@@ -350,12 +359,8 @@ def add_targets(problem: Problem, cfg: Config, tree: KinematicTree, data: Datase
             goal = goals.get(t.target)
             if goal is None:  # attached: the chain to its frame at this view's joints
                 goal = chain_target(build_chain_model(tree.chain(t.target), qd, tree, origin_key, angle_key))
-            if view.kind == "pixel":  # needs the dataset's intrinsics: not a MEASUREMENTS entry
-                obs = pixel_observation(cfg, data, view, model, goal, t.point, problem.intrinsics)
-                white = obs.sqrt_info
-            else:
-                measurement, white = MEASUREMENTS[view.kind](problem, cfg, view, t)
-                obs = TargetObservation(model, goal, measurement, white)
+            measurement, white = MEASUREMENTS[view.kind](problem, cfg, data, view, t)
+            obs = TargetObservation(model, goal, measurement, white)
             noise = robust(gtsam.noiseModel.Gaussian.SqrtInformation(white), cfg.solver.robust, cfg.solver.robust_k)
             problem.target_factors.append(int(problem.data_graph.size()))
             problem.data_graph.add(target_factor(obs, noise, cache))
@@ -394,15 +399,15 @@ def add_intrinsics(problem: Problem, cfg: Config, data: Dataset) -> None:
         problem.prior_graph.add(var.prior())
 
 
-def pixel_observation(cfg: Config, data: Dataset, view: View, model: ChainModel, goal: Target, point: np.ndarray,
-                      intrinsics: Mapping[int, IntrinsicsVariable]) -> TargetObservation:
-    """A 2-D view of ``goal``'s point ``point`` (target frame, m) through the camera chain ``model``: the
-    reprojection measurement with the camera's intrinsics (refined ones when it has them) and whitening."""
+def pixel_parts(cfg: Config, data: Dataset, view: View, point: np.ndarray,
+                intrinsics: Mapping[int, IntrinsicsVariable]) -> tuple[PixelMeasurement, np.ndarray]:
+    """A 2-D view of a point ``point`` (target frame, m): the reprojection measurement with the camera's
+    intrinsics (refined ones when it has them) and its whitening."""
     c = view.camera
     meas = PixelMeasurement(np.asarray(view.z, dtype=np.float64), np.asarray(point, dtype=np.float64),
                             data.intrinsics[c], data.optical[c], intrinsics.get(c))
     cov = pixel_covariance(cfg.cameras[c].noise or cfg.noise, view.n)
-    return TargetObservation(model, goal, meas, np.linalg.cholesky(np.linalg.inv(cov)).T)
+    return meas, np.linalg.cholesky(np.linalg.inv(cov)).T
 
 
 def add_pixels(problem: Problem, cfg: Config, tree: KinematicTree, data: Dataset,
@@ -420,7 +425,8 @@ def add_pixels(problem: Problem, cfg: Config, tree: KinematicTree, data: Dataset
         if model is None:
             model = models[(view.camera, q.tobytes())] = build_chain_model(
                 chains[view.camera], dict(zip(cam.joints, q)), tree, dict(origin_key), dict(angle_key))
-        obs = pixel_observation(cfg, data, view, model, point_target(keys.L(lm)), np.zeros(3), problem.intrinsics)
+        obs = TargetObservation(model, point_target(keys.L(lm)),
+                                *pixel_parts(cfg, data, view, np.zeros(3), problem.intrinsics))
         noise = robust(gtsam.noiseModel.Gaussian.SqrtInformation(obs.sqrt_info), cfg.solver.robust,
                        cfg.solver.robust_k)
         problem.data_graph.add(target_factor(obs, noise, cache))
