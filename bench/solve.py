@@ -137,6 +137,7 @@ def main() -> None:
     from fg_calib import sim
 
     work = args.keep or Path(tempfile.mkdtemp(prefix="fgcalib-solve-"))
+    work.mkdir(parents=True, exist_ok=True)
     sim_dir = work / "sim"
     config = sim_dir / "config.yaml" if (sim_dir / "config.yaml").exists() else None
     if config is None:

@@ -22,7 +22,6 @@ from fg_calib.graph.build import Problem
 from fg_calib.graph.marginals import key_dims, marginal_information, touched_keys
 from fg_calib.graph.params import ParamSpec
 from fg_calib.graph.poses import observed_pose_differences
-from fg_calib.graph.segment import segment_evaluate
 from fg_calib.robot import MOVABLE, Joint, KinematicTree
 
 # eigenvalue / largest eigenvalue at or below this: numerically zero, a null direction of the data. The
@@ -214,8 +213,7 @@ def linear_model(problem: Problem, values: gtsam.Values) -> LinearModel:
     n = len(problem.observations)
     res, jl, jt = np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((n, 3, len(axes)))
     landmarks = np.zeros(n, dtype=int)
-    for views, rows in zip(problem.segments, problem.segment_rows):
-        jac = segment_evaluate(views, values, True)
+    for views, rows, jac in zip(problem.segments, problem.segment_rows, problem.segment_jacobians(values)):
         res[rows], jl[rows] = jac.residual, jac.d_landmark
         landmarks[rows] = [position[k] for k in views.landmark_keys]
         for term, start in zip(views.model.terms, views.starts):
@@ -284,7 +282,10 @@ def posterior(problem: Problem, values: gtsam.Values) -> Posterior:
         method = f"dense inverse with the data information divided by the variance factor {vf:.3g}"
     else:
         try:
-            marg = gtsam.Marginals(problem.graph, values)
+            graph = problem.graph
+            with problem.prepare(values):  # what Marginals(graph, values) would linearise, in one pass
+                linear = graph.linearize(values)
+            marg = gtsam.Marginals(linear, values)
             joint = marg.jointMarginalCovariance(gtsam.KeyVector(keys))
             full = np.zeros((pos, pos))
             for a in keys:
@@ -303,8 +304,9 @@ def parameter_covariance(problem: Problem, values: gtsam.Values, keys: list[int]
     """(H_prior + data_scale·S_data)⁻¹ over the parameter keys, S_data the data's information with the
     landmarks eliminated. The landmarks are in data factors only, so this is the parameter block of
     the whole graph's (H_prior + data_scale·H_data)⁻¹; only the parameter-sized matrix is dense."""
-    h = (marginal_information(problem.prior_graph, values, keys).matrix
-         + data_scale * marginal_information(problem.data_graph, values, keys).matrix)
+    with problem.prepare(values):
+        data = marginal_information(problem.data_graph, values, keys).matrix
+    h = marginal_information(problem.prior_graph, values, keys).matrix + data_scale * data
     try:
         return np.linalg.inv(h)
     except np.linalg.LinAlgError:
@@ -313,8 +315,9 @@ def parameter_covariance(problem: Problem, values: gtsam.Values, keys: list[int]
 
 def schur_information(problem: Problem, values: gtsam.Values, axes: Sequence[Axis]) -> tuple[np.ndarray, int]:
     """Data-only information of the calibration axes with landmarks marginalised (unscaled)."""
-    info = marginal_information(problem.data_graph, values, [a.key for a in axes]).block(
-        [(a.key, a.index) for a in axes])
+    with problem.prepare(values):
+        info = marginal_information(problem.data_graph, values, [a.key for a in axes]).block(
+            [(a.key, a.index) for a in axes])
     rows_m = 3 * len(problem.observations) + problem.data_rows
     return 0.5 * (info + info.T), rows_m
 
@@ -452,8 +455,7 @@ def object_jacobians(problem: Problem, values: gtsam.Values, axes: Sequence[Axis
     unwhitened Jacobians of the segment factors' views are used."""
     column = {(a.key, a.index): j for j, a in enumerate(axes)}
     out = np.zeros((len(problem.observations), 3, len(axes)))
-    for views, rows in zip(problem.segments, problem.segment_rows):
-        ev = segment_evaluate(views, values, True)
+    for views, rows, ev in zip(problem.segments, problem.segment_rows, problem.segment_jacobians(values)):
         d_theta = np.zeros((views.size, 3, len(axes)))
         starts = views.starts
         for i, term in enumerate(views.model.terms):

@@ -245,8 +245,8 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
             check_redundancy(problem)
         building[0] += time.perf_counter() - start
         say(f"solving ({len(problem.observations)} observations)")
-        return problem, (solve(problem.graph, problem.initial, cfg.solver, progress, problem.settled) if solver is None
-                         else solver(problem))
+        return problem, (solve(problem.graph, problem.initial, cfg.solver, progress, problem.settled,
+                               problem.prepare) if solver is None else solver(problem))
 
     recorded = prep.assoc
     estimate = None

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -21,6 +22,14 @@ from fg_calib.errors import SolveError
 # down-weighted views no longer changes much, and the kernel's curvature describes the loss near the
 # estimate (with curvature from the start, LM rejected the first steps on the demo)
 SETTLED_DECREASE = 1e-2
+
+# (values, jacobians) -> the window around one graph.linearize(values) (jacobians) or graph.error(values) in
+# which the graph's factors may share one evaluation (graph.build.Problem.prepare); it must not change numbers
+Prepare = Callable[[gtsam.Values, bool], AbstractContextManager[object]]
+
+
+def _no_prepare(values: gtsam.Values, jacobians: bool) -> AbstractContextManager[object]:
+    return nullcontext()
 
 
 @dataclass(frozen=True)
@@ -48,10 +57,13 @@ class LevenbergMarquardt:
     UPPER = 1e5
     MIN_FIDELITY = 1e-3
 
-    def __init__(self, graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, lambda_initial: float) -> None:
+    def __init__(self, graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, lambda_initial: float,
+                 prepare: Prepare = _no_prepare) -> None:
         self.graph = graph
+        self.prepare = prepare
         self.current = gtsam.Values(initial)
-        self.current_error = graph.error(initial)
+        with prepare(self.current, False):
+            self.current_error = graph.error(self.current)
         self.damping = lambda_initial
         self.ordering = graph.orderingCOLAMD()
         zero = initial.zeroVectors()
@@ -67,7 +79,8 @@ class LevenbergMarquardt:
         return self.damping
 
     def iterate(self) -> None:
-        linear = self.graph.linearize(self.current)
+        with self.prepare(self.current, True):
+            linear = self.graph.linearize(self.current)
         zero = self.current.zeroVectors()
         while True:
             damped = gtsam.GaussianFactorGraph()
@@ -87,7 +100,8 @@ class LevenbergMarquardt:
                 linear_change = old_linear - linear.error(delta)
                 if linear_change >= 0:
                     new_values = self.current.retract(delta)
-                    new_error = self.graph.error(new_values)
+                    with self.prepare(new_values, False):
+                        new_error = self.graph.error(new_values)
                     if linear_change > np.finfo(float).eps * old_linear:
                         success = (self.current_error - new_error) / linear_change > self.MIN_FIDELITY
                     else:
@@ -106,9 +120,10 @@ class LevenbergMarquardt:
 LAMBDA_INITIAL = 1e-3
 
 
-def _optimizer(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, cfg: SolverConfig):
+def _optimizer(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, cfg: SolverConfig,
+               prepare: Prepare = _no_prepare):
     if cfg.method == "levenberg_marquardt":
-        return LevenbergMarquardt(graph, initial, LAMBDA_INITIAL)
+        return LevenbergMarquardt(graph, initial, LAMBDA_INITIAL, prepare)
     if cfg.method == "dogleg":
         return gtsam.DoglegOptimizer(graph, initial, gtsam.DoglegParams())
     return gtsam.GaussNewtonOptimizer(graph, initial, gtsam.GaussNewtonParams())
@@ -116,7 +131,7 @@ def _optimizer(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, cfg: So
 
 def solve(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, cfg: SolverConfig,
           progress: Callable[[int, float], None] | None = None,
-          settled: Callable[[bool], None] | None = None) -> SolveResult:
+          settled: Callable[[bool], None] | None = None, prepare: Prepare | None = None) -> SolveResult:
     """Iterate until the relative decrease of the error is below ``cfg.relative_tolerance`` or no
     variable moves by more than ``cfg.step_tolerance`` (m or rad) in an iteration.
 
@@ -125,12 +140,16 @@ def solve(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, cfg: SolverC
     ``settled(True)`` is called once the relative decrease of an iteration first falls below
     SETTLED_DECREASE, ``settled(False)`` on return (the graph's switch to the curvature-corrected
     robust linearisation, graph.build.Problem.curvature; used only with ``cfg.robust_curvature``).
+    ``prepare`` (graph.build.Problem.prepare): the window around the solver's own linearisations and error
+    evaluations in which the graph's segment factors share one evaluation (Levenberg–Marquardt only; the
+    same numbers, faster).
     """
     start = time.perf_counter()
     switched = False
     try:
-        opt = _optimizer(graph, initial, cfg)
-        err0 = current = graph.error(initial)
+        opt = _optimizer(graph, initial, cfg, prepare or _no_prepare)
+        with (prepare or _no_prepare)(initial, False):
+            err0 = current = graph.error(initial)
         status, it = "max_iterations", 0
         for it in range(1, cfg.max_iterations + 1):
             before = gtsam.Values(opt.values())  # a copy: values() refers to the optimizer's state

@@ -36,7 +36,8 @@ ORDER: list[tuple[str, ...]] = [
 ]
 PACKAGE_ORDER: dict[str, list[str]] = {
     "bags": ["records", "plainfile", "ros1defs", "msgtypes", "decoder", "reader", "writer", "merge"],
-    "graph": ["keys", "marginals", "params", "priors", "factors", "segment", "targets", "poses", "pixels", "build"],
+    "graph": ["keys", "marginals", "params", "priors", "factors", "segment", "batch", "targets", "poses", "pixels",
+              "build"],
     "recalibrate": ["session", "held", "keep_covariance", "detector", "output"],
     "sim": ["scenario", "model", "plan", "render", "outputs"],
     "experiment": ["common", "output", "groups", "solvers", "spread", "perturbation", "driver"],

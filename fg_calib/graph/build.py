@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
+from functools import partial
 from typing import TypeAlias
 
 import gtsam
@@ -13,6 +15,7 @@ from fg_calib import se3
 from fg_calib.association import Association, Landmark, class_radius, target_radius
 from fg_calib.config import TRANSLATION_AXES, ClassConfig, Config, LandmarkConfig
 from fg_calib.graph import keys
+from fg_calib.graph.batch import SegmentBatch
 from fg_calib.graph.factors import ChainCache, ChainModel, build_chain_model, observation_factor, view_covariance
 from fg_calib.graph.params import LOCKED_SIGMA, TANGENT, ParamSpec, barrier_factor, prior_factor
 from fg_calib.graph.pixels import IntrinsicsVariable, PixelMeasurement, intrinsics_variable, pixel_covariance
@@ -20,6 +23,7 @@ from fg_calib.graph.poses import PoseMeasurement, pose_sqrt_information
 from fg_calib.graph.segment import (
     CurvatureSwitch,
     Kernel,
+    SegmentJacobians,
     SegmentViews,
     segment_evaluate,
     segment_factor,
@@ -87,6 +91,8 @@ class Problem:
     # landmark's prior (by its variable's key; a fully free landmark has none); incremental.py adds them per scene
     target_factors: list[int] = field(default_factory=list)
     fixed_priors: dict[int, int] = field(default_factory=dict)
+    # the segment factors' shared evaluation (graph/batch.py): hand ``prepare`` to solve.solve
+    batch: SegmentBatch | None = None
 
     @property
     def graph(self) -> gtsam.NonlinearFactorGraph:
@@ -108,12 +114,38 @@ class Problem:
         """solve.solve's ``settled``: the setter of the curvature switch, or None without one."""
         return self.curvature.set if self.curvature is not None else None
 
+    def prepare(self, values: gtsam.Values, jacobians: bool = True) -> AbstractContextManager[None]:
+        """The window in which ``graph.linearize(values)`` (with ``jacobians``) or ``graph.error(values)`` of
+        this problem's graphs evaluates all segment factors in one pass (SegmentBatch.prepared); the same numbers
+        as without it. solve.solve's ``prepare``."""
+        return self.batch.prepared(values, jacobians) if self.batch is not None else nullcontext()
+
+    def _batched(self) -> SegmentBatch | None:
+        """The batch when it holds exactly ``segments`` (it always does unless someone edited them)."""
+        batch = self.batch
+        if (batch is not None and self.segments and len(batch.segments) == len(self.segments)
+                and all(a is b for a, b in zip(batch.segments, self.segments))):
+            return batch
+        return None
+
     def observation_residuals(self, values: gtsam.Values) -> np.ndarray:
         """(n_obs, 3) residuals h − z (m, camera frame) in ``observations`` order, unwhitened."""
         out = np.zeros((len(self.observations), 3))
+        batch = self._batched()
+        if batch is not None:
+            out[np.concatenate(self.segment_rows)] = batch.residuals(values)
+            return out
         for views, rows in zip(self.segments, self.segment_rows):
             out[rows] = segment_evaluate(views, values, False).residual
         return out
+
+    def segment_jacobians(self, values: gtsam.Values) -> list[SegmentJacobians]:
+        """Per segment factor (``segments`` order), its views' unwhitened residuals and Jacobians at ``values``
+        (graph.segment.segment_evaluate, all segments in one pass)."""
+        batch = self._batched()
+        if batch is not None:
+            return batch.jacobians(values)
+        return [segment_evaluate(views, values, True) for views in self.segments]
 
     def target_residuals(self, values: gtsam.Values) -> list[np.ndarray]:
         """Per target observation its unwhitened residual (the measurement's units: m for a point)."""
@@ -280,9 +312,12 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
         views = segment_views(problem.chains[rows[0]], [keys.L(problem.observations[i][0]) for i in rows],
                               [data.views[problem.observations[i][1]].z for i in rows],
                               [w for _, _, w in members], [r for _, r, _ in members])
-        data_graph.add(segment_factor(views, problem.kernel, cache, problem.curvature))
         problem.segments.append(views)
         problem.segment_rows.append(rows)
+    problem.batch = SegmentBatch(problem.segments, problem.kernel, problem.curvature)
+    for index, views in enumerate(problem.segments):
+        data_graph.add(segment_factor(views, problem.kernel, cache, problem.curvature,
+                                      partial(problem.batch.serve, index)))
     if pixel_views:
         add_pixels(problem, cfg, tree, data, pixel_views, origin_key, angle_key, cache)
     if assoc.targets:

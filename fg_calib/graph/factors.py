@@ -80,7 +80,8 @@ def _read_parts(model: ChainModel, values: gtsam.Values) -> list[np.ndarray | fl
             for term in model.terms]
 
 
-def _angle_matrix(term: ChainTerm, d: float, k: np.ndarray, k2: np.ndarray) -> np.ndarray:
+def angle_matrix(term: ChainTerm, d: float, k: np.ndarray, k2: np.ndarray) -> np.ndarray:
+    """The 4x4 motion of an angle offset δ (rad or m) on ``term``'s axis (``k``, ``k2``: [axis]x and its square)."""
     out = np.eye(4)
     if term.kind == REVOLUTE:
         out[:3, :3] = I3 + math.sin(d) * k + (1.0 - math.cos(d)) * k2  # Rodrigues
@@ -111,7 +112,7 @@ def evaluate_chain(model: ChainModel, parts: Sequence[np.ndarray | float],
 def chain_eval(model: ChainModel, values: gtsam.Values, cache: ChainCache | None = None) -> ChainEval:
     if cache is not None:
         return cache.evaluate(model, values)
-    return evaluate_chain(model, _read_parts(model, values), _angle_matrix)
+    return evaluate_chain(model, _read_parts(model, values), angle_matrix)
 
 
 def chain_pose(model: ChainModel, values: gtsam.Values,
@@ -138,7 +139,7 @@ class ChainCache:
         hit = self._angles.get(term.key)
         if hit is not None and hit[0] == d:
             return hit[1]
-        out = _angle_matrix(term, d, k, k2)
+        out = angle_matrix(term, d, k, k2)
         self._angles[term.key] = (d, out)
         return out
 

@@ -21,7 +21,7 @@ one call per segment instead of one per view.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -210,11 +210,17 @@ def curvature_rows(kernel: Kernel, e: np.ndarray, d: np.ndarray, white: np.ndarr
     return b
 
 
+# what a factor's precomputed results come from (graph/batch.py, SegmentBatch.serve for the factor's index):
+# (values, H) -> its rows (its Jacobian blocks set into H when asked), or None to evaluate itself
+Serve = Callable[[gtsam.Values, "list[np.ndarray] | None"], "np.ndarray | None"]
+
+
 def segment_factor(views: SegmentViews, kernel: Kernel, cache: ChainCache | None = None,
-                   curvature: CurvatureSwitch | None = None) -> gtsam.CustomFactor:
+                   curvature: CurvatureSwitch | None = None, serve: Serve | None = None) -> gtsam.CustomFactor:
     """One CustomFactor for all ``views`` (keys: ``views.keys``), unit noise model, per-view whitening
     and robust weighting inside (the module docstring); with ``curvature`` on, the kernel's
-    linearisation of :func:`curvature_rows`."""
+    linearisation of :func:`curvature_rows`. ``serve``: results precomputed for all the segments of a
+    graph at once (graph/batch.py), used when it has them for the values asked; the same numbers."""
     keys = views.keys
     lms = list(dict.fromkeys(views.landmark_keys))
     radius_keys = list(dict.fromkeys(k for k in views.radius_keys if k is not None))
@@ -229,6 +235,10 @@ def segment_factor(views: SegmentViews, kernel: Kernel, cache: ChainCache | None
     every = np.arange(m)
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
+        if serve is not None:
+            served = serve(values, H)
+            if served is not None:
+                return served
         ev = segment_evaluate(views, values, H is not None, cache)
         e = np.einsum("mab,mb->ma", w_mat, ev.residual)
         d = np.sqrt(np.einsum("ma,ma->m", e, e))
