@@ -4,8 +4,10 @@
 
 Per dataset, in one process and on the same prepared data: the minimum over ``--repeat`` runs of
 * ours: build the graph, solve (LM, the config's solver settings), posterior covariance
-  (analysis.posterior), and the observability analysis (the covariance stage of ``fgcalib run``);
-  and the same with ``solver.robust_curvature: true`` (where the checkout has it);
+  (analysis.posterior), and the observability analysis (the covariance stage of ``fgcalib run``),
+  with the solver's hooks as ``fgcalib run`` passes them (``Problem.prepare``, the segment factors' shared
+  evaluation, where the checkout has it); and the same with ``solver.robust_curvature: true`` (where the
+  checkout has it);
 * thesis: ``baseline.calibrate(..., "trf")`` (scipy least_squares; it has no covariance);
 and their ratio (thesis / ours: above 1 means ours is faster). Held-out accuracy of both: the scenes
 dealt round-robin into 5 folds, each fold fitted on the other scenes and predicted (median cross-camera
@@ -52,6 +54,16 @@ def best(fn: Callable[[], object], repeat: int) -> tuple[float, object]:
     return min(times), out
 
 
+def solve_hooks(problem) -> tuple:
+    """solve()'s optional arguments after the config as the checkout has them: (progress, settled, prepare);
+    ``settled`` is absent before solver.robust_curvature, ``prepare`` before graph/batch.py."""
+    prepare = getattr(problem, "prepare", None)
+    if prepare is not None:
+        return None, problem.settled, prepare
+    settled = getattr(problem, "settled", None)
+    return (None, settled) if settled is not None else ()
+
+
 def measure(config: Path, repeat: int) -> None:
     from fg_calib import analysis, baseline, pipeline
     from fg_calib import config as config_mod
@@ -67,9 +79,7 @@ def measure(config: Path, repeat: int) -> None:
 
     def ours(assoc: Association, covariance: bool = True, cfg=base):
         problem = build_problem(cfg, prep.tree, prep.data, assoc, prep.specs)
-        settled = getattr(problem, "settled", None)  # absent before solver.robust_curvature
-        res = (solve(problem.graph, problem.initial, cfg.solver, None, settled) if settled is not None
-               else solve(problem.graph, problem.initial, cfg.solver))
+        res = solve(problem.graph, problem.initial, cfg.solver, *solve_hooks(problem))
         if covariance:
             post = analysis.posterior(problem, res.values)
             analysis.observability(problem, res.values, post, prep.tree)
@@ -81,7 +91,7 @@ def measure(config: Path, repeat: int) -> None:
         t0 = time.perf_counter()
         problem = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs)
         t1 = time.perf_counter()
-        res = solve(problem.graph, problem.initial, cfg.solver)
+        res = solve(problem.graph, problem.initial, cfg.solver, *solve_hooks(problem))
         t2 = time.perf_counter()
         post = analysis.posterior(problem, res.values)
         t3 = time.perf_counter()
