@@ -41,8 +41,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     bags = [p for p, _ in cfg.bag_paths()]
     export.check_not_input(out_dir, [cfg.robot.urdf, *bags] + ([cfg.source] if cfg.source else []), bags)
     export.check_replaceable(out_dir)
-    # one live display over the whole run (stderr, a terminal only): reading, solving, writing
-    with console.progress(not args.quiet, bags=len(bags)) as progress:
+    # one live display over the whole run (stderr, a terminal only): reading, solving, writing. The PNG
+    # worker starts first: its interpreter and matplotlib load on the second core while this one reads
+    # the robot and the bags; it draws from the end of the solve on, while the self-check runs
+    with console.progress(not args.quiet, bags=len(bags)) as progress, \
+            pngplot.Renderer(processes=0 if args.no_report else 1) as pngs:
         prep = pipeline.prepare(cfg, progress, status=console.status)
         solver = None
         if args.incremental:
@@ -51,23 +54,21 @@ def cmd_run(args: argparse.Namespace) -> int:
             solver = incremental.isam2_solver(prep.data)
         with console.solving(not args.quiet, "isam2" if args.incremental else cfg.solver.method) as on_iteration:
             run = pipeline.calibrate(prep, progress=on_iteration, solver=solver, status=console.status)
-        # the PNGs in a worker process from here on: on a second core while the self-check runs
-        with pngplot.Renderer(processes=0 if args.no_report else 1) as pngs:
-            if not args.no_report:
-                pngs.start(report_png.early(run))
-            if not args.no_check:
-                from fg_calib import selfcheck
+        if not args.no_report:
+            pngs.start(report_png.early(run))
+        if not args.no_check:
+            from fg_calib import selfcheck
 
-                console.stage("self-check")
-                run.self_check = selfcheck.check(run, status=console.status)
-            if args.pose_folds:
-                from fg_calib import pose_check
+            console.stage("self-check")
+            run.self_check = selfcheck.check(run, status=console.status)
+        if args.pose_folds:
+            from fg_calib import pose_check
 
-                console.stage("pose check")
-                run.pose_check = pose_check.block(pose_check.cross_validate(run.prepared, args.pose_folds))
-            console.stage("writing")
-            doc = result_folder.write_result(run, out_dir, report=not args.no_report, status=console.status,
-                                             renderer=pngs)
+            console.stage("pose check")
+            run.pose_check = pose_check.block(pose_check.cross_validate(run.prepared, args.pose_folds))
+        console.stage("writing")
+        doc = result_folder.write_result(run, out_dir, report=not args.no_report, status=console.status,
+                                         renderer=pngs)
     console.print_summary(doc, out_dir, args.quiet)
     return EXIT_OK
 
