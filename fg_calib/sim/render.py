@@ -252,8 +252,11 @@ def _detection(sc: Scenario, obj: Object, p: np.ndarray, bias: np.ndarray, st: S
     r = float(np.linalg.norm(p))
     u = p / r
     e1, e2 = _ray_basis(u)
+    # the range noise grows with the distance of the point the camera measures: the surface facing it
+    # (as the model's noise, noise_model.frame_variances at the measured range), not the object's centre
+    rs = r - obj.radius if det.surface else r
     z = (p - obj.radius * u if det.surface else p) + bias \
-        + st.sigma_lateral * (g[0] * e1 + g[1] * e2) + (st.range_a + st.range_b * r * r) * g[2] * u
+        + st.sigma_lateral * (g[0] * e1 + g[1] * e2) + (st.range_a + st.range_b * rs * rs) * g[2] * u
     label = obj.label
     others = [x for x in labels_all if x != label]
     if u_flip < det.label_flip and others:
