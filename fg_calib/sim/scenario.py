@@ -204,7 +204,7 @@ class ObjectsSpec:
 @dataclass(frozen=True)
 class StereoSpec:
     sigma_lateral: float = field(default=0.0, metadata=_SIGMA)  # m, per frame, across the viewing ray
-    range_a: float = field(default=0.0, metadata=_SIGMA)  # m, sigma_range(r) = a + b r^2 along the ray, r to the detected point
+    range_a: float = field(default=0.0, metadata=_SIGMA)  # m, sigma_range(r) = a + b r^2 along, r to the detected point
     range_b: float = field(default=0.0, metadata=_SIGMA)  # 1/m
 
 
