@@ -4,12 +4,13 @@
 
 The baseline is checked out with `git worktree add --detach` into a temporary folder (removed at the
 end). Each tree runs as `python -m fg_calib.cli run CONFIG --out DIR --quiet` subprocesses with
-PYTHONPATH set to that tree, alternating between the trees so that a load spike from elsewhere hits
-both; min of --repeat, wall clock and CPU (user + system). Printed: the seconds of each (with the
-report and the default self-check, and with --no-report --no-check), the ratios; then a per-stage
-breakdown (min of --repeat fresh processes per tree: imports, robot, read, associate, build, solve,
-covariance, self-check, writing the folder, report.html alone); `fgcalib --help`. Nothing is asserted:
-this prints figures for the closing note.
+PYTHONPATH set to that tree and the venv's editable install of fg_calib masked (ISOLATE: the package and
+all its modules come from that tree, or the run stops), alternating between the trees so that a load
+spike from elsewhere hits both; min of --repeat, wall clock and CPU (user + system). Printed: the seconds
+of each (with the report and the default self-check, and with --no-report --no-check), the ratios; then a
+per-stage breakdown (min of --repeat fresh processes per tree: imports, robot, read, associate, build,
+solve, covariance, self-check, writing the folder, report.html alone); `fgcalib --help`. Nothing is
+asserted: this prints figures for the closing note.
 """
 
 from __future__ import annotations
@@ -26,6 +27,19 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+# The venv's editable install of fg_calib puts a finder on sys.meta_path that serves any fg_calib module
+# missing from the tree on PYTHONPATH from the installed tree instead (a baseline then imports today's
+# modules: fg_calib.report_png at bf3e79c). Every subprocess runs this first: it drops that finder, then
+# imports fg_calib and exits if the package does not come from the tree under test (PYTHONPATH).
+ISOLATE = (
+    "import os, sys\n"
+    "sys.meta_path[:] = [f for f in sys.meta_path if not getattr(f, '__module__', '').startswith('__editable__')]\n"
+    "import fg_calib\n"
+    "tree = os.path.realpath(os.environ['PYTHONPATH'])\n"
+    "if not os.path.realpath(fg_calib.__file__).startswith(tree + os.sep):\n"
+    "    sys.exit(f'fg_calib came from {fg_calib.__file__}, not from the tree under test {tree}')\n")
+# `python -m fg_calib.cli`, isolated
+CLI = ISOLATE + "import runpy\nrunpy.run_module('fg_calib.cli', run_name='__main__', alter_sys=True)\n"
 STAGES = ("imports", "robot", "read", "associate", "build", "solve", "covariance", "self_check", "write",
           "report")
 
@@ -109,14 +123,14 @@ def _cli(tree: Path, config: Path, out: Path, *flags: str) -> tuple[float, float
     if out.exists():
         shutil.rmtree(out)
     t, cpu = time.perf_counter(), _children_cpu()
-    subprocess.run([sys.executable, "-m", "fg_calib.cli", "run", str(config), "--out", str(out), "--quiet", *flags],
+    subprocess.run([sys.executable, "-c", CLI, "run", str(config), "--out", str(out), "--quiet", *flags],
                    env=_env(tree), cwd=tree, check=True, capture_output=True)
     return time.perf_counter() - t, _children_cpu() - cpu
 
 
 def _help(tree: Path) -> float:
     t = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "fg_calib.cli", "--help"], env=_env(tree), cwd=tree, check=True,
+    subprocess.run([sys.executable, "-c", CLI, "--help"], env=_env(tree), cwd=tree, check=True,
                    capture_output=True)
     return time.perf_counter() - t
 
@@ -129,6 +143,7 @@ def _stages(tree: Path, config: Path) -> dict[str, float]:
 
 def main() -> None:
     if len(sys.argv) == 3 and sys.argv[1] == "--child":
+        exec(ISOLATE, {})  # before _child imports anything of fg_calib
         _child(sys.argv[2])
         return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
