@@ -92,7 +92,7 @@ class Folds:
         train = Association([lm for lm in self.landmarks if lm.scene not in left_out], Counter(),
                             [t for t in prep.assoc.targets if t.scene not in left_out])
         problem = build_problem(prep.cfg, prep.tree, prep.data, train, prep.specs, initial_locals=self.warm_params)
-        result = solve(problem.graph, problem.initial, prep.cfg.solver, None, problem.settled)
+        result = solve(problem.graph, problem.initial, prep.cfg.solver, None, problem.settled, problem.prepare)
         self.iterations.append(result.iterations)
         # a class seen only in the left-out scenes keeps the full solution's radius
         radii = {**recorded_radii(run), **radii_from(problem, result.values)}
