@@ -304,8 +304,7 @@ def parameter_covariance(problem: Problem, values: gtsam.Values, keys: list[int]
     """(H_prior + data_scale·S_data)⁻¹ over the parameter keys, S_data the data's information with the
     landmarks eliminated. The landmarks are in data factors only, so this is the parameter block of
     the whole graph's (H_prior + data_scale·H_data)⁻¹; only the parameter-sized matrix is dense."""
-    with problem.prepare(values):
-        data = marginal_information(problem.data_graph, values, keys).matrix
+    data = problem.data_information(values, keys).matrix
     h = marginal_information(problem.prior_graph, values, keys).matrix + data_scale * data
     try:
         return np.linalg.inv(h)
@@ -315,9 +314,8 @@ def parameter_covariance(problem: Problem, values: gtsam.Values, keys: list[int]
 
 def schur_information(problem: Problem, values: gtsam.Values, axes: Sequence[Axis]) -> tuple[np.ndarray, int]:
     """Data-only information of the calibration axes with landmarks marginalised (unscaled)."""
-    with problem.prepare(values):
-        info = marginal_information(problem.data_graph, values, [a.key for a in axes]).block(
-            [(a.key, a.index) for a in axes])
+    info = problem.data_information(values, list(dict.fromkeys(a.key for a in axes))).block(
+        [(a.key, a.index) for a in axes])
     rows_m = 3 * len(problem.observations) + problem.data_rows
     return 0.5 * (info + info.T), rows_m
 

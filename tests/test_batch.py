@@ -215,3 +215,23 @@ def test_problem_residuals_and_jacobians_in_one_pass(tree, synthetic):
         assert _close(res[rows], own.residual) and _close(jac.residual, own.residual)
         for a, b in ((jac.d_landmark, own.d_landmark), (jac.d_terms, own.d_terms), (jac.d_radius, own.d_radius)):
             assert a.shape == b.shape and _close(a, b)
+
+
+def test_data_information_is_reused_only_for_the_same_values(tree, synthetic):
+    """Problem.data_information: marginal_information of the data graph; the memo answers only for values
+    equal to the last ones (a change made in place to the very same object is seen)."""
+    from fg_calib.graph.marginals import marginal_information
+
+    scenes, params = synthetic
+    problem, specs = synth_problem(tree, make_config(params), scenes, rng=np.random.default_rng(6))
+    values = gtsam.Values(problem.initial)
+    keys_ = [s.key for s in specs]
+    first = problem.data_information(values, keys_)
+    assert problem.data_information(gtsam.Values(values), keys_) is first
+    assert np.array_equal(first.matrix, marginal_information(problem.data_graph, values, keys_).matrix)
+    values.update(specs[1].key, np.array([0.01]))  # in place: the same object, other numbers
+    moved = problem.data_information(values, keys_)
+    assert moved is not first
+    assert np.abs(moved.matrix - marginal_information(problem.data_graph, values, keys_).matrix).max() \
+        <= 1e-12 * np.abs(moved.matrix).max()
+    assert problem.data_information(values, keys_[:2]) is not moved  # other keys

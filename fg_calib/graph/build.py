@@ -17,6 +17,7 @@ from fg_calib.config import TRANSLATION_AXES, ClassConfig, Config, LandmarkConfi
 from fg_calib.graph import keys
 from fg_calib.graph.batch import SegmentBatch
 from fg_calib.graph.factors import ChainCache, ChainModel, build_chain_model, observation_factor, view_covariance
+from fg_calib.graph.marginals import Information, marginal_information
 from fg_calib.graph.params import LOCKED_SIGMA, TANGENT, ParamSpec, barrier_factor, prior_factor
 from fg_calib.graph.pixels import IntrinsicsVariable, PixelMeasurement, intrinsics_variable, pixel_covariance
 from fg_calib.graph.poses import PoseMeasurement, pose_sqrt_information
@@ -93,6 +94,9 @@ class Problem:
     fixed_priors: dict[int, int] = field(default_factory=dict)
     # the segment factors' shared evaluation (graph/batch.py): hand ``prepare`` to solve.solve
     batch: SegmentBatch | None = None
+    # data_information's last result: (data graph, its size, keys, a copy of the values, the information)
+    information_memo: list[tuple[gtsam.NonlinearFactorGraph, int, tuple[int, ...], gtsam.Values, Information]] = \
+        field(default_factory=list, repr=False)
 
     @property
     def graph(self) -> gtsam.NonlinearFactorGraph:
@@ -127,6 +131,20 @@ class Problem:
                 and all(a is b for a, b in zip(batch.segments, self.segments))):
             return batch
         return None
+
+    def data_information(self, values: gtsam.Values, keys: Sequence[int]) -> Information:
+        """marginals.marginal_information(data_graph, values, keys), its segment factors evaluated in one pass.
+        The last result is reused while the data graph, the keys and the values (compared exactly) are the
+        same: the posterior and the observability analysis both ask for it at the solution."""
+        key_tuple = tuple(keys)
+        for graph, size, memo_keys, memo_values, info in self.information_memo:
+            if (graph is self.data_graph and size == graph.size() and memo_keys == key_tuple
+                    and memo_values.equals(values, 0.0)):
+                return info
+        with self.prepare(values):
+            info = marginal_information(self.data_graph, values, keys)
+        self.information_memo[:] = [(self.data_graph, self.data_graph.size(), key_tuple, gtsam.Values(values), info)]
+        return info
 
     def observation_residuals(self, values: gtsam.Values) -> np.ndarray:
         """(n_obs, 3) residuals h − z (m, camera frame) in ``observations`` order, unwhitened."""
