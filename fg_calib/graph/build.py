@@ -294,6 +294,7 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
     # (scene, camera, q) -> per view (observation index, radius, the factor's whitening)
     groups: dict[tuple[int, int, bytes], list[tuple[int, float | int, np.ndarray]]] = {}
     pixel_views: list[tuple[int, int]] = []
+    covariances: list[np.ndarray] = []  # per observation, m²
     add_intrinsics(problem, cfg, data)
     for lm in assoc.landmarks:
         lkey = keys.L(lm.index)
@@ -321,7 +322,9 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
             problem.chains.append(model)
             problem.observers.setdefault(cam.frame, set()).add("free")
             problem.observations.append((lm.index, v))
-            problem.noise_sqrt_info.append(np.linalg.cholesky(np.linalg.inv(cov)).T)
+            covariances.append(cov)
+    if covariances:  # W with Wᵀ W = Σ⁻¹ per view, in one stacked call (the same numbers as one call per view)
+        problem.noise_sqrt_info.extend(np.linalg.cholesky(np.linalg.inv(np.array(covariances))).transpose(0, 2, 1))
     problem.kernel = Kernel(cfg.solver.robust, cfg.solver.robust_k)
     if cfg.solver.robust_curvature and cfg.solver.robust != "none":
         problem.curvature = CurvatureSwitch()
