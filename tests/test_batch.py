@@ -235,3 +235,25 @@ def test_data_information_is_reused_only_for_the_same_values(tree, synthetic):
     assert np.abs(moved.matrix - marginal_information(problem.data_graph, values, keys_).matrix).max() \
         <= 1e-12 * np.abs(moved.matrix).max()
     assert problem.data_information(values, keys_[:2]) is not moved  # other keys
+
+
+def test_chain_models_in_one_pass_equal_one_by_one(tree):
+    """factors.build_chain_models: per joint vector exactly build_chain_model's fixed parts and terms (the
+    demo's arm chain; the panda's, with a prismatic finger, when ../shared has it)."""
+    from fg_calib.graph.factors import build_chain_models
+
+    rng = np.random.default_rng(9)
+    cases = [(tree, "arm_camera_link", ARM, {"arm_camera_joint": keys.O(0)}, {j: keys.A(i) for i, j in enumerate(ARM)})]
+    if PANDA.exists():
+        panda = KinematicTree.load(PANDA)
+        cases.append((panda, "panda_leftfinger", [f"panda_joint{i}" for i in range(1, 8)] + ["panda_finger_joint1"],
+                      {"panda_hand_joint": keys.O(0)}, {"panda_finger_joint1": keys.A(0), "panda_joint4": keys.A(1)}))
+    for t, frame, joints, origin_key, angle_key in cases:
+        qs = [{j: float(rng.uniform(-1.0, 1.0)) * (0.02 if "finger" in j else 1.0) for j in joints} for _ in range(4)]
+        chain = t.chain(frame)
+        for one, model in zip([build_chain_model(chain, q, t, origin_key, angle_key) for q in qs],
+                              build_chain_models(chain, qs, t, origin_key, angle_key)):
+            assert len(one.fixed) == len(model.fixed)
+            assert all(np.array_equal(a, b) for a, b in zip(one.fixed, model.fixed))
+            assert [(a.kind, a.key) for a in one.terms] == [(b.kind, b.key) for b in model.terms]
+            assert all(np.array_equal(a, b) for a, b in zip(one.skews2, model.skews2))

@@ -16,7 +16,14 @@ from fg_calib.association import Association, Landmark, class_radius, target_rad
 from fg_calib.config import TRANSLATION_AXES, ClassConfig, Config, LandmarkConfig
 from fg_calib.graph import keys
 from fg_calib.graph.batch import SegmentBatch
-from fg_calib.graph.factors import ChainCache, ChainModel, build_chain_model, observation_factor, view_covariance
+from fg_calib.graph.factors import (
+    ChainCache,
+    ChainModel,
+    build_chain_model,
+    build_chain_models,
+    observation_factor,
+    view_covariance,
+)
 from fg_calib.graph.marginals import Information, marginal_information
 from fg_calib.graph.params import LOCKED_SIGMA, TANGENT, ParamSpec, barrier_factor, prior_factor
 from fg_calib.graph.pixels import IntrinsicsVariable, PixelMeasurement, intrinsics_variable, pixel_covariance
@@ -296,6 +303,17 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
     pixel_views: list[tuple[int, int]] = []
     covariances: list[np.ndarray] = []  # per observation, m²
     add_intrinsics(problem, cfg, data)
+    wanted: dict[int, dict[bytes, np.ndarray]] = {}  # camera -> its joint vectors (first seen first)
+    for lm in assoc.landmarks:
+        for v in lm.views:
+            view = data.views[v]
+            if view.kind != "pixel":
+                q = np.asarray(view.q, dtype=np.float64)
+                wanted.setdefault(view.camera, {}).setdefault(q.tobytes(), q)
+    for c, qs in wanted.items():  # each camera's chain models in one stacked pass
+        joints = data.cameras[c].joints
+        built = build_chain_models(chains[c], [dict(zip(joints, q)) for q in qs.values()], tree, origin_key, angle_key)
+        models.update(((c, b), model) for b, model in zip(qs, built))
     for lm in assoc.landmarks:
         lkey = keys.L(lm.index)
         initial.insert(lkey, np.asarray(lm.initial, dtype=np.float64))
@@ -307,11 +325,7 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
                 continue
             cam = data.cameras[view.camera]
             q = np.asarray(view.q, dtype=np.float64)
-            model = models.get((view.camera, q.tobytes()))
-            if model is None:
-                model = build_chain_model(chains[view.camera], dict(zip(cam.joints, q)), tree, origin_key,
-                                          angle_key)
-                models[(view.camera, q.tobytes())] = model
+            model = models[(view.camera, q.tobytes())]
             cov = view_covariance(cfg.cameras[view.camera].noise or cfg.noise, view.z, view.n)
             radius: float | int = radius_keys[lm.label] if estimate else fixed_radius[lm.label]
             # GTSAM's whitening of Σ, which treats Σ as diagonal when no off-diagonal exceeds 1e-9 m²

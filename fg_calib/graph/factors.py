@@ -245,6 +245,48 @@ def build_chain_model(chain: Sequence, q: dict[str, float], tree, origin_key: di
     return ChainModel(tuple(fixed), tuple(terms))
 
 
+def build_chain_models(chain: Sequence, qs: Sequence[dict[str, float]], tree, origin_key: dict[str, int],
+                       angle_key: dict[str, int]) -> list[ChainModel]:
+    """:func:`build_chain_model` for each joint vector of ``qs`` (one chain), in one stacked pass: the same
+    numbers (the same products in the same order, stacked), the terms and their skews shared."""
+    n = len(qs)
+    if not n:
+        return []
+    eye = np.tile(np.eye(4), (n, 1, 1))
+    fixed: list[np.ndarray] = []
+    terms: list[ChainTerm] = []
+    cur = eye
+    for joint in chain:
+        cur = cur @ joint.origin
+        if joint.name in origin_key:
+            fixed.append(cur)
+            terms.append(ChainTerm(POSE, origin_key[joint.name], np.zeros(3)))
+            cur = eye
+        cur = cur @ _motions(joint, [tree.position(joint, q) for q in qs])
+        if joint.name in angle_key:
+            fixed.append(cur)
+            kind = PRISMATIC if joint.type == "prismatic" else REVOLUTE
+            terms.append(ChainTerm(kind, angle_key[joint.name], joint.axis))
+            cur = eye
+    fixed.append(cur)
+    first = ChainModel(tuple(f[0] for f in fixed), tuple(terms))
+    return [first] + [ChainModel(tuple(f[i] for f in fixed), first.terms, first.skews, first.skews2)
+                      for i in range(1, n)]
+
+
+def _motions(joint, positions: Sequence[float]) -> np.ndarray:
+    """(n, 4, 4) ``joint.motion(q)`` for each position (rad or m), as robot.Joint.motion computes it."""
+    out = np.tile(np.eye(4), (len(positions), 1, 1))
+    if joint.type in ("revolute", "continuous"):
+        k = se3.skew(joint.axis)
+        sin = np.array([math.sin(q) for q in positions])[:, None, None]
+        versin = np.array([1.0 - math.cos(q) for q in positions])[:, None, None]
+        out[:, :3, :3] = np.eye(3) + sin * k + versin * (k @ k)  # se3.rot_axis, stacked
+    elif joint.type == "prismatic":
+        out[:, :3, 3] = joint.axis * np.array(positions, dtype=np.float64)[:, None]
+    return out
+
+
 def view_covariance(noise: NoiseConfig, z: np.ndarray, n: int) -> np.ndarray:
     """Covariance (m², camera frame) of a view's mean point over ``n`` frames.
 
