@@ -257,3 +257,16 @@ def test_chain_models_in_one_pass_equal_one_by_one(tree):
             assert all(np.array_equal(a, b) for a, b in zip(one.fixed, model.fixed))
             assert [(a.kind, a.key) for a in one.terms] == [(b.kind, b.key) for b in model.terms]
             assert all(np.array_equal(a, b) for a, b in zip(one.skews2, model.skews2))
+
+
+@pytest.mark.parametrize("model,static,across,view_sigma", [("isotropic", 0.0, None, 0.0), ("stereo", 0.0, None, 0.002),
+                                                            ("stereo", 0.3, 0.1, 0.0), ("isotropic", 0.2, 0.5, 0.001)])
+def test_view_covariances_stacked_equal_one_by_one(model, static, across, view_sigma):
+    from fg_calib.config import NoiseConfig
+    from fg_calib.graph.factors import view_covariance, view_covariances
+
+    noise = NoiseConfig(model=model, sigma=0.004, sigma_lateral=0.003, range_a=0.002, range_b=0.004,
+                        static_share=static, static_share_across=across, view_sigma=view_sigma)
+    rng = np.random.default_rng(1)
+    z, n = rng.normal([1.0, 0.0, 0.0], 0.6, (40, 3)), rng.integers(0, 30, 40)
+    assert np.array_equal(view_covariances(noise, z, n), [view_covariance(noise, a, int(b)) for a, b in zip(z, n)])

@@ -23,6 +23,7 @@ from fg_calib.graph.factors import (
     build_chain_models,
     observation_factor,
     view_covariance,
+    view_covariances,
 )
 from fg_calib.graph.marginals import Information, marginal_information
 from fg_calib.graph.params import LOCKED_SIGMA, TANGENT, ParamSpec, barrier_factor, prior_factor
@@ -304,12 +305,19 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
     covariances: list[np.ndarray] = []  # per observation, m²
     add_intrinsics(problem, cfg, data)
     wanted: dict[int, dict[bytes, np.ndarray]] = {}  # camera -> its joint vectors (first seen first)
+    seen: dict[int, list[int]] = {}  # camera -> its 3-D views
     for lm in assoc.landmarks:
         for v in lm.views:
             view = data.views[v]
             if view.kind != "pixel":
                 q = np.asarray(view.q, dtype=np.float64)
                 wanted.setdefault(view.camera, {}).setdefault(q.tobytes(), q)
+                seen.setdefault(view.camera, []).append(v)
+    view_cov: dict[int, np.ndarray] = {}  # view -> its covariance (m²), each camera's in one stacked pass
+    for c, vs in seen.items():
+        stacked = view_covariances(cfg.cameras[c].noise or cfg.noise, np.array([data.views[v].z for v in vs]),
+                                   [data.views[v].n for v in vs])
+        view_cov.update(zip(vs, stacked))
     for c, qs in wanted.items():  # each camera's chain models in one stacked pass
         joints = data.cameras[c].joints
         built = build_chain_models(chains[c], [dict(zip(joints, q)) for q in qs.values()], tree, origin_key, angle_key)
@@ -326,7 +334,7 @@ def build_problem(cfg: Config, tree: KinematicTree, data: Dataset, assoc: Associ
             cam = data.cameras[view.camera]
             q = np.asarray(view.q, dtype=np.float64)
             model = models[(view.camera, q.tobytes())]
-            cov = view_covariance(cfg.cameras[view.camera].noise or cfg.noise, view.z, view.n)
+            cov = view_cov[v]
             radius: float | int = radius_keys[lm.label] if estimate else fixed_radius[lm.label]
             # GTSAM's whitening of Σ, which treats Σ as diagonal when no off-diagonal exceeds 1e-9 m²
             # (Gaussian.Covariance's "smart" test): kept so the solution is the one per-view factors gave

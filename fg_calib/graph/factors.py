@@ -312,3 +312,30 @@ def view_covariance(noise: NoiseConfig, z: np.ndarray, n: int) -> np.ndarray:
         static = s_along * along * uu + s_across * across * (np.eye(3) - uu)
         averaging = (1.0 - s_along) * along * uu + (1.0 - s_across) * across * (np.eye(3) - uu)
     return static + averaging / max(n, 1) + noise.view_sigma**2 * np.eye(3)
+
+
+def view_covariances(noise: NoiseConfig, z: np.ndarray, n: Sequence[int]) -> np.ndarray:
+    """(m, 3, 3) :func:`view_covariance` of m views (``z`` (m, 3), frames ``n``) of one noise config, stacked:
+    the same operations in the same order (the per-view scalars in Python floats, the matrices broadcast)."""
+    z = np.asarray(z, dtype=np.float64).reshape(-1, 3)
+    r = [float(np.linalg.norm(v)) for v in z]
+    u = z / np.array(r)[:, None]
+    uu = u[:, :, None] * u[:, None, :]
+    across_ray = np.eye(3) - uu
+    s_along = noise.static_share
+    s_across = s_along if noise.static_share_across is None else noise.static_share_across
+    ranged = [(noise.range_a + noise.range_b * x * x) ** 2 for x in r]  # σ_range(r)², m²
+    if s_along == s_across:
+        if noise.model == "isotropic":
+            frame = np.broadcast_to(noise.sigma**2 * np.eye(3), uu.shape)
+        else:
+            frame = noise.sigma_lateral**2 * across_ray + np.array(ranged)[:, None, None] * uu
+        static, averaging = s_along * frame, (1.0 - s_along) * frame
+    else:
+        along = [noise.sigma**2] * len(r) if noise.model == "isotropic" else ranged
+        across = (noise.sigma if noise.model == "isotropic" else noise.sigma_lateral) ** 2
+        static = np.array([s_along * a for a in along])[:, None, None] * uu + s_across * across * across_ray
+        averaging = (np.array([(1.0 - s_along) * a for a in along])[:, None, None] * uu
+                     + (1.0 - s_across) * across * across_ray)
+    frames = np.array([max(k, 1) for k in n], dtype=np.float64)[:, None, None]
+    return static + averaging / frames + noise.view_sigma**2 * np.eye(3)
