@@ -1,7 +1,7 @@
 """What the pinned dependencies and GTSAM's own work cost before any fg_calib code runs: the floors
 under issue 12's two 3x targets, measured in one run next to the figures they are compared with.
 
-    python bench/floors.py [--ref bf3e79c] [--repeat 5]
+    python bench/floors.py [--ref bf3e79c] [--repeat 5] [--scenes 50]
 
 End to end (the demo, `fgcalib run`):
 * fresh-process wall times of the imports a run cannot avoid: the interpreter, numpy + gtsam, yourdfpy
@@ -11,7 +11,7 @@ End to end (the demo, `fgcalib run`):
 * the lower bound of a run on two cores if every line of fg_calib cost nothing: the main process's
   unavoidable imports, or the PNG worker's matplotlib import + drawing, whichever is longer;
   printed against a third of the baseline (the 3x target).
-Solve + covariance (the demo's problem):
+Solve + covariance (the demo, and bench/solve.py's scaled scenario of ``--scenes`` scenes):
 * GTSAM's own work per Levenberg-Marquardt iteration as fg_calib.solve steps it (building the damped
   system from a linearisation, eliminating it, retracting, measuring the step), with the linearisation
   itself excluded (Python factors), times the iterations the solve takes, plus the marginal information
@@ -91,7 +91,7 @@ def _runs(ref: str, repeat: int) -> dict[str, float]:
     return best
 
 
-def _solve_floor(repeat: int) -> dict[str, float]:
+def _solve_floor(config: Path, repeat: int) -> dict[str, float]:
     import gtsam
     import numpy as np
 
@@ -100,7 +100,7 @@ def _solve_floor(repeat: int) -> dict[str, float]:
     from fg_calib.graph import build_problem
     from fg_calib.solve import solve
 
-    cfg = config_mod.load(ROOT / "configs" / "demo.yaml")
+    cfg = config_mod.load(config)
     prep = pipeline.prepare(cfg)
     problem = build_problem(cfg, prep.tree, prep.data, prep.assoc, prep.specs)
     res = solve(problem.graph, problem.initial, cfg.solver, None, problem.settled)
@@ -181,6 +181,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ref", default="bf3e79c", help="the baseline git ref of the 3x end-to-end target")
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--scenes", type=int, default=50, help="the scaled scenario of bench/solve.py")
     args = ap.parse_args()
     print(f"floors on {os.cpu_count()} cores, python {sys.version.split()[0]}, min of {args.repeat}")
     imp = _imports(args.repeat)
@@ -201,10 +202,21 @@ def main() -> None:
     print(f"\nend-to-end floor with fg_calib's own work at zero, two cores: max(main imports {main_path:.3f}, "
           f"PNG worker {worker:.3f}) = {floor:.3f} s; the 3x target is {base / 3:.3f} s "
           f"({'below' if base / 3 < floor else 'above'} the floor; best possible ratio {base / floor:.2f}x)")
-    s = _solve_floor(args.repeat)
+    _print_solve("the demo", _solve_floor(ROOT / "configs" / "demo.yaml", args.repeat))
+    from fg_calib import sim
+
+    sys.path.insert(0, str(ROOT / "bench"))
+    from solve import scaled_scenario  # bench/solve.py's scaled demo scenario, the same data as its table
+
+    with tempfile.TemporaryDirectory(prefix="fgcalib-floor-sim-") as tmp:
+        config = sim.simulate(scaled_scenario(Path(tmp), args.scenes)).config
+        _print_solve(f"{args.scenes} scenes", _solve_floor(config, args.repeat))
+
+
+def _print_solve(name: str, s: dict[str, float]) -> None:
     gt = s["iterations"] * s["gtsam per iteration"] + s["gtsam marginals"]
     py = s["iterations"] * s["callbacks"]
-    print(f"\nsolve + covariance on the demo ({s['iterations']:.0f} LM iterations):")
+    print(f"\nsolve + covariance on {name} ({s['iterations']:.0f} LM iterations):")
     print(f"  GTSAM's own work: {1e3 * s['gtsam per iteration']:.2f} ms per iteration (damped system, elimination, "
           f"retraction) x iterations + marginals {1e3 * s['gtsam marginals']:.2f} ms = {1e3 * gt:.1f} ms")
     print(f"  the {s['factors']:.0f} data factors as the cheapest Python factors (stored Jacobians, no work): "
