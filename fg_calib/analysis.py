@@ -20,7 +20,7 @@ import numpy as np
 
 from fg_calib.graph.build import Problem
 from fg_calib.graph.marginals import key_dims, marginal_information, touched_keys
-from fg_calib.graph.params import ParamSpec
+from fg_calib.graph.params import TANGENT, ParamSpec
 from fg_calib.graph.poses import observed_pose_differences
 from fg_calib.graph.segment import segment_evaluate
 from fg_calib.robot import MOVABLE, Joint, KinematicTree
@@ -193,43 +193,95 @@ class LinearModel:
     """The data factors linearised at a solution, without their noise weights (what noise_model's
     variance-component estimate re-weights): per observation its residual, its Jacobians over its
     landmark and over the calibration axes, the covariance it was built with; the priors as the
-    quadratic ½·δᵀHδ + gᵀδ they add over the axes (locked axes held)."""
+    quadratic ½·δᵀHδ + gᵀδ they add over the axes (locked axes held).
 
-    residuals: np.ndarray  # (n, 3) h − z (m, camera frame)
-    landmark_jacobians: np.ndarray  # (n, 3, 3)
-    axis_jacobians: np.ndarray  # (n, 3, axes), physical units per axis
+    Observations in the problem's order: the free landmarks' 3-D views (``problem.observations``), then
+    their 2-D views (``problem.pixel_observations``), then the fixed and attached landmarks' views
+    (``problem.targets``). Each has d rows, d the largest measurement's (3; 6 with pose views): a
+    measurement of fewer rows (a pixel's 2, a point's 3 among poses) fills the first ones, the rest are
+    zero in every array (so they add nothing anywhere). A view of no free landmark (a target's) has a
+    zero landmark Jacobian and the index ``len(problem.landmark_keys)`` (one extra, empty landmark). The
+    fixed landmarks' estimated axes are columns after the calibration axes (``axes`` names them
+    ``landmark.<name>.<axis>``), their priors in the quadratic."""
+
+    residuals: np.ndarray  # (n, d) h − z (m, camera frame; px; [rad, m])
+    landmark_jacobians: np.ndarray  # (n, d, 3)
+    axis_jacobians: np.ndarray  # (n, d, axes), physical units per axis
     landmarks: np.ndarray  # (n,) index into problem.landmark_keys
-    covariances: np.ndarray  # (n, 3, 3) m²: each factor's noise covariance
+    covariances: np.ndarray  # (n, d, d) m² (px², rad² and m²): each factor's noise covariance
     prior_information: np.ndarray  # (axes, axes)
     prior_gradient: np.ndarray  # (axes,)
     axes: list[Axis]
 
 
+def fixed_landmark_axes(problem: Problem) -> list[Axis]:
+    """The fixed landmarks' estimated axes (``landmarks[].free``) as columns of the linear model: of
+    their Point3 (x, y, z) or Pose3 (graph.params.TANGENT) variable; their prior σ where the config
+    gives a nominal (NaN: none)."""
+    out = []
+    for name, key in problem.target_keys.items():
+        lm = problem.landmark_configs[name]
+        rigid = any(o.target.key == key and o.target.kind == "pose" for o in problem.targets)
+        for a in lm.free:
+            if rigid:
+                out.append(Axis(f"landmark.{name}.{a}", key, TANGENT[a], float("nan")))
+            elif a in "xyz":
+                out.append(Axis(f"landmark.{name}.{a}", key, "xyz".index(a), float("nan")))
+    return out
+
+
 def linear_model(problem: Problem, values: gtsam.Values) -> LinearModel:
-    """:class:`LinearModel` of ``problem`` at ``values``: the segment factors' plain (unwhitened,
-    unweighted) residuals and Jacobians, per observation in ``problem.observations`` order."""
-    axes = calibration_axes(problem)
+    """:class:`LinearModel` of ``problem`` at ``values``: the data factors' plain (unwhitened,
+    unweighted) residuals and Jacobians, per observation (the class docstring's order)."""
+    extra = list(problem.pixels) + list(problem.targets)
+    fixed_axes = fixed_landmark_axes(problem)
+    axes = calibration_axes(problem) + fixed_axes
     column = {(a.key, a.index): j for j, a in enumerate(axes)}
     position = {k: i for i, k in enumerate(problem.landmark_keys)}
-    n = len(problem.observations)
-    res, jl, jt = np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((n, 3, len(axes)))
+    n0 = len(problem.observations)
+    n = n0 + len(extra)
+    d = max([3] + [o.measurement.dim for o in extra])
+    res, jl, jt = np.zeros((n, d)), np.zeros((n, d, 3)), np.zeros((n, d, len(axes)))
     landmarks = np.zeros(n, dtype=int)
     for views, rows in zip(problem.segments, problem.segment_rows):
         jac = segment_evaluate(views, values, True)
-        res[rows], jl[rows] = jac.residual, jac.d_landmark
+        res[rows, :3], jl[rows, :3] = jac.residual, jac.d_landmark
         landmarks[rows] = [position[k] for k in views.landmark_keys]
         for term, start in zip(views.model.terms, views.starts):
             for t in range(int(key_dims(values, [term.key])[term.key])):
                 j = column.get((term.key, t))
                 if j is not None:
-                    jt[rows, :, j] = jac.d_terms[:, :, start + t]
+                    jt[rows, :3, j] = jac.d_terms[:, :, start + t]
         for v, key in enumerate(views.radius_keys):
             j = column.get((key, 0)) if key is not None else None
             if j is not None:
-                jt[rows[v], :, j] = jac.d_radius[v]
-    w = np.asarray(problem.noise_sqrt_info).reshape(n, 3, 3)
-    cov = np.linalg.inv(np.einsum("nba,nbc->nac", w, w)) if n else np.zeros((0, 3, 3))
-    keys = [k for k in dict.fromkeys(a.key for a in axes) if k in touched_keys(problem.prior_graph)]
+                jt[rows[v], :3, j] = jac.d_radius[v]
+    w = np.asarray(problem.noise_sqrt_info).reshape(n0, 3, 3)
+    cov = np.zeros((n, d, d))
+    if n0:
+        cov[:n0, :3, :3] = np.linalg.inv(np.einsum("nba,nbc->nac", w, w))
+    landmarks[n0:] = len(problem.landmark_keys)
+    for i, o in enumerate(extra, start=n0):
+        m = o.measurement.dim
+        r, jacs = o.evaluate(values, True)
+        res[i, :m] = r
+        cov[i, :m, :m] = np.linalg.inv(o.sqrt_info.T @ o.sqrt_info)
+        for key, jk in zip(o.keys, jacs):
+            if key in position:  # a free landmark's 2-D view
+                landmarks[i] = position[key]
+                jl[i, :m] = jk
+                continue
+            for t in range(jk.shape[1]):
+                j = column.get((key, t))
+                if j is not None:
+                    jt[i, :m, j] = jk[:, t]
+    priors = problem.prior_graph
+    if fixed_axes and problem.fixed_priors:  # the fixed landmarks' priors are data factors: add them here
+        priors = gtsam.NonlinearFactorGraph()
+        priors.push_back(problem.prior_graph)
+        for f in problem.fixed_priors.values():
+            priors.add(problem.data_graph.at(f))
+    keys = [k for k in dict.fromkeys(a.key for a in axes) if k in touched_keys(priors)]
     dims = key_dims(values, keys)
     offset, pos = {}, 0
     for k in keys:
@@ -239,7 +291,7 @@ def linear_model(problem: Problem, values: gtsam.Values) -> LinearModel:
         ordering = gtsam.Ordering()
         for k in keys:
             ordering.push_back(k)
-        h, eta = problem.prior_graph.linearize(values).hessian(ordering)
+        h, eta = priors.linearize(values).hessian(ordering)
         idx = [j for j, a in enumerate(axes) if a.key in offset]
         sel = [offset[axes[j].key] + axes[j].index for j in idx]
         info[np.ix_(idx, idx)] = h[np.ix_(sel, sel)]

@@ -196,10 +196,10 @@ def solve_estimating_noise(prep: Prepared, build_and_solve: Callable[[Prepared],
         nonlocal est
         for _round in range(noise_model.OUTER_ROUNDS):
             say(f"noise estimate {1 + (est.rounds if est else 0)}")
-            views = [prep.data.views[v] for _, v in problem.observations]
-            obs = noise_model.Observations.of(np.array([v.z for v in views]), [v.camera for v in views],
-                                              [v.n for v in views], [v.scatter_along for v in views],
-                                              [v.scatter_across for v in views])
+            # every data factor's view, in analysis.LinearModel's order: free 3-D, free 2-D, the targets'
+            views = [prep.data.views[v] for _, v in
+                     problem.observations + problem.pixel_observations + problem.target_observations]
+            obs = noise_model.Observations.of_views(views)
             est = noise_model.estimate(analysis.linear_model(problem, result.values), obs, configured, names,
                                        shapes, est)
             if est.converged:
