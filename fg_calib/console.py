@@ -609,6 +609,16 @@ def print_noise_estimate(doc, con) -> None:
         if not c["estimated"]:
             con.print(f"  {name}: as configured (its noise.estimate is false)")
             continue
+        if c.get("kind") == "pixel":  # a 2-D camera (result files before it existed: 3-D cameras only)
+            px = c["pixel_sigma"], c["pixel_view_sigma"]
+            con.print(f"  {name} ({c['views']} 2-D views): pixel σ per frame {px[0]['value']:.3f} ± "
+                      f"{px[0]['se']:.3f} px, per view {px[1]['value']:.3f} ± {px[1]['se']:.3f} px", soft_wrap=True)
+            continue
+        if c.get("kind") == "pose":
+            pos, rot = c["pose_position"], c["pose_rotation"]
+            con.print(f"  {name} ({c['views']} pose views): position σ {mm(pos)}, rotation σ "
+                      f"{rot['value'] * 1000:.3f} ± {rot['se'] * 1000:.3f} mrad", soft_wrap=True)
+            continue
         con.print(f"  {name} ({c['views']} views, along the ray at {c['range_m']:.2f} m): i.i.d. σ per frame "
                   f"{mm(c['iid_sigma_along'])} along, {mm(c['iid_sigma_across'])} across; static σ per view "
                   f"{mm(c['static_sigma_along'])} along, {mm(c['static_sigma_across'])} across; static share "

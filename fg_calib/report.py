@@ -517,11 +517,23 @@ def noise_estimate_html(doc: dict[str, Any]) -> str:
     def share(x: dict[str, float]) -> str:
         return f"{x['value']:.2f} ± {x['se']:.2f}"
 
+    def other(c: dict[str, Any]) -> str:  # a 2-D or pose camera: its own two σ's across the table
+        if c["kind"] == "pixel":
+            a, b = c["pixel_sigma"], c["pixel_view_sigma"]
+            text = (f"pixel σ per frame {a['value']:.3f} ± {a['se']:.3f} px, per view {b['value']:.3f} ± "
+                    f"{b['se']:.3f} px")
+        else:
+            a, b = c["pose_position"], c["pose_rotation"]
+            text = (f"pose position σ {mm(a)}, rotation σ {b['value'] * 1000:.3f} ± {b['se'] * 1000:.3f} mrad")
+        return f"<td colspan=\"7\">{text}</td>"
+
     rows = "".join(
-        f"<tr><td>{html.escape(n)}</td><td>{c['views']}</td><td>{c['range_m']:.2f} m</td>"
-        + "".join(f"<td>{mm(c[k])}</td>" for k in ("iid_sigma_along", "iid_sigma_across", "static_sigma_along",
-                                                  "static_sigma_across"))
-        + f"<td>{share(c['static_share_along'])}</td><td>{share(c['static_share_across'])}</td></tr>"
+        (f"<tr><td>{html.escape(n)}</td><td>{c['views']}</td><td>—</td>{other(c)}</tr>"
+         if c.get("kind", "point") != "point" else
+         f"<tr><td>{html.escape(n)}</td><td>{c['views']}</td><td>{c['range_m']:.2f} m</td>"
+         + "".join(f"<td>{mm(c[k])}</td>" for k in ("iid_sigma_along", "iid_sigma_across", "static_sigma_along",
+                                                   "static_sigma_across"))
+         + f"<td>{share(c['static_share_along'])}</td><td>{share(c['static_share_across'])}</td></tr>")
         if c["estimated"] else f"<tr><td>{html.escape(n)}</td><td colspan=\"9\">as configured</td></tr>"
         for n, c in est["per_camera"].items())
     state = "converged" if est["converged"] else f"not converged (last change {est['change']:.1%})"
