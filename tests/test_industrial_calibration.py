@@ -130,3 +130,25 @@ def test_hand_derived_gauges_leave_every_prediction_unchanged(run):
     camera = {"metrology_camera_joint": delta["metrology_camera_joint"] @ g}
     _, p, _ = analysis.pose_residuals(run.problem, _moved(run, camera))
     assert np.abs(p - pos).max() > 1e-4  # the camera alone is no gauge: the check can fail
+
+
+def test_the_metrology_noise_estimated_from_the_poses(run):
+    """noise.estimate on the 205 real poses (configured 0.3 mm / 0.5 mrad): the sensor's position and
+    rotation σ's with standard errors σ/√(2·r) (r ≈ 609 redundant rows each: 1218 = 6·205 − 12 of the 16
+    axes and the target's 6 the data determine), the variance factor 1 but for the 4 structural axes its
+    dof counts (1218/1214), and the mount's σ's from the estimated noise."""
+    cfg = dataclasses.replace(run.prepared.cfg, noise=dataclasses.replace(run.prepared.cfg.noise, estimate=True))
+    est_run = pipeline.calibrate(pipeline.prepare(cfg))
+    est = est_run.noise_estimate
+    assert est is not None and est.converged
+    (cam,) = est.cameras
+    assert cam.kind == "pose" and cam.views == 205 and cam.redundancy == pytest.approx(1218, abs=0.5)
+    sig = cam.sigmas()
+    assert 0.2e-3 < sig["pose_position"].value < 0.35e-3 and 0.4e-3 < sig["pose_rotation"].value < 0.7e-3, sig
+    for s in sig.values():
+        assert s.se == pytest.approx(s.value / np.sqrt(cam.redundancy), rel=0.2)
+    assert est_run.posterior.variance_factor == pytest.approx(1218 / 1214, rel=2e-3)
+    before = dict(zip([a.name for a in run.posterior.axes], run.posterior.sigma))
+    after = dict(zip([a.name for a in est_run.posterior.axes], est_run.posterior.sigma))
+    mount = [a for a in before if a.startswith("metrology_camera_joint.")]
+    assert all(after[a] != before[a] for a in mount) and all(0.8 < after[a] / before[a] < 1.05 for a in mount)

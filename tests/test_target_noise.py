@@ -7,6 +7,7 @@ the number of views gives, and the variance factor is then 1. Too few views to e
 from __future__ import annotations
 
 import copy
+import io
 from pathlib import Path
 
 import gtsam
@@ -14,7 +15,7 @@ import numpy as np
 import pytest
 import yaml
 
-from fg_calib import cli, se3
+from fg_calib import analysis, cli, config, console, pipeline, report, se3
 from fg_calib.bags.records import matrix_to_quaternion
 from fg_calib.robot import KinematicTree, Offsets
 from tests.test_pixel_targets import CUBE, MONO
@@ -87,6 +88,16 @@ def test_pixel_views_give_a_2d_cameras_noise(tmp_path):
     assert abs(cam["pixel_view_sigma"]["value"] - 0.4) < 3 * cam["pixel_view_sigma"]["se"], cam["pixel_view_sigma"]
     assert cam["noise"]["static_share"] == 0.0 and cam["noise"]["pixel_view_sigma"] > 0
     assert abs(doc["residuals"]["variance_factor"] - 1) < 0.05
+    text, html = shown(doc)
+    assert "chest (96 2-D views): pixel σ per frame" in text and "pixel σ per frame" in html
+
+
+def shown(doc: dict) -> tuple[str, str]:
+    """What the terminal and report.html say of ``doc``'s noise_estimate."""
+    con = console.terminal()
+    con.file = io.StringIO()
+    console.print_noise_estimate(doc, con)
+    return " ".join(con.file.getvalue().split()), report.noise_estimate_html(doc)
 
 
 # -- 6-DOF poses of a fixed board --------------------------------------------------------------------
@@ -139,6 +150,29 @@ def test_pose_views_give_position_and_rotation_sigmas(tmp_path):
     told = run(path, {"pose_position": POSE_POSITION, "pose_rotation": POSE_ROTATION}, "told")
     for axis, sigma in told["parameters"]["arm_camera_joint"]["sigma"].items():
         assert doc["parameters"]["arm_camera_joint"]["sigma"][axis] == pytest.approx(sigma, rel=0.2)
+    text, html = shown(doc)
+    assert "arm (60 pose views): position σ" in text and "mrad" in text and "pose position σ" in html
+
+
+def test_the_linear_model_holds_the_target_views(tmp_path):
+    """analysis.linear_model of a rig of pose views only: 6 rows each, the board's six axes as columns
+    after the mount's; each row whitened is the factor's own linearisation (robust: none)."""
+    run_ = pipeline.calibrate(pipeline.prepare(config.load(pose_rig(tmp_path, 8))))
+    problem, values = run_.problem, run_.solution.values
+    lin = analysis.linear_model(problem, values)
+    assert lin.residuals.shape == (8, 6) and not problem.observations
+    assert [a.name for a in lin.axes][-6:] == [f"landmark.board.{a}" for a in ("x", "y", "z", "roll", "pitch", "yaw")]
+    assert np.all(lin.landmarks == len(problem.landmark_keys)) and not lin.landmark_jacobians.any()
+    for k, (f, obs) in enumerate(zip(problem.target_factors, problem.targets)):
+        factor = problem.data_graph.at(f)
+        a, b = factor.linearize(values).jacobian()
+        start, offset, keys = 0, {}, factor.keys()
+        for key in keys:
+            offset[key], start = start, start + len(values.zeroVectors().at(key))
+        np.testing.assert_allclose(obs.sqrt_info @ lin.residuals[k], -b, rtol=1e-9, atol=1e-9)
+        for j, axis in enumerate(lin.axes):
+            np.testing.assert_allclose(obs.sqrt_info @ lin.axis_jacobians[k, :, j], a[:, offset[axis.key] + axis.index],
+                                       rtol=1e-9, atol=1e-6)
 
 
 def test_too_few_views_to_estimate_is_one_error_line(tmp_path, capsys):
