@@ -504,31 +504,44 @@ def object_jacobians(problem: Problem, values: gtsam.Values, axes: Sequence[Axis
     factors' whitening (noise and robust weight) would multiply both blocks alike and cancel, so the
     unwhitened Jacobians of the segment factors' views are used."""
     column = {(a.key, a.index): j for j, a in enumerate(axes)}
-    out = np.zeros((len(problem.observations), 3, len(axes)))
+    n = len(problem.observations)
+    d_landmark, d_theta = np.zeros((n, 3, 3)), np.zeros((n, 3, len(axes)))
+    columns: dict[tuple[int, ...], tuple[list[int], list[int]]] = {}  # chain terms -> (their columns, axes)
     for views, rows, ev in zip(problem.segments, problem.segment_rows, problem.segment_jacobians(values)):
-        d_theta = np.zeros((views.size, 3, len(axes)))
-        starts = views.starts
-        for i, term in enumerate(views.model.terms):
-            for t in range(starts[i + 1] - starts[i]):
-                j = column.get((term.key, t))
-                if j is not None:
-                    d_theta[:, :, j] = ev.d_terms[:, :, starts[i] + t]
-        for i, key in enumerate(views.radius_keys):
-            if key is not None and (key, 0) in column:
-                d_theta[i, :, column[(key, 0)]] = ev.d_radius[i]
-        out[rows] = -np.linalg.solve(ev.d_landmark, d_theta)
-    return out
+        terms = tuple(t.key for t in views.model.terms)
+        if terms not in columns:
+            starts = views.starts
+            pairs = [(int(starts[i]) + t, column[(term.key, t)]) for i, term in enumerate(views.model.terms)
+                     for t in range(starts[i + 1] - starts[i]) if (term.key, t) in column]
+            columns[terms] = ([a for a, _ in pairs], [b for _, b in pairs])
+        src, dst = columns[terms]
+        d_landmark[rows] = ev.d_landmark
+        part = np.zeros((views.size, 3, len(axes)))
+        part[:, :, dst] = ev.d_terms[:, :, src]
+        radius = [(i, column[(key, 0)]) for i, key in enumerate(views.radius_keys)
+                  if key is not None and (key, 0) in column]
+        if radius:
+            idx = np.array([i for i, _ in radius])
+            part[idx, :, np.array([j for _, j in radius])] = ev.d_radius[idx]
+        d_theta[rows] = part
+    # one stacked solve (per view, the same LAPACK call as view by view)
+    return -np.linalg.solve(d_landmark, d_theta) if n else d_theta
 
 
 def object_effect(jac: np.ndarray, landmarks: np.ndarray, step: np.ndarray) -> tuple[float, float]:
     """For a parameter step (physical units per axis): the largest change, over objects, of the distance
     between two views' estimates of one object, and the largest shift of an object's mean estimate (mm)."""
     moved = jac @ step  # (n_obs, 3)
-    effect = shift = 0.0
-    for lm in np.unique(landmarks):
-        d = moved[landmarks == lm]
-        effect = max(effect, float(np.max(np.linalg.norm(d[:, None, :] - d[None, :, :], axis=2))))
-        shift = max(shift, float(np.linalg.norm(d.mean(axis=0))))
+    if not len(moved):
+        return 0.0, 0.0
+    order = np.argsort(landmarks, kind="stable")  # each object's views together, in their order
+    _, first, counts = np.unique(landmarks[order], return_index=True, return_counts=True)
+    d = moved[order]
+    size = np.repeat(counts, counts)  # per view, how many views its object has
+    i = np.repeat(np.arange(len(d)), size)  # every ordered pair (i, j) of views of one object
+    j = np.repeat(np.repeat(first, counts), size) + np.arange(len(i)) - np.repeat(np.cumsum(size) - size, size)
+    effect = float(np.max(np.linalg.norm(d[i] - d[j], axis=1)))
+    shift = max(float(np.linalg.norm(d[f:f + c].mean(axis=0))) for f, c in zip(first, counts))
     return 1000.0 * effect, 1000.0 * shift
 
 

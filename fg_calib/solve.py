@@ -148,7 +148,9 @@ def solve(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, cfg: SolverC
     switched = False
     try:
         opt = _optimizer(graph, initial, cfg, prepare or _no_prepare)
-        with (prepare or _no_prepare)(initial, False):
+        if isinstance(opt, LevenbergMarquardt):
+            err0 = current = opt.error()  # it has just evaluated the graph at (a copy of) initial
+        else:
             err0 = current = graph.error(initial)
         status, it = "max_iterations", 0
         for it in range(1, cfg.max_iterations + 1):
