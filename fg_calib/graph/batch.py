@@ -191,15 +191,18 @@ class SegmentBatch:
         if H is None:
             return out.error_rows[a:b]
         assert out.rows is not None and out.landmark_blocks is not None and out.columns is not None
-        m = (b - a) // 3
+        rows = b - a
+        blocks = out.landmark_blocks[lb:lb + n_lm * rows // 3].reshape(n_lm, rows, 3)  # (3m, 3) per landmark
         for j in range(n_lm):
-            H[j] = out.landmark_blocks[lb + j * m:lb + (j + 1) * m].reshape(b - a, 3)
+            H[j] = blocks[j]
+        cols = out.columns[:, a:b]
         for i, (c0, c1) in enumerate(columns):
-            H[n_lm + i] = out.columns[c0:c1, a:b].T
+            H[n_lm + i] = cols[c0:c1].T
         if n_r:
             assert out.radius_blocks is not None
+            radius = out.radius_blocks[rb:rb + n_r * rows // 3].reshape(n_r, rows, 1)
             for j in range(n_r):
-                H[n_lm + len(columns) + j] = out.radius_blocks[rb + j * m:rb + (j + 1) * m].reshape(b - a, 1)
+                H[n_lm + len(columns) + j] = radius[j]
         return out.rows[a:b]
 
     def residuals(self, values: gtsam.Values) -> np.ndarray:
