@@ -35,14 +35,14 @@ from fg_calib.graph.segment import (
     model_starts,
 )
 
-_EPS = np.zeros((3, 3, 3))  # the Levi-Civita symbol, as in segment.py
-_EPS[0, 1, 2] = _EPS[1, 2, 0] = _EPS[2, 0, 1] = 1.0
-_EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
 _DIAG = np.arange(3)
 _NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])  # (a × b) = a[_NEXT]·b[_AFTER] − a[_AFTER]·b[_NEXT]
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b along the last axis, broadcast. Each component is the one rounding of each of the two products and
+    of their difference, which is what segment.py's einsums over the Levi-Civita symbol compute (their other
+    seven terms are exact zeros), so the two agree bit for bit."""
     return a[..., _NEXT] * b[..., _AFTER] - a[..., _AFTER] * b[..., _NEXT]
 
 
@@ -292,7 +292,8 @@ class SegmentBatch:
             rp = prefixes[i][sv, :3, :3]
             g = dh_dl @ rp  # dh/d(point in frame P_i)
             local = ((lm - prefixes[i][sv, :3, 3])[:, None, :] @ rp)[:, 0]  # P_i⁻¹ L, rotated part
-            cols[:, :, starts[i]:starts[i] + 3] = np.einsum("mab,bdc,md->mac", g, _EPS, local)  # g · [local]×
+            # g · [local]×, i.e. each row of g crossed with local: segment_evaluate's einsum, bit for bit
+            cols[:, :, starts[i]:starts[i] + 3] = _cross(g, local[:, None, :])
             cols[:, :, starts[i] + 3:starts[i] + 6] = -g
         if not whiten:
             return _Out(r, jac, error_rows, None, None, None, None)
