@@ -68,24 +68,9 @@ class LevenbergMarquardt:
         self.ordering = graph.orderingCOLAMD()
         zero = initial.zeroVectors()
         self.dims = [(k, len(zero.at(k))) for k in sorted(initial.keys())]
-        self.priors: dict[float, gtsam.GaussianFactorGraph] = {}  # λ -> its damping priors
 
     def values(self) -> gtsam.Values:
         return self.current
-
-    def _damping_priors(self) -> gtsam.GaussianFactorGraph:
-        """The isotropic priors of σ = 1/√λ per variable at the current λ, in key order; kept per λ (it takes
-        few values, 10^k·λ₀), the same factors every time."""
-        priors = self.priors.get(self.damping)
-        if priors is None:
-            sigma = 1.0 / np.sqrt(self.damping)
-            prior = {dim: (np.eye(dim), np.zeros(dim), gtsam.noiseModel.Isotropic.Sigma(dim, sigma))
-                     for dim in {d for _, d in self.dims}}  # one noise model per dimension, as GTSAM's cache
-            priors = gtsam.GaussianFactorGraph()
-            for key, dim in self.dims:
-                priors.add(gtsam.JacobianFactor(key, *prior[dim]))
-            self.priors[self.damping] = priors
-        return priors
 
     def error(self) -> float:
         return self.current_error
@@ -100,7 +85,11 @@ class LevenbergMarquardt:
         while True:
             damped = gtsam.GaussianFactorGraph()
             damped.push_back(linear)
-            damped.push_back(self._damping_priors())
+            sigma = 1.0 / np.sqrt(self.damping)
+            prior = {dim: (np.eye(dim), np.zeros(dim), gtsam.noiseModel.Isotropic.Sigma(dim, sigma))
+                     for dim in {d for _, d in self.dims}}  # one noise model per dimension, as GTSAM's cache
+            for key, dim in self.dims:
+                damped.add(gtsam.JacobianFactor(key, *prior[dim]))
             success = stop = False
             try:
                 delta = damped.optimize(self.ordering)
