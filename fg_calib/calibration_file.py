@@ -19,7 +19,7 @@ import numpy as np
 import yaml
 
 from fg_calib import __version__, analysis, export, noise_model, schema, se3, verdict
-from fg_calib.camera_model import convention
+from fg_calib.camera_model import Intrinsics, convention
 from fg_calib.config import Config
 from fg_calib.results import AssociationHistory, HeldParameters, RunResult, SelfCheck
 from fg_calib.stillness import Jitter
@@ -236,8 +236,39 @@ def intrinsics_block(run: RunResult) -> dict[str, Any]:
             entry["refined"] = {n: {"estimate": float(theta[i]), "sigma": float(sig[f"intrinsics.{cam.name}.{n}"]),
                                     "prior": float(intr.vector()[i]), "prior_sigma": float(sd)}
                                 for n, i, sd in zip(var.names, var.free, var.sigma)}
+            sigmas = np.zeros(len(theta))
+            sigmas[var.free] = [sig[f"intrinsics.{cam.name}.{n}"] for n in var.names]
+            entry["camera_info"] = camera_info_yaml(cam.name, intr.with_vector(theta))
+            entry["camera_info_sigma"] = camera_info_sigma(sigmas)
         out[cam.name] = entry
     return out
+
+
+def pinhole_matrix(theta: np.ndarray) -> list[float]:
+    """K (3x3, row-major, px) of θ = (fx, fy, cx, cy, ...)."""
+    fx, fy, cx, cy = (float(x) for x in theta[:4])
+    return [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0]
+
+
+def camera_info_yaml(name: str, intr: Intrinsics) -> dict[str, Any]:
+    """``intrinsics.CAMERA.camera_info``: the (refined) intrinsics in camera_calibration_parsers' YAML layout
+    (the file camera_info_manager loads, ``camera_info_url``): K and D as estimated, R the identity, P = [K | 0]
+    (px). image_width/height are the CameraInfo's, 0 when the intrinsics came from the config."""
+    k = pinhole_matrix(intr.vector())
+    return {"image_width": int(intr.width), "image_height": int(intr.height), "camera_name": name,
+            "camera_matrix": {"rows": 3, "cols": 3, "data": k},
+            "distortion_model": intr.model,
+            "distortion_coefficients": {"rows": 1, "cols": len(intr.d), "data": [float(x) for x in intr.d]},
+            "rectification_matrix": {"rows": 3, "cols": 3, "data": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]},
+            "projection_matrix": {"rows": 3, "cols": 4, "data": k[:3] + [0.0] + k[3:6] + [0.0] + k[6:] + [0.0]}}
+
+
+def camera_info_sigma(sigma: np.ndarray) -> dict[str, Any]:
+    """``intrinsics.CAMERA.camera_info_sigma``: the posterior sigma of each entry of camera_info's K and D, in
+    the same layout (px; D unitless; 0: not refined, or a constant entry of K)."""
+    k = [float(sigma[0]), 0.0, float(sigma[2]), 0.0, float(sigma[1]), float(sigma[3]), 0.0, 0.0, 0.0]
+    return {"camera_matrix": {"rows": 3, "cols": 3, "data": k},
+            "distortion_coefficients": {"rows": 1, "cols": len(sigma) - 4, "data": [float(x) for x in sigma[4:]]}}
 
 
 def association_block(history: AssociationHistory | None) -> dict[str, Any]:

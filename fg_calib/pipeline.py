@@ -27,7 +27,7 @@ from fg_calib.association import (
 from fg_calib.config import Config
 from fg_calib.graph import ParamSpec, Problem, Values, build_problem, parameter_specs
 from fg_calib.noise_model import NoiseEstimate
-from fg_calib.observations import DataError, load_dataset
+from fg_calib.observations import DataError, Dataset, load_dataset
 from fg_calib.results import AssociationHistory, Prepared, RunResult
 from fg_calib.robot import KinematicTree, Offsets
 from fg_calib.solve import SolveResult, solve
@@ -80,6 +80,15 @@ def radii_from(problem: Problem, values: Values) -> dict[str, float]:
     return problem.radii(values)
 
 
+def solved_data(data: Dataset, problem: Problem, values: Values) -> Dataset:
+    """``data`` with the intrinsics ``problem`` refines taken at ``values`` (``cameras[].intrinsics.free``):
+    what a projection or back-projection under that solution (a view's ray, the cross-camera distances,
+    a re-association) must use; ``data`` itself when nothing is refined."""
+    if not problem.intrinsics:
+        return data
+    return replace(data, intrinsics={**data.intrinsics, **problem.solved_intrinsics(values)})
+
+
 def check_redundancy(problem: Problem) -> None:
     """DataError unless the observations outnumber the unknowns (3 residuals per observation; 3 per
     landmark, one per free calibration axis and estimated radius): with no redundancy the priors
@@ -130,8 +139,8 @@ def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared],
             reassociated = True
             say(f"second look: {len(bad)} outlying views, associating again under the solved calibration")
             solved = prep.tree.with_offsets(offsets_from(result.values, prep.specs))
-            again = associate(prep.data, solved, cfg.objects.surface_offset, cfg.objects.classes,
-                              cfg.association.gate, cfg.association.labels, cfg.landmarks)
+            again = associate(solved_data(prep.data, problem, result.values), solved, cfg.objects.surface_offset,
+                              cfg.objects.classes, cfg.association.gate, cfg.association.labels, cfg.landmarks)
             changed = {lm.views for lm in again.landmarks} ^ {lm.views for lm in prep.assoc.landmarks}
             if again.landmarks and changed:
                 again.dropped[f"re-associated under the first solve's calibration ({len(changed)} landmark "
@@ -269,8 +278,10 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
     timings = dict(prep.timings, build=t1 - t0, solve=t2 - t1, covariance=t3 - t2)
     return RunResult(
         prep, problem, result, post, obs, offsets, radii,
-        cross_camera_distances(prep.data, prep.assoc, prep.tree, before_offsets, before_radii),
-        cross_camera_distances(prep.data, prep.assoc, prep.tree, offsets, radii),
+        cross_camera_distances(solved_data(prep.data, problem, problem.initial), prep.assoc, prep.tree,
+                               before_offsets, before_radii),
+        cross_camera_distances(solved_data(prep.data, problem, result.values), prep.assoc, prep.tree, offsets,
+                               radii),
         analysis.residual_norms(problem, problem.initial), analysis.residual_norms(problem, result.values),
         timings, recorded=None if prep.assoc is recorded else recorded, noise_estimate=estimate,
         association=history)

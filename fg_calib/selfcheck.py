@@ -26,7 +26,7 @@ import numpy as np
 
 from fg_calib.association import Association, Landmark, class_radius, cross_camera_distances
 from fg_calib.graph import build_problem
-from fg_calib.pipeline import offsets_from, radii_from
+from fg_calib.pipeline import offsets_from, radii_from, solved_data
 from fg_calib.results import Figure, RunResult, SceneCheck, SelfCheck
 from fg_calib.solve import solve
 
@@ -96,7 +96,9 @@ class Folds:
         self.iterations.append(result.iterations)
         # a class seen only in the left-out scenes keeps the full solution's radius
         radii = {**recorded_radii(run), **radii_from(problem, result.values)}
-        return cross_camera_distances(prep.data, Association(list(test), Counter()), prep.tree,
+        # the fold's own refined intrinsics: its rays are those of its calibration, not the recorded CameraInfo
+        return cross_camera_distances(solved_data(prep.data, problem, result.values),
+                                      Association(list(test), Counter()), prep.tree,
                                       offsets_from(result.values, prep.specs), radii)
 
 
@@ -116,9 +118,10 @@ def recorded_distances(run: RunResult) -> tuple[np.ndarray, np.ndarray]:
     prep = run.prepared
     radii = recorded_radii(run)
     before = {**radii, **radii_from(run.problem, run.problem.initial)}
-    return (cross_camera_distances(prep.data, run.recorded, prep.tree, run.offsets, radii),
-            cross_camera_distances(prep.data, run.recorded, prep.tree, offsets_from(run.problem.initial, prep.specs),
-                                   before))
+    return (cross_camera_distances(solved_data(prep.data, run.problem, run.solution.values), run.recorded, prep.tree,
+                                   run.offsets, radii),
+            cross_camera_distances(solved_data(prep.data, run.problem, run.problem.initial), run.recorded, prep.tree,
+                                   offsets_from(run.problem.initial, prep.specs), before))
 
 
 def check(run: RunResult, status: Callable[[str], None] | None = None) -> SelfCheck | None:

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import yaml
 
-from fg_calib import calibration_file, config, pipeline
+from fg_calib import calibration_file, config, pipeline, selfcheck
 from fg_calib.association import cross_camera_distances
 from fg_calib.cli import main
 from fg_calib.robot import NO_OFFSETS, KinematicTree
@@ -161,3 +161,41 @@ def test_inspect_names_the_intrinsics_source_and_frame_convention(train, capsys)
     assert ("camera 'arm' (2-D views): intrinsics from camera_info /yolo_arm_detection/camera_info (scene_000): "
             "plumb_bob fx 467.743") in out
     assert "frame arm_camera_link: REP 103 body (x forward, y left, z up: intrinsics.optical: false)" in out
+
+
+def test_refined_intrinsics_used_after_the_solve(train, tmp_path, monkeypatch):
+    """The focal lengths recorded 2 % off (CameraInfo's fx, fy given as 1.02 x the truth), fx, fy refined: the
+    estimates within 3 σ of the truth; calibration.yaml carries them as a camera_info YAML (K, D, R, P) with
+    their sigmas; the in-sample and held-out figures project the views with the refined intrinsics, and are
+    better than with the recorded ones (the held-out check before the fix: the recorded intrinsics under the
+    calibrated URDF)."""
+    true_f = float(320.0 / np.tan(0.6))
+    path = _config(train, tmp_path, "off.yaml", intrinsics={
+        "camera_info": None, "fx": 1.02 * true_f, "fy": 1.02 * true_f, "cx": 319.5, "cy": 239.5,
+        "distortion": MONO["distortion"], "free": ["fx", "fy"]})
+    run = pipeline.calibrate(pipeline.prepare(config.load(path)))
+    doc = calibration_file.document(run)
+    for cam in ("chest", "arm"):
+        block = doc["intrinsics"][cam]
+        est = {n: (r["estimate"], r["sigma"]) for n, r in block["refined"].items()}
+        for n in ("fx", "fy"):
+            assert abs(est[n][0] - true_f) <= 3 * est[n][1], f"{cam}.{n}: {est[n]} vs truth {true_f}"
+        info, sigma = block["camera_info"], block["camera_info_sigma"]
+        k = info["camera_matrix"]["data"]
+        assert (k[0], k[4], k[2], k[5], k[8]) == (est["fx"][0], est["fy"][0], 319.5, 239.5, 1.0)
+        assert info["projection_matrix"]["data"] == k[:3] + [0.0] + k[3:6] + [0.0] + k[6:] + [0.0]
+        assert info["distortion_coefficients"]["data"] == [*MONO["distortion"], 0.0]
+        assert info["distortion_model"] == "plumb_bob" and info["camera_name"] == cam
+        assert sigma["camera_matrix"]["data"][0] == est["fx"][1] and sigma["camera_matrix"]["data"][2] == 0.0
+        assert block["values"]["fx"] == est["fx"][0]
+    recorded_in = float(np.median(cross_camera_distances(run.prepared.data, run.prepared.assoc, run.prepared.tree,
+                                                         run.offsets, run.radii)))
+    refined_in = float(np.median(run.cross_after))
+    assert refined_in < 0.5 * recorded_in, (refined_in, recorded_in)
+    held = selfcheck.check(run)
+    assert held is not None
+    monkeypatch.setattr(selfcheck, "solved_data", lambda data, problem, values: data)  # the recorded intrinsics
+    recorded = selfcheck.check(run)
+    assert recorded is not None
+    assert held.held_out.median < 0.6 * recorded.held_out.median, (held.held_out.median, recorded.held_out.median)
+    assert held.in_sample.median < 0.5 * recorded.in_sample.median  # the scenes as recorded (with rejects)

@@ -11,6 +11,7 @@ import numpy as np
 
 from fg_calib import se3
 from fg_calib.association import Association, Landmark, class_radius, target_radius
+from fg_calib.camera_model import Intrinsics
 from fg_calib.config import TRANSLATION_AXES, ClassConfig, Config, LandmarkConfig
 from fg_calib.graph import keys
 from fg_calib.graph.factors import ChainCache, ChainModel, build_chain_model, observation_factor, view_covariance
@@ -154,6 +155,11 @@ class Problem:
     def intrinsics_values(self, values: gtsam.Values) -> dict[int, np.ndarray]:
         """Camera index -> its refined θ = (fx, fy, cx, cy, D...) at ``values``."""
         return {c: v.theta(values) for c, v in self.intrinsics.items()}
+
+    def solved_intrinsics(self, values: gtsam.Values) -> dict[int, Intrinsics]:
+        """Camera index -> its intrinsics at ``values`` (the refined θ, the given model and source) for the
+        cameras whose intrinsics are refined: what every projection after the solve must use."""
+        return {c: v.intrinsics.with_vector(v.theta(values)) for c, v in self.intrinsics.items()}
 
     def observation_factor(self, i: int, noise: gtsam.noiseModel.Base | None = None) -> gtsam.CustomFactor:
         """Observation ``i`` as a factor of its own (graph/factors.py), with ``noise`` (default: its
