@@ -35,19 +35,24 @@ from fg_calib.solve import SolveResult, solve
 
 def prepare(cfg: Config, progress: Callable[[str, int, int], None] | None = None,
             tree: KinematicTree | None = None, model: KinematicTree | None = None,
-            status: Callable[[str], None] | None = None) -> Prepared:
+            status: Callable[[str], None] | None = None,
+            intrinsics: Mapping[str, Mapping[str, float]] | None = None) -> Prepared:
     """Load the robot, read the bags and associate views into landmarks (no solving); ``progress(bag,
     done, total)`` per bag read, ``status(text)`` names the step after the reading.
 
     ``tree`` (default: the config's URDF) reads the bags (/tf angles) and is the Prepared's robot;
     ``model`` (default: ``tree``) is the robot association projects the views with: recalibrate passes
-    ``tree.with_offsets(earlier offsets)``, so that the earlier calibration matches the new views."""
+    ``tree.with_offsets(earlier offsets)``, so that the earlier calibration matches the new views, and
+    ``intrinsics`` (camera name -> {fx: .., fy: .., ...}, :func:`with_intrinsics`) the intrinsics the earlier
+    calibration refined, which then replace the recorded ones."""
     t_robot = time.perf_counter()
     tree = (tree or KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)).with_landmarks(cfg.landmarks)
     model = model.with_landmarks(cfg.landmarks) if model is not None else None
     specs = parameter_specs(cfg, tree)
     t0 = time.perf_counter()
     data = load_dataset(cfg, tree, progress)
+    if intrinsics:
+        data = with_intrinsics(data, cfg, intrinsics)
     t1 = time.perf_counter()
     if status is not None:
         status(f"associating {len(data.views)} views")
@@ -68,6 +73,26 @@ def prepare(cfg: Config, progress: Callable[[str, int, int], None] | None = None
             + (", or set association.labels: ignore if the cameras disagree on classes"
                if cfg.association.labels == "strict" else ""))
     return Prepared(cfg, tree, specs, data, assoc, {"robot": t0 - t_robot, "read": t1 - t0, "associate": t2 - t1})
+
+
+def with_intrinsics(data: Dataset, cfg: Config, given: Mapping[str, Mapping[str, float]]) -> Dataset:
+    """``data`` with the intrinsics of the cameras named in ``given`` (camera name -> every entry of θ by name:
+    fx, fy, cx, cy and the model's coefficients, px or unitless) in place of the recorded ones; DataError when
+    an entry is missing or not finite."""
+    out = dict(data.intrinsics)
+    for c, intr in data.intrinsics.items():
+        name = cfg.cameras[c].name
+        if name not in given:
+            continue
+        values = given[name]
+        missing = [n for n in intr.names if not isinstance(values.get(n), (int, float))]
+        if missing or not all(np.isfinite([float(values[n]) for n in intr.names])):
+            raise DataError(f"camera {name!r}: the earlier intrinsics {dict(values)} lack a finite "
+                            f"{', '.join(missing) or 'value'} for {intr.model} ({', '.join(intr.names)}): give a "
+                            "result of the same camera model", key=f"intrinsics.{name}.values")
+        out[c] = replace(intr.with_vector(np.array([float(values[n]) for n in intr.names])),
+                         source=f"{intr.source}, refined earlier")
+    return replace(data, intrinsics=out)
 
 
 def offsets_from(values: Values, specs: list[ParamSpec]) -> Offsets:

@@ -199,3 +199,26 @@ def test_refined_intrinsics_used_after_the_solve(train, tmp_path, monkeypatch):
     assert recorded is not None
     assert held.held_out.median < 0.6 * recorded.held_out.median, (held.held_out.median, recorded.held_out.median)
     assert held.in_sample.median < 0.5 * recorded.in_sample.median  # the scenes as recorded (with rejects)
+
+
+def test_recalibrate_projects_with_the_earlier_refined_intrinsics(train, tmp_path):
+    """A run refining fx, fy (recorded 2 % off), then recalibrate on the same data: the new data is associated
+    and solved with the earlier run's refined intrinsics (their values, and the means of their priors), not the
+    recorded ones."""
+    true_f = float(320.0 / np.tan(0.6))
+    path = _config(train, tmp_path, "off.yaml", intrinsics={
+        "camera_info": None, "fx": 1.02 * true_f, "fy": 1.02 * true_f, "cx": 319.5, "cy": 239.5,
+        "distortion": MONO["distortion"], "free": ["fx", "fy"]})
+    first, again = tmp_path / "first", tmp_path / "again"
+    assert main(["run", str(path), "--out", str(first), "--no-check", "--no-report", "--quiet"]) == 0
+    assert main(["recalibrate", str(path), "--from", str(first), "--free", "arm_camera_joint", "--out", str(again),
+                 "--no-report", "--quiet"]) == 0
+    before = yaml.safe_load((first / "calibration.yaml").read_text())["intrinsics"]
+    after = yaml.safe_load((again / "calibration.yaml").read_text())["intrinsics"]
+    for cam in ("chest", "arm"):
+        assert after[cam]["source"] == "config, refined earlier"
+        for n in ("fx", "fy"):
+            assert after[cam]["refined"][n]["prior"] == before[cam]["refined"][n]["estimate"]
+            # the same data: the estimate stays where the earlier run put it
+            assert abs(after[cam]["refined"][n]["estimate"] - before[cam]["refined"][n]["estimate"]) \
+                <= before[cam]["refined"][n]["sigma"]

@@ -62,6 +62,14 @@ class Parent:
     def sigma(self, spec: ParamSpec) -> Any:
         return self.doc["parameters"][spec.name].get("sigma")
 
+    @property
+    def intrinsics(self) -> dict[str, dict[str, float]]:
+        """Camera name -> the intrinsics the earlier run refined (calibration.yaml's ``intrinsics.CAMERA.values``,
+        px or unitless), for the cameras it refined; what the new data is projected with."""
+        block = self.doc.get("intrinsics") or {}
+        return {cam: dict(entry.get("values") or {}) for cam, entry in block.items()
+                if isinstance(entry, dict) and entry.get("refined")}
+
 
 def _file_sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
@@ -219,7 +227,8 @@ def open_session(cfg: Config, result_dir: Path, free: Sequence[str] = (),
     specs = parameter_specs(cfg, tree)
     parent = load_parent(result_dir, tree, specs)
     freed = resolve_free(free, specs, tree)
-    prep = pipeline.prepare(cfg, progress, tree=tree, model=tree.with_offsets(parent.offsets))
+    prep = pipeline.prepare(cfg, progress, tree=tree, model=tree.with_offsets(parent.offsets),
+                            intrinsics=parent.intrinsics)
     return Session(cfg, tree, specs, parent, prep), freed
 
 
