@@ -18,6 +18,7 @@ from typing import Any, Literal
 import gtsam
 import numpy as np
 
+from fg_calib.graph import keys
 from fg_calib.graph.build import Problem
 from fg_calib.graph.marginals import key_dims, marginal_information, touched_keys
 from fg_calib.graph.params import ParamSpec
@@ -37,6 +38,10 @@ COMPONENT_MIN = 0.05  # components smaller than this are left out of a direction
 # when a run's result deserves a warning (docs/outputs.md, "warnings"); the demo is far from all of them
 AT_BOUND = 0.99  # |estimate| ≥ this × bound: the barrier is active, the bound holds the estimate
 BOUND_TIGHT = 10.0  # data σ > this × bound: the bound, not the data, decides the axis (wherever it sits)
+# a refined intrinsic whose posterior sigma would grow by more than this without one landmark rests on that
+# landmark: one wrong match of 2-D views (two unrelated rays that cross by chance) then pulls it, and the
+# camera's mount along its near-gauge, far off without a visible residual (docs/model.md, "Pixel observations")
+LANDMARK_LEVERAGE = 3.0
 VARIANCE_FACTOR_RANGE = (0.3, 3.0)  # outside: the noise model does not describe the residuals
 DOWNWEIGHTED_SHARE = 0.25  # more views than this beyond the robust kernel's threshold: not a few outliers
 LISTED = 4  # axes named in one warning
@@ -739,3 +744,96 @@ def run_warnings(problem: Problem, values: gtsam.Values, post: Posterior, robust
     anything else): bounds that pin the solution, a variance factor far from 1, most views down-weighted
     (empty for a sound run)."""
     return bound_warnings(problem, values, post) + fit_warnings(problem, values, post, robust, robust_k)
+
+
+@dataclass(frozen=True)
+class Leverage:
+    """A refined intrinsic (``axis``, px or unitless) that rests on one landmark of 2-D views: its posterior sigma
+    with all landmarks and without landmark ``landmark`` (its index in the problem), and the direction (axis name
+    -> component, prior-scaled unit vector) the landmark alone determines: its near-gauge."""
+
+    axis: str
+    landmark: int
+    sigma: float
+    sigma_without: float
+    direction: dict[str, float]
+
+    def warning(self, landmark: str, lock: str) -> str:
+        """The warning, with the landmark described as ``landmark`` and the config key to drop as ``lock``."""
+        partners = " ".join(f"{'-' if c < 0 else '+'}{abs(c):.2f}*{n}" for n, c in self.direction.items()
+                            if abs(c) >= 0.2).lstrip("+")  # plain ASCII, as every warning
+        return (f"{self.axis} rests on one landmark ({landmark}): without it its sigma would be "
+                f"{self.sigma_without:.3g} instead of {self.sigma:.3g} (x{self.sigma_without / self.sigma:.1f}); "
+                f"that landmark alone determines the direction {partners}, a near-gauge of the camera's intrinsics "
+                "and its mount (for objects near one plane a shift of the camera and of the principal point, with the "
+                "focal length, look alike), so a wrong match there (two unrelated rays that cross by chance) pulls "
+                f"them off without a visible residual: check that landmark, or lock {lock}, or record objects at "
+                "different heights and depths")
+
+
+def intrinsics_leverage(problem: Problem, values: gtsam.Values, post: Posterior,
+                        threshold: float = LANDMARK_LEVERAGE) -> list[Leverage]:
+    """Per refined intrinsic, the landmark of 2-D views only whose removal would grow its posterior sigma by more
+    than ``threshold`` (the largest such one), if any. Each landmark's information on the calibration axes is its
+    pixel observations' whitened Jacobians with the landmark eliminated (no robust weights); without it the
+    posterior information is the run's (``post``, priors included) minus that."""
+    if not problem.intrinsics or not problem.pixels:
+        return []
+    axes = post.axes
+    names = [a.name for a in axes]
+    refined = [i for i, n in enumerate(names) if n.startswith("intrinsics.")]
+    if not refined:
+        return []
+    d = np.array([a.prior_sigma for a in axes])
+    cov_s = post.covariance / np.outer(d, d)
+    try:
+        h = np.linalg.inv(cov_s)
+    except np.linalg.LinAlgError:
+        return []
+    scale = max(1.0, post.variance_factor) if np.isfinite(post.variance_factor) else 1.0
+    solid = {lm for lm, _ in problem.observations}  # landmarks with 3-D views: their views share segment factors
+    rows: dict[int, list[int]] = {}
+    for i, (lm, _) in enumerate(problem.pixel_observations):
+        if lm not in solid:
+            rows.setdefault(lm, []).append(i)
+    column = {(a.key, a.index): j for j, a in enumerate(axes)}
+    out: dict[str, Leverage] = {}
+    for lm, obs in rows.items():
+        point = keys.L(lm)
+        jc, jl = [], []
+        for i in obs:
+            o = problem.pixels[i]
+            _, jac = o.evaluate(values, True)
+            c = np.zeros((o.sqrt_info.shape[0], len(axes)))
+            pt = np.zeros((o.sqrt_info.shape[0], 3))
+            for k, jk in zip(o.keys, jac):
+                if k == point:
+                    pt = o.sqrt_info @ jk
+                    continue
+                for t in range(jk.shape[1]):
+                    if (k, t) in column:
+                        c[:, column[(k, t)]] = (o.sqrt_info @ jk)[:, t]
+            jc.append(c * d[None, :])
+            jl.append(pt)
+        a, b = np.vstack(jc), np.vstack(jl)
+        lam = a.T @ a - a.T @ b @ np.linalg.pinv(b.T @ b) @ b.T @ a  # the landmark eliminated
+        without = h - lam / scale
+        try:
+            cov_without = np.linalg.inv(0.5 * (without + without.T))
+        except np.linalg.LinAlgError:
+            continue
+        for i in refined:
+            ratio = float(np.sqrt(max(cov_without[i, i], 0.0) / cov_s[i, i]))
+            if ratio > threshold and (names[i] not in out or ratio > out[names[i]].sigma_without / out[names[i]].sigma):
+                # the direction the landmark alone determines: the most information with it against without it
+                # (the largest generalised eigenvector of lam against the information without it)
+                chol = np.linalg.cholesky(0.5 * (without + without.T))
+                m = np.linalg.solve(chol, np.linalg.solve(chol, lam / scale).T)
+                _, v = np.linalg.eigh(0.5 * (m + m.T))
+                vec = np.linalg.solve(chol.T, v[:, -1])
+                vec = vec / np.linalg.norm(vec)
+                vec = vec * np.sign(vec[np.argmax(np.abs(vec))])
+                comps = {names[j]: float(vec[j]) for j in np.argsort(-np.abs(vec)) if abs(vec[j]) >= COMPONENT_MIN}
+                out[names[i]] = Leverage(names[i], lm, float(d[i] * np.sqrt(cov_s[i, i])),
+                                         float(d[i] * np.sqrt(cov_without[i, i])), comps)
+    return [out[names[i]] for i in refined if names[i] in out]

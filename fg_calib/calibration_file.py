@@ -310,6 +310,26 @@ def input_hashes(cfg: Config) -> dict[str, Any]:
     return out
 
 
+def leverage_warnings(run: RunResult) -> list[str]:
+    """A warning per refined intrinsic that rests on one landmark of 2-D views (analysis.intrinsics_leverage),
+    naming the landmark (scene, class, the cameras' views) and the ``intrinsics.free`` entry to drop."""
+    prep = run.prepared
+    out = []
+    for lev in analysis.intrinsics_leverage(run.problem, run.solution.values, run.posterior):
+        lm = prep.assoc.landmarks[lev.landmark]
+        scene = prep.data.scenes[lm.scene]
+        seen: dict[str, int] = {}
+        for v in lm.views:
+            name = prep.data.cameras[prep.data.views[v].camera].name
+            seen[name] = seen.get(name, 0) + 1
+        views = ", ".join(f"{n} {k} view{'s' * (k != 1)}" for n, k in seen.items())
+        _, cam, entry = lev.axis.split(".", 2)
+        c = next(i for i, cc in enumerate(prep.cfg.cameras) if cc.name == cam)
+        out.append(lev.warning(f"scene {scene.index} ({scene.bag.name}), {lm.label}, {views}",
+                               f"{entry} (drop it from cameras[{c}].intrinsics.free: the given value is then used)"))
+    return out
+
+
 def document(run: RunResult) -> dict[str, Any]:
     """calibration.yaml's content. Hashes every input file: build it once per run."""
     prep, cfg = run.prepared, run.prepared.cfg
@@ -319,7 +339,8 @@ def document(run: RunResult) -> dict[str, Any]:
     breakdown = residual_breakdown(run)
     warnings = (analysis.run_warnings(run.problem, run.solution.values, run.posterior, cfg.solver.robust,
                                       cfg.solver.robust_k)
-                + noise_model.ray_warnings(breakdown["per_camera"], cfg, run.posterior.variance_factor))
+                + noise_model.ray_warnings(breakdown["per_camera"], cfg, run.posterior.variance_factor)
+                + leverage_warnings(run))
     if warnings:  # only then: a sound run's file keeps the layout it always had
         doc["warnings"] = warnings
     doc.update({

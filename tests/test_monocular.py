@@ -8,15 +8,17 @@ detections). Also the bad-input errors of the 2-D path, through the CLI."""
 
 from __future__ import annotations
 
+import dataclasses
 import re
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
-from fg_calib import calibration_file, config, pipeline, selfcheck
-from fg_calib.association import cross_camera_distances
+from fg_calib import analysis, calibration_file, config, pipeline, selfcheck
+from fg_calib.association import Association, cross_camera_distances
 from fg_calib.cli import main
 from fg_calib.robot import NO_OFFSETS, KinematicTree
 from tests.helpers import observable_vs_truth
@@ -222,3 +224,37 @@ def test_recalibrate_projects_with_the_earlier_refined_intrinsics(train, tmp_pat
             # the same data: the estimate stays where the earlier run put it
             assert abs(after[cam]["refined"][n]["estimate"] - before[cam]["refined"][n]["estimate"]) \
                 <= before[cam]["refined"][n]["sigma"]
+
+
+def test_principal_point_resting_on_one_landmark_is_named(train, tmp_path):
+    """fx, fy, cx, cy of both cameras refined from the true values (issue 10's 23 σ run): in scene 0 the stand
+    camera's view of one apple and the wrist camera's view of another cross by chance and become one landmark;
+    with the stand mount's rotation locked, (cy, fy, mount z) is a near-gauge for objects on the table, so that one
+    wrong match pulls cy ≈ 22 px (24 σ) and the mount's z 4 cm off with no visible residual. The run names it: a
+    warning that cy rests on that landmark (σ ×7 without it), the direction, and what to lock. Without the
+    landmark every estimate is within 3 σ and nothing is named."""
+    true_f = float(320.0 / np.tan(0.6))
+    path = _config(train, tmp_path, "centre.yaml", intrinsics={
+        "camera_info": None, "fx": true_f, "fy": true_f, "cx": 319.5, "cy": 239.5,
+        "distortion": MONO["distortion"], "free": ["fx", "fy", "cx", "cy"]})
+    run = pipeline.calibrate(pipeline.prepare(config.load(path)))
+    doc = calibration_file.document(run)
+    cy = doc["intrinsics"]["chest"]["refined"]["cy"]
+    assert abs(cy["estimate"] - 239.5) > 10 * cy["sigma"]  # the situation reproduced
+    named = [w for w in doc.get("warnings", []) if "rests on one landmark" in w]
+    assert len(named) == 1 and named[0].startswith("intrinsics.chest.cy rests on one landmark (scene 0 "), named
+    assert "chest_camera_joint.z" in named[0] and "drop it from cameras[0].intrinsics.free" in named[0]
+    levs = analysis.intrinsics_leverage(run.problem, run.solution.values, run.posterior)
+    assert [lev.axis for lev in levs] == ["intrinsics.chest.cy"] and levs[0].sigma_without > 5 * levs[0].sigma
+
+    wrong = run.prepared.assoc.landmarks[levs[0].landmark]
+    kept = [dataclasses.replace(lm, index=i) for i, lm in enumerate(
+        lm for lm in run.prepared.assoc.landmarks if lm.views != wrong.views)]
+    again = pipeline.calibrate(dataclasses.replace(run.prepared, assoc=Association(kept, Counter(), [])))
+    clean = calibration_file.document(again)
+    assert not [w for w in clean.get("warnings", []) if "rests on one landmark" in w]
+    truth = yaml.safe_load((train / "truth.yaml").read_text())["parameters"]
+    for name, est, true, sigma in observable_vs_truth(clean, truth):
+        assert abs(est - true) <= 3 * sigma, f"{name}: {est} vs truth {true} (σ {sigma})"
+    for n, r in clean["intrinsics"]["chest"]["refined"].items():
+        assert abs(r["estimate"] - {"fx": true_f, "fy": true_f, "cx": 319.5, "cy": 239.5}[n]) <= 3 * r["sigma"], n
