@@ -95,7 +95,9 @@ def offset_rows(base: Loaded, off: float) -> tuple[tuple[float, ...], list[Solve
             rows.append(_row(name, "factor graph", off, p, base.truth, before, None, float("nan"), 0,
                              f"failed: {' '.join(str(err).split())[:80]}", {}))
             continue
-        rows.append(_row(name, "factor graph", off, p, base.truth, before, run.offsets, run.solution.time_s,
+        # refined intrinsics (a pixel camera's intrinsics.free): the rays of the calibration, not the recorded ones
+        solved = replace(p, data=pipeline.solved_data(p.data, run.problem, run.solution.values))
+        rows.append(_row(name, "factor graph", off, solved, base.truth, before, run.offsets, run.solution.time_s,
                          run.solution.iterations, run.solution.status, axis_estimates(p.specs, run.offsets)))
     for scipy_method in baseline.METHODS:
         res = baseline.calibrate(cfg0, prep.tree, prep.data, prep.assoc, scipy_method, radius)
