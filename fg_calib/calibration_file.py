@@ -19,7 +19,7 @@ import numpy as np
 import yaml
 
 from fg_calib import __version__, analysis, export, noise_model, schema, se3, verdict
-from fg_calib.camera_model import convention
+from fg_calib.camera_model import Intrinsics, convention
 from fg_calib.config import Config
 from fg_calib.results import AssociationHistory, HeldParameters, RunResult, SelfCheck
 from fg_calib.stillness import Jitter
@@ -236,8 +236,39 @@ def intrinsics_block(run: RunResult) -> dict[str, Any]:
             entry["refined"] = {n: {"estimate": float(theta[i]), "sigma": float(sig[f"intrinsics.{cam.name}.{n}"]),
                                     "prior": float(intr.vector()[i]), "prior_sigma": float(sd)}
                                 for n, i, sd in zip(var.names, var.free, var.sigma)}
+            sigmas = np.zeros(len(theta))
+            sigmas[var.free] = [sig[f"intrinsics.{cam.name}.{n}"] for n in var.names]
+            entry["camera_info"] = camera_info_yaml(cam.name, intr.with_vector(theta))
+            entry["camera_info_sigma"] = camera_info_sigma(sigmas)
         out[cam.name] = entry
     return out
+
+
+def pinhole_matrix(theta: np.ndarray) -> list[float]:
+    """K (3x3, row-major, px) of θ = (fx, fy, cx, cy, ...)."""
+    fx, fy, cx, cy = (float(x) for x in theta[:4])
+    return [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0]
+
+
+def camera_info_yaml(name: str, intr: Intrinsics) -> dict[str, Any]:
+    """``intrinsics.CAMERA.camera_info``: the (refined) intrinsics in camera_calibration_parsers' YAML layout
+    (the file camera_info_manager loads, ``camera_info_url``): K and D as estimated, R the identity, P = [K | 0]
+    (px). image_width/height are the CameraInfo's, 0 when the intrinsics came from the config."""
+    k = pinhole_matrix(intr.vector())
+    return {"image_width": int(intr.width), "image_height": int(intr.height), "camera_name": name,
+            "camera_matrix": {"rows": 3, "cols": 3, "data": k},
+            "distortion_model": intr.model,
+            "distortion_coefficients": {"rows": 1, "cols": len(intr.d), "data": [float(x) for x in intr.d]},
+            "rectification_matrix": {"rows": 3, "cols": 3, "data": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]},
+            "projection_matrix": {"rows": 3, "cols": 4, "data": k[:3] + [0.0] + k[3:6] + [0.0] + k[6:] + [0.0]}}
+
+
+def camera_info_sigma(sigma: np.ndarray) -> dict[str, Any]:
+    """``intrinsics.CAMERA.camera_info_sigma``: the posterior sigma of each entry of camera_info's K and D, in
+    the same layout (px; D unitless; 0: not refined, or a constant entry of K)."""
+    k = [float(sigma[0]), 0.0, float(sigma[2]), 0.0, float(sigma[1]), float(sigma[3]), 0.0, 0.0, 0.0]
+    return {"camera_matrix": {"rows": 3, "cols": 3, "data": k},
+            "distortion_coefficients": {"rows": 1, "cols": len(sigma) - 4, "data": [float(x) for x in sigma[4:]]}}
 
 
 def association_block(history: AssociationHistory | None) -> dict[str, Any]:
@@ -279,6 +310,26 @@ def input_hashes(cfg: Config) -> dict[str, Any]:
     return out
 
 
+def leverage_warnings(run: RunResult) -> list[str]:
+    """A warning per refined intrinsic that rests on one landmark of 2-D views (analysis.intrinsics_leverage),
+    naming the landmark (scene, class, the cameras' views) and the ``intrinsics.free`` entry to drop."""
+    prep = run.prepared
+    out = []
+    for lev in analysis.intrinsics_leverage(run.problem, run.solution.values, run.posterior):
+        lm = prep.assoc.landmarks[lev.landmark]
+        scene = prep.data.scenes[lm.scene]
+        seen: dict[str, int] = {}
+        for v in lm.views:
+            name = prep.data.cameras[prep.data.views[v].camera].name
+            seen[name] = seen.get(name, 0) + 1
+        views = ", ".join(f"{n} {k} view{'s' * (k != 1)}" for n, k in seen.items())
+        _, cam, entry = lev.axis.split(".", 2)
+        c = next(i for i, cc in enumerate(prep.cfg.cameras) if cc.name == cam)
+        out.append(lev.warning(f"scene {scene.index} ({scene.bag.name}), {lm.label}, {views}",
+                               f"{entry} (drop it from cameras[{c}].intrinsics.free: the given value is then used)"))
+    return out
+
+
 def document(run: RunResult) -> dict[str, Any]:
     """calibration.yaml's content. Hashes every input file: build it once per run."""
     prep, cfg = run.prepared, run.prepared.cfg
@@ -288,7 +339,8 @@ def document(run: RunResult) -> dict[str, Any]:
     breakdown = residual_breakdown(run)
     warnings = (analysis.run_warnings(run.problem, run.solution.values, run.posterior, cfg.solver.robust,
                                       cfg.solver.robust_k)
-                + noise_model.ray_warnings(breakdown["per_camera"], cfg, run.posterior.variance_factor))
+                + noise_model.ray_warnings(breakdown["per_camera"], cfg, run.posterior.variance_factor)
+                + leverage_warnings(run))
     if warnings:  # only then: a sound run's file keeps the layout it always had
         doc["warnings"] = warnings
     doc.update({
