@@ -311,6 +311,35 @@ def parameter_covariance(problem: Problem, values: gtsam.Values, keys: list[int]
         return np.linalg.pinv(h, rcond=1e-15)
 
 
+def prediction_covariances(problem: Problem, values: gtsam.Values) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Per target observation (``problem.targets`` order), the covariance of its residual at a new measurement
+    under the solved model, in two parts (the measurement's units): the measurement noise (WᵀW)⁻¹ as
+    configured, and J·Σ·Jᵀ with Σ the posterior covariance of every variable but the free landmarks that the
+    target observations touch (the calibration axes as :func:`posterior` reports them, scaled by the variance
+    factor when it exceeds 1; the fixed landmarks' variables with them). The noise is not scaled: the variance
+    factor comes from the same residuals, and a model that does not fit them would then predict its own
+    misfit."""
+    if not problem.targets:
+        return [], []
+    landmarks = set(problem.landmark_keys)
+    keys = list(dict.fromkeys(k for o in problem.targets for k in o.keys if k not in landmarks))
+    vf, _ = variance_factor(problem, values)
+    scale = vf if np.isfinite(vf) and vf > 1.0 else 1.0
+    cov = parameter_covariance(problem, values, keys, data_scale=1.0 / scale)
+    dims = key_dims(values, keys)
+    offset = dict(zip(keys, np.cumsum([0] + [dims[k] for k in keys[:-1]]).tolist()))
+    noise, params = [], []
+    for o in problem.targets:
+        _, jac = o.evaluate(values, True)
+        j = np.zeros((o.measurement.dim, len(cov)))
+        for k, block in zip(o.keys, jac):
+            if k in offset:
+                j[:, offset[k]:offset[k] + dims[k]] = block
+        noise.append(np.linalg.inv(o.sqrt_info.T @ o.sqrt_info))
+        params.append(j @ cov @ j.T)
+    return noise, params
+
+
 def schur_information(problem: Problem, values: gtsam.Values, axes: Sequence[Axis]) -> tuple[np.ndarray, int]:
     """Data-only information of the calibration axes with landmarks marginalised (unscaled)."""
     info = marginal_information(problem.data_graph, values, [a.key for a in axes]).block(

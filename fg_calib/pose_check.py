@@ -10,35 +10,28 @@ a plain file's samples in stamp order): fold f holds out
 * ``blocks``: the f-th of k contiguous blocks (index·k // n = f: blocks of n/k, rounded), which also tests
   extrapolation to a stretch of the recording the calibration never saw.
 
-Each fold is calibrated on the other views with the run's own build and solve stages (graph.build_problem,
-solve.solve; warm-started at the nominal model like the run), and predicts its held-out poses: the
+The folds (heldout.fold_of), the training set and its calibration are heldout.py's, shared with the run's
+self-check of fixed and attached landmarks (selfcheck.check_targets, which holds out scenes, or still
+segments interleaved when the recording is one scene). Each fold is calibrated on the other views with the
+run's own build and solve stages (warm-started at the nominal model like the run), and predicts its held-out poses: the
 position and orientation differences of measured vs predicted camera_T_target, per view.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
-from typing import Any, Literal
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from fg_calib import analysis
 from fg_calib.errors import DataError
 from fg_calib.graph import build_problem
+from fg_calib.heldout import FOLD_LAYOUTS, FoldLayout, calibrate, fold_of, without
 from fg_calib.results import Prepared
-from fg_calib.solve import solve
 
-FoldLayout = Literal["interleaved", "blocks"]
-FOLD_LAYOUTS: tuple[FoldLayout, ...] = ("interleaved", "blocks")
-
-
-def fold_of(n: int, k: int, layout: FoldLayout) -> np.ndarray:
-    """The fold of each of ``n`` items in order (module docstring)."""
-    index = np.arange(n)
-    if layout == "interleaved":
-        return index % k
-    return index * k // max(n, 1)
+__all__ = ["FOLD_LAYOUTS", "FoldLayout", "PoseCheck", "block", "cross_validate", "fold_of", "in_sample"]
 
 
 @dataclass(frozen=True)
@@ -65,8 +58,7 @@ class PoseCheck:
 def in_sample(prep: Prepared) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The pose views fitted all at once: (view indices, position differences m, orientation rad), in
     view order."""
-    problem = build_problem(prep.cfg, prep.tree, prep.data, prep.assoc, prep.specs)
-    result = solve(problem.graph, problem.initial, prep.cfg.solver)
+    problem, result = calibrate(prep, prep.assoc)
     return _differences(prep, problem, result.values)
 
 
@@ -94,11 +86,7 @@ def cross_validate(prep: Prepared, layout: FoldLayout, k: int = 5) -> PoseCheck:
     where = {v: i for i, v in enumerate(posed)}
     for f in range(k):
         held = {v for v, g in fold_by_view.items() if g == f}
-        targets = [replace(t, views=kept) for t in prep.assoc.targets
-                   if (kept := tuple(v for v in t.views if v not in held))]
-        train = replace(prep, assoc=replace(prep.assoc, targets=targets))
-        problem = build_problem(train.cfg, train.tree, train.data, train.assoc, train.specs)
-        result = solve(problem.graph, problem.initial, prep.cfg.solver)
+        _, result = calibrate(prep, without(prep.assoc, views=held))
         views, pos, ang = _differences(prep, full, result.values)
         for v, p, a in zip(views.tolist(), pos, ang):
             if v in held:

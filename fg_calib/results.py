@@ -103,6 +103,54 @@ class SelfCheck:
 
 
 @dataclass(frozen=True)
+class MeasureCheck:
+    """One measure of the target self-check (heldout.MEASURES: ``point_mm``, ``pixel_px``, ``position_mm``,
+    ``orientation_deg``), over the observations of its kind, in its unit."""
+
+    name: str
+    unit: str  # mm | px | deg
+    held_out: analysis.Stats  # each observation under the fold that left it out
+    in_sample: analysis.Stats  # the full solution
+    nominal: analysis.Stats  # the nominal URDF (and the landmarks' nominal poses)
+    expected_rms: float  # the RMS a held-out observation has if the model is right (noise + covariance)
+    overfits: bool  # held-out RMS above selfcheck.GENERALISES_RATIO × in-sample
+    fits: bool  # held-out RMS within selfcheck.EXPECTED_RATIO × expected
+    outlier_scenes: tuple[int, ...]  # scene indices
+    reading: str
+
+
+@dataclass(frozen=True)
+class TargetScene:
+    scene: int  # the scene's index
+    bag: str
+    observations: int
+    held_out_median: dict[str, float]  # per measure name, in its unit
+    in_sample_median: dict[str, float]
+    nominal_median: dict[str, float]
+
+
+@dataclass(frozen=True)
+class TargetCheck:
+    """The held-out self-check of the fixed and attached landmarks' observations (selfcheck.check_targets)."""
+
+    method: Literal["k-fold", "leave-one-scene-out", "k-fold-segments"]
+    folds: int
+    measures: tuple[MeasureCheck, ...]
+    generalises: bool
+    reading: str  # the measures' readings, "; "-joined
+    outlier_scenes: tuple[int, ...]
+    scenes: tuple[TargetScene, ...]
+    # per observation (Problem.target_observations order), per measure name: the errors held out, in-sample
+    # and nominal (NaN for observations of another kind), and the observation's scene index
+    held_out_errors: dict[str, np.ndarray]
+    in_sample_errors: dict[str, np.ndarray]
+    nominal_errors: dict[str, np.ndarray]
+    scene_index: np.ndarray
+    fold_iterations: tuple[int, ...]
+    time_s: float
+
+
+@dataclass(frozen=True)
 class AssociationHistory:
     """How the solve loop reached the run's association (calibration.yaml ``data.association``)."""
 
@@ -139,3 +187,6 @@ class RunResult:
     # set by ``fgcalib run --pose-folds``: the k-fold held-out check of the pose views, calibration.yaml's
     # ``pose_check`` block (pose_check.block)
     pose_check: dict[str, Any] | None = None
+    # set by ``fgcalib run``: the held-out self-check of the fixed and attached landmarks (None: skipped, or
+    # the rig has none); calibration.yaml's ``self_check.targets``
+    target_check: TargetCheck | None = None

@@ -192,6 +192,17 @@ class Problem:
                 out.add(f)
         return out
 
+    def completed(self, values: gtsam.Values) -> gtsam.Values:
+        """``values`` with every variable of this problem that it lacks added at its initial value (e.g. a fixed
+        landmark that the solution of a problem without its views does not hold)."""
+        missing = gtsam.Values(self.initial)
+        for k in list(missing.keys()):
+            if values.exists(k):
+                missing.erase(k)
+        out = gtsam.Values(values)
+        out.insert(missing)
+        return out
+
     def replace_parameter_priors(self, factors: Sequence[gtsam.NonlinearFactor]) -> None:
         """Swap the calibration parameters' priors and barriers for ``factors``; the class radii and the refined
         intrinsics keep theirs (e.g. recalibrate's joint prior from an earlier posterior)."""
