@@ -21,8 +21,10 @@ import numpy as np
 from fg_calib.graph.build import Problem
 from fg_calib.graph.marginals import key_dims, marginal_information, touched_keys
 from fg_calib.graph.params import ParamSpec
-from fg_calib.graph.poses import observed_pose_differences
+from fg_calib.graph.pixels import PixelMeasurement
+from fg_calib.graph.poses import PoseMeasurement, observed_pose_differences
 from fg_calib.graph.segment import segment_evaluate
+from fg_calib.graph.targets import TargetObservation
 from fg_calib.robot import MOVABLE, Joint, KinematicTree
 
 # eigenvalue / largest eigenvalue at or below this: numerically zero, a null direction of the data. The
@@ -309,6 +311,57 @@ def parameter_covariance(problem: Problem, values: gtsam.Values, keys: list[int]
         return np.linalg.inv(h)
     except np.linalg.LinAlgError:
         return np.linalg.pinv(h, rcond=1e-15)
+
+
+@dataclass(frozen=True)
+class Measure:
+    """One figure of a target observation's error: ``name`` (calibration.yaml's key), its unit, the observation
+    kind it measures, and the rows of that measurement's residual it is the length of (a pose residual is
+    [rotation, position])."""
+
+    name: str
+    unit: str  # mm | px | deg
+    kind: str  # point | pixel | pose
+    rows: slice
+
+
+# per observation kind, the measures of its error: a 3-D point's distance (mm), a 2-D view's (px), a pose's
+# position and orientation differences (mm, deg: residuals.pose's metrics)
+MEASURES: tuple[Measure, ...] = (
+    Measure("point_mm", "mm", "point", slice(0, 3)), Measure("pixel_px", "px", "pixel", slice(0, 2)),
+    Measure("position_mm", "mm", "pose", slice(3, 6)), Measure("orientation_deg", "deg", "pose", slice(0, 3)))
+SCALE = {"mm": 1000.0, "px": 1.0, "deg": float(np.degrees(1.0))}  # m, px, rad -> the measure's unit
+
+
+def measurement_kind(obs: TargetObservation) -> str:
+    """point | pixel | pose: what a target observation measures."""
+    m = obs.measurement
+    return "pose" if isinstance(m, PoseMeasurement) else "pixel" if isinstance(m, PixelMeasurement) else "point"
+
+
+def measures_of(problem: Problem) -> list[Measure]:
+    """The measures of the observation kinds among the problem's target observations, in MEASURES order."""
+    kinds = {measurement_kind(o) for o in problem.targets}
+    return [m for m in MEASURES if m.kind in kinds]
+
+
+def target_errors(problem: Problem, values: gtsam.Values) -> dict[str, np.ndarray]:
+    """Per measure of the target observations, per observation (``problem.targets`` order) its error at
+    ``values`` in the measure's unit (the length of a point's or pixel's residual; a pose's position and
+    orientation differences, :func:`pose_residuals`), NaN for observations of other kinds."""
+    kinds = np.array([measurement_kind(o) for o in problem.targets])
+    residuals = problem.target_residuals(values)
+    index, pos, ang = pose_residuals(problem, values)
+    out: dict[str, np.ndarray] = {}
+    for m in measures_of(problem):
+        e = np.full(len(kinds), np.nan)
+        if m.kind == "pose":
+            e[index] = (pos if m.name == "position_mm" else ang) * SCALE[m.unit]
+        else:
+            rows = np.flatnonzero(kinds == m.kind)
+            e[rows] = [float(np.linalg.norm(residuals[i])) * SCALE[m.unit] for i in rows]
+        out[m.name] = e
+    return out
 
 
 def prediction_covariances(problem: Problem, values: gtsam.Values) -> tuple[list[np.ndarray], list[np.ndarray]]:

@@ -21,7 +21,7 @@ import yaml
 from fg_calib import __version__, analysis, export, noise_model, schema, se3, verdict
 from fg_calib.camera_model import convention
 from fg_calib.config import Config
-from fg_calib.results import AssociationHistory, HeldParameters, RunResult, SelfCheck
+from fg_calib.results import AssociationHistory, HeldParameters, RunResult, SelfCheck, TargetCheck
 from fg_calib.stillness import Jitter
 
 NAME = "calibration.yaml"
@@ -93,6 +93,10 @@ def correlation(cov: np.ndarray) -> np.ndarray:
     s = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.round(np.nan_to_num(cov / np.outer(s, s)), 6)
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(x**2)))
 
 
 def _stats(x: np.ndarray) -> dict[str, float]:
@@ -177,6 +181,9 @@ def target_residuals(run: RunResult, absorbed: float) -> dict[str, Any]:
     kinds = {lm.name: lm.kind for lm in run.prepared.cfg.landmarks}
     names = [run.prepared.assoc.targets[t].target or "" for t, _ in problem.target_observations]
     units = [TARGET_UNITS.get(run.prepared.data.views[v].kind, "?") for _, v in problem.target_observations]
+    # a pose residual mixes m and rad: its position and orientation differences (mm, deg) are given apart too
+    posed, pos, ang = analysis.pose_residuals(problem, values)
+    _, pos0, ang0 = analysis.pose_residuals(problem, problem.initial)
     out: dict[str, Any] = {}
     for name in dict.fromkeys(names):
         rows = [i for i, n in enumerate(names) if n == name]
@@ -187,6 +194,11 @@ def target_residuals(run: RunResult, absorbed: float) -> dict[str, Any]:
                      "rms_before": float(np.sqrt(np.mean(np.concatenate([before[i] for i in rows]) ** 2))),
                      "rms": float(np.sqrt(np.mean(np.concatenate([after[i] for i in rows]) ** 2))),
                      "whitened_rms": absorbed * float(np.sqrt(np.mean(white**2)))}
+        mine = np.isin(posed, rows)
+        if mine.any():
+            out[name]["position_mm"] = {"rms_before": _rms(pos0[mine] * 1000.0), "rms": _rms(pos[mine] * 1000.0)}
+            out[name]["orientation_deg"] = {"rms_before": _rms(np.degrees(ang0[mine])),
+                                            "rms": _rms(np.degrees(ang[mine]))}
     return out
 
 
@@ -270,6 +282,22 @@ def self_check_block(check: SelfCheck) -> dict[str, Any]:
                      "of the other folds)"}
 
 
+def target_check_block(check: TargetCheck) -> dict[str, Any]:
+    """``self_check.targets`` (docs/outputs.md): the fixed and attached landmarks' held-out figures per measure
+    against in-sample, nominal and what the noise and the covariance predict, per scene."""
+    measures = {m.name: {"unit": m.unit, "observations": m.held_out.count,
+                         **{k: vars(getattr(m, k)) for k in ("held_out", "in_sample", "nominal")},
+                         "expected_rms": m.expected_rms, "overfits": m.overfits, "fits": m.fits,
+                         "outlier_scenes": list(m.outlier_scenes), "reading": m.reading} for m in check.measures}
+    return {"method": check.method, "folds": check.folds, "generalises": check.generalises, "reading": check.reading,
+            "outlier_scenes": list(check.outlier_scenes), "measures": measures,
+            "scenes": [vars(s) for s in check.scenes],
+            "units": "per measure in its unit (point_mm, position_mm: mm; pixel_px: px; orientation_deg: degrees), "
+                     "per observation of a fixed or attached landmark; held_out: each under the calibration of the "
+                     "folds that did not contain it; expected_rms: what the noise settings and the reported "
+                     "covariance predict for it"}
+
+
 def input_hashes(cfg: Config) -> dict[str, Any]:
     out: dict[str, Any] = {}
     if cfg.source is not None:
@@ -339,9 +367,12 @@ def document(run: RunResult) -> dict[str, Any]:
     })
     if run.pose_check is not None:
         doc["pose_check"] = run.pose_check
-    if run.self_check is not None:
-        doc["self_check"] = self_check_block(run.self_check)
-        doc["timings_s"] = {**run.timings, "self_check": run.self_check.time_s}  # times stay in one place
+    checks = [c for c in (run.self_check, run.target_check) if c is not None]
+    if checks:
+        doc["self_check"] = self_check_block(run.self_check) if run.self_check is not None else {}
+        if run.target_check is not None:
+            doc["self_check"]["targets"] = target_check_block(run.target_check)
+        doc["timings_s"] = {**run.timings, "self_check": sum(c.time_s for c in checks)}  # times stay in one place
     if rec is not None:
         doc.update({"mode": rec.mode, "freed": list(rec.freed)})
         if hold is not None:

@@ -60,6 +60,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
                 console.stage("self-check")
                 run.self_check = selfcheck.check(run, status=console.status)
+                run.target_check = selfcheck.check_targets(run, status=console.status)
             if args.pose_folds:
                 from fg_calib import pose_check
 

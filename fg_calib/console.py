@@ -313,10 +313,23 @@ def cross_camera_line(cc: dict[str, Any]) -> str:
 def target_lines(doc: dict[str, Any]) -> list[str]:
     """One line per fixed or attached landmark: its observations and residual RMS before -> after."""
     targets = (doc.get("residuals") or {}).get("targets") or {}
-    return [f"landmark {name} ({t['kind']}): {t['observations']} observations, residual RMS "
-            + (f"{t['rms_before']:.2f} px -> {t['rms']:.2f} px" if t.get("unit") == "px" else
-               f"{t['rms_before'] * 1000:.2f} mm -> {t['rms'] * 1000:.2f} mm")
+    return [f"landmark {name} ({t['kind']}): {t['observations']} observations, residual RMS {target_rms(t)}"
             + f" (whitened {t['whitened_rms']:.2f})" for name, t in targets.items()]
+
+
+def target_rms(t: dict[str, Any]) -> str:
+    """residuals.targets.NAME's RMS before -> after in its unit: a pose landmark's position (mm) and orientation
+    (degrees) apart, as the pose residual lines give them (its ``rms`` mixes m and rad)."""
+    unit = t.get("unit")
+    if unit == "px":
+        return f"{t['rms_before']:.2f} px -> {t['rms']:.2f} px"
+    if unit == "m":
+        return f"{t['rms_before'] * 1000:.2f} mm -> {t['rms'] * 1000:.2f} mm"
+    pos, ang = t.get("position_mm"), t.get("orientation_deg")
+    if unit == "m, rad" and pos and ang:
+        return (f"position {pos['rms_before']:.2f} mm -> {pos['rms']:.3f} mm, orientation {ang['rms_before']:.3f}° "
+                f"-> {ang['rms']:.4f}°")
+    return f"{t['rms_before']:.4g} -> {t['rms']:.4g} ({unit})"  # mixed kinds, or a result older than the split
 
 
 def print_summary(doc: dict[str, Any], out_dir: Path, quiet: bool) -> None:
@@ -574,20 +587,44 @@ def print_result(doc, con) -> None:
 
 
 def print_self_check(doc, con) -> None:
-    """The held-out self-check's figures, its reading and the scenes it names (when the run has one)."""
+    """The held-out self-check's figures, its reading and the scenes it names (when the run has one): the free
+    objects', then the fixed and attached landmarks' (``self_check.targets``)."""
     sc = doc.get("self_check")
     if not sc:
         return
-    method = f"{sc['folds']}-fold" if sc["method"] == "k-fold" else sc["method"]
-    con.print(f"self-check ({method} over {len(sc['scenes'])} scenes), median / p90: "
-              + "; ".join(f"{name} {sc[k]['median'] * 1000:.1f} / {sc[k]['p90'] * 1000:.1f} mm" for k, name in
-                          (("held_out", "held-out"), ("in_sample", "in-sample"), ("nominal", "nominal"))))
-    con.print(f"  {sc['reading']}", style=None if sc["generalises"] else "bold yellow")
-    for s in sc["scenes"]:
-        if s["scene"] in sc["outlier_scenes"]:
-            con.print(f"  scene {s['scene']} ({s['bag']}, {s['landmarks']} landmarks): held-out "
-                      f"{s['held_out_median'] * 1000:.1f} mm, in-sample {s['in_sample_median'] * 1000:.1f} mm, "
-                      f"nominal {s['nominal_median'] * 1000:.1f} mm")
+    if "held_out" in sc:
+        method = f"{sc['folds']}-fold" if sc["method"] == "k-fold" else sc["method"]
+        con.print(f"self-check ({method} over {len(sc['scenes'])} scenes), median / p90: "
+                  + "; ".join(f"{name} {sc[k]['median'] * 1000:.1f} / {sc[k]['p90'] * 1000:.1f} mm" for k, name in
+                              (("held_out", "held-out"), ("in_sample", "in-sample"), ("nominal", "nominal"))))
+        con.print(f"  {sc['reading']}", style=None if sc["generalises"] else "bold yellow")
+        for s in sc["scenes"]:
+            if s["scene"] in sc["outlier_scenes"]:
+                con.print(f"  scene {s['scene']} ({s['bag']}, {s['landmarks']} landmarks): held-out "
+                          f"{s['held_out_median'] * 1000:.1f} mm, in-sample {s['in_sample_median'] * 1000:.1f} mm, "
+                          f"nominal {s['nominal_median'] * 1000:.1f} mm")
+    if sc.get("targets"):
+        print_target_check(sc["targets"], con)
+
+
+TARGET_METHODS = {"k-fold": "{k}-fold over {n} scenes", "leave-one-scene-out": "leave-one-scene-out over {n} scenes",
+                  "k-fold-segments": "{k}-fold over the still segments of one recording"}
+
+
+def print_target_check(t: dict[str, Any], con) -> None:
+    """``self_check.targets``: per measure the held-out / in-sample / expected / nominal RMS and its reading."""
+    how = TARGET_METHODS.get(t["method"], t["method"]).format(k=t["folds"], n=len(t.get("scenes") or []))
+    con.print(f"self-check of the landmarks ({how}), RMS held-out / in-sample / expected / nominal: " + "; ".join(
+        f"{name} {m['held_out']['rms']:.3g} / {m['in_sample']['rms']:.3g} / {m['expected_rms']:.3g} / "
+        f"{m['nominal']['rms']:.3g} {m['unit']}" for name, m in t["measures"].items()), soft_wrap=True)
+    for m in t["measures"].values():
+        good = m["fits"] and not m["overfits"] and not m["outlier_scenes"]
+        con.print(f"  {m['reading']}", style=None if good else "bold yellow")
+    for s in t.get("scenes") or []:
+        if s["scene"] in t["outlier_scenes"]:
+            con.print(f"  scene {s['scene']} ({s['bag']}, {s['observations']} observations): held-out median "
+                      + ", ".join(f"{n} {v:.3g}" for n, v in s["held_out_median"].items()) + ", in-sample "
+                      + ", ".join(f"{n} {v:.3g}" for n, v in s["in_sample_median"].items()))
 
 
 def print_noise_estimate(doc, con) -> None:

@@ -120,6 +120,7 @@ def run_robot(job: Job, robot: Robot) -> RobotResult:
         run = pipeline.calibrate(pipeline.prepare(cfg))
         if job.check:
             run.self_check = selfcheck.check(run)
+            run.target_check = selfcheck.check_targets(run)
         doc = result_folder.write_result(run, job.staging / robot.name, report=job.report)
     except InputError as err:
         return RobotResult(robot.name, str(robot.config), "failed", " ".join(str(err).split()), None, "", None,

@@ -12,7 +12,8 @@ such targets (selfcheck.check_targets: folds of scenes, or of views for a rig re
   alone, as a real re-use of the calibration would have it;
 * the prediction: :func:`errors` evaluates the *full* problem's target observations at a fold's solution
   (a fixed landmark no training view saw keeps its nominal pose): per observation and measure, the
-  error in the measure's unit (:data:`MEASURES`).
+  error in the measure's unit (analysis.MEASURES), and :func:`expected` what it should be if the model is
+  right.
 
 After the pipeline in the stage order; before selfcheck and pose_check, which use it.
 """
@@ -20,7 +21,7 @@ After the pipeline in the stage order; before selfcheck and pose_check, which us
 from __future__ import annotations
 
 from collections.abc import Mapping, Set
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Literal
 
 import numpy as np
@@ -43,26 +44,6 @@ def fold_of(n: int, k: int, layout: FoldLayout = "interleaved") -> np.ndarray:
     return index * k // max(n, 1)
 
 
-@dataclass(frozen=True)
-class Measure:
-    """One figure of a target observation's error: ``name`` (calibration.yaml's key), its unit, and the rows of
-    the measurement's residual it is the length of (a pose residual is [rotation, position])."""
-
-    name: str
-    unit: str
-    kind: str  # View.kind it measures: point | pixel | pose
-    rows: slice
-
-
-# per observation kind, the measures of its error: a 3-D point's distance (mm), a 2-D view's (px), a pose's
-# position and orientation differences (mm, deg: residuals.pose's metrics)
-MEASURES: tuple[Measure, ...] = (
-    Measure("point_mm", "mm", "point", slice(0, 3)), Measure("pixel_px", "px", "pixel", slice(0, 2)),
-    Measure("position_mm", "mm", "pose", slice(3, 6)), Measure("orientation_deg", "deg", "pose", slice(0, 3)))
-# metres / radians -> the measure's unit
-SCALE = {"mm": 1000.0, "px": 1.0, "deg": float(np.degrees(1.0))}
-
-
 def without(assoc: Association, views: Set[int] = frozenset(), scenes: Set[int] = frozenset()) -> Association:
     """``assoc`` without the target views ``views`` and without everything of the scenes ``scenes`` (a target
     point left with no view is dropped)."""
@@ -79,41 +60,21 @@ def calibrate(prep: Prepared, assoc: Association,
     return problem, solve(problem.graph, problem.initial, prep.cfg.solver, None, problem.settled)
 
 
-def measures_of(prep: Prepared, full: Problem) -> list[Measure]:
-    """The measures of the observation kinds among ``full``'s target observations, in MEASURES order."""
-    kinds = {prep.data.views[v].kind for _, v in full.target_observations}
-    return [m for m in MEASURES if m.kind in kinds]
+def errors(full: Problem, values: Values) -> dict[str, np.ndarray]:
+    """analysis.target_errors of ``full``'s target observations at ``values``, which may lack a fixed landmark
+    (no training view saw it): it is taken at ``full``'s initial (nominal) value."""
+    return analysis.target_errors(full, full.completed(values))
 
 
-def errors(prep: Prepared, full: Problem, values: Values) -> dict[str, np.ndarray]:
-    """Per measure of ``full``'s target observations, per observation (``full.target_observations`` order) its
-    error at ``values`` in the measure's unit, NaN for observations of other kinds. ``values`` may lack a
-    fixed landmark (no training view saw it): it is taken at ``full``'s initial (nominal) value."""
-    values = full.completed(values)
-    kinds = np.array([prep.data.views[v].kind for _, v in full.target_observations])
-    residuals = full.target_residuals(values)
-    index, pos, ang = analysis.pose_residuals(full, values)
-    out: dict[str, np.ndarray] = {}
-    for m in measures_of(prep, full):
-        e = np.full(len(kinds), np.nan)
-        if m.kind == "pose":
-            e[index] = (pos if m.name == "position_mm" else ang) * SCALE[m.unit]
-        else:
-            rows = np.flatnonzero(kinds == m.kind)
-            e[rows] = [float(np.linalg.norm(residuals[i])) * SCALE[m.unit] for i in rows]
-        out[m.name] = e
-    return out
-
-
-def expected(prep: Prepared, full: Problem, values: Values, inflation: float) -> dict[str, float]:
+def expected(full: Problem, values: Values, inflation: float) -> dict[str, float]:
     """Per measure, the RMS error a held-out observation should have if the model is right: √mean of the trace
     of noise covariance + J·Σ·Jᵀ over that measure's rows (analysis.prediction_covariances; the parameter part
     × ``inflation``: a fold calibrates on less data), in the measure's unit."""
     noise, params = analysis.prediction_covariances(full, values)
-    kinds = [prep.data.views[v].kind for _, v in full.target_observations]
+    kinds = [analysis.measurement_kind(o) for o in full.targets]
     out: dict[str, float] = {}
-    for m in measures_of(prep, full):
+    for m in analysis.measures_of(full):
         tr = [float(np.trace((n + inflation * p)[m.rows, m.rows])) for n, p, k in zip(noise, params, kinds)
               if k == m.kind]
-        out[m.name] = float(np.sqrt(np.mean(tr))) * SCALE[m.unit] if tr else float("nan")
+        out[m.name] = float(np.sqrt(np.mean(tr))) * analysis.SCALE[m.unit] if tr else float("nan")
     return out

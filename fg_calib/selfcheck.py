@@ -246,18 +246,18 @@ def check_targets(run: RunResult, status: Callable[[str], None] | None = None) -
         return None
     method, k, fold, leave = folding
     solver = Folds(run)
-    measures = heldout.measures_of(prep, full)
+    measures = analysis.measures_of(full)
     held = {m.name: np.full(len(fold), np.nan) for m in measures}
     for f in range(k):
         if status is not None:
             status(f"self-check of the landmarks: calibrating without fold {f + 1} of {k}")
         _, result = solver.train(*leave(f))
-        for name, e in heldout.errors(prep, full, result.values).items():
+        for name, e in heldout.errors(full, result.values).items():
             held[name][fold == f] = e[fold == f]
-    inside = heldout.errors(prep, full, run.solution.values)
-    nominal = heldout.errors(prep, full, full.initial)
+    inside = heldout.errors(full, run.solution.values)
+    nominal = heldout.errors(full, full.initial)
     # a fold calibrates on (K−1)/K of the data: its parameters' covariance is about K/(K−1) × the full one's
-    expected = heldout.expected(prep, full, run.solution.values, k / (k - 1))
+    expected = heldout.expected(full, run.solution.values, k / (k - 1))
     pos = np.array([prep.data.views[v].scene for _, v in full.target_observations], dtype=int)
     index = {s: prep.data.scenes[s].index for s in sorted(set(pos.tolist()))}
 
@@ -266,7 +266,7 @@ def check_targets(run: RunResult, status: Callable[[str], None] | None = None) -
         def median(s: int, named: list[int]) -> float:
             at = np.isfinite(held[name]) & (pos == s)
             _, result = solver.train(leave(int(fold[at][0]))[0] | set(named))
-            return float(np.median(heldout.errors(prep, full, result.values)[name][at]))
+            return float(np.median(heldout.errors(full, result.values)[name][at]))
         return median
 
     checks = [measure_check(m.name, m.unit, held[m.name], inside[m.name], nominal[m.name], expected[m.name],

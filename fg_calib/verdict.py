@@ -6,6 +6,8 @@ Four parts, in this order (docs/outputs.md, "verdict"):
 
 * accuracy: the held-out self-check's median against the nominal URDF's (``self_check``), or, without
   a self-check, the in-sample cross-camera medians (which any over-fitted model makes small: said so);
+* the fixed and attached landmarks (``self_check.targets``): per measure the nominal -> held-out RMS, or
+  why they do not generalise;
 * directions the data leave to the prior (``unobservable``, ``weakly_observable``): harmless or not for
   the objects when the direction carries its effect (``effect_mm``), otherwise structural or not;
 * noise settings per camera (``residuals.per_camera``'s whitened RMS: ≈ 1 when they fit);
@@ -52,7 +54,7 @@ class Part:
 
 
 def verdict(doc: Mapping[str, Any]) -> Verdict:
-    parts = [p for p in (accuracy(doc), directions(doc), noise(doc)) if p is not None]
+    parts = [p for p in (accuracy(doc), targets(doc), directions(doc), noise(doc)) if p is not None]
     if not parts:
         return Verdict("no figures to judge this calibration by (calibration.yaml lacks cross_camera, "
                        "unobservable and residuals)", (), False)
@@ -123,6 +125,45 @@ def accuracy(doc: Mapping[str, Any]) -> Part | None:
     if after < before:
         return Part(f"improved from {mm(before)} to {mm(after)} mm in-sample", why)
     return Part(f"not improved: {mm(before)} -> {mm(after)} mm in-sample", why, ok=False)
+
+
+MEASURE_NAMES = {"point_mm": "points", "pixel_px": "pixels", "position_mm": "position",
+                 "orientation_deg": "orientation"}
+
+
+def targets(doc: Mapping[str, Any]) -> Part | None:
+    """The fixed and attached landmarks' held-out self-check (``self_check.targets``): per measure its nominal
+    -> held-out RMS, or why it does not generalise (an outlier scene, over-fitted, or held-out residuals beyond
+    what the noise and the covariance predict)."""
+    t = mapping(doc, "self_check", "targets")
+    measures = mapping(t, "measures")
+    if not measures:
+        return None
+    reading = t.get("reading")
+    details = (f"self-check of the landmarks: {reading}",) if isinstance(reading, str) and reading else ()
+    shown, bad = [], []
+    for name, m in measures.items():
+        held, inside, nominal = (number(m, k, "rms") for k in ("held_out", "in_sample", "nominal"))
+        expected = number(m, "expected_rms")
+        if held is None or inside is None:
+            continue
+        unit = str(m.get("unit", ""))
+        label = MEASURE_NAMES.get(str(name), str(name))
+        shown.append(f"{label} {f'{nominal:.3g} -> ' if nominal is not None else ''}{held:.3g} {unit}")
+        outliers = [str(s) for s in m.get("outlier_scenes") or [] if isinstance(s, int)]
+        if outliers:
+            bad.append(f"{label}: scene{'s' if len(outliers) > 1 else ''} {', '.join(outliers)} "
+                       f"disagree{'' if len(outliers) > 1 else 's'} with the others")
+        elif m.get("overfits") is True:
+            bad.append(f"{label}: over-fitted ({held:.3g} {unit} held-out vs {inside:.3g} in-sample)")
+        elif m.get("fits") is False and expected:
+            bad.append(f"{label}: held-out {held:.3g} {unit} is {held / expected:.1f}× what the noise and the "
+                       "covariance predict (the model does not fit)")
+    if not shown:
+        return None
+    if bad:
+        return Part("landmarks do not generalise: " + "; ".join(bad), details, ok=False)
+    return Part("landmarks held out (RMS, nominal -> calibrated): " + ", ".join(shown), details)
 
 
 def direction_kind(d: Mapping[str, Any]) -> str:
@@ -218,6 +259,13 @@ def look_at(doc: Mapping[str, Any]) -> Part:
     items: list[str] = []
     details: list[str] = []
     outliers = [s for s in mapping(doc, "self_check").get("outlier_scenes") or [] if isinstance(s, int)]
+    marked = [s for s in mapping(doc, "self_check", "targets").get("outlier_scenes") or []
+              if isinstance(s, int) and s not in outliers]
+    if marked:
+        items.append(f"scene{'s' if len(marked) > 1 else ''} {', '.join(map(str, marked))}")
+        details.append(f"look at scene{'s' if len(marked) > 1 else ''} {', '.join(map(str, marked))}: left out, its "
+                       "landmark residuals are far above the other scenes' (a moved camera or landmark, a wrong "
+                       "bag?)")
     if outliers:
         items.append(f"scene{'s' if len(outliers) > 1 else ''} {', '.join(map(str, outliers))}")
         details.append(f"look at scene{'s' if len(outliers) > 1 else ''} {', '.join(map(str, outliers))}: "
