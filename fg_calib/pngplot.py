@@ -60,6 +60,8 @@ class Boxes:
     before: list[np.ndarray]
     after: list[np.ndarray]
     held: dict[str, np.ndarray | tuple[float, float | None]]
+    ylabel: str = "cross-camera distance (mm)"
+    title: str = ""  # default: "cross-camera distance per <by>"
 
 
 @dataclass(frozen=True)
@@ -127,8 +129,8 @@ def _boxplots(b: Boxes, pal: Palette) -> bytes:
                 ax.plot(p, median, "D", color=colour, markeredgecolor="black")
     ax.set_xticks(pos, b.names)
     ax.set_xlim(-0.6, len(b.names) - 0.4)
-    ax.set_ylabel("cross-camera distance (mm)")
-    ax.set_title(f"cross-camera distance per {b.by}")
+    ax.set_ylabel(b.ylabel)
+    ax.set_title(b.title or f"cross-camera distance per {b.by}")
     _legend(ax, series, loc="upper right")
     return _png(plt, fig)
 
@@ -208,7 +210,10 @@ def _scene3d(s: Scene3d, pal: Palette) -> bytes:
 
 DRAW: dict[str, Any] = {"cross_camera_per_scene.png": _boxplots, "cross_camera_per_group.png": _boxplots,
                         "residuals.png": _residuals, "estimates.png": _estimates, "correlation.png": _correlation,
-                        "scene3d.png": _scene3d}
+                        "scene3d.png": _scene3d,
+                        # the fixed and attached landmarks' per-scene boxes, one per measure (report.target_boxes)
+                        **{f"target_residuals_{m}.png": _boxplots
+                           for m in ("point_mm", "pixel_px", "position_mm", "orientation_deg")}}
 
 
 def draw(data: FigureData) -> dict[str, bytes]:

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from fg_calib import calibration_file, noise_model, svgplot, verdict
+from fg_calib import analysis, calibration_file, noise_model, svgplot, verdict
 
 if TYPE_CHECKING:
     from fg_calib.results import RunResult
@@ -101,9 +101,9 @@ def _write(canvas: svgplot.Canvas, path: Path, label: str) -> None:
     path.write_text(canvas.svg(label), encoding="utf-8")
 
 
-def _box_tip(name: str, s: Series, b: svgplot.BoxStats, n: int) -> str:
-    return (f"{name}, {s.label}: median {b.median:.2f} mm, quartiles {b.q1:.2f}–{b.q3:.2f} mm, "
-            f"whiskers {b.low:.2f}–{b.high:.2f} mm, {n} landmarks")
+def _box_tip(name: str, s: Series, b: svgplot.BoxStats, n: int, unit: str = "mm", noun: str = "landmarks") -> str:
+    return (f"{name}, {s.label}: median {b.median:.2f} {unit}, quartiles {b.q1:.2f}–{b.q3:.2f} {unit}, "
+            f"whiskers {b.low:.2f}–{b.high:.2f} {unit}, {n} {noun}")
 
 
 def landmark_groups(run: RunResult, by: str) -> tuple[dict[str, list[int]], dict[str, int], list[str]]:
@@ -124,22 +124,34 @@ def boxplots(run: RunResult, doc: dict[str, Any], path: Path, by: str) -> None:
     """Per scene (or group): nominal / calibrated in-sample / held out (with a self-check)."""
     groups, index, names = landmark_groups(run, by)
     held = held_out_groups(run, doc, groups, index, by)
+    box_figure(path, names, [np.asarray(run.cross_before[groups[n]], dtype=np.float64) * 1000 for n in names],
+               [np.asarray(run.cross_after[groups[n]], dtype=np.float64) * 1000 for n in names],
+               {n: v * 1000 if isinstance(v, np.ndarray) else (v[0] * 1000, None if v[1] is None else v[1] * 1000)
+                for n, v in held.items()},
+               "cross-camera distance (mm)", f"cross-camera distance per {by}")
+
+
+def box_figure(path: Path, names: list[str], before: list[np.ndarray], after: list[np.ndarray],
+               held: dict[str, np.ndarray | tuple[float, float | None]], ylabel: str, title: str, unit: str = "mm",
+               noun: str = "landmarks") -> None:
+    """Boxes per name: nominal / calibrated in-sample / held out (values in ``unit``; a held-out name known only by
+    its median and p90: a marker and a line up)."""
     series = [BEFORE, AFTER] + ([HELD_OUT] if held else [])
     width = 0.8 / len(series)
     pos = np.arange(len(names))
     at = [pos + (k - (len(series) - 1) / 2) * width for k in range(len(series))]
-    # (series, x, data in mm) per box; a held-out scene known only by its median (and p90): a marker
+    # (series, x, data) per box; a held-out scene known only by its median (and p90): a marker
     boxes: list[tuple[Series, float, str, np.ndarray]] = []
-    for k, (s, data) in enumerate(((BEFORE, run.cross_before), (AFTER, run.cross_after))):
-        boxes += [(s, float(x), n, np.asarray(data[groups[n]], dtype=np.float64) * 1000) for x, n in zip(at[k], names)]
+    for k, (s, data) in enumerate(((BEFORE, before), (AFTER, after))):
+        boxes += [(s, float(x), n, d) for x, n, d in zip(at[k], names, data)]
     marks: list[tuple[float, float, float | None]] = []
     if held:
         for x, n in zip(at[2], names):
             v = held.get(n)
             if isinstance(v, np.ndarray):
-                boxes.append((HELD_OUT, float(x), n, v * 1000))
+                boxes.append((HELD_OUT, float(x), n, v))
             elif isinstance(v, tuple):
-                marks.append((float(x), v[0] * 1000, None if v[1] is None else v[1] * 1000))
+                marks.append((float(x), v[0], v[1]))
     stats = [(s, x, n, svgplot.BoxStats.of(d), int(np.isfinite(d).sum())) for s, x, n, d in boxes
              if np.isfinite(d).any()]
     top = max([b.high for *_, b, _ in stats] + [float(b.fliers.max()) for *_, b, _ in stats if len(b.fliers)]
@@ -151,18 +163,96 @@ def boxplots(run: RunResult, doc: dict[str, Any], path: Path, by: str) -> None:
     ax = svgplot.Axes(canvas, 60, 26, plot_w, 315 - 26 - 45, (-0.6, len(names) - 0.4), (0.0, 1.05 * top))
     ax.yticks(svgplot.nice_ticks(0.0, 1.05 * top), grid=True)
     for s, x, n, b, count in stats:
-        svgplot.boxplot(ax, b, x, 0.85 * width, s.colour, _box_tip(n, s, b, count))
+        svgplot.boxplot(ax, b, x, 0.85 * width, s.colour, _box_tip(n, s, b, count, unit, noun))
     for x, median, p90 in marks:
         if p90 is not None:
             canvas.line(float(ax.x(x)), float(ax.y(median)), float(ax.x(x)), float(ax.y(p90)), HELD_OUT.colour, 2)
         canvas.markers("D", [float(ax.x(x))], [float(ax.y(median))], 4, fill=HELD_OUT.colour, stroke="black",
-                       tip=f"{HELD_OUT.label}: median {median:.2f} mm" + ("" if p90 is None else f", p90 {p90:.2f} mm"))
+                       tip=f"{HELD_OUT.label}: median {median:.2f} {unit}"
+                           + ("" if p90 is None else f", p90 {p90:.2f} {unit}"))
     ax.frame()
     ax.xticks(pos, names, rotate=rotate)
-    ax.ylabel("cross-camera distance (mm)")
-    ax.title(f"cross-camera distance per {by}")
+    ax.ylabel(ylabel)
+    ax.title(title)
     svgplot.legend(canvas, [svgplot.LegendItem(s.label, s.colour) for s in series], ax.right - 6, ax.top + 6)
-    _write(canvas, path, f"cross-camera distance per {by}")
+    _write(canvas, path, title)
+
+
+# the fixed and attached landmarks' per-scene figures: one per measure (analysis.MEASURES)
+TARGET_FIGURE = "target_residuals_{}"
+TARGET_LABELS = {"point_mm": ("distance of a target point", "mm"), "pixel_px": ("target point reprojection", "px"),
+                 "position_mm": ("target pose position difference", "mm"),
+                 "orientation_deg": ("target pose orientation difference", "deg")}
+
+
+@dataclass(frozen=True)
+class TargetBoxes:
+    """One measure's per-scene boxes (in its unit): names ``s<index>``, nominal, in-sample, held out."""
+
+    measure: str
+    unit: str
+    names: list[str]
+    before: list[np.ndarray]
+    after: list[np.ndarray]
+    held: dict[str, np.ndarray | tuple[float, float | None]]
+
+    @property
+    def ylabel(self) -> str:
+        return f"{TARGET_LABELS.get(self.measure, (self.measure, ''))[0]} ({self.unit})"
+
+    @property
+    def title(self) -> str:
+        return f"fixed and attached landmarks: {TARGET_LABELS.get(self.measure, (self.measure, ''))[0]} per scene"
+
+
+def target_boxes(run: RunResult, doc: dict[str, Any]) -> list[TargetBoxes]:
+    """Per measure of the fixed and attached landmarks' observations, their errors per scene: nominal and
+    in-sample from the run, held out from its target check (each observation), else the document's
+    ``self_check.targets.scenes`` medians; [] without such observations."""
+    problem = run.problem
+    if not problem.targets:
+        return []
+    before = analysis.target_errors(problem, problem.initial)
+    after = analysis.target_errors(problem, run.solution.values)
+    prep = run.prepared
+    scene = np.array([prep.data.scenes[prep.data.views[v].scene].index for _, v in problem.target_observations])
+    check = run.target_check
+    listed = ((doc.get("self_check") or {}).get("targets") or {}).get("scenes") or []
+    out = []
+    for m in analysis.measures_of(problem):
+        has = np.isfinite(after[m.name])
+        index = sorted(set(scene[has].tolist()))
+        names = [f"s{i}" for i in index]
+        held: dict[str, np.ndarray | tuple[float, float | None]] = {}
+        if check is not None and m.name in check.held_out_errors:
+            held = {f"s{i}": check.held_out_errors[m.name][has & (scene == i)] for i in index}
+        else:
+            held = {f"s{e['scene']}": (float(e["held_out_median"][m.name]), None) for e in listed
+                    if isinstance(e, dict) and isinstance(e.get("held_out_median"), dict)
+                    and isinstance(e["held_out_median"].get(m.name), (int, float))}
+        out.append(TargetBoxes(m.name, m.unit, names, [before[m.name][has & (scene == i)] for i in index],
+                               [after[m.name][has & (scene == i)] for i in index], held))
+    return out
+
+
+def target_figures(run: RunResult, doc: dict[str, Any]) -> list[Figure]:
+    """The per-scene figures of the fixed and attached landmarks' residuals (one per measure)."""
+    held = " (no held-out self-check in this result)"
+    out = []
+    for b in target_boxes(run, doc):
+        caption = (f"Fixed and attached landmarks, {TARGET_LABELS.get(b.measure, (b.measure, ''))[0]} per scene "
+                   f"({b.unit}; boxes: quartiles, whiskers 1.5 IQR; per observation between what the camera measured "
+                   f"and what the model predicts). {swatch(BEFORE)}; {swatch(AFTER)}"
+                   + (f"; {swatch(HELD_OUT)}: calibrated without this observation's fold (the self-check)."
+                      if b.held else f"{held}."))
+        out.append(Figure(TARGET_FIGURE.format(b.measure) + ".svg", caption, draw_target_boxes(b)))
+    return out
+
+
+def draw_target_boxes(b: TargetBoxes) -> Callable[[Path], None]:
+    def draw(path: Path) -> None:
+        box_figure(path, b.names, b.before, b.after, b.held, b.ylabel, b.title, b.unit, "observations")
+    return draw
 
 
 WEAK_ROW = ' class="weak"'
@@ -392,16 +482,15 @@ def drawn(run: RunResult, name: str) -> bool:
 
 
 def targets_note(run: RunResult) -> str:
-    """What the figures leave out: the observations of fixed and attached landmarks (empty without them)."""
+    """Where the observations of fixed and attached landmarks are shown (empty without them)."""
     problem = run.problem
     if not problem.targets:
         return ""
     names = sorted({lm.target or "" for lm in run.prepared.assoc.targets})
-    rms = float(np.sqrt(np.mean(np.concatenate(problem.target_residuals(run.solution.values)) ** 2)))
-    return (f"{len(problem.targets)} observations of fixed or attached landmarks ({', '.join(names)}; residual RMS "
-            f"{rms * 1000:.2f} mm after) are in the calibration but not in the figures, which show the free "
-            "objects only" + ("" if run.prepared.assoc.landmarks else
-                              " (this run has none, so those figures are left out)") + ".")
+    return (f"{len(problem.targets)} observations of fixed or attached landmarks ({', '.join(names)}): their residuals "
+            "per scene are the landmark figures; the cross-camera, residual and 3-D figures show the free objects "
+            "only" + ("" if run.prepared.assoc.landmarks else " (this run has none, so those figures are left out)")
+            + ".")
 
 
 def pixels_note(run: RunResult) -> str:
@@ -420,7 +509,10 @@ def pixels_note(run: RunResult) -> str:
 
 
 def figures(run: RunResult, doc: dict[str, Any]) -> list[Figure]:
-    return [f for f in all_figures(run, doc) if drawn(run, f.name)]
+    free = [f for f in all_figures(run, doc) if drawn(run, f.name)]
+    # the landmarks' figures after the free objects' boxplots (first when there are none)
+    at = next((i + 1 for i, f in enumerate(free) if f.name.startswith("cross_camera_per_group")), 0)
+    return free[:at] + target_figures(run, doc) + free[at:]
 
 
 def all_figures(run: RunResult, doc: dict[str, Any]) -> list[Figure]:
@@ -471,6 +563,9 @@ def self_check_html(doc: dict[str, Any]) -> str:
     sc = doc.get("self_check")
     if not isinstance(sc, dict):
         return ""
+    targets = target_check_html(sc.get("targets"))
+    if "held_out" not in sc:  # a rig with fixed or attached landmarks only
+        return f"<h2>Held-out self-check</h2>{targets}"
 
     def row(series: Series, key: str) -> str:
         b = sc[key] if isinstance(sc.get(key), dict) else {}
@@ -485,7 +580,30 @@ def self_check_html(doc: dict[str, Any]) -> str:
     how = ", ".join(f"{k} {html.escape(str(sc[k]))}" for k in ("method", "folds") if k in sc)
     return (f"<h2>Held-out self-check</h2>{reading}{named}<table><tr><th>cross-camera distance"
             f"{f' ({how})' if how else ''}</th><th>median</th><th>p90</th></tr>"
-            f"{row(BEFORE, 'nominal')}{row(AFTER, 'in_sample')}{row(HELD_OUT, 'held_out')}</table>")
+            f"{row(BEFORE, 'nominal')}{row(AFTER, 'in_sample')}{row(HELD_OUT, 'held_out')}</table>{targets}")
+
+
+def target_check_html(t: Any) -> str:
+    """``self_check.targets``: per measure its reading, and a table of the RMS nominal / in-sample / held out /
+    expected (empty without it)."""
+    if not isinstance(t, dict) or not isinstance(t.get("measures"), dict):
+        return ""
+
+    def rms(m: dict[str, Any], key: str) -> str:
+        v = (m.get(key) or {}).get("rms") if key != "expected_rms" else m.get(key)
+        return "—" if not isinstance(v, (int, float)) else f"{v:.3g} {html.escape(str(m.get('unit', '')))}"
+
+    readings = "".join(f"<li>{html.escape(str(m.get('reading', '')))}</li>" for m in t["measures"].values())
+    outliers = t.get("outlier_scenes") or []
+    named = (f"<p>Scenes whose left-out landmark residuals are far above the others': "
+             f"{html.escape(', '.join(map(str, outliers)))}</p>" if outliers else "")
+    rows = "".join(f"<tr><td>{html.escape(TARGET_LABELS.get(n, (n, ''))[0])}</td><td>{m.get('observations', '—')}</td>"
+                   + "".join(f"<td>{rms(m, k)}</td>" for k in ("nominal", "in_sample", "held_out", "expected_rms"))
+                   + "</tr>" for n, m in t["measures"].items())
+    how = ", ".join(f"{k} {html.escape(str(t[k]))}" for k in ("method", "folds") if k in t)
+    return (f"<h3>Fixed and attached landmarks ({how})</h3><ul>{readings}</ul>{named}<table><tr><th>RMS per "
+            f"observation</th><th>observations</th><th>{swatch(BEFORE)}</th><th>{swatch(AFTER)}</th>"
+            f"<th>{swatch(HELD_OUT)}</th><th>expected from the noise and the covariance</th></tr>{rows}</table>")
 
 
 STYLE = """body{font-family:sans-serif;max-width:1000px;margin:auto;padding:0 12px;color:#222}

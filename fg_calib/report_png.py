@@ -55,4 +55,7 @@ def late(run: RunResult, doc: dict[str, Any], done: frozenset[str] = frozenset()
         "estimates.png": lambda: calibration_file.axis_rows(doc),
         "correlation.png": lambda: report.correlation_matrix(doc),
         "scene3d.png": lambda: scene3d(run)}
+    for b in report.target_boxes(run, doc):
+        every[report.TARGET_FIGURE.format(b.measure) + ".png"] = (
+            lambda b=b: Boxes("scene", b.names, b.before, b.after, b.held, b.ylabel, b.title))
     return FigureData(PALETTE, {n: f() for n, f in every.items() if n not in done and report.drawn(run, n)})
