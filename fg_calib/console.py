@@ -614,9 +614,10 @@ TARGET_METHODS = {"k-fold": "{k}-fold over {n} scenes", "leave-one-scene-out": "
 def print_target_check(t: dict[str, Any], con) -> None:
     """``self_check.targets``: per measure the held-out / in-sample / expected / nominal RMS and its reading."""
     how = TARGET_METHODS.get(t["method"], t["method"]).format(k=t["folds"], n=len(t.get("scenes") or []))
-    con.print(f"self-check of the landmarks ({how}), RMS held-out / in-sample / expected / nominal: " + "; ".join(
-        f"{name} {m['held_out']['rms']:.3g} / {m['in_sample']['rms']:.3g} / {m['expected_rms']:.3g} / "
-        f"{m['nominal']['rms']:.3g} {m['unit']}" for name, m in t["measures"].items()), soft_wrap=True)
+    figures = [f"{verdict.MEASURE_NAMES.get(name, name)} {m['held_out']['rms']:.3g} / {m['in_sample']['rms']:.3g} / "
+               f"{m['expected_rms']:.3g} / {m['nominal']['rms']:.3g} {m['unit']}" for name, m in t["measures"].items()]
+    con.print(f"self-check of the landmarks ({how}), RMS held-out / in-sample / expected / nominal: "
+              + "; ".join(figures), soft_wrap=True)
     for m in t["measures"].values():
         good = m["fits"] and not m["overfits"] and not m["outlier_scenes"]
         con.print(f"  {m['reading']}", style=None if good else "bold yellow")

@@ -43,6 +43,9 @@ OUTLIER_MIN_OTHERS = 3  # scenes to compare with before one is named (2 others d
 # targets: the held-out RMS within this × what the noise and the reported covariance predict (the upper end of
 # verdict.NOISE_FITS: a right model's held-out residuals are about 1× that)
 EXPECTED_RATIO = 1.5
+# held-out residuals below this × the prediction are at the noise-free level (simulated data, the solver's
+# tolerance): their ratio to the in-sample ones says nothing about over-fitting
+NEGLIGIBLE = 0.1
 
 
 def fold_of_scenes(scenes: list[int], k: int) -> dict[int, int]:
@@ -288,13 +291,13 @@ def measure_check(name: str, unit: str, held: np.ndarray, inside: np.ndarray, no
                   pos: np.ndarray | None, index: dict[int, int], again: Callable[[int, list[int]], float]
                   ) -> MeasureCheck:
     """One measure's figures and reading (:func:`judged`, as the free objects'): over-fitted when the held-out
-    RMS exceeds GENERALISES_RATIO × the in-sample RMS, not fitting when it exceeds EXPECTED_RATIO × what the
-    noise and the covariance predict, and the outlier scenes (:func:`name_outliers`; ``pos``: per observation
-    its scene position, ``index`` position -> scene index, ``again`` the re-check; None: folds of segments,
-    no scenes to compare)."""
+    RMS exceeds GENERALISES_RATIO × the in-sample RMS (and NEGLIGIBLE × the prediction), not fitting when it
+    exceeds EXPECTED_RATIO × what the noise and the covariance predict, and the outlier scenes
+    (:func:`name_outliers`; ``pos``: per observation its scene position, ``index`` position -> scene index,
+    ``again`` the re-check; None: folds of segments, no scenes to compare)."""
     of = np.isfinite(held)
     h, i, n = (analysis.Stats.of(x[of]) for x in (held, inside, nominal))
-    overfits = not h.rms <= GENERALISES_RATIO * i.rms
+    overfits = not h.rms <= GENERALISES_RATIO * i.rms and not h.rms < NEGLIGIBLE * expected
     fits = bool(h.rms <= EXPECTED_RATIO * expected)
     named: list[int] = []
     per_scene: dict[int, float] = {}

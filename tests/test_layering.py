@@ -30,7 +30,8 @@ ORDER: list[tuple[str, ...]] = [
     ("noise_model",), ("results",),
     ("reassociate",), ("manifest",), ("export",), ("verdict",), ("calibration_file",), ("svgplot",), ("pngplot",),
     ("report",), ("report_png",), ("ros_outputs",), ("result_folder",),
-    ("pipeline",), ("heldout",), ("selfcheck",), ("pose_check",), ("inspect",), ("recalibrate",), ("incremental",), ("node",),
+    ("pipeline",), ("heldout",), ("selfcheck",), ("pose_check",), ("inspect",), ("recalibrate",), ("incremental",),
+    ("node",),
     ("baseline",), ("sim",),
     ("sweep",), ("experiment",), ("fleet",), ("plan",), ("placements",), ("plancheck",), ("console",), ("cli",),
 ]
