@@ -608,7 +608,7 @@ def print_self_check(doc, con) -> None:
 
 
 TARGET_METHODS = {"k-fold": "{k}-fold over {n} scenes", "leave-one-scene-out": "leave-one-scene-out over {n} scenes",
-                  "k-fold-segments": "{k}-fold over the still segments of one recording"}
+                  "k-fold-segments": "{k}-fold over the still segments of {n} scene(s)"}
 
 
 def print_target_check(t: dict[str, Any], con) -> None:

@@ -18,7 +18,8 @@ import yaml
 from fg_calib import cli, config, pipeline, pose_check, selfcheck, verdict
 from fg_calib.sim import simulate
 from tests.test_pose_pipeline import board_config, board_samples
-from tests.test_sim_targets import STAND, write
+from tests.test_sim import BASE
+from tests.test_sim_targets import COMMON, STAND, write
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("FG_CALIB_SHARED", ROOT.parent / "shared"))
@@ -83,6 +84,23 @@ def test_fgcalib_run_on_a_marker_only_rig_prints_and_writes_the_self_check(marke
     assert not (out / "cross_camera_per_scene.svg").exists()
 
 
+def test_a_rig_with_free_objects_and_a_marker_reports_both(tmp_path):
+    rig = {"cameras": BASE["cameras"], "truth": BASE["truth"], "calibrate": BASE["calibrate"],
+           "markers": [{**STAND["markers"][0], "cameras": ["chest"]}],
+           "objects": {**COMMON["objects"], "classes": {"apple": {"radius": 0.035, "count": 2}}}}
+    res = simulate(write(tmp_path, rig), tmp_path / "sim")
+    out = tmp_path / "out"
+    assert cli.main(["run", str(res.config), "--out", str(out), "--no-report", "--quiet"]) == 0
+    doc = yaml.safe_load((out / "calibration.yaml").read_text(encoding="utf-8"))
+    sc = doc["self_check"]
+    assert sc["generalises"] and sc["held_out"]["median"] < sc["nominal"]["median"]  # the free objects'
+    assert sc["targets"]["generalises"] and sc["targets"]["method"] == sc["method"] == "k-fold"
+    assert len(sc["targets"]["scenes"]) == len(sc["scenes"]) == 8
+    headline = doc["verdict"]["headline"]
+    assert headline.startswith("improved from")
+    assert "; landmarks held out (RMS, nominal -> calibrated): points" in headline
+
+
 def test_a_pose_landmark_prints_position_in_mm_and_orientation_in_degrees(tmp_path, capsys):
     """The summary line of a pose target was its m/rad residual RMS ×1000 as "mm"; now its position (mm) and
     orientation (degrees) apart, the same numbers as residuals.pose. The fixed board is re-estimated per fold."""
@@ -128,3 +146,12 @@ def test_industrial_calibration_gets_a_self_check(tmp_path):
     print(f"\nindustrial_calibration held-out / in-sample mean: position {pos.held_out.mean:.4f} / "
           f"{pos.in_sample.mean:.4f} mm, orientation {ang.held_out.mean:.5f} / {ang.in_sample.mean:.5f} deg; RMS "
           f"expected {pos.expected_rms:.3f} mm, {ang.expected_rms:.4f} deg")
+
+
+def test_the_verdict_names_a_landmark_misfit():
+    doc = {"self_check": {"targets": {"measures": {"point_mm": {
+        "unit": "mm", "held_out": {"rms": 4.11}, "in_sample": {"rms": 3.9}, "nominal": {"rms": 27.0},
+        "expected_rms": 2.49, "overfits": False, "fits": False, "outlier_scenes": []}}}}}
+    v = verdict.verdict(doc)
+    assert not v.ok
+    assert v.headline.startswith("landmarks do not generalise: points: held-out 4.11 mm is 1.7× what the noise")
