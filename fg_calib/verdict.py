@@ -120,8 +120,9 @@ def accuracy(doc: Mapping[str, Any]) -> Part | None:
     before, after = (number(doc, "cross_camera", k, "median") for k in ("before", "after"))
     if before is None or after is None:
         return None
-    why = ("in-sample only: no held-out self-check in this result (it needs 4 or more scenes and no --no-check); "
-           "an over-fitted model looks as good in-sample",)
+    # 3 scenes: selfcheck.MIN_SCENES (not imported: the verdict reads calibration.yaml's document alone)
+    why = ("in-sample only: no held-out self-check in this result (it needs 3 or more scenes with landmarks "
+           "and no --no-check); an over-fitted model looks as good in-sample",)
     if after < before:
         return Part(f"improved from {mm(before)} to {mm(after)} mm in-sample", why)
     return Part(f"not improved: {mm(before)} -> {mm(after)} mm in-sample", why, ok=False)
