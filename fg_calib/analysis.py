@@ -18,10 +18,13 @@ from typing import Any, Literal
 import gtsam
 import numpy as np
 
+from fg_calib.graph import keys
 from fg_calib.graph.build import Problem
 from fg_calib.graph.marginals import key_dims, marginal_information, touched_keys
 from fg_calib.graph.params import TANGENT, ParamSpec
-from fg_calib.graph.poses import observed_pose_differences
+from fg_calib.graph.pixels import PixelMeasurement
+from fg_calib.graph.poses import PoseMeasurement, observed_pose_differences
+from fg_calib.graph.targets import TargetObservation
 from fg_calib.robot import MOVABLE, Joint, KinematicTree
 
 # eigenvalue / largest eigenvalue at or below this: numerically zero, a null direction of the data. The
@@ -36,6 +39,10 @@ COMPONENT_MIN = 0.05  # components smaller than this are left out of a direction
 # when a run's result deserves a warning (docs/outputs.md, "warnings"); the demo is far from all of them
 AT_BOUND = 0.99  # |estimate| ≥ this × bound: the barrier is active, the bound holds the estimate
 BOUND_TIGHT = 10.0  # data σ > this × bound: the bound, not the data, decides the axis (wherever it sits)
+# a refined intrinsic whose posterior sigma would grow by more than this without one landmark rests on that
+# landmark: one wrong match of 2-D views (two unrelated rays that cross by chance) then pulls it, and the
+# camera's mount along its near-gauge, far off without a visible residual (docs/model.md, "Pixel observations")
+LANDMARK_LEVERAGE = 3.0
 VARIANCE_FACTOR_RANGE = (0.3, 3.0)  # outside: the noise model does not describe the residuals
 DOWNWEIGHTED_SHARE = 0.25  # more views than this beyond the robust kernel's threshold: not a few outliers
 LISTED = 4  # axes named in one warning
@@ -362,6 +369,86 @@ def parameter_covariance(problem: Problem, values: gtsam.Values, keys: list[int]
         return np.linalg.inv(h)
     except np.linalg.LinAlgError:
         return np.linalg.pinv(h, rcond=1e-15)
+
+
+@dataclass(frozen=True)
+class Measure:
+    """One figure of a target observation's error: ``name`` (calibration.yaml's key), its unit, the observation
+    kind it measures, and the rows of that measurement's residual it is the length of (a pose residual is
+    [rotation, position])."""
+
+    name: str
+    unit: str  # mm | px | deg
+    kind: str  # point | pixel | pose
+    rows: slice
+
+
+# per observation kind, the measures of its error: a 3-D point's distance (mm), a 2-D view's (px), a pose's
+# position and orientation differences (mm, deg: residuals.pose's metrics)
+MEASURES: tuple[Measure, ...] = (
+    Measure("point_mm", "mm", "point", slice(0, 3)), Measure("pixel_px", "px", "pixel", slice(0, 2)),
+    Measure("position_mm", "mm", "pose", slice(3, 6)), Measure("orientation_deg", "deg", "pose", slice(0, 3)))
+SCALE = {"mm": 1000.0, "px": 1.0, "deg": float(np.degrees(1.0))}  # m, px, rad -> the measure's unit
+
+
+def measurement_kind(obs: TargetObservation) -> str:
+    """point | pixel | pose: what a target observation measures."""
+    m = obs.measurement
+    return "pose" if isinstance(m, PoseMeasurement) else "pixel" if isinstance(m, PixelMeasurement) else "point"
+
+
+def measures_of(problem: Problem) -> list[Measure]:
+    """The measures of the observation kinds among the problem's target observations, in MEASURES order."""
+    kinds = {measurement_kind(o) for o in problem.targets}
+    return [m for m in MEASURES if m.kind in kinds]
+
+
+def target_errors(problem: Problem, values: gtsam.Values) -> dict[str, np.ndarray]:
+    """Per measure of the target observations, per observation (``problem.targets`` order) its error at
+    ``values`` in the measure's unit (the length of a point's or pixel's residual; a pose's position and
+    orientation differences, :func:`pose_residuals`), NaN for observations of other kinds."""
+    kinds = np.array([measurement_kind(o) for o in problem.targets])
+    residuals = problem.target_residuals(values)
+    index, pos, ang = pose_residuals(problem, values)
+    out: dict[str, np.ndarray] = {}
+    for m in measures_of(problem):
+        e = np.full(len(kinds), np.nan)
+        if m.kind == "pose":
+            e[index] = (pos if m.name == "position_mm" else ang) * SCALE[m.unit]
+        else:
+            rows = np.flatnonzero(kinds == m.kind)
+            e[rows] = [float(np.linalg.norm(residuals[i])) * SCALE[m.unit] for i in rows]
+        out[m.name] = e
+    return out
+
+
+def prediction_covariances(problem: Problem, values: gtsam.Values) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Per target observation (``problem.targets`` order), the covariance of its residual at a new measurement
+    under the solved model, in two parts (the measurement's units): the measurement noise (WᵀW)⁻¹ as
+    configured, and J·Σ·Jᵀ with Σ the posterior covariance of every variable but the free landmarks that the
+    target observations touch (the calibration axes as :func:`posterior` reports them, scaled by the variance
+    factor when it exceeds 1; the fixed landmarks' variables with them). The noise is not scaled: the variance
+    factor comes from the same residuals, and a model that does not fit them would then predict its own
+    misfit."""
+    if not problem.targets:
+        return [], []
+    landmarks = set(problem.landmark_keys)
+    keys = list(dict.fromkeys(k for o in problem.targets for k in o.keys if k not in landmarks))
+    vf, _ = variance_factor(problem, values)
+    scale = vf if np.isfinite(vf) and vf > 1.0 else 1.0
+    cov = parameter_covariance(problem, values, keys, data_scale=1.0 / scale)
+    dims = key_dims(values, keys)
+    offset = dict(zip(keys, np.cumsum([0] + [dims[k] for k in keys[:-1]]).tolist()))
+    noise, params = [], []
+    for o in problem.targets:
+        _, jac = o.evaluate(values, True)
+        j = np.zeros((o.measurement.dim, len(cov)))
+        for k, block in zip(o.keys, jac):
+            if k in offset:
+                j[:, offset[k]:offset[k] + dims[k]] = block
+        noise.append(np.linalg.inv(o.sqrt_info.T @ o.sqrt_info))
+        params.append(j @ cov @ j.T)
+    return noise, params
 
 
 def schur_information(problem: Problem, values: gtsam.Values, axes: Sequence[Axis]) -> tuple[np.ndarray, int]:
@@ -804,3 +891,96 @@ def run_warnings(problem: Problem, values: gtsam.Values, post: Posterior, robust
     anything else): bounds that pin the solution, a variance factor far from 1, most views down-weighted
     (empty for a sound run)."""
     return bound_warnings(problem, values, post) + fit_warnings(problem, values, post, robust, robust_k)
+
+
+@dataclass(frozen=True)
+class Leverage:
+    """A refined intrinsic (``axis``, px or unitless) that rests on one landmark of 2-D views: its posterior sigma
+    with all landmarks and without landmark ``landmark`` (its index in the problem), and the direction (axis name
+    -> component, prior-scaled unit vector) the landmark alone determines: its near-gauge."""
+
+    axis: str
+    landmark: int
+    sigma: float
+    sigma_without: float
+    direction: dict[str, float]
+
+    def warning(self, landmark: str, lock: str) -> str:
+        """The warning, with the landmark described as ``landmark`` and the config key to drop as ``lock``."""
+        partners = " ".join(f"{'-' if c < 0 else '+'}{abs(c):.2f}*{n}" for n, c in self.direction.items()
+                            if abs(c) >= 0.2).lstrip("+")  # plain ASCII, as every warning
+        return (f"{self.axis} rests on one landmark ({landmark}): without it its sigma would be "
+                f"{self.sigma_without:.3g} instead of {self.sigma:.3g} (x{self.sigma_without / self.sigma:.1f}); "
+                f"that landmark alone determines the direction {partners}, a near-gauge of the camera's intrinsics "
+                "and its mount (for objects near one plane a shift of the camera and of the principal point, with the "
+                "focal length, look alike), so a wrong match there (two unrelated rays that cross by chance) pulls "
+                f"them off without a visible residual: check that landmark, or lock {lock}, or record objects at "
+                "different heights and depths")
+
+
+def intrinsics_leverage(problem: Problem, values: gtsam.Values, post: Posterior,
+                        threshold: float = LANDMARK_LEVERAGE) -> list[Leverage]:
+    """Per refined intrinsic, the landmark of 2-D views only whose removal would grow its posterior sigma by more
+    than ``threshold`` (the largest such one), if any. Each landmark's information on the calibration axes is its
+    pixel observations' whitened Jacobians with the landmark eliminated (no robust weights); without it the
+    posterior information is the run's (``post``, priors included) minus that."""
+    if not problem.intrinsics or not problem.pixels:
+        return []
+    axes = post.axes
+    names = [a.name for a in axes]
+    refined = [i for i, n in enumerate(names) if n.startswith("intrinsics.")]
+    if not refined:
+        return []
+    d = np.array([a.prior_sigma for a in axes])
+    cov_s = post.covariance / np.outer(d, d)
+    try:
+        h = np.linalg.inv(cov_s)
+    except np.linalg.LinAlgError:
+        return []
+    scale = max(1.0, post.variance_factor) if np.isfinite(post.variance_factor) else 1.0
+    solid = {lm for lm, _ in problem.observations}  # landmarks with 3-D views: their views share segment factors
+    rows: dict[int, list[int]] = {}
+    for i, (lm, _) in enumerate(problem.pixel_observations):
+        if lm not in solid:
+            rows.setdefault(lm, []).append(i)
+    column = {(a.key, a.index): j for j, a in enumerate(axes)}
+    out: dict[str, Leverage] = {}
+    for lm, obs in rows.items():
+        point = keys.L(lm)
+        jc, jl = [], []
+        for i in obs:
+            o = problem.pixels[i]
+            _, jac = o.evaluate(values, True)
+            c = np.zeros((o.sqrt_info.shape[0], len(axes)))
+            pt = np.zeros((o.sqrt_info.shape[0], 3))
+            for k, jk in zip(o.keys, jac):
+                if k == point:
+                    pt = o.sqrt_info @ jk
+                    continue
+                for t in range(jk.shape[1]):
+                    if (k, t) in column:
+                        c[:, column[(k, t)]] = (o.sqrt_info @ jk)[:, t]
+            jc.append(c * d[None, :])
+            jl.append(pt)
+        a, b = np.vstack(jc), np.vstack(jl)
+        lam = a.T @ a - a.T @ b @ np.linalg.pinv(b.T @ b) @ b.T @ a  # the landmark eliminated
+        without = h - lam / scale
+        try:
+            cov_without = np.linalg.inv(0.5 * (without + without.T))
+        except np.linalg.LinAlgError:
+            continue
+        for i in refined:
+            ratio = float(np.sqrt(max(cov_without[i, i], 0.0) / cov_s[i, i]))
+            if ratio > threshold and (names[i] not in out or ratio > out[names[i]].sigma_without / out[names[i]].sigma):
+                # the direction the landmark alone determines: the most information with it against without it
+                # (the largest generalised eigenvector of lam against the information without it)
+                chol = np.linalg.cholesky(0.5 * (without + without.T))
+                m = np.linalg.solve(chol, np.linalg.solve(chol, lam / scale).T)
+                _, v = np.linalg.eigh(0.5 * (m + m.T))
+                vec = np.linalg.solve(chol.T, v[:, -1])
+                vec = vec / np.linalg.norm(vec)
+                vec = vec * np.sign(vec[np.argmax(np.abs(vec))])
+                comps = {names[j]: float(vec[j]) for j in np.argsort(-np.abs(vec)) if abs(vec[j]) >= COMPONENT_MIN}
+                out[names[i]] = Leverage(names[i], lm, float(d[i] * np.sqrt(cov_s[i, i])),
+                                         float(d[i] * np.sqrt(cov_without[i, i])), comps)
+    return [out[names[i]] for i in refined if names[i] in out]

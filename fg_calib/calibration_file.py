@@ -19,9 +19,9 @@ import numpy as np
 import yaml
 
 from fg_calib import __version__, analysis, export, noise_model, schema, se3, verdict
-from fg_calib.camera_model import convention
+from fg_calib.camera_model import Intrinsics, convention
 from fg_calib.config import Config
-from fg_calib.results import AssociationHistory, HeldParameters, RunResult, SelfCheck
+from fg_calib.results import AssociationHistory, HeldParameters, RunResult, SelfCheck, TargetCheck
 from fg_calib.stillness import Jitter
 
 NAME = "calibration.yaml"
@@ -93,6 +93,10 @@ def correlation(cov: np.ndarray) -> np.ndarray:
     s = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.round(np.nan_to_num(cov / np.outer(s, s)), 6)
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(x**2)))
 
 
 def _stats(x: np.ndarray) -> dict[str, float]:
@@ -177,6 +181,9 @@ def target_residuals(run: RunResult, absorbed: float) -> dict[str, Any]:
     kinds = {lm.name: lm.kind for lm in run.prepared.cfg.landmarks}
     names = [run.prepared.assoc.targets[t].target or "" for t, _ in problem.target_observations]
     units = [TARGET_UNITS.get(run.prepared.data.views[v].kind, "?") for _, v in problem.target_observations]
+    # a pose residual mixes m and rad: its position and orientation differences (mm, deg) are given apart too
+    posed, pos, ang = analysis.pose_residuals(problem, values)
+    _, pos0, ang0 = analysis.pose_residuals(problem, problem.initial)
     out: dict[str, Any] = {}
     for name in dict.fromkeys(names):
         rows = [i for i, n in enumerate(names) if n == name]
@@ -187,6 +194,11 @@ def target_residuals(run: RunResult, absorbed: float) -> dict[str, Any]:
                      "rms_before": float(np.sqrt(np.mean(np.concatenate([before[i] for i in rows]) ** 2))),
                      "rms": float(np.sqrt(np.mean(np.concatenate([after[i] for i in rows]) ** 2))),
                      "whitened_rms": absorbed * float(np.sqrt(np.mean(white**2)))}
+        mine = np.isin(posed, rows)
+        if mine.any():
+            out[name]["position_mm"] = {"rms_before": _rms(pos0[mine] * 1000.0), "rms": _rms(pos[mine] * 1000.0)}
+            out[name]["orientation_deg"] = {"rms_before": _rms(np.degrees(ang0[mine])),
+                                            "rms": _rms(np.degrees(ang[mine]))}
     return out
 
 
@@ -236,8 +248,39 @@ def intrinsics_block(run: RunResult) -> dict[str, Any]:
             entry["refined"] = {n: {"estimate": float(theta[i]), "sigma": float(sig[f"intrinsics.{cam.name}.{n}"]),
                                     "prior": float(intr.vector()[i]), "prior_sigma": float(sd)}
                                 for n, i, sd in zip(var.names, var.free, var.sigma)}
+            sigmas = np.zeros(len(theta))
+            sigmas[var.free] = [sig[f"intrinsics.{cam.name}.{n}"] for n in var.names]
+            entry["camera_info"] = camera_info_yaml(cam.name, intr.with_vector(theta))
+            entry["camera_info_sigma"] = camera_info_sigma(sigmas)
         out[cam.name] = entry
     return out
+
+
+def pinhole_matrix(theta: np.ndarray) -> list[float]:
+    """K (3x3, row-major, px) of θ = (fx, fy, cx, cy, ...)."""
+    fx, fy, cx, cy = (float(x) for x in theta[:4])
+    return [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0]
+
+
+def camera_info_yaml(name: str, intr: Intrinsics) -> dict[str, Any]:
+    """``intrinsics.CAMERA.camera_info``: the (refined) intrinsics in camera_calibration_parsers' YAML layout
+    (the file camera_info_manager loads, ``camera_info_url``): K and D as estimated, R the identity, P = [K | 0]
+    (px). image_width/height are the CameraInfo's, 0 when the intrinsics came from the config."""
+    k = pinhole_matrix(intr.vector())
+    return {"image_width": int(intr.width), "image_height": int(intr.height), "camera_name": name,
+            "camera_matrix": {"rows": 3, "cols": 3, "data": k},
+            "distortion_model": intr.model,
+            "distortion_coefficients": {"rows": 1, "cols": len(intr.d), "data": [float(x) for x in intr.d]},
+            "rectification_matrix": {"rows": 3, "cols": 3, "data": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]},
+            "projection_matrix": {"rows": 3, "cols": 4, "data": k[:3] + [0.0] + k[3:6] + [0.0] + k[6:] + [0.0]}}
+
+
+def camera_info_sigma(sigma: np.ndarray) -> dict[str, Any]:
+    """``intrinsics.CAMERA.camera_info_sigma``: the posterior sigma of each entry of camera_info's K and D, in
+    the same layout (px; D unitless; 0: not refined, or a constant entry of K)."""
+    k = [float(sigma[0]), 0.0, float(sigma[2]), 0.0, float(sigma[1]), float(sigma[3]), 0.0, 0.0, 0.0]
+    return {"camera_matrix": {"rows": 3, "cols": 3, "data": k},
+            "distortion_coefficients": {"rows": 1, "cols": len(sigma) - 4, "data": [float(x) for x in sigma[4:]]}}
 
 
 def association_block(history: AssociationHistory | None) -> dict[str, Any]:
@@ -270,12 +313,48 @@ def self_check_block(check: SelfCheck) -> dict[str, Any]:
                      "of the other folds)"}
 
 
+def target_check_block(check: TargetCheck) -> dict[str, Any]:
+    """``self_check.targets`` (docs/outputs.md): the fixed and attached landmarks' held-out figures per measure
+    against in-sample, nominal and what the noise and the covariance predict, per scene."""
+    measures = {m.name: {"unit": m.unit, "observations": m.held_out.count,
+                         **{k: vars(getattr(m, k)) for k in ("held_out", "in_sample", "nominal")},
+                         "expected_rms": m.expected_rms, "overfits": m.overfits, "fits": m.fits,
+                         "outlier_scenes": list(m.outlier_scenes), "reading": m.reading} for m in check.measures}
+    return {"method": check.method, "folds": check.folds, "generalises": check.generalises, "reading": check.reading,
+            "outlier_scenes": list(check.outlier_scenes), "measures": measures,
+            "scenes": [vars(s) for s in check.scenes],
+            "units": "per measure in its unit (point_mm, position_mm: mm; pixel_px: px; orientation_deg: degrees), "
+                     "per observation of a fixed or attached landmark; held_out: each under the calibration of the "
+                     "folds that did not contain it; expected_rms: what the noise settings and the reported "
+                     "covariance predict for it"}
+
+
 def input_hashes(cfg: Config) -> dict[str, Any]:
     out: dict[str, Any] = {}
     if cfg.source is not None:
         out["config"] = {"path": str(cfg.source), "sha256": export.sha256_path(cfg.source)}
     out["urdf"] = {"path": str(cfg.robot.urdf), "sha256": export.sha256_path(cfg.robot.urdf)}
     out["bags"] = [{"path": str(p), "sha256": export.sha256_path(p)} for p, _ in cfg.bag_paths()]
+    return out
+
+
+def leverage_warnings(run: RunResult) -> list[str]:
+    """A warning per refined intrinsic that rests on one landmark of 2-D views (analysis.intrinsics_leverage),
+    naming the landmark (scene, class, the cameras' views) and the ``intrinsics.free`` entry to drop."""
+    prep = run.prepared
+    out = []
+    for lev in analysis.intrinsics_leverage(run.problem, run.solution.values, run.posterior):
+        lm = prep.assoc.landmarks[lev.landmark]
+        scene = prep.data.scenes[lm.scene]
+        seen: dict[str, int] = {}
+        for v in lm.views:
+            name = prep.data.cameras[prep.data.views[v].camera].name
+            seen[name] = seen.get(name, 0) + 1
+        views = ", ".join(f"{n} {k} view{'s' * (k != 1)}" for n, k in seen.items())
+        _, cam, entry = lev.axis.split(".", 2)
+        c = next(i for i, cc in enumerate(prep.cfg.cameras) if cc.name == cam)
+        out.append(lev.warning(f"scene {scene.index} ({scene.bag.name}), {lm.label}, {views}",
+                               f"{entry} (drop it from cameras[{c}].intrinsics.free: the given value is then used)"))
     return out
 
 
@@ -288,7 +367,8 @@ def document(run: RunResult) -> dict[str, Any]:
     breakdown = residual_breakdown(run)
     warnings = (analysis.run_warnings(run.problem, run.solution.values, run.posterior, cfg.solver.robust,
                                       cfg.solver.robust_k)
-                + noise_model.ray_warnings(breakdown["per_camera"], cfg, run.posterior.variance_factor))
+                + noise_model.ray_warnings(breakdown["per_camera"], cfg, run.posterior.variance_factor)
+                + leverage_warnings(run))
     if warnings:  # only then: a sound run's file keeps the layout it always had
         doc["warnings"] = warnings
     doc.update({
@@ -339,9 +419,12 @@ def document(run: RunResult) -> dict[str, Any]:
     })
     if run.pose_check is not None:
         doc["pose_check"] = run.pose_check
-    if run.self_check is not None:
-        doc["self_check"] = self_check_block(run.self_check)
-        doc["timings_s"] = {**run.timings, "self_check": run.self_check.time_s}  # times stay in one place
+    checks = [c for c in (run.self_check, run.target_check) if c is not None]
+    if checks:
+        doc["self_check"] = self_check_block(run.self_check) if run.self_check is not None else {}
+        if run.target_check is not None:
+            doc["self_check"]["targets"] = target_check_block(run.target_check)
+        doc["timings_s"] = {**run.timings, "self_check": sum(c.time_s for c in checks)}  # times stay in one place
     if rec is not None:
         doc.update({"mode": rec.mode, "freed": list(rec.freed)})
         if hold is not None:

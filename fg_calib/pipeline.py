@@ -27,7 +27,7 @@ from fg_calib.association import (
 from fg_calib.config import Config
 from fg_calib.graph import ParamSpec, Problem, Values, build_problem, parameter_specs
 from fg_calib.noise_model import NoiseEstimate
-from fg_calib.observations import DataError, load_dataset
+from fg_calib.observations import DataError, Dataset, load_dataset
 from fg_calib.results import AssociationHistory, Prepared, RunResult
 from fg_calib.robot import KinematicTree, Offsets
 from fg_calib.solve import SolveResult, solve
@@ -35,19 +35,24 @@ from fg_calib.solve import SolveResult, solve
 
 def prepare(cfg: Config, progress: Callable[[str, int, int], None] | None = None,
             tree: KinematicTree | None = None, model: KinematicTree | None = None,
-            status: Callable[[str], None] | None = None) -> Prepared:
+            status: Callable[[str], None] | None = None,
+            intrinsics: Mapping[str, Mapping[str, float]] | None = None) -> Prepared:
     """Load the robot, read the bags and associate views into landmarks (no solving); ``progress(bag,
     done, total)`` per bag read, ``status(text)`` names the step after the reading.
 
     ``tree`` (default: the config's URDF) reads the bags (/tf angles) and is the Prepared's robot;
     ``model`` (default: ``tree``) is the robot association projects the views with: recalibrate passes
-    ``tree.with_offsets(earlier offsets)``, so that the earlier calibration matches the new views."""
+    ``tree.with_offsets(earlier offsets)``, so that the earlier calibration matches the new views, and
+    ``intrinsics`` (camera name -> {fx: .., fy: .., ...}, :func:`with_intrinsics`) the intrinsics the earlier
+    calibration refined, which then replace the recorded ones."""
     t_robot = time.perf_counter()
     tree = (tree or KinematicTree.load(cfg.robot.urdf, cfg.robot.base_frame)).with_landmarks(cfg.landmarks)
     model = model.with_landmarks(cfg.landmarks) if model is not None else None
     specs = parameter_specs(cfg, tree)
     t0 = time.perf_counter()
     data = load_dataset(cfg, tree, progress)
+    if intrinsics:
+        data = with_intrinsics(data, cfg, intrinsics)
     t1 = time.perf_counter()
     if status is not None:
         status(f"associating {len(data.views)} views")
@@ -70,6 +75,26 @@ def prepare(cfg: Config, progress: Callable[[str, int, int], None] | None = None
     return Prepared(cfg, tree, specs, data, assoc, {"robot": t0 - t_robot, "read": t1 - t0, "associate": t2 - t1})
 
 
+def with_intrinsics(data: Dataset, cfg: Config, given: Mapping[str, Mapping[str, float]]) -> Dataset:
+    """``data`` with the intrinsics of the cameras named in ``given`` (camera name -> every entry of θ by name:
+    fx, fy, cx, cy and the model's coefficients, px or unitless) in place of the recorded ones; DataError when
+    an entry is missing or not finite."""
+    out = dict(data.intrinsics)
+    for c, intr in data.intrinsics.items():
+        name = cfg.cameras[c].name
+        if name not in given:
+            continue
+        values = given[name]
+        missing = [n for n in intr.names if not isinstance(values.get(n), (int, float))]
+        if missing or not all(np.isfinite([float(values[n]) for n in intr.names])):
+            raise DataError(f"camera {name!r}: the earlier intrinsics {dict(values)} lack a finite "
+                            f"{', '.join(missing) or 'value'} for {intr.model} ({', '.join(intr.names)}): give a "
+                            "result of the same camera model", key=f"intrinsics.{name}.values")
+        out[c] = replace(intr.with_vector(np.array([float(values[n]) for n in intr.names])),
+                         source=f"{intr.source}, refined earlier")
+    return replace(data, intrinsics=out)
+
+
 def offsets_from(values: Values, specs: list[ParamSpec]) -> Offsets:
     origin = {s.joint: s.value(values) for s in specs if s.kind == "origin"}
     angle = {s.joint: float(s.value(values)[0]) for s in specs if s.kind == "angle"}
@@ -78,6 +103,15 @@ def offsets_from(values: Values, specs: list[ParamSpec]) -> Offsets:
 
 def radii_from(problem: Problem, values: Values) -> dict[str, float]:
     return problem.radii(values)
+
+
+def solved_data(data: Dataset, problem: Problem, values: Values) -> Dataset:
+    """``data`` with the intrinsics ``problem`` refines taken at ``values`` (``cameras[].intrinsics.free``):
+    what a projection or back-projection under that solution (a view's ray, the cross-camera distances,
+    a re-association) must use; ``data`` itself when nothing is refined."""
+    if not problem.intrinsics:
+        return data
+    return replace(data, intrinsics={**data.intrinsics, **problem.solved_intrinsics(values)})
 
 
 def check_redundancy(problem: Problem) -> None:
@@ -130,8 +164,8 @@ def solve_with_second_look(prep: Prepared, build_and_solve: Callable[[Prepared],
             reassociated = True
             say(f"second look: {len(bad)} outlying views, associating again under the solved calibration")
             solved = prep.tree.with_offsets(offsets_from(result.values, prep.specs))
-            again = associate(prep.data, solved, cfg.objects.surface_offset, cfg.objects.classes,
-                              cfg.association.gate, cfg.association.labels, cfg.landmarks)
+            again = associate(solved_data(prep.data, problem, result.values), solved, cfg.objects.surface_offset,
+                              cfg.objects.classes, cfg.association.gate, cfg.association.labels, cfg.landmarks)
             changed = {lm.views for lm in again.landmarks} ^ {lm.views for lm in prep.assoc.landmarks}
             if again.landmarks and changed:
                 again.dropped[f"re-associated under the first solve's calibration ({len(changed)} landmark "
@@ -269,8 +303,10 @@ def calibrate(prep: Prepared, prior_means: Mapping[str, np.ndarray] | None = Non
     timings = dict(prep.timings, build=t1 - t0, solve=t2 - t1, covariance=t3 - t2)
     return RunResult(
         prep, problem, result, post, obs, offsets, radii,
-        cross_camera_distances(prep.data, prep.assoc, prep.tree, before_offsets, before_radii),
-        cross_camera_distances(prep.data, prep.assoc, prep.tree, offsets, radii),
+        cross_camera_distances(solved_data(prep.data, problem, problem.initial), prep.assoc, prep.tree,
+                               before_offsets, before_radii),
+        cross_camera_distances(solved_data(prep.data, problem, result.values), prep.assoc, prep.tree, offsets,
+                               radii),
         analysis.residual_norms(problem, problem.initial), analysis.residual_norms(problem, result.values),
         timings, recorded=None if prep.assoc is recorded else recorded, noise_estimate=estimate,
         association=history)

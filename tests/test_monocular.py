@@ -8,15 +8,17 @@ detections). Also the bad-input errors of the 2-D path, through the CLI."""
 
 from __future__ import annotations
 
+import dataclasses
 import re
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
-from fg_calib import calibration_file, config, pipeline
-from fg_calib.association import cross_camera_distances
+from fg_calib import analysis, calibration_file, config, pipeline, selfcheck
+from fg_calib.association import Association, cross_camera_distances
 from fg_calib.cli import main
 from fg_calib.robot import NO_OFFSETS, KinematicTree
 from tests.helpers import observable_vs_truth
@@ -161,3 +163,98 @@ def test_inspect_names_the_intrinsics_source_and_frame_convention(train, capsys)
     assert ("camera 'arm' (2-D views): intrinsics from camera_info /yolo_arm_detection/camera_info (scene_000): "
             "plumb_bob fx 467.743") in out
     assert "frame arm_camera_link: REP 103 body (x forward, y left, z up: intrinsics.optical: false)" in out
+
+
+def test_refined_intrinsics_used_after_the_solve(train, tmp_path, monkeypatch):
+    """The focal lengths recorded 2 % off (CameraInfo's fx, fy given as 1.02 x the truth), fx, fy refined: the
+    estimates within 3 σ of the truth; calibration.yaml carries them as a camera_info YAML (K, D, R, P) with
+    their sigmas; the in-sample and held-out figures project the views with the refined intrinsics, and are
+    better than with the recorded ones (the held-out check before the fix: the recorded intrinsics under the
+    calibrated URDF)."""
+    true_f = float(320.0 / np.tan(0.6))
+    path = _config(train, tmp_path, "off.yaml", intrinsics={
+        "camera_info": None, "fx": 1.02 * true_f, "fy": 1.02 * true_f, "cx": 319.5, "cy": 239.5,
+        "distortion": MONO["distortion"], "free": ["fx", "fy"]})
+    run = pipeline.calibrate(pipeline.prepare(config.load(path)))
+    doc = calibration_file.document(run)
+    for cam in ("chest", "arm"):
+        block = doc["intrinsics"][cam]
+        est = {n: (r["estimate"], r["sigma"]) for n, r in block["refined"].items()}
+        for n in ("fx", "fy"):
+            assert abs(est[n][0] - true_f) <= 3 * est[n][1], f"{cam}.{n}: {est[n]} vs truth {true_f}"
+        info, sigma = block["camera_info"], block["camera_info_sigma"]
+        k = info["camera_matrix"]["data"]
+        assert (k[0], k[4], k[2], k[5], k[8]) == (est["fx"][0], est["fy"][0], 319.5, 239.5, 1.0)
+        assert info["projection_matrix"]["data"] == k[:3] + [0.0] + k[3:6] + [0.0] + k[6:] + [0.0]
+        assert info["distortion_coefficients"]["data"] == [*MONO["distortion"], 0.0]
+        assert info["distortion_model"] == "plumb_bob" and info["camera_name"] == cam
+        assert sigma["camera_matrix"]["data"][0] == est["fx"][1] and sigma["camera_matrix"]["data"][2] == 0.0
+        assert block["values"]["fx"] == est["fx"][0]
+    recorded_in = float(np.median(cross_camera_distances(run.prepared.data, run.prepared.assoc, run.prepared.tree,
+                                                         run.offsets, run.radii)))
+    refined_in = float(np.median(run.cross_after))
+    assert refined_in < 0.5 * recorded_in, (refined_in, recorded_in)
+    held = selfcheck.check(run)
+    assert held is not None
+    monkeypatch.setattr(selfcheck, "solved_data", lambda data, problem, values: data)  # the recorded intrinsics
+    recorded = selfcheck.check(run)
+    assert recorded is not None
+    assert held.held_out.median < 0.6 * recorded.held_out.median, (held.held_out.median, recorded.held_out.median)
+    assert held.in_sample.median < 0.5 * recorded.in_sample.median  # the scenes as recorded (with rejects)
+
+
+def test_recalibrate_projects_with_the_earlier_refined_intrinsics(train, tmp_path):
+    """A run refining fx, fy (recorded 2 % off), then recalibrate on the same data: the new data is associated
+    and solved with the earlier run's refined intrinsics (their values, and the means of their priors), not the
+    recorded ones."""
+    true_f = float(320.0 / np.tan(0.6))
+    path = _config(train, tmp_path, "off.yaml", intrinsics={
+        "camera_info": None, "fx": 1.02 * true_f, "fy": 1.02 * true_f, "cx": 319.5, "cy": 239.5,
+        "distortion": MONO["distortion"], "free": ["fx", "fy"]})
+    first, again = tmp_path / "first", tmp_path / "again"
+    assert main(["run", str(path), "--out", str(first), "--no-check", "--no-report", "--quiet"]) == 0
+    assert main(["recalibrate", str(path), "--from", str(first), "--free", "arm_camera_joint", "--out", str(again),
+                 "--no-report", "--quiet"]) == 0
+    before = yaml.safe_load((first / "calibration.yaml").read_text())["intrinsics"]
+    after = yaml.safe_load((again / "calibration.yaml").read_text())["intrinsics"]
+    for cam in ("chest", "arm"):
+        assert after[cam]["source"] == "config, refined earlier"
+        for n in ("fx", "fy"):
+            assert after[cam]["refined"][n]["prior"] == before[cam]["refined"][n]["estimate"]
+            # the same data: the estimate stays where the earlier run put it
+            assert abs(after[cam]["refined"][n]["estimate"] - before[cam]["refined"][n]["estimate"]) \
+                <= before[cam]["refined"][n]["sigma"]
+
+
+def test_principal_point_resting_on_one_landmark_is_named(train, tmp_path):
+    """fx, fy, cx, cy of both cameras refined from the true values (issue 10's 23 σ run): in scene 0 the stand
+    camera's view of one apple and the wrist camera's view of another cross by chance and become one landmark;
+    with the stand mount's rotation locked, (cy, fy, mount z) is a near-gauge for objects on the table, so that one
+    wrong match pulls cy ≈ 22 px (24 σ) and the mount's z 4 cm off with no visible residual. The run names it: a
+    warning that cy rests on that landmark (σ ×7 without it), the direction, and what to lock. Without the
+    landmark every estimate is within 3 σ and nothing is named."""
+    true_f = float(320.0 / np.tan(0.6))
+    path = _config(train, tmp_path, "centre.yaml", intrinsics={
+        "camera_info": None, "fx": true_f, "fy": true_f, "cx": 319.5, "cy": 239.5,
+        "distortion": MONO["distortion"], "free": ["fx", "fy", "cx", "cy"]})
+    run = pipeline.calibrate(pipeline.prepare(config.load(path)))
+    doc = calibration_file.document(run)
+    cy = doc["intrinsics"]["chest"]["refined"]["cy"]
+    assert abs(cy["estimate"] - 239.5) > 10 * cy["sigma"]  # the situation reproduced
+    named = [w for w in doc.get("warnings", []) if "rests on one landmark" in w]
+    assert len(named) == 1 and named[0].startswith("intrinsics.chest.cy rests on one landmark (scene 0 "), named
+    assert "chest_camera_joint.z" in named[0] and "drop it from cameras[0].intrinsics.free" in named[0]
+    levs = analysis.intrinsics_leverage(run.problem, run.solution.values, run.posterior)
+    assert [lev.axis for lev in levs] == ["intrinsics.chest.cy"] and levs[0].sigma_without > 5 * levs[0].sigma
+
+    wrong = run.prepared.assoc.landmarks[levs[0].landmark]
+    kept = [dataclasses.replace(lm, index=i) for i, lm in enumerate(
+        lm for lm in run.prepared.assoc.landmarks if lm.views != wrong.views)]
+    again = pipeline.calibrate(dataclasses.replace(run.prepared, assoc=Association(kept, Counter(), [])))
+    clean = calibration_file.document(again)
+    assert not [w for w in clean.get("warnings", []) if "rests on one landmark" in w]
+    truth = yaml.safe_load((train / "truth.yaml").read_text())["parameters"]
+    for name, est, true, sigma in observable_vs_truth(clean, truth):
+        assert abs(est - true) <= 3 * sigma, f"{name}: {est} vs truth {true} (σ {sigma})"
+    for n, r in clean["intrinsics"]["chest"]["refined"].items():
+        assert abs(r["estimate"] - {"fx": true_f, "fy": true_f, "cx": 319.5, "cy": 239.5}[n]) <= 3 * r["sigma"], n

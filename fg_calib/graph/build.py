@@ -13,6 +13,7 @@ import numpy as np
 
 from fg_calib import se3
 from fg_calib.association import Association, Landmark, class_radius, target_radius
+from fg_calib.camera_model import Intrinsics
 from fg_calib.config import TRANSLATION_AXES, ClassConfig, Config, LandmarkConfig
 from fg_calib.graph import keys
 from fg_calib.graph.batch import SegmentBatch
@@ -213,6 +214,11 @@ class Problem:
         """Camera index -> its refined θ = (fx, fy, cx, cy, D...) at ``values``."""
         return {c: v.theta(values) for c, v in self.intrinsics.items()}
 
+    def solved_intrinsics(self, values: gtsam.Values) -> dict[int, Intrinsics]:
+        """Camera index -> its intrinsics at ``values`` (the refined θ, the given model and source) for the
+        cameras whose intrinsics are refined: what every projection after the solve must use."""
+        return {c: v.intrinsics.with_vector(v.theta(values)) for c, v in self.intrinsics.items()}
+
     def observation_factor(self, i: int, noise: gtsam.noiseModel.Base | None = None) -> gtsam.CustomFactor:
         """Observation ``i`` as a factor of its own (graph/factors.py), with ``noise`` (default: its
         Gaussian noise with the problem's robust kernel, as one segment factor weighs it)."""
@@ -248,6 +254,17 @@ class Problem:
             f = self.prior_graph.at(i)
             if set(f.keys()) <= radius:
                 out.add(f)
+        return out
+
+    def completed(self, values: gtsam.Values) -> gtsam.Values:
+        """``values`` with every variable of this problem that it lacks added at its initial value (e.g. a fixed
+        landmark that the solution of a problem without its views does not hold)."""
+        missing = gtsam.Values(self.initial)
+        for k in list(missing.keys()):
+            if values.exists(k):
+                missing.erase(k)
+        out = gtsam.Values(values)
+        out.insert(missing)
         return out
 
     def replace_parameter_priors(self, factors: Sequence[gtsam.NonlinearFactor]) -> None:
