@@ -6,7 +6,8 @@ fraction of a second; what it draws comes as plain numbers (report_png builds th
 goes on; ``start(data)`` hands it figures, ``finish(data)`` the rest and waits for all: the PNG bytes,
 which the caller writes into its staging folder. ``Renderer(processes=0)`` draws in-process. An interrupt
 (Ctrl-C, SIGTERM) ends the worker: it ignores SIGINT itself (a terminal's Ctrl-C reaches the whole
-process group) and leaving the ``with`` block terminates it, normally or by an exception.
+process group) and leaving the ``with`` block terminates it, normally or by an exception. A worker that
+dies (killed, crashed) is a FigureError, not a wait for a result that cannot come.
 """
 
 from __future__ import annotations
@@ -243,6 +244,7 @@ class Renderer:
 
     def __init__(self, processes: int = 1) -> None:
         self.pool: Pool | None = None
+        self.workers: list[Any] = []  # multiprocessing Process objects
         self.pending: list[AsyncResult[dict[str, bytes]]] = []
         self.done: frozenset[str] = frozenset()
         if processes:
@@ -263,6 +265,9 @@ class Renderer:
                     before = signal.pthread_sigmask(signal.SIG_BLOCK, STOP) if blocked else set()
                     try:
                         self.pool = context.Pool(1, initializer=_worker_init)
+                        # the worker as started: a Pool replaces a worker that dies and forgets its task,
+                        # whose result would then never come (finish watches these instead)
+                        self.workers = list(getattr(self.pool, "_pool", []))
                     finally:
                         if blocked:
                             signal.pthread_sigmask(signal.SIG_SETMASK, before)
@@ -297,7 +302,15 @@ class Renderer:
             for r in self.pending:
                 while not r.ready():  # wait in short steps: an interrupt is raised between them
                     r.wait(0.05)
+                    dead = [w for w in self.workers if w.exitcode is not None]
+                    if dead and not r.ready():
+                        code = dead[0].exitcode
+                        how = f"killed by signal {-code}" if code < 0 else f"exit code {code}"
+                        raise FigureError(f"the PNG worker process ended while drawing ({how}; out of memory, or "
+                                          "a crash in matplotlib): rerun, or use --no-report")
                 out.update(r.get())
+        except FigureError:
+            raise
         except Exception as err:
             raise FigureError(f"drawing the PNG figures failed ({type(err).__name__}: {err})") from err
         finally:

@@ -63,3 +63,29 @@ def test_an_interrupt_ends_the_worker():
         pngs.start(figures()[0])
         raise KeyboardInterrupt
     assert not workers()
+
+
+def test_a_worker_killed_while_drawing_is_one_figure_error_not_a_hang():
+    """A worker that dies while drawing (SIGKILL: the OOM killer; a segfault) takes its task with it; the Pool
+    starts another worker, so without a watch the result would never come and `fgcalib run` would wait
+    forever."""
+    import os
+    import signal
+    import time
+
+    early, _ = figures()
+    rows = [{"name": f"joint{k}.roll", "unit": "rad", "estimate": 1e-3 * k, "sigma": 2e-4, "unobservable": False}
+            for k in range(400)]  # a figure that takes the worker a while
+    start = time.monotonic()
+    with pytest.raises(pngplot.FigureError, match=r"PNG worker process ended while drawing \(killed by signal 9"), \
+            Renderer(processes=1) as pngs:
+        [worker] = workers()
+        pngs.start(early)
+        while not pngs.pending[0].ready():  # the worker is up and drawing
+            time.sleep(0.01)
+        pngs.start(FigureData(PALETTE, {"estimates.png": rows}))
+        time.sleep(0.2)
+        os.kill(worker.pid, signal.SIGKILL)
+        pngs.finish(FigureData(PALETTE))
+    assert time.monotonic() - start < 60
+    assert not workers()
