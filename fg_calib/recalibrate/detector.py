@@ -134,7 +134,7 @@ def _plain_problem(session: Session, specs: Sequence[ParamSpec]) -> tuple[Config
 def _fit(session: Session, specs: Sequence[ParamSpec]) -> tuple[float, int, Problem, Values]:
     """Solve the new data with only ``specs`` free (on the earlier model); chi2 and dof of the data."""
     cfg, problem = _plain_problem(session, specs)
-    result = solve(problem.graph, problem.initial, cfg.solver)
+    result = solve(problem.graph, problem.initial, cfg.solver, prepare=problem.prepare)  # graph/batch.py: same numbers
     r = analysis.data_residuals(problem, result.values)
     free_axes = sum(len(s.free) for s in specs) + len(problem.radius_keys)
     return float(np.sum(r**2)), r.size - 3 * len(problem.landmark_keys) - free_axes, problem, result.values
