@@ -16,7 +16,10 @@ JOINTS = [f"joint{i}" for i in range(1, 7)]
 TRUTH_XYZ, TRUTH_RPY = np.array([0.004, -0.003, 0.005]), np.array([0.01, -0.008, 0.012])
 
 
-def board_samples(n=25, seed=3):
+def board_samples(n=25, seed=3, noise: tuple[float, float] | None = None):
+    """The wrist camera's poses of a fixed board from ``n`` random arm poses, exact or (``noise`` = rotation
+    rad, position m sigmas) measured camera_T_board·Exp([ω, v]), ω ~ N(0, σ_r²·I), v ~ N(0, σ_p²·I) (the
+    residual's tangent: graph/poses.py)."""
     rng = np.random.default_rng(seed)
     tree = KinematicTree.load(URDF)
     truth = Offsets({"arm_camera_joint": se3.xyz_rpy_to_matrix(TRUTH_XYZ, TRUTH_RPY)}, {})
@@ -25,6 +28,11 @@ def board_samples(n=25, seed=3):
     for i in range(n):
         q = dict(zip(JOINTS, rng.uniform(-0.5, 0.5, 6).tolist()))
         z = se3.inverse(tree.fk("arm_camera_link", q, truth)) @ board
+        if noise is not None:
+            import gtsam
+
+            xi = np.concatenate([rng.normal(0, noise[0], 3), rng.normal(0, noise[1], 3)])
+            z = z @ gtsam.Pose3.Expmap(xi).matrix()
         qx, qy, qz, qw = matrix_to_quaternion(z[:3, :3])
         pose = {"x": float(z[0, 3]), "y": float(z[1, 3]), "z": float(z[2, 3]), "qw": qw, "qx": qx, "qy": qy, "qz": qz}
         out.append({"id": f"s{i}", "joints": q, "observations": [{"topic": "/board", "label": "board", "pose": pose}]})

@@ -10,16 +10,13 @@ import copy
 import io
 from pathlib import Path
 
-import gtsam
 import numpy as np
 import pytest
 import yaml
 
-from fg_calib import analysis, cli, config, console, pipeline, report, se3
-from fg_calib.bags.records import matrix_to_quaternion
-from fg_calib.robot import KinematicTree, Offsets
+from fg_calib import analysis, cli, config, console, pipeline, report
 from tests.test_pixel_targets import CUBE, MONO
-from tests.test_pose_pipeline import JOINTS, TRUTH_RPY, TRUTH_XYZ, URDF, board_config
+from tests.test_pose_pipeline import board_config, board_samples
 from tests.test_sim_targets import STAND, write
 
 # the simulator's noise (test_sim_targets.COMMON): stereo σ_lat 1 mm, σ_range(r) = 1 mm + 2 mm/m²·r², and a
@@ -106,22 +103,9 @@ POSE_POSITION, POSE_ROTATION = 0.0005, 0.002  # m, rad: the truth
 
 
 def noisy_board_samples(n: int, seed: int = 5) -> dict:
-    """test_pose_pipeline's board seen by the wrist camera from ``n`` random arm poses, each measured
-    camera_T_board·Exp([ω, v]), ω ~ N(0, POSE_ROTATION²·I), v ~ N(0, POSE_POSITION²·I) (the residual's
-    tangent: graph/poses.py)."""
-    rng = np.random.default_rng(seed)
-    tree = KinematicTree.load(URDF)
-    truth = Offsets({"arm_camera_joint": se3.xyz_rpy_to_matrix(TRUTH_XYZ, TRUTH_RPY)}, {})
-    board = se3.xyz_rpy_to_matrix(np.array([0.45, 0.05, 0.05]), np.array([0.0, np.pi, 0.3]))
-    out = []
-    for i in range(n):
-        q = dict(zip(JOINTS, rng.uniform(-0.5, 0.5, 6).tolist()))
-        xi = np.concatenate([rng.normal(0, POSE_ROTATION, 3), rng.normal(0, POSE_POSITION, 3)])
-        z = se3.inverse(tree.fk("arm_camera_link", q, truth)) @ board @ gtsam.Pose3.Expmap(xi).matrix()
-        qx, qy, qz, qw = matrix_to_quaternion(z[:3, :3])
-        pose = {"x": float(z[0, 3]), "y": float(z[1, 3]), "z": float(z[2, 3]), "qw": qw, "qx": qx, "qy": qy, "qz": qz}
-        out.append({"id": f"s{i}", "joints": q, "observations": [{"topic": "/board", "label": "board", "pose": pose}]})
-    return {"samples": out}
+    """test_pose_pipeline's board seen by the wrist camera from ``n`` random arm poses, with pose noise of
+    POSE_ROTATION / POSE_POSITION."""
+    return board_samples(n, seed, (POSE_ROTATION, POSE_POSITION))
 
 
 def pose_rig(tmp_path: Path, n: int) -> Path:
