@@ -76,8 +76,8 @@ class Observations:
     scatter_along: np.ndarray  # (n,) m², the frames' squared deviations along the ray (NaN: not kept)
     scatter_across: np.ndarray  # (n,) m², across it
     # (n,) what each observation measures (KINDS); None: all 3-D points. A pixel's scatter_along is its
-    # frames' Σ‖uv − ū‖² (px², 2(n − 1) degrees of freedom), its ray and range placeholders; a pose's ray
-    # points at its target
+    # frames' Σ‖uv − ū‖² (px², 2(n − 1) degrees of freedom); its ray is the optical axis and its range 1
+    # (unused: a pixel's parts do not depend on them); a pose's ray points at its target
     kind: np.ndarray | None = None
 
     @classmethod
