@@ -663,6 +663,25 @@ def noise_estimate_html(doc: dict[str, Any]) -> str:
             f"</tr>{rows}</table>")
 
 
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
+def data_line(doc: dict[str, Any]) -> str:
+    """The data's size: scenes, free landmarks and their observations."""
+    d = doc["data"]
+    return (f"{_count(d['scenes'], 'scene')}, {_count(d['landmarks'], 'landmark')}, "
+            f"{_count(d['observations'], 'observation')}.")
+
+
+def cross_camera_line(cc: dict[str, Any]) -> str:
+    """The in-sample median cross-camera distance, before and after (mm), or why there is none."""
+    before, after = cc.get("before", {}).get("median"), cc.get("after", {}).get("median")
+    if before is None or after is None or not (np.isfinite(before) and np.isfinite(after)):
+        return "No free objects seen by two cameras: no cross-camera distance."
+    return f"Median cross-camera distance: {before * 1000:.1f} mm before, {after * 1000:.1f} mm after (in-sample)."
+
+
 def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
     figs = figures(run, doc)
     for f in figs:
@@ -714,10 +733,9 @@ def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
 </head><body><h1>fg_calib calibration report: {robot}</h1>
 {verdict_html(doc)}
 <p class="key">Colours, the same in every figure: {swatch(BEFORE)} &nbsp; {swatch(AFTER)} &nbsp; {swatch(HELD_OUT)}</p>
-<p>{doc['data']['scenes']} scenes, {doc['data']['landmarks']} landmarks, {doc['data']['observations']} observations.
-Solver {doc['solver']['method']}: {doc['solver']['status']} after {doc['solver']['iterations']} iterations
-({doc['solver']['time_s']:.2f} s). Median cross-camera distance: {cc['before']['median'] * 1000:.1f} mm before,
-{cc['after']['median'] * 1000:.1f} mm after (in-sample). Variance factor {doc['residuals']['variance_factor']:.2f}.</p>
+<p>{data_line(doc)} Solver {doc['solver']['method']}: {doc['solver']['status']} after {doc['solver']['iterations']}
+iterations ({doc['solver']['time_s']:.2f} s). {cross_camera_line(cc)} Variance factor
+{doc['residuals']['variance_factor']:.2f}.</p>
 {f"<p>{html.escape(note)}</p>" if (note := targets_note(run)) else ""}
 {f"<p>{html.escape(note)}</p>" if (note := pixels_note(run)) else ""}
 {imgs}

@@ -82,6 +82,8 @@ def test_fgcalib_run_on_a_marker_only_rig_prints_and_writes_the_self_check(marke
     page = (out / "report.html").read_text(encoding="utf-8")
     assert 'id="target_residuals_point_mm"' in page and "Fixed and attached landmarks" in page
     assert not (out / "cross_camera_per_scene.svg").exists()
+    # no free objects: the summary says there is no cross-camera distance instead of printing "nan mm"
+    assert "No free objects seen by two cameras: no cross-camera distance." in page and "nan mm" not in page
 
 
 def test_a_rig_with_free_objects_and_a_marker_reports_both(tmp_path):
