@@ -22,7 +22,7 @@ import numpy as np
 
 from fg_calib import interrupts
 from fg_calib.errors import FgCalibError
-from fg_calib.svgplot import estimate_bars
+from fg_calib.svgplot import estimate_bars, wants_log
 
 if TYPE_CHECKING:
     from multiprocessing.pool import AsyncResult, Pool
@@ -130,7 +130,11 @@ def _boxplots(b: Boxes, pal: Palette) -> bytes:
                 ax.plot(p, median, "D", color=colour, markeredgecolor="black")
     ax.set_xticks(pos, b.names)
     ax.set_xlim(-0.6, len(b.names) - 0.4)
-    ax.set_ylabel(b.ylabel)
+    held = [v for v in b.held.values() if isinstance(v, np.ndarray)] if b.held else []
+    log = wants_log(b.before, list(b.after) + held)  # as report.box_figure's SVG
+    if log:
+        ax.set_yscale("log")
+    ax.set_ylabel(b.ylabel + (" (log scale)" if log else ""))
     ax.set_title(b.title or f"cross-camera distance per {b.by}")
     _legend(ax, series, loc="upper right")
     return _png(plt, fig)

@@ -160,8 +160,17 @@ def box_figure(path: Path, names: list[str], before: list[np.ndarray], after: li
     plot_w = max(450, 22.5 * len(series) * len(names) + 225) - 75  # the old figure's width at 90 dpi
     rotate = label_w > 0.9 * plot_w / len(names)
     canvas = svgplot.Canvas(plot_w + 75, 315 + (label_w if rotate else 0))
-    ax = svgplot.Axes(canvas, 60, 26, plot_w, 315 - 26 - 45, (-0.6, len(names) - 0.4), (0.0, 1.05 * top))
-    ax.yticks(svgplot.nice_ticks(0.0, 1.05 * top), grid=True)
+    xlim = (-0.6, len(names) - 0.4)
+    if svgplot.wants_log(before, after + [v for v in held.values() if isinstance(v, np.ndarray)]):
+        positive = [v for *_, b, _ in stats for v in (b.low, *b.fliers) if v > 0] + [m for _, m, _ in marks if m > 0]
+        ylim = (0.8 * min(positive), 1.25 * top)
+        ax = svgplot.Axes(canvas, 60, 26, plot_w, 315 - 26 - 45, xlim, ylim, log_y=True)
+        ticks = svgplot.log_ticks(*ylim)
+        ax.yticks(ticks, [f"{t:g}" for t in ticks], grid=True)
+        ylabel += " (log scale)"
+    else:
+        ax = svgplot.Axes(canvas, 60, 26, plot_w, 315 - 26 - 45, xlim, (0.0, 1.05 * top))
+        ax.yticks(svgplot.nice_ticks(0.0, 1.05 * top), grid=True)
     for s, x, n, b, count in stats:
         svgplot.boxplot(ax, b, x, 0.85 * width, s.colour, _box_tip(n, s, b, count, unit, noun))
     for x, median, p90 in marks:
@@ -202,7 +211,8 @@ class TargetBoxes:
 
     @property
     def title(self) -> str:
-        return f"fixed and attached landmarks: {TARGET_LABELS.get(self.measure, (self.measure, ''))[0]} per scene"
+        # short enough for the narrowest figure (one scene); the caption says they are the landmarks'
+        return f"{TARGET_LABELS.get(self.measure, (self.measure, ''))[0]} per scene"
 
 
 def target_boxes(run: RunResult, doc: dict[str, Any]) -> list[TargetBoxes]:

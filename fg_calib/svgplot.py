@@ -52,6 +52,31 @@ def nice_ticks(lo: float, hi: float, n: int = 5) -> np.ndarray:
     return np.where(np.abs(ticks) < step * 1e-9, 0.0, ticks)
 
 
+# a box figure whose nominal values reach beyond this x the calibrated ones draws its values on a log scale:
+# on a linear one the calibrated boxes would be flat lines at zero (a positioner 136 mm off, calibrated to 0.5)
+LOG_SPAN = 20.0
+
+
+def wants_log(nominal: Sequence[np.ndarray], others: Sequence[np.ndarray]) -> bool:
+    """Whether a box figure of ``nominal`` and the calibrated ``others`` (positive distances) needs a log
+    scale: the nominal values' maximum over LOG_SPAN x the others' (both finite and positive)."""
+    def top(groups: Sequence[np.ndarray]) -> float:
+        vals = [float(np.nanmax(g)) for g in groups if len(g) and np.isfinite(g).any()]
+        return max(vals) if vals else float("nan")
+
+    a, b = top(nominal), top(others)
+    return bool(math.isfinite(a) and math.isfinite(b) and b > 0 and a > LOG_SPAN * b)
+
+
+def log_ticks(lo: float, hi: float) -> np.ndarray:
+    """The decades 10^k within [lo, hi] (lo > 0), with 2 and 5 between them when there are fewer than 3."""
+    ks = range(math.floor(math.log10(lo)), math.ceil(math.log10(hi)) + 1)
+    decades = [10.0 ** k for k in ks if lo <= 10.0 ** k <= hi]
+    if len(decades) >= 3:
+        return np.array(decades)
+    return np.array([m * 10.0 ** k for k in ks for m in (1, 2, 5) if lo <= m * 10.0 ** k <= hi])
+
+
 def tick_labels(ticks: np.ndarray) -> list[str]:
     """As many decimals as the step needs, no more."""
     if len(ticks) < 2:
@@ -169,7 +194,8 @@ class Axes:
     width: float
     height: float
     xlim: tuple[float, float]
-    ylim: tuple[float, float]
+    ylim: tuple[float, float]  # with ``log_y``: positive, the values' range (not their logarithms)
+    log_y: bool = False
 
     def x(self, v: float | np.ndarray) -> np.ndarray:
         lo, hi = self.xlim
@@ -177,7 +203,11 @@ class Axes:
 
     def y(self, v: float | np.ndarray) -> np.ndarray:
         lo, hi = self.ylim
-        return self.top + self.height - (np.asarray(v, dtype=np.float64) - lo) / ((hi - lo) or 1.0) * self.height
+        val = np.asarray(v, dtype=np.float64)
+        if self.log_y:  # values at or below the range's floor sit on the bottom edge
+            lo, hi = math.log10(lo), math.log10(hi)
+            val = np.log10(np.maximum(val, 10.0 ** lo))
+        return self.top + self.height - (val - lo) / ((hi - lo) or 1.0) * self.height
 
     @property
     def right(self) -> float:

@@ -62,3 +62,33 @@ def test_canvas_is_well_formed_svg_with_tooltips():
     assert len(root.findall(f".//{ns}circle")) == 0 and len(root.findall(f"{ns}path")) >= 9
     with pytest.raises(ValueError):
         svgplot.marker_path("?", 0, 0, 1)
+
+
+def test_a_box_figure_whose_nominal_dwarfs_the_calibrated_draws_on_a_log_scale(tmp_path):
+    """industrial_calibration: nominal 136 mm, calibrated 0.46 mm; on a linear axis the calibrated boxes are flat
+    lines at zero. Above svgplot.LOG_SPAN x the figure (SVG and PNG alike) is on a log scale, and the calibrated
+    box then spans a visible height; the demo's ratio (about 5x) stays linear."""
+    from fg_calib import pngplot, report
+    from fg_calib.pngplot import Boxes, FigureData, Palette, Series
+
+    rng = np.random.default_rng(1)
+    nominal, calibrated = [rng.uniform(120, 150, 50)], [rng.uniform(0.2, 0.6, 50)]
+    assert svgplot.wants_log(nominal, calibrated)
+    assert not svgplot.wants_log([rng.uniform(5, 50, 50)], [rng.uniform(1, 9.5, 50)])
+    assert not svgplot.wants_log([np.array([])], calibrated)
+    np.testing.assert_allclose(svgplot.log_ticks(0.1, 200), [0.1, 1, 10, 100])
+
+    for log in (True, False):
+        before, after = (nominal, calibrated) if log else ([rng.uniform(5, 50, 50)], [rng.uniform(1, 9.5, 50)])
+        report.box_figure(tmp_path / "f.svg", ["s0"], before, after, {}, "difference (mm)", "per scene")
+        svg = (tmp_path / "f.svg").read_text(encoding="utf-8")
+        assert ("(log scale)" in svg) == log
+        rects = ET.fromstring(svg).iter("{http://www.w3.org/2000/svg}rect")
+        heights = sorted(float(r.get("height", 0)) for r in rects if r.get("fill") == report.AFTER.colour)
+        if log:  # the calibrated box (the legend's swatch is 8 px): ~0.3 px on a linear axis up to 150 mm
+            assert heights[-1] > 10
+
+    palette = Palette(Series("nominal", "#E69F00"), Series("calibrated", "#0072B2"), Series("held out", "#009E73"))
+    name = "target_residuals_position_mm.png"
+    png = pngplot.draw(FigureData(palette, {name: Boxes("scene", ["s0"], nominal, calibrated, {})}))[name]
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
