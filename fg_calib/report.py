@@ -728,13 +728,15 @@ def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
     down = res.get("downweighted")
     kernel = (f"<p>The robust kernel down-weighted {down['count']} of {down['of']} views (whitened norm beyond "
               f"{down['threshold']:g}).</p>" if down else "")
-    residual_html = (f"<h2>Residuals</h2><table><tr><th>camera</th><th>views</th><th>RMS</th>"
-                     f"<th>whitened RMS (σ)</th><th>along the ray</th><th>across it</th></tr>{cams}</table>"
-                     "<p>Whitened RMS near 1 along the viewing ray and across it: the noise settings fit that camera; "
-                     f"a ratio beyond {noise_model.RAY_MISFIT_RATIO:g} is a warning.</p>"
-                     f"{kernel}{noise_estimate_html(doc)}<h3>worst views</h3>"
-                     f"<table><tr><th>scene</th><th>landmark</th><th>camera</th><th>label</th><th>whitened norm</th>"
-                     f"<th>residual</th></tr>{worst}</table>")
+    per_camera = (f"<table><tr><th>camera</th><th>views</th><th>RMS</th>"
+                  f"<th>whitened RMS (σ)</th><th>along the ray</th><th>across it</th></tr>{cams}</table>"
+                  "<p>Whitened RMS near 1 along the viewing ray and across it: the noise settings fit that camera; "
+                  f"a ratio beyond {noise_model.RAY_MISFIT_RATIO:g} is a warning.</p>" if cams else
+                  "<p>No views of free objects: the fixed and attached landmarks' residuals are in their figures above "
+                  "and in calibration.yaml's <code>residuals.targets</code>.</p>")
+    worst_html = (f"<h3>worst views</h3><table><tr><th>scene</th><th>landmark</th><th>camera</th><th>label</th>"
+                  f"<th>whitened norm</th><th>residual</th></tr>{worst}</table>" if worst else "")
+    residual_html = f"<h2>Residuals</h2>{per_camera}{kernel}{noise_estimate_html(doc)}{worst_html}"
     imgs = "".join(f'<figure id="{f.name[:-4]}">{svg}<figcaption>{f.caption}</figcaption></figure>'
                    for f in figs if (svg := embedded(out / f.name)) is not None)
     robot = html.escape(doc["robot"]["name"])

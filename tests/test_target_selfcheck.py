@@ -84,6 +84,9 @@ def test_fgcalib_run_on_a_marker_only_rig_prints_and_writes_the_self_check(marke
     assert not (out / "cross_camera_per_scene.svg").exists()
     # no free objects: the summary says there is no cross-camera distance instead of printing "nan mm"
     assert "No free objects seen by two cameras: no cross-camera distance." in page and "nan mm" not in page
+    # no empty free-object tables: a sentence pointing at the landmarks' residuals instead
+    assert "No views of free objects" in page and "<h3>worst views</h3>" not in page
+    assert "effect on the objects not computed" not in page
 
 
 def test_a_rig_with_free_objects_and_a_marker_reports_both(tmp_path):
