@@ -184,6 +184,10 @@ def target_residuals(run: RunResult, absorbed: float) -> dict[str, Any]:
     # a pose residual mixes m and rad: its position and orientation differences (mm, deg) are given apart too
     posed, pos, ang = analysis.pose_residuals(problem, values)
     _, pos0, ang0 = analysis.pose_residuals(problem, problem.initial)
+    # a point's or pixel's error as the self-check measures it (the length of its residual): `rms` above is
+    # per coordinate, √3 (√2) smaller for the same errors
+    lengths = {m: (analysis.target_errors(problem, problem.initial)[m], e)
+               for m, e in analysis.target_errors(problem, values).items() if m in ("point_mm", "pixel_px")}
     out: dict[str, Any] = {}
     for name in dict.fromkeys(names):
         rows = [i for i, n in enumerate(names) if n == name]
@@ -194,6 +198,10 @@ def target_residuals(run: RunResult, absorbed: float) -> dict[str, Any]:
                      "rms_before": float(np.sqrt(np.mean(np.concatenate([before[i] for i in rows]) ** 2))),
                      "rms": float(np.sqrt(np.mean(np.concatenate([after[i] for i in rows]) ** 2))),
                      "whitened_rms": absorbed * float(np.sqrt(np.mean(white**2)))}
+        for m, (e0, e) in lengths.items():
+            own = np.array(rows)[np.isfinite(e[rows])]
+            if len(own):
+                out[name][m] = {"rms_before": _rms(e0[own]), "rms": _rms(e[own])}
         mine = np.isin(posed, rows)
         if mine.any():
             out[name]["position_mm"] = {"rms_before": _rms(pos0[mine] * 1000.0), "rms": _rms(pos[mine] * 1000.0)}

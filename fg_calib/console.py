@@ -321,6 +321,9 @@ def target_rms(t: dict[str, Any]) -> str:
     """residuals.targets.NAME's RMS before -> after in its unit: a pose landmark's position (mm) and orientation
     (degrees) apart, as the pose residual lines give them (its ``rms`` mixes m and rad)."""
     unit = t.get("unit")
+    for key, u in (("pixel_px", "px"), ("point_mm", "mm")):  # per observation, as the self-check's figures
+        if unit in ("px", "m") and (e := t.get(key)):
+            return f"{e['rms_before']:.2f} {u} -> {e['rms']:.3f} {u} per observation"
     if unit == "px":
         return f"{t['rms_before']:.2f} px -> {t['rms']:.2f} px"
     if unit == "m":

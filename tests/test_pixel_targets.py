@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import copy
 
+import pytest
 import yaml
 
 from tests.test_sim_targets import BOARD_POINTS, STAND, WRIST, calibrate, within_3_sigma, write
@@ -40,8 +41,12 @@ def test_monocular_stand_camera_and_gripper_marker_target(tmp_path, capsys):
     assert any("absorbs joint1's angle offset" in n for n in notes), notes
     assert led["kind"] == "attached"
     printed = " ".join((lambda c: c.out + c.err)(capsys.readouterr()).split())
-    assert f"landmark led (attached): {led['observations']} observations, residual RMS {led['rms_before']:.2f} px" \
-        in printed, printed
+    # the terminal gives the error per observation (a pixel residual's length, as the self-check): exactly √2 x
+    # `rms`, which is per coordinate
+    px = led["pixel_px"]
+    assert f"landmark led (attached): {led['observations']} observations, residual RMS {px['rms_before']:.2f} px " \
+        f"-> {px['rms']:.3f} px per observation" in printed, printed
+    assert px["rms"] == pytest.approx(2**0.5 * led["rms"], rel=1e-9)
 
 
 def test_monocular_wrist_camera_and_fixed_board(tmp_path):
