@@ -90,7 +90,7 @@ class Direction:
     def effect(self) -> str:
         """What a 1σ move along the direction does to the objects, in words."""
         if not np.isfinite(self.effect_mm):  # measured on free objects only: a rig of targets has none
-            if self.kind == "structural":
+            if self.kind in ("structural", "landmark"):  # exact gauges of the rig
                 return "none on any prediction: every observation is unchanged along it, at every pose"
             return "not measured: the run has no free objects to measure it on"
         together = f"; it moves them together by up to {self.shift_mm:.1f} mm" if self.shift_mm >= HARMLESS_MM else ""

@@ -727,7 +727,7 @@ def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
                     f"<td>{w['residual'] * 1000:.1f} mm</td></tr>" for w in res.get("worst_views", []))
     down = res.get("downweighted")
     kernel = (f"<p>The robust kernel down-weighted {down['count']} of {down['of']} views (whitened norm beyond "
-              f"{down['threshold']:g}).</p>" if down else "")
+              f"{down['threshold']:g}).</p>" if down and down.get("of") else "")
     per_camera = (f"<table><tr><th>camera</th><th>views</th><th>RMS</th>"
                   f"<th>whitened RMS (σ)</th><th>along the ray</th><th>across it</th></tr>{cams}</table>"
                   "<p>Whitened RMS near 1 along the viewing ray and across it: the noise settings fit that camera; "
