@@ -204,9 +204,14 @@ def target_residuals(run: RunResult, absorbed: float) -> dict[str, Any]:
                 out[name][m] = {"rms_before": _rms(e0[own]), "rms": _rms(e[own])}
         mine = np.isin(posed, rows)
         if mine.any():
-            out[name]["position_mm"] = {"rms_before": _rms(pos0[mine] * 1000.0), "rms": _rms(pos[mine] * 1000.0)}
+            # the whitened rotation rows [0:3] and position rows [3:6] apart (pose_sqrt_information is diagonal):
+            # one noise setting too tight and the other too loose average out in whitened_rms
+            white6 = np.array([problem.targets[i].sqrt_info @ after[i] for i in posed[mine]]).reshape(-1, 6)
+            out[name]["position_mm"] = {"rms_before": _rms(pos0[mine] * 1000.0), "rms": _rms(pos[mine] * 1000.0),
+                                        "whitened_rms": absorbed * _rms(white6[:, 3:])}
             out[name]["orientation_deg"] = {"rms_before": _rms(np.degrees(ang0[mine])),
-                                            "rms": _rms(np.degrees(ang[mine]))}
+                                            "rms": _rms(np.degrees(ang[mine])),
+                                            "whitened_rms": absorbed * _rms(white6[:, :3])}
     return out
 
 

@@ -221,6 +221,16 @@ def noise(doc: Mapping[str, Any]) -> Part | None:
     lo, hi = NOISE_FITS
     cams = {name: w for name, c in mapping(doc, "residuals", "per_camera").items()
             if (w := number(c, "whitened_rms")) is not None}
+    targets: dict[str, tuple[float, str]] = {}  # what -> (whitened RMS, the noise key to change)
+    for name, t in mapping(doc, "residuals", "targets").items():
+        parts = {p: w for p in ("position_mm", "orientation_deg") if (w := number(t, p, "whitened_rms")) is not None}
+        if parts:  # a pose landmark: its position and orientation noise apart
+            targets.update({f"{name} {p.split('_')[0]}": (w, "noise.pose_position" if p == "position_mm" else
+                                                           "noise.pose_rotation") for p, w in parts.items()})
+        elif (w := number(t, "whitened_rms")) is not None:
+            targets[name] = (w, "noise.pixel_sigma / pixel_view_sigma" if t.get("unit") == "px" else NOISE_KEYS)
+    if not cams and targets:  # a rig of fixed or attached landmarks only: judged per landmark
+        return _landmark_noise(targets)
     if not cams:
         vf = number(doc, "residuals", "variance_factor")
         if vf is None or vf < 0:
@@ -248,6 +258,21 @@ def noise(doc: Mapping[str, Any]) -> Part | None:
         return Part(f"noise settings fit {which}", tuple(details))
     named = ", ".join(f"{n} ({w:.2f} σ: {'raise' if w > hi else 'lower'} its noise)" for n, w in bad.items())
     return Part(f"noise settings do not fit camera{'s' if len(bad) > 1 else ''} {named}", tuple(details), ok=False)
+
+
+def _landmark_noise(targets: Mapping[str, tuple[float, str]]) -> Part:
+    """NOISE_FITS on each fixed or attached landmark's whitened RMS (residuals.targets; a pose landmark's
+    position and orientation apart), with the noise key to change."""
+    lo, hi = NOISE_FITS
+    shown = ", ".join(f"{n} {w:.2f} σ" for n, (w, _) in targets.items())
+    bad = {n: (w, key) for n, (w, key) in targets.items() if not lo <= w <= hi}
+    if not bad:
+        return Part(f"noise settings fit the landmark views (whitened RMS {shown})")
+    details = tuple(f"landmark {n}: whitened RMS {w:.2f} σ, outside {lo:g}–{hi:g}: {'raise' if w > hi else 'lower'} "
+                    f"{key} of the cameras that see it about ×{w:.2g}, or set noise: {{estimate: true}}"
+                    for n, (w, key) in bad.items())
+    return Part(f"noise settings do not fit the views of landmark{'s' if len(bad) > 1 else ''} "
+                f"{', '.join(f'{n} ({w:.2f} σ)' for n, (w, _) in bad.items())}", details, ok=False)
 
 
 def chi3_tail(k: float) -> float:

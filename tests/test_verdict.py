@@ -168,3 +168,22 @@ def test_inspect_of_an_older_result_prints_a_verdict_first(capsys, tmp_path):
     lines = capsys.readouterr().err.splitlines()
     assert lines[0].startswith("verdict: improved from 19.7 to 3.3 mm in-sample; 1 unobservable direction")
     assert lines[1].startswith("  - in-sample only")
+
+
+def test_a_landmark_only_rig_is_judged_by_its_landmarks_noise_each_pose_part_apart():
+    """No free objects (no per_camera): each landmark's whitened RMS, a pose landmark's position and orientation
+    apart, since one noise setting too loose and the other too tight average to a 'fitting' whitened_rms."""
+    doc = {"residuals": {"variance_factor": 2.14, "targets": {"board": {
+        "unit": "m, rad", "whitened_rms": 1.46, "position_mm": {"rms": 0.9, "whitened_rms": 0.54},
+        "orientation_deg": {"rms": 0.19, "whitened_rms": 2.0}}}}}
+    v = verdict(doc)
+    assert "noise settings do not fit the views of landmarks board position (0.54 σ), board orientation (2.00 σ)" \
+        in v.headline and not v.ok
+    assert any("lower noise.pose_position" in d and "×0.54" in d for d in v.details)
+    assert any("raise noise.pose_rotation" in d and "×2" in d for d in v.details)
+    doc["residuals"]["targets"]["board"]["position_mm"]["whitened_rms"] = 1.1
+    doc["residuals"]["targets"]["board"]["orientation_deg"]["whitened_rms"] = 0.9
+    assert "noise settings fit the landmark views (whitened RMS board position 1.10 σ, board orientation 0.90 σ)" \
+        in verdict(doc).headline
+    led = {"residuals": {"targets": {"led": {"unit": "px", "whitened_rms": 1.8}}}}
+    assert any("raise noise.pixel_sigma / pixel_view_sigma" in d for d in verdict(led).details)
