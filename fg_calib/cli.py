@@ -363,9 +363,11 @@ def cmd_node(args: argparse.Namespace) -> int:
 def _add_run(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """``fgcalib run CONFIG``: calibrate."""
     p = sub.add_parser("run", help="calibrate: bags + URDF -> calibrated URDF, covariance, report",
-                       description="Calibrate: read the bags, associate the objects both cameras see, solve the "
-                                   "bundle adjustment, write calibration.yaml, calibrated.urdf, objects.csv and "
-                                   f"report.html. Config schema: {DOCS / 'config.md'}; output files: "
+                       description="Calibrate: read the bags, associate the objects two or more cameras see (and "
+                                   "the views of the configured fixed and attached landmarks), solve the bundle "
+                                   "adjustment, check the result on held-out scenes, write calibration.yaml, "
+                                   "calibrated.urdf, the static_tf files, objects.csv and report.html. "
+                                   f"Config schema: {DOCS / 'config.md'}; output files: "
                                    f"{DOCS / 'outputs.md'}; the model: {DOCS / 'model.md'}.")
     p.add_argument("config", help=f"config YAML (schema: {DOCS / 'config.md'})")
     p.add_argument("--out", help="output folder (default: output.dir of the config)")
@@ -377,8 +379,10 @@ def _add_run(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                         "view index mod 5 (interleaved) or 5 contiguous blocks: pose_check in calibration.yaml")
     p.add_argument("--no-check", action="store_true",
                    help="skip the held-out self-check (with 3 or more scenes, each of up to 5 folds of scenes is "
-                        "calibrated on the others and predicts the left-out ones: up to 5 more solves)")
-    p.add_argument("--quiet", action="store_true")
+                        "calibrated on the others and predicts the left-out ones: up to 5 more solves; for fixed "
+                        "and attached landmarks recorded in fewer scenes, folds of their still segments; a rig "
+                        "with both gets both checks)")
+    p.add_argument("--quiet", action="store_true", help="no progress display and no summary (the files are the same)")
     p.set_defaults(func=cmd_run)
 
 
@@ -412,7 +416,8 @@ def _add_plan(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "plan", help="choose the arm poses to record next (most information for the calibration)",
         description=("Choose K arm configurations out of candidates (given, or sampled within the joint limits) "
                      "that most reduce the calibration's uncertainty: each checked for joint limits, clearance "
-                     "above the table and both cameras seeing the table region (the scenario's camera model); "
+                     "above the table, every camera seeing the table region (the scenario's camera model) and, "
+                     "with <collision> geometry in the URDF, no self-collision; "
                      "writes plan.yaml (ranked joint positions, predicted sigma before/after, predicted "
                      "cross-camera error, what stays unobservable). 'fgcalib simulate SCENARIO --poses plan.yaml' "
                      f"checks it in simulation. Docs: {DOCS / 'outputs.md'} ('Planning what to record')."))
@@ -504,7 +509,7 @@ def _add_node(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """``fgcalib node CONFIG``: the live calibration node on ROS 1."""
     p = sub.add_parser(
         "node", help="the live node on ROS 1: record the topics, calibrate on request, publish the result",
-        description="The thesis's live calibration node (ROS 1; needs rospy: README, 'ROS 1: the live node'). "
+        description="The thesis's live calibration node (ROS 1; needs the system's rospy and rosbag). "
                     "Records the config's joint-state (or /tf) and detection topics; on a message on ~calibrate "
                     "(std_msgs/Empty), or by itself every --auto-scenes scenes, calibrates on what it received "
                     "exactly as 'fgcalib run' would, writes OUT/NNN/ (a result folder) beside OUT/NNN.bag (the "
@@ -537,7 +542,8 @@ class Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="fgcalib", description=(
         "Calibrate a robot's kinematic model (URDF) from two or more cameras on different branches seeing the "
-        "same objects: a GTSAM bundle adjustment with error bars and the directions the data cannot determine. "
+        "same objects, or cameras seeing landmarks fixed in the cell or attached to the robot: a GTSAM bundle "
+        "adjustment with error bars and the directions the data cannot determine. "
         f"Exit codes: 0 ok, 2 bad input (one 'error:' line), 1 internal error, 130 interrupted. Docs: {DOCS}"))
     parser.add_argument("--version", action="version", version=f"fg_calib {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks for internal errors")

@@ -22,6 +22,7 @@ functions, another ``"warning: ...`` literal in the package) fails the test unti
 
 from __future__ import annotations
 
+import argparse
 import copy
 import inspect
 import re
@@ -181,3 +182,22 @@ def test_every_warning_kind_is_in_the_warnings_table():
     quoted = {w for _, w in WARNINGS}
     unknown = {p for p in printed if not any(w in p for w in quoted) and not any(p.startswith(o) for o in OTHER)}
     assert not unknown, f"warning: lines in fg_calib that outputs.md's warnings table does not list: {unknown}"
+
+
+def test_every_commands_help_cites_only_docs_that_ship():
+    """``fgcalib --help`` and each subcommand's: every file it names is a page of fg_calib/docs (what an installed
+    fg_calib carries), never the repository's README."""
+    parser = cli.build_parser()
+    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]  # noqa: SLF001 - argparse's
+    texts = {"fgcalib": parser.format_help(), **{n: p.format_help() for n, p in sub.choices.items()}}
+    docs = ROOT / "fg_calib" / "docs"
+    cited = 0
+    for name, text in texts.items():
+        flat = " ".join(text.split())
+        # (experiment writes a README.md of its own into --out)
+        assert not re.search(r"README(?!\.md into --out)", flat), f"fgcalib {name} --help cites the README, " \
+            "which an installed fg_calib lacks"
+        for path in re.findall(r"(/\S+?\.md)\b", flat):
+            assert Path(path).is_file() and Path(path).resolve().parent == docs.resolve(), (name, path)
+            cited += 1
+    assert cited >= 8  # run (3), plan, fleet, export-bag, node (2), urdf-from-dh: the commands do cite their docs
