@@ -4,20 +4,24 @@ Three runs through the CLI: the demo (configs/demo.yaml with ``noise.estimate: t
 cameras, the cross-camera self-check, the 3-D noise estimate), a simulated stand camera seeing a four-point
 target on the gripper in pixels (attached landmark with estimated axes, ``intrinsics.free``, the 2-D noise
 estimate, the landmarks' self-check) and a wrist camera measuring a fixed board's 6-DOF poses (plain-file
-samples; ``residuals.pose``, ``fixed_landmarks``, the pose noise estimate, ``--pose-folds interleaved``).
+samples; ``residuals.pose``, ``fixed_landmarks``, the pose noise estimate, ``--pose-folds interleaved``), and
+``recalibrate``'s hold mode on the board's data (its extra keys, held and freed parameter entries).
 Every key path of their calibration.yaml files is walked: nested mappings, list items by their mapping keys;
 keys that are names (a parameter, camera, landmark, class label, joint, calibration axis, dropped-view reason,
 intrinsics entry or distortion coefficient) are replaced by a placeholder and only what lies below them is checked.
-Each remaining key must be written in backticks in outputs.md's "calibration.yaml" section.
+Each remaining key (its own name, wherever it sits) must be written in backticks in outputs.md's
+"calibration.yaml" section (or, for the recalibration, its "recalibrate" section).
 
 Not walked (these runs make none of them; outputs.md lists them): ``warnings``' texts (checked below by kind),
-``radii``, ``residuals.pixels`` (2-D views of free objects), ``solver``'s ``--incremental`` keys, and
-``recalibrate``'s extra keys and check.yaml.
+``radii``, ``residuals.pixels`` (2-D views of free objects), ``solver``'s ``--incremental`` keys and
+``recalibrate --check``'s check.yaml (it needs free objects).
 
 The warnings: every kind the code can print after a run (the sentences of ``analysis.bound_warnings`` /
 ``fit_warnings``, ``noise_model.ray_warnings``, ``analysis.Leverage.warning`` and the console's own
 ``warning:`` lines) must be a row of outputs.md's warnings table; a new kind (another ``out.append`` in those
 functions, another ``"warning: ...`` literal in the package) fails the test until it is listed here and there.
+
+And ``fgcalib --help`` and every subcommand's cite only the docs that ship in the package.
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ from tests.test_sim_targets import STAND, write
 
 ROOT = Path(__file__).resolve().parents[1]
 OUTPUTS = ROOT / "fg_calib" / "docs" / "outputs.md"
+RECALIBRATE = "`fgcalib recalibrate`: extra keys and check.yaml"
 
 # key paths (``*`` any key) whose keys are names, not fixed words; the placeholder outputs.md uses for them
 NAMED = {
@@ -118,7 +123,9 @@ def documents(tmp_path_factory) -> dict[str, dict]:
     runs["marker"] = (mono, sim.parent / "marker.yaml", [])
 
     (tmp / "samples.yaml").write_text(yaml.safe_dump(board_samples(25, 3, (0.002, 0.0005))), encoding="utf-8")
-    board = {**board_config("samples.yaml"), "noise": {"estimate": True}}
+    board = {**board_config("samples.yaml", parameters=[{"joint": "arm_camera_joint", "offset": "origin"},
+                                                         {"joint": "joint6", "offset": "angle"}]),
+             "noise": {"estimate": True}}
     runs["board"] = (board, tmp / "board.yaml", ["--pose-folds", "interleaved"])
 
     docs = {}
@@ -127,25 +134,31 @@ def documents(tmp_path_factory) -> dict[str, dict]:
         out = tmp / f"out_{name}"
         assert cli.main(["run", str(path), "--out", str(out), "--no-report", "--quiet", *extra]) == 0
         docs[name] = yaml.safe_load((out / "calibration.yaml").read_text(encoding="utf-8"))
-    print(f"\n3 runs in {time.perf_counter() - start:.1f} s")
+    # recalibrate's hold mode on the board's data (mode, freed, held, parent; held and freed parameter entries)
+    out = tmp / "out_hold"
+    assert cli.main(["recalibrate", str(tmp / "board.yaml"), "--from", str(tmp / "out_board"), "--free",
+                     "arm_camera_joint", "--out", str(out), "--no-report", "--quiet"]) == 0
+    docs["hold"] = yaml.safe_load((out / "calibration.yaml").read_text(encoding="utf-8"))
+    print(f"\n3 runs and a recalibration in {time.perf_counter() - start:.1f} s")
     return docs
 
 
 def test_every_calibration_yaml_key_is_documented(documents):
     text = OUTPUTS.read_text(encoding="utf-8")
-    words = backticked_words(section(text, "calibration.yaml"))
+    words = backticked_words(section(text, "calibration.yaml") + section(text, RECALIBRATE))
     paths = set().union(*(key_paths(d) for d in documents.values()))
     placeholders = set(NAMED.values()) | {"[]"}
     missing = sorted(".".join(p) for p in paths if p[-1] not in placeholders and p[-1] not in words)
     assert not missing, f"calibration.yaml keys not in docs/outputs.md's calibration.yaml section: {missing}"
     # the top-level keys are the rows of its first table
-    rows = set(re.findall(r"^\| `([a-z_0-9]+)` \|", section(text, "calibration.yaml"), re.M))
+    rows = set(re.findall(r"^\| `([a-z_0-9]+)` \|", section(text, "calibration.yaml") + section(text, RECALIBRATE),
+                          re.M))
     assert {k for d in documents.values() for k in d} <= rows
     # the blocks these runs are meant to cover are there (a run that stopped making one would hide its keys)
-    for key in ("self_check", "noise_estimate", "intrinsics", "fixed_landmarks", "pose_check"):
+    for key in ("self_check", "noise_estimate", "intrinsics", "fixed_landmarks", "pose_check", "held"):
         assert any(key in d for d in documents.values()), key
     assert all("targets" in documents[n]["self_check"] for n in ("marker", "board"))
-    print(f"{len(paths)} key paths walked ({sum(len(key_paths(d)) for d in documents.values())} over the 3 files)")
+    print(f"{len(paths)} key paths walked ({sum(len(key_paths(d)) for d in documents.values())} over the 4 files)")
 
 
 # every kind of warning a run prints: (function, the words of its sentence the table quotes)
