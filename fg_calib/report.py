@@ -160,8 +160,17 @@ def box_figure(path: Path, names: list[str], before: list[np.ndarray], after: li
     plot_w = max(450, 22.5 * len(series) * len(names) + 225) - 75  # the old figure's width at 90 dpi
     rotate = label_w > 0.9 * plot_w / len(names)
     canvas = svgplot.Canvas(plot_w + 75, 315 + (label_w if rotate else 0))
-    ax = svgplot.Axes(canvas, 60, 26, plot_w, 315 - 26 - 45, (-0.6, len(names) - 0.4), (0.0, 1.05 * top))
-    ax.yticks(svgplot.nice_ticks(0.0, 1.05 * top), grid=True)
+    xlim = (-0.6, len(names) - 0.4)
+    if svgplot.wants_log(before, after + [v for v in held.values() if isinstance(v, np.ndarray)]):
+        positive = [v for *_, b, _ in stats for v in (b.low, *b.fliers) if v > 0] + [m for _, m, _ in marks if m > 0]
+        ylim = (0.8 * min(positive), 1.25 * top)
+        ax = svgplot.Axes(canvas, 60, 26, plot_w, 315 - 26 - 45, xlim, ylim, log_y=True)
+        ticks = svgplot.log_ticks(*ylim)
+        ax.yticks(ticks, [f"{t:g}" for t in ticks], grid=True)
+        ylabel += " (log scale)"
+    else:
+        ax = svgplot.Axes(canvas, 60, 26, plot_w, 315 - 26 - 45, xlim, (0.0, 1.05 * top))
+        ax.yticks(svgplot.nice_ticks(0.0, 1.05 * top), grid=True)
     for s, x, n, b, count in stats:
         svgplot.boxplot(ax, b, x, 0.85 * width, s.colour, _box_tip(n, s, b, count, unit, noun))
     for x, median, p90 in marks:
@@ -202,7 +211,8 @@ class TargetBoxes:
 
     @property
     def title(self) -> str:
-        return f"fixed and attached landmarks: {TARGET_LABELS.get(self.measure, (self.measure, ''))[0]} per scene"
+        # short enough for the narrowest figure (one scene); the caption says they are the landmarks'
+        return f"{TARGET_LABELS.get(self.measure, (self.measure, ''))[0]} per scene"
 
 
 def target_boxes(run: RunResult, doc: dict[str, Any]) -> list[TargetBoxes]:
@@ -663,6 +673,25 @@ def noise_estimate_html(doc: dict[str, Any]) -> str:
             f"</tr>{rows}</table>")
 
 
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
+def data_line(doc: dict[str, Any]) -> str:
+    """The data's size: scenes, free landmarks and their observations."""
+    d = doc["data"]
+    return (f"{_count(d['scenes'], 'scene')}, {_count(d['landmarks'], 'landmark')}, "
+            f"{_count(d['observations'], 'observation')}.")
+
+
+def cross_camera_line(cc: dict[str, Any]) -> str:
+    """The in-sample median cross-camera distance, before and after (mm), or why there is none."""
+    before, after = cc.get("before", {}).get("median"), cc.get("after", {}).get("median")
+    if before is None or after is None or not (np.isfinite(before) and np.isfinite(after)):
+        return "No free objects seen by two cameras: no cross-camera distance."
+    return f"Median cross-camera distance: {before * 1000:.1f} mm before, {after * 1000:.1f} mm after (in-sample)."
+
+
 def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
     figs = figures(run, doc)
     for f in figs:
@@ -698,14 +727,16 @@ def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
                     f"<td>{w['residual'] * 1000:.1f} mm</td></tr>" for w in res.get("worst_views", []))
     down = res.get("downweighted")
     kernel = (f"<p>The robust kernel down-weighted {down['count']} of {down['of']} views (whitened norm beyond "
-              f"{down['threshold']:g}).</p>" if down else "")
-    residual_html = (f"<h2>Residuals</h2><table><tr><th>camera</th><th>views</th><th>RMS</th>"
-                     f"<th>whitened RMS (σ)</th><th>along the ray</th><th>across it</th></tr>{cams}</table>"
-                     "<p>Whitened RMS near 1 along the viewing ray and across it: the noise settings fit that camera; "
-                     f"a ratio beyond {noise_model.RAY_MISFIT_RATIO:g} is a warning.</p>"
-                     f"{kernel}{noise_estimate_html(doc)}<h3>worst views</h3>"
-                     f"<table><tr><th>scene</th><th>landmark</th><th>camera</th><th>label</th><th>whitened norm</th>"
-                     f"<th>residual</th></tr>{worst}</table>")
+              f"{down['threshold']:g}).</p>" if down and down.get("of") else "")
+    per_camera = (f"<table><tr><th>camera</th><th>views</th><th>RMS</th>"
+                  f"<th>whitened RMS (σ)</th><th>along the ray</th><th>across it</th></tr>{cams}</table>"
+                  "<p>Whitened RMS near 1 along the viewing ray and across it: the noise settings fit that camera; "
+                  f"a ratio beyond {noise_model.RAY_MISFIT_RATIO:g} is a warning.</p>" if cams else
+                  "<p>No views of free objects: the fixed and attached landmarks' residuals are in their figures above "
+                  "and in calibration.yaml's <code>residuals.targets</code>.</p>")
+    worst_html = (f"<h3>worst views</h3><table><tr><th>scene</th><th>landmark</th><th>camera</th><th>label</th>"
+                  f"<th>whitened norm</th><th>residual</th></tr>{worst}</table>" if worst else "")
+    residual_html = f"<h2>Residuals</h2>{per_camera}{kernel}{noise_estimate_html(doc)}{worst_html}"
     imgs = "".join(f'<figure id="{f.name[:-4]}">{svg}<figcaption>{f.caption}</figcaption></figure>'
                    for f in figs if (svg := embedded(out / f.name)) is not None)
     robot = html.escape(doc["robot"]["name"])
@@ -714,10 +745,9 @@ def write_report(run: RunResult, doc: dict[str, Any], out: Path) -> None:
 </head><body><h1>fg_calib calibration report: {robot}</h1>
 {verdict_html(doc)}
 <p class="key">Colours, the same in every figure: {swatch(BEFORE)} &nbsp; {swatch(AFTER)} &nbsp; {swatch(HELD_OUT)}</p>
-<p>{doc['data']['scenes']} scenes, {doc['data']['landmarks']} landmarks, {doc['data']['observations']} observations.
-Solver {doc['solver']['method']}: {doc['solver']['status']} after {doc['solver']['iterations']} iterations
-({doc['solver']['time_s']:.2f} s). Median cross-camera distance: {cc['before']['median'] * 1000:.1f} mm before,
-{cc['after']['median'] * 1000:.1f} mm after (in-sample). Variance factor {doc['residuals']['variance_factor']:.2f}.</p>
+<p>{data_line(doc)} Solver {doc['solver']['method']}: {doc['solver']['status']} after {doc['solver']['iterations']}
+iterations ({doc['solver']['time_s']:.2f} s). {cross_camera_line(cc)} Variance factor
+{doc['residuals']['variance_factor']:.2f}.</p>
 {f"<p>{html.escape(note)}</p>" if (note := targets_note(run)) else ""}
 {f"<p>{html.escape(note)}</p>" if (note := pixels_note(run)) else ""}
 {imgs}
