@@ -16,13 +16,15 @@ JOINTS = [f"joint{i}" for i in range(1, 7)]
 TRUTH_XYZ, TRUTH_RPY = np.array([0.004, -0.003, 0.005]), np.array([0.01, -0.008, 0.012])
 
 
-def board_samples(n=25, seed=3, noise: tuple[float, float] | None = None):
+def board_samples(n=25, seed=3, noise: tuple[float, float] | None = None, camera: np.ndarray | None = None):
     """The wrist camera's poses of a fixed board from ``n`` random arm poses, exact or (``noise`` = rotation
     rad, position m sigmas) measured camera_T_board·Exp([ω, v]), ω ~ N(0, σ_r²·I), v ~ N(0, σ_p²·I) (the
-    residual's tangent: graph/poses.py)."""
+    residual's tangent: graph/poses.py); ``camera``: the wrist camera mount's true offset (4x4; default the
+    TRUTH_XYZ / TRUTH_RPY one)."""
     rng = np.random.default_rng(seed)
     tree = KinematicTree.load(URDF)
-    truth = Offsets({"arm_camera_joint": se3.xyz_rpy_to_matrix(TRUTH_XYZ, TRUTH_RPY)}, {})
+    mount = se3.xyz_rpy_to_matrix(TRUTH_XYZ, TRUTH_RPY) if camera is None else camera
+    truth = Offsets({"arm_camera_joint": mount}, {})
     board = se3.xyz_rpy_to_matrix(np.array([0.45, 0.05, 0.05]), np.array([0.0, np.pi, 0.3]))
     out = []
     for i in range(n):
@@ -112,3 +114,27 @@ def test_pose_stamped_in_a_bag_still_segments_become_views(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and "class id '0' is not in cameras[0].labels" in err[0]
     assert "which maps 3" in err[0] and not (tmp_path / "out2").exists()
+
+
+def test_recalibrate_check_tests_a_board_rig_and_names_the_bumped_camera(tmp_path):
+    """`recalibrate --check` on a rig of landmark views only (it used to refuse: no free objects, dof 0): the
+    board's poses of the same rig are consistent with the calibration; after the wrist camera's mount is
+    bumped by 4 mm and 0.5 deg they are not, and freeing that mount alone explains them."""
+    noise = (0.001, 0.001)  # rad, m: the board_config's pose_rotation and pose_position
+    (tmp_path / "a.yaml").write_text(yaml.safe_dump(board_samples(30, 3, noise)), encoding="utf-8")
+    bumped = se3.xyz_rpy_to_matrix(TRUTH_XYZ, TRUTH_RPY) @ se3.xyz_rpy_to_matrix(
+        np.array([0.004, 0.0, 0.0]), np.array([0.0, 0.0, np.radians(0.5)]))
+    (tmp_path / "same.yaml").write_text(yaml.safe_dump(board_samples(30, 4, noise)), encoding="utf-8")
+    (tmp_path / "moved.yaml").write_text(yaml.safe_dump(board_samples(30, 5, noise, bumped)), encoding="utf-8")
+    for name in ("a", "same", "moved"):
+        (tmp_path / f"{name}.cfg.yaml").write_text(yaml.safe_dump(board_config(f"{name}.yaml")), encoding="utf-8")
+    assert cli.main(["run", str(tmp_path / "a.cfg.yaml"), "--out", str(tmp_path / "out"), "--no-report"]) == 0
+    for name, consistent in (("same", True), ("moved", False)):
+        out = tmp_path / f"check_{name}"
+        assert cli.main(["recalibrate", str(tmp_path / f"{name}.cfg.yaml"), "--from", str(tmp_path / "out"),
+                         "--check", "--out", str(out), "--quiet"]) == 0
+        doc = yaml.safe_load((out / "check.yaml").read_text())
+        test = doc["test"]
+        assert test["observations"] == 30 and test["dof"] == 30 * 6 - 6  # the board's free pose solved
+        assert (test["verdict"] == "consistent") == consistent, test
+    assert doc["most_likely_moved"]["joint"] == "arm_camera_joint" and doc["most_likely_moved"]["explains_the_data"]

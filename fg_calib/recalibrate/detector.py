@@ -107,7 +107,9 @@ class CheckResult:
                      "observations": self.observations, "landmarks": self.landmarks,
                      "method": "earlier parameters fixed, landmarks (and class radii) solved by least squares on "
                                "the new data; statistic = chi2 of the whitened residuals / max(1, earlier variance "
-                               "factor), dof = 3 obs - 3 landmarks - radii; p_value accounts for the earlier "
+                               "factor), dof = residual rows (3 per free object's 3-D view; 3, 2 or 6 per point, "
+                               "pixel or pose view of a fixed or attached landmark) - 3 landmarks - radii - the "
+                               "fixed landmarks' estimated axes; p_value accounts for the earlier "
                                "estimates' covariance (expected_excess = tr(Sigma_old I_new)), p_value_plain "
                                "treats them as exact"},
         }
@@ -136,8 +138,13 @@ def _fit(session: Session, specs: Sequence[ParamSpec]) -> tuple[float, int, Prob
     cfg, problem = _plain_problem(session, specs)
     result = solve(problem.graph, problem.initial, cfg.solver, prepare=problem.prepare)  # graph/batch.py: same numbers
     r = analysis.data_residuals(problem, result.values)
-    free_axes = sum(len(s.free) for s in specs) + len(problem.radius_keys)
-    return float(np.sum(r**2)), r.size - 3 * len(problem.landmark_keys) - free_axes, problem, result.values
+    # the views of fixed and attached landmarks count too (a marker rig has nothing else): their whitened
+    # residuals, less the fixed landmarks' estimated axes, which the fit solves like the free landmarks
+    targets = [t.sqrt_info @ e for t, e in zip(problem.targets, problem.target_residuals(result.values))]
+    chi2 = float(np.sum(r**2)) + float(sum(np.sum(w**2) for w in targets))
+    rows = r.size + sum(w.size for w in targets)
+    free_axes = sum(len(s.free) for s in specs) + len(problem.radius_keys) + problem.target_unknowns
+    return chi2, rows - 3 * len(problem.landmark_keys) - free_axes, problem, result.values
 
 
 def _new_information(session: Session, values: Values) -> tuple[list[str], np.ndarray]:
@@ -174,7 +181,8 @@ def check(session: Session, alpha: float = DEFAULT_ALPHA, candidates: Sequence[s
     chi2, dof, problem, values = _fit(session, [])
     if dof <= 0:
         raise DataError(f"the new data has {len(problem.observations)} observations of "
-                        f"{len(problem.landmark_keys)} landmarks: too few to test (dof {dof}); record more scenes")
+                        f"{len(problem.landmark_keys)} landmarks and {len(problem.targets)} of fixed or attached "
+                        f"landmarks: too few to test (dof {dof}); record more scenes")
     scale = max(1.0, session.parent.variance_factor)
     names = axis_names(session.specs)
     try:
@@ -185,7 +193,8 @@ def check(session: Session, alpha: float = DEFAULT_ALPHA, candidates: Sequence[s
     stat = chi2 / scale
     null = _null(dof, info, cov, [], scale)
     p = null.sf(stat)
-    res = CheckResult(session.parent.reference(), alpha, len(problem.observations), len(problem.landmark_keys),
+    res = CheckResult(session.parent.reference(), alpha, len(problem.observations) + len(problem.targets),
+                      len(problem.landmark_keys),
                       chi2, dof, scale, null.excess, p, NullDistribution(dof, np.zeros(0)).sf(stat), p >= alpha)
     if res.consistent:
         return res
