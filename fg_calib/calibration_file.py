@@ -186,7 +186,8 @@ def target_residuals(run: RunResult, absorbed: float) -> dict[str, Any]:
     _, pos0, ang0 = analysis.pose_residuals(problem, problem.initial)
     # a point's or pixel's error as the self-check measures it (the length of its residual): `rms` above is
     # per coordinate, √3 (√2) smaller for the same errors
-    lengths = {m: (analysis.target_errors(problem, problem.initial)[m], e)
+    nominal_errors = analysis.target_errors(problem, problem.initial)
+    lengths = {m: (nominal_errors[m], e)
                for m, e in analysis.target_errors(problem, values).items() if m in ("point_mm", "pixel_px")}
     out: dict[str, Any] = {}
     for name in dict.fromkeys(names):

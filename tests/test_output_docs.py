@@ -8,7 +8,7 @@ samples; ``residuals.pose``, ``fixed_landmarks``, the pose noise estimate, ``--p
 ``recalibrate``'s hold mode on the board's data (its extra keys, held and freed parameter entries).
 Every key path of their calibration.yaml files is walked: nested mappings, list items by their mapping keys;
 keys that are names (a parameter, camera, landmark, class label, joint, calibration axis, dropped-view reason,
-intrinsics entry or distortion coefficient) are replaced by a placeholder and only what lies below them is checked.
+intrinsics entry or distortion coefficient) are replaced by a stand-in name and only what lies below them is checked.
 Each remaining key (its own name, wherever it sits) must be written in backticks in outputs.md's
 "calibration.yaml" section (or, for the recalibration, its "recalibrate" section).
 
@@ -46,7 +46,7 @@ ROOT = Path(__file__).resolve().parents[1]
 OUTPUTS = ROOT / "fg_calib" / "docs" / "outputs.md"
 RECALIBRATE = "`fgcalib recalibrate`: extra keys and check.yaml"
 
-# key paths (``*`` any key) whose keys are names, not fixed words; the placeholder outputs.md uses for them
+# key paths (``*`` any key) whose keys are names, not fixed words; the stand-in name outputs.md uses for them
 NAMED = {
     ("parameters", "*"): "NAME",
     ("radii", "*"): "LABEL",
@@ -69,22 +69,22 @@ NAMED = {
 
 
 def _named(path: tuple[str, ...]) -> str | None:
-    for pattern, placeholder in NAMED.items():
+    for pattern, stand_in in NAMED.items():
         if len(pattern) == len(path) and all(p in ("*", k) for p, k in zip(pattern, path)):
-            return placeholder
+            return stand_in
     return None
 
 
 def key_paths(node: object, path: tuple[str, ...] = ()) -> set[tuple[str, ...]]:
     """Every key path below ``node`` (list items contribute their mappings' keys under ``[]``), names replaced
-    by their placeholders."""
+    by their stand_ins."""
     out: set[tuple[str, ...]] = set()
     if isinstance(node, dict):
         for k, v in node.items():
             p = path + (str(k),)
-            placeholder = _named(p)
-            if placeholder is not None:
-                p = path + (placeholder,)
+            stand_in = _named(p)
+            if stand_in is not None:
+                p = path + (stand_in,)
             out.add(p)
             out |= key_paths(v, p)
     elif isinstance(node, list):
@@ -147,8 +147,8 @@ def test_every_calibration_yaml_key_is_documented(documents):
     text = OUTPUTS.read_text(encoding="utf-8")
     words = backticked_words(section(text, "calibration.yaml") + section(text, RECALIBRATE))
     paths = set().union(*(key_paths(d) for d in documents.values()))
-    placeholders = set(NAMED.values()) | {"[]"}
-    missing = sorted(".".join(p) for p in paths if p[-1] not in placeholders and p[-1] not in words)
+    stand_ins = set(NAMED.values()) | {"[]"}
+    missing = sorted(".".join(p) for p in paths if p[-1] not in stand_ins and p[-1] not in words)
     assert not missing, f"calibration.yaml keys not in docs/outputs.md's calibration.yaml section: {missing}"
     # the top-level keys are the rows of its first table
     rows = set(re.findall(r"^\| `([a-z_0-9]+)` \|", section(text, "calibration.yaml") + section(text, RECALIBRATE),
